@@ -1,0 +1,50 @@
+cmake_minimum_required(VERSION 3.25)
+project(dlsm VERSION 0.1.0 LANGUAGES C CXX
+        DESCRIPTION "Distinct Lattice Spring Model: parallel solver, job daemon and client")
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(DLSM_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(DLSM_BUILD_TESTS "Build the test suite" ON)
+option(DLSM_NATIVE "Optimise for this machine's CPU (benchmarks only; results stay deterministic per binary)" OFF)
+
+# Warnings everywhere; floating-point contraction off so that a kernel gives the same bits
+# whatever the compiler decides to fuse (the determinism contract of docs/ARCHITECTURE.md).
+add_compile_options(-Wall -Wextra -Wpedantic -ffp-contract=off)
+if(DLSM_NATIVE)
+  add_compile_options(-march=native)
+endif()
+if(DLSM_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(MPI REQUIRED COMPONENTS CXX)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(fmt REQUIRED)
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+find_package(Threads REQUIRED)
+
+add_subdirectory(common)
+add_subdirectory(solver)
+add_subdirectory(server)
+add_subdirectory(client)
+
+if(DLSM_BUILD_TESTS)
+  enable_testing()
+  find_package(Catch2 2 REQUIRED)
+  include(DlsmTesting)
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,16 @@
+# dlsm_common: what every other part shares. No MPI, no ZeroMQ sockets.
+add_library(dlsm_common STATIC
+  src/error.cpp
+  src/model_config.cpp
+  src/model_data.cpp
+  src/region.cpp
+  src/h5_util.cpp
+  src/particles_h5.cpp
+  src/result_files.cpp
+  src/lattice.cpp
+)
+target_include_directories(dlsm_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(dlsm_common
+  PUBLIC nlohmann_json::nlohmann_json
+  PRIVATE hdf5::hdf5 OpenSSL::Crypto)
+target_compile_definitions(dlsm_common PRIVATE H5_USE_110_API)

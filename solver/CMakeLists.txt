@@ -1,0 +1,1 @@
+# solver: see issue 2
