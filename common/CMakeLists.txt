@@ -2,6 +2,7 @@
 add_library(dlsm_common STATIC
   src/error.cpp
   src/model_config.cpp
+  src/config_reader.cpp
   src/model_data.cpp
   src/region.cpp
   src/h5_util.cpp
