@@ -1,1 +1,2 @@
-
+dlsm_add_unit_test(test_kinematics SOURCES test_kinematics.cpp LIBS dlsm_physics)
+dlsm_add_unit_test(test_elastic SOURCES test_elastic.cpp LIBS dlsm_physics)

@@ -1,0 +1,64 @@
+#pragma once
+// What one rank is given to simulate: its owned particles and their bonds (each bond from the
+// owned end), plus the global facts the physics needs (bounds for Face regions, the periodic
+// box, the lattice coefficient). The serial path builds it from the whole model
+// (make_serial_model); the parallel layer's domain cutter builds one per rank.
+
+#include <cstdint>
+#include <vector>
+
+#include "dlsm/common/model_config.hpp"
+#include "dlsm/common/model_data.hpp"
+#include "dlsm/physics/halo.hpp"
+
+namespace dlsm::physics {
+
+struct LocalBond {
+    std::int64_t partner_gid = 0;
+    Vec3 d{};              // m: reference vector owner → partner (minimum image when periodic)
+    std::int32_t material = 0;
+};
+
+struct LocalModel {
+    // Owned particles, global id ascending.
+    std::vector<std::int64_t> gid;
+    std::vector<Vec3> x0;          // m
+    std::vector<double> volume;    // m^3
+    std::vector<double> radius;    // m
+    std::vector<std::int32_t> material;
+    // Bonds of owned particle i: bonds[bond_offset[i] .. bond_offset[i+1]), partner gid ascending.
+    std::vector<std::uint32_t> bond_offset;
+    std::vector<LocalBond> bonds;
+
+    Bounds global_bounds;          // of all reference positions (Face regions)
+    Subdomain subdomain;
+    std::int64_t global_particles = 0;
+    std::int64_t global_bonds = 0;
+    // Lattice coefficient α = Σl²/V of the bulk (1/m), measured from the whole model for random
+    // packings (0: use the lattice's closed form).
+    double measured_alpha = 0;
+};
+
+// The canonical reference vector of bond (a, b), a < b: x_b − x_a, wrapped to the minimum image
+// along periodic directions. The copy at b stores its exact negation, so both copies of a bond
+// see the same geometry bit for bit whoever computes them.
+Vec3 bond_vector(const Vec3& xa, const Vec3& xb, const DomainConfig& domain);
+
+// α = Σ_interior ½ Σ_j l_ij² / Σ_interior V_i over particles that have the model's maximum bond
+// count (1/m). Used for random packings.
+double measure_alpha(const ModelData& data, const DomainConfig& domain);
+
+// The periodic box and process grid for `dims` ranks along each direction, subdomains cut at
+// equal widths of the bounding box (or periodic box).
+Subdomain make_subdomain(const ModelConfig& config, const Bounds& bounds,
+                         const std::array<int, 3>& dims, const std::array<int, 3>& coords);
+
+// Every particle owned by one rank.
+LocalModel make_serial_model(const ModelConfig& config, const ModelData& data);
+
+// The owned part of rank `coords` in grid `dims` (particles whose reference position lies in
+// the rank's subdomain). The domain cutter writes these to per-rank files.
+LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
+                            const std::array<int, 3>& dims, const std::array<int, 3>& coords);
+
+} // namespace dlsm::physics

@@ -1,0 +1,171 @@
+#pragma once
+// The DLSM step on one rank's particles (seed paper Figure 4(b), eqs. 2–6). No MPI and no
+// files: communication goes through Comm and the Halo's field-named verbs; the driver
+// (solver/driver) does output, checkpoints and run control.
+//
+// One step, t_n → t_{n+1} (collective):
+//   1. forward_displacement   ghosts get u^n (and v when contacts need it)
+//   2. strain pass            ε_i = sym(Σ Δu⊗x · A_i⁻¹) over intact bonds (least squares)
+//   3. forward_strain         ghosts get ε^n
+//   4. bond pass              bond strain ε_b = ½(ε_i + ε_j); damage update (eqs. 7–11);
+//                             normal force k_n(1 − D) u_n n (eq. 4); shear (eqs. 5–6):
+//                             pairwise form: force k_s(1 − D) û_s;
+//                             energy form:   τ_i = Σ ½ k_s(1 − D) sym(û_s ⊗ d), W_i = τ_i A_i⁻¹;
+//                             broken bonds act as compression-only contacts
+//   5. forward_shear_state    (energy form) ghosts get W^n, then F_i += Σ (W_i + W_j) d_ij
+//   6. contacts               between never-bonded particles (cell list)
+//   7. external forces        pressure, dashpots, gravity; reactions recorded; damping
+//   8. integrate              v^{n+½} = v^{n−½} + F/m Δt (eq. 2); prescribed velocities;
+//                             u^{n+1} = u^n + v^{n+½} Δt (eq. 3)
+//   9. commit breaks          bonds broken this step leave the least-squares sets (A⁻¹ rebuilt)
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "dlsm/common/model_config.hpp"
+#include "dlsm/physics/comm.hpp"
+#include "dlsm/physics/halo.hpp"
+#include "dlsm/physics/local_model.hpp"
+#include "dlsm/physics/system.hpp"
+
+namespace dlsm::physics {
+
+// A boundary condition resolved to this rank's owned particles.
+struct CompiledBoundary {
+    BoundaryConfig config;
+    std::vector<std::int32_t> particles; // owned local indices
+    std::vector<double> area;            // m^2 per particle (Pressure, Viscous)
+    std::vector<double> zp, zs;          // kg/s per particle: ρ c_p A, ρ c_s A (Viscous)
+    Vec3 direction{};                    // unit load direction (Velocity with area/gauge)
+    std::int64_t global_count = 0;
+};
+
+// Values of one history row, at t_n (assembled by history_row()).
+struct HistoryRow {
+    std::int64_t step = 0;
+    double time = 0;
+    std::vector<double> values; // in the order of history_columns()
+};
+
+struct TimeStepInfo {
+    double dt = 0;          // s: the step used
+    double critical = 0;    // s: the stability limit Δt_crit
+    std::string source;     // how Δt_crit was obtained
+};
+
+class Simulation {
+public:
+    // Collective. Derives the micro parameters, builds ghosts and bond copies, compiles the
+    // boundary conditions, applies the initial conditions and chooses Δt: the user's (refused
+    // with Error(Unstable) naming the limit if above Δt_crit) or dt_safety × Δt_crit.
+    Simulation(const ModelConfig& config, const LocalModel& model, Comm& comm);
+
+    // Collective. One step t_n → t_{n+1}. With `record`, the values of the history row at t_n
+    // are kept for history_row().
+    void step(bool record = false);
+
+    // Collective: least-squares strain of the current displacement (after the last step, for
+    // output of the final state).
+    void update_strain();
+
+    // Collective: the history row recorded by the last step(record = true).
+    HistoryRow history_row();
+    std::vector<std::string> history_columns() const;
+
+    // Collective: global number of broken bonds (each bond counted once).
+    std::int64_t broken_bonds();
+    // Collective: kinetic energy with the velocities at t − Δt/2 (J).
+    double kinetic_energy_half_step();
+
+    // Collective: the virial stress Σ ½ F_b ⊗ d_b over bond copies divided by `volume`, at the
+    // current displacement (Pa, symmetric part, Voigt). For tests and homogenisation.
+    Sym6 virial_stress(double volume);
+    // Collective: per owned particle, ½ Σ_b F_b ⊗ d_b / V_i at the current displacement (Pa,
+    // symmetric part, Voigt): the particle's bond stress.
+    std::vector<Sym6> particle_stress();
+
+    // Collective: applies the linearised internal stiffness, out = K x (N) for owned entries,
+    // no damage change, no contacts, no loads. Used by the stability estimate and tests.
+    void apply_stiffness(const std::vector<Vec3>& x, std::vector<Vec3>& out);
+
+    const TimeStepInfo& time_step() const { return dt_info_; }
+    double dt() const { return dt_info_.dt; }
+    std::int64_t step_index() const { return step_; }
+    double time() const { return double(step_) * dt_info_.dt; }
+
+    const Particles& particles() const { return p_; }
+    Particles& particles() { return p_; } // tests: impose displacements (owned entries)
+    const Bonds& bonds() const { return b_; }
+    const Contacts& contacts() const { return c_; }
+    Contacts& contacts() { return c_; }   // checkpoint restore
+    Bonds& bonds() { return b_; }         // checkpoint restore
+    const std::vector<CompiledBoundary>& boundaries() const { return bcs_; }
+    const ModelConfig& config() const { return config_; }
+    const Halo& halo() const { return halo_; }
+    Comm& comm() { return comm_; }
+    double ghost_width() const { return ghost_width_; }
+
+    // Restart support: the step counter, and the full rebuild of least-squares inverses from
+    // the bond states (after bond states were restored).
+    void set_step_index(std::int64_t step) { step_ = step; }
+    void rebuild_least_squares();
+
+    // Timers (s) per named region, accumulated over steps on this rank.
+    struct Timers {
+        double halo = 0, strain = 0, bonds = 0, shear = 0, contacts = 0, external = 0,
+               integrate = 0, breaks = 0;
+    };
+    const Timers& timers() const { return timers_; }
+
+private:
+    void compute_forces(bool record, bool linear);
+    void strain_pass();
+    void bond_pass(bool record, bool linear);
+    void shear_force_pass(bool record);
+    void external_forces(bool record);
+    void integrate(bool record);
+    void commit_breaks();
+    void compile_boundaries(const LocalModel& model);
+    void apply_initial_conditions(const LocalModel& model);
+    void choose_time_step();
+    double power_iteration_lambda(int iterations);
+    void update_lsq(std::size_t i);
+    void prescribe_velocities(double t_half);
+    void contact_pass(bool record);
+    void search_contacts();
+
+    ModelConfig config_;
+    Comm& comm_;
+    Particles p_;
+    Bonds b_;
+    Contacts c_;
+    double contact_skin_ = 0; // m: search margin of the contact list
+    Halo halo_;
+    std::vector<CompiledBoundary> bcs_;
+    std::vector<std::vector<std::int32_t>> probe_owner_; // per probe: {local index} or {}
+    std::vector<std::int64_t> probe_gid_;
+    Bounds bounds_;
+    double spacing_ = 0;
+    double ghost_width_ = 0;
+    bool has_macro_ = false;
+    bool need_ghost_v_ = false; // friction needs the partners' velocities
+    TimeStepInfo dt_info_;
+    std::int64_t step_ = 0;
+    std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)
+
+    // Recorded at the last step(record = true).
+    bool have_record_ = false;
+    std::int64_t record_step_ = 0;
+    std::vector<double> rec_kinetic_;                // J per owned particle at t_n
+    std::vector<std::vector<double>> rec_reaction_;  // per boundary: fx fy fz terms
+    std::vector<std::vector<double>> rec_mean_u_;    // per boundary: ux uy uz terms
+    std::vector<Vec3> v_before_;                     // v^{n−½} while integrating
+    std::vector<double> rec_probe_;                  // per probe: u^n and v at t_n (6 each)
+    std::vector<Mat3> virial_;                        // owned, when measuring
+    bool measure_virial_ = false;
+    Timers timers_;
+};
+
+} // namespace dlsm::physics

@@ -1,0 +1,102 @@
+#pragma once
+// The solver's data layout (structure of arrays, chosen in this one header).
+//
+// Ownership: every particle has exactly one owner rank. Local arrays hold the owned particles
+// first, [0, n_owned), then ghosts, [n_owned, size()): copies of particles owned elsewhere (or
+// periodic images of own particles) that owned particles' bonds and contacts reach. Only the
+// halo code (halo.hpp) writes ghost entries. Per-particle state that only owned particles need
+// (velocity, force, mass, boundary data) is sized n_owned.
+//
+// Bonds are stored from both ends (Cabana style): each owned particle keeps a copy of each of
+// its bonds, sorted by partner global id. Both copies see the same inputs in the same order and
+// reach the same state (damage, broken), so no atomics and no reverse communication are needed
+// and every particle sums its forces in an order independent of ranks and threads.
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "dlsm/common/model_config.hpp"
+#include "dlsm/physics/damage_law.hpp"
+#include "dlsm/physics/math.hpp"
+
+namespace dlsm::physics {
+
+using Image = std::array<std::int8_t, 3>; // periodic image shift, in periods per direction
+
+struct Particles {
+    std::size_t n_owned = 0;
+
+    // Owned + ghost ------------------------------------------------------------------------
+    std::vector<std::int64_t> gid;
+    std::vector<Vec3> x0;          // m: reference position; ghosts: of this image (shifted)
+    std::vector<Image> image;      // periodic image of the copy (0 for owned particles)
+    std::vector<std::int32_t> material;
+    std::vector<double> radius;    // m: contact radius
+    std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
+    std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
+    std::vector<Mat3> shear_w;     // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded)
+    std::vector<Vec3> v;           // m/s: velocity at t − Δt/2, leapfrog (ghosts: forwarded
+                                   // only when contacts need it)
+
+    // Owned only ---------------------------------------------------------------------------
+    std::vector<Vec3> f;           // N: total force at t
+    std::vector<double> mass;      // kg
+    std::vector<double> volume;    // m^3
+    std::vector<Sym6> a_inv;       // 1/m^2: inverse least-squares matrix (Σ x⊗x over intact bonds)⁻¹
+    std::vector<std::uint8_t> lsq_ok; // 1 if a_inv is valid (≥ 3 non-coplanar intact bonds)
+    std::vector<std::int32_t> initial_bonds; // bonds at t = 0
+    std::vector<double> energy;    // J: per-particle strain energy (half of each bond's), when asked
+
+    std::size_t size() const { return gid.size(); }
+    std::size_t n_ghost() const { return size() - n_owned; }
+};
+
+// Per-bond-material micro parameters, derived once at set-up (micro_params.hpp).
+struct BondParams {
+    double kn = 0;             // N/m: normal spring stiffness
+    double ks = 0;             // N/m: shear spring stiffness (may be < 0 for 0.25 < ν)
+    DamageEvaluator normal;    // normal law (deformation: u_n, tension only)
+    DamageEvaluator shear;     // shear law (deformation: |û_s|); elastic if none
+    bool has_shear_law = false;
+    double friction = 0;       // Coulomb coefficient of the contact this bond becomes
+};
+
+enum BondState : std::uint8_t {
+    kIntact = 0,      // springs act; in the least-squares sets of both particles
+    kBrokenNow = 1,   // broke this step: springs off, still in the LS sets until the step ends
+    kBroken = 2,      // springs off, out of the LS sets; a contact if contacts are enabled
+};
+
+// Bond copies of the owned particles in CSR form: particle i owns [offset[i], offset[i+1]).
+struct Bonds {
+    std::vector<std::uint32_t> offset;   // n_owned + 1
+    std::vector<std::int32_t> partner;   // local index of the other end (owned or ghost)
+    std::vector<Vec3> d;                 // m: reference vector from the owner to the partner
+    std::vector<std::uint16_t> type;     // index into params
+    std::vector<std::uint8_t> state;     // BondState
+    std::vector<double> damage_n;        // normal-spring damage D, never decreases
+    std::vector<double> damage_s;        // shear-spring damage D_s, never decreases
+    std::vector<Vec3> macro_du;          // m: macro-strain displacement jump (periodic); may be empty
+    std::vector<Vec3> slip;              // m: tangential contact spring of broken bonds; may be empty
+    std::vector<BondParams> params;
+
+    std::size_t size() const { return partner.size(); }
+};
+
+// Contacts between particles that were never bonded, found through a cell list. Like bonds,
+// each owned particle keeps its own copy of each contact, sorted by partner global id (and
+// image), and only writes its own force.
+struct Contacts {
+    std::vector<std::uint32_t> offset;   // n_owned + 1
+    std::vector<std::int32_t> partner;   // local index
+    std::vector<std::int64_t> partner_gid;
+    std::vector<Image> partner_image;
+    std::vector<Vec3> slip;              // m: tangential spring (friction only)
+    std::vector<Vec3> u_at_build;        // m: owned displacements at the last search (n_owned)
+    std::int64_t built_step = -1;        // step of the last search; −1: never
+
+    std::size_t size() const { return partner.size(); }
+};
+
+} // namespace dlsm::physics

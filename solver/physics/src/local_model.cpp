@@ -1,0 +1,166 @@
+#include "dlsm/physics/local_model.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <unordered_map>
+
+#include "dlsm/common/error.hpp"
+
+namespace dlsm::physics {
+
+Vec3 bond_vector(const Vec3& xa, const Vec3& xb, const DomainConfig& domain) {
+    Vec3 d{xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]};
+    for (int k = 0; k < 3; ++k) {
+        if (!domain.periodic[k]) continue;
+        const double period = (*domain.box_max)[k] - (*domain.box_min)[k];
+        d[k] -= period * std::nearbyint(d[k] / period);
+    }
+    return d;
+}
+
+double measure_alpha(const ModelData& data, const DomainConfig& domain) {
+    const auto n = data.particles.size();
+    std::unordered_map<std::int64_t, std::size_t> index;
+    index.reserve(n);
+    for (std::size_t i = 0; i < n; ++i) index.emplace(data.particles.id[i], i);
+    std::vector<int> count(n, 0);
+    std::vector<double> sum_l2(n, 0.0);
+    for (const auto& pr : data.bonds.pairs) {
+        const auto a = index.at(pr[0]);
+        const auto b = index.at(pr[1]);
+        const Vec3 d = bond_vector(data.particles.position[a], data.particles.position[b], domain);
+        const double l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        ++count[a];
+        ++count[b];
+        sum_l2[a] += 0.5 * l2;
+        sum_l2[b] += 0.5 * l2;
+    }
+    const int full = n ? *std::max_element(count.begin(), count.end()) : 0;
+    // Particles with (nearly) full neighbourhoods stand for the bulk; in a random packing the
+    // count varies, so take those within 80 % of the maximum.
+    double num = 0, den = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        if (count[i] >= 0.8 * full) {
+            num += sum_l2[i];
+            den += data.particles.volume[i];
+        }
+    }
+    if (!(den > 0)) {
+        throw Error(ErrorCode::InvalidModel, "cannot measure the lattice coefficient: no bonds");
+    }
+    return num / den;
+}
+
+Subdomain make_subdomain(const ModelConfig& config, const Bounds& bounds,
+                         const std::array<int, 3>& dims, const std::array<int, 3>& coords) {
+    Subdomain sd;
+    sd.dims = dims;
+    sd.coords = coords;
+    sd.periodic = config.domain.periodic;
+    for (int k = 0; k < 3; ++k) {
+        double lo, hi;
+        if (sd.periodic[k]) {
+            lo = (*config.domain.box_min)[k];
+            hi = (*config.domain.box_max)[k];
+            sd.period[k] = hi - lo;
+            sd.box_lo[k] = lo;
+        } else {
+            lo = bounds.min[k];
+            hi = bounds.max[k];
+        }
+        const double w = (hi - lo) / dims[k];
+        double a = lo + w * coords[k];
+        double b = coords[k] + 1 == dims[k] ? hi : lo + w * (coords[k] + 1);
+        if (!sd.periodic[k]) {
+            if (coords[k] == 0) a = -kInfinity;
+            if (coords[k] + 1 == dims[k]) b = kInfinity;
+        }
+        sd.lo[k] = a;
+        sd.hi[k] = b;
+    }
+    return sd;
+}
+
+namespace {
+
+bool inside(const Subdomain& sd, const Vec3& x) {
+    for (int k = 0; k < 3; ++k) {
+        if (x[k] < sd.lo[k] || x[k] >= sd.hi[k]) {
+            // The last periodic cell owns positions that round onto box_max.
+            if (!(sd.periodic[k] && sd.coords[k] + 1 == sd.dims[k] && x[k] == sd.hi[k])) {
+                return false;
+            }
+        }
+    }
+    return true;
+}
+
+} // namespace
+
+LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
+                            const std::array<int, 3>& dims, const std::array<int, 3>& coords) {
+    const auto& ps = data.particles;
+    LocalModel m;
+    m.global_bounds = bounds_of(ps);
+    m.subdomain = make_subdomain(config, m.global_bounds, dims, coords);
+    m.global_particles = static_cast<std::int64_t>(ps.size());
+    m.global_bonds = static_cast<std::int64_t>(data.bonds.size());
+    if (config.lattice.type == LatticeType::Random) {
+        m.measured_alpha = measure_alpha(data, config.domain);
+    }
+
+    // Owned particles, by global id.
+    std::vector<std::size_t> owned;
+    for (std::size_t i = 0; i < ps.size(); ++i) {
+        if (inside(m.subdomain, ps.position[i])) owned.push_back(i);
+    }
+    std::sort(owned.begin(), owned.end(),
+              [&](std::size_t a, std::size_t b) { return ps.id[a] < ps.id[b]; });
+    std::unordered_map<std::int64_t, std::size_t> model_index;
+    model_index.reserve(ps.size());
+    for (std::size_t i = 0; i < ps.size(); ++i) model_index.emplace(ps.id[i], i);
+    std::unordered_map<std::int64_t, std::size_t> local_index;
+    local_index.reserve(owned.size());
+    for (std::size_t k = 0; k < owned.size(); ++k) {
+        const auto i = owned[k];
+        local_index.emplace(ps.id[i], k);
+        m.gid.push_back(ps.id[i]);
+        m.x0.push_back(ps.position[i]);
+        m.volume.push_back(ps.volume[i]);
+        m.radius.push_back(ps.radius[i]);
+        m.material.push_back(ps.material[i]);
+    }
+
+    // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
+    std::vector<std::vector<LocalBond>> per(owned.size());
+    for (std::size_t k = 0; k < data.bonds.size(); ++k) {
+        const auto [a, b] = data.bonds.pairs[k];
+        const auto ia = model_index.at(a);
+        const auto ib = model_index.at(b);
+        const Vec3 d = bond_vector(ps.position[ia], ps.position[ib], config.domain);
+        const auto mat = data.bonds.material[k];
+        if (auto it = local_index.find(a); it != local_index.end()) {
+            per[it->second].push_back({b, d, mat});
+        }
+        if (auto it = local_index.find(b); it != local_index.end()) {
+            per[it->second].push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+        }
+    }
+    m.bond_offset.assign(owned.size() + 1, 0);
+    for (std::size_t k = 0; k < owned.size(); ++k) {
+        auto& list = per[k];
+        std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
+            return x.partner_gid < y.partner_gid;
+        });
+        m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
+        m.bonds.insert(m.bonds.end(), list.begin(), list.end());
+    }
+    return m;
+}
+
+LocalModel make_serial_model(const ModelConfig& config, const ModelData& data) {
+    return make_local_model(config, data, {1, 1, 1}, {0, 0, 0});
+}
+
+} // namespace dlsm::physics

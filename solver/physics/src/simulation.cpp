@@ -1,0 +1,801 @@
+#include "dlsm/physics/simulation.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <unordered_map>
+
+#include "dlsm/common/error.hpp"
+#include "dlsm/physics/micro_params.hpp"
+#include "dlsm/physics/reduce.hpp"
+
+namespace dlsm::physics {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct ScopedTimer {
+    double& acc;
+    Clock::time_point t0 = Clock::now();
+    explicit ScopedTimer(double& a) : acc(a) {}
+    ~ScopedTimer() { acc += std::chrono::duration<double>(Clock::now() - t0).count(); }
+};
+
+std::uint64_t splitmix64(std::uint64_t x) {
+    x += 0x9E3779B97F4A7C15ull;
+    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+    x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+    return x ^ (x >> 31);
+}
+
+double unit_hash(std::int64_t gid, int k) {
+    const auto h = splitmix64(static_cast<std::uint64_t>(gid) * 3u + static_cast<std::uint64_t>(k));
+    return double(h >> 11) * 0x1.0p-53 * 2.0 - 1.0; // [-1, 1)
+}
+
+double interpolate(const TimeHistory& h, double t) {
+    if (h.t.empty()) return 0.0;
+    if (t <= h.t.front()) return h.value.front();
+    if (t >= h.t.back()) return h.value.back();
+    const auto it = std::upper_bound(h.t.begin(), h.t.end(), t);
+    const auto k = static_cast<std::size_t>(it - h.t.begin());
+    const double t0 = h.t[k - 1], t1 = h.t[k];
+    const double w = (t - t0) / (t1 - t0);
+    return h.value[k - 1] + w * (h.value[k] - h.value[k - 1]);
+}
+
+Mat3 zero_mat() { return Mat3{}; }
+
+} // namespace
+
+// -------------------------------------------------------------------------------------------
+// Set-up
+
+Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm& comm)
+    : config_(config), comm_(comm) {
+    spacing_ = config.lattice.spacing;
+    bounds_ = model.global_bounds;
+    const double alpha = lattice_alpha(config.lattice, model.measured_alpha);
+    b_.params = derive_bond_params(config, alpha);
+
+    // 1. Owned particles.
+    const std::size_t n = model.gid.size();
+    p_.n_owned = n;
+    p_.gid = model.gid;
+    p_.x0 = model.x0;
+    p_.image.assign(n, Image{0, 0, 0});
+    p_.material = model.material;
+    p_.radius = model.radius;
+    p_.volume = model.volume;
+    p_.u.assign(n, Vec3{});
+    p_.v.assign(n, Vec3{});
+    p_.f.assign(n, Vec3{});
+    p_.strain.assign(n, Sym6{});
+    p_.shear_w.assign(n, zero_mat());
+    p_.mass.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        p_.mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
+    }
+
+    // 2. Ghost layer: wide enough for every bond partner and, with contact search, every
+    //    particle within contact reach.
+    double longest = 0, max_radius = 0;
+    for (const auto& lb : model.bonds) longest = std::max(longest, norm(lb.d));
+    for (double r : p_.radius) max_radius = std::max(max_radius, r);
+    longest = comm_.max_of(longest);
+    max_radius = comm_.max_of(max_radius);
+    double reach = longest;
+    if (config.solver.new_contacts) reach = std::max(reach, 2.0 * max_radius + 0.5 * spacing_);
+    ghost_width_ = reach * (1.0 + 1e-6) + 1e-9 * spacing_;
+    halo_.build(p_, model.subdomain, ghost_width_, comm_);
+
+    // 3. Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
+    //    reference position is x_i + d: the right periodic image).
+    std::unordered_multimap<std::int64_t, std::int32_t> where;
+    where.reserve(p_.size());
+    for (std::size_t i = 0; i < p_.size(); ++i) where.emplace(p_.gid[i], std::int32_t(i));
+    b_.offset = model.bond_offset;
+    const std::size_t nb = model.bonds.size();
+    b_.partner.resize(nb);
+    b_.d.resize(nb);
+    b_.type.resize(nb);
+    b_.state.assign(nb, kIntact);
+    b_.damage_n.assign(nb, 0.0);
+    b_.damage_s.assign(nb, 0.0);
+    const double tol = 1e-6 * spacing_;
+    for (std::size_t i = 0; i < n; ++i) {
+        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+            const LocalBond& lb = model.bonds[k];
+            const Vec3 target = p_.x0[i] + lb.d;
+            std::int32_t found = -1;
+            auto [lo, hi] = where.equal_range(lb.partner_gid);
+            for (auto it = lo; it != hi; ++it) {
+                const Vec3 diff = p_.x0[it->second] - target;
+                if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
+                    std::fabs(diff[2]) <= tol) {
+                    found = it->second;
+                    break;
+                }
+            }
+            if (found < 0) {
+                std::ostringstream msg;
+                msg << "bond (" << p_.gid[i] << ", " << lb.partner_gid << "): particle "
+                    << lb.partner_gid << " is neither owned by nor a ghost on rank "
+                    << comm_.rank() << " (ghost layer " << ghost_width_ << " m)";
+                throw Error(ErrorCode::InvalidModel, msg.str());
+            }
+            if (lb.material < 0 || std::size_t(lb.material) >= b_.params.size()) {
+                throw Error(ErrorCode::InvalidModel, "bond material out of range");
+            }
+            b_.partner[k] = found;
+            b_.d[k] = lb.d;
+            b_.type[k] = static_cast<std::uint16_t>(lb.material);
+        }
+    }
+    const Sym6& e = config.domain.macro_strain;
+    has_macro_ = std::any_of(e.begin(), e.end(), [](double x) { return x != 0.0; });
+    if (has_macro_) {
+        b_.macro_du.assign(nb, Vec3{});
+        const Vec3& period = model.subdomain.period;
+        for (std::size_t k = 0; k < nb; ++k) {
+            const Image& img = p_.image[b_.partner[k]];
+            const Vec3 shift{img[0] * period[0], img[1] * period[1], img[2] * period[2]};
+            b_.macro_du[k] = mul(e, shift);
+        }
+    }
+    const bool friction = std::any_of(b_.params.begin(), b_.params.end(),
+                                      [](const BondParams& bp) { return bp.friction > 0; });
+    if (friction && config.solver.contacts) b_.slip.assign(nb, Vec3{});
+    need_ghost_v_ = friction && (config.solver.contacts || config.solver.new_contacts);
+
+    // 4. Least-squares inverses over the intact bonds.
+    p_.a_inv.assign(n, Sym6{});
+    p_.lsq_ok.assign(n, 0);
+    p_.initial_bonds.resize(n);
+    p_.energy.assign(n, 0.0);
+    for (std::size_t i = 0; i < n; ++i) {
+        p_.initial_bonds[i] = static_cast<std::int32_t>(b_.offset[i + 1] - b_.offset[i]);
+        update_lsq(i);
+    }
+
+    compile_boundaries(model);
+    apply_initial_conditions(model);
+    choose_time_step();
+}
+
+void Simulation::update_lsq(std::size_t i) {
+    Sym6 a{};
+    for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+        if (b_.state[k] == kBroken) continue;
+        add_self_outer(a, b_.d[k]);
+    }
+    Sym6 inv{};
+    p_.lsq_ok[i] = invert_sym(a, inv) ? 1 : 0;
+    p_.a_inv[i] = p_.lsq_ok[i] ? inv : Sym6{};
+}
+
+void Simulation::rebuild_least_squares() {
+    broken_local_ = 0;
+    for (std::size_t i = 0; i < p_.n_owned; ++i) {
+        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+            if (b_.state[k] != kIntact) ++broken_local_;
+        }
+        update_lsq(i);
+    }
+}
+
+void Simulation::compile_boundaries(const LocalModel& model) {
+    (void)model;
+    bcs_.clear();
+    for (const BoundaryConfig& bc : config_.boundaries) {
+        CompiledBoundary cb;
+        cb.config = bc;
+        for (std::size_t i = 0; i < p_.n_owned; ++i) {
+            if (region_contains(bc.region, p_.x0[i], bounds_, spacing_)) {
+                cb.particles.push_back(static_cast<std::int32_t>(i));
+            }
+        }
+        cb.global_count = comm_.sum_of(static_cast<std::int64_t>(cb.particles.size()));
+        if (bc.type == BoundaryType::Pressure || bc.type == BoundaryType::Viscous) {
+            for (std::int32_t i : cb.particles) {
+                double a = 0;
+                if (bc.area_per_particle) {
+                    a = *bc.area_per_particle;
+                } else if (config_.lattice.type == LatticeType::SC18) {
+                    a = spacing_ * spacing_;
+                } else {
+                    a = std::cbrt(p_.volume[i]) * std::cbrt(p_.volume[i]);
+                }
+                cb.area.push_back(a);
+                if (bc.type == BoundaryType::Viscous) {
+                    const MaterialConfig& m = config_.materials[p_.material[i]];
+                    cb.zp.push_back(m.density * p_wave_speed(m) * a);
+                    cb.zs.push_back(m.density * s_wave_speed(m) * a);
+                }
+            }
+        }
+        const double vn = norm(bc.velocity);
+        if (vn > 0) cb.direction = (1.0 / vn) * bc.velocity;
+        bcs_.push_back(std::move(cb));
+    }
+
+    // Probes: the particle nearest to each probe position, ties to the smaller id.
+    probe_owner_.clear();
+    probe_gid_.clear();
+    for (const ProbeConfig& pr : config_.output.probes) {
+        double best = std::numeric_limits<double>::max();
+        std::int64_t best_gid = std::numeric_limits<std::int64_t>::max();
+        std::int32_t best_i = -1;
+        for (std::size_t i = 0; i < p_.n_owned; ++i) {
+            const Vec3 dx = p_.x0[i] - pr.position;
+            const double d2 = dot(dx, dx);
+            if (d2 < best || (d2 == best && p_.gid[i] < best_gid)) {
+                best = d2;
+                best_gid = p_.gid[i];
+                best_i = static_cast<std::int32_t>(i);
+            }
+        }
+        const double global_best = comm_.min_of(best);
+        const double my_gid = best == global_best ? double(best_gid) : 9.0e18;
+        const double global_gid = comm_.min_of(my_gid);
+        std::vector<std::int32_t> owner;
+        if (best_i >= 0 && best == global_best && double(best_gid) == global_gid) {
+            owner.push_back(best_i);
+        }
+        probe_owner_.push_back(owner);
+        probe_gid_.push_back(static_cast<std::int64_t>(global_gid));
+    }
+}
+
+void Simulation::apply_initial_conditions(const LocalModel& model) {
+    (void)model;
+    for (const InitialCondition& ic : config_.initial) {
+        for (std::size_t i = 0; i < p_.n_owned; ++i) {
+            if (region_contains(ic.region, p_.x0[i], bounds_, spacing_)) {
+                p_.u[i] = ic.displacement;
+                p_.v[i] = ic.velocity;
+            }
+        }
+    }
+}
+
+// -------------------------------------------------------------------------------------------
+// Time step
+
+double Simulation::power_iteration_lambda(int iterations) {
+    const std::size_t n = p_.n_owned;
+    std::vector<Vec3> x(n), kx(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        x[i] = {unit_hash(p_.gid[i], 0), unit_hash(p_.gid[i], 1), unit_hash(p_.gid[i], 2)};
+    }
+    double lambda = 0;
+    std::vector<std::vector<double>> terms(2, std::vector<double>(n));
+    for (int it = 0; it < iterations; ++it) {
+        apply_stiffness(x, kx);
+        for (std::size_t i = 0; i < n; ++i) {
+            terms[0][i] = dot(x[i], kx[i]);
+            terms[1][i] = p_.mass[i] * dot(x[i], x[i]);
+        }
+        const auto s = reproducible_sums(comm_, terms);
+        if (s[1] > 0) lambda = std::max(lambda, s[0] / s[1]);
+        // x ← M⁻¹ K x normalised by its largest component (an exact global max).
+        double big = 0;
+        for (std::size_t i = 0; i < n; ++i) {
+            const double w = 1.0 / p_.mass[i];
+            x[i] = w * kx[i];
+            big = std::max({big, std::fabs(x[i][0]), std::fabs(x[i][1]), std::fabs(x[i][2])});
+        }
+        big = comm_.max_of(big);
+        if (!(big > 0)) break;
+        for (auto& xi : x) xi = (1.0 / big) * xi;
+    }
+    return lambda;
+}
+
+void Simulation::choose_time_step() {
+    // Power iteration on the real (linearised) force routine: the largest eigenvalue λ of
+    // M⁻¹K, Δt_crit = 2/√λ with λ raised by 2 % for the iteration's shortfall.
+    const double lambda = power_iteration_lambda(50);
+    double crit = lambda > 0 ? 2.0 / std::sqrt(1.02 * lambda)
+                             : std::numeric_limits<double>::infinity();
+    std::string source = "power iteration on the model (50 iterations, +2 % margin)";
+    // SC-18 with 0 ≤ ν: the Bloch analysis gives ω²_max = 12 k_n/m in the bulk, so
+    // Δt_crit = √(m / (3 k_n)) (docs/PHYSICS.md). Per particle with its stiffest bond.
+    const bool sc = config_.lattice.type == LatticeType::SC18;
+    const bool nonneg = std::all_of(config_.materials.begin(), config_.materials.end(),
+                                    [](const MaterialConfig& m) { return m.poisson_ratio >= 0; });
+    if (sc && nonneg) {
+        double closed = std::numeric_limits<double>::infinity();
+        for (std::size_t i = 0; i < p_.n_owned; ++i) {
+            double kn = 0;
+            for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+                kn = std::max(kn, b_.params[b_.type[k]].kn);
+            }
+            if (kn > 0) closed = std::min(closed, std::sqrt(p_.mass[i] / (3.0 * kn)));
+        }
+        closed = comm_.min_of(closed);
+        if (closed < crit) {
+            crit = closed;
+            source = "SC-18 Bloch bound sqrt(m / (3 k_n))";
+        }
+    }
+    if (!std::isfinite(crit)) {
+        throw Error(ErrorCode::InvalidModel,
+                    "cannot choose a time step: the model has no bonds (no stiffness)");
+    }
+    dt_info_.critical = crit;
+    dt_info_.source = source;
+    if (config_.solver.dt) {
+        const double dt = *config_.solver.dt;
+        if (dt > crit) {
+            std::ostringstream msg;
+            msg.precision(6);
+            msg << "solver.dt: " << dt << " s is above the stable limit dt_crit = " << crit
+                << " s (" << source << "); use dt <= " << crit
+                << " s, or leave solver.dt out to run at dt_safety x dt_crit";
+            throw Error(ErrorCode::Unstable, msg.str());
+        }
+        dt_info_.dt = dt;
+    } else {
+        dt_info_.dt = config_.solver.dt_safety * crit;
+    }
+}
+
+// -------------------------------------------------------------------------------------------
+// The step
+
+void Simulation::step(bool record) {
+    compute_forces(record, false);
+    integrate(record);
+    commit_breaks();
+    if (record) {
+        have_record_ = true;
+        record_step_ = step_;
+    }
+    ++step_;
+}
+
+void Simulation::update_strain() {
+    {
+        ScopedTimer t(timers_.halo);
+        halo_.forward_displacement(p_, comm_, false);
+    }
+    strain_pass();
+    ScopedTimer t(timers_.halo);
+    halo_.forward_strain(p_, comm_);
+}
+
+void Simulation::compute_forces(bool record, bool linear) {
+    const bool need_v = !linear && need_ghost_v_;
+    {
+        ScopedTimer t(timers_.halo);
+        halo_.forward_displacement(p_, comm_, need_v);
+    }
+    strain_pass();
+    {
+        ScopedTimer t(timers_.halo);
+        halo_.forward_strain(p_, comm_);
+    }
+    bond_pass(record, linear);
+    if (config_.solver.shear == ShearForm::Energy) {
+        {
+            ScopedTimer t(timers_.halo);
+            halo_.forward_shear_state(p_, comm_);
+        }
+        shear_force_pass(record);
+    }
+    if (!linear && config_.solver.new_contacts) contact_pass(record);
+    if (!linear) external_forces(record);
+}
+
+void Simulation::strain_pass() {
+    ScopedTimer t(timers_.strain);
+    const std::size_t n = p_.n_owned;
+    const bool macro = has_macro_;
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!p_.lsq_ok[i]) {
+            p_.strain[i] = Sym6{};
+            continue;
+        }
+        Mat3 bmat{};
+        const Vec3 ui = p_.u[i];
+        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+            if (b_.state[k] == kBroken) continue;
+            Vec3 du = p_.u[b_.partner[k]] - ui;
+            if (macro) du += b_.macro_du[k];
+            add_outer(bmat, du, b_.d[k]);
+        }
+        // ε_i = sym(B_i A_i⁻¹): least-squares displacement gradient, symmetric part.
+        p_.strain[i] = sym_product(bmat, p_.a_inv[i]);
+    }
+}
+
+void Simulation::bond_pass(bool record, bool linear) {
+    ScopedTimer t(timers_.bonds);
+    const std::size_t n = p_.n_owned;
+    const bool energy_form = config_.solver.shear == ShearForm::Energy;
+    const bool contacts = config_.solver.contacts && !linear;
+    const bool macro = has_macro_;
+    const bool slip = !b_.slip.empty();
+    const bool virial = measure_virial_;
+    if (virial) virial_.assign(n, Mat3{});
+    const double dt = dt_info_.dt;
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        Vec3 force{};
+        Sym6 tau{};
+        double energy = 0;
+        Mat3 vir{};
+        const Vec3 ui = p_.u[i];
+        const Sym6 ei = p_.strain[i];
+        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+            const std::int32_t j = b_.partner[k];
+            const Vec3 d = b_.d[k];
+            const double l = norm(d);
+            const Vec3 nrm = (1.0 / l) * d;
+            Vec3 du = p_.u[j] - ui;
+            if (macro) du += b_.macro_du[k];
+            const double un = dot(du, nrm); // normal deformation (m), > 0 in tension
+            const BondParams& bp = b_.params[b_.type[k]];
+            Vec3 fk{};
+            if (b_.state[k] == kIntact) {
+                double dn = b_.damage_n[k];
+                // Shear deformation from the bond strain (eq. 6): û_s = ε_b d − (n·ε_b d) n.
+                const Sym6 eb = scaled(0.5, ei + p_.strain[j]);
+                const Vec3 w = mul(eb, d);
+                const Vec3 us = w - dot(w, nrm) * nrm;
+                double ds = b_.damage_s[k];
+                if (!linear) {
+                    if (un > 0 && bp.normal.can_break()) {
+                        dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
+                        b_.damage_n[k] = dn;
+                    }
+                    if (bp.has_shear_law) {
+                        ds = std::max(ds, bp.shear.damage(norm(us)));
+                        b_.damage_s[k] = ds;
+                    }
+                    if (dn >= 1.0 || ds >= 1.0) {
+                        b_.state[k] = kBrokenNow;
+                    }
+                }
+                if (b_.state[k] == kIntact) {
+                    // Normal spring (eq. 4): secant (1 − D) k_n in tension, elastic in
+                    // compression (the linearised operator keeps the secant either way).
+                    const double kn_eff = (un > 0 || linear) ? (1.0 - dn) * bp.kn : bp.kn;
+                    const double fn = kn_eff * un;
+                    fk = fn * nrm;
+                    const double ks_eff = (1.0 - std::max(dn, ds)) * bp.ks;
+                    if (energy_form) {
+                        add_sym_outer(tau, 0.5 * ks_eff, us, d);
+                    } else {
+                        fk += ks_eff * us; // eq. 5 as a pair force
+                    }
+                    if (record) energy += 0.5 * (0.5 * fn * un + 0.5 * ks_eff * dot(us, us));
+                }
+            }
+            if (b_.state[k] != kIntact && contacts && un < 0) {
+                // A broken bond is a compression-only contact with the normal stiffness.
+                const double fn = bp.kn * un;
+                fk = fn * nrm;
+                if (slip && bp.friction > 0) {
+                    // Incremental tangential spring (stiffness k_n) capped by Coulomb.
+                    const Vec3 dv = p_.v[j] - p_.v[i];
+                    const Vec3 dvt = dv - dot(dv, nrm) * nrm;
+                    Vec3 s = b_.slip[k];
+                    s = s - dot(s, nrm) * nrm;
+                    s += dt * dvt;
+                    Vec3 ft = bp.kn * s;
+                    const double cap = bp.friction * std::fabs(fn);
+                    const double ftn = norm(ft);
+                    if (ftn > cap && ftn > 0) {
+                        ft = (cap / ftn) * ft;
+                        s = (1.0 / bp.kn) * ft;
+                    }
+                    b_.slip[k] = s;
+                    fk += ft;
+                }
+                if (record) energy += 0.5 * 0.5 * fn * un;
+            } else if (b_.state[k] != kIntact && slip) {
+                b_.slip[k] = Vec3{};
+            }
+            force += fk;
+            if (virial) add_outer(vir, 0.5 * fk, d);
+        }
+        p_.f[i] = force;
+        if (energy_form) {
+            p_.shear_w[i] = p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{};
+        }
+        if (record) p_.energy[i] = energy;
+        if (virial) virial_[i] = vir;
+    }
+}
+
+void Simulation::shear_force_pass(bool record) {
+    (void)record;
+    ScopedTimer t(timers_.shear);
+    const std::size_t n = p_.n_owned;
+    const bool virial = measure_virial_;
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
+        // of the least-squares set (docs/PHYSICS.md, "Shear forces").
+        Vec3 force{};
+        const Mat3 wi = p_.shear_w[i];
+        Mat3 vir{};
+        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+            if (b_.state[k] == kBroken) continue;
+            const Vec3 fk = mul(wi + p_.shear_w[b_.partner[k]], b_.d[k]);
+            force += fk;
+            if (virial) add_outer(vir, 0.5 * fk, b_.d[k]);
+        }
+        p_.f[i] += force;
+        if (virial) virial_[i] = virial_[i] + vir;
+    }
+}
+
+void Simulation::external_forces(bool record) {
+    ScopedTimer t(timers_.external);
+    const double time = double(step_) * dt_info_.dt;
+    const Vec3 g = config_.solver.gravity;
+    const bool gravity = g[0] != 0 || g[1] != 0 || g[2] != 0;
+    const std::size_t n = p_.n_owned;
+    if (gravity) {
+        for (std::size_t i = 0; i < n; ++i) p_.f[i] += p_.mass[i] * g;
+    }
+    for (CompiledBoundary& cb : bcs_) {
+        const BoundaryConfig& bc = cb.config;
+        if (bc.type == BoundaryType::Pressure) {
+            const double pr = interpolate(bc.pressure, time);
+            for (std::size_t k = 0; k < cb.particles.size(); ++k) {
+                p_.f[cb.particles[k]] -= (pr * cb.area[k]) * bc.normal;
+            }
+        } else if (bc.type == BoundaryType::Viscous) {
+            for (std::size_t k = 0; k < cb.particles.size(); ++k) {
+                const auto i = cb.particles[k];
+                const Vec3 vi = p_.v[i];
+                const double vn = dot(vi, bc.normal);
+                const Vec3 vt = vi - vn * bc.normal;
+                p_.f[i] -= (cb.zp[k] * vn) * bc.normal + cb.zs[k] * vt;
+            }
+        }
+    }
+    if (record) {
+        // Reactions (force the boundary exerts on the body: minus the other forces on its
+        // particles) and mean displacement, before damping.
+        rec_reaction_.assign(bcs_.size(), {});
+        rec_mean_u_.assign(bcs_.size(), {});
+        for (std::size_t b = 0; b < bcs_.size(); ++b) {
+            const CompiledBoundary& cb = bcs_[b];
+            auto& r = rec_reaction_[b];
+            auto& mu = rec_mean_u_[b];
+            r.resize(3 * cb.particles.size());
+            mu.resize(3 * cb.particles.size());
+            for (std::size_t k = 0; k < cb.particles.size(); ++k) {
+                const auto i = cb.particles[k];
+                for (int c = 0; c < 3; ++c) {
+                    r[3 * k + c] = -p_.f[i][c];
+                    mu[3 * k + c] = p_.u[i][c] / double(cb.global_count);
+                }
+            }
+        }
+    }
+    // Damping (quasi-static runs), applied to the unbalanced force with v^{n−½}.
+    if (config_.solver.damping == DampingType::Local) {
+        const double a = config_.solver.damping_alpha;
+#pragma omp parallel for schedule(static)
+        for (std::size_t i = 0; i < n; ++i) {
+            for (int c = 0; c < 3; ++c) {
+                const double vc = p_.v[i][c];
+                const double s = vc > 0 ? 1.0 : (vc < 0 ? -1.0 : 0.0);
+                p_.f[i][c] -= a * std::fabs(p_.f[i][c]) * s;
+            }
+        }
+    } else if (config_.solver.damping == DampingType::Viscous) {
+        const double c = config_.solver.damping_c;
+#pragma omp parallel for schedule(static)
+        for (std::size_t i = 0; i < n; ++i) p_.f[i] -= (c * p_.mass[i]) * p_.v[i];
+    }
+}
+
+void Simulation::prescribe_velocities(double t_half) {
+    for (const CompiledBoundary& cb : bcs_) {
+        const BoundaryConfig& bc = cb.config;
+        if (bc.type != BoundaryType::Fixed && bc.type != BoundaryType::Velocity) continue;
+        bool active = true;
+        Vec3 value{};
+        if (bc.type == BoundaryType::Velocity) {
+            if (t_half < bc.start) {
+                active = true; // before start the boundary holds still
+            } else if (t_half < bc.end) {
+                value = bc.velocity;
+            } else {
+                active = bc.after == AfterEnd::Hold;
+            }
+        }
+        if (!active) continue;
+        for (std::int32_t i : cb.particles) {
+            for (int c = 0; c < 3; ++c) {
+                if (bc.components[c]) p_.v[i][c] = value[c];
+            }
+        }
+    }
+}
+
+void Simulation::integrate(bool record) {
+    ScopedTimer t(timers_.integrate);
+    const std::size_t n = p_.n_owned;
+    const double dt = dt_info_.dt;
+    if (record) v_before_.assign(p_.v.begin(), p_.v.begin() + static_cast<std::ptrdiff_t>(n));
+    // Eq. 2: v^{n+½} = v^{n−½} + ΣF^n / m Δt.
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+    prescribe_velocities((double(step_) + 0.5) * dt);
+    if (record) {
+        // Probes at t_n: u^n and the mean of v^{n−½} and v^{n+½} (owner rank only; others 0).
+        rec_probe_.assign(6 * probe_owner_.size(), 0.0);
+        for (std::size_t q = 0; q < probe_owner_.size(); ++q) {
+            for (std::int32_t i : probe_owner_[q]) {
+                for (int c = 0; c < 3; ++c) {
+                    rec_probe_[6 * q + c] = p_.u[i][c];
+                    rec_probe_[6 * q + 3 + c] = 0.5 * (v_before_[i][c] + p_.v[i][c]);
+                }
+            }
+        }
+    }
+    // Eq. 3: u^{n+1} = u^n + v^{n+½} Δt.
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) p_.u[i] += dt * p_.v[i];
+    if (record) {
+        rec_kinetic_.resize(n);
+        for (std::size_t i = 0; i < n; ++i) {
+            // Kinetic energy at t_n from the mean of v^{n−½} and v^{n+½}.
+            const Vec3 vm = 0.5 * (v_before_[i] + p_.v[i]);
+            rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(vm, vm);
+        }
+    }
+}
+
+void Simulation::commit_breaks() {
+    ScopedTimer t(timers_.breaks);
+    const std::size_t n = p_.n_owned;
+    std::int64_t newly = 0;
+#pragma omp parallel for schedule(static) reduction(+ : newly)
+    for (std::size_t i = 0; i < n; ++i) {
+        bool changed = false;
+        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+            if (b_.state[k] == kBrokenNow) {
+                b_.state[k] = kBroken;
+                changed = true;
+                ++newly;
+            }
+        }
+        if (changed) update_lsq(i);
+    }
+    broken_local_ += newly;
+}
+
+// -------------------------------------------------------------------------------------------
+// Diagnostics
+
+std::int64_t Simulation::broken_bonds() { return comm_.sum_of(broken_local_) / 2; }
+
+double Simulation::kinetic_energy_half_step() {
+    std::vector<double> ke(p_.n_owned);
+    for (std::size_t i = 0; i < p_.n_owned; ++i) ke[i] = 0.5 * p_.mass[i] * dot(p_.v[i], p_.v[i]);
+    return reproducible_sum(comm_, ke);
+}
+
+std::vector<std::string> Simulation::history_columns() const {
+    std::vector<std::string> cols{"kinetic_energy", "strain_energy", "total_energy",
+                                  "broken_bonds"};
+    for (const CompiledBoundary& cb : bcs_) {
+        const std::string& nm = cb.config.name;
+        for (const char* s : {"_fx", "_fy", "_fz", "_ux", "_uy", "_uz"}) cols.push_back(nm + s);
+        if (cb.config.area) cols.push_back(nm + "_stress");
+        if (cb.config.gauge_length) cols.push_back(nm + "_strain");
+    }
+    for (const ProbeConfig& pr : config_.output.probes) {
+        for (const char* s : {"_ux", "_uy", "_uz", "_vx", "_vy", "_vz"}) cols.push_back(pr.name + s);
+    }
+    return cols;
+}
+
+HistoryRow Simulation::history_row() {
+    if (!have_record_) throw Error(ErrorCode::Internal, "history_row() before a recorded step");
+    const std::size_t n = p_.n_owned;
+    std::vector<std::vector<double>> cols;
+    cols.push_back(rec_kinetic_);
+    cols.emplace_back(p_.energy.begin(), p_.energy.begin() + static_cast<std::ptrdiff_t>(n));
+    for (std::size_t b = 0; b < bcs_.size(); ++b) {
+        for (int c = 0; c < 3; ++c) {
+            std::vector<double> col;
+            for (std::size_t k = 0; k < bcs_[b].particles.size(); ++k) {
+                col.push_back(rec_reaction_[b][3 * k + c]);
+            }
+            cols.push_back(std::move(col));
+        }
+        for (int c = 0; c < 3; ++c) {
+            std::vector<double> col;
+            for (std::size_t k = 0; k < bcs_[b].particles.size(); ++k) {
+                col.push_back(rec_mean_u_[b][3 * k + c]);
+            }
+            cols.push_back(std::move(col));
+        }
+    }
+    for (double value : rec_probe_) cols.push_back({value});
+    const auto sums = reproducible_sums(comm_, cols);
+    HistoryRow row;
+    row.step = record_step_;
+    row.time = double(record_step_) * dt_info_.dt;
+    std::size_t at = 0;
+    const double ke = sums[at++];
+    const double se = sums[at++];
+    row.values = {ke, se, ke + se, double(broken_bonds())};
+    for (const CompiledBoundary& cb : bcs_) {
+        Vec3 f{sums[at], sums[at + 1], sums[at + 2]};
+        Vec3 u{sums[at + 3], sums[at + 4], sums[at + 5]};
+        at += 6;
+        for (int c = 0; c < 3; ++c) row.values.push_back(f[c]);
+        for (int c = 0; c < 3; ++c) row.values.push_back(u[c]);
+        if (cb.config.area) row.values.push_back(dot(f, cb.direction) / *cb.config.area);
+        if (cb.config.gauge_length) {
+            row.values.push_back(dot(u, cb.direction) / *cb.config.gauge_length);
+        }
+    }
+    for (std::size_t q = 0; q < probe_owner_.size(); ++q) {
+        for (int c = 0; c < 6; ++c) row.values.push_back(sums[at++]);
+    }
+    return row;
+}
+
+namespace {
+constexpr int kVoigt[6][2] = {{0, 0}, {1, 1}, {2, 2}, {1, 2}, {0, 2}, {0, 1}};
+Sym6 sym_part(const Mat3& m) {
+    Sym6 s;
+    for (int c = 0; c < 6; ++c) {
+        const int r = kVoigt[c][0], q = kVoigt[c][1];
+        s[c] = 0.5 * (m[3 * r + q] + m[3 * q + r]);
+    }
+    return s;
+}
+} // namespace
+
+Sym6 Simulation::virial_stress(double volume) {
+    measure_virial_ = true;
+    compute_forces(false, true);
+    measure_virial_ = false;
+    std::vector<std::vector<double>> cols(6, std::vector<double>(p_.n_owned));
+    for (std::size_t i = 0; i < p_.n_owned; ++i) {
+        const Sym6 s = sym_part(virial_[i]);
+        for (int c = 0; c < 6; ++c) cols[c][i] = s[c];
+    }
+    const auto sums = reproducible_sums(comm_, cols);
+    Sym6 out;
+    for (int c = 0; c < 6; ++c) out[c] = sums[c] / volume;
+    return out;
+}
+
+std::vector<Sym6> Simulation::particle_stress() {
+    measure_virial_ = true;
+    compute_forces(false, true);
+    measure_virial_ = false;
+    std::vector<Sym6> out(p_.n_owned);
+    for (std::size_t i = 0; i < p_.n_owned; ++i) out[i] = scaled(1.0 / p_.volume[i], sym_part(virial_[i]));
+    return out;
+}
+
+void Simulation::apply_stiffness(const std::vector<Vec3>& x, std::vector<Vec3>& out) {
+    const std::size_t n = p_.n_owned;
+    std::vector<Vec3> saved(p_.u.begin(), p_.u.begin() + static_cast<std::ptrdiff_t>(n));
+    std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n), p_.u.begin());
+    compute_forces(false, true);
+    out.resize(n);
+    for (std::size_t i = 0; i < n; ++i) out[i] = -1.0 * p_.f[i];
+    std::copy(saved.begin(), saved.end(), p_.u.begin());
+}
+
+} // namespace dlsm::physics
