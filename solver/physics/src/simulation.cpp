@@ -317,7 +317,10 @@ void Simulation::choose_time_step() {
             if (kn > 0) closed = std::min(closed, std::sqrt(p_.mass[i] / (3.0 * kn)));
         }
         closed = comm_.min_of(closed);
-        if (closed < crit) {
+        // The Rayleigh quotient never exceeds λ_max, so without its margin the power iteration
+        // bounds Δt_crit from above; the closed form is exact in the bulk.
+        const double unmargined = lambda > 0 ? 2.0 / std::sqrt(lambda) : crit;
+        if (closed <= unmargined) {
             crit = closed;
             source = "SC-18 Bloch bound sqrt(m / (3 k_n))";
         }
@@ -546,38 +549,47 @@ void Simulation::external_forces(bool record) {
     if (gravity) {
         for (std::size_t i = 0; i < n; ++i) p_.f[i] += p_.mass[i] * g;
     }
-    for (CompiledBoundary& cb : bcs_) {
+    if (record) {
+        rec_reaction_.assign(bcs_.size(), {});
+        rec_mean_u_.assign(bcs_.size(), {});
+    }
+    for (std::size_t b = 0; b < bcs_.size(); ++b) {
+        CompiledBoundary& cb = bcs_[b];
         const BoundaryConfig& bc = cb.config;
-        if (bc.type == BoundaryType::Pressure) {
-            const double pr = interpolate(bc.pressure, time);
-            for (std::size_t k = 0; k < cb.particles.size(); ++k) {
-                p_.f[cb.particles[k]] -= (pr * cb.area[k]) * bc.normal;
-            }
-        } else if (bc.type == BoundaryType::Viscous) {
-            for (std::size_t k = 0; k < cb.particles.size(); ++k) {
-                const auto i = cb.particles[k];
+        const bool applied = bc.type == BoundaryType::Pressure || bc.type == BoundaryType::Viscous;
+        if (record && applied) rec_reaction_[b].assign(3 * cb.particles.size(), 0.0);
+        for (std::size_t k = 0; k < cb.particles.size() && applied; ++k) {
+            const auto i = cb.particles[k];
+            Vec3 load{};
+            if (bc.type == BoundaryType::Pressure) {
+                load = (-interpolate(bc.pressure, time) * cb.area[k]) * bc.normal;
+            } else {
                 const Vec3 vi = p_.v[i];
                 const double vn = dot(vi, bc.normal);
                 const Vec3 vt = vi - vn * bc.normal;
-                p_.f[i] -= (cb.zp[k] * vn) * bc.normal + cb.zs[k] * vt;
+                load = -1.0 * ((cb.zp[k] * vn) * bc.normal + cb.zs[k] * vt);
+            }
+            p_.f[i] += load;
+            if (record) {
+                for (int c = 0; c < 3; ++c) rec_reaction_[b][3 * k + c] = load[c];
             }
         }
     }
     if (record) {
-        // Reactions (force the boundary exerts on the body: minus the other forces on its
-        // particles) and mean displacement, before damping.
-        rec_reaction_.assign(bcs_.size(), {});
-        rec_mean_u_.assign(bcs_.size(), {});
+        // Fixed/velocity boundaries: the reaction, the force the boundary exerts on the body
+        // (minus every other force on its particles, before damping). All: mean displacement.
         for (std::size_t b = 0; b < bcs_.size(); ++b) {
             const CompiledBoundary& cb = bcs_[b];
+            const bool applied = cb.config.type == BoundaryType::Pressure ||
+                                 cb.config.type == BoundaryType::Viscous;
             auto& r = rec_reaction_[b];
             auto& mu = rec_mean_u_[b];
-            r.resize(3 * cb.particles.size());
+            if (!applied) r.resize(3 * cb.particles.size());
             mu.resize(3 * cb.particles.size());
             for (std::size_t k = 0; k < cb.particles.size(); ++k) {
                 const auto i = cb.particles[k];
                 for (int c = 0; c < 3; ++c) {
-                    r[3 * k + c] = -p_.f[i][c];
+                    if (!applied) r[3 * k + c] = -p_.f[i][c];
                     mu[3 * k + c] = p_.u[i][c] / double(cb.global_count);
                 }
             }
@@ -652,9 +664,9 @@ void Simulation::integrate(bool record) {
     if (record) {
         rec_kinetic_.resize(n);
         for (std::size_t i = 0; i < n; ++i) {
-            // Kinetic energy at t_n from the mean of v^{n−½} and v^{n+½}.
-            const Vec3 vm = 0.5 * (v_before_[i] + p_.v[i]);
-            rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(vm, vm);
+            // Kinetic energy at t_n as ½ m v^{n−½}·v^{n+½}: with it, kinetic + strain energy
+            // is exactly conserved by the leapfrog scheme for a linear conservative system.
+            rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(v_before_[i], p_.v[i]);
         }
     }
 }
