@@ -9,7 +9,7 @@
 #   (CI runs as root) through Open MPI's two environment variables.
 
 set(DLSM_MPI_TEST_ENV
-    "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;OMPI_MCA_btl=self,vader,tcp;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMP_NUM_THREADS=1")
+    "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;OMPI_MCA_btl=self,vader,tcp;OMPI_MCA_btl_vader_single_copy_mechanism=none;OMPI_MCA_mpi_yield_when_idle=1;OMP_WAIT_POLICY=passive;OMP_NUM_THREADS=1")
 
 function(dlsm_add_unit_test target)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})

@@ -8,7 +8,11 @@ add_library(dlsm_common STATIC
   src/h5_util.cpp
   src/particles_h5.cpp
   src/result_files.cpp
+  src/collector.cpp
   src/lattice.cpp
+  src/hash.cpp
+  src/checkpoint.cpp
+  src/partition.cpp
 )
 target_include_directories(dlsm_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(dlsm_common

@@ -12,3 +12,17 @@ add_library(dlsm_physics STATIC
 )
 target_include_directories(dlsm_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/physics/include)
 target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
+
+# The MPI layer: all MPI calls of the solver.
+add_library(dlsm_parallel STATIC parallel/src/mpi_comm.cpp)
+target_include_directories(dlsm_parallel PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/parallel/include)
+target_link_libraries(dlsm_parallel PUBLIC dlsm_physics MPI::MPI_CXX)
+
+# The run driver (no MPI: it talks through physics::Comm).
+add_library(dlsm_solver STATIC driver/src/solve.cpp)
+target_include_directories(dlsm_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/driver/include)
+target_link_libraries(dlsm_solver PUBLIC dlsm_physics PRIVATE spdlog::spdlog fmt::fmt)
+
+add_executable(dlsm-solve app/solve_main.cpp)
+target_link_libraries(dlsm-solve PRIVATE dlsm_solver dlsm_parallel CLI11::CLI11)
+target_compile_definitions(dlsm-solve PRIVATE DLSM_VERSION="${PROJECT_VERSION}")

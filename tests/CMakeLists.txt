@@ -5,3 +5,5 @@ target_link_libraries(dlsm_test_mpi_main PUBLIC Catch2::Catch2 MPI::MPI_CXX)
 
 add_subdirectory(common)
 add_subdirectory(solver)
+add_subdirectory(mpi)
+add_subdirectory(client)

@@ -1,5 +1,5 @@
-// Per-rank frame files and atomic file replacement (result_files.hpp). Frame layout
-// (docs/FORMATS.md):
+// Per-rank frame and geometry files, run.json, and atomic file replacement (result_files.hpp).
+// Frame layout (docs/FORMATS.md):
 //
 //   / attributes: format = "dlsm-frame", version = 1, step (int64), time (float64, s),
 //                 frame (int32), rank (int32), nranks (int32)
@@ -9,19 +9,32 @@
 //   /strain        float64 [n,6]   Voigt xx yy zz yz xz xy (idem)
 //   /damage        float32 [n]     broken/initial bonds, in [0, 1] (idem)
 //   /broken_bonds  int32   [n]     ≥ 0 (present iff damage present)
+//
+// Geometry layout (format "dlsm-geometry", version 1):
+//
+//   / attributes: format, version, rank (int32), nranks (int32)
+//   /id        int64   [n]    ascending global ids (the order of the rank's frames)
+//   /position  float64 [n,3]  m, finite
+//   /material  int32   [n]    ≥ 0
+//   /volume    float64 [n]    m³, finite, > 0
 #include "dlsm/common/result_files.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <fstream>
 #include <limits>
+#include <sstream>
 #include <string_view>
 #include <system_error>
+
+#include <nlohmann/json.hpp>
 
 #include "dlsm/common/error.hpp"
 #include "h5_util.hpp"
@@ -33,11 +46,20 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr const char* kFormat = "dlsm-frame";
+constexpr const char* kGeometryFormat = "dlsm-geometry";
+constexpr const char* kRunFormat = "dlsm-run";
+constexpr const char* kRunFileName = "run.json";
 constexpr std::string_view kFramesPrefix = "frames/";
 
 std::string base_frame_name(int frame, int rank) {
     char buffer[64];
     std::snprintf(buffer, sizeof buffer, "frame_%06d.rank_%04d.h5", frame, rank);
+    return buffer;
+}
+
+std::string base_geometry_name(int rank) {
+    char buffer[64];
+    std::snprintf(buffer, sizeof buffer, "geometry.rank_%04d.h5", rank);
     return buffer;
 }
 
@@ -124,6 +146,285 @@ int int32_attribute(const h5::Group& root, const char* name) {
                   " is outside the range of int32");
     }
     return static_cast<int>(value);
+}
+
+// Checks a GeometryData before it is written (a bug in the caller if this fails).
+void check_geometry(const GeometryData& g, const std::string& name) {
+    auto fail = [&](const std::string& message) {
+        throw Error(ErrorCode::Internal, name + ": cannot write geometry: " + message);
+    };
+    if (g.nranks < 1)
+        fail("nranks = " + std::to_string(g.nranks) + " is not ≥ 1");
+    if (g.rank < 0 || g.rank >= g.nranks) {
+        fail("rank = " + std::to_string(g.rank) + " is not in [0, " + std::to_string(g.nranks) +
+             ")");
+    }
+    const std::size_t n = g.size();
+    auto check_length = [&](std::size_t size, const char* field) {
+        if (size != n) {
+            fail(std::string(field) + " has " + std::to_string(size) + " entries, id has " +
+                 std::to_string(n));
+        }
+    };
+    check_length(g.position.size(), "position");
+    check_length(g.material.size(), "material");
+    check_length(g.volume.size(), "volume");
+    for (std::size_t k = 0; k < n; ++k) {
+        const std::string row = "[" + std::to_string(k) + "]";
+        if (g.id[k] < 0)
+            fail("id" + row + " = " + std::to_string(g.id[k]) + " is negative");
+        if (k > 0 && g.id[k] <= g.id[k - 1]) {
+            fail("ids are not strictly ascending: id[" + std::to_string(k - 1) + "] = " +
+                 std::to_string(g.id[k - 1]) + ", id" + row + " = " + std::to_string(g.id[k]));
+        }
+        for (double x : g.position[k]) {
+            if (!std::isfinite(x))
+                fail("position" + row + " is not finite");
+        }
+        if (g.material[k] < 0)
+            fail("material" + row + " = " + std::to_string(g.material[k]) + " is negative");
+        if (!(std::isfinite(g.volume[k]) && g.volume[k] > 0))
+            fail("volume" + row + " = " + std::to_string(g.volume[k]) + " is not finite and > 0");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// run.json
+
+using nlohmann::json;
+
+constexpr std::array<std::pair<const char*, RunStatus>, 4> kRunStatuses{{
+    {"running", RunStatus::Running},
+    {"completed", RunStatus::Completed},
+    {"interrupted", RunStatus::Interrupted},
+    {"failed", RunStatus::Failed},
+}};
+constexpr std::array<Field, 4> kAllFields{Field::Displacement, Field::Velocity, Field::Strain,
+                                          Field::Damage};
+
+// Reads the keys of one JSON object of run.json; every failure throws
+// Error(InvalidResult, "<file>: <where>key \"k\" <what>").
+class ManifestReader {
+public:
+    ManifestReader(const json& object, std::string file, std::string where)
+        : object_(object), file_(std::move(file)), where_(std::move(where)) {}
+
+    [[noreturn]] void fail(const std::string& message) const {
+        throw Error(ErrorCode::InvalidResult, file_ + ": " + message);
+    }
+    [[noreturn]] void fail_key(const std::string& key, const std::string& message) const {
+        fail(where_ + "key \"" + key + "\" " + message);
+    }
+    bool has(const std::string& key) const { return object_.contains(key); }
+    const json& at(const std::string& key) const {
+        const auto it = object_.find(key);
+        if (it == object_.end())
+            fail(where_ + "missing key \"" + key + "\"");
+        return *it;
+    }
+    std::int64_t integer(const std::string& key, std::int64_t min, std::int64_t max) const {
+        return integer_value(at(key), key, min, max);
+    }
+    std::int64_t integer_value(const json& v, const std::string& key, std::int64_t min,
+                               std::int64_t max) const {
+        if (!v.is_number_integer())
+            fail_key(key, "must be an integer, found " + v.dump());
+        if (v.is_number_unsigned() && v.get<std::uint64_t>() > static_cast<std::uint64_t>(max)) {
+            fail_key(key, "= " + v.dump() + " is above " + std::to_string(max));
+        }
+        const std::int64_t value = v.get<std::int64_t>();
+        if (value < min || value > max) {
+            fail_key(key, "= " + std::to_string(value) + " is not in [" + std::to_string(min) +
+                              ", " + std::to_string(max) + "]");
+        }
+        return value;
+    }
+    double number(const std::string& key, double min) const {
+        const json& v = at(key);
+        if (!v.is_number())
+            fail_key(key, "must be a number, found " + v.dump());
+        const double value = v.get<double>();
+        if (!std::isfinite(value) || value < min)
+            fail_key(key, "= " + v.dump() + " is not a finite number ≥ " + json(min).dump());
+        return value;
+    }
+    std::string string(const std::string& key) const {
+        const json& v = at(key);
+        if (!v.is_string())
+            fail_key(key, "must be a string, found " + v.dump());
+        return v.get<std::string>();
+    }
+    const json& array(const std::string& key) const {
+        const json& v = at(key);
+        if (!v.is_array())
+            fail_key(key, "must be an array, found " + v.dump());
+        return v;
+    }
+
+private:
+    const json& object_;
+    std::string file_;
+    std::string where_;
+};
+
+RunManifest manifest_from_json(const json& doc, const std::string& file) {
+    ManifestReader r(doc, file, "");
+    if (!doc.is_object())
+        r.fail("not a dlsm run manifest (the top level is not a JSON object)");
+    if (!doc.contains("format"))
+        r.fail("not a dlsm run manifest (no \"format\" key)");
+    if (!doc["format"].is_string() || doc["format"].get<std::string>() != kRunFormat) {
+        r.fail("not a dlsm run manifest (format = " + doc["format"].dump() + ", expected \"" +
+               kRunFormat + "\")");
+    }
+    {
+        const json& v = r.at("version");
+        if (!v.is_number_integer())
+            r.fail_key("version", "must be an integer, found " + v.dump());
+        if ((v.is_number_unsigned() && v.get<std::uint64_t>() > kRunManifestVersion) ||
+            (!v.is_number_unsigned() && v.get<std::int64_t>() > kRunManifestVersion)) {
+            r.fail("format version " + v.dump() + " is newer than the newest supported version " +
+                   std::to_string(kRunManifestVersion) + " (update dlsm to read it)");
+        }
+        if (v.get<std::int64_t>() < 1)
+            r.fail("invalid format version " + v.dump());
+    }
+    constexpr std::int64_t kIntMax = std::numeric_limits<std::int32_t>::max();
+    constexpr std::int64_t kI64Max = std::numeric_limits<std::int64_t>::max();
+    RunManifest m;
+    m.model = r.string("model");
+    m.nranks = static_cast<int>(r.integer("nranks", 1, kIntMax));
+    {
+        const json& d = r.array("decomposition");
+        if (d.size() != 3)
+            r.fail_key("decomposition", "must hold 3 integers (npx, npy, npz), found " + d.dump());
+        std::int64_t product = 1;
+        for (std::size_t k = 0; k < 3; ++k) {
+            m.decomposition[k] = static_cast<int>(
+                r.integer_value(d[k], "decomposition[" + std::to_string(k) + "]", 1, kIntMax));
+            product *= m.decomposition[k];
+            if (product > kIntMax)
+                break;
+        }
+        if (product != m.nranks) {
+            r.fail_key("decomposition", "= " + d.dump() + " is not a grid of nranks = " +
+                                            std::to_string(m.nranks) + " processes");
+        }
+    }
+    m.threads = static_cast<int>(r.integer("threads", 1, kIntMax));
+    m.particles = r.integer("particles", 0, kI64Max);
+    m.bonds = r.integer("bonds", 0, kI64Max);
+    m.dt = r.number("dt", 0);
+    m.dt_critical = r.number("dt_critical", 0);
+    m.steps = r.integer("steps", 0, kI64Max);
+    {
+        const json& fields = r.array("fields");
+        bool broken_bonds = false;
+        for (std::size_t k = 0; k < fields.size(); ++k) {
+            const std::string where = "fields[" + std::to_string(k) + "]";
+            if (!fields[k].is_string())
+                r.fail_key(where, "must be a string, found " + fields[k].dump());
+            const std::string name = fields[k].get<std::string>();
+            if (name == "broken_bonds") {
+                broken_bonds = true;
+                continue;
+            }
+            const auto it = std::find_if(kAllFields.begin(), kAllFields.end(),
+                                         [&](Field f) { return name == to_string(f); });
+            if (it == kAllFields.end()) {
+                r.fail_key(where, "= \"" + name +
+                                      "\" is not a field (displacement, velocity, strain, damage)");
+            }
+            if (m.has_field(*it))
+                r.fail_key(where, "= \"" + name + "\" is listed twice");
+            m.fields.push_back(*it);
+        }
+        if (broken_bonds && !m.has_field(Field::Damage))
+            r.fail_key("fields", "lists \"broken_bonds\" without \"damage\"");
+    }
+    {
+        const json& frames = r.array("frames");
+        for (std::size_t k = 0; k < frames.size(); ++k) {
+            const std::string where = "frames[" + std::to_string(k) + "]";
+            if (!frames[k].is_object())
+                r.fail_key(where,
+                           "must be an object {frame, step, time}, found " + frames[k].dump());
+            const ManifestReader e(frames[k], file, where + ": ");
+            RunFrame f;
+            f.frame = static_cast<int>(e.integer("frame", 0, kIntMax));
+            f.step = e.integer("step", 0, m.steps);
+            const json& t = e.at("time");
+            if (!t.is_number() || !std::isfinite(t.get<double>()))
+                e.fail_key("time", "must be a finite number, found " + t.dump());
+            f.time = t.get<double>();
+            if (!m.frames.empty() &&
+                (f.frame <= m.frames.back().frame || f.step <= m.frames.back().step)) {
+                r.fail_key(where, "= " + frames[k].dump() +
+                                      ": frame and step must increase from entry to entry");
+            }
+            m.frames.push_back(f);
+        }
+    }
+    {
+        const json& columns = r.array("history_columns");
+        for (std::size_t k = 0; k < columns.size(); ++k) {
+            if (!columns[k].is_string()) {
+                r.fail_key("history_columns[" + std::to_string(k) + "]",
+                           "must be a string, found " + columns[k].dump());
+            }
+            m.history_columns.push_back(columns[k].get<std::string>());
+        }
+    }
+    {
+        const std::string status = r.string("status");
+        const auto it = std::find_if(kRunStatuses.begin(), kRunStatuses.end(),
+                                     [&](const auto& p) { return status == p.first; });
+        if (it == kRunStatuses.end()) {
+            r.fail_key("status", "= \"" + status +
+                                     "\" is not one of running, completed, interrupted, failed");
+        }
+        m.status = it->second;
+    }
+    m.frames_written = static_cast<int>(
+        r.integer("frames_written", 0, static_cast<std::int64_t>(m.frames.size())));
+    m.started = r.string("started");
+    if (r.has("finished"))
+        m.finished = r.string("finished");
+    if (r.has("message"))
+        m.message = r.string("message");
+    return m;
+}
+
+json manifest_to_json(const RunManifest& m) {
+    json doc = json::object();
+    doc["format"] = kRunFormat;
+    doc["version"] = kRunManifestVersion;
+    doc["model"] = m.model;
+    doc["nranks"] = m.nranks;
+    doc["decomposition"] = m.decomposition;
+    doc["threads"] = m.threads;
+    doc["particles"] = m.particles;
+    doc["bonds"] = m.bonds;
+    doc["dt"] = m.dt;
+    doc["dt_critical"] = m.dt_critical;
+    doc["steps"] = m.steps;
+    json fields = json::array();
+    for (Field f : m.fields)
+        fields.push_back(to_string(f));
+    doc["fields"] = fields;
+    json frames = json::array();
+    for (const RunFrame& f : m.frames)
+        frames.push_back({{"frame", f.frame}, {"step", f.step}, {"time", f.time}});
+    doc["frames"] = frames;
+    doc["history_columns"] = m.history_columns;
+    doc["status"] = to_string(m.status);
+    doc["frames_written"] = m.frames_written;
+    doc["started"] = m.started;
+    if (m.finished)
+        doc["finished"] = *m.finished;
+    if (m.message)
+        doc["message"] = *m.message;
+    return doc;
 }
 
 } // namespace
@@ -284,6 +585,146 @@ void write_file_atomic(const fs::path& path, const std::string& contents) {
         fs::remove(tmp, ec);
         throw;
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Geometry files
+
+fs::path geometry_file_name(int rank) {
+    if (rank < 0) {
+        throw Error(ErrorCode::Internal,
+                    "geometry_file_name: negative rank " + std::to_string(rank));
+    }
+    return fs::path("frames") / base_geometry_name(rank);
+}
+
+std::optional<int> parse_geometry_file_name(const std::string& file_name) {
+    std::string_view s = file_name;
+    if (s.starts_with(kFramesPrefix))
+        s.remove_prefix(kFramesPrefix.size());
+    const std::string_view base = s;
+    if (!take_literal(s, "geometry.rank_"))
+        return std::nullopt;
+    const std::optional<int> rank = take_number(s);
+    if (!rank || s != ".h5")
+        return std::nullopt;
+    if (base != base_geometry_name(*rank))
+        return std::nullopt;
+    return *rank;
+}
+
+void write_geometry_h5(const fs::path& path, const GeometryData& g) {
+    check_geometry(g, path.string());
+    h5::write_file_atomic_h5(path, ErrorCode::InvalidResult, [&](const h5::Group& root) {
+        h5::write_attribute_string(root, "format", kGeometryFormat);
+        h5::write_attribute_i32(root, "version", kGeometryFormatVersion);
+        h5::write_attribute_i32(root, "rank", g.rank);
+        h5::write_attribute_i32(root, "nranks", g.nranks);
+        h5::write_column(root, "id", g.id);
+        h5::write_rows(root, "position", g.position);
+        h5::write_column(root, "material", g.material);
+        h5::write_column(root, "volume", g.volume);
+    });
+}
+
+GeometryData read_geometry_h5(const fs::path& path) {
+    const h5::File file = h5::open_file(path, ErrorCode::InvalidResult);
+    const h5::Group root = file.root();
+    h5::check_format(root, kGeometryFormat, "dlsm geometry", kGeometryFormatVersion);
+
+    GeometryData g;
+    g.rank = int32_attribute(root, "rank");
+    g.nranks = int32_attribute(root, "nranks");
+    if (g.nranks < 1)
+        root.fail("attribute \"nranks\" of / = " + std::to_string(g.nranks) + " is not ≥ 1");
+    if (g.rank < 0 || g.rank >= g.nranks) {
+        root.fail("attribute \"rank\" of / = " + std::to_string(g.rank) + " is not in [0, " +
+                  std::to_string(g.nranks) + ")");
+    }
+    g.id = h5::read_column<std::int64_t>(root, "id");
+    const h5::ExpectedRows n{g.size(), "/id"};
+    g.position = h5::read_rows<double, 3>(root, "position", n);
+    g.material = h5::read_column<std::int32_t>(root, "material", n);
+    g.volume = h5::read_column<double>(root, "volume", n);
+    for (std::size_t k = 0; k < g.size(); ++k) {
+        const std::string row = "[" + std::to_string(k) + "]";
+        if (g.id[k] < 0)
+            root.fail("dataset /id" + row + " = " + std::to_string(g.id[k]) + " is negative");
+        if (k > 0 && g.id[k] <= g.id[k - 1]) {
+            root.fail("dataset /id is not strictly ascending: /id[" + std::to_string(k - 1) +
+                      "] = " + std::to_string(g.id[k - 1]) + ", /id" + row + " = " +
+                      std::to_string(g.id[k]));
+        }
+        for (double x : g.position[k]) {
+            if (!std::isfinite(x))
+                root.fail("dataset /position" + row + " is not finite");
+        }
+        if (g.material[k] < 0) {
+            root.fail("dataset /material" + row + " = " + std::to_string(g.material[k]) +
+                      " is negative");
+        }
+        if (!(std::isfinite(g.volume[k]) && g.volume[k] > 0)) {
+            root.fail("dataset /volume" + row + " = " + std::to_string(g.volume[k]) +
+                      " is not finite and > 0");
+        }
+    }
+    return g;
+}
+
+// ---------------------------------------------------------------------------------------------
+// run.json
+
+const char* to_string(RunStatus status) {
+    for (const auto& [name, value] : kRunStatuses) {
+        if (value == status)
+            return name;
+    }
+    return "unknown";
+}
+
+bool RunManifest::has_field(Field f) const {
+    return std::find(fields.begin(), fields.end(), f) != fields.end();
+}
+
+RunManifest read_run_manifest(const fs::path& results_dir) {
+    const fs::path path = results_dir / kRunFileName;
+    const std::string name = path.string();
+    std::ifstream in(path, std::ios::binary);
+    if (!in)
+        throw Error(ErrorCode::Io, name + ": cannot open: " + std::strerror(errno));
+    std::ostringstream text;
+    text << in.rdbuf();
+    if (in.bad())
+        throw Error(ErrorCode::Io, name + ": cannot read: " + std::strerror(errno));
+    json doc;
+    try {
+        doc = json::parse(text.str());
+    } catch (const json::parse_error& e) {
+        std::string what = e.what();
+        // Drop nlohmann's "[json.exception.parse_error.101] " prefix.
+        if (const auto end = what.find("] "); what.starts_with("[json.") && end != what.npos)
+            what.erase(0, end + 2);
+        throw Error(ErrorCode::InvalidResult,
+                    name + ": not a dlsm run manifest (invalid JSON: " + what + ")");
+    }
+    return manifest_from_json(doc, name);
+}
+
+void write_run_manifest(const fs::path& results_dir, const RunManifest& manifest) {
+    const fs::path path = results_dir / kRunFileName;
+    const json doc = manifest_to_json(manifest);
+    try {
+        manifest_from_json(doc, path.string());
+    } catch (const Error& e) {
+        throw Error(ErrorCode::Internal, std::string("cannot write run.json: ") + e.what());
+    }
+    std::error_code ec;
+    fs::create_directories(results_dir, ec);
+    if (ec) {
+        throw Error(ErrorCode::Io, path.string() + ": cannot create folder " +
+                                       results_dir.string() + ": " + ec.message());
+    }
+    write_file_atomic(path, doc.dump(2) + "\n");
 }
 
 } // namespace dlsm

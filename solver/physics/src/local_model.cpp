@@ -98,65 +98,134 @@ bool inside(const Subdomain& sd, const Vec3& x) {
 
 } // namespace
 
-LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
-                            const std::array<int, 3>& dims, const std::array<int, 3>& coords) {
+Decomposition cut_model(const ModelConfig& config, const ModelData& data,
+                        const std::array<int, 3>& dims) {
     const auto& ps = data.particles;
-    LocalModel m;
-    m.global_bounds = bounds_of(ps);
-    m.subdomain = make_subdomain(config, m.global_bounds, dims, coords);
-    m.global_particles = static_cast<std::int64_t>(ps.size());
-    m.global_bonds = static_cast<std::int64_t>(data.bonds.size());
-    if (config.lattice.type == LatticeType::Random) {
-        m.measured_alpha = measure_alpha(data, config.domain);
+    const int nranks = dims[0] * dims[1] * dims[2];
+    Decomposition out;
+    out.ranks.resize(nranks);
+    out.ghost_needs.resize(nranks);
+    const Bounds bounds = bounds_of(ps);
+    const double alpha =
+        config.lattice.type == LatticeType::Random ? measure_alpha(data, config.domain) : 0.0;
+    for (int r = 0; r < nranks; ++r) {
+        LocalModel& m = out.ranks[r];
+        const std::array<int, 3> c{r % dims[0], (r / dims[0]) % dims[1], r / (dims[0] * dims[1])};
+        m.global_bounds = bounds;
+        m.subdomain = make_subdomain(config, bounds, dims, c);
+        m.global_particles = static_cast<std::int64_t>(ps.size());
+        m.global_bonds = static_cast<std::int64_t>(data.bonds.size());
+        m.measured_alpha = alpha;
     }
 
-    // Owned particles, by global id.
-    std::vector<std::size_t> owned;
+    // Owner of every particle, by position; then each rank's owned particles by global id.
+    std::vector<int> owner(ps.size(), -1);
+    std::vector<std::vector<std::size_t>> owned(nranks);
     for (std::size_t i = 0; i < ps.size(); ++i) {
-        if (inside(m.subdomain, ps.position[i])) owned.push_back(i);
+        for (int r = 0; r < nranks; ++r) {
+            if (inside(out.ranks[r].subdomain, ps.position[i])) {
+                owner[i] = r;
+                break;
+            }
+        }
+        if (owner[i] < 0) {
+            throw Error(ErrorCode::InvalidModel, "particle " + std::to_string(ps.id[i]) +
+                                                     " lies in no subdomain (outside the box)");
+        }
+        owned[owner[i]].push_back(i);
     }
-    std::sort(owned.begin(), owned.end(),
-              [&](std::size_t a, std::size_t b) { return ps.id[a] < ps.id[b]; });
     std::unordered_map<std::int64_t, std::size_t> model_index;
     model_index.reserve(ps.size());
     for (std::size_t i = 0; i < ps.size(); ++i) model_index.emplace(ps.id[i], i);
-    std::unordered_map<std::int64_t, std::size_t> local_index;
-    local_index.reserve(owned.size());
-    for (std::size_t k = 0; k < owned.size(); ++k) {
-        const auto i = owned[k];
-        local_index.emplace(ps.id[i], k);
-        m.gid.push_back(ps.id[i]);
-        m.x0.push_back(ps.position[i]);
-        m.volume.push_back(ps.volume[i]);
-        m.radius.push_back(ps.radius[i]);
-        m.material.push_back(ps.material[i]);
+    std::vector<std::size_t> local_of(ps.size(), 0);
+    for (int r = 0; r < nranks; ++r) {
+        auto& list = owned[r];
+        std::sort(list.begin(), list.end(),
+                  [&](std::size_t a, std::size_t b) { return ps.id[a] < ps.id[b]; });
+        LocalModel& m = out.ranks[r];
+        for (std::size_t k = 0; k < list.size(); ++k) {
+            const auto i = list[k];
+            local_of[i] = k;
+            m.gid.push_back(ps.id[i]);
+            m.x0.push_back(ps.position[i]);
+            m.volume.push_back(ps.volume[i]);
+            m.radius.push_back(ps.radius[i]);
+            m.material.push_back(ps.material[i]);
+        }
     }
 
     // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
-    std::vector<std::vector<LocalBond>> per(owned.size());
+    std::vector<std::vector<LocalBond>> per(ps.size());
     for (std::size_t k = 0; k < data.bonds.size(); ++k) {
         const auto [a, b] = data.bonds.pairs[k];
         const auto ia = model_index.at(a);
         const auto ib = model_index.at(b);
         const Vec3 d = bond_vector(ps.position[ia], ps.position[ib], config.domain);
         const auto mat = data.bonds.material[k];
-        if (auto it = local_index.find(a); it != local_index.end()) {
-            per[it->second].push_back({b, d, mat});
+        per[ia].push_back({b, d, mat});
+        per[ib].push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+    }
+    for (int r = 0; r < nranks; ++r) {
+        LocalModel& m = out.ranks[r];
+        m.bond_offset.assign(owned[r].size() + 1, 0);
+        std::vector<std::array<std::int64_t, 2>> needs;
+        for (std::size_t k = 0; k < owned[r].size(); ++k) {
+            auto& list = per[owned[r][k]];
+            std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
+                return x.partner_gid < y.partner_gid;
+            });
+            m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
+            m.bonds.insert(m.bonds.end(), list.begin(), list.end());
+            for (const LocalBond& lb : list) {
+                const int o = owner[model_index.at(lb.partner_gid)];
+                if (o != r) needs.push_back({lb.partner_gid, o});
+            }
         }
-        if (auto it = local_index.find(b); it != local_index.end()) {
-            per[it->second].push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+        std::sort(needs.begin(), needs.end());
+        needs.erase(std::unique(needs.begin(), needs.end()), needs.end());
+        out.ghost_needs[r] = std::move(needs);
+    }
+    return out;
+}
+
+LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
+                            const std::array<int, 3>& dims, const std::array<int, 3>& coords) {
+    auto cut = cut_model(config, data, dims);
+    return std::move(cut.ranks[grid_rank(coords, dims)]);
+}
+
+std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainConfig& domain,
+                               double ghost_width) {
+    if (nranks < 1) throw Error(ErrorCode::InvalidConfig, "the number of ranks must be >= 1");
+    Vec3 extent{};
+    for (int k = 0; k < 3; ++k) {
+        extent[k] = domain.periodic[k] ? (*domain.box_max)[k] - (*domain.box_min)[k]
+                                       : bounds.max[k] - bounds.min[k];
+        extent[k] = std::max(extent[k], ghost_width);
+    }
+    std::array<int, 3> best{nranks, 1, 1};
+    double best_cost = kInfinity;
+    for (int nx = nranks; nx >= 1; --nx) {
+        if (nranks % nx) continue;
+        for (int ny = nranks / nx; ny >= 1; --ny) {
+            if ((nranks / nx) % ny) continue;
+            const int nz = nranks / nx / ny;
+            const std::array<int, 3> n{nx, ny, nz};
+            // Total ghost volume ∝ the total area of the cuts: (n_k − 1) cross-sections along
+            // each direction, n_k when periodic (the wrap-around cut).
+            double cost = 0;
+            for (int k = 0; k < 3; ++k) {
+                const int a = (k + 1) % 3, b = (k + 2) % 3;
+                const int cuts = domain.periodic[k] ? n[k] : n[k] - 1;
+                cost += double(cuts) * extent[a] * extent[b];
+            }
+            if (cost < best_cost * (1 - 1e-12)) {
+                best_cost = cost;
+                best = n;
+            }
         }
     }
-    m.bond_offset.assign(owned.size() + 1, 0);
-    for (std::size_t k = 0; k < owned.size(); ++k) {
-        auto& list = per[k];
-        std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
-            return x.partner_gid < y.partner_gid;
-        });
-        m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
-        m.bonds.insert(m.bonds.end(), list.begin(), list.end());
-    }
-    return m;
+    return best;
 }
 
 LocalModel make_serial_model(const ModelConfig& config, const ModelData& data) {

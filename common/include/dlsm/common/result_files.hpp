@@ -3,6 +3,7 @@
 // Format and version: docs/FORMATS.md. Every file is written to "<name>.tmp" and renamed when
 // closed, so a file with its final name is complete (what the daemon may ship).
 
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -14,6 +15,8 @@
 namespace dlsm {
 
 inline constexpr int kFrameFormatVersion = 1;
+inline constexpr int kGeometryFormatVersion = 1;
+inline constexpr int kRunManifestVersion = 1;
 
 // One output frame of the particles owned by one rank, ordered by global id ascending.
 struct FrameData {
@@ -39,6 +42,75 @@ std::optional<std::pair<int, int>> parse_frame_file_name(const std::string& file
 
 void write_frame_h5(const std::filesystem::path& path, const FrameData& frame);
 FrameData read_frame_h5(const std::filesystem::path& path); // throws Error(InvalidResult)
+
+// Reference geometry of the particles owned by one rank (frames/geometry.rank_RRRR.h5, format
+// "dlsm-geometry"): written once per run, before the first frame. Rows are in the order of the
+// rank's frames: ids strictly ascending.
+struct GeometryData {
+    int rank = 0;
+    int nranks = 1;
+    std::vector<std::int64_t> id;       // global ids, strictly ascending, ≥ 0
+    std::vector<Vec3> position;         // m: reference positions, finite
+    std::vector<std::int32_t> material; // index into model.json's materials, ≥ 0
+    std::vector<double> volume;         // m³: cell volume, finite and > 0
+
+    std::size_t size() const { return id.size(); }
+};
+
+// "frames/geometry.rank_0003.h5" under the results folder.
+std::filesystem::path geometry_file_name(int rank);
+// Parses a geometry file name (with or without "frames/") back to its rank; nullopt for any
+// other name (".tmp" names included).
+std::optional<int> parse_geometry_file_name(const std::string& file_name);
+
+// Same checks and atomic-rename contract as the frame files: the writer refuses inconsistent
+// data with Error(Internal) and writes nothing; the reader throws Error(InvalidResult) naming
+// the file and the dataset or attribute.
+void write_geometry_h5(const std::filesystem::path& path, const GeometryData& geometry);
+GeometryData read_geometry_h5(const std::filesystem::path& path);
+
+// run.json (format "dlsm-run", version 1) in the results folder: docs/formats-results.md.
+enum class RunStatus { Running, Completed, Interrupted, Failed };
+const char* to_string(RunStatus status); // "running", "completed", "interrupted", "failed"
+
+// One entry of run.json's `frames`: a frame the run will write.
+struct RunFrame {
+    int frame = 0;         // frame index, 0-based
+    std::int64_t step = 0; // time step of the frame
+    double time = 0;       // s: simulated time
+};
+
+struct RunManifest {
+    std::string model;                         // the model's name
+    int nranks = 1;                            // MPI ranks (files per frame)
+    std::array<int, 3> decomposition{1, 1, 1}; // process grid; product == nranks
+    int threads = 1;                           // OpenMP threads per rank
+    std::int64_t particles = 0;                // global particle count
+    std::int64_t bonds = 0;                    // global bond count
+    double dt = 0;                             // s: time step used
+    double dt_critical = 0;                    // s: stability limit
+    std::int64_t steps = 0;                    // total steps of the run
+    std::vector<Field> fields;                 // fields present in frame files
+    std::vector<RunFrame> frames;              // every frame the run will write, in order
+    std::vector<std::string> history_columns;  // columns of history.csv after step,time
+    RunStatus status = RunStatus::Running;
+    int frames_written = 0;              // frames complete on every rank
+    std::string started;                 // UTC ISO-8601
+    std::optional<std::string> finished; // UTC ISO-8601; absent while running
+    std::optional<std::string> message;  // for Failed: the error
+
+    bool has_field(Field f) const;
+};
+
+// Reads and checks `results_dir`/run.json: Error(Io) when it cannot be read, Error(InvalidResult)
+// "…/run.json: <what>" for invalid JSON, a missing key or a value of the wrong type or range, a
+// foreign file ("not a dlsm run manifest (format = …)") or a newer version ("format version 2
+// is newer than the newest supported version 1"). Unknown keys are ignored. In `fields`,
+// "broken_bonds" is accepted next to "damage" (it is implied by it) and dropped.
+RunManifest read_run_manifest(const std::filesystem::path& results_dir);
+// Writes `results_dir`/run.json atomically (write_file_atomic); Error(Internal) for a manifest
+// that read_run_manifest would refuse (nothing written then).
+void write_run_manifest(const std::filesystem::path& results_dir, const RunManifest& manifest);
 
 // Atomically replaces `path` with `contents` (write to "<path>.tmp", fsync, rename).
 void write_file_atomic(const std::filesystem::path& path, const std::string& contents);

@@ -56,9 +56,25 @@ Subdomain make_subdomain(const ModelConfig& config, const Bounds& bounds,
 // Every particle owned by one rank.
 LocalModel make_serial_model(const ModelConfig& config, const ModelData& data);
 
-// The owned part of rank `coords` in grid `dims` (particles whose reference position lies in
-// the rank's subdomain). The domain cutter writes these to per-rank files.
+// The domain cutter: the owned part of every rank of grid `dims` (rank = grid_rank(coords)),
+// in one pass over the model. A particle belongs to the subdomain holding its reference
+// position. `ghost_needs[r]` lists (global id, owner rank) of the bond partners rank r does not
+// own, ascending by id.
+struct Decomposition {
+    std::vector<LocalModel> ranks;
+    std::vector<std::vector<std::array<std::int64_t, 2>>> ghost_needs;
+};
+Decomposition cut_model(const ModelConfig& config, const ModelData& data,
+                        const std::array<int, 3>& dims);
+
+// The owned part of one rank (tests; the solver uses cut_model via the partition files).
 LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
                             const std::array<int, 3>& dims, const std::array<int, 3>& coords);
+
+// The process grid npx × npy × npz = nranks that minimises the total ghost-layer volume, i.e.
+// the total area of the cuts through the bounding box (periodic directions count their
+// wrap-around cut); ties prefer more cuts along x, then y. Throws Error(InvalidConfig) for nranks < 1.
+std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainConfig& domain,
+                               double ghost_width);
 
 } // namespace dlsm::physics

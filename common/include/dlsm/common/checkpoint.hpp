@@ -1,0 +1,78 @@
+#pragma once
+// Restart data written by the solver (docs/FORMATS.md, "Checkpoints"): one HDF5 file per rank
+// per checkpoint and an index, checkpoint/latest.json, that is replaced atomically only after
+// every rank's file is complete. The index carries each file's size and SHA-256, so a torn or
+// truncated checkpoint is detected and never used.
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "dlsm/common/model_config.hpp"
+
+namespace dlsm {
+
+inline constexpr int kCheckpointFormatVersion = 1;
+
+// One rank's complete dynamic state after `step` steps (u at t_step, v at t_step − Δt/2).
+struct CheckpointData {
+    std::int64_t step = 0;
+    double dt = 0;                      // s: must equal the restarted run's
+    int rank = 0;
+    int nranks = 1;
+    std::array<int, 3> decomposition{1, 1, 1};
+    std::string model_fingerprint;      // SHA-256 of model.json and particles.h5
+    std::int64_t broken_copies = 0;     // broken bond copies owned by this rank
+
+    // Owned particles, in the rank's local order (global id ascending).
+    std::vector<std::int64_t> id;
+    std::vector<Vec3> u;                // m
+    std::vector<Vec3> v;                // m/s
+
+    // Bond copies of the owned particles, in the rank's CSR order.
+    std::vector<std::int64_t> bond_partner; // global id of the other end (for verification)
+    std::vector<std::int32_t> bond_state;   // 0 intact, 2 broken
+    std::vector<double> damage_n, damage_s;
+    std::vector<Vec3> bond_slip;            // empty without friction
+
+    // Contacts of never-bonded particles: per owned particle [offset[i], offset[i+1]).
+    std::int64_t contacts_built_step = -1;
+    std::vector<std::int64_t> contact_offset;   // n + 1 entries, or empty
+    std::vector<std::int64_t> contact_partner;  // global ids
+    std::vector<std::array<std::int32_t, 3>> contact_image;
+    std::vector<Vec3> contact_slip;
+    std::vector<Vec3> contact_u_at_build;       // n entries, or empty
+};
+
+// "checkpoint/ckpt_000000012000.rank_0003.h5" under the results folder.
+std::filesystem::path checkpoint_file_name(std::int64_t step, int rank);
+
+void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointData& data);
+CheckpointData read_checkpoint_h5(const std::filesystem::path& path); // Error(InvalidResult)
+
+struct CheckpointFile {
+    std::string name;       // relative to the results folder
+    std::int64_t size = 0;  // bytes
+    std::string sha256;
+};
+
+// checkpoint/latest.json: the last complete checkpoint.
+struct CheckpointIndex {
+    std::int64_t step = 0;
+    int nranks = 1;
+    std::array<int, 3> decomposition{1, 1, 1};
+    double dt = 0;
+    std::string model_fingerprint;
+    std::vector<CheckpointFile> files; // one per rank, rank order
+};
+
+inline constexpr const char* kCheckpointIndex = "checkpoint/latest.json";
+
+void write_checkpoint_index(const std::filesystem::path& results_dir, const CheckpointIndex& index);
+// Reads the index and verifies every file's size and SHA-256: Error(InvalidResult) naming the
+// file for a missing, truncated or altered one. Error(Io) if there is no index.
+CheckpointIndex read_checkpoint_index(const std::filesystem::path& results_dir);
+
+} // namespace dlsm

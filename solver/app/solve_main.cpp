@@ -1,0 +1,71 @@
+// dlsm-solve: the DLSM solver executable, run under mpirun (one rank is the serial run).
+//   mpirun -np N dlsm-solve MODEL_DIR -o RESULTS_DIR [--decomp 2x2x1] [--threads T]
+//   dlsm-solve cut MODEL_DIR --ranks N [--decomp AxBxC] [--force]
+#include <csignal>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+
+#include "dlsm/common/error.hpp"
+#include "dlsm/common/solver_exit.hpp"
+#include "dlsm/driver/solve.hpp"
+#include "dlsm/parallel/mpi_comm.hpp"
+
+namespace {
+extern "C" void on_signal(int) { dlsm::driver::request_stop(); }
+} // namespace
+
+int main(int argc, char** argv) {
+    dlsm::parallel::MpiSession mpi(argc, argv);
+    dlsm::parallel::MpiComm comm;
+
+    CLI::App app{"dlsm-solve: the distinct lattice spring model solver (MPI + OpenMP)"};
+    app.set_version_flag("--version", DLSM_VERSION);
+    dlsm::driver::SolveOptions opt;
+    std::string decomp;
+    app.add_option("model", opt.model_dir, "model folder (model.json + particles.h5)")
+        ->check(CLI::ExistingDirectory);
+    app.add_option("-o,--output", opt.results_dir, "results folder (created)");
+    app.add_option("--decomp", decomp, "process grid AxBxC (default: the least ghost volume)");
+    app.add_option("--threads", opt.threads, "OpenMP threads per rank")->check(CLI::Range(1, 1024));
+    app.add_flag("--restart", opt.restart, "continue from the results folder's last checkpoint");
+    app.add_flag("--force", opt.force, "replace a previous run in the results folder");
+    app.add_flag("-q,--quiet", opt.quiet, "no progress lines on stdout");
+
+    auto* cut = app.add_subcommand("cut", "the domain cutter: write the per-rank partition files");
+    std::filesystem::path cut_model;
+    int cut_ranks = 1;
+    std::string cut_decomp;
+    bool cut_force = false;
+    cut->add_option("model", cut_model, "model folder")->required()->check(CLI::ExistingDirectory);
+    cut->add_option("--ranks", cut_ranks, "number of ranks")->required()->check(CLI::Range(1, 1 << 20));
+    cut->add_option("--decomp", cut_decomp, "process grid AxBxC");
+    cut->add_flag("--force", cut_force, "replace an existing partition");
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        const int code = comm.rank() == 0 ? app.exit(e) : (e.get_exit_code() ? 2 : 0);
+        return code == 0 ? 0 : dlsm::kSolveBadInput;
+    }
+    try {
+        std::optional<std::array<int, 3>> grid;
+        if (*cut) {
+            if (!cut_decomp.empty()) grid = dlsm::driver::parse_decomposition(cut_decomp);
+            return dlsm::driver::cut(cut_model, cut_ranks, grid, cut_force, comm);
+        }
+        if (opt.model_dir.empty() || opt.results_dir.empty()) {
+            if (comm.rank() == 0) {
+                std::cerr << "dlsm-solve: error: give MODEL_DIR and -o RESULTS_DIR (see --help)\n";
+            }
+            return dlsm::kSolveBadInput;
+        }
+        if (!decomp.empty()) opt.decomposition = dlsm::driver::parse_decomposition(decomp);
+    } catch (const dlsm::Error& e) {
+        if (comm.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << "\n";
+        return dlsm::kSolveBadInput;
+    }
+    std::signal(SIGTERM, on_signal);
+    std::signal(SIGINT, on_signal);
+    return dlsm::driver::solve(opt, comm);
+}

@@ -1,0 +1,739 @@
+#include "dlsm/driver/solve.hpp"
+
+#include <omp.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <functional>
+#include <iostream>
+#include <sstream>
+#include <unordered_map>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "dlsm/common/checkpoint.hpp"
+#include "dlsm/common/hash.hpp"
+#include "dlsm/common/error.hpp"
+#include "dlsm/common/model_data.hpp"
+#include "dlsm/common/partition.hpp"
+#include "dlsm/common/result_files.hpp"
+#include "dlsm/common/solver_exit.hpp"
+#include "dlsm/physics/local_model.hpp"
+#include "dlsm/physics/simulation.hpp"
+
+namespace dlsm::driver {
+
+namespace fs = std::filesystem;
+using physics::Comm;
+
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+
+constexpr std::int64_t kSignalCheckInterval = 10; // steps between collective stop checks
+
+int exit_code_of(const Error& e) {
+    switch (e.code()) {
+    case ErrorCode::InvalidConfig:
+    case ErrorCode::InvalidModel:
+    case ErrorCode::Unstable: return kSolveBadInput;
+    default: return kSolveFailed;
+    }
+}
+
+// Runs `fn` on every rank (or only on rank 0); if it throws on any rank, the lowest failing rank
+// reports the message and every rank gets the same nonzero status. Collective.
+struct Outcome {
+    int code = 0;
+    std::string message;
+};
+
+Outcome collective(Comm& comm, bool rank0_only, const std::function<void()>& fn) {
+    Outcome mine;
+    if (!rank0_only || comm.rank() == 0) {
+        try {
+            fn();
+        } catch (const Error& e) {
+            mine = {exit_code_of(e), e.what()};
+        } catch (const std::exception& e) {
+            mine = {kSolveFailed, e.what()};
+        }
+    }
+    std::int64_t code = mine.code;
+    comm.max(&code, 1);
+    if (code == 0) return {};
+    const double me = mine.code ? double(comm.rank()) : 1e18;
+    const double reporter = comm.min_of(me);
+    if (double(comm.rank()) == reporter) {
+        std::cerr << "dlsm-solve: error: " << mine.message << std::endl;
+    }
+    return {int(code), mine.message};
+}
+
+
+std::string utc_now() {
+    const std::time_t t = std::time(nullptr);
+    std::tm tm{};
+    gmtime_r(&t, &tm);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    return buf;
+}
+
+std::string format_number(double x) {
+    char buf[40];
+    std::snprintf(buf, sizeof buf, "%.17g", x);
+    return buf;
+}
+
+physics::LocalModel to_local_model(const PartitionData& p, const ModelConfig& config) {
+    physics::LocalModel m;
+    m.gid = p.id;
+    m.x0 = p.position;
+    m.volume = p.volume;
+    m.radius = p.radius;
+    m.material = p.material;
+    m.bond_offset.assign(p.bond_offset.begin(), p.bond_offset.end());
+    m.bonds.resize(p.bond_partner.size());
+    for (std::size_t k = 0; k < m.bonds.size(); ++k) {
+        m.bonds[k] = {p.bond_partner[k], p.bond_vector[k], p.bond_material[k]};
+    }
+    m.global_bounds = p.global_bounds;
+    m.subdomain = physics::make_subdomain(config, p.global_bounds, p.decomposition, p.coords);
+    m.global_particles = p.global_particles;
+    m.global_bonds = p.global_bonds;
+    m.measured_alpha = p.measured_alpha;
+    return m;
+}
+
+PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
+                           const std::array<int, 3>& dims, const std::string& fingerprint,
+                           const std::vector<std::array<std::int64_t, 2>>& needs) {
+    PartitionData p;
+    p.rank = rank;
+    p.nranks = nranks;
+    p.decomposition = dims;
+    p.coords = m.subdomain.coords;
+    p.model_fingerprint = fingerprint;
+    p.subdomain_lo = m.subdomain.lo;
+    p.subdomain_hi = m.subdomain.hi;
+    p.global_bounds = m.global_bounds;
+    p.global_particles = m.global_particles;
+    p.global_bonds = m.global_bonds;
+    p.measured_alpha = m.measured_alpha;
+    p.id = m.gid;
+    p.position = m.x0;
+    p.volume = m.volume;
+    p.radius = m.radius;
+    p.material = m.material;
+    p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
+    for (const auto& b : m.bonds) {
+        p.bond_partner.push_back(b.partner_gid);
+        p.bond_vector.push_back(b.d);
+        p.bond_material.push_back(b.material);
+    }
+    p.ghost_needs = needs;
+    return p;
+}
+
+// Rank 0: cuts the model into `dims` and writes the partition folder.
+void write_partition(const fs::path& model_dir, const Model& model,
+                     const std::array<int, 3>& dims, const std::string& fingerprint) {
+    const int nranks = dims[0] * dims[1] * dims[2];
+    const fs::path dir = model_dir / partition_dir_name(dims);
+    auto cut = physics::cut_model(model.config, model.data, dims);
+    fs::create_directories(dir);
+    fs::remove(dir / "partition.json"); // the index goes last: a half-written cut is not used
+    for (int r = 0; r < nranks; ++r) {
+        write_partition_h5(dir / partition_file_name(r),
+                           to_partition(cut.ranks[r], r, nranks, dims, fingerprint,
+                                        cut.ghost_needs[r]));
+    }
+    write_partition_index(dir, PartitionIndex{nranks, dims, fingerprint});
+}
+
+bool partition_matches(const fs::path& dir, const std::array<int, 3>& dims,
+                       const std::string& fingerprint, bool& exists) {
+    exists = fs::exists(dir / "partition.json");
+    if (!exists) return false;
+    const PartitionIndex idx = read_partition_index(dir);
+    return idx.decomposition == dims && idx.model_fingerprint == fingerprint;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+class Run {
+public:
+    Run(const SolveOptions& o, Comm& c) : opt_(o), comm_(c) {}
+    int execute();
+
+private:
+    int setup();
+    void prepare_results();
+    void write_frame(int frame);
+    void append_history(const physics::HistoryRow& row);
+    void progress(std::int64_t step);
+    void checkpoint(std::int64_t step);
+    void restore();
+    void finish(RunStatus status, const std::string& message = {});
+    FrameData frame_data(int frame) const;
+
+    SolveOptions opt_;
+    Comm& comm_;
+    ModelConfig config_;
+    std::string fingerprint_;
+    std::array<int, 3> dims_{1, 1, 1};
+    std::unique_ptr<physics::Simulation> sim_;
+    std::int64_t global_particles_ = 0, global_bonds_ = 0;
+    std::int64_t steps_ = 0, first_step_ = 0;
+    RunManifest manifest_;
+    std::ofstream history_, progress_;
+    std::chrono::steady_clock::time_point loop_start_;
+    std::int64_t last_checkpoint_ = -1;
+};
+
+int Run::setup() {
+    const int nranks = comm_.size();
+    // 1. The configuration on every rank; the particle data only where needed.
+    if (auto o = collective(comm_, false, [&] {
+            config_ = load_model_config(opt_.model_dir / kModelJson);
+            fingerprint_ = model_fingerprint(opt_.model_dir);
+        });
+        o.code) {
+        return o.code;
+    }
+    // 2. The process grid and its partition (cut by rank 0 when missing).
+    std::vector<std::int64_t> dims(3, 0);
+    if (auto o = collective(comm_, true, [&] {
+            std::array<int, 3> d{};
+            if (opt_.decomposition) {
+                d = *opt_.decomposition;
+                if (d[0] * d[1] * d[2] != nranks) {
+                    throw Error(ErrorCode::InvalidConfig,
+                                "--decomp " + std::to_string(d[0]) + "x" + std::to_string(d[1]) +
+                                    "x" + std::to_string(d[2]) + " has " +
+                                    std::to_string(d[0] * d[1] * d[2]) +
+                                    " subdomains but the run has " + std::to_string(nranks) +
+                                    " ranks");
+                }
+            }
+            bool exists = false;
+            if (!opt_.decomposition) {
+                // Auto: reuse a partition of this model for nranks if there is one.
+                const fs::path root = opt_.model_dir / "partition";
+                if (fs::is_directory(root)) {
+                    for (const auto& entry : fs::directory_iterator(root)) {
+                        if (!fs::exists(entry.path() / "partition.json")) continue;
+                        const auto idx = read_partition_index(entry.path());
+                        if (idx.nranks == nranks && idx.model_fingerprint == fingerprint_) {
+                            d = idx.decomposition;
+                            break;
+                        }
+                    }
+                }
+            }
+            if (d[0] == 0) {
+                const Model model = load_model(opt_.model_dir);
+                d = physics::choose_grid(nranks, bounds_of(model.data.particles),
+                                         model.config.domain, 1.5 * model.config.lattice.spacing);
+                write_partition(opt_.model_dir, model, d, fingerprint_);
+            } else {
+                const fs::path dir = opt_.model_dir / partition_dir_name(d);
+                if (!partition_matches(dir, d, fingerprint_, exists)) {
+                    if (exists) {
+                        throw Error(ErrorCode::InvalidModel,
+                                    dir.string() + " was cut from another version of the model; "
+                                                   "recut it with `dlsm-solve cut " +
+                                        opt_.model_dir.string() + " --ranks " +
+                                        std::to_string(nranks) + " --force`");
+                    }
+                    const Model model = load_model(opt_.model_dir);
+                    write_partition(opt_.model_dir, model, d, fingerprint_);
+                }
+            }
+            for (int k = 0; k < 3; ++k) dims[k] = d[k];
+        });
+        o.code) {
+        return o.code;
+    }
+    comm_.max(dims.data(), 3);
+    dims_ = {int(dims[0]), int(dims[1]), int(dims[2])};
+
+    // 3. Each rank reads its own partition and builds its part of the system (collective).
+    if (auto o = collective(comm_, false, [&] {
+            const fs::path file = opt_.model_dir / partition_dir_name(dims_) /
+                                  partition_file_name(comm_.rank());
+            const PartitionData part = read_partition_h5(file);
+            if (part.rank != comm_.rank() || part.nranks != nranks ||
+                part.model_fingerprint != fingerprint_) {
+                throw Error(ErrorCode::InvalidModel, file.string() + " does not belong to this run");
+            }
+            global_particles_ = part.global_particles;
+            global_bonds_ = part.global_bonds;
+            sim_ = std::make_unique<physics::Simulation>(config_, to_local_model(part, config_), comm_);
+        });
+        o.code) {
+        return o.code;
+    }
+    steps_ = total_steps(config_.solver, sim_->dt());
+    return 0;
+}
+
+void Run::prepare_results() {
+    const fs::path& dir = opt_.results_dir;
+    if (comm_.rank() == 0) {
+        const bool has_run = fs::exists(dir / "run.json");
+        if (has_run && !opt_.restart && !opt_.force) {
+            const auto old = read_run_manifest(dir);
+            throw Error(ErrorCode::InvalidConfig,
+                        dir.string() + " already holds a run of model \"" + old.model +
+                            "\" (status " + to_string(old.status) +
+                            "); use --force to replace it or --restart to continue it");
+        }
+        if (opt_.restart && !has_run) {
+            throw Error(ErrorCode::InvalidConfig,
+                        dir.string() + " holds no run to restart (no run.json)");
+        }
+        if (opt_.force && !opt_.restart) {
+            for (const char* name : {"frames", "checkpoint", "history.csv", "progress.jsonl",
+                                     "run.json"}) {
+                fs::remove_all(dir / name);
+            }
+        }
+        fs::create_directories(dir / "frames");
+        fs::create_directories(dir / "checkpoint");
+    }
+}
+
+FrameData Run::frame_data(int frame) const {
+    const auto& p = sim_->particles();
+    const auto& b = sim_->bonds();
+    const std::size_t n = p.n_owned;
+    FrameData f;
+    f.step = sim_->step_index();
+    f.time = sim_->time();
+    f.frame = frame;
+    f.rank = comm_.rank();
+    f.nranks = comm_.size();
+    f.id.assign(p.gid.begin(), p.gid.begin() + std::ptrdiff_t(n));
+    for (Field field : config_.output.fields) {
+        switch (field) {
+        case Field::Displacement: f.displacement.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n)); break;
+        case Field::Velocity: f.velocity.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n)); break;
+        case Field::Strain: f.strain.assign(p.strain.begin(), p.strain.begin() + std::ptrdiff_t(n)); break;
+        case Field::Damage:
+            f.damage.resize(n);
+            f.broken_bonds.resize(n);
+            for (std::size_t i = 0; i < n; ++i) {
+                std::int32_t broken = 0;
+                for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
+                    if (b.state[k] != physics::kIntact) ++broken;
+                }
+                f.broken_bonds[i] = broken;
+                const auto initial = p.initial_bonds[i];
+                f.damage[i] = initial > 0 ? float(double(broken) / double(initial)) : 0.0f;
+            }
+            break;
+        }
+    }
+    return f;
+}
+
+void Run::write_frame(int frame) {
+    sim_->update_strain();
+    if (auto o = collective(comm_, false, [&] {
+            write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()), frame_data(frame));
+        });
+        o.code) {
+        throw Error(ErrorCode::Io, o.message);
+    }
+    if (comm_.rank() == 0) {
+        manifest_.frames_written = frame + 1;
+        write_run_manifest(opt_.results_dir, manifest_);
+    }
+}
+
+void Run::append_history(const physics::HistoryRow& row) {
+    if (comm_.rank() != 0) return;
+    std::string line = std::to_string(row.step) + "," + format_number(row.time);
+    for (double v : row.values) line += "," + format_number(v);
+    history_ << line << '\n';
+    history_.flush();
+}
+
+void Run::progress(std::int64_t step) {
+    const double ke = sim_->kinetic_energy_half_step();
+    const std::int64_t broken = sim_->broken_bonds();
+    if (comm_.rank() != 0) return;
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - loop_start_).count();
+    const double done = double(step - first_step_);
+    const double rate = wall > 0 ? double(global_particles_) * done / wall : 0.0;
+    const double eta = done > 0 ? wall / done * double(steps_ - step) : 0.0;
+    nlohmann::json j{{"step", step},
+                     {"steps", steps_},
+                     {"time", double(step) * sim_->dt()},
+                     {"fraction", double(step) / double(steps_)},
+                     {"wall", wall},
+                     {"particle_steps_per_s", rate},
+                     {"eta", eta},
+                     {"kinetic_energy", ke},
+                     {"broken_bonds", broken}};
+    const std::string line = j.dump();
+    progress_ << line << '\n';
+    progress_.flush();
+    if (!opt_.quiet) std::cout << line << std::endl;
+}
+
+void Run::checkpoint(std::int64_t step) {
+    const auto& p = sim_->particles();
+    const auto& b = sim_->bonds();
+    const auto& c = sim_->contacts();
+    const std::size_t n = p.n_owned;
+    CheckpointData d;
+    d.step = step;
+    d.dt = sim_->dt();
+    d.rank = comm_.rank();
+    d.nranks = comm_.size();
+    d.decomposition = dims_;
+    d.model_fingerprint = fingerprint_;
+    std::int64_t broken = 0;
+    for (auto s : b.state) broken += s != physics::kIntact;
+    d.broken_copies = broken;
+    d.id.assign(p.gid.begin(), p.gid.begin() + std::ptrdiff_t(n));
+    d.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n));
+    d.v.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n));
+    for (std::size_t k = 0; k < b.size(); ++k) {
+        d.bond_partner.push_back(p.gid[b.partner[k]]);
+        d.bond_state.push_back(b.state[k]);
+    }
+    d.damage_n = b.damage_n;
+    d.damage_s = b.damage_s;
+    d.bond_slip = b.slip;
+    d.contacts_built_step = c.built_step;
+    d.contact_offset.assign(c.offset.begin(), c.offset.end());
+    d.contact_partner = c.partner_gid;
+    for (const auto& img : c.partner_image) d.contact_image.push_back({img[0], img[1], img[2]});
+    d.contact_slip = c.slip;
+    d.contact_u_at_build = c.u_at_build;
+    const fs::path name = checkpoint_file_name(step, comm_.rank());
+    if (auto o = collective(comm_, false, [&] { write_checkpoint_h5(opt_.results_dir / name, d); });
+        o.code) {
+        throw Error(ErrorCode::Io, o.message);
+    }
+    // Every rank's file is complete: rank 0 commits the index, then removes older checkpoints.
+    if (auto o = collective(comm_, true, [&] {
+            CheckpointIndex idx{step, comm_.size(), dims_, sim_->dt(), fingerprint_, {}};
+            for (int r = 0; r < comm_.size(); ++r) {
+                const fs::path rel = checkpoint_file_name(step, r);
+                const fs::path abs = opt_.results_dir / rel;
+                idx.files.push_back({rel.string(), std::int64_t(fs::file_size(abs)), sha256_file(abs)});
+            }
+            write_checkpoint_index(opt_.results_dir, idx);
+            const std::string keep = checkpoint_file_name(step, 0).filename().string().substr(0, 17);
+            for (const auto& e : fs::directory_iterator(opt_.results_dir / "checkpoint")) {
+                const std::string fn = e.path().filename().string();
+                if (fn.rfind("ckpt_", 0) == 0 && fn.rfind(keep, 0) != 0) fs::remove(e.path());
+            }
+        });
+        o.code) {
+        throw Error(ErrorCode::Io, o.message);
+    }
+    last_checkpoint_ = step;
+}
+
+void Run::restore() {
+    CheckpointIndex idx;
+    if (auto o = collective(comm_, true, [&] {
+            idx = read_checkpoint_index(opt_.results_dir);
+            if (idx.model_fingerprint != fingerprint_) {
+                throw Error(ErrorCode::InvalidModel,
+                            "the checkpoint was made from another version of the model");
+            }
+            if (idx.nranks != comm_.size() || idx.decomposition != dims_) {
+                throw Error(ErrorCode::InvalidConfig,
+                            "the checkpoint was written by " + std::to_string(idx.nranks) +
+                                " ranks as " + std::to_string(idx.decomposition[0]) + "x" +
+                                std::to_string(idx.decomposition[1]) + "x" +
+                                std::to_string(idx.decomposition[2]) +
+                                "; restart with the same ranks and --decomp");
+            }
+            if (idx.dt != sim_->dt()) {
+                throw Error(ErrorCode::InvalidModel, "the checkpoint's time step differs");
+            }
+        });
+        o.code) {
+        throw Error(o.code == kSolveBadInput ? ErrorCode::InvalidConfig : ErrorCode::InvalidResult,
+                    o.message);
+    }
+    std::vector<std::int64_t> step(1, comm_.rank() == 0 ? idx.step : 0);
+    comm_.max(step.data(), 1);
+    if (auto o = collective(comm_, false, [&] {
+            const CheckpointData d =
+                read_checkpoint_h5(opt_.results_dir / checkpoint_file_name(step[0], comm_.rank()));
+            auto& p = sim_->particles();
+            auto& b = sim_->bonds();
+            const std::size_t n = p.n_owned;
+            if (d.id.size() != n || d.bond_partner.size() != b.size() || d.step != step[0]) {
+                throw Error(ErrorCode::InvalidResult, "the checkpoint does not match this rank's part");
+            }
+            for (std::size_t i = 0; i < n; ++i) {
+                if (d.id[i] != p.gid[i]) {
+                    throw Error(ErrorCode::InvalidResult, "checkpoint particle order differs");
+                }
+                p.u[i] = d.u[i];
+                p.v[i] = d.v[i];
+            }
+            for (std::size_t k = 0; k < b.size(); ++k) {
+                if (d.bond_partner[k] != p.gid[b.partner[k]]) {
+                    throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
+                }
+                b.state[k] = static_cast<std::uint8_t>(d.bond_state[k]);
+                b.damage_n[k] = d.damage_n[k];
+                b.damage_s[k] = d.damage_s[k];
+            }
+            if (!b.slip.empty()) b.slip = d.bond_slip;
+            // Contacts: partner local copies from (global id, image).
+            auto& c = sim_->contacts();
+            c = physics::Contacts{};
+            c.built_step = d.contacts_built_step;
+            if (!d.contact_offset.empty()) {
+                std::unordered_multimap<std::int64_t, std::int32_t> where;
+                for (std::size_t i = 0; i < p.size(); ++i) where.emplace(p.gid[i], std::int32_t(i));
+                c.offset.assign(d.contact_offset.begin(), d.contact_offset.end());
+                for (std::size_t k = 0; k < d.contact_partner.size(); ++k) {
+                    const physics::Image img{std::int8_t(d.contact_image[k][0]),
+                                             std::int8_t(d.contact_image[k][1]),
+                                             std::int8_t(d.contact_image[k][2])};
+                    std::int32_t found = -1;
+                    auto [lo, hi] = where.equal_range(d.contact_partner[k]);
+                    for (auto it = lo; it != hi; ++it) {
+                        if (p.image[it->second] == img) found = it->second;
+                    }
+                    if (found < 0) {
+                        throw Error(ErrorCode::InvalidResult, "checkpoint contact partner " +
+                                                                  std::to_string(d.contact_partner[k]) +
+                                                                  " is not on this rank");
+                    }
+                    c.partner.push_back(found);
+                    c.partner_gid.push_back(d.contact_partner[k]);
+                    c.partner_image.push_back(img);
+                }
+                c.slip = d.contact_slip;
+                c.u_at_build = d.contact_u_at_build;
+            }
+            sim_->set_step_index(step[0]);
+            sim_->rebuild_least_squares();
+        });
+        o.code) {
+        throw Error(ErrorCode::InvalidResult, o.message);
+    }
+    first_step_ = step[0];
+    last_checkpoint_ = step[0];
+}
+
+void Run::finish(RunStatus status, const std::string& message) {
+    if (comm_.rank() != 0) return;
+    manifest_.status = status;
+    manifest_.finished = utc_now();
+    if (!message.empty()) manifest_.message = message;
+    write_run_manifest(opt_.results_dir, manifest_);
+}
+
+int Run::execute() {
+    if (int code = setup()) return code;
+    if (auto o = collective(comm_, false, [&] { prepare_results(); }); o.code) return o.code;
+    if (opt_.restart) {
+        try {
+            restore();
+        } catch (const Error& e) {
+            return exit_code_of(e) == kSolveBadInput ? kSolveBadInput : kSolveFailed;
+        }
+    }
+
+    // Frames: steps 0, k·frame_interval, and the last step.
+    std::vector<RunFrame> frames;
+    const std::int64_t fi = config_.output.frame_interval;
+    for (std::int64_t s = 0; s < steps_; s += (fi > 0 ? fi : steps_)) {
+        frames.push_back({int(frames.size()), s, double(s) * sim_->dt()});
+    }
+    frames.push_back({int(frames.size()), steps_, double(steps_) * sim_->dt()});
+    std::unordered_map<std::int64_t, int> frame_at;
+    for (const auto& f : frames) frame_at[f.step] = f.frame;
+
+    if (auto o = collective(comm_, false, [&] {
+            if (comm_.rank() == 0) {
+                const bool keep = opt_.restart && fs::exists(opt_.results_dir / "run.json");
+                manifest_ = keep ? read_run_manifest(opt_.results_dir) : RunManifest{};
+                manifest_.model = config_.name;
+                manifest_.nranks = comm_.size();
+                manifest_.decomposition = dims_;
+                manifest_.threads = omp_get_max_threads();
+                manifest_.particles = global_particles_;
+                manifest_.bonds = global_bonds_;
+                manifest_.dt = sim_->dt();
+                manifest_.dt_critical = sim_->time_step().critical;
+                manifest_.steps = steps_;
+                manifest_.fields = config_.output.fields;
+                manifest_.frames = frames;
+                manifest_.history_columns = sim_->history_columns();
+                manifest_.status = RunStatus::Running;
+                manifest_.finished.reset();
+                manifest_.message.reset();
+                int written = 0;
+                for (const auto& f : frames) written += f.step < first_step_;
+                manifest_.frames_written = written;
+                if (!keep) manifest_.started = utc_now();
+                write_run_manifest(opt_.results_dir, manifest_);
+                // history.csv: a fresh header, or the rows before the restart step kept.
+                const fs::path hist = opt_.results_dir / "history.csv";
+                std::vector<std::string> kept;
+                if (opt_.restart) {
+                    std::ifstream in(hist);
+                    std::string line;
+                    std::getline(in, line); // header
+                    while (std::getline(in, line)) {
+                        if (std::stoll(line.substr(0, line.find(','))) < first_step_) kept.push_back(line);
+                    }
+                }
+                history_.open(hist, std::ios::trunc);
+                history_ << "step,time";
+                for (const auto& c : manifest_.history_columns) history_ << ',' << c;
+                history_ << '\n';
+                for (const auto& l : kept) history_ << l << '\n';
+                history_.flush();
+                progress_.open(opt_.results_dir / "progress.jsonl",
+                               opt_.restart ? std::ios::app : std::ios::trunc);
+                if (!history_ || !progress_) {
+                    throw Error(ErrorCode::Io, "cannot write history.csv or progress.jsonl in " +
+                                                   opt_.results_dir.string());
+                }
+            }
+            // Reference geometry of the owned particles.
+            const auto& p = sim_->particles();
+            GeometryData g;
+            g.rank = comm_.rank();
+            g.nranks = comm_.size();
+            const auto n = std::ptrdiff_t(p.n_owned);
+            g.id.assign(p.gid.begin(), p.gid.begin() + n);
+            g.position.assign(p.x0.begin(), p.x0.begin() + n);
+            g.material.assign(p.material.begin(), p.material.begin() + n);
+            g.volume.assign(p.volume.begin(), p.volume.begin() + n);
+            write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
+        });
+        o.code) {
+        return o.code;
+    }
+    if (comm_.rank() == 0) {
+        spdlog::info("model {}: {} particles, {} bonds; {} ranks as {}x{}x{}, {} threads each; "
+                     "dt = {:.6g} s ({:.3f} of dt_crit = {:.6g} s, {}); {} steps from step {}",
+                     config_.name, global_particles_, global_bonds_, comm_.size(), dims_[0],
+                     dims_[1], dims_[2], omp_get_max_threads(), sim_->dt(),
+                     sim_->dt() / sim_->time_step().critical, sim_->time_step().critical,
+                     sim_->time_step().source, steps_, first_step_);
+    }
+
+    loop_start_ = std::chrono::steady_clock::now();
+    const auto& out = config_.output;
+    try {
+        for (std::int64_t n = first_step_; n < steps_; ++n) {
+            if ((n - first_step_) % kSignalCheckInterval == 0 && n > first_step_ &&
+                comm_.any(g_stop != 0)) {
+                checkpoint(n);
+                finish(RunStatus::Interrupted, "stopped by a signal at step " + std::to_string(n));
+                if (comm_.rank() == 0) {
+                    spdlog::warn("stopped by a signal: checkpoint at step {} written", n);
+                }
+                return kSolveInterrupted;
+            }
+            if (auto it = frame_at.find(n); it != frame_at.end()) write_frame(it->second);
+            const bool record = n % out.history_interval == 0 || n + 1 == steps_;
+            sim_->step(record);
+            if (record) append_history(sim_->history_row());
+            if ((n + 1) % out.progress_interval == 0 || n + 1 == steps_) progress(n + 1);
+            if (out.checkpoint_interval > 0 && (n + 1) % out.checkpoint_interval == 0 &&
+                n + 1 < steps_) {
+                checkpoint(n + 1);
+            }
+        }
+        write_frame(frame_at.at(steps_));
+    } catch (const Error& e) {
+        if (comm_.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
+        finish(RunStatus::Failed, e.what());
+        return kSolveFailed;
+    }
+    finish(RunStatus::Completed);
+    if (comm_.rank() == 0) {
+        const auto& t = sim_->timers();
+        const double wall =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - loop_start_).count();
+        spdlog::info("completed {} steps in {:.3f} s ({:.4g} particle-steps/s); rank 0 regions "
+                     "(s): halo {:.3f}, strain {:.3f}, bonds {:.3f}, shear {:.3f}, contacts {:.3f}, "
+                     "external {:.3f}, integrate {:.3f}, breaks {:.3f}",
+                     steps_ - first_step_, wall,
+                     wall > 0 ? double(global_particles_) * double(steps_ - first_step_) / wall : 0.0,
+                     t.halo, t.strain, t.bonds, t.shear, t.contacts, t.external, t.integrate,
+                     t.breaks);
+    }
+    return kSolveCompleted;
+}
+
+} // namespace
+
+void request_stop() { g_stop = 1; }
+
+std::array<int, 3> parse_decomposition(const std::string& text) {
+    std::array<int, 3> d{};
+    char x1 = 0, x2 = 0;
+    std::istringstream in(text);
+    if (!(in >> d[0] >> x1 >> d[1] >> x2 >> d[2]) || x1 != 'x' || x2 != 'x' || !in.eof() ||
+        d[0] < 1 || d[1] < 1 || d[2] < 1) {
+        throw Error(ErrorCode::InvalidConfig,
+                    "--decomp \"" + text + "\" is not a process grid like 2x2x1 (three positive "
+                                           "integers joined by x)");
+    }
+    return d;
+}
+
+int solve(const SolveOptions& options, Comm& comm) {
+    if (options.threads > 0) omp_set_num_threads(options.threads);
+    Run run(options, comm);
+    return run.execute();
+}
+
+int cut(const fs::path& model_dir, int nranks, const std::optional<std::array<int, 3>>& decomposition,
+        bool force, Comm& comm) {
+    const auto o = collective(comm, true, [&] {
+        const Model model = load_model(model_dir);
+        const std::array<int, 3> d =
+            decomposition ? *decomposition
+                          : physics::choose_grid(nranks, bounds_of(model.data.particles),
+                                                 model.config.domain,
+                                                 1.5 * model.config.lattice.spacing);
+        if (d[0] * d[1] * d[2] != nranks) {
+            throw Error(ErrorCode::InvalidConfig, "--decomp does not have --ranks subdomains");
+        }
+        const std::string fp = model_fingerprint(model_dir);
+        const fs::path dir = model_dir / partition_dir_name(d);
+        bool exists = false;
+        const bool same = partition_matches(dir, d, fp, exists);
+        if (exists && !force) {
+            throw Error(ErrorCode::InvalidConfig,
+                        dir.string() + " already exists" +
+                            (same ? " (cut from this model)" : " (cut from another version of the model)") +
+                            "; use --force to replace it");
+        }
+        write_partition(model_dir, model, d, fp);
+        std::cout << "dlsm-solve: wrote " << dir.string() << " (" << nranks << " ranks as " << d[0]
+                  << "x" << d[1] << "x" << d[2] << ")" << std::endl;
+    });
+    return o.code;
+}
+
+} // namespace dlsm::driver
