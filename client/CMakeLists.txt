@@ -1,1 +1,25 @@
+# client/: `dlsm`, the workstation command line. dlsm_client holds everything but main (the
+# command groups and the model builders, unit-tested in tests/client); dlsm is a thin main.
+find_package(PNG REQUIRED) # Debian: libpng-dev (the image-based builder reads PNG)
 
+add_library(dlsm_client STATIC
+  src/cli_support.cpp
+  src/model_commands.cpp
+  src/validate_command.cpp
+  src/merge_command.cpp
+  src/builders/common.cpp
+  src/builders/box.cpp
+  src/builders/brazilian_disc.cpp
+  src/builders/tbm_cutter.cpp
+  src/builders/uniaxial_image.cpp
+  src/builders/grey_image.cpp
+  src/builders/blast_tunnel.cpp
+)
+target_include_directories(dlsm_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(dlsm_client
+  PUBLIC dlsm_common CLI11::CLI11 fmt::fmt spdlog::spdlog
+  PRIVATE PNG::PNG)
+target_compile_definitions(dlsm_client PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
+
+add_executable(dlsm app/main.cpp)
+target_link_libraries(dlsm PRIVATE dlsm_client)

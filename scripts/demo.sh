@@ -15,8 +15,7 @@ rm -rf "$out"
 mkdir -p "$out"
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 echo "== 1. build a model: a brittle tension bar"
-"$build/client/dlsm" model box --cells 10 10 20 --spacing 1e-3 --law brittle --u-ult 1e-7 \
-  --load tension --frames 10 -o "$out/bar"
+"$build/client/dlsm" model box --small --frames 10 -o "$out/bar"
 echo "== 2. run it on 2 MPI ranks"
 mpirun -np 2 --oversubscribe "$build/solver/dlsm-solve" "$out/bar" -o "$out/results" --threads 1
 echo "== 3. merge the per-rank files"

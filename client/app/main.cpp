@@ -1,0 +1,16 @@
+// `dlsm`: the workstation command line. Builds the CLI11 app from the command groups
+// (commands.hpp) and runs it; run_app() reports every error as "dlsm: error: <message>" with
+// exit code 2 (bad input) or 1 (other failures).
+#include <CLI/CLI.hpp>
+
+#include "cli_support.hpp"
+#include "commands.hpp"
+
+int main(int argc, char** argv) {
+    CLI::App app;
+    dlsm::client::configure_app(app);
+    dlsm::client::add_model_commands(app);
+    dlsm::client::add_validate_command(app);
+    dlsm::client::add_merge_command(app);
+    return dlsm::client::run_app(app, argc, argv);
+}

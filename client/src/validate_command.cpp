@@ -1,0 +1,136 @@
+// `dlsm validate MODEL_DIR [--json]`: loads and validates a model folder (load_model) and
+// prints a summary, or the error. Exit code 0 when valid, 2 when the model is invalid, 1 when
+// it cannot be read for another reason (exit_code() in cli_support.hpp).
+#include <iostream>
+#include <memory>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "builders/common.hpp"
+#include "cli_support.hpp"
+#include "commands.hpp"
+#include "dlsm/common/model_data.hpp"
+
+namespace dlsm::client {
+
+namespace {
+
+struct ValidateOptions {
+    std::filesystem::path dir;
+    bool json = false;
+};
+
+nlohmann::json summary_json(const Model& model) {
+    const ModelConfig& c = model.config;
+    nlohmann::json j;
+    j["valid"] = true;
+    j["model"] = model.dir.string();
+    j["name"] = c.name;
+    j["description"] = c.description;
+    j["particles"] = model.data.particles.size();
+    j["bonds"] = model.data.bonds.size();
+    j["lattice"] = {{"type", to_string(c.lattice.type)}, {"spacing", c.lattice.spacing}};
+    nlohmann::json materials = nlohmann::json::array();
+    for (const MaterialConfig& m : c.materials) {
+        materials.push_back({{"name", m.name},
+                             {"youngs_modulus", m.youngs_modulus},
+                             {"poisson_ratio", m.poisson_ratio},
+                             {"density", m.density},
+                             {"law", to_string(m.normal.type)}});
+    }
+    j["materials"] = materials;
+    nlohmann::json boundaries = nlohmann::json::array();
+    for (const BoundaryConfig& b : c.boundaries)
+        boundaries.push_back({{"name", b.name}, {"type", to_string(b.type)}});
+    j["boundaries"] = boundaries;
+    nlohmann::json probes = nlohmann::json::array();
+    for (const ProbeConfig& p : c.output.probes)
+        probes.push_back(p.name);
+    j["probes"] = probes;
+    if (c.solver.steps)
+        j["steps"] = *c.solver.steps;
+    if (c.solver.duration)
+        j["duration"] = *c.solver.duration;
+    if (c.solver.dt)
+        j["dt"] = *c.solver.dt;
+    // SC-18 closed form; for other lattices an estimate (the solver measures the limit).
+    j["dt_critical_estimate"] = builders::critical_dt_estimate(c);
+    j["steps_estimate"] = builders::steps_estimate(c);
+    return j;
+}
+
+void print_summary(const Model& model) {
+    const ModelConfig& c = model.config;
+    std::string materials;
+    for (const MaterialConfig& m : c.materials) {
+        materials += fmt::format("{}{} (E {:g} Pa, nu {:g}, rho {:g} kg/m^3, {})",
+                                 materials.empty() ? "" : ", ", m.name, m.youngs_modulus,
+                                 m.poisson_ratio, m.density, to_string(m.normal.type));
+    }
+    std::string boundaries;
+    for (const BoundaryConfig& b : c.boundaries)
+        boundaries +=
+            fmt::format("{}{} ({})", boundaries.empty() ? "" : ", ", b.name, to_string(b.type));
+    std::string probes;
+    for (const ProbeConfig& p : c.output.probes)
+        probes += (probes.empty() ? "" : ", ") + p.name;
+    std::string run = c.solver.steps ? fmt::format("{} steps", *c.solver.steps)
+                                     : fmt::format("duration {:g} s", *c.solver.duration);
+    if (c.solver.dt)
+        run += fmt::format(", dt {:g} s", *c.solver.dt);
+    std::cout << fmt::format("{}: valid model '{}'\n", model.dir.string(), c.name);
+    if (!c.description.empty())
+        std::cout << fmt::format("  description: {}\n", c.description);
+    std::cout << fmt::format("  particles:   {}\n  bonds:       {}\n", model.data.particles.size(),
+                             model.data.bonds.size())
+              << fmt::format("  lattice:     {}, spacing {:g} m\n", to_string(c.lattice.type),
+                             c.lattice.spacing)
+              << fmt::format("  materials:   {}\n", materials)
+              << fmt::format("  boundaries:  {}\n", boundaries.empty() ? "none" : boundaries)
+              << fmt::format("  probes:      {}\n", probes.empty() ? "none" : probes)
+              << fmt::format("  run:         {} (about {} steps at dt {:g} s)\n", run,
+                             builders::steps_estimate(c), builders::dt_estimate(c));
+}
+
+void run_validate(const ValidateOptions& o) {
+    Model model;
+    try {
+        model = load_model(o.dir);
+    } catch (const Error& e) {
+        const std::string what = e.what();
+        const std::string message =
+            what.starts_with(o.dir.string()) ? what : o.dir.string() + ": " + what;
+        if (!o.json)
+            throw Error(e.code(), message);
+        nlohmann::json j;
+        j["valid"] = false;
+        j["model"] = o.dir.string();
+        j["error"] = {{"code", to_string(e.code())}, {"message", message}};
+        std::cout << j.dump(2) << "\n";
+        throw CommandExit(exit_code(e.code()));
+    }
+    if (o.json) {
+        std::cout << summary_json(model).dump(2) << "\n";
+    } else {
+        print_summary(model);
+    }
+}
+
+} // namespace
+
+void add_validate_command(CLI::App& app) {
+    auto o = std::make_shared<ValidateOptions>();
+    CLI::App* sub = app.add_subcommand(
+        "validate", "Load a model folder (model.json + particles.h5), check it completely and "
+                    "print a summary; exit code 2 if it is invalid");
+    sub->add_option("MODEL_DIR", o->dir, "the model folder")
+        ->required()
+        ->check(CLI::ExistingDirectory);
+    sub->add_flag("--json", o->json,
+                  "print a JSON object: {\"valid\": true, ...} or {\"valid\": false, \"error\": "
+                  "{\"code\", \"message\"}}");
+    sub->callback([o] { run_validate(*o); });
+}
+
+} // namespace dlsm::client

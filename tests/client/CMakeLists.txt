@@ -1,0 +1,2 @@
+dlsm_add_unit_test(test_builders SOURCES test_builders.cpp LIBS dlsm_client)
+target_compile_definitions(test_builders PRIVATE DLSM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
