@@ -17,7 +17,7 @@ function(dlsm_add_unit_test target)
   target_link_libraries(${target} PRIVATE ${T_LIBS} dlsm_test_main Catch2::Catch2)
   add_test(NAME ${target} COMMAND ${target})
   set_tests_properties(${target} PROPERTIES LABELS "unit;${T_LABELS}"
-                       ENVIRONMENT "OMP_NUM_THREADS=2")
+                       ENVIRONMENT "OMP_NUM_THREADS=2;OMP_WAIT_POLICY=passive")
 endfunction()
 
 function(dlsm_add_mpi_test target)

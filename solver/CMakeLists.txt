@@ -24,5 +24,5 @@ target_include_directories(dlsm_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/driver
 target_link_libraries(dlsm_solver PUBLIC dlsm_physics PRIVATE spdlog::spdlog fmt::fmt)
 
 add_executable(dlsm-solve app/solve_main.cpp)
-target_link_libraries(dlsm-solve PRIVATE dlsm_solver dlsm_parallel CLI11::CLI11)
+target_link_libraries(dlsm-solve PRIVATE dlsm_solver dlsm_parallel CLI11::CLI11 spdlog::spdlog)
 target_compile_definitions(dlsm-solve PRIVATE DLSM_VERSION="${PROJECT_VERSION}")

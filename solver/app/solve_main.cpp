@@ -5,6 +5,8 @@
 #include <iostream>
 
 #include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
 
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/solver_exit.hpp"
@@ -18,6 +20,9 @@ extern "C" void on_signal(int) { dlsm::driver::request_stop(); }
 int main(int argc, char** argv) {
     dlsm::parallel::MpiSession mpi(argc, argv);
     dlsm::parallel::MpiComm comm;
+    // Logs go to stderr; stdout carries only the progress lines (JSON, one per line).
+    spdlog::set_default_logger(spdlog::stderr_color_mt("dlsm-solve"));
+    spdlog::set_pattern("dlsm-solve: %^%l%$: %v");
 
     CLI::App app{"dlsm-solve: the distinct lattice spring model solver (MPI + OpenMP)"};
     app.set_version_flag("--version", DLSM_VERSION);
@@ -65,7 +70,13 @@ int main(int argc, char** argv) {
         if (comm.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << "\n";
         return dlsm::kSolveBadInput;
     }
+    // SIGTERM/SIGINT sent to the ranks, or SIGUSR1 sent to mpirun (which forwards SIGUSR1 to
+    // every rank but kills them on SIGTERM): checkpoint, then exit with kSolveInterrupted.
     std::signal(SIGTERM, on_signal);
     std::signal(SIGINT, on_signal);
+    std::signal(SIGUSR1, on_signal);
+    // mpirun closes the ranks' stdout while it forwards a signal: a progress line written then
+    // must not kill the rank before it has written its checkpoint.
+    std::signal(SIGPIPE, SIG_IGN);
     return dlsm::driver::solve(opt, comm);
 }

@@ -101,6 +101,7 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
     parallel::MpiComm comm;
     const int np = comm.size();
     const int steps = 900;
+    set_min_threaded_particles(0); // a small model, but the threaded loops must run
     for (std::array<bool, 3> periodic : {std::array<bool, 3>{false, false, false},
                                          std::array<bool, 3>{true, false, false}}) {
         const Problem pr = fracture_problem(periodic);

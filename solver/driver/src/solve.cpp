@@ -704,7 +704,11 @@ std::array<int, 3> parse_decomposition(const std::string& text) {
 int solve(const SolveOptions& options, Comm& comm) {
     if (options.threads > 0) omp_set_num_threads(options.threads);
     Run run(options, comm);
-    return run.execute();
+    const int code = run.execute();
+    // Every rank leaves together, after rank 0 has written run.json: mpirun terminates the
+    // remaining ranks within a second of the first non-zero exit.
+    (void)comm.sum_of(std::int64_t(0));
+    return code;
 }
 
 int cut(const fs::path& model_dir, int nranks, const std::optional<std::array<int, 3>>& decomposition,

@@ -51,7 +51,7 @@ void Simulation::search_contacts() {
     Contacts next;
     next.offset.assign(n + 1, 0);
     std::vector<std::vector<std::int32_t>> found(n);
-#pragma omp parallel for schedule(dynamic, 256)
+#pragma omp parallel for schedule(dynamic, 256) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         const CellKey c = key_of(x[i]);
         for (std::int64_t dz = -1; dz <= 1; ++dz) {
@@ -133,7 +133,7 @@ void Simulation::contact_pass(bool record) {
     const double dt = dt_info_.dt;
     const bool friction = std::any_of(b_.params.begin(), b_.params.end(),
                                       [](const BondParams& bp) { return bp.friction > 0; });
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         Vec3 force{};
         double energy = 0;

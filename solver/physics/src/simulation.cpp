@@ -51,6 +51,13 @@ Mat3 zero_mat() { return Mat3{}; }
 
 } // namespace
 
+namespace {
+std::size_t g_min_threaded = 2048;
+} // namespace
+
+void set_min_threaded_particles(std::size_t n) { g_min_threaded = n; }
+std::size_t min_threaded_particles() { return g_min_threaded; }
+
 // -------------------------------------------------------------------------------------------
 // Set-up
 
@@ -64,6 +71,7 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
     // 1. Owned particles.
     const std::size_t n = model.gid.size();
     p_.n_owned = n;
+    threaded_ = n >= g_min_threaded;
     p_.gid = model.gid;
     p_.x0 = model.x0;
     p_.image.assign(n, Image{0, 0, 0});
@@ -398,7 +406,7 @@ void Simulation::strain_pass() {
     ScopedTimer t(timers_.strain);
     const std::size_t n = p_.n_owned;
     const bool macro = has_macro_;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (!p_.lsq_ok[i]) {
             p_.strain[i] = Sym6{};
@@ -427,7 +435,7 @@ void Simulation::bond_pass(bool record, bool linear) {
     const bool virial = measure_virial_;
     if (virial) virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         Vec3 force{};
         Sym6 tau{};
@@ -522,7 +530,7 @@ void Simulation::shear_force_pass(bool record) {
     ScopedTimer t(timers_.shear);
     const std::size_t n = p_.n_owned;
     const bool virial = measure_virial_;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
         // of the least-squares set (docs/PHYSICS.md, "Shear forces").
@@ -598,7 +606,7 @@ void Simulation::external_forces(bool record) {
     // Damping (quasi-static runs), applied to the unbalanced force with v^{n−½}.
     if (config_.solver.damping == DampingType::Local) {
         const double a = config_.solver.damping_alpha;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
         for (std::size_t i = 0; i < n; ++i) {
             for (int c = 0; c < 3; ++c) {
                 const double vc = p_.v[i][c];
@@ -608,7 +616,7 @@ void Simulation::external_forces(bool record) {
         }
     } else if (config_.solver.damping == DampingType::Viscous) {
         const double c = config_.solver.damping_c;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
         for (std::size_t i = 0; i < n; ++i) p_.f[i] -= (c * p_.mass[i]) * p_.v[i];
     }
 }
@@ -643,7 +651,7 @@ void Simulation::integrate(bool record) {
     const double dt = dt_info_.dt;
     if (record) v_before_.assign(p_.v.begin(), p_.v.begin() + static_cast<std::ptrdiff_t>(n));
     // Eq. 2: v^{n+½} = v^{n−½} + ΣF^n / m Δt.
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
     prescribe_velocities((double(step_) + 0.5) * dt);
     if (record) {
@@ -659,7 +667,7 @@ void Simulation::integrate(bool record) {
         }
     }
     // Eq. 3: u^{n+1} = u^n + v^{n+½} Δt.
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) p_.u[i] += dt * p_.v[i];
     if (record) {
         rec_kinetic_.resize(n);
@@ -675,7 +683,7 @@ void Simulation::commit_breaks() {
     ScopedTimer t(timers_.breaks);
     const std::size_t n = p_.n_owned;
     std::int64_t newly = 0;
-#pragma omp parallel for schedule(static) reduction(+ : newly)
+#pragma omp parallel for schedule(static) reduction(+ : newly) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         bool changed = false;
         for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {

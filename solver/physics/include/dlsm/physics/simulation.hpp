@@ -55,6 +55,12 @@ struct TimeStepInfo {
     std::string source;     // how Δt_crit was obtained
 };
 
+// Loops over fewer owned particles than this run on one thread: below it the cost of waking
+// the thread team exceeds the work (a 1,000-particle step takes microseconds). Results do not
+// depend on it (every loop writes only its own entries). Set before constructing a Simulation.
+void set_min_threaded_particles(std::size_t n);
+std::size_t min_threaded_particles();
+
 class Simulation {
 public:
     // Collective. Derives the micro parameters, builds ghosts and bond copies, compiles the
@@ -151,6 +157,7 @@ private:
     double ghost_width_ = 0;
     bool has_macro_ = false;
     bool need_ghost_v_ = false; // friction needs the partners' velocities
+    bool threaded_ = true;      // OpenMP loops on (n_owned ≥ min_threaded_particles())
     TimeStepInfo dt_info_;
     std::int64_t step_ = 0;
     std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)

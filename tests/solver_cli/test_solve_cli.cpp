@@ -1,0 +1,281 @@
+// dlsm-solve as users run it (issues 3 and 4): under mpirun, from model folders built by the
+// `dlsm` client. Restart continues bit-identically, SIGTERM leaves a usable checkpoint, a
+// truncated checkpoint is refused, the domain cutter refuses to overwrite, merged results of a
+// 4-rank run equal the serial run's, every builder's small model runs, and bad input gets a
+// clear error and exit status 2.
+#include <catch2/catch.hpp>
+
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "../support/process.hpp"
+#include "dlsm/common/checkpoint.hpp"
+#include "dlsm/common/result_files.hpp"
+#include "dlsm/common/solver_exit.hpp"
+
+namespace fs = std::filesystem;
+using dlsm::test::Process;
+using dlsm::test::TempDir;
+
+namespace {
+
+const std::string kSolve = DLSM_SOLVE_EXE;
+const std::string kCli = DLSM_CLI_EXE;
+const std::string kMpirun = DLSM_MPIRUN;
+const std::string kH5diff = DLSM_H5DIFF;
+
+int solve(int np, const fs::path& model, const fs::path& results, const fs::path& log,
+          std::vector<std::string> extra = {}) {
+    std::vector<std::string> argv{kMpirun, "-np", std::to_string(np), "--oversubscribe",
+                                  kSolve, model.string(), "-o", results.string(), "-q",
+                                  "--threads", "1"};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    return dlsm::test::run(argv, log, dlsm::test::mpi_env());
+}
+
+// A small brittle tension bar from the box builder, with JSON edits applied.
+fs::path make_bar(const fs::path& dir, const std::string& name, const nlohmann::json& output,
+                  std::int64_t steps, std::vector<std::string> extra = {}) {
+    const fs::path model = dir / name;
+    std::vector<std::string> argv{kCli, "model", "box", "--cells", "6", "6", "12", "--spacing",
+                                  "1e-3", "--strain-rate", "20", "--steps", std::to_string(steps),
+                                  "-o", model.string()};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    REQUIRE(dlsm::test::run(argv, dir / (name + "-build")) == 0);
+    std::ifstream in(model / "model.json");
+    nlohmann::json j = nlohmann::json::parse(in);
+    for (auto& [k, v] : output.items()) j["output"][k] = v;
+    std::ofstream(model / "model.json") << j.dump(2);
+    return model;
+}
+
+// Every frame of two result folders: same ids, same bits (merged by global id).
+void require_same_frames(const fs::path& a, const fs::path& b) {
+    const auto ma = dlsm::read_run_manifest(a), mb = dlsm::read_run_manifest(b);
+    REQUIRE(ma.frames.size() == mb.frames.size());
+    for (const auto& f : ma.frames) {
+        auto gather = [&](const fs::path& dir, int nranks) {
+            std::map<std::int64_t, std::tuple<dlsm::Vec3, dlsm::Vec3, dlsm::Sym6, float>> all;
+            for (int r = 0; r < nranks; ++r) {
+                const auto fr = dlsm::read_frame_h5(dir / dlsm::frame_file_name(f.frame, r));
+                for (std::size_t i = 0; i < fr.size(); ++i) {
+                    all[fr.id[i]] = {fr.displacement[i], fr.velocity[i], fr.strain[i], fr.damage[i]};
+                }
+            }
+            return all;
+        };
+        const auto fa = gather(a, ma.nranks), fb = gather(b, mb.nranks);
+        INFO("frame " << f.frame);
+        REQUIRE(fa.size() == fb.size());
+        CHECK(fa == fb); // bit-exact comparison of doubles
+    }
+}
+
+std::string slurp(const fs::path& p) { return Process::slurp(p); }
+
+} // namespace
+
+TEST_CASE("restart from a checkpoint continues bit-identically", "[cli][restart]") {
+    for (int np : {1, 4}) {
+        TempDir tmp("restart");
+        const fs::path model = make_bar(tmp.path, "bar", {{"checkpoint_interval", 300},
+                                                          {"frame_interval", 200}}, 600);
+        REQUIRE(solve(np, model, tmp.path / "a", tmp.path / "a") == dlsm::kSolveCompleted);
+        // Run b: the same, then restarted from its checkpoint at step 300 (frames and history
+        // rows after it are recomputed).
+        REQUIRE(solve(np, model, tmp.path / "b", tmp.path / "b") == dlsm::kSolveCompleted);
+        const auto idx = dlsm::read_checkpoint_index(tmp.path / "b");
+        CHECK(idx.step == 300);
+        CHECK(idx.nranks == np);
+        REQUIRE(solve(np, model, tmp.path / "b", tmp.path / "b2", {"--restart"}) ==
+                dlsm::kSolveCompleted);
+        INFO(np << " ranks");
+        require_same_frames(tmp.path / "a", tmp.path / "b");
+        CHECK(slurp(tmp.path / "a" / "history.csv") == slurp(tmp.path / "b" / "history.csv"));
+        CHECK(slurp(tmp.path / "b2.err").find("from step 300") != std::string::npos);
+    }
+}
+
+TEST_CASE("a stop signal leaves a usable checkpoint; a truncated checkpoint is refused",
+          "[cli][signal]") {
+    TempDir tmp("signal");
+    const fs::path model = make_bar(tmp.path, "bar", {{"progress_interval", 20}, {"frame_interval", 0}},
+                                    40000);
+    const fs::path res = tmp.path / "res";
+    Process p = dlsm::test::spawn({kMpirun, "-np", "2", "--oversubscribe", kSolve, model.string(),
+                                   "-o", res.string(), "--threads", "1"},
+                                  tmp.path / "run", dlsm::test::mpi_env());
+    // Wait for the step loop to be running (a progress line), then ask it to stop.
+    REQUIRE(dlsm::test::wait_for([&] { return fs::exists(res / "progress.jsonl") &&
+                                              fs::file_size(res / "progress.jsonl") > 0; },
+                                 std::chrono::seconds(120)));
+    // mpirun forwards SIGUSR1 to every rank (SIGTERM it would answer by killing them).
+    kill(p.pid, SIGUSR1);
+    const int status = p.wait();
+    INFO(p.stderr_text());
+    // Every rank exits with kSolveInterrupted; mpirun reports a failure status of its own, so
+    // run.json is the authority (and the daemon reads it).
+    CHECK(status != dlsm::kSolveCompleted);
+    const auto manifest = dlsm::read_run_manifest(res);
+    CHECK(manifest.status == dlsm::RunStatus::Interrupted);
+    const auto idx = dlsm::read_checkpoint_index(res);
+    CHECK(idx.step > 0);
+    CHECK(idx.step < 40000);
+    CHECK(idx.files.size() == 2);
+
+    // A truncated checkpoint file: detected and refused, and the stored results stay.
+    fs::resize_file(res / idx.files[1].name, fs::file_size(res / idx.files[1].name) / 2);
+    const int refused = solve(2, model, res, tmp.path / "restart", {"--restart"});
+    CHECK(refused != dlsm::kSolveCompleted);
+    CHECK(slurp(tmp.path / "restart.err").find("truncated") != std::string::npos);
+    CHECK(fs::exists(res / "history.csv"));
+    CHECK(dlsm::read_run_manifest(res).status == dlsm::RunStatus::Interrupted);
+}
+
+TEST_CASE("a signalled dlsm-solve exits with the documented status", "[cli][signal]") {
+    TempDir tmp("signal1");
+    const fs::path model = make_bar(tmp.path, "bar", {{"progress_interval", 20}}, 40000);
+    const fs::path res = tmp.path / "res";
+    // Without mpirun (an MPI singleton), the status is the solver's own.
+    Process p = dlsm::test::spawn({kSolve, model.string(), "-o", res.string(), "--threads", "1"},
+                                  tmp.path / "run", dlsm::test::mpi_env());
+    REQUIRE(dlsm::test::wait_for([&] { return fs::exists(res / "progress.jsonl") &&
+                                              fs::file_size(res / "progress.jsonl") > 0; },
+                                 std::chrono::seconds(120)));
+    kill(p.pid, SIGTERM);
+    CHECK(p.wait() == dlsm::kSolveInterrupted);
+    CHECK(dlsm::read_run_manifest(res).status == dlsm::RunStatus::Interrupted);
+    CHECK(dlsm::read_checkpoint_index(res).step > 0);
+}
+
+TEST_CASE("the domain cutter writes per-rank partitions and refuses to overwrite",
+          "[cli][cut]") {
+    TempDir tmp("cut");
+    const fs::path model = make_bar(tmp.path, "bar", nlohmann::json::object(), 50);
+    const auto cut = [&](std::vector<std::string> extra) {
+        std::vector<std::string> argv{kSolve, "cut", model.string(), "--ranks", "4"};
+        argv.insert(argv.end(), extra.begin(), extra.end());
+        return dlsm::test::run(argv, tmp.path / "cut", dlsm::test::mpi_env());
+    };
+    REQUIRE(cut({"--decomp", "2x2x1"}) == 0);
+    for (int r = 0; r < 4; ++r) CHECK(fs::exists(model / "partition/2x2x1" / ("rank_000" + std::to_string(r) + ".h5")));
+    CHECK(cut({"--decomp", "2x2x1"}) == dlsm::kSolveBadInput);
+    CHECK(slurp(tmp.path / "cut.err").find("--force") != std::string::npos);
+    CHECK(cut({"--decomp", "2x2x1", "--force"}) == 0);
+    // The solver uses it; after the model changes it refuses the stale partition.
+    CHECK(solve(4, model, tmp.path / "r1", tmp.path / "r1", {"--decomp", "2x2x1"}) == 0);
+    {
+        std::ifstream in(model / "model.json");
+        nlohmann::json j = nlohmann::json::parse(in);
+        j["description"] = "changed";
+        std::ofstream(model / "model.json") << j.dump(2);
+    }
+    CHECK(solve(4, model, tmp.path / "r2", tmp.path / "r2", {"--decomp", "2x2x1"}) ==
+          dlsm::kSolveBadInput);
+    CHECK(slurp(tmp.path / "r2.err").find("another version of the model") != std::string::npos);
+    // Missing partitions are cut implicitly.
+    CHECK(solve(2, model, tmp.path / "r3", tmp.path / "r3") == 0);
+}
+
+TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals the serial one",
+          "[cli][merge]") {
+    TempDir tmp("merge");
+    const fs::path model = make_bar(tmp.path, "bar", {{"frame_interval", 150}}, 450);
+    REQUIRE(solve(1, model, tmp.path / "serial", tmp.path / "serial") == 0);
+    REQUIRE(solve(4, model, tmp.path / "par", tmp.path / "par", {"--decomp", "2x2x1"}) == 0);
+    // Ownership: the geometry files of the 4 ranks partition the ids.
+    std::set<std::int64_t> ids;
+    std::size_t total = 0;
+    for (int r = 0; r < 4; ++r) {
+        const auto g = dlsm::read_geometry_h5(tmp.path / "par" / dlsm::geometry_file_name(r));
+        total += g.size();
+        ids.insert(g.id.begin(), g.id.end());
+    }
+    CHECK(total == ids.size());
+    CHECK(std::int64_t(total) == dlsm::read_run_manifest(tmp.path / "par").particles);
+    for (const char* which : {"serial", "par"}) {
+        REQUIRE(dlsm::test::run({kCli, "merge", (tmp.path / which).string(), "--no-plots"},
+                                tmp.path / (std::string("merge-") + which)) == 0);
+    }
+    // h5diff compares every dataset exactly; only the provenance attribute nranks may differ.
+    dlsm::test::run({kH5diff, "-v", (tmp.path / "serial/merged/results.h5").string(),
+                     (tmp.path / "par/merged/results.h5").string()},
+                    tmp.path / "h5diff");
+    std::istringstream report(slurp(tmp.path / "h5diff.out"));
+    std::string line, current;
+    int datasets = 0, differing = 0;
+    while (std::getline(report, line)) {
+        if (line.rfind("dataset:", 0) == 0) {
+            current = line;
+            ++datasets;
+        } else if (!current.empty() && line.find("differences found") != std::string::npos) {
+            if (line.rfind("0 differences found", 0) != 0) {
+                ++differing;
+                UNSCOPED_INFO(current << ": " << line);
+            }
+            current.clear();
+        }
+    }
+    CHECK(datasets >= 4 * 5 + 4); // 4 frames × 5 fields + the particle datasets
+    CHECK(differing == 0);
+    CHECK(slurp(tmp.path / "serial/merged/history.csv") == slurp(tmp.path / "par/merged/history.csv"));
+}
+
+TEST_CASE("every builder's small model validates and runs a few hundred steps", "[cli][builders]") {
+    TempDir tmp("builders");
+    for (const char* builder : {"box", "brazilian-disc", "tbm-cutter", "uniaxial-image", "blast-tunnel"}) {
+        const fs::path model = tmp.path / builder;
+        std::vector<std::string> argv{kCli, "model", builder, "--small", "--steps", "200", "-o",
+                                      model.string()};
+        if (std::string(builder) == "uniaxial-image") {
+            argv.insert(argv.end(), {"--image", DLSM_EXAMPLES "/uniaxial-image/granite.pgm"});
+        }
+        INFO(builder);
+        REQUIRE(dlsm::test::run(argv, tmp.path / (std::string(builder) + "-build")) == 0);
+        CHECK(dlsm::test::run({kCli, "validate", model.string()}, tmp.path / "validate") == 0);
+        const int rc = solve(2, model, tmp.path / (std::string(builder) + "-res"),
+                             tmp.path / (std::string(builder) + "-run"));
+        INFO(slurp(tmp.path / (std::string(builder) + "-run.err")));
+        CHECK(rc == dlsm::kSolveCompleted);
+        CHECK(dlsm::read_run_manifest(tmp.path / (std::string(builder) + "-res")).status ==
+              dlsm::RunStatus::Completed);
+    }
+}
+
+TEST_CASE("bad input: a clear error naming the problem, exit status 2, nothing run",
+          "[cli][bad-input]") {
+    TempDir tmp("bad");
+    const fs::path model = make_bar(tmp.path, "bar", nlohmann::json::object(), 50);
+    SECTION("invalid model.json") {
+        std::ifstream in(model / "model.json");
+        nlohmann::json j = nlohmann::json::parse(in);
+        j["materials"][0]["poisson_ratio"] = 0.3;
+        std::ofstream(model / "model.json") << j.dump(2);
+        CHECK(solve(1, model, tmp.path / "r", tmp.path / "r") == dlsm::kSolveBadInput);
+        CHECK(slurp(tmp.path / "r.err").find("materials[0].poisson_ratio") != std::string::npos);
+        CHECK(!fs::exists(tmp.path / "r" / "run.json"));
+    }
+    SECTION("a time step above the stable limit") {
+        std::ifstream in(model / "model.json");
+        nlohmann::json j = nlohmann::json::parse(in);
+        j["solver"]["dt"] = 1e-5;
+        std::ofstream(model / "model.json") << j.dump(2);
+        CHECK(solve(1, model, tmp.path / "r", tmp.path / "r") == dlsm::kSolveBadInput);
+        CHECK(slurp(tmp.path / "r.err").find("dt_crit") != std::string::npos);
+    }
+    SECTION("a results folder holding another run") {
+        CHECK(solve(1, model, tmp.path / "r", tmp.path / "r1") == 0);
+        const std::string before = slurp(tmp.path / "r" / "run.json");
+        CHECK(solve(1, model, tmp.path / "r", tmp.path / "r2") == dlsm::kSolveBadInput);
+        CHECK(slurp(tmp.path / "r2.err").find("--force") != std::string::npos);
+        CHECK(slurp(tmp.path / "r" / "run.json") == before);
+    }
+    SECTION("a process grid that does not match the ranks") {
+        CHECK(solve(2, model, tmp.path / "r", tmp.path / "r", {"--decomp", "3x1x1"}) ==
+              dlsm::kSolveBadInput);
+        CHECK(slurp(tmp.path / "r.err").find("3x1x1") != std::string::npos);
+    }
+}
