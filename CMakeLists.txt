@@ -37,6 +37,7 @@ find_package(fmt REQUIRED)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 find_package(Threads REQUIRED)
 
+include(GNUInstallDirs) # install() destinations: bin/, share/systemd/user
 add_subdirectory(common)
 add_subdirectory(solver)
 add_subdirectory(server)

@@ -1,12 +1,22 @@
 # client/: `dlsm`, the workstation command line. dlsm_client holds everything but main (the
 # command groups and the model builders, unit-tested in tests/client); dlsm is a thin main.
 find_package(PNG REQUIRED) # Debian: libpng-dev (the image-based builder reads PNG)
+find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (the job commands talk to dlsmd)
 
 add_library(dlsm_client STATIC
   src/cli_support.cpp
   src/model_commands.cpp
   src/validate_command.cpp
   src/merge_command.cpp
+  src/job_connection.cpp
+  src/job_process.cpp
+  src/job_progress.cpp
+  src/job_util.cpp
+  src/job_commands.cpp
+  src/job_watch.cpp
+  src/job_fetch.cpp
+  src/job_run.cpp
+  src/job_server.cpp
   src/builders/common.cpp
   src/builders/box.cpp
   src/builders/brazilian_disc.cpp
@@ -18,8 +28,9 @@ add_library(dlsm_client STATIC
 target_include_directories(dlsm_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_client
   PUBLIC dlsm_common CLI11::CLI11 fmt::fmt spdlog::spdlog
-  PRIVATE PNG::PNG)
+  PRIVATE PNG::PNG cppzmq)
 target_compile_definitions(dlsm_client PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
 
 add_executable(dlsm app/main.cpp)
 target_link_libraries(dlsm PRIVATE dlsm_client)
+install(TARGETS dlsm RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

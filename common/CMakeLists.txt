@@ -13,6 +13,10 @@ add_library(dlsm_common STATIC
   src/hash.cpp
   src/checkpoint.cpp
   src/partition.cpp
+  src/protocol.cpp
+  src/protocol_names.cpp
+  src/protocol_transfer.cpp
+  src/protocol_job.cpp
 )
 target_include_directories(dlsm_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(dlsm_common

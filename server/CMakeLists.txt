@@ -1,1 +1,40 @@
+# server/: dlsmd, the job daemon. dlsm_server holds everything but main (unit-tested in
+# tests/server); dlsmd is a thin main with the hidden `shepherd` and `validate-model`
+# subcommands the daemon runs itself with.
+find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (+ libzmq3-dev)
 
+# The shepherd and the POSIX helpers: no dependency but libc, libstdc++ and nlohmann's header
+# (dlsm-shepherd starts fast: it is exec'ed for every job).
+add_library(dlsm_shepherd_core STATIC src/posix_util.cpp src/shepherd.cpp)
+target_include_directories(dlsm_shepherd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src
+                           ${PROJECT_SOURCE_DIR}/common/include)
+target_link_libraries(dlsm_shepherd_core PUBLIC nlohmann_json::nlohmann_json)
+add_executable(dlsm-shepherd app/shepherd_main.cpp)
+target_link_libraries(dlsm-shepherd PRIVATE dlsm_shepherd_core)
+
+add_library(dlsm_server STATIC
+  src/spawn.cpp
+  src/journal.cpp
+  src/job_store.cpp
+  src/transfer.cpp
+  src/validator.cpp
+  src/local_backend.cpp
+  src/server.cpp
+  src/server_requests.cpp
+  src/server_jobs.cpp
+)
+target_include_directories(dlsm_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(dlsm_server
+  PUBLIC dlsm_shepherd_core dlsm_common cppzmq spdlog::spdlog fmt::fmt Threads::Threads)
+target_compile_definitions(dlsm_server PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
+
+add_executable(dlsmd app/dlsmd_main.cpp)
+target_link_libraries(dlsmd PRIVATE dlsm_server CLI11::CLI11)
+add_dependencies(dlsmd dlsm-shepherd) # dlsmd runs the dlsm-shepherd next to it
+target_compile_definitions(dlsmd PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
+
+# `cmake --install build --prefix ~/.local` puts dlsmd and dlsm-shepherd in ~/.local/bin (next to
+# each other: dlsmd execs the shepherd beside it) and the systemd user unit in
+# ~/.local/share/systemd/user (`systemctl --user enable --now dlsmd`).
+install(TARGETS dlsmd dlsm-shepherd RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES dlsmd.service DESTINATION ${CMAKE_INSTALL_DATAROOTDIR}/systemd/user)

@@ -26,3 +26,4 @@ target_link_libraries(dlsm_solver PUBLIC dlsm_physics PRIVATE spdlog::spdlog fmt
 add_executable(dlsm-solve app/solve_main.cpp)
 target_link_libraries(dlsm-solve PRIVATE dlsm_solver dlsm_parallel CLI11::CLI11 spdlog::spdlog)
 target_compile_definitions(dlsm-solve PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
+install(TARGETS dlsm-solve RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -12,5 +12,10 @@ int main(int argc, char** argv) {
     dlsm::client::add_model_commands(app);
     dlsm::client::add_validate_command(app);
     dlsm::client::add_merge_command(app);
+    dlsm::client::add_job_commands(app);
+    dlsm::client::add_watch_command(app);
+    dlsm::client::add_fetch_command(app);
+    dlsm::client::add_run_command(app);
+    dlsm::client::add_server_commands(app);
     return dlsm::client::run_app(app, argc, argv);
 }

@@ -6,8 +6,7 @@
 // dlsm::client::UsageError (cli_support.hpp); run_app() turns both into
 // "dlsm: error: <message>" and the exit code.
 //
-// Groups planned next (each in its own file, same pattern): submit, list, status, watch,
-// logs, cancel, restart (jobs on a daemon), fetch, merge, plot, run (local).
+// Groups planned next (each in its own file, same pattern): plot.
 
 namespace CLI {
 class App;
@@ -24,5 +23,19 @@ void add_model_commands(CLI::App& app);
 
 // `dlsm merge RESULTS_DIR [-o OUT] [--no-plots] [--json]` (merge_command.cpp).
 void add_merge_command(CLI::App& app);
+
+// Jobs on a daemon (docs/PROTOCOL.md; with no --server, the local dlsmd, started on demand):
+// `dlsm submit MODEL_DIR [--ranks N --threads T --decomp AxBxC --name …]`, `list`,
+// `status JOB`, `logs JOB [-f]`, `cancel JOB`, `restart JOB`, `close JOB` (job_commands.cpp).
+void add_job_commands(CLI::App& app);
+// `dlsm watch JOB` (job_watch.cpp).
+void add_watch_command(CLI::App& app);
+// `dlsm fetch JOB [-o DIR] [--follow]` (job_fetch.cpp).
+void add_fetch_command(CLI::App& app);
+// `dlsm run MODEL_DIR --ranks N [--threads T] [-o DIR]`: the same job without a daemon
+// (job_run.cpp).
+void add_run_command(CLI::App& app);
+// `dlsm server start|stop|status`: the local daemon (job_server.cpp).
+void add_server_commands(CLI::App& app);
 
 } // namespace dlsm::client

@@ -1,6 +1,6 @@
 // The Collector (collector.hpp): merges a results folder into merged/results.h5 (format
 // "dlsm-merged", version 1), merged/results.xdmf, merged/history.csv and merged/plots/*.gp.
-// Layouts: docs/formats-h5.md ("Merged results") and docs/formats-merged.md.
+// Layouts: docs/FORMATS.md ("Merged results").
 //
 // Order of work, so that a failure leaves the output folder as it was:
 //   1. read and check run.json and every rank's geometry file (nothing written yet);
@@ -491,7 +491,7 @@ std::string xdmf_attribute(const std::string& name, const char* type, const std:
 std::string make_xdmf(const RunManifest& run, std::size_t n, const std::vector<RunFrame>& frames) {
     std::ostringstream x;
     x << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-      << "<!-- dlsm merged results (docs/formats-merged.md); strain is Tensor6 in the order"
+      << "<!-- dlsm merged results (docs/FORMATS.md, "Merged results"); strain is Tensor6 in the order"
       << " xx, xy, xz, yy, yz, zz. -->\n"
       << "<Xdmf Version=\"3.0\">\n"
       << "  <Domain>\n"

@@ -1,5 +1,5 @@
 #pragma once
-// Synthetic results folders (docs/formats-results.md) for the Collector's tests and for
+// Synthetic results folders (docs/FORMATS.md, "The results folder") for the Collector's tests and for
 // make_sample_results: run.json, one geometry file per rank, frame files and history.csv,
 // written with the result_files API as dlsm-solve would.
 //

@@ -69,7 +69,7 @@ std::optional<int> parse_geometry_file_name(const std::string& file_name);
 void write_geometry_h5(const std::filesystem::path& path, const GeometryData& geometry);
 GeometryData read_geometry_h5(const std::filesystem::path& path);
 
-// run.json (format "dlsm-run", version 1) in the results folder: docs/formats-results.md.
+// run.json (format "dlsm-run", version 1) in the results folder: docs/FORMATS.md, "The results folder".
 enum class RunStatus { Running, Completed, Interrupted, Failed };
 const char* to_string(RunStatus status); // "running", "completed", "interrupted", "failed"
 

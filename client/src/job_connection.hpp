@@ -1,0 +1,134 @@
+#pragma once
+// The client's side of the dlsm protocol (docs/PROTOCOL.md): one DEALER socket to dlsmd, request
+// ids, replies matched to requests, errors turned into exceptions, reconnection, and finding
+// (or starting) the local daemon. Used by every job command (job_*.cpp).
+
+#include <chrono>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_support.hpp"
+#include "dlsm/common/protocol.hpp"
+
+#include <zmq.hpp>
+
+namespace CLI {
+class App;
+}
+
+namespace dlsm::client {
+
+using Ms = std::chrono::milliseconds;
+
+// An `error` reply. Codes a user can cause (unknown job, invalid state, bad model …) are
+// UsageErrors (exit 2); `internal` is reported by run_app with exit 1 through DaemonFailure.
+class RemoteError : public UsageError {
+public:
+    RemoteError(protocol::Code code, const std::string& message, nlohmann::json header)
+        : UsageError(message), code_(code), header_(std::move(header)) {}
+    protocol::Code code() const { return code_; }
+    const nlohmann::json& header() const { return header_; }
+
+private:
+    protocol::Code code_;
+    nlohmann::json header_;
+};
+
+// No reply in time (daemon down, network gone).
+class Unreachable : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
+// Where the daemon is and whether the client may start it.
+struct ServerOptions {
+    std::string server;   // --server ENDPOINT; "" = the local daemon
+    bool no_start = false; // --no-start or DLSM_NO_AUTOSTART=1: never start a daemon
+    std::filesystem::path state_dir; // the local daemon's state folder (default_state_dir())
+};
+// Adds --server and --no-start to a subcommand.
+void add_server_options(CLI::App& cmd, ServerOptions& options);
+
+// $DLSM_STATE_DIR, else $XDG_STATE_HOME/dlsm, else ~/.local/state/dlsm (the daemon's default).
+std::filesystem::path default_state_dir();
+// dlsmd: $DLSM_DAEMON, next to dlsm, ../server/dlsmd (build tree), else PATH.
+std::filesystem::path find_daemon_program();
+// dlsm-solve: next to dlsm, ../solver/dlsm-solve (build tree), else PATH.
+std::filesystem::path find_solver_program();
+
+// A received message whose payload stays in ZeroMQ's frames (no copy): message.payload is
+// empty, payload(i) views frame 3 + i.
+struct Incoming {
+    protocol::Message message;
+    std::vector<zmq::message_t> frames;
+    std::size_t payloads() const { return frames.size() > 3 ? frames.size() - 3 : 0; }
+    std::string_view payload(std::size_t i) const {
+        const auto& f = frames.at(3 + i);
+        return {static_cast<const char*>(f.data()), f.size()};
+    }
+};
+
+class Connection {
+public:
+    explicit Connection(ServerOptions options);
+    ~Connection();
+    Connection(const Connection&) = delete;
+    Connection& operator=(const Connection&) = delete;
+
+    // Makes sure a daemon answers a ping (starting the local one when allowed) and returns its
+    // pong header. Throws Unreachable with a message saying what to do.
+    nlohmann::json connect();
+    // Sends a request and waits for the reply with the same `req`; other messages that arrive
+    // meanwhile go to on_push (dropped if unset). Throws RemoteError for an `error` reply,
+    // Unreachable after `timeout`.
+    protocol::Message call(protocol::Type type, nlohmann::json header, Ms timeout = Ms(10000),
+                           std::vector<std::string> payload = {});
+    // Low level: send without waiting; receive the next message (nullopt on timeout). Throws
+    // Unreachable when the connection drops (a reply in flight would be lost: the caller asks
+    // again, with the same idempotency key).
+    std::uint64_t send(protocol::Type type, nlohmann::json header, std::vector<std::string> payload = {});
+    std::optional<protocol::Message> receive(Ms timeout);
+    std::optional<Incoming> receive_incoming(Ms timeout);
+    // Closes the socket and connects again (re-reading the local daemon's endpoint; starting it
+    // when allowed). Throws Unreachable when it does not answer.
+    nlohmann::json reconnect();
+
+    const std::string& endpoint() const { return endpoint_; }
+    const std::string& epoch() const { return epoch_; }
+    // The client id sent with idempotency keys: user@host.
+    const std::string& client_id() const { return client_id_; }
+    // A fresh idempotency key.
+    static std::string new_key();
+
+    std::function<void(protocol::Message&)> on_push;
+
+private:
+    void open_socket();
+    std::optional<std::string> resolve_endpoint() const;
+    bool local_daemon_running() const;
+    void start_local_daemon();
+
+    ServerOptions options_;
+    std::unique_ptr<zmq::context_t> ctx_;
+    std::unique_ptr<zmq::socket_t> sock_;
+    std::unique_ptr<zmq::socket_t> monitor_; // the socket's disconnect events
+    std::string endpoint_, epoch_, client_id_;
+    std::uint64_t next_req_ = 1;
+};
+
+// Raises the RemoteError of an `error` reply.
+[[noreturn]] void throw_remote(const protocol::Message& error);
+
+// Exit code of `watch`, `fetch --follow` for a job's final state: completed 0, failed 1,
+// rejected 2, cancelled 3.
+int exit_code_of_state(const std::string& state);
+
+} // namespace dlsm::client

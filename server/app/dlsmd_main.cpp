@@ -1,0 +1,292 @@
+// dlsmd: the dlsm job daemon (docs/PROTOCOL.md).
+//   dlsmd [--foreground] [--state-dir DIR] [--endpoint EP] [--max-jobs N] [--max-cores N]
+//         [--retention 7d] [--quota 50G] [--min-free 256M] [--cancel-grace 20s]
+//         [--solver PATH] [--mpirun PATH] [--mpirun-arg ARG]... [--log-level info]
+// Without --foreground it detaches (own session, logs in STATE_DIR/dlsmd.log) and returns once
+// it listens, printing the endpoint; exit status 0 when it is serving, 3 when another dlsmd
+// already serves the state folder, 1 on any other failure.
+// Hidden subcommands used by the daemon itself:
+//   dlsmd shepherd --attempt-dir D --lock-fd N -- ARGV...   (launcher.hpp)
+//   dlsmd validate-model DIR                                 (load_model; JSON on stdout)
+#include <fcntl.h>
+#include <malloc.h>
+#include <pwd.h>
+#include <sched.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <cctype>
+#include <cstdio>
+#include <iostream>
+#include <thread>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <spdlog/sinks/stdout_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "dlsm/common/error.hpp"
+#include "dlsm/common/model_data.hpp"
+#include "launcher.hpp"
+#include "posix_util.hpp"
+#include "server.hpp"
+#include "spawn.hpp"
+
+namespace fs = std::filesystem;
+using namespace dlsm::server;
+
+namespace {
+
+constexpr int kExitAlreadyRunning = 3;
+
+// "90", "90s", "15m", "12h", "7d" → seconds.
+CLI::Validator duration_validator() {
+    return CLI::Validator(
+        [](std::string& in) -> std::string {
+            if (in.empty()) return "empty duration";
+            std::size_t used = 0;
+            double v = 0;
+            try {
+                v = std::stod(in, &used);
+            } catch (...) {
+                return "\"" + in + "\" is not a duration like 90s, 15m, 12h, 7d";
+            }
+            const std::string unit = in.substr(used);
+            const double scale = unit.empty() || unit == "s" ? 1 : unit == "m" ? 60 : unit == "h" ? 3600 : unit == "d" ? 86400 : -1;
+            if (scale < 0 || v < 0) return "\"" + in + "\" is not a duration like 90s, 15m, 12h, 7d";
+            in = std::to_string(v * scale);
+            return {};
+        },
+        "DURATION");
+}
+
+// "1024", "64K", "256M", "50G", "2T" → bytes.
+CLI::Validator size_validator() {
+    return CLI::Validator(
+        [](std::string& in) -> std::string {
+            std::size_t used = 0;
+            double v = 0;
+            try {
+                v = std::stod(in, &used);
+            } catch (...) {
+                return "\"" + in + "\" is not a size like 512M or 50G";
+            }
+            std::string unit = in.substr(used);
+            for (auto& c : unit) c = char(std::toupper(static_cast<unsigned char>(c)));
+            if (!unit.empty() && unit.back() == 'B') unit.pop_back();
+            const double scale = unit.empty() ? 1 : unit == "K" ? 1024.0 : unit == "M" ? 1048576.0 : unit == "G" ? 1073741824.0 : unit == "T" ? 1099511627776.0 : -1;
+            if (scale < 0 || v < 0) return "\"" + in + "\" is not a size like 512M or 50G";
+            in = std::to_string(static_cast<long long>(v * scale));
+            return {};
+        },
+        "SIZE");
+}
+
+std::string local_user() {
+    if (const passwd* pw = ::getpwuid(::geteuid()); pw && pw->pw_name) return pw->pw_name;
+    return "uid" + std::to_string(::geteuid());
+}
+
+int this_machines_cores() {
+    cpu_set_t set;
+    if (::sched_getaffinity(0, sizeof set, &set) == 0) return CPU_COUNT(&set);
+    return int(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+// dlsm-solve next to dlsmd (installed layout), else ../solver/dlsm-solve (the build tree:
+// build/server/dlsmd, build/solver/dlsm-solve), else PATH.
+fs::path find_solver(const fs::path& self) {
+    const fs::path dir = self.parent_path();
+    for (const fs::path& p : {dir / "dlsm-solve", dir / ".." / "solver" / "dlsm-solve"}) {
+        if (::access(p.c_str(), X_OK) == 0) return fs::weakly_canonical(p);
+    }
+    if (auto p = find_in_path("dlsm-solve")) return *p;
+    throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
+                      "cannot find dlsm-solve (next to dlsmd, in ../solver/ or in PATH): give --solver PATH");
+}
+
+// One JSON line {valid, code?, message?} for the model folder `dir`; the status 0, 2 or 1.
+int validate_one(const fs::path& dir) {
+    try {
+        dlsm::load_model(dir);
+        std::cout << nlohmann::json{{"valid", true}}.dump() << std::endl;
+        return 0;
+    } catch (const dlsm::Error& e) {
+        std::string what = e.what();
+        // The message names files relative to the model, not the daemon's folders.
+        const std::string prefix = dir.string() + "/";
+        for (std::size_t at; (at = what.find(prefix)) != std::string::npos;) what.erase(at, prefix.size());
+        std::cout << nlohmann::json{{"valid", false}, {"code", dlsm::to_string(e.code())}, {"message", what}}.dump()
+                  << std::endl;
+        return 2;
+    } catch (const std::exception& e) {
+        std::cout << nlohmann::json{{"valid", false}, {"code", "internal"}, {"message", e.what()}}.dump() << std::endl;
+        return 1;
+    }
+}
+
+// `validate-model DIR`, or `validate-model --serve`: one folder per stdin line (validator.hpp).
+int validate_model_main(const std::string& dir, bool serve) {
+    if (!serve) return validate_one(dir);
+    std::string line;
+    while (std::getline(std::cin, line)) validate_one(line);
+    return 0;
+}
+
+// Detaches: the parent returns when the child reports "ready" (or a failure) on a pipe.
+// Must run before any thread exists.
+int detach(int& report_fd, const fs::path& log_file) {
+    int fds[2];
+    if (::pipe2(fds, O_CLOEXEC) != 0) {
+        std::perror("dlsmd: pipe");
+        return 1;
+    }
+    const pid_t pid = ::fork();
+    if (pid < 0) {
+        std::perror("dlsmd: fork");
+        return 1;
+    }
+    if (pid > 0) {
+        ::close(fds[1]);
+        std::string msg;
+        char buf[4096];
+        ssize_t n;
+        while ((n = ::read(fds[0], buf, sizeof buf)) > 0) msg.append(buf, std::size_t(n));
+        if (msg.rfind("ready ", 0) == 0) {
+            std::cout << "dlsmd: listening on " << msg.substr(6) << std::endl;
+            return 0;
+        }
+        if (msg.rfind("running ", 0) == 0) {
+            std::cerr << "dlsmd: " << msg.substr(8) << std::endl;
+            return kExitAlreadyRunning;
+        }
+        std::cerr << "dlsmd: " << (msg.empty() ? "the daemon exited during start-up; see " + log_file.string() : msg.substr(msg.find(' ') + 1))
+                  << std::endl;
+        return 1;
+    }
+    ::close(fds[0]);
+    ::setsid();
+    const int null = ::open("/dev/null", O_RDWR | O_CLOEXEC);
+    const int log = ::open(log_file.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
+    ::dup2(null, 0);
+    ::dup2(log >= 0 ? log : null, 1);
+    ::dup2(log >= 0 ? log : null, 2);
+    report_fd = fds[1];
+    return -1; // continue as the daemon
+}
+
+void report(int fd, const std::string& msg) {
+    if (fd < 0) return;
+    [[maybe_unused]] ssize_t n = ::write(fd, msg.data(), msg.size());
+    ::close(fd);
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"dlsmd: the dlsm job daemon (accepts jobs over ZeroMQ, runs dlsm-solve under mpirun, "
+                 "streams results back)"};
+    app.set_version_flag("--version", DLSM_VERSION);
+    ServerConfig cfg;
+    bool foreground = false;
+    std::string state_dir, solver, mpirun, log_level = "info";
+    double retention = 7 * 86400, grace = 20, upload_timeout = 3600;
+    long long quota = 0, min_free = 256ll << 20;
+    app.add_flag("--foreground", foreground, "stay in the foreground, log to stderr (tests, systemd)");
+    app.add_option("--state-dir", state_dir, "state folder (default $DLSM_STATE_DIR, $XDG_STATE_HOME/dlsm or ~/.local/state/dlsm)");
+    app.add_option("--endpoint", cfg.endpoint, "ZeroMQ endpoint (default ipc://STATE_DIR/dlsmd.sock; tcp://127.0.0.1:* picks a port)");
+    app.add_option("--max-jobs", cfg.max_jobs, "jobs running at once")->check(CLI::Range(1, 100000));
+    app.add_option("--max-cores", cfg.max_cores, "cores (ranks x threads) of all running jobs (default: this machine's)")
+        ->check(CLI::Range(1, 1 << 24));
+    app.add_option("--retention", retention, "finished jobs are deleted this long after they end (e.g. 7d)")
+        ->transform(duration_validator());
+    app.add_option("--quota", quota, "upload quota per user (e.g. 50G; 0: none)")->transform(size_validator());
+    app.add_option("--min-free", min_free, "free disk space an upload must leave (e.g. 1G)")->transform(size_validator());
+    app.add_option("--cancel-grace", grace, "time between SIGTERM and SIGKILL of a cancelled job")->transform(duration_validator());
+    app.add_option("--upload-timeout", upload_timeout, "an upload without data this long is abandoned")
+        ->transform(duration_validator());
+    app.add_option("--solver", solver, "dlsm-solve (default: next to dlsmd, ../solver/dlsm-solve, PATH)");
+    app.add_option("--mpirun", mpirun, "mpirun (default: PATH)");
+    app.add_option("--mpirun-arg", cfg.mpirun_args, "extra mpirun argument (repeatable; the administrator's, never a user's)");
+    app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
+        ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
+
+    auto* shep = app.add_subcommand("shepherd", "")->group(""); // hidden
+    std::string attempt_dir;
+    int lock_fd = -1;
+    std::vector<std::string> shep_argv;
+    shep->add_option("--attempt-dir", attempt_dir)->required();
+    shep->add_option("--lock-fd", lock_fd);
+    shep->add_option("command", shep_argv)->required();
+    shep->positionals_at_end();
+    auto* val = app.add_subcommand("validate-model", "")->group(""); // hidden
+    std::string model_dir;
+    bool serve = false;
+    val->add_option("dir", model_dir);
+    val->add_flag("--serve", serve);
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        return app.exit(e) == 0 ? 0 : 2;
+    }
+    if (*shep) return shepherd_main(attempt_dir, lock_fd, shep_argv);
+    if (*val) return validate_model_main(model_dir, serve);
+
+    int report_fd = -1;
+    try {
+        cfg.state_dir = state_dir.empty() ? default_state_dir() : fs::path(state_dir);
+        cfg.state_dir = fs::absolute(cfg.state_dir);
+        make_private_dir(cfg.state_dir);
+        cfg.retention_s = std::int64_t(retention);
+        cfg.cancel_grace_s = grace;
+        cfg.upload_timeout_s = std::int64_t(upload_timeout);
+        cfg.quota_bytes = quota;
+        cfg.min_free_bytes = min_free;
+        cfg.self_exe = self_executable();
+        // The small dlsm-shepherd next to dlsmd starts fastest; else `dlsmd shepherd`.
+        if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd"; ::access(s.c_str(), X_OK) == 0) {
+            cfg.shepherd = {s.string()};
+        } else {
+            cfg.shepherd = {cfg.self_exe.string(), "shepherd"};
+        }
+        cfg.user = local_user();
+        if (cfg.max_cores <= 0) cfg.max_cores = this_machines_cores();
+        cfg.solver = solver.empty() ? find_solver(cfg.self_exe) : fs::absolute(solver);
+        const auto mp = find_in_path(mpirun.empty() ? "mpirun" : mpirun);
+        if (!mp) throw dlsm::Error(dlsm::ErrorCode::InvalidConfig, "cannot find mpirun in PATH: give --mpirun PATH");
+        cfg.mpirun = fs::absolute(*mp);
+    } catch (const std::exception& e) {
+        std::cerr << "dlsmd: error: " << e.what() << std::endl;
+        return 1;
+    }
+    if (!foreground) {
+        const int rc = detach(report_fd, cfg.state_dir / "dlsmd.log");
+        if (rc >= 0) return rc;
+    }
+    spdlog::set_default_logger(spdlog::stderr_logger_mt("dlsmd"));
+    spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%l] %v");
+    spdlog::set_level(spdlog::level::from_str(log_level));
+    spdlog::flush_on(spdlog::level::info);
+    // Chunks are 1 MiB buffers, several in flight, freed by ZeroMQ's I/O thread: keep them in
+    // the heap (no mmap/munmap and page faults per chunk) and keep up to 16 MiB of it.
+    ::mallopt(M_MMAP_THRESHOLD, 4 << 20);
+    ::mallopt(M_TRIM_THRESHOLD, 16 << 20);
+    cfg.on_ready = [&](const std::string& endpoint) {
+        if (foreground) std::cout << "dlsmd: listening on " << endpoint << std::endl;
+        report(report_fd, "ready " + endpoint);
+        report_fd = -1;
+    };
+    try {
+        return run_server(cfg);
+    } catch (const AlreadyRunning& e) {
+        if (foreground) std::cerr << "dlsmd: " << e.message << std::endl;
+        report(report_fd, "running " + e.message);
+        return kExitAlreadyRunning;
+    } catch (const std::exception& e) {
+        spdlog::critical("{}", e.what());
+        if (foreground) std::cerr << "dlsmd: error: " << e.what() << std::endl;
+        report(report_fd, std::string("error ") + e.what());
+        return 1;
+    }
+}

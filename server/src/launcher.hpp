@@ -1,0 +1,103 @@
+#pragma once
+// How an attempt of a job is started, observed and stopped. The server talks to a Backend only;
+// LocalMpirunBackend (local_backend.cpp) runs mpirun on this machine under a shepherd, a Slurm
+// backend will implement the same interface with sbatch/squeue/sacct.
+//
+// Every fact about an attempt lives in its attempt folder (JobStore::attempt_dir), so that a
+// restarted daemon observes an attempt exactly as the one that started it did. The local
+// backend's files there:
+//   shepherd.lock   flock held by the shepherd for its whole life (taken by the daemon before
+//                   the shepherd starts and handed to it): "lock free and no shepherd.json"
+//                   proves that the attempt never started, so launching it cannot run it twice
+//   shepherd.json   {pid, start_ticks, sid, boot_id, mpirun_pid, mpirun_pgid, state}, written
+//                   before mpirun is started and again once it runs
+//   exit.json       {exit_code | signal, finished, leftovers_killed}, written once every
+//                   process of the session is gone
+// All three are written atomically (temp name, fsync, rename).
+
+#include <sys/types.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace dlsm::server {
+
+struct LaunchSpec {
+    std::string job_id;
+    int attempt = 1;
+    std::vector<std::string> argv;          // the solver command (protocol::solver_argv)
+    std::vector<std::string> env;           // "NAME=value" added to the daemon's environment
+    std::filesystem::path attempt_dir;      // created by the caller
+    std::filesystem::path work_dir;         // the current folder of mpirun
+    std::filesystem::path stdout_path, stderr_path;
+};
+
+struct ShepherdInfo {
+    pid_t pid = 0;
+    std::uint64_t start_ticks = 0;
+    pid_t sid = 0;
+    std::string boot_id;
+    pid_t mpirun_pid = 0;  // 0 while mpirun is not started yet
+    pid_t mpirun_pgid = 0;
+};
+
+struct ExitInfo {
+    std::optional<int> exit_code; // mpirun exited with this status
+    std::optional<int> signal;    // … or was killed by this signal
+    std::string finished;         // UTC ISO-8601
+    std::string message;          // e.g. "cannot execute mpirun: …"
+    int leftovers_killed = 0;     // processes of the session still alive after mpirun, killed
+};
+
+struct Observation {
+    enum class Kind {
+        NotStarted, // no shepherd ever ran for this attempt: launching it is safe
+        Starting,   // a shepherd runs but has not started mpirun yet
+        Running,    // mpirun runs (info valid)
+        Exited,     // the attempt is over (exit valid)
+        Lost,       // the shepherd died without recording an exit (message says what is known)
+    };
+    Kind kind = Kind::NotStarted;
+    ShepherdInfo info;
+    ExitInfo exit;
+    std::string message;
+};
+
+class Backend {
+public:
+    virtual ~Backend() = default;
+    virtual const char* name() const = 0;
+    // Starts the attempt and returns once its shepherd exists (it keeps running if the daemon
+    // exits). Throws dlsm::Error when it cannot be started (nothing runs then).
+    virtual void launch(const LaunchSpec& spec) = 0;
+    // What the attempt folder says now. Cheap (a few stat calls): called on every tick.
+    virtual Observation observe(const std::filesystem::path& attempt_dir) = 0;
+    // Polite stop: SIGTERM to the ranks (they checkpoint and exit; mpirun follows). Called
+    // again while the attempt is cancelling, so ranks started late get it too. No-op when
+    // nothing runs.
+    virtual void terminate(const std::filesystem::path& attempt_dir) = 0;
+    // Hard stop: SIGKILL to every process of the attempt's session except the shepherd (which
+    // then records the exit). Returns the number of processes signalled.
+    virtual int kill_all(const std::filesystem::path& attempt_dir) = 0;
+    // Pids of the attempt's live processes (shepherd excluded).
+    virtual std::vector<pid_t> processes(const std::filesystem::path& attempt_dir) = 0;
+};
+
+// `shepherd` is the shepherd's command before its options: {".../dlsm-shepherd"}, or
+// {".../dlsmd", "shepherd"}.
+std::unique_ptr<Backend> make_local_backend(std::vector<std::string> shepherd);
+
+// The shepherd's main (shepherd.cpp): `dlsm-shepherd --attempt-dir D --lock-fd N -- ARGV…`,
+// also the hidden `dlsmd shepherd …` subcommand. Returns its exit status.
+int shepherd_main(const std::filesystem::path& attempt_dir, int lock_fd,
+                  const std::vector<std::string>& argv);
+
+// Reads shepherd.json / exit.json of an attempt folder (nullopt when absent or unreadable).
+std::optional<ShepherdInfo> read_shepherd_info(const std::filesystem::path& attempt_dir);
+std::optional<ExitInfo> read_exit_info(const std::filesystem::path& attempt_dir);
+
+} // namespace dlsm::server

@@ -1,0 +1,433 @@
+// dlsmd's loop: the ROUTER socket, inotify and signals polled together; recovery at start;
+// the outbox sent after the journals are synced (server_impl.hpp).
+#include "server_impl.hpp"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/file.h>
+#include <sys/inotify.h>
+#include <sys/resource.h>
+#include <sys/signalfd.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+
+#include <spdlog/spdlog.h>
+
+#include "dlsm/common/error.hpp"
+#include "dlsm/common/protocol_names.hpp"
+
+namespace dlsm::server {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using protocol::Code;
+using protocol::ProtocolError;
+using protocol::Type;
+
+fs::path default_state_dir() {
+    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d) return d;
+    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x) return fs::path(x) / "dlsm";
+    const char* home = std::getenv("HOME");
+    return fs::path(home && *home ? home : "/tmp") / ".local" / "state" / "dlsm";
+}
+
+std::string default_endpoint(const fs::path& state_dir) {
+    return "ipc://" + (fs::absolute(state_dir) / "dlsmd.sock").string();
+}
+
+Server::Server(ServerConfig config)
+    : cfg_(std::move(config)), epoch_(std::to_string(unix_ms()) + "-" + random_hex(4)),
+      started_ms_(unix_ms()), store_(cfg_.state_dir),
+      backend_(make_local_backend(cfg_.shepherd.empty() ? std::vector<std::string>{cfg_.self_exe.string(), "shepherd"}
+                                                        : cfg_.shepherd)),
+      validator_(std::make_unique<Validator>(
+          std::vector<std::string>{cfg_.self_exe.string(), "validate-model", "--serve"})),
+      ctx_(1), sock_(ctx_, zmq::socket_type::router) {}
+
+Server::~Server() = default;
+
+void Server::lock_state_dir() {
+    const fs::path path = cfg_.state_dir / "dlsmd.lock";
+    lock_fd_.reset(::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0600));
+    if (!lock_fd_) throw Error(ErrorCode::Io, path.string() + ": " + std::strerror(errno));
+    if (!try_lock(lock_fd_.get())) {
+        const auto text = read_file_if_exists(path).value_or("");
+        throw AlreadyRunning{"another dlsmd serves " + cfg_.state_dir.string() +
+                             (text.empty() ? std::string() : " (" + text + ")")};
+    }
+}
+
+void Server::open_socket() {
+    std::string ep = cfg_.endpoint.empty() ? default_endpoint(cfg_.state_dir) : cfg_.endpoint;
+    if (ep.rfind("ipc://", 0) == 0) {
+        const std::string path = ep.substr(6);
+        if (path.size() >= sizeof(sockaddr_un{}.sun_path)) {
+            throw Error(ErrorCode::InvalidConfig,
+                        "--endpoint " + ep + ": a Unix socket path has at most " +
+                            std::to_string(sizeof(sockaddr_un{}.sun_path) - 1) +
+                            " bytes; choose a shorter --state-dir or --endpoint");
+        }
+        make_private_dir(fs::path(path).parent_path());
+    }
+    sock_.set(zmq::sockopt::router_mandatory, 1);
+    sock_.set(zmq::sockopt::maxmsgsize, protocol::kTransportMaxFrameBytes);
+    sock_.set(zmq::sockopt::heartbeat_ivl, protocol::kHeartbeatIvlMs);
+    sock_.set(zmq::sockopt::heartbeat_timeout, protocol::kHeartbeatTimeoutMs);
+    sock_.set(zmq::sockopt::heartbeat_ttl, protocol::kHeartbeatTimeoutMs);
+    sock_.set(zmq::sockopt::linger, 0);
+    sock_.set(zmq::sockopt::sndhwm, 10000);
+    sock_.set(zmq::sockopt::rcvhwm, 10000);
+    try {
+        sock_.bind(ep);
+    } catch (const zmq::error_t& e) {
+        throw Error(ErrorCode::Io, "cannot listen on " + ep + ": " + e.what());
+    }
+    endpoint_ = sock_.get(zmq::sockopt::last_endpoint);
+    if (endpoint_.rfind("ipc://", 0) == 0) ::chmod(endpoint_.substr(6).c_str(), 0600);
+    write_file_durable(cfg_.state_dir / "endpoint", endpoint_ + "\n");
+    const std::string info = json{{"pid", ::getpid()}, {"endpoint", endpoint_}, {"epoch", epoch_}}.dump();
+    if (::ftruncate(lock_fd_.get(), 0) == 0) pwrite_all(lock_fd_.get(), info.data(), info.size(), 0, "dlsmd.lock");
+}
+
+int Server::run() {
+    lock_state_dir();
+    // Many journals stay open: raise the descriptor limit to the hard limit.
+    rlimit rl{};
+    if (::getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur < rl.rlim_max) {
+        rl.rlim_cur = rl.rlim_max;
+        ::setrlimit(RLIMIT_NOFILE, &rl);
+    }
+    inotify_.reset(::inotify_init1(IN_NONBLOCK | IN_CLOEXEC));
+    if (!inotify_) throw Error(ErrorCode::Io, std::string("inotify_init1: ") + std::strerror(errno));
+    sigset_t set;
+    sigemptyset(&set);
+    for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD}) sigaddset(&set, sig);
+    signal_fd_.reset(::signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC));
+    if (!signal_fd_) throw Error(ErrorCode::Io, std::string("signalfd: ") + std::strerror(errno));
+
+    recover();
+    open_socket();
+    spdlog::info("dlsmd {} listening on {} (state {}, max {} jobs, {} cores, backend {})", epoch_,
+                 endpoint_, cfg_.state_dir.string(), cfg_.max_jobs, cfg_.max_cores, backend_->name());
+    if (cfg_.on_ready) cfg_.on_ready(endpoint_);
+
+    while (!stop_) {
+        zmq::pollitem_t items[4] = {{sock_.handle(), 0, ZMQ_POLLIN, 0},
+                                    {nullptr, inotify_.get(), ZMQ_POLLIN, 0},
+                                    {nullptr, signal_fd_.get(), ZMQ_POLLIN, 0},
+                                    {nullptr, validator_->fd(), ZMQ_POLLIN, 0}};
+        try {
+            zmq::poll(items, validator_->fd() >= 0 ? 4 : 3, std::chrono::milliseconds(next_timeout_ms()));
+        } catch (const zmq::error_t& e) {
+            if (e.num() != EINTR) throw;
+        }
+        try {
+            if (items[2].revents) handle_signals();
+            if (items[1].revents) handle_inotify();
+            for (const auto& v : validator_->poll()) {
+                if (auto j = jobs_.find(v.job); j != jobs_.end()) validation_done(j->second, v.valid, v.message);
+            }
+            receive_all();
+            const std::int64_t now = unix_ms();
+            const bool scan = now >= next_scan_ms_;
+            if (scan) next_scan_ms_ = now + 1000;
+            for (auto& [id, e] : jobs_) {
+                if (e.following && (e.dirty || scan)) check_attempt(e);
+                e.dirty = false;
+            }
+            schedule();
+            if (now >= next_housekeeping_ms_) {
+                housekeeping();
+                next_housekeeping_ms_ = now + 30000;
+            }
+            serve_parked(false);
+        } catch (const std::exception& e) {
+            // A failure of one step (disk full, …) is logged; the loop keeps serving.
+            spdlog::error("{}", e.what());
+        }
+        flush();
+    }
+    spdlog::info("dlsmd {} stopping; running jobs keep running under their shepherds", epoch_);
+    flush();
+    std::error_code ec;
+    fs::remove(cfg_.state_dir / "endpoint", ec);
+    return 0;
+}
+
+std::int64_t Server::next_timeout_ms() const {
+    const std::int64_t now = unix_ms();
+    std::int64_t next = std::min(next_housekeeping_ms_, next_scan_ms_);
+    for (const auto& p : parked_) next = std::min(next, p.deadline_ms);
+    if (validator_->deadline_ms()) next = std::min(next, validator_->deadline_ms());
+    for (const auto& [id, e] : jobs_) {
+        if (e.pending_progress) next = std::min(next, e.last_progress_ms + 500);
+        if (e.upload && e.upload->in_flight() > 0) next = std::min(next, e.upload->last_request_ms + 30000);
+    }
+    return std::clamp<std::int64_t>(next - now, 0, 1000);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Receiving
+
+void Server::receive_all() {
+    for (int n = 0; n < 256; ++n) {
+        zmq::message_t id;
+        if (!sock_.recv(id, zmq::recv_flags::dontwait)) return;
+        // The user of the connection: the ZAP handler's User-Id when there is one (CURVE,
+        // next step), else the daemon's own user (ipc in a 0700 folder, loopback TCP).
+        std::string user = cfg_.user;
+        try {
+            if (const char* u = id.gets("User-Id"); u && *u) user = u;
+        } catch (const zmq::error_t&) {
+        }
+        protocol::Frames frames;
+        bool more = id.more();
+        while (more) {
+            zmq::message_t part;
+            if (!sock_.recv(part, zmq::recv_flags::dontwait)) break;
+            more = part.more();
+            // Keep at most kMaxFrames + 1 frames: enough to refuse the message as too long.
+            if (frames.size() <= protocol::kMaxFrames) frames.push_back(part.to_string());
+        }
+        handle_frames(id.to_string(), user, frames);
+    }
+}
+
+void Server::handle_frames(const std::string& routing, const std::string& user, protocol::Frames& frames) {
+    std::optional<std::uint64_t> req;
+    if (frames.size() >= 3 && frames[2].size() <= protocol::kMaxHeaderBytes) {
+        req = protocol::request_id_of(json::parse(frames[2], nullptr, false));
+    }
+    try {
+        protocol::Message m = protocol::decode(frames);
+        if (!protocol::is_request(m.type)) {
+            throw ProtocolError(Code::UnknownType,
+                                std::string("\"") + protocol::to_string(m.type) + "\" is not a request");
+        }
+        dispatch(routing, user, m);
+    } catch (const ProtocolError& e) {
+        spdlog::debug("refused a message: {}: {}", protocol::to_string(e.code()), e.what());
+        send_error(routing, e, req);
+    } catch (const Error& e) {
+        spdlog::error("request failed: {}", e.what());
+        send_error(routing, ProtocolError(Code::Internal, e.what()), req);
+    } catch (const std::exception& e) {
+        spdlog::error("request failed: {}", e.what());
+        send_error(routing, ProtocolError(Code::Internal, e.what()), req);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sending: everything goes through the outbox, sent by flush() after the journals are synced.
+
+void Server::send(const std::string& routing, const protocol::Message& message) {
+    Outgoing out;
+    out.frames.emplace_back(routing.data(), routing.size());
+    for (const auto& f : protocol::encode(message)) {
+        out.frames.emplace_back(f.data(), f.size());
+        outbox_bytes_ += f.size();
+    }
+    outbox_.push_back(std::move(out));
+    if (outbox_bytes_ > (32u << 20)) flush();
+}
+
+void Server::send_error(const std::string& routing, const ProtocolError& error,
+                        std::optional<std::uint64_t> req, const json& extra) {
+    json h = protocol::error_header(error, req);
+    if (extra.is_object()) {
+        for (const auto& [k, v] : extra.items()) h[k] = v;
+    }
+    send(routing, protocol::Message(Type::Error, h));
+}
+
+void Server::send_chunk(const std::string& routing, const json& header, const std::string& job,
+                        const std::string& path, std::int64_t offset, std::int64_t length) {
+    zmq::message_t payload{std::size_t(length)};
+    const UniqueFd dir = open_dir(store_.results_dir(job));
+    read_result_chunk(dir.get(), path, offset, length, static_cast<char*>(payload.data()));
+    Outgoing out;
+    out.frames.emplace_back(routing.data(), routing.size());
+    for (const auto& f : protocol::encode(protocol::Message(Type::Chunk, header))) out.frames.emplace_back(f.data(), f.size());
+    out.frames.push_back(std::move(payload));
+    outbox_bytes_ += std::size_t(length);
+    outbox_.push_back(std::move(out));
+    if (outbox_bytes_ > (32u << 20)) flush();
+}
+
+void Server::flush() {
+    for (auto& [id, e] : jobs_) {
+        if (e.journal && e.journal->dirty()) {
+            try {
+                e.journal->sync();
+            } catch (const Error& err) {
+                spdlog::error("{}", err.what());
+            }
+        }
+    }
+    for (auto& out : outbox_) {
+        try {
+            const std::size_t n = out.frames.size();
+            for (std::size_t i = 0; i < n; ++i) {
+                const auto flags = (i + 1 < n ? zmq::send_flags::sndmore : zmq::send_flags::none) |
+                                   zmq::send_flags::dontwait;
+                if (!sock_.send(out.frames[i], flags)) {
+                    spdlog::debug("peer queue full: a reply was dropped (the client retries)");
+                    break;
+                }
+            }
+        } catch (const zmq::error_t& e) {
+            // EHOSTUNREACH: the peer has gone; nothing to do.
+            spdlog::debug("reply not delivered: {}", e.what());
+        }
+    }
+    outbox_.clear();
+    outbox_bytes_ = 0;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Signals and children
+
+void Server::handle_signals() {
+    signalfd_siginfo si{};
+    while (::read(signal_fd_.get(), &si, sizeof si) == ssize_t(sizeof si)) {
+        if (si.ssi_signo == SIGCHLD) {
+            reap_children();
+        } else if (si.ssi_signo == SIGTERM || si.ssi_signo == SIGINT) {
+            spdlog::info("signal {}: stopping", si.ssi_signo);
+            stop_ = true;
+        }
+    }
+}
+
+void Server::reap_children() {
+    while (true) {
+        int st = 0;
+        const pid_t pid = ::waitpid(-1, &st, WNOHANG);
+        if (pid <= 0) return;
+        // Shepherds are observed through their files; reaping them is all we do for them.
+        validator_->reaped(pid, st);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Recovery: jobs, events and results from disk; running attempts re-adopted.
+
+void Server::recover() {
+    std::vector<std::string> problems;
+    auto loaded = store_.load_all(problems);
+    for (const auto& p : problems) spdlog::error("job store: {} (left as it is)", p);
+    for (auto& job : loaded) {
+        const std::string id = job.id;
+        JobEntry& e = jobs_[id];
+        e.job = std::move(job);
+        try {
+            e.journal = std::make_unique<Journal>(store_.journal_file(id));
+        } catch (const Error& err) {
+            spdlog::error("job {}: {}", id, err.what());
+            jobs_.erase(id);
+            continue;
+        }
+        // Rebuild from the journal: result hashes, the offsets already journaled, the last
+        // state event (to repair a crash between job.json and its event).
+        std::string last_state;
+        int last_state_attempt = 0;
+        const int attempt = e.job.current().n;
+        e.journal->for_each([&](const json& ev) {
+            const std::string type = ev.value("type", std::string());
+            if (type == protocol::kEventResult) e.results.remember(ev);
+            if (type == protocol::kEventState) {
+                last_state = ev.value("state", std::string());
+                last_state_attempt = ev.value("attempt", 0);
+            }
+            if (ev.value("attempt", 0) != attempt) return;
+            if (type == protocol::kEventProgress) {
+                e.progress_offset = std::max(e.progress_offset, ev.value("offset", std::int64_t(0)));
+                e.last_progress = ev;
+            }
+            if (type == protocol::kEventLog) {
+                const int s = ev.value("stream", std::string()) == "stderr" ? 1 : 0;
+                e.log_offset[s] = std::max(e.log_offset[s], ev.value("offset", std::int64_t(0)));
+                ++e.log_events;
+            }
+        });
+        e.progress_offset = std::max(e.progress_offset, e.job.current().progress_start);
+        if (!e.job.client.empty()) submit_keys_[{e.job.owner, e.job.client, e.job.key}] = id;
+        if (last_state != protocol::to_string(e.job.state()) || last_state_attempt != attempt) {
+            append_event(e, {{"type", protocol::kEventState},
+                             {"state", protocol::to_string(e.job.state())},
+                             {"attempt", attempt},
+                             {"message", e.job.current().message}});
+        }
+    }
+    // Act on what each job's state says.
+    for (auto& [id, e] : jobs_) {
+        try {
+            switch (e.job.state()) {
+            case JobState::Uploading:
+                e.upload = std::make_unique<Upload>(store_.input_dir(id), e.job.files);
+                e.upload->last_activity_ms = unix_ms();
+                if (e.upload->done()) start_validation(e);
+                break;
+            case JobState::Starting:
+            case JobState::Running:
+            case JobState::Cancelling: {
+                const fs::path dir = store_.attempt_dir(id, e.job.current().n);
+                const Observation ob = backend_->observe(dir);
+                if (ob.kind == Observation::Kind::NotStarted && e.job.state() == JobState::Starting) {
+                    // The launch intent was saved but no shepherd ever ran: launch it now.
+                    append_event(e, {{"type", protocol::kEventNote},
+                                     {"message", "dlsmd restarted: launching attempt " +
+                                                     std::to_string(e.job.current().n) +
+                                                     " (it had not started)"}});
+                    launch(e);
+                    break;
+                }
+                if (ob.kind == Observation::Kind::Running || ob.kind == Observation::Kind::Starting) {
+                    append_event(e, {{"type", protocol::kEventNote},
+                                     {"message", "dlsmd restarted (epoch " + epoch_ +
+                                                     "): re-adopted attempt " +
+                                                     std::to_string(e.job.current().n) +
+                                                     " (shepherd pid " + std::to_string(ob.info.pid) + ")"}});
+                    spdlog::info("job {}: re-adopted attempt {} (shepherd pid {})", id,
+                                 e.job.current().n, ob.info.pid);
+                }
+                if (e.job.state() == JobState::Cancelling) {
+                    e.kill_after_ms = unix_ms() + std::int64_t(cfg_.cancel_grace_s * 1000);
+                }
+                start_following(e);
+                check_attempt(e);
+                break;
+            }
+            default:
+                break;
+            }
+        } catch (const std::exception& err) {
+            spdlog::error("job {}: recovery: {}", id, err.what());
+        }
+    }
+    housekeeping();
+    next_housekeeping_ms_ = unix_ms() + 30000;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+int run_server(const ServerConfig& config) {
+    // Signals are taken by the loop's signalfd: block them before ZeroMQ starts its threads,
+    // which inherit the mask.
+    sigset_t set;
+    sigemptyset(&set);
+    for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD}) sigaddset(&set, sig);
+    ::pthread_sigmask(SIG_BLOCK, &set, nullptr);
+    ::signal(SIGPIPE, SIG_IGN);
+    Server server(config);
+    return server.run();
+}
+
+} // namespace dlsm::server

@@ -1,0 +1,181 @@
+// The model validator helper of the daemon (validator.hpp).
+#include "validator.hpp"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "dlsm/common/error.hpp"
+
+extern char** environ;
+
+namespace dlsm::server {
+
+namespace fs = std::filesystem;
+
+Validator::Validator(std::vector<std::string> command, std::int64_t timeout_ms)
+    : command_(std::move(command)), timeout_ms_(timeout_ms) {}
+
+Validator::~Validator() { stop_helper(); }
+
+void Validator::start_helper() {
+    int in[2], out[2];
+    if (::pipe2(in, O_CLOEXEC) != 0 || ::pipe2(out, O_CLOEXEC) != 0) {
+        throw Error(ErrorCode::Io, std::string("pipe: ") + std::strerror(errno));
+    }
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_adddup2(&fa, in[0], 0);
+    posix_spawn_file_actions_adddup2(&fa, out[1], 1);
+    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
+    posix_spawn_file_actions_addclosefrom_np(&fa, 3);
+    posix_spawnattr_t attr;
+    posix_spawnattr_init(&attr);
+    sigset_t none, defaults;
+    sigemptyset(&none);
+    sigfillset(&defaults);
+    posix_spawnattr_setsigmask(&attr, &none);
+    posix_spawnattr_setsigdefault(&attr, &defaults);
+    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+    std::vector<char*> argv;
+    for (auto& a : command_) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    const int rc = ::posix_spawn(&pid_, argv[0], &fa, &attr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&fa);
+    posix_spawnattr_destroy(&attr);
+    reaped_status_ = -1;
+    ::close(in[0]);
+    ::close(out[1]);
+    if (rc != 0) {
+        ::close(in[1]);
+        ::close(out[0]);
+        pid_ = -1;
+        throw Error(ErrorCode::Io, "cannot start the model validator " + command_[0] + ": " + std::strerror(rc));
+    }
+    in_.reset(in[1]);
+    out_.reset(out[0]);
+    ::fcntl(out_.get(), F_SETFL, O_NONBLOCK);
+    buffer_.clear();
+}
+
+void Validator::reaped(pid_t pid, int status) {
+    if (pid != pid_ || pid <= 0) return;
+    pid_ = -1;
+    reaped_status_ = status;
+}
+
+void Validator::stop_helper() {
+    in_.reset();
+    out_.reset();
+    if (pid_ > 0) {
+        ::kill(pid_, SIGKILL);
+        ::waitpid(pid_, nullptr, 0);
+    }
+    pid_ = -1;
+    busy_ = false;
+}
+
+void Validator::send_next() {
+    if (busy_ || queue_.empty()) return;
+    if (!in_) start_helper();
+    const std::string line = queue_.front().dir.string() + "\n";
+    if (line.find('\n') != line.size() - 1) throw Error(ErrorCode::Internal, "validator: bad folder name");
+    if (::write(in_.get(), line.data(), line.size()) != ssize_t(line.size())) {
+        // The helper is gone: start it again once.
+        stop_helper();
+        start_helper();
+        if (::write(in_.get(), line.data(), line.size()) != ssize_t(line.size())) {
+            throw Error(ErrorCode::Io, "cannot talk to the model validator");
+        }
+    }
+    busy_ = true;
+    started_ms_ = unix_ms();
+}
+
+void Validator::submit(const std::string& job, const fs::path& dir) {
+    if (pending(job)) return;
+    forgotten_.erase(std::remove(forgotten_.begin(), forgotten_.end(), job), forgotten_.end());
+    queue_.push_back({job, dir});
+    send_next();
+}
+
+void Validator::forget(const std::string& job) {
+    if (!busy_ || queue_.empty() || queue_.front().job != job) {
+        queue_.erase(std::remove_if(queue_.begin(), queue_.end(), [&](const Item& i) { return i.job == job; }),
+                     queue_.end());
+        return;
+    }
+    forgotten_.push_back(job); // its answer is on the way: dropped when it comes
+}
+
+bool Validator::pending(const std::string& job) const {
+    return std::any_of(queue_.begin(), queue_.end(), [&](const Item& i) { return i.job == job; });
+}
+
+std::vector<Validator::Result> Validator::poll() {
+    std::vector<Result> done;
+    auto finish = [&](bool valid, std::string message) {
+        const Item item = queue_.front();
+        queue_.pop_front();
+        busy_ = false;
+        const auto f = std::find(forgotten_.begin(), forgotten_.end(), item.job);
+        if (f != forgotten_.end()) {
+            forgotten_.erase(f);
+        } else {
+            done.push_back({item.job, valid, std::move(message)});
+        }
+    };
+    bool dead = false;
+    if (out_) {
+        char buf[65536];
+        while (true) {
+            const ssize_t n = ::read(out_.get(), buf, sizeof buf);
+            if (n > 0) {
+                buffer_.append(buf, std::size_t(n));
+                continue;
+            }
+            if (n == 0) dead = true;
+            break; // EAGAIN: all read
+        }
+    }
+    for (std::size_t nl; busy_ && (nl = buffer_.find('\n')) != std::string::npos;) {
+        const auto j = nlohmann::json::parse(buffer_.substr(0, nl), nullptr, false);
+        buffer_.erase(0, nl + 1);
+        if (!j.is_object()) continue;
+        finish(j.value("valid", false), j.value("message", std::string("the validator's answer is unreadable")));
+    }
+    const bool timed_out = busy_ && unix_ms() - started_ms_ > timeout_ms_;
+    if (dead || timed_out) {
+        int st = reaped_status_;
+        bool reaped = pid_ <= 0 && st >= 0;
+        if (pid_ > 0) {
+            ::kill(pid_, SIGKILL);
+            reaped = ::waitpid(pid_, &st, 0) == pid_;
+        }
+        reaped_status_ = -1;
+        std::string why = timed_out ? "the model validator took more than " + std::to_string(timeout_ms_ / 1000) + " s"
+                                    : "the model validator crashed on this model";
+        if (!timed_out && reaped && WIFSIGNALED(st)) why += " (" + std::string(strsignal(WTERMSIG(st))) + ")";
+        pid_ = -1;
+        in_.reset();
+        out_.reset();
+        if (busy_) {
+            spdlog::warn("job {}: {}", queue_.front().job, why);
+            finish(false, why);
+        }
+        busy_ = false;
+    }
+    send_next();
+    return done;
+}
+
+} // namespace dlsm::server

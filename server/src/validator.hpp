@@ -1,0 +1,70 @@
+#pragma once
+// The model validator of uploads: a helper process (`dlsmd validate-model --serve`) that runs
+// load_model — the same validator as the client's and the solver's — on one model folder per
+// line of its stdin and answers one JSON line each on its stdout. It runs apart from the daemon
+// so that a hostile HDF5 file can crash or hang only the helper (the job it was checking is
+// rejected, the helper started again for the next ones); it stays up so that a submit does not
+// pay for starting a program that loads HDF5. Validations run one at a time, in order.
+
+#include <sys/types.h>
+
+#include <cstdint>
+#include <deque>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "posix_util.hpp"
+
+namespace dlsm::server {
+
+class Validator {
+public:
+    struct Result {
+        std::string job;
+        bool valid = false;
+        std::string message; // why not (names the file and the field)
+    };
+
+    // `command`: the helper's argv, e.g. {".../dlsmd", "validate-model", "--serve"}.
+    explicit Validator(std::vector<std::string> command, std::int64_t timeout_ms = 600000);
+    ~Validator();
+
+    // Queues `dir` of `job` (started at once when nothing else is being checked).
+    void submit(const std::string& job, const std::filesystem::path& dir);
+    // Forgets a job (cancelled, closed): its result, if any, is dropped.
+    void forget(const std::string& job);
+    bool pending(const std::string& job) const;
+    // The helper's stdout to poll (-1 when no helper runs).
+    int fd() const { return out_.get(); }
+    // Reads what the helper wrote; handles its death and the timeout. Returns the finished
+    // validations.
+    std::vector<Result> poll();
+    // The daemon's SIGCHLD reaper collected `pid`: if it is the helper, it is gone (never
+    // signalled again: its pid may be reused).
+    void reaped(pid_t pid, int status);
+    // Unix ms at which poll() must look at the timeout (0: nothing running).
+    std::int64_t deadline_ms() const { return busy_ ? started_ms_ + timeout_ms_ : 0; }
+
+private:
+    struct Item {
+        std::string job;
+        std::filesystem::path dir;
+    };
+    void start_helper();
+    void stop_helper();
+    void send_next();
+
+    std::vector<std::string> command_;
+    std::int64_t timeout_ms_;
+    pid_t pid_ = -1;
+    int reaped_status_ = -1; // wait status when the reaper got the helper first
+    UniqueFd in_, out_;
+    std::string buffer_;
+    std::deque<Item> queue_; // front() is being checked when busy_
+    bool busy_ = false;
+    std::int64_t started_ms_ = 0;
+    std::vector<std::string> forgotten_;
+};
+
+} // namespace dlsm::server

@@ -1,0 +1,17 @@
+# Loopback integration tests of dlsmd + dlsm + mpirun + dlsm-solve (tests/integration). Each
+# test case is its own ctest test (they run in parallel with ctest -j); every one starts its
+# own daemon on tcp://127.0.0.1:* in its own temporary state folder.
+find_package(cppzmq REQUIRED)
+add_executable(test_jobs test_jobs.cpp)
+target_link_libraries(test_jobs PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+target_include_directories(test_jobs PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+add_dependencies(test_jobs dlsm dlsmd dlsm-solve)
+target_compile_definitions(test_jobs PRIVATE
+  DLSM_CLIENT_EXE="$<TARGET_FILE:dlsm>"
+  DLSM_DAEMON_EXE="$<TARGET_FILE:dlsmd>"
+  DLSM_SOLVER_EXE="$<TARGET_FILE:dlsm-solve>")
+foreach(tag flow fetch-running daemon-restart fetch-resume cancel queue)
+  add_test(NAME integration.${tag} COMMAND test_jobs "[${tag}]")
+  set_tests_properties(integration.${tag} PROPERTIES
+    LABELS "integration" PROCESSORS 2 TIMEOUT 300 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
+endforeach()

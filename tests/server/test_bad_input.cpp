@@ -1,0 +1,322 @@
+// Bad input against a real dlsmd (tcp://127.0.0.1:*, port read back): one test per kind of bad
+// input of issue 5. Each checks the error code, that the daemon keeps serving (a ping on the
+// same and on a new connection), and that nothing stored is lost (a completed job's record,
+// events and result files are unchanged, and no job appeared).
+#include <catch2/catch.hpp>
+
+#include "dlsm/common/hash.hpp"
+#include "dlsm/common/protocol_names.hpp"
+#include "support.hpp"
+
+using namespace dlsm::itest;
+using dlsm::protocol::Message;
+using dlsm::protocol::Type;
+
+namespace {
+
+// One daemon for the whole file, holding one completed job.
+struct Fixture {
+    TempDir tmp{"bad"};
+    std::unique_ptr<Daemon> daemon;
+    std::string job;
+    fs::path state() const { return tmp.path / "state"; }
+    fs::path job_dir() const { return state() / "jobs" / job; }
+
+    Fixture() {
+        make_bar(tmp.path / "model", 300, 1, 1.0);
+        daemon = std::make_unique<Daemon>(state());
+        const auto r = run_client({"submit", (tmp.path / "model").string(), "--ranks", "2", "--server", daemon->endpoint()},
+                                  tmp.path);
+        if (r.status != 0) throw std::runtime_error("submit failed: " + r.err);
+        job = r.out.substr(0, r.out.find('\n'));
+        const auto w = run_client({"watch", job, "--server", daemon->endpoint()}, tmp.path);
+        if (w.status != 0) throw std::runtime_error("the fixture job did not complete: " + w.err);
+    }
+};
+
+Fixture& fx() {
+    static Fixture f;
+    return f;
+}
+
+// What must survive every bad request: the job's record, its events and result files, the list
+// of jobs.
+struct Snapshot {
+    std::string record, events;
+    std::map<std::string, std::string> results;
+    std::size_t jobs = 0;
+    bool operator==(const Snapshot&) const = default;
+};
+
+Snapshot snapshot() {
+    Snapshot s;
+    s.record = dlsm::sha256_file(fx().job_dir() / "job.json");
+    s.events = dlsm::sha256_file(fx().job_dir() / "events.jsonl");
+    for (const auto& e : fs::recursive_directory_iterator(fx().job_dir() / "results")) {
+        if (e.is_regular_file()) s.results[e.path().string()] = dlsm::sha256_file(e.path());
+    }
+    for (const auto& e : fs::directory_iterator(fx().state() / "jobs")) s.jobs += dlsm::protocol::is_job_id(e.path().filename().string());
+    return s;
+}
+
+// The daemon answers pings on this connection and on a new one.
+void check_serving(RawClient& c) {
+    CHECK(c.call(Type::Ping, json::object()).type == Type::Pong);
+    RawClient fresh(fx().daemon->endpoint());
+    const auto pong = fresh.call(Type::Ping, json::object());
+    CHECK(pong.type == Type::Pong);
+    REQUIRE(fx().daemon->alive());
+}
+
+// Sends raw frames; expects an `error` with `code` (and `req` when the header was readable).
+json expect_error(RawClient& c, const std::vector<std::string>& frames, const std::string& code) {
+    c.send_frames(frames);
+    const auto m = c.receive(seconds(10));
+    REQUIRE(m);
+    REQUIRE(m->type == Type::Error);
+    CHECK(m->header.value("code", std::string()) == code);
+    CHECK(!m->header.value("message", std::string()).empty());
+    return m->header;
+}
+
+json call_error(RawClient& c, Type t, json h, const std::string& code, std::vector<std::string> payload = {}) {
+    const auto m = c.call(t, std::move(h), std::move(payload));
+    REQUIRE(m.type == Type::Error);
+    CHECK(m.header.value("code", std::string()) == code);
+    return m.header;
+}
+
+json model_files(const std::string& a_sha, std::int64_t a_size, const std::string& name = "model.json") {
+    return json::array({{{"path", name}, {"size", a_size}, {"sha256", a_sha}},
+                        {{"path", "particles.h5"}, {"size", 4}, {"sha256", dlsm::sha256_hex("junk")}}});
+}
+
+json submit_header(json files, const std::string& key, int ranks = 1) {
+    return {{"client", "test@host"}, {"key", key}, {"name", "t"}, {"spec", {{"ranks", ranks}, {"threads", 1}}},
+            {"files", std::move(files)}};
+}
+
+const std::string ok_header = R"({"req":1})";
+
+} // namespace
+
+TEST_CASE("malformed frames or JSON: malformed, and the daemon keeps serving", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    expect_error(c, {"DLSM/1", "ping"}, "malformed");
+    expect_error(c, {""}, "malformed");
+    expect_error(c, {"GET / HTTP/1.1", "ping", ok_header}, "malformed");
+    expect_error(c, {"DLSM/1", "ping", "{\"req\": 2,"}, "malformed");
+    expect_error(c, {"DLSM/1", "ping", "[1, 2, 3]"}, "malformed");
+    expect_error(c, {"DLSM/1", "ping", "{\"x\": \"\xc3\x28\"}"}, "malformed");
+    expect_error(c, {"DLSM/1", "ping", std::string("{\"x\":") + std::string(50, '[') + std::string(50, ']') + "}"},
+                 "malformed");
+    // A readable header with a bad field is named; a payload where none belongs is refused.
+    const auto h = call_error(c, Type::Status, {{"job", 12}}, "invalid_field");
+    CHECK(h.value("field", std::string()) == "header.job");
+    call_error(c, Type::Ping, json::object(), "malformed", {"unexpected"});
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("unknown message type: unknown_type", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const auto h = expect_error(c, {"DLSM/1", "frobnicate", ok_header}, "unknown_type");
+    CHECK(h["req"] == 1);
+    expect_error(c, {"DLSM/1", "pong", ok_header}, "unknown_type"); // a reply is not a request
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("wrong protocol version: unsupported_version naming the supported one", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const auto h = expect_error(c, {"DLSM/2", "ping", ok_header}, "unsupported_version");
+    CHECK(h["supported"] == json::array({1}));
+    expect_error(c, {"DLSM/0", "status", R"({"req":1,"job":"0123456789ab"})"}, "unsupported_version");
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("oversized header or frame: header_too_large, frame_too_large, or the connection dropped", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    expect_error(c, {"DLSM/1", "ping", "{\"pad\":\"" + std::string(70 * 1024, 'x') + "\"}"}, "header_too_large");
+    expect_error(c, {"DLSM/1", "upload_chunk", R"({"req":1,"job":"0123456789ab","path":"a","offset":0})",
+                     std::string(3 << 20, 'x')},
+                 "frame_too_large");
+    check_serving(c);
+    // Beyond ZMQ_MAXMSGSIZE the frame never arrives: libzmq drops that connection; everyone
+    // else is served.
+    RawClient huge(fx().daemon->endpoint());
+    huge.send_frames({"DLSM/1", "ping", ok_header, std::string(9 << 20, 'x')});
+    CHECK(!huge.receive(milliseconds(500)));
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("too many frames: too_many_frames", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    expect_error(c, {"DLSM/1", "ping", ok_header, "1", "2", "3", "4", "5", "6"}, "too_many_frames");
+    std::vector<std::string> many{"DLSM/1", "ping", ok_header};
+    for (int i = 0; i < 5000; ++i) many.push_back("x");
+    expect_error(c, many, "too_many_frames");
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("invalid model: invalid_model after the upload, the job rejected; the client refuses it first", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const std::string model = "{\"format\": \"not a model\"}";
+    const auto r = c.call(Type::Submit, submit_header(model_files(dlsm::sha256_hex(model), std::int64_t(model.size())), "bad-model"));
+    REQUIRE(r.type == Type::Submitted);
+    const std::string job = r.header["job"];
+    // Serve the daemon's chunk requests until it answers with the verdict.
+    std::optional<Message> verdict;
+    for (int i = 0; i < 100 && !verdict; ++i) {
+        auto m = c.pushes.empty() ? c.receive(seconds(10)) : std::optional<Message>(c.pushes.front());
+        if (!c.pushes.empty()) c.pushes.erase(c.pushes.begin());
+        REQUIRE(m);
+        if (m->type == Type::UploadGet) {
+            const std::string path = m->header["path"];
+            const std::string& src = path == "model.json" ? model : std::string("junk");
+            const std::int64_t off = m->header["offset"], len = m->header["length"];
+            c.send_frames(dlsm::protocol::encode(
+                Message(Type::UploadChunk, {{"job", job}, {"path", path}, {"offset", off}},
+                        {src.substr(std::size_t(off), std::size_t(len))})));
+        } else {
+            verdict = m;
+        }
+    }
+    REQUIRE(verdict);
+    CHECK(verdict->type == Type::Error);
+    CHECK(verdict->header["code"] == "invalid_model");
+    CHECK(verdict->header["job"] == job);
+    const auto st = c.call(Type::Status, {{"job", job}});
+    CHECK(st.header["job"]["state"] == "rejected");
+    CHECK(st.header["job"]["message"].get<std::string>().find("invalid model") != std::string::npos);
+    c.call(Type::Close, {{"client", "t"}, {"key", "close-bad"}, {"job", job}});
+
+    // The client validates before it uploads anything: exit 2, no job.
+    make_bar(fx().tmp.path / "broken", 100, 1);
+    { std::ofstream(fx().tmp.path / "broken" / "model.json") << "{\"format\": \"dlsm-model\", \"version\": 1}"; }
+    const auto cl = run_client({"submit", (fx().tmp.path / "broken").string(), "--server", fx().daemon->endpoint()},
+                               fx().tmp.path);
+    CHECK(cl.status == 2);
+    CHECK(cl.err.find("dlsm: error:") != std::string::npos);
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("unknown job id: unknown_job; a malformed id: invalid_field", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    call_error(c, Type::Status, {{"job", "0123456789ab"}}, "unknown_job");
+    call_error(c, Type::Events, {{"job", "0123456789ab"}, {"after", 0}}, "unknown_job");
+    call_error(c, Type::Manifest, {{"job", "0123456789ab"}}, "unknown_job");
+    call_error(c, Type::Status, {{"job", "../../../etc"}}, "invalid_field");
+    call_error(c, Type::Cancel, {{"client", "t"}, {"key", "k-unknown"}, {"job", "ffffffffffff"}}, "unknown_job");
+    const auto cl = run_client({"status", "0123456789ab", "--server", fx().daemon->endpoint()}, fx().tmp.path);
+    CHECK(cl.status == 2);
+    CHECK(cl.err.find("unknown_job") != std::string::npos);
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("path traversal, absolute paths, control characters in upload names: invalid_name", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const std::string sha = dlsm::sha256_hex("x");
+    int n = 0;
+    for (const std::string& name :
+         {std::string("../escape.json"), std::string("/etc/passwd"), std::string("sub/../../escape"),
+          std::string("a\x01" "b"), std::string("tab\tname"), std::string("nul\0byte", 8), std::string("a//b"),
+          std::string("./model.json"), std::string("evil.part"), std::string("back\\slash"),
+          std::string(2000, 'n')}) {
+        INFO(name);
+        json files = model_files(sha, 1);
+        files.push_back({{"path", name}, {"size", 1}, {"sha256", sha}});
+        call_error(c, Type::Submit, submit_header(files, "names-" + std::to_string(n++)), "invalid_name");
+    }
+    CHECK(!fs::exists(fx().state() / "escape.json"));
+    CHECK(!fs::exists(fx().state() / "jobs" / "escape"));
+    check_serving(c);
+    CHECK(snapshot() == before); // no job was created
+}
+
+TEST_CASE("upload beyond the quota: quota_exceeded; beyond the free space: no_space", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    // More than the disk has.
+    const std::int64_t huge = std::int64_t(1) << 49;
+    call_error(c, Type::Submit, submit_header(model_files(dlsm::sha256_hex("x"), huge), "space"), "no_space");
+    // A daemon with a 1 kB quota and a real model.
+    TempDir q("quota");
+    Daemon small(q.path / "state", {"--quota", "1K"});
+    const auto r = run_client({"submit", (fx().tmp.path / "model").string(), "--server", small.endpoint()}, q.path);
+    CHECK(r.status == 2);
+    CHECK(r.err.find("quota_exceeded") != std::string::npos);
+    CHECK(fs::is_empty(q.path / "state" / "jobs"));
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("duplicate submit: the same job again, never a second one; another request on the key: key_conflict", "[bad]") {
+    RawClient c(fx().daemon->endpoint());
+    const std::string model = "{}";
+    const json h = submit_header(model_files(dlsm::sha256_hex(model), 2), "dup-key");
+    const auto first = c.call(Type::Submit, h);
+    REQUIRE(first.type == Type::Submitted);
+    CHECK(first.header["duplicate"] == false);
+    const Snapshot before = snapshot();
+    RawClient other(fx().daemon->endpoint()); // a retry from a new connection
+    const auto second = other.call(Type::Submit, h);
+    REQUIRE(second.type == Type::Submitted);
+    CHECK(second.header["job"] == first.header["job"]);
+    CHECK(second.header["duplicate"] == true);
+    CHECK(snapshot().jobs == before.jobs); // no second job
+    call_error(other, Type::Submit, submit_header(model_files(dlsm::sha256_hex(model), 2), "dup-key", 2), "key_conflict");
+    // Keyed cancel: the same key twice acts once and answers the same.
+    const json ck{{"client", "test@host"}, {"key", "cancel-dup"}, {"job", first.header["job"]}};
+    const auto c1 = c.call(Type::Cancel, ck);
+    const auto c2 = other.call(Type::Cancel, ck);
+    CHECK(c1.header["state"] == "cancelled");
+    CHECK(c2.header["state"] == "cancelled");
+    CHECK(c2.header["duplicate"] == true);
+    c.call(Type::Close, {{"client", "test@host"}, {"key", "close-dup"}, {"job", first.header["job"]}});
+    check_serving(c);
+    CHECK(snapshot().record == before.record);
+}
+
+TEST_CASE("fetch of a file that does not exist: no_such_file; of a changed file: file_changed", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const json base{{"job", fx().job}, {"offset", 0}, {"length", 10}, {"sha256", std::string(64, 'a')}};
+    json h = base;
+    h["path"] = "frames/frame_999999.rank_0000.h5";
+    call_error(c, Type::ChunkGet, h, "no_such_file");
+    h["path"] = "checkpoint/latest.json"; // exists on disk, but is not a result
+    call_error(c, Type::ChunkGet, h, "no_such_file");
+    h["path"] = "../job.json";
+    call_error(c, Type::ChunkGet, h, "invalid_name");
+    h["path"] = "run.json"; // a result, but not the version asked for
+    call_error(c, Type::ChunkGet, h, "file_changed");
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("cancel of a finished job: invalid_state, the job unchanged", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const auto h = call_error(c, Type::Cancel, {{"client", "t"}, {"key", "cancel-done"}, {"job", fx().job}}, "invalid_state");
+    CHECK(h["message"].get<std::string>().find("completed") != std::string::npos);
+    call_error(c, Type::Restart, {{"client", "t"}, {"key", "restart-done"}, {"job", fx().job}}, "invalid_state");
+    const auto cl = run_client({"cancel", fx().job, "--server", fx().daemon->endpoint()}, fx().tmp.path);
+    CHECK(cl.status == 2);
+    CHECK(cl.err.find("invalid_state") != std::string::npos);
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
