@@ -17,6 +17,10 @@ option(DLSM_NATIVE "Optimise for this machine's CPU (benchmarks only; results st
 # Warnings everywhere; floating-point contraction off so that a kernel gives the same bits
 # whatever the compiler decides to fuse (the determinism contract of docs/ARCHITECTURE.md).
 add_compile_options(-Wall -Wextra -Wpedantic -ffp-contract=off)
+# GCC 12 at -O3 warns -Wrestrict inside std::string appends (a false positive, GCC bug 105329).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  add_compile_options(-Wno-restrict)
+endif()
 if(DLSM_NATIVE)
   add_compile_options(-march=native)
 endif()
