@@ -12,6 +12,12 @@ add_library(dlsm_physics STATIC
 )
 target_include_directories(dlsm_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/physics/include)
 target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
+# GCC's straight-line (SLP) vectoriser packs the per-particle accumulators of the bond loops
+# (force, τ, virial) into vectors kept in stack memory, so every bond waits on a load-add-store
+# chain; without it they stay in registers (same operations per value: same bits).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set_source_files_properties(physics/src/simulation.cpp PROPERTIES COMPILE_OPTIONS -fno-tree-slp-vectorize)
+endif()
 
 # The MPI layer: all MPI calls of the solver.
 add_library(dlsm_parallel STATIC parallel/src/mpi_comm.cpp)

@@ -195,6 +195,7 @@ private:
     RunManifest manifest_;
     std::ofstream history_, progress_;
     std::chrono::steady_clock::time_point loop_start_;
+    double step_seconds_ = 0; // s: wall time inside Simulation::step on rank 0 (no I/O)
     std::int64_t last_checkpoint_ = -1;
 };
 
@@ -269,14 +270,20 @@ int Run::setup() {
     if (auto o = collective(comm_, false, [&] {
             const fs::path file = opt_.model_dir / partition_dir_name(dims_) /
                                   partition_file_name(comm_.rank());
-            const PartitionData part = read_partition_h5(file);
-            if (part.rank != comm_.rank() || part.nranks != nranks ||
-                part.model_fingerprint != fingerprint_) {
-                throw Error(ErrorCode::InvalidModel, file.string() + " does not belong to this run");
+            // The partition data is released before the Simulation is built (peak memory).
+            physics::LocalModel local;
+            {
+                const PartitionData part = read_partition_h5(file);
+                if (part.rank != comm_.rank() || part.nranks != nranks ||
+                    part.model_fingerprint != fingerprint_) {
+                    throw Error(ErrorCode::InvalidModel,
+                                file.string() + " does not belong to this run");
+                }
+                global_particles_ = part.global_particles;
+                global_bonds_ = part.global_bonds;
+                local = to_local_model(part, config_);
             }
-            global_particles_ = part.global_particles;
-            global_bonds_ = part.global_bonds;
-            sim_ = std::make_unique<physics::Simulation>(config_, to_local_model(part, config_), comm_);
+            sim_ = std::make_unique<physics::Simulation>(config_, local, comm_);
         });
         o.code) {
         return o.code;
@@ -654,7 +661,10 @@ int Run::execute() {
             }
             if (auto it = frame_at.find(n); it != frame_at.end()) write_frame(it->second);
             const bool record = n % out.history_interval == 0 || n + 1 == steps_;
+            const auto step_start = std::chrono::steady_clock::now();
             sim_->step(record);
+            step_seconds_ +=
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
             if (record) append_history(sim_->history_row());
             if ((n + 1) % out.progress_interval == 0 || n + 1 == steps_) progress(n + 1);
             if (out.checkpoint_interval > 0 && (n + 1) % out.checkpoint_interval == 0 &&
@@ -673,13 +683,16 @@ int Run::execute() {
         const auto& t = sim_->timers();
         const double wall =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - loop_start_).count();
-        spdlog::info("completed {} steps in {:.3f} s ({:.4g} particle-steps/s); rank 0 regions "
+        // "step loop": the time inside Simulation::step only (no frames, history rows,
+        // progress lines or checkpoints): the throughput figure bench/solver/run.sh reads.
+        const double ps = double(global_particles_) * double(steps_ - first_step_);
+        spdlog::info("completed {} steps in {:.3f} s ({:.4g} particle-steps/s); step loop "
+                     "{:.3f} s ({:.4g} particle-steps/s); rank 0 regions "
                      "(s): halo {:.3f}, strain {:.3f}, bonds {:.3f}, shear {:.3f}, contacts {:.3f}, "
                      "external {:.3f}, integrate {:.3f}, breaks {:.3f}",
-                     steps_ - first_step_, wall,
-                     wall > 0 ? double(global_particles_) * double(steps_ - first_step_) / wall : 0.0,
-                     t.halo, t.strain, t.bonds, t.shear, t.contacts, t.external, t.integrate,
-                     t.breaks);
+                     steps_ - first_step_, wall, wall > 0 ? ps / wall : 0.0, step_seconds_,
+                     step_seconds_ > 0 ? ps / step_seconds_ : 0.0, t.halo, t.strain, t.bonds,
+                     t.shear, t.contacts, t.external, t.integrate, t.breaks);
     }
     return kSolveCompleted;
 }

@@ -139,7 +139,8 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
 
 template <class T>
 void Halo::forward(std::vector<T>& field, Comm& comm) const {
-    std::vector<std::byte> out, in;
+    std::vector<std::byte>& out = out_;
+    std::vector<std::byte>& in = in_;
     for (const Swap& s : swaps_) {
         out.resize(s.send.size() * sizeof(T));
         for (std::size_t k = 0; k < s.send.size(); ++k) {

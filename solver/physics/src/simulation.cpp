@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <sstream>
 #include <unordered_map>
@@ -67,6 +68,13 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
     bounds_ = model.global_bounds;
     const double alpha = lattice_alpha(config.lattice, model.measured_alpha);
     b_.params = derive_bond_params(config, alpha);
+    // ν = 0.25 everywhere (k_s = 0) and no shear damage law: the strain has no effect on the
+    // step (compute_forces).
+    any_shear_law_ = std::any_of(b_.params.begin(), b_.params.end(),
+                                 [](const BondParams& bp) { return bp.has_shear_law; });
+    normal_only_ = std::all_of(b_.params.begin(), b_.params.end(), [](const BondParams& bp) {
+        return bp.ks == 0.0 && !bp.has_shear_law;
+    });
 
     // 1. Owned particles.
     const std::size_t n = model.gid.size();
@@ -108,7 +116,24 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
     b_.offset = model.bond_offset;
     const std::size_t nb = model.bonds.size();
     b_.partner.resize(nb);
-    b_.d.resize(nb);
+    b_.d.index.resize(nb);
+    b_.d.table.clear();
+    // Distinct reference vectors by their bit patterns (BondVectors).
+    struct VecBits {
+        std::uint64_t c[3];
+        bool operator==(const VecBits& o) const {
+            return c[0] == o.c[0] && c[1] == o.c[1] && c[2] == o.c[2];
+        }
+    };
+    struct VecBitsHash {
+        std::size_t operator()(const VecBits& v) const {
+            std::uint64_t h = v.c[0] * 0x9E3779B97F4A7C15ull;
+            h = (h ^ (h >> 29) ^ v.c[1]) * 0xBF58476D1CE4E5B9ull;
+            h = (h ^ (h >> 31) ^ v.c[2]) * 0x94D049BB133111EBull;
+            return static_cast<std::size_t>(h ^ (h >> 32));
+        }
+    };
+    std::unordered_map<VecBits, std::uint32_t, VecBitsHash> geometry_of;
     b_.type.resize(nb);
     b_.state.assign(nb, kIntact);
     b_.damage_n.assign(nb, 0.0);
@@ -139,7 +164,12 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
                 throw Error(ErrorCode::InvalidModel, "bond material out of range");
             }
             b_.partner[k] = found;
-            b_.d[k] = lb.d;
+            VecBits bits;
+            std::memcpy(bits.c, lb.d.data(), sizeof bits.c);
+            auto [at, inserted] =
+                geometry_of.try_emplace(bits, static_cast<std::uint32_t>(b_.d.table.size()));
+            if (inserted) b_.d.table.push_back({lb.d, (1.0 / norm(lb.d)) * lb.d});
+            b_.d.index[k] = at->second;
             b_.type[k] = static_cast<std::uint16_t>(lb.material);
         }
     }
@@ -385,18 +415,25 @@ void Simulation::compute_forces(bool record, bool linear) {
         ScopedTimer t(timers_.halo);
         halo_.forward_displacement(p_, comm_, need_v);
     }
-    strain_pass();
-    {
-        ScopedTimer t(timers_.halo);
-        halo_.forward_strain(p_, comm_);
-    }
-    bond_pass(record, linear);
-    if (config_.solver.shear == ShearForm::Energy) {
+    if (normal_only_) {
+        // k_s = 0 and no shear law: the bond strain enters no force, no energy and no damage
+        // (eqs. 5–6 vanish identically), so the strain pass, both strain/shear-state halos and
+        // the shear-force pass are skipped; the strain is computed on demand (update_strain).
+        bond_pass<false>(record, linear);
+    } else {
+        strain_pass();
         {
             ScopedTimer t(timers_.halo);
-            halo_.forward_shear_state(p_, comm_);
+            halo_.forward_strain(p_, comm_);
         }
-        shear_force_pass(record);
+        bond_pass<true>(record, linear);
+        if (config_.solver.shear == ShearForm::Energy) {
+            {
+                ScopedTimer t(timers_.halo);
+                halo_.forward_shear_state(p_, comm_);
+            }
+            shear_force_pass(record);
+        }
     }
     if (!linear && config_.solver.new_contacts) contact_pass(record);
     if (!linear) external_forces(record);
@@ -406,25 +443,37 @@ void Simulation::strain_pass() {
     ScopedTimer t(timers_.strain);
     const std::size_t n = p_.n_owned;
     const bool macro = has_macro_;
+    const std::uint32_t* const offset = b_.offset.data();
+    const std::int32_t* const partner = b_.partner.data();
+    const std::uint8_t* const state = b_.state.data();
+    const std::uint32_t* const gidx = b_.d.index.data();
+    const BondGeometry* const geom = b_.d.table.data();
+    const Vec3* const u = p_.u.data();
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (!p_.lsq_ok[i]) {
             p_.strain[i] = Sym6{};
             continue;
         }
+        // B_i = Σ_j Δu_ij ⊗ x_ij over the intact bonds, in bond order (eq. 1).
         Mat3 bmat{};
-        const Vec3 ui = p_.u[i];
-        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            if (b_.state[k] == kBroken) continue;
-            Vec3 du = p_.u[b_.partner[k]] - ui;
+        const Vec3 ui = u[i];
+        for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
+            if (state[k] == kBroken) continue;
+            Vec3 du = u[partner[k]] - ui;
             if (macro) du += b_.macro_du[k];
-            add_outer(bmat, du, b_.d[k]);
+            add_outer(bmat, du, geom[gidx[k]].d);
         }
         // ε_i = sym(B_i A_i⁻¹): least-squares displacement gradient, symmetric part.
         p_.strain[i] = sym_product(bmat, p_.a_inv[i]);
     }
 }
 
+// kShear = false only when normal_only_ (every k_s = 0, no shear law): the shear deformation
+// û_s (eq. 6), the shear force k_s(1 − D)û_s (eq. 5) and the energy-form τ_i are all exactly
+// zero there and are not computed; the normal spring (eq. 4), damage (eqs. 7–11) and contacts
+// are evaluated with the same operations in the same order as with kShear = true.
+template <bool kShear>
 void Simulation::bond_pass(bool record, bool linear) {
     ScopedTimer t(timers_.bonds);
     const std::size_t n = p_.n_owned;
@@ -435,60 +484,91 @@ void Simulation::bond_pass(bool record, bool linear) {
     const bool virial = measure_virial_;
     if (virial) virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
-#pragma omp parallel for schedule(static) if (threaded_)
+    const std::uint32_t* const offset = b_.offset.data();
+    const std::int32_t* const partner = b_.partner.data();
+    std::uint8_t* const state = b_.state.data();
+    const std::uint32_t* const gidx = b_.d.index.data();
+    const BondGeometry* const geom = b_.d.table.data();
+    const std::uint16_t* const type = b_.type.data();
+    const BondParams* const params = b_.params.data();
+    const Vec3* const u = p_.u.data();
+    const Sym6* const strain = p_.strain.data();
+    std::int64_t broke = 0;
+#pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         Vec3 force{};
         Sym6 tau{};
         double energy = 0;
         Mat3 vir{};
-        const Vec3 ui = p_.u[i];
-        const Sym6 ei = p_.strain[i];
-        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            const std::int32_t j = b_.partner[k];
-            const Vec3 d = b_.d[k];
-            const double l = norm(d);
-            const Vec3 nrm = (1.0 / l) * d;
-            Vec3 du = p_.u[j] - ui;
+        const Vec3 ui = u[i];
+        Sym6 ei{};
+        if constexpr (kShear) ei = strain[i];
+        for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
+            const std::int32_t j = partner[k];
+            const BondGeometry& g = geom[gidx[k]];
+            const Vec3 d = g.d;
+            const Vec3 nrm = g.n; // (1/|d|) d
+            Vec3 du = u[j] - ui;
             if (macro) du += b_.macro_du[k];
             const double un = dot(du, nrm); // normal deformation (m), > 0 in tension
-            const BondParams& bp = b_.params[b_.type[k]];
+            const BondParams& bp = params[type[k]];
             Vec3 fk{};
-            if (b_.state[k] == kIntact) {
+            if (state[k] == kIntact) {
                 double dn = b_.damage_n[k];
-                // Shear deformation from the bond strain (eq. 6): û_s = ε_b d − (n·ε_b d) n.
-                const Sym6 eb = scaled(0.5, ei + p_.strain[j]);
-                const Vec3 w = mul(eb, d);
-                const Vec3 us = w - dot(w, nrm) * nrm;
-                double ds = b_.damage_s[k];
-                if (!linear) {
-                    if (un > 0 && bp.normal.can_break()) {
+                if constexpr (kShear) {
+                    // Shear deformation from the bond strain (eq. 6): û_s = ε_b d − (n·ε_b d) n.
+                    const Sym6 eb = scaled(0.5, ei + strain[j]);
+                    const Vec3 w = mul(eb, d);
+                    const Vec3 us = w - dot(w, nrm) * nrm;
+                    // D_s only ever changes under a shear law: without one it is 0 (not read).
+                    double ds = any_shear_law_ ? b_.damage_s[k] : 0.0;
+                    if (!linear) {
+                        if (un > 0 && bp.normal.can_break()) {
+                            dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
+                            b_.damage_n[k] = dn;
+                        }
+                        if (bp.has_shear_law) {
+                            ds = std::max(ds, bp.shear.damage(norm(us)));
+                            b_.damage_s[k] = ds;
+                        }
+                        if (dn >= 1.0 || ds >= 1.0) {
+                            state[k] = kBrokenNow;
+                            ++broke;
+                        }
+                    }
+                    if (state[k] == kIntact) {
+                        // Normal spring (eq. 4): secant (1 − D) k_n in tension, elastic in
+                        // compression (the linearised operator keeps the secant either way).
+                        const double kn_eff = (un > 0 || linear) ? (1.0 - dn) * bp.kn : bp.kn;
+                        const double fn = kn_eff * un;
+                        fk = fn * nrm;
+                        const double ks_eff = (1.0 - std::max(dn, ds)) * bp.ks;
+                        if (energy_form) {
+                            add_sym_outer(tau, 0.5 * ks_eff, us, d);
+                        } else {
+                            fk += ks_eff * us; // eq. 5 as a pair force
+                        }
+                        if (record) energy += 0.5 * (0.5 * fn * un + 0.5 * ks_eff * dot(us, us));
+                    }
+                } else {
+                    // Without a shear law D_s stays 0, so only D_n can break the bond.
+                    if (!linear && un > 0 && bp.normal.can_break()) {
                         dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
                         b_.damage_n[k] = dn;
+                        if (dn >= 1.0) {
+                            state[k] = kBrokenNow;
+                            ++broke;
+                        }
                     }
-                    if (bp.has_shear_law) {
-                        ds = std::max(ds, bp.shear.damage(norm(us)));
-                        b_.damage_s[k] = ds;
+                    if (state[k] == kIntact) {
+                        const double kn_eff = (un > 0 || linear) ? (1.0 - dn) * bp.kn : bp.kn;
+                        const double fn = kn_eff * un;
+                        fk = fn * nrm; // eq. 4; the shear terms are exactly 0 (k_s = 0)
+                        if (record) energy += 0.5 * (0.5 * fn * un);
                     }
-                    if (dn >= 1.0 || ds >= 1.0) {
-                        b_.state[k] = kBrokenNow;
-                    }
-                }
-                if (b_.state[k] == kIntact) {
-                    // Normal spring (eq. 4): secant (1 − D) k_n in tension, elastic in
-                    // compression (the linearised operator keeps the secant either way).
-                    const double kn_eff = (un > 0 || linear) ? (1.0 - dn) * bp.kn : bp.kn;
-                    const double fn = kn_eff * un;
-                    fk = fn * nrm;
-                    const double ks_eff = (1.0 - std::max(dn, ds)) * bp.ks;
-                    if (energy_form) {
-                        add_sym_outer(tau, 0.5 * ks_eff, us, d);
-                    } else {
-                        fk += ks_eff * us; // eq. 5 as a pair force
-                    }
-                    if (record) energy += 0.5 * (0.5 * fn * un + 0.5 * ks_eff * dot(us, us));
                 }
             }
-            if (b_.state[k] != kIntact && contacts && un < 0) {
+            if (state[k] != kIntact && contacts && un < 0) {
                 // A broken bond is a compression-only contact with the normal stiffness.
                 const double fn = bp.kn * un;
                 fk = fn * nrm;
@@ -510,19 +590,22 @@ void Simulation::bond_pass(bool record, bool linear) {
                     fk += ft;
                 }
                 if (record) energy += 0.5 * 0.5 * fn * un;
-            } else if (b_.state[k] != kIntact && slip) {
+            } else if (state[k] != kIntact && slip) {
                 b_.slip[k] = Vec3{};
             }
             force += fk;
             if (virial) add_outer(vir, 0.5 * fk, d);
         }
         p_.f[i] = force;
-        if (energy_form) {
-            p_.shear_w[i] = p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{};
+        if constexpr (kShear) {
+            if (energy_form) {
+                p_.shear_w[i] = p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{};
+            }
         }
         if (record) p_.energy[i] = energy;
         if (virial) virial_[i] = vir;
     }
+    if (broke > 0) breaks_pending_ = true;
 }
 
 void Simulation::shear_force_pass(bool record) {
@@ -530,18 +613,25 @@ void Simulation::shear_force_pass(bool record) {
     ScopedTimer t(timers_.shear);
     const std::size_t n = p_.n_owned;
     const bool virial = measure_virial_;
+    const std::uint32_t* const offset = b_.offset.data();
+    const std::int32_t* const partner = b_.partner.data();
+    const std::uint8_t* const state = b_.state.data();
+    const std::uint32_t* const gidx = b_.d.index.data();
+    const BondGeometry* const geom = b_.d.table.data();
+    const Mat3* const w = p_.shear_w.data();
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
         // of the least-squares set (docs/PHYSICS.md, "Shear forces").
         Vec3 force{};
-        const Mat3 wi = p_.shear_w[i];
+        const Mat3 wi = w[i];
         Mat3 vir{};
-        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            if (b_.state[k] == kBroken) continue;
-            const Vec3 fk = mul(wi + p_.shear_w[b_.partner[k]], b_.d[k]);
+        for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
+            if (state[k] == kBroken) continue;
+            const Vec3& d = geom[gidx[k]].d;
+            const Vec3 fk = mul(wi + w[partner[k]], d);
             force += fk;
-            if (virial) add_outer(vir, 0.5 * fk, b_.d[k]);
+            if (virial) add_outer(vir, 0.5 * fk, d);
         }
         p_.f[i] += force;
         if (virial) virial_[i] = virial_[i] + vir;
@@ -681,6 +771,10 @@ void Simulation::integrate(bool record) {
 
 void Simulation::commit_breaks() {
     ScopedTimer t(timers_.breaks);
+    // Only bond_pass marks bonds kBrokenNow, and it flags that it did: a step without a new
+    // break skips the scan of every bond state.
+    if (!breaks_pending_) return;
+    breaks_pending_ = false;
     const std::size_t n = p_.n_owned;
     std::int64_t newly = 0;
 #pragma omp parallel for schedule(static) reduction(+ : newly) if (threaded_)

@@ -63,6 +63,9 @@ private:
     void forward(std::vector<T>& field, Comm& comm) const;
 
     std::vector<Swap> swaps_;
+    // Pack/unpack buffers reused by every forward (no allocation in the step loop once they
+    // have grown to the largest message).
+    mutable std::vector<std::byte> out_, in_;
 };
 
 } // namespace dlsm::physics

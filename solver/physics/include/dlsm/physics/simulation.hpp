@@ -6,6 +6,9 @@
 // One step, t_n → t_{n+1} (collective):
 //   1. forward_displacement   ghosts get u^n (and v when contacts need it)
 //   2. strain pass            ε_i = sym(Σ Δu⊗x · A_i⁻¹) over intact bonds (least squares)
+//                             (steps 2, 3 and 5 are skipped when every k_s = 0 and no shear
+//                             law is set, ν = 0.25: the strain enters nothing then, and
+//                             particles().strain is only current after update_strain())
 //   3. forward_strain         ghosts get ε^n
 //   4. bond pass              bond strain ε_b = ½(ε_i + ε_j); damage update (eqs. 7–11);
 //                             normal force k_n(1 − D) u_n n (eq. 4); shear (eqs. 5–6):
@@ -128,6 +131,7 @@ public:
 private:
     void compute_forces(bool record, bool linear);
     void strain_pass();
+    template <bool kShear>
     void bond_pass(bool record, bool linear);
     void shear_force_pass(bool record);
     void external_forces(bool record);
@@ -158,6 +162,9 @@ private:
     bool has_macro_ = false;
     bool need_ghost_v_ = false; // friction needs the partners' velocities
     bool threaded_ = true;      // OpenMP loops on (n_owned ≥ min_threaded_particles())
+    bool any_shear_law_ = false; // some material has a shear damage law (else D_s ≡ 0)
+    bool normal_only_ = false;  // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
+    bool breaks_pending_ = false; // bond_pass marked bonds kBrokenNow since the last commit
     TimeStepInfo dt_info_;
     std::int64_t step_ = 0;
     std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)

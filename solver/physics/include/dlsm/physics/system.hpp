@@ -68,11 +68,32 @@ enum BondState : std::uint8_t {
     kBroken = 2,      // springs off, out of the LS sets; a contact if contacts are enabled
 };
 
+// Reference geometry of one distinct bond vector: d and its unit vector n = (1/|d|) d, computed
+// once with the operations the step used to repeat per bond (so the same bits).
+struct BondGeometry {
+    Vec3 d; // m: reference vector from the owner to the partner
+    Vec3 n; // 1: d / |d|
+};
+
+// The reference vectors of the bond copies, deduplicated bit for bit: a lattice has few distinct
+// vectors (they differ only by the rounding of the positions: 468 in a 50³ SC-18 block), so each
+// copy stores a 4-byte index into a table that stays in cache instead of 24 bytes of its own, and
+// the step needs no square root or division per bond. A random packing has about one entry per
+// copy (52 bytes per copy then instead of 24).
+struct BondVectors {
+    std::vector<std::uint32_t> index;  // per bond copy: entry in `table`
+    std::vector<BondGeometry> table;   // distinct vectors, in order of first appearance
+
+    Vec3 operator[](std::size_t k) const { return table[index[k]].d; }
+    const BondGeometry& geometry(std::size_t k) const { return table[index[k]]; }
+    std::size_t size() const { return index.size(); }
+};
+
 // Bond copies of the owned particles in CSR form: particle i owns [offset[i], offset[i+1]).
 struct Bonds {
     std::vector<std::uint32_t> offset;   // n_owned + 1
     std::vector<std::int32_t> partner;   // local index of the other end (owned or ghost)
-    std::vector<Vec3> d;                 // m: reference vector from the owner to the partner
+    BondVectors d;                       // m: reference vector from the owner to the partner
     std::vector<std::uint16_t> type;     // index into params
     std::vector<std::uint8_t> state;     // BondState
     std::vector<double> damage_n;        // normal-spring damage D, never decreases
