@@ -2,6 +2,7 @@
 # command groups and the model builders, unit-tested in tests/client); dlsm is a thin main.
 find_package(PNG REQUIRED) # Debian: libpng-dev (the image-based builder reads PNG)
 find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (the job commands talk to dlsmd)
+find_package(libssh REQUIRED CONFIG) # Debian: libssh-dev (ssh:// servers; imported target `ssh`)
 
 add_library(dlsm_client STATIC
   src/cli_support.cpp
@@ -17,6 +18,9 @@ add_library(dlsm_client STATIC
   src/job_fetch.cpp
   src/job_run.cpp
   src/job_server.cpp
+  src/job_keys.cpp
+  src/ssh_session.cpp
+  src/ssh_tunnel.cpp
   src/builders/common.cpp
   src/builders/box.cpp
   src/builders/brazilian_disc.cpp
@@ -28,7 +32,7 @@ add_library(dlsm_client STATIC
 target_include_directories(dlsm_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_client
   PUBLIC dlsm_common CLI11::CLI11 fmt::fmt spdlog::spdlog
-  PRIVATE PNG::PNG cppzmq)
+  PRIVATE PNG::PNG cppzmq ssh)
 target_compile_definitions(dlsm_client PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
 
 add_executable(dlsm app/main.cpp)

@@ -22,6 +22,7 @@ add_library(dlsm_server STATIC
   src/server.cpp
   src/server_requests.cpp
   src/server_jobs.cpp
+  src/auth.cpp
 )
 target_include_directories(dlsm_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_server

@@ -38,7 +38,7 @@ echo "== building the raw TCP baseline"
 g++ -O2 -std=c++17 bench/transfer/raw_copy.cpp -o "$work/raw_copy"
 
 echo "== starting dlsmd on tcp://127.0.0.1:*"
-"$dlsmd" --foreground --state-dir "$work/state" --endpoint 'tcp://127.0.0.1:*' >"$work/dlsmd.out" 2>"$work/dlsmd.log" &
+"$dlsmd" --foreground --state-dir "$work/state" --endpoint 'tcp://127.0.0.1:*' --allow-plaintext >"$work/dlsmd.out" 2>"$work/dlsmd.log" &
 daemon_pid=$!
 for _ in $(seq 200); do [[ -s $work/state/endpoint ]] && break; sleep 0.05; done
 ep=$(cat "$work/state/endpoint")

@@ -5,6 +5,7 @@
 
 #include "cli_support.hpp"
 #include "commands.hpp"
+#include "job_keys.hpp"
 
 int main(int argc, char** argv) {
     CLI::App app;
@@ -17,5 +18,6 @@ int main(int argc, char** argv) {
     dlsm::client::add_fetch_command(app);
     dlsm::client::add_run_command(app);
     dlsm::client::add_server_commands(app);
+    dlsm::client::add_keys_commands(app);
     return dlsm::client::run_app(app, argc, argv);
 }

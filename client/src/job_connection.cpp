@@ -17,7 +17,10 @@
 #include <CLI/CLI.hpp>
 #include <zmq_addon.hpp>
 
+#include "dlsm/common/curve_keys.hpp"
+#include "job_keys.hpp"
 #include "job_process.hpp"
+#include "ssh_tunnel.hpp"
 
 namespace dlsm::client {
 
@@ -70,9 +73,16 @@ fs::path find_program(const char* env, const char* name, const char* build_dir) 
 
 void add_server_options(CLI::App& cmd, ServerOptions& o) {
     cmd.add_option("--server", o.server,
-                   "daemon endpoint (tcp://HOST:PORT or ipc://PATH); default: the local dlsmd, started "
-                   "on demand");
+                   "daemon: tcp://HOST:PORT, ipc://PATH, ssh://[user@]host[:port][/STATE_DIR] or a profile "
+                   "name (servers.json); default: the local dlsmd, started on demand");
     cmd.add_flag("--no-start", o.no_start, "never start a local daemon (also DLSM_NO_AUTOSTART=1)");
+    cmd.add_flag("--accept-new-host-key", o.ssh.accept_new_host_key,
+                 "ssh://: trust and record the head node's host key if known_hosts has none (never a changed one)");
+    cmd.add_option("--ssh-key", o.ssh.identity, "ssh://: private key file (default: the agent, then ~/.ssh/id_*)");
+    cmd.add_option("--known-hosts", o.ssh.known_hosts, "ssh://: known_hosts file (default ~/.ssh/known_hosts)");
+    cmd.add_option("--remote-dlsmd", o.ssh.remote_dlsmd, "ssh://: the dlsmd program on the head node (default dlsmd)");
+    cmd.add_option("--server-key", o.server_key, "tcp://: the daemon's CURVE public key (Z85; else the pinned one)");
+    cmd.add_flag("--plaintext", o.plaintext, "tcp://: no CURVE (only for a daemon on loopback started with --allow-plaintext)");
 }
 
 fs::path default_state_dir() {
@@ -104,6 +114,8 @@ int exit_code_of_state(const std::string& state) {
 
 Connection::Connection(ServerOptions options) : options_(std::move(options)) {
     if (options_.state_dir.empty()) options_.state_dir = default_state_dir();
+    apply_profile(options_);
+    if (options_.ssh.remote_dlsmd.empty()) options_.ssh.remote_dlsmd = "dlsmd";
     if (const char* e = std::getenv("DLSM_NO_AUTOSTART"); e && std::string(e) == "1") options_.no_start = true;
     client_id_ = key_safe(local_user() + "@" + hostname());
     ctx_ = std::make_unique<zmq::context_t>(1);
@@ -113,6 +125,7 @@ Connection::~Connection() {
     monitor_.reset();
     sock_.reset();
     ctx_.reset();
+    tunnel_.reset();
 }
 
 std::string Connection::new_key() {
@@ -127,6 +140,21 @@ std::string Connection::new_key() {
         s += hex[c & 15];
     }
     return s;
+}
+
+std::string Connection::local_daemon_key() const {
+    std::ifstream in(options_.state_dir / "endpoint");
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.rfind("curve ", 0) == 0) return line.substr(6);
+    }
+    return {};
+}
+
+bool Connection::is_loopback(const std::string& ep) {
+    const std::string hp = ep.substr(ep.find("://") + 3);
+    const std::string host = hp.substr(0, hp.rfind(':'));
+    return host.rfind("127.", 0) == 0 || host == "[::1]" || host == "localhost";
 }
 
 std::optional<std::string> Connection::resolve_endpoint() const {
@@ -167,23 +195,92 @@ void Connection::open_socket() {
     sock_->set(zmq::sockopt::reconnect_ivl_max, 2000);
     sock_->set(zmq::sockopt::sndhwm, 10000);
     sock_->set(zmq::sockopt::rcvhwm, 10000);
+    if (!curve_server_key_.empty()) {
+        const CurveKeyPair mine = client_key_pair();
+        sock_->set(zmq::sockopt::curve_serverkey, curve_server_key_);
+        sock_->set(zmq::sockopt::curve_publickey, mine.public_key);
+        sock_->set(zmq::sockopt::curve_secretkey, mine.secret_key);
+    }
     // Disconnects are reported on an inproc PAIR socket (libzmq's socket monitor).
     static std::atomic<int> monitors{0};
     const std::string addr = "inproc://dlsm-monitor-" + std::to_string(monitors++);
-    if (zmq_socket_monitor(sock_->handle(), addr.c_str(), ZMQ_EVENT_DISCONNECTED) != 0) {
+    if (zmq_socket_monitor(sock_->handle(), addr.c_str(),
+                           ZMQ_EVENT_DISCONNECTED | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
+                               ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) != 0) {
         throw Error(ErrorCode::Internal, "zmq_socket_monitor failed");
     }
     monitor_ = std::make_unique<zmq::socket_t>(*ctx_, zmq::socket_type::pair);
     monitor_->set(zmq::sockopt::linger, 0);
     monitor_->connect(addr);
     try {
-        sock_->connect(endpoint_);
+        sock_->connect(socket_endpoint_.empty() ? endpoint_ : socket_endpoint_);
     } catch (const zmq::error_t& e) {
         throw UsageError("--server " + endpoint_ + ": " + e.what() + " (expected tcp://HOST:PORT or ipc://PATH)");
     }
 }
 
+void Connection::setup_curve(const std::string& server_key) {
+    if (!is_z85_key(server_key)) {
+        throw UsageError("--server-key " + server_key + ": not a CURVE public key (40 Z85 characters)");
+    }
+    curve_server_key_ = server_key;
+}
+
+// ssh://: one SSH session (host key, authentication), `dlsmd info` on the head node for the
+// daemon's endpoint and public key (pinned on first use), then the tunnel (ssh_tunnel.hpp). A
+// reconnect keeps the tunnel: its thread makes a new SSH session when the old one has dropped.
+json Connection::connect_ssh() {
+    if (!tunnel_) {
+        const SshTarget target = parse_ssh_url(options_.server);
+        auto session = std::make_unique<SshSession>(target, options_.ssh);
+        json info = session->daemon_info(options_.ssh, target);
+        if (!info.value("running", false)) {
+            const std::string where = session->what() + " (state folder " +
+                                      info.value("state_dir", std::string("(default)")) + ")";
+            if (!options_.start_remote) {
+                throw Unreachable("no dlsmd is running on " + where + "; start one with `dlsm server start --server " +
+                                  options_.server + "`");
+            }
+            session->start_daemon(options_.ssh, target);
+            info = session->daemon_info(options_.ssh, target);
+            if (!info.value("running", false)) throw Unreachable("the dlsmd started on " + where + " is not running");
+        }
+        const std::string remote = info.value("endpoint", std::string());
+        if (remote.rfind("tcp://", 0) == 0 && !options_.plaintext) {
+            // CURVE: the key learned over the authenticated SSH session, pinned on first use.
+            const std::string key = info.value("public_key", std::string());
+            if (key.empty()) {
+                throw UsageError(options_.server + ": the daemon listens on " + remote +
+                                 " but has no CURVE key (started with --allow-plaintext?); pass --plaintext");
+            }
+            const bool first_use = !pinned_daemon_key(options_.server);
+            pin_daemon_key(options_.server, key);
+            setup_curve(key);
+            // The SSH user is authenticated: on first use (and by `server start`) the client's
+            // key is authorised as that user, if the SSH user may (it owns the daemon).
+            if ((first_use || options_.start_remote) && !info.value("user", std::string()).empty()) {
+                session->authorize_key(options_.ssh, target, info.value("user", std::string()),
+                                       client_key_pair().public_key);
+            }
+        }
+        tunnel_ = std::make_unique<SshTunnel>(std::move(session), target, options_.ssh, info);
+    }
+    endpoint_ = options_.server;
+    socket_endpoint_ = tunnel_->local_endpoint();
+    open_socket();
+    try {
+        const auto pong = first_ping();
+        epoch_ = pong.header.value("epoch", std::string());
+        return pong.header;
+    } catch (const Unreachable&) {
+        const std::string why = tunnel_->last_error();
+        throw Unreachable("no answer from dlsmd through " + options_.server +
+                          (why.empty() ? std::string(" (is it running?)") : ": " + why));
+    }
+}
+
 json Connection::connect() {
+    if (is_ssh_url(options_.server)) return connect_ssh();
     const bool local = options_.server.empty();
     if (local && !local_daemon_running()) {
         if (options_.no_start) {
@@ -198,15 +295,49 @@ json Connection::connect() {
                           (options_.state_dir / "endpoint").string());
     }
     endpoint_ = *ep;
+    curve_server_key_.clear();
+    if (endpoint_.rfind("tcp://", 0) == 0 && !options_.plaintext) {
+        // CURVE: --server-key, else the key pinned for this address, else (the local daemon)
+        // the key it published in STATE_DIR/endpoint. A loopback daemon with no known key is
+        // spoken to in plain text (it must have been started with --allow-plaintext).
+        std::string key = options_.server_key;
+        if (key.empty() && local) key = local_daemon_key();
+        if (key.empty()) key = pinned_daemon_key(endpoint_).value_or("");
+        if (!key.empty()) {
+            if (!options_.server_key.empty()) pin_daemon_key(endpoint_, key);
+            setup_curve(key);
+        } else if (!is_loopback(endpoint_)) {
+            throw UsageError("--server " + endpoint_ + ": the daemon's CURVE public key is unknown: give --server-key KEY "
+                             "(`dlsmd info` on its machine prints it) or reach it with ssh://, which learns it");
+        }
+    }
     open_socket();
     try {
-        const auto pong = call(Type::Ping, json::object(), Ms(5000));
+        const auto pong = first_ping();
         epoch_ = pong.header.value("epoch", std::string());
         return pong.header;
     } catch (const Unreachable&) {
         throw Unreachable("no answer from dlsmd at " + endpoint_ +
                           (local ? " (is it stuck? see " + (options_.state_dir / "dlsmd.log").string() + ")"
-                                 : " (is it running? is the address right?)"));
+                                 : curve_server_key_.empty()
+                                       ? " (is it running? is the address right? a CURVE daemon needs --server-key)"
+                                       : " (is it running? is the address right? is this client's key, `dlsm keys "
+                                         "show`, in the daemon's authorized_clients?)"));
+    }
+}
+
+// The first ping of a new socket. A dropped connection is not final yet (ZeroMQ tries again
+// within 100 ms): a security handshake that fails, which a disconnect may precede, is what
+// this is waiting to tell apart from a daemon that does not answer.
+protocol::Message Connection::first_ping() {
+    first_ping_ = true;
+    try {
+        auto pong = call(Type::Ping, json::object(), Ms(5000));
+        first_ping_ = false;
+        return pong;
+    } catch (...) {
+        first_ping_ = false;
+        throw;
     }
 }
 
@@ -248,8 +379,21 @@ std::optional<Incoming> Connection::receive_incoming(Ms timeout) {
                 !event.empty() && event[0].size() >= 2) {
                 std::uint16_t id = 0;
                 std::memcpy(&id, event[0].data(), sizeof id);
-                if (id == ZMQ_EVENT_DISCONNECTED) {
+                if (id == ZMQ_EVENT_DISCONNECTED && !first_ping_) {
                     throw Unreachable("the connection to dlsmd at " + endpoint_ + " was lost");
+                }
+                if (id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+                    throw UsageError("dlsmd at " + endpoint_ + " refused this client: its CURVE key " +
+                                     client_key_pair().public_key +
+                                     " is not in the daemon's authorized_clients (ask its administrator: `dlsmd "
+                                     "authorize USER KEY`)");
+                }
+                if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) {
+                    throw UsageError("dlsmd at " + endpoint_ + " refused the connection: " +
+                                     (curve_server_key_.empty()
+                                          ? std::string("it requires CURVE (give --server-key KEY, or use ssh://)")
+                                          : std::string("security handshake failed (wrong --server-key? a plain-text "
+                                                        "daemon?)")));
                 }
             }
             continue;

@@ -17,6 +17,7 @@
 
 #include "cli_support.hpp"
 #include "dlsm/common/protocol.hpp"
+#include "ssh_session.hpp"
 
 #include <zmq.hpp>
 
@@ -26,6 +27,7 @@ class App;
 
 namespace dlsm::client {
 
+class SshTunnel;
 using Ms = std::chrono::milliseconds;
 
 // An `error` reply. Codes a user can cause (unknown job, invalid state, bad model …) are
@@ -50,9 +52,15 @@ public:
 
 // Where the daemon is and whether the client may start it.
 struct ServerOptions {
-    std::string server;   // --server ENDPOINT; "" = the local daemon
+    // --server ENDPOINT: tcp://HOST:PORT, ipc://PATH, ssh://[user@]host[:port][/STATE_DIR], or
+    // the name of a profile in CONFIG_DIR/servers.json; "" = the local daemon
+    std::string server;
     bool no_start = false; // --no-start or DLSM_NO_AUTOSTART=1: never start a daemon
     std::filesystem::path state_dir; // the local daemon's state folder (default_state_dir())
+    SshOptions ssh;                  // ssh:// servers
+    bool start_remote = false;       // `dlsm server start`: start a dlsmd on the head node if none runs
+    std::string server_key;          // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
+    bool plaintext = false;          // --plaintext: no CURVE on a loopback tcp:// server
 };
 // Adds --server and --no-start to a subcommand.
 void add_server_options(CLI::App& cmd, ServerOptions& options);
@@ -112,7 +120,12 @@ public:
 
 private:
     void open_socket();
+    nlohmann::json connect_ssh();
+    protocol::Message first_ping();
+    void setup_curve(const std::string& server_key);
     std::optional<std::string> resolve_endpoint() const;
+    std::string local_daemon_key() const;
+    static bool is_loopback(const std::string& endpoint);
     bool local_daemon_running() const;
     void start_local_daemon();
 
@@ -121,7 +134,11 @@ private:
     std::unique_ptr<zmq::socket_t> sock_;
     std::unique_ptr<zmq::socket_t> monitor_; // the socket's disconnect events
     std::string endpoint_, epoch_, client_id_;
+    std::string socket_endpoint_; // where the DEALER connects (the tunnel's local side for ssh://)
+    std::string curve_server_key_; // "" = plain text
     std::uint64_t next_req_ = 1;
+    bool first_ping_ = false;
+    std::unique_ptr<SshTunnel> tunnel_; // ssh:// servers
 };
 
 // Raises the RemoteError of an `error` reply.

@@ -47,6 +47,7 @@ void print_pong(const json& p, bool as_json) {
 void run_start(const ServerArgs& a) {
     ServerOptions o = a.server;
     o.no_start = false;
+    o.start_remote = true; // ssh://: start a dlsmd on the head node if none runs there
     Connection conn(o);
     print_pong(conn.connect(), a.json);
 }
@@ -93,10 +94,11 @@ void run_stop(const ServerArgs& a) {
 } // namespace
 
 void add_server_commands(CLI::App& app) {
-    auto* group = app.add_subcommand("server", "the local daemon: start, stop, status");
+    auto* group = app.add_subcommand("server", "the daemon (local, or on a head node with --server ssh://…): start, "
+                                               "stop, status");
     group->require_subcommand(1);
     const std::pair<const char*, const char*> subs[] = {
-        {"start", "start the local dlsmd unless it runs; print its endpoint"},
+        {"start", "start dlsmd unless it runs (locally, or over SSH on the head node); print its endpoint"},
         {"stop", "stop the daemon (jobs keep running and are re-adopted at its next start)"},
         {"status", "is the daemon running? (exit 1 if not)"},
     };

@@ -5,6 +5,9 @@
 // Without --foreground it detaches (own session, logs in STATE_DIR/dlsmd.log) and returns once
 // it listens, printing the endpoint; exit status 0 when it is serving, 3 when another dlsmd
 // already serves the state folder, 1 on any other failure.
+// Subcommands for the client over SSH and for the administrator:
+//   dlsmd info [--state-dir DIR]              JSON: {running, endpoint, public_key, state_dir, pid}
+//   dlsmd authorize [--state-dir DIR] USER KEY  adds a client's CURVE key to authorized_clients
 // Hidden subcommands used by the daemon itself:
 //   dlsmd shepherd --attempt-dir D --lock-fd N -- ARGV...   (launcher.hpp)
 //   dlsmd validate-model DIR                                 (load_model; JSON on stdout)
@@ -15,7 +18,10 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <sys/file.h>
+
 #include <cctype>
+#include <sstream>
 #include <cstdio>
 #include <iostream>
 #include <thread>
@@ -25,6 +31,8 @@
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "auth.hpp"
+#include "dlsm/common/curve_keys.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "launcher.hpp"
@@ -175,6 +183,55 @@ int detach(int& report_fd, const fs::path& log_file) {
     return -1; // continue as the daemon
 }
 
+// `dlsmd info`: is a daemon serving DIR, where, and with which CURVE key (the client asks this
+// over SSH, and pins the key).
+int info_main(const fs::path& dir) {
+    nlohmann::json out{{"state_dir", dir.string()}, {"running", false}, {"user", local_user()}};
+    const fs::path lock = dir / "dlsmd.lock";
+    const int fd = ::open(lock.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
+    if (fd >= 0) {
+        out["running"] = ::flock(fd, LOCK_SH | LOCK_NB) != 0;
+        ::close(fd);
+        const auto text = read_file_if_exists(lock).value_or("");
+        const auto j = nlohmann::json::parse(text, nullptr, false);
+        if (out["running"] == true && j.is_object()) out["pid"] = j.value("pid", 0);
+    }
+    if (out["running"] == true) {
+        std::istringstream in(read_file_if_exists(dir / "endpoint").value_or(""));
+        std::string line;
+        if (std::getline(in, line)) out["endpoint"] = line;
+        while (std::getline(in, line)) {
+            if (line.rfind("curve ", 0) == 0) out["public_key"] = line.substr(6);
+        }
+    }
+    std::cout << out.dump() << std::endl;
+    return 0;
+}
+
+int authorize_main(const fs::path& dir, const std::string& user, const std::string& key) {
+    if (!is_user_name(user)) {
+        std::cerr << "dlsmd: error: user \"" << user << "\": must be 1 … 64 of A-Z a-z 0-9 . _ @ -" << std::endl;
+        return 2;
+    }
+    if (!dlsm::is_z85_key(key)) {
+        std::cerr << "dlsmd: error: key \"" << key << "\": not a CURVE public key (40 Z85 characters)" << std::endl;
+        return 2;
+    }
+    make_private_dir(dir);
+    for (const auto& e : dlsm::load_key_list(dir / "authorized_clients")) {
+        if (e.key != key) continue;
+        if (e.name == user) {
+            std::cout << "dlsmd: " << key << " already acts as " << user << std::endl;
+            return 0;
+        }
+        std::cerr << "dlsmd: error: key " << key << " already acts as " << e.name << ", not " << user << std::endl;
+        return 2;
+    }
+    dlsm::append_key_list(dir / "authorized_clients", {key, user});
+    std::cout << "dlsmd: " << (dir / "authorized_clients").string() << ": " << key << " acts as " << user << std::endl;
+    return 0;
+}
+
 void report(int fd, const std::string& msg) {
     if (fd < 0) return;
     [[maybe_unused]] ssize_t n = ::write(fd, msg.data(), msg.size());
@@ -211,6 +268,16 @@ int main(int argc, char** argv) {
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
 
+    app.add_flag("--allow-plaintext", cfg.allow_plaintext,
+                 "no CURVE on a tcp:// endpoint (refused unless the address is loopback: every local user can connect)");
+    auto* info = app.add_subcommand("info", "print whether a dlsmd serves the state folder, its endpoint and CURVE key (JSON)");
+    std::string info_dir;
+    info->add_option("--state-dir", info_dir, "state folder (default as for the daemon)");
+    auto* auth = app.add_subcommand("authorize", "allow a client's CURVE public key, acting as USER");
+    std::string auth_dir, auth_user, auth_key;
+    auth->add_option("--state-dir", auth_dir, "state folder (default as for the daemon)");
+    auth->add_option("user", auth_user, "the user the key acts as (owner of its jobs)")->required();
+    auth->add_option("key", auth_key, "the client's public key (`dlsm keys show`)")->required();
     auto* shep = app.add_subcommand("shepherd", "")->group(""); // hidden
     std::string attempt_dir;
     int lock_fd = -1;
@@ -232,6 +299,13 @@ int main(int argc, char** argv) {
     }
     if (*shep) return shepherd_main(attempt_dir, lock_fd, shep_argv);
     if (*val) return validate_model_main(model_dir, serve);
+    try {
+        if (*info) return info_main(fs::absolute(info_dir.empty() ? default_state_dir() : fs::path(info_dir)));
+        if (*auth) return authorize_main(fs::absolute(auth_dir.empty() ? default_state_dir() : fs::path(auth_dir)), auth_user, auth_key);
+    } catch (const std::exception& e) {
+        std::cerr << "dlsmd: error: " << e.what() << std::endl;
+        return 1;
+    }
 
     int report_fd = -1;
     try {

@@ -20,6 +20,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "dlsm/common/curve_keys.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/protocol_names.hpp"
 
@@ -40,6 +41,13 @@ fs::path default_state_dir() {
 
 std::string default_endpoint(const fs::path& state_dir) {
     return "ipc://" + (fs::absolute(state_dir) / "dlsmd.sock").string();
+}
+
+bool is_loopback_endpoint(const std::string& ep) {
+    if (ep.rfind("tcp://", 0) != 0) return false;
+    const std::string hp = ep.substr(6);
+    const std::string host = hp.substr(0, hp.rfind(':'));
+    return host.rfind("127.", 0) == 0 || host == "[::1]" || host == "localhost";
 }
 
 Server::Server(ServerConfig config)
@@ -76,6 +84,26 @@ void Server::open_socket() {
         }
         make_private_dir(fs::path(path).parent_path());
     }
+    std::string curve_public;
+    if (ep.rfind("tcp://", 0) == 0) {
+        if (cfg_.allow_plaintext) {
+            if (!is_loopback_endpoint(ep)) {
+                throw Error(ErrorCode::InvalidConfig,
+                            "--endpoint " + ep + ": plain-text TCP (--allow-plaintext) is allowed only on a loopback "
+                            "address (127.0.0.1, [::1]); drop --allow-plaintext to use CURVE");
+            }
+            spdlog::warn("{}: plain-text TCP (--allow-plaintext): every local user can connect as {}", ep, cfg_.user);
+        } else {
+            // CURVE: the daemon's key pair (made on first start) and the ZAP handler that
+            // accepts only authorised client keys (auth.hpp).
+            const CurveKeyPair keys = load_or_make_key_pair(cfg_.state_dir / "server.key");
+            zap_ = std::make_unique<ZapHandler>(ctx_, cfg_.state_dir / "authorized_clients");
+            sock_.set(zmq::sockopt::curve_server, 1);
+            sock_.set(zmq::sockopt::curve_secretkey, keys.secret_key);
+            sock_.set(zmq::sockopt::zap_domain, "dlsm");
+            curve_public = keys.public_key;
+        }
+    }
     sock_.set(zmq::sockopt::router_mandatory, 1);
     sock_.set(zmq::sockopt::maxmsgsize, protocol::kTransportMaxFrameBytes);
     sock_.set(zmq::sockopt::heartbeat_ivl, protocol::kHeartbeatIvlMs);
@@ -91,7 +119,9 @@ void Server::open_socket() {
     }
     endpoint_ = sock_.get(zmq::sockopt::last_endpoint);
     if (endpoint_.rfind("ipc://", 0) == 0) ::chmod(endpoint_.substr(6).c_str(), 0600);
-    write_file_durable(cfg_.state_dir / "endpoint", endpoint_ + "\n");
+    // Line 2, with CURVE: the daemon's public key (`dlsmd info`, local clients).
+    write_file_durable(cfg_.state_dir / "endpoint",
+                       endpoint_ + "\n" + (curve_public.empty() ? std::string() : "curve " + curve_public + "\n"));
     const std::string info = json{{"pid", ::getpid()}, {"endpoint", endpoint_}, {"epoch", epoch_}}.dump();
     if (::ftruncate(lock_fd_.get(), 0) == 0) pwrite_all(lock_fd_.get(), info.data(), info.size(), 0, "dlsmd.lock");
 }
@@ -119,16 +149,19 @@ int Server::run() {
     if (cfg_.on_ready) cfg_.on_ready(endpoint_);
 
     while (!stop_) {
-        zmq::pollitem_t items[4] = {{sock_.handle(), 0, ZMQ_POLLIN, 0},
-                                    {nullptr, inotify_.get(), ZMQ_POLLIN, 0},
-                                    {nullptr, signal_fd_.get(), ZMQ_POLLIN, 0},
-                                    {nullptr, validator_->fd(), ZMQ_POLLIN, 0}};
+        // The ROUTER, inotify, signals, then the ZAP handler and the validator when present.
+        std::vector<zmq::pollitem_t> items{{sock_.handle(), 0, ZMQ_POLLIN, 0},
+                                           {nullptr, inotify_.get(), ZMQ_POLLIN, 0},
+                                           {nullptr, signal_fd_.get(), ZMQ_POLLIN, 0}};
+        if (zap_) items.push_back({zap_->socket().handle(), 0, ZMQ_POLLIN, 0});
+        if (validator_->fd() >= 0) items.push_back({nullptr, validator_->fd(), ZMQ_POLLIN, 0});
         try {
-            zmq::poll(items, validator_->fd() >= 0 ? 4 : 3, std::chrono::milliseconds(next_timeout_ms()));
+            zmq::poll(items, std::chrono::milliseconds(next_timeout_ms()));
         } catch (const zmq::error_t& e) {
             if (e.num() != EINTR) throw;
         }
         try {
+            if (zap_) zap_->handle_all();
             if (items[2].revents) handle_signals();
             if (items[1].revents) handle_inotify();
             for (const auto& v : validator_->poll()) {
@@ -180,19 +213,25 @@ void Server::receive_all() {
     for (int n = 0; n < 256; ++n) {
         zmq::message_t id;
         if (!sock_.recv(id, zmq::recv_flags::dontwait)) return;
-        // The user of the connection: the ZAP handler's User-Id when there is one (CURVE,
-        // next step), else the daemon's own user (ipc in a 0700 folder, loopback TCP).
+        // The user of the connection: the ZAP handler's User-Id (CURVE, auth.hpp), else the
+        // daemon's own user (ipc in a 0700 folder, plain-text loopback TCP). libzmq attaches
+        // the connection's metadata to the frames it received, not to the routing-id frame
+        // the ROUTER makes up: it is read from the first frame of the message.
         std::string user = cfg_.user;
-        try {
-            if (const char* u = id.gets("User-Id"); u && *u) user = u;
-        } catch (const zmq::error_t&) {
-        }
+        bool have_user = false;
         protocol::Frames frames;
         bool more = id.more();
         while (more) {
             zmq::message_t part;
             if (!sock_.recv(part, zmq::recv_flags::dontwait)) break;
             more = part.more();
+            if (!have_user) {
+                have_user = true;
+                try {
+                    if (const char* u = part.gets("User-Id"); u && *u) user = u;
+                } catch (const zmq::error_t&) {
+                }
+            }
             // Keep at most kMaxFrames + 1 frames: enough to refuse the message as too long.
             if (frames.size() <= protocol::kMaxFrames) frames.push_back(part.to_string());
         }

@@ -27,7 +27,11 @@ struct ServerConfig {
     std::vector<std::string> mpirun_args; // extra mpirun arguments (admin's; users give none)
     std::filesystem::path self_exe;       // this dlsmd (for `dlsmd validate-model`)
     std::vector<std::string> shepherd;    // the shepherd's command (launcher.hpp)
-    std::string user;                     // the daemon's user: owner of every job for now
+    std::string user;                     // the daemon's user (ipc and plain-text clients act as it)
+    // tcp:// endpoints use CURVE (key pair STATE_DIR/server.key, made on first start; clients
+    // listed in STATE_DIR/authorized_clients, auth.hpp) unless this is set, which is allowed
+    // only for a loopback address.
+    bool allow_plaintext = false;
     // Called once the endpoint is bound, with the endpoint clients should connect to.
     std::function<void(const std::string& endpoint)> on_ready;
 };
@@ -37,6 +41,8 @@ struct ServerConfig {
 std::filesystem::path default_state_dir();
 // ipc://<state_dir>/dlsmd.sock
 std::string default_endpoint(const std::filesystem::path& state_dir);
+// Is the host of tcp://HOST:PORT a loopback address (127.0.0.0/8, ::1, localhost)?
+bool is_loopback_endpoint(const std::string& endpoint);
 
 // Runs the daemon until SIGTERM/SIGINT or a `shutdown` request; returns the exit status.
 // Throws dlsm::Error when it cannot start (state folder, lock held by another dlsmd: the

@@ -26,6 +26,7 @@
 #include "dlsm/common/protocol.hpp"
 #include "job_store.hpp"
 #include "journal.hpp"
+#include "auth.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 #include "server.hpp"
@@ -148,6 +149,7 @@ private:
     std::unique_ptr<Validator> validator_;
     UniqueFd lock_fd_, inotify_, signal_fd_;
     zmq::context_t ctx_;
+    std::unique_ptr<ZapHandler> zap_; // CURVE endpoints only; bound before sock_
     zmq::socket_t sock_;
     std::string endpoint_;
     std::map<std::string, JobEntry> jobs_;

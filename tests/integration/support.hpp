@@ -218,12 +218,14 @@ inline Result run_client(const std::vector<std::string>& args, const fs::path& s
 }
 
 // A dlsmd child on tcp://127.0.0.1:* in `state_dir`; the endpoint is read back from its stdout
-// ("dlsmd: listening on …") and checked against STATE_DIR/endpoint.
+// ("dlsmd: listening on …") and checked against STATE_DIR/endpoint. Plain text (loopback,
+// --allow-plaintext) unless `curve` (tests/remote).
 class Daemon {
 public:
-    Daemon(const fs::path& state_dir, std::vector<std::string> args = {}) : state_(state_dir) {
+    Daemon(const fs::path& state_dir, std::vector<std::string> args = {}, bool curve = false) : state_(state_dir) {
         std::vector<std::string> argv{kDaemon, "--foreground", "--state-dir", state_dir.string(), "--endpoint",
                                       "tcp://127.0.0.1:*", "--solver", kSolver, "--log-level", "debug"};
+        if (!curve) argv.emplace_back("--allow-plaintext");
         argv.insert(argv.end(), args.begin(), args.end());
         fs::create_directories(state_dir);
         proc_ = std::make_unique<Proc>(argv, state_dir.string() + ".dlsmd.err", mpi_env());

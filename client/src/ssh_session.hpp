@@ -1,0 +1,84 @@
+#pragma once
+// One SSH session to a head node (libssh): the `ssh://[user@]host[:port][/STATE_DIR]` server
+// syntax, host-key verification against known_hosts, authentication with the agent or a key
+// file, and remote commands run from an argv vector (each word quoted for the remote shell).
+// A session is used by one thread at a time (libssh sessions are not thread-safe); the tunnel
+// (ssh_tunnel.hpp) hands it to its bridge thread, which then owns it.
+
+#include <chrono>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+struct ssh_session_struct;
+
+namespace dlsm::client {
+
+// Where the head node is: parsed from `ssh://[user@]host[:port][/STATE_DIR]`.
+struct SshTarget {
+    std::string url;  // as given (the key of pinned daemon keys)
+    std::string user; // "" = the local user (libssh's default)
+    std::string host;
+    int port = 22;
+    std::string state_dir; // the daemon's state folder on the head node ("" = its default)
+};
+
+// Throws UsageError naming --server and the value when `url` is not of that form.
+SshTarget parse_ssh_url(const std::string& url);
+bool is_ssh_url(const std::string& url);
+
+// How to reach the head node (command-line options, a saved profile).
+struct SshOptions {
+    bool accept_new_host_key = false;  // an unknown host key is refused unless this is set
+    std::filesystem::path known_hosts; // "" = ~/.ssh/known_hosts
+    std::filesystem::path identity;    // a private key file; "" = the agent, then ~/.ssh/id_*
+    std::string remote_dlsmd;          // the daemon's program on the head node ("" = dlsmd)
+    int connect_timeout_s = 10;
+};
+
+// Words of a remote command line, each in single quotes ('\'' for a quote) so that the remote
+// shell passes them unchanged: no word is ever interpreted by it.
+std::string shell_quote(const std::vector<std::string>& argv);
+
+class SshSession {
+public:
+    // Connects, verifies the host key and authenticates. Throws UsageError when the host key is
+    // refused (changed: with its SHA-256 fingerprint; unknown: how to accept it) or no
+    // authentication method works; Unreachable when the host cannot be reached.
+    SshSession(const SshTarget& target, const SshOptions& options);
+    ~SshSession();
+    SshSession(const SshSession&) = delete;
+    SshSession& operator=(const SshSession&) = delete;
+
+    struct ExecResult {
+        int status = -1;
+        std::string out, err;
+    };
+    // Runs argv on the head node (through the remote user's shell, every word quoted).
+    ExecResult exec(const std::vector<std::string>& argv, std::chrono::milliseconds timeout);
+
+    // `dlsmd info` on the head node: {running, endpoint, public_key, state_dir, pid}.
+    nlohmann::json daemon_info(const SshOptions& options, const SshTarget& target);
+    // `dlsmd authorize USER KEY` on the head node (idempotent). Returns "" or why it failed (the
+    // SSH user may not own a shared daemon: then its administrator authorises keys).
+    std::string authorize_key(const SshOptions& options, const SshTarget& target,
+                              const std::string& user, const std::string& key);
+    // Starts a detached dlsmd on the head node (loopback TCP, CURVE); returns its output.
+    std::string start_daemon(const SshOptions& options, const SshTarget& target);
+
+    ssh_session_struct* handle() { return session_; }
+    bool connected() const;
+    std::string what() const { return where_; } // "ssh://user@host:port"
+
+private:
+    void verify_host_key(const SshOptions& options);
+    void authenticate(const SshOptions& options, const std::string& user);
+
+    ssh_session_struct* session_ = nullptr;
+    std::string where_;
+};
+
+} // namespace dlsm::client

@@ -1,0 +1,62 @@
+#pragma once
+// The client's ZeroMQ connection through SSH: a thread that owns the SSH session bridges a
+// local socket to the daemon's endpoint on the head node (direct-tcpip to its loopback port,
+// or direct-streamlocal to its Unix socket). ZeroMQ cannot speak over a libssh channel, so
+// the DEALER connects to the local side: a Unix socket in a fresh 0700 folder (no other local
+// user can reach it) that accepts only this process's user (SO_PEERCRED).
+//
+// Each accepted local connection gets its own channel. When the SSH session drops, every local
+// connection is closed (ZeroMQ notices and reconnects with its back-off); the next connection
+// makes a new session (same host key check, same authentication) and asks the head node for
+// the daemon's endpoint again, which may have changed if the daemon was restarted.
+
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "ssh_session.hpp"
+
+namespace dlsm::client {
+
+class SshTunnel {
+public:
+    // Takes over `session` (already authenticated) and the daemon's `info` (its endpoint);
+    // starts the bridge thread. Throws Error(Io) when the local socket cannot be made.
+    SshTunnel(std::unique_ptr<SshSession> session, SshTarget target, SshOptions options,
+              nlohmann::json info);
+    ~SshTunnel();
+    SshTunnel(const SshTunnel&) = delete;
+    SshTunnel& operator=(const SshTunnel&) = delete;
+
+    // ipc://…/tunnel.sock: where the DEALER connects.
+    const std::string& local_endpoint() const { return local_endpoint_; }
+    // The latest failure of the bridge ("" if none): why a reconnect does not get through.
+    std::string last_error() const;
+    // The daemon's info as last learned over SSH.
+    nlohmann::json info() const;
+    // Sessions opened so far (1 + reconnects).
+    int sessions() const { return sessions_; }
+
+private:
+    void run();
+    void set_error(const std::string& e);
+
+    std::unique_ptr<SshSession> session_; // owned by the bridge thread once it runs
+    SshTarget target_;
+    SshOptions options_;
+    nlohmann::json info_;
+    std::string dir_, local_endpoint_;
+    int listen_fd_ = -1;
+    int wake_fd_ = -1; // eventfd: stop
+    std::atomic<bool> stop_{false};
+    std::atomic<int> sessions_{1};
+    mutable std::mutex mu_; // error_, info_
+    std::string error_;
+    std::thread thread_;
+};
+
+} // namespace dlsm::client

@@ -1,0 +1,239 @@
+#pragma once
+// Support of the remote tests (tests/remote): a real OpenSSH sshd started on a loopback port
+// with a generated host key and a generated user key (no fixed port: a free port is picked by
+// binding port 0, and sshd's own "Server listening" line is waited for; a lost race is retried
+// with another port), an ssh-agent, and a client configuration folder with a CURVE key pair.
+// Like tests/integration, everything waits on conditions with deadlines, never on sleeps.
+#include <netinet/in.h>
+#include <sys/socket.h>
+
+#include <set>
+
+#include "dlsm/common/curve_keys.hpp"
+#include "support.hpp"
+
+namespace dlsm::rtest {
+
+using namespace dlsm::itest;
+
+inline Result run(const std::vector<std::string>& argv, const fs::path& scratch,
+                  const std::vector<std::string>& env = {}, milliseconds timeout = seconds(60)) {
+    static std::atomic<int> n{0};
+    Proc p(argv, scratch / ("run-" + std::to_string(n++) + ".err"), env);
+    const auto st = p.wait_exit(timeout);
+    return {st ? *st : -1, p.out(), p.err()};
+}
+
+inline void must_run(const std::vector<std::string>& argv, const fs::path& scratch,
+                     const std::vector<std::string>& env = {}) {
+    const auto r = run(argv, scratch, env);
+    if (r.status != 0)
+        throw std::runtime_error(argv[0] + " failed: " + r.err + r.out);
+}
+
+inline std::string slurp(const fs::path& p) {
+    std::ifstream in(p);
+    std::stringstream s;
+    s << in.rdbuf();
+    return s.str();
+}
+
+// A port that was free a moment ago (bind 127.0.0.1:0, read it, release it).
+inline int free_port() {
+    const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = 0;
+    socklen_t len = sizeof a;
+    if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+        ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) != 0) {
+        ::close(fd);
+        throw std::runtime_error("cannot bind a loopback port");
+    }
+    ::close(fd);
+    return ntohs(a.sin_port);
+}
+
+inline pid_t parent_of(pid_t pid) {
+    std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+    std::string line;
+    if (!std::getline(in, line))
+        return -1;
+    std::istringstream rest(line.substr(line.rfind(')') + 1));
+    char state = 0;
+    long ppid = -1;
+    rest >> state >> ppid;
+    return pid_t(ppid);
+}
+
+// A real sshd on 127.0.0.1:port (root may log in with the generated key only).
+class SshServer {
+public:
+    explicit SshServer(const fs::path& dir) : dir_(dir) {
+        fs::create_directories(dir_);
+        std::error_code ec;
+        fs::create_directories("/run/sshd", ec); // sshd's privilege separation folder
+        must_run({"/usr/bin/ssh-keygen", "-q", "-t", "ed25519", "-N", "", "-C", "host", "-f",
+                  (dir_ / "host_key").string()},
+                 dir_);
+        must_run({"/usr/bin/ssh-keygen", "-q", "-t", "ed25519", "-N", "", "-C", "user", "-f",
+                  (dir_ / "user_key").string()},
+                 dir_);
+        must_run({"/usr/bin/ssh-keygen", "-q", "-t", "ed25519", "-N", "", "-C", "other", "-f",
+                  (dir_ / "other_key").string()},
+                 dir_);
+        fs::copy_file(dir_ / "user_key.pub", dir_ / "authorized_keys",
+                      fs::copy_options::overwrite_existing);
+        std::string env;
+        for (const auto& kv : mpi_env())
+            env += " " + kv;
+        for (int attempt = 0; attempt < 5 && !proc_; ++attempt) {
+            port_ = free_port();
+            std::ofstream cfg(dir_ / "sshd_config");
+            cfg << "Port " << port_ << "\nListenAddress 127.0.0.1\nHostKey "
+                << (dir_ / "host_key").string() << "\nAuthorizedKeysFile "
+                << (dir_ / "authorized_keys").string()
+                << "\nPidFile none\nStrictModes no\nUsePAM no\nPermitRootLogin prohibit-password\n"
+                   "PasswordAuthentication no\nKbdInteractiveAuthentication "
+                   "no\nPubkeyAuthentication yes\n"
+                   "AllowTcpForwarding yes\nAllowStreamLocalForwarding yes\nSubsystem sftp "
+                   "/usr/lib/openssh/sftp-server\n"
+                   "LogLevel VERBOSE\nSetEnv"
+                << env << "\n";
+            cfg.close();
+            const fs::path log = dir_ / ("sshd-" + std::to_string(attempt) + ".log");
+            auto p =
+                std::make_unique<Proc>(std::vector<std::string>{"/usr/sbin/sshd", "-D", "-e", "-f",
+                                                                (dir_ / "sshd_config").string()},
+                                       log);
+            const std::string ready = "Server listening on 127.0.0.1 port " + std::to_string(port_);
+            bool up = false, failed = false;
+            wait_until(
+                [&] {
+                    const std::string t = slurp(log);
+                    up = t.find(ready) != std::string::npos;
+                    failed = t.find("Address already in use") != std::string::npos ||
+                             ::waitpid(p->pid(), nullptr, WNOHANG) != 0;
+                    return up || failed;
+                },
+                seconds(20));
+            if (up) {
+                proc_ = std::move(p);
+                log_ = log;
+            } else if (!failed) {
+                throw std::runtime_error("sshd did not start: " + slurp(log));
+            }
+        }
+        if (!proc_)
+            throw std::runtime_error("sshd found no free port");
+        // The host key as known_hosts knows it ([host]:port for a port other than 22).
+        std::istringstream pub(slurp(dir_ / "host_key.pub"));
+        std::string type, key;
+        pub >> type >> key;
+        known_line_ = "[127.0.0.1]:" + std::to_string(port_) + " " + type + " " + key + "\n";
+    }
+    ~SshServer() {
+        kill_sessions();
+        proc_.reset();
+    }
+    int port() const { return port_; }
+    std::string url(const fs::path& state_dir = {}) const {
+        return "ssh://root@127.0.0.1:" + std::to_string(port_) + state_dir.string();
+    }
+    // A known_hosts line for this server's host key.
+    const std::string& known_line() const { return known_line_; }
+    // SHA256:… of the host key, as ssh-keygen prints it.
+    std::string fingerprint() const {
+        const auto r = run(
+            {"/usr/bin/ssh-keygen", "-l", "-E", "sha256", "-f", (dir_ / "host_key.pub").string()},
+            dir_);
+        std::istringstream in(r.out);
+        std::string bits, fp;
+        in >> bits >> fp;
+        return fp;
+    }
+    fs::path user_key() const { return dir_ / "user_key"; }
+    fs::path other_key() const { return dir_ / "other_key"; }
+    std::string log() const { return slurp(log_); }
+    // Kills every process below the listening sshd (each connection's sshd and what it runs):
+    // every SSH connection drops at once. Returns how many were killed.
+    int kill_sessions() {
+        if (!proc_)
+            return 0;
+        int killed = 0;
+        for (int round = 0; round < 3; ++round) {
+            std::set<pid_t> below{proc_->pid()};
+            bool grew = true;
+            std::vector<pid_t> all;
+            for (const auto& e : fs::directory_iterator("/proc")) {
+                const std::string n = e.path().filename().string();
+                if (n.find_first_not_of("0123456789") == std::string::npos)
+                    all.push_back(pid_t(std::stol(n)));
+            }
+            while (grew) {
+                grew = false;
+                for (pid_t p : all) {
+                    if (!below.count(p) && below.count(parent_of(p))) {
+                        below.insert(p);
+                        grew = true;
+                    }
+                }
+            }
+            below.erase(proc_->pid());
+            for (pid_t p : below)
+                killed += ::kill(p, SIGKILL) == 0;
+        }
+        return killed;
+    }
+
+private:
+    fs::path dir_, log_;
+    int port_ = 0;
+    std::unique_ptr<Proc> proc_;
+    std::string known_line_;
+};
+
+// An ssh-agent on a socket of its own (-D: in the foreground, a child of the test).
+class Agent {
+public:
+    explicit Agent(const fs::path& dir) : sock_(dir / "agent.sock") {
+        proc_ = std::make_unique<Proc>(
+            std::vector<std::string>{"/usr/bin/ssh-agent", "-D", "-a", sock_.string()},
+            dir / "agent.err");
+        if (!wait_until([&] { return fs::exists(sock_); }, seconds(10)))
+            throw std::runtime_error("ssh-agent did not start");
+    }
+    void add(const fs::path& key) {
+        must_run({"/usr/bin/ssh-add", key.string()}, sock_.parent_path(), {env()});
+    }
+    std::string env() const { return "SSH_AUTH_SOCK=" + sock_.string(); }
+
+private:
+    fs::path sock_;
+    std::unique_ptr<Proc> proc_;
+};
+
+// One client identity: its configuration folder (CURVE key pair, pinned keys, profiles).
+struct ClientConfig {
+    fs::path dir;
+    std::string public_key;
+    ClientConfig(const fs::path& d, const fs::path& scratch) : dir(d) {
+        const auto r = run_client({"keys", "init"}, scratch, env());
+        if (r.status != 0)
+            throw std::runtime_error("dlsm keys init failed: " + r.err);
+        public_key = r.out.substr(0, r.out.find('\n'));
+    }
+    std::vector<std::string> env(std::vector<std::string> more = {}) const {
+        more.push_back("DLSM_CONFIG_DIR=" + dir.string());
+        return more;
+    }
+};
+
+// Appends `key` acting as `user` to the daemon's authorized_clients (dlsmd authorize).
+inline void authorize(const fs::path& state, const std::string& user, const std::string& key,
+                      const fs::path& scratch) {
+    must_run({kDaemon, "authorize", "--state-dir", state.string(), user, key}, scratch);
+}
+
+} // namespace dlsm::rtest

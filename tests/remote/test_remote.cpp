@@ -1,0 +1,434 @@
+// Remote and secure access (issue 6): the client reaches dlsmd through a real OpenSSH sshd
+// (started by each test on a loopback port with generated host and user keys), CURVE on TCP
+// endpoints with a ZAP handler, and per-user isolation. Each test case is its own ctest test.
+#include <sys/stat.h>
+
+#include <catch2/catch.hpp>
+
+#include "remote_support.hpp"
+
+using namespace dlsm::rtest;
+
+namespace {
+
+constexpr auto kLong = seconds(120);
+
+// A test's world: a scratch folder, an sshd, a client configuration, a known_hosts file that
+// knows the sshd's host key.
+struct Remote {
+    TempDir tmp;
+    SshServer sshd;
+    ClientConfig client;
+    fs::path known_hosts;
+    explicit Remote(const std::string& tag)
+        : tmp(tag), sshd(tmp.path / "ssh"), client(tmp.path / "config", tmp.path),
+          known_hosts(tmp.path / "known_hosts") {
+        std::ofstream(known_hosts) << sshd.known_line();
+    }
+    // --server ssh://… and how to reach it (the key file, no agent).
+    std::vector<std::string> ssh_args(const fs::path& state, bool with_key = true) const {
+        std::vector<std::string> a{"--server",           sshd.url(state),  "--known-hosts",
+                                   known_hosts.string(), "--remote-dlsmd", kDaemon};
+        if (with_key) {
+            a.emplace_back("--ssh-key");
+            a.push_back(sshd.user_key().string());
+        }
+        return a;
+    }
+    Result dlsm(std::vector<std::string> args, const std::vector<std::string>& more_args,
+                std::vector<std::string> env = {"SSH_AUTH_SOCK="},
+                const ClientConfig* who = nullptr) const {
+        args.insert(args.end(), more_args.begin(), more_args.end());
+        return run_client(args, tmp.path, (who ? *who : client).env(env), kLong);
+    }
+};
+
+std::string public_key_of_daemon(const fs::path& state) {
+    std::istringstream in(slurp(state / "server.key"));
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.rfind("public ", 0) == 0)
+            return line.substr(7);
+    }
+    return {};
+}
+
+std::string job_of(const Result& r) {
+    INFO(r.err);
+    REQUIRE(r.status == 0);
+    const std::string id = r.out.substr(0, r.out.find('\n'));
+    REQUIRE(dlsm::protocol::is_job_id(id));
+    return id;
+}
+
+// Every result file fetched into `out` has the bytes of the daemon's copy.
+void check_fetched(const fs::path& out, const fs::path& results) {
+    int files = 0;
+    for (const auto& e : fs::recursive_directory_iterator(out)) {
+        if (!e.is_regular_file())
+            continue;
+        const std::string rel = fs::relative(e.path(), out).string();
+        if (rel.rfind("merged", 0) == 0 || rel == ".dlsm-fetch.json")
+            continue;
+        INFO(rel);
+        CHECK(e.path().extension() != ".part");
+        CHECK(dlsm::sha256_file(e.path()) == dlsm::sha256_file(results / rel));
+        ++files;
+    }
+    CHECK(files >= 3);
+}
+
+} // namespace
+
+TEST_CASE(
+    "through the SSH tunnel: submit, watch, fetch --follow and merge give the same bits as locally",
+    "[ssh-flow]") {
+    Remote r("sflow");
+    make_bar(r.tmp.path / "model", 1500, 6, 12.0);
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true); // CURVE on its loopback port
+    // Authentication through the agent this time.
+    Agent agent(r.tmp.path);
+    agent.add(r.sshd.user_key());
+    const auto args = r.ssh_args(state, false);
+    const auto env = r.client.env({agent.env()});
+
+    const std::string job = job_of(
+        r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args, {agent.env()}));
+    std::vector<std::string> fetch_argv{
+        kClient, "fetch", job, "--follow", "--json", "-o", (r.tmp.path / "fetched").string()};
+    fetch_argv.insert(fetch_argv.end(), args.begin(), args.end());
+    std::vector<std::string> watch_argv{kClient, "watch", job, "--json"};
+    watch_argv.insert(watch_argv.end(), args.begin(), args.end());
+    auto penv = mpi_env();
+    penv.insert(penv.end(), env.begin(), env.end());
+    Proc fetch(fetch_argv, r.tmp.path / "fetch.err", penv);
+    Proc watch(watch_argv, r.tmp.path / "watch.err", penv);
+    const auto wrc = watch.wait_exit(kLong);
+    INFO(watch.err());
+    REQUIRE(wrc == 0);
+    CHECK(watch.out().find("\"state\":\"completed\"") != std::string::npos);
+    const auto frc = fetch.wait_exit(kLong);
+    INFO(fetch.err());
+    REQUIRE(frc == 0);
+    const auto done = json_lines(fetch.out()).back();
+    REQUIRE(done.value("event", std::string()) == "done");
+    CHECK(done.value("merged_frames", 0) == 7);
+
+    const auto local = run_client({"run", (r.tmp.path / "model").string(), "--ranks", "2", "-o",
+                                   (r.tmp.path / "local").string()},
+                                  r.tmp.path);
+    INFO(local.err);
+    REQUIRE(local.status == 0);
+    const auto a = h5_datasets(r.tmp.path / "fetched" / "merged" / "results.h5");
+    const auto b = h5_datasets(r.tmp.path / "local" / "merged" / "results.h5");
+    REQUIRE(a.size() > 10);
+    REQUIRE(a.size() == b.size());
+    for (const auto& [name, bytes] : a) {
+        INFO(name);
+        REQUIRE(b.count(name) == 1);
+        CHECK(bytes == b.at(name));
+    }
+    // The daemon's CURVE key was learned over SSH and pinned; the client's key was authorised
+    // as the SSH user on first use.
+    const std::string pinned = slurp(r.client.dir / "known_daemons");
+    CHECK(pinned.find(public_key_of_daemon(state)) != std::string::npos);
+    CHECK(slurp(state / "authorized_clients").find(r.client.public_key + " root") !=
+          std::string::npos);
+}
+
+TEST_CASE("host keys: an unknown key is refused unless accepted, a changed key always, with its "
+          "fingerprint",
+          "[ssh-hostkey]") {
+    Remote r("shost");
+    const fs::path state = r.tmp.path / "state";
+    const std::string fp = r.sshd.fingerprint();
+    REQUIRE(fp.rfind("SHA256:", 0) == 0);
+
+    // Unknown (an empty known_hosts): refused, saying how to accept it.
+    fs::remove(r.known_hosts);
+    auto u = r.dlsm({"list"}, r.ssh_args(state));
+    CHECK(u.status == 2);
+    CHECK(u.err.find("unknown host key") != std::string::npos);
+    CHECK(u.err.find(fp) != std::string::npos);
+    CHECK(u.err.find("--accept-new-host-key") != std::string::npos);
+    CHECK(!fs::exists(r.known_hosts));
+
+    // Accepted explicitly: recorded; the session works (no daemon runs there: `server status`
+    // says so, which it learned over SSH).
+    auto args = r.ssh_args(state);
+    args.emplace_back("--accept-new-host-key");
+    auto a = r.dlsm({"server", "status"}, args);
+    INFO(a.err);
+    CHECK(a.status == 1);
+    CHECK(a.out.find("no dlsmd is running on") != std::string::npos);
+    CHECK(fs::exists(r.known_hosts));
+    auto again = r.dlsm({"server", "status"}, r.ssh_args(state)); // known now, no flag needed
+    CHECK(again.out.find("no dlsmd is running on") != std::string::npos);
+
+    // Changed: another key recorded for [127.0.0.1]:port. Refused even with the flag.
+    std::istringstream other(slurp(r.tmp.path / "ssh" / "other_key.pub"));
+    std::string type, key;
+    other >> type >> key;
+    std::ofstream(r.known_hosts) << "[127.0.0.1]:" << r.sshd.port() << " " << type << " " << key
+                                 << "\n";
+    auto c = r.dlsm({"list"}, args);
+    CHECK(c.status == 2);
+    CHECK(c.err.find("CHANGED") != std::string::npos);
+    CHECK(c.err.find(fp) != std::string::npos);
+    CHECK(slurp(r.known_hosts)
+              .find(r.sshd.known_line().substr(r.sshd.known_line().find(' ') + 1, 40)) ==
+          std::string::npos); // the new key was not recorded
+}
+
+TEST_CASE("a wrong SSH key or no agent: a clear authentication error", "[ssh-auth]") {
+    Remote r("sauth");
+    const fs::path state = r.tmp.path / "state";
+    auto base = r.ssh_args(state, false);
+
+    // A key the server does not know, no agent.
+    auto args = base;
+    args.insert(args.end(), {"--ssh-key", r.sshd.other_key().string()});
+    const auto w = r.dlsm({"list"}, args);
+    CHECK(w.status == 2);
+    CHECK(w.err.find("authentication failed for user root") != std::string::npos);
+    CHECK(w.err.find(r.sshd.other_key().string() + " (refused)") != std::string::npos);
+    CHECK(w.err.find("no agent (SSH_AUTH_SOCK is not set)") != std::string::npos);
+
+    // An agent holding only the wrong key.
+    Agent agent(r.tmp.path);
+    agent.add(r.sshd.other_key());
+    const auto g = r.dlsm({"list"}, base, {agent.env(), "HOME=" + r.tmp.path.string()});
+    CHECK(g.status == 2);
+    CHECK(g.err.find("authentication failed for user root") != std::string::npos);
+    CHECK(g.err.find("the agent at SSH_AUTH_SOCK=") != std::string::npos);
+
+    // A key file that cannot be read.
+    args = base;
+    args.insert(args.end(), {"--ssh-key", (r.tmp.path / "missing_key").string()});
+    const auto m = r.dlsm({"list"}, args);
+    CHECK(m.status == 2);
+    CHECK(m.err.find("--ssh-key " + (r.tmp.path / "missing_key").string() +
+                     ": cannot read the private key") != std::string::npos);
+}
+
+TEST_CASE(
+    "the SSH connection killed mid-fetch: the client reconnects and the fetch completes verified",
+    "[ssh-reconnect]") {
+    Remote r("srecon");
+    make_bar(r.tmp.path / "model", 600, 2, 1.0);
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true);
+    const auto args = r.ssh_args(state);
+    const std::string job =
+        job_of(r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args));
+    const auto w = r.dlsm({"watch", job}, args);
+    INFO(w.err);
+    REQUIRE(w.status == 0);
+
+    // A slow fetch (4 KiB chunks, one in flight, 32 KiB/s) through the tunnel.
+    const fs::path out = r.tmp.path / "out";
+    std::vector<std::string> argv{kClient,        "fetch",        job,    "-o",       out.string(),
+                                  "--json",       "--chunk-size", "4096", "--window", "1",
+                                  "--limit-rate", "32768"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    auto env = mpi_env();
+    for (const auto& e : r.client.env({"SSH_AUTH_SOCK="}))
+        env.push_back(e);
+    Proc fetch(argv, r.tmp.path / "fetch.err", env);
+    const bool mid_file = wait_until(
+        [&] {
+            std::error_code ec;
+            for (const auto& e : fs::recursive_directory_iterator(out, ec)) {
+                if (e.path().extension() == ".part" && e.file_size(ec) > 0)
+                    return true;
+            }
+            return false;
+        },
+        kLong);
+    REQUIRE(mid_file);
+    REQUIRE(r.sshd.kill_sessions() > 0); // every SSH connection dropped at once
+    const auto rc = fetch.wait_exit(kLong);
+    INFO(fetch.err());
+    REQUIRE(rc == 0);
+    CHECK(fetch.err().find("reconnecting") != std::string::npos);
+    check_fetched(out, state / "jobs" / job / "results");
+}
+
+TEST_CASE("CURVE: an unauthorised key and a plain-text client are refused; the authorised client "
+          "is served throughout",
+          "[curve]") {
+    TempDir tmp("curve");
+    ClientConfig good(tmp.path / "good", tmp.path), bad(tmp.path / "bad", tmp.path);
+    make_bar(tmp.path / "model", 3000, 2, 1.0);
+    const fs::path state = tmp.path / "state";
+    Daemon d(state, {}, true);
+    authorize(state, "root", good.public_key, tmp.path);
+    const std::string key = public_key_of_daemon(state);
+    REQUIRE(dlsm::is_z85_key(key));
+    const std::vector<std::string> server{"--server", d.endpoint(), "--server-key", key};
+    const auto as = [&](const ClientConfig& c, std::vector<std::string> args,
+                        std::vector<std::string> extra = {}) {
+        args.insert(args.end(), extra.begin(), extra.end());
+        return run_client(args, tmp.path, c.env(), kLong);
+    };
+    auto with_server = [&](std::vector<std::string> a) {
+        a.insert(a.end(), server.begin(), server.end());
+        return a;
+    };
+    const auto s = as(good, with_server({"submit", (tmp.path / "model").string(), "--ranks", "2"}));
+    const std::string job = job_of(s);
+    std::vector<std::string> watch_argv{kClient, "watch", job, "--json"};
+    watch_argv.insert(watch_argv.end(), server.begin(), server.end());
+    auto env = mpi_env();
+    env.push_back("DLSM_CONFIG_DIR=" + good.dir.string());
+    Proc watch(watch_argv, tmp.path / "watch.err", env);
+
+    // A key not in authorized_clients: refused at the handshake.
+    const auto b = as(bad, with_server({"list"}));
+    CHECK(b.status == 2);
+    CHECK(b.err.find("refused this client") != std::string::npos);
+    CHECK(b.err.find(bad.public_key) != std::string::npos);
+    // Plain text on the CURVE endpoint: refused.
+    const auto p = as(good, {"list", "--server", d.endpoint(), "--plaintext"});
+    CHECK(p.status == 2);
+    CHECK(p.err.find("requires CURVE") != std::string::npos);
+    // A raw plain-text ZeroMQ peer gets nothing.
+    RawClient raw(d.endpoint());
+    CHECK_THROWS(raw.call(dlsm::protocol::Type::Ping, json::object(), {}, milliseconds(1500)));
+
+    // The authorised client was served all along.
+    const auto l = as(good, with_server({"list", "--json"}));
+    INFO(l.err);
+    REQUIRE(l.status == 0);
+    CHECK(l.out.find(job) != std::string::npos);
+    REQUIRE(watch.wait_exit(kLong) == 0);
+    INFO(watch.err());
+    CHECK(watch.err().find("lost the connection") == std::string::npos);
+    CHECK(d.alive());
+
+    // Plain-text TCP is refused off loopback.
+    const auto nl = run({kDaemon, "--foreground", "--state-dir", (tmp.path / "state2").string(),
+                         "--endpoint", "tcp://0.0.0.0:*", "--allow-plaintext"},
+                        tmp.path);
+    CHECK(nl.status == 1);
+    CHECK(nl.err.find("--endpoint tcp://0.0.0.0:*: plain-text TCP (--allow-plaintext) is allowed "
+                      "only on a loopback") != std::string::npos);
+}
+
+TEST_CASE("two users: neither can see, fetch, cancel or close the other's job", "[isolation]") {
+    TempDir tmp("users");
+    ClientConfig alice(tmp.path / "alice", tmp.path), bob(tmp.path / "bob", tmp.path);
+    make_bar(tmp.path / "model", 300, 1, 1.0);
+    const fs::path state = tmp.path / "state";
+    Daemon d(state, {}, true);
+    authorize(state, "alice", alice.public_key, tmp.path);
+    authorize(state, "bob", bob.public_key, tmp.path);
+    const std::vector<std::string> server{"--server", d.endpoint(), "--server-key",
+                                          public_key_of_daemon(state)};
+    const auto as = [&](const ClientConfig& c, std::vector<std::string> args) {
+        args.insert(args.end(), server.begin(), server.end());
+        return run_client(args, tmp.path, c.env(), kLong);
+    };
+    const std::string a_job = job_of(as(
+        alice, {"submit", (tmp.path / "model").string(), "--ranks", "1", "--name", "alice-job"}));
+    const std::string b_job = job_of(
+        as(bob, {"submit", (tmp.path / "model").string(), "--ranks", "1", "--name", "bob-job"}));
+    REQUIRE(as(alice, {"watch", a_job}).status == 0);
+    REQUIRE(as(bob, {"watch", b_job}).status == 0);
+
+    // Each sees only their own.
+    const auto la = as(alice, {"list", "--json"});
+    const auto lb = as(bob, {"list", "--json"});
+    CHECK(la.out.find(a_job) != std::string::npos);
+    CHECK(la.out.find(b_job) == std::string::npos);
+    CHECK(lb.out.find(b_job) != std::string::npos);
+    CHECK(lb.out.find(a_job) == std::string::npos);
+    CHECK(json::parse(as(alice, {"status", a_job, "--json"}).out)["owner"] == "alice");
+
+    // Everything naming the other's job is refused exactly like a job that does not exist.
+    const std::string none = "0123456789ab";
+    const auto same_as_unknown = [&](const ClientConfig& who, const std::string& job,
+                                     std::vector<std::string> args) {
+        std::vector<std::string> with(args), without(args);
+        with.insert(with.begin() + 1, job);
+        without.insert(without.begin() + 1, none);
+        const auto r1 = as(who, with), r2 = as(who, without);
+        INFO(args[0] << ": " << r1.err);
+        CHECK(r1.status == 2);
+        CHECK(r1.err.find("unknown_job") != std::string::npos);
+        std::string e1 = r1.err, e2 = r2.err;
+        for (std::size_t at; (at = e1.find(job)) != std::string::npos;)
+            e1.replace(at, job.size(), "J");
+        for (std::size_t at; (at = e2.find(none)) != std::string::npos;)
+            e2.replace(at, none.size(), "J");
+        CHECK(e1 == e2);
+    };
+    for (const auto& [who, job] : {std::pair{&bob, a_job}, std::pair{&alice, b_job}}) {
+        same_as_unknown(*who, job, {"status"});
+        same_as_unknown(*who, job, {"watch"});
+        same_as_unknown(*who, job, {"logs"});
+        same_as_unknown(*who, job, {"fetch", "-o", (tmp.path / "stolen").string()});
+        same_as_unknown(*who, job, {"cancel"});
+        same_as_unknown(*who, job, {"restart"});
+        same_as_unknown(*who, job, {"close"});
+    }
+    CHECK(!fs::exists(tmp.path / "stolen" / "history.csv"));
+    // Both jobs are still there, and folders are private.
+    struct stat st {};
+    REQUIRE(::stat(state.c_str(), &st) == 0);
+    CHECK((st.st_mode & 0777) == 0700);
+    REQUIRE(::stat((state / "jobs" / a_job).c_str(), &st) == 0);
+    CHECK((st.st_mode & 0777) == 0700);
+    CHECK(as(alice, {"close", a_job}).status == 0);
+    CHECK(as(bob, {"close", b_job}).status == 0);
+}
+
+TEST_CASE("`dlsm server start` over SSH (a saved profile) brings up a daemon that the next command "
+          "reaches",
+          "[ssh-server-start]") {
+    Remote r("sstart");
+    const fs::path state = r.tmp.path / "state";
+    // A profile: --server head.
+    std::ofstream(r.client.dir / "servers.json") << json{
+        {"head",
+         {{"server", r.sshd.url(state)},
+          {"ssh_key", r.sshd.user_key().string()},
+          {"known_hosts", r.known_hosts.string()},
+          {"remote_dlsmd", kDaemon}}}}.dump(2);
+    struct Cleanup { // the daemon outlives its SSH session: stop it whatever happens
+        fs::path lock;
+        ~Cleanup() {
+            const auto j = json::parse(slurp(lock), nullptr, false);
+            if (j.is_object() && j.value("pid", 0) > 0)
+                ::kill(j.value("pid", 0), SIGKILL);
+        }
+    } cleanup{state / "dlsmd.lock"};
+
+    const auto before = r.dlsm({"server", "status"}, {"--server", "head"});
+    CHECK(before.status == 1);
+    const auto start = r.dlsm({"server", "start", "--json"}, {"--server", "head"});
+    INFO(start.err);
+    REQUIRE(start.status == 0);
+    const json pong = json::parse(start.out);
+    CHECK(pong["running"] == true);
+    CHECK(pong["endpoint"].get<std::string>().rfind("tcp://127.0.0.1:", 0) == 0);
+    CHECK(fs::exists(state / "server.key")); // made on first start
+
+    const auto list = r.dlsm({"list", "--json"}, {"--server", "head"});
+    INFO(list.err);
+    CHECK(list.status == 0);
+    CHECK(json::parse(list.out).is_array());
+    const auto again = r.dlsm({"server", "start"}, {"--server", "head"}); // already running: fine
+    CHECK(again.status == 0);
+    const auto stop = r.dlsm({"server", "stop"}, {"--server", "head"});
+    INFO(stop.err);
+    CHECK(stop.status == 0);
+    CHECK(wait_until(
+        [&] {
+            return json::parse(r.dlsm({"server", "status", "--json"}, {"--server", "head"}).out,
+                               nullptr, false)
+                       .value("running", true) == false;
+        },
+        seconds(20)));
+}
