@@ -19,6 +19,8 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include "../support/expect_error.hpp"
+#include "../support/temp_dir.hpp"
 #include "dlsm/common/collector.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/result_files.hpp"
@@ -34,32 +36,6 @@ using dlsm::MergeOptions;
 using dlsm::MergeReport;
 
 namespace {
-
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        static std::atomic<int> counter{0};
-        const auto stamp = std::chrono::steady_clock::now().time_since_epoch().count();
-        path = fs::temp_directory_path() /
-               ("dlsm_test_collector_" + std::to_string(stamp) + "_" + std::to_string(counter++));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-};
-
-template <class F> std::string error_of(F&& f, ErrorCode code) {
-    try {
-        f();
-    } catch (const Error& e) {
-        CHECK(e.code() == code);
-        return e.what();
-    }
-    FAIL("no dlsm::Error thrown");
-    return {};
-}
 
 std::string read_bytes(const fs::path& path) {
     std::ifstream in(path, std::ios::binary);
@@ -217,7 +193,7 @@ TEST_CASE("geometry file names", "[collector][result_files]") {
 }
 
 TEST_CASE("geometry round trip is bit-exact and checked", "[collector][result_files]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 3;
     const dlsm::GeometryData g = sample::geometry_data(spec, 1);
@@ -253,7 +229,7 @@ TEST_CASE("geometry round trip is bit-exact and checked", "[collector][result_fi
 }
 
 TEST_CASE("run.json round trip", "[collector][result_files]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 4;
     dlsm::RunManifest m = sample::manifest(spec);
@@ -284,7 +260,7 @@ TEST_CASE("run.json round trip", "[collector][result_files]") {
 }
 
 TEST_CASE("run.json reader refuses foreign, newer and invalid manifests", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     dlsm::write_run_manifest(tmp.path, sample::manifest(sample::Spec{}));
     const auto good = nlohmann::json::parse(read_bytes(tmp.path / "run.json"));
     auto with = [&](const std::function<void(nlohmann::json&)>& edit) {
@@ -329,7 +305,7 @@ TEST_CASE("run.json reader refuses foreign, newer and invalid manifests", "[coll
 // Merging
 
 TEST_CASE("4-rank and 1-rank merges of the same particles are bit-identical", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nx = 20;
     spec.ny = 15;
@@ -435,7 +411,7 @@ TEST_CASE("4-rank and 1-rank merges of the same particles are bit-identical", "[
 }
 
 TEST_CASE("merged file attributes and XDMF sidecar", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
     sample::write(tmp.path, spec);
@@ -472,7 +448,7 @@ TEST_CASE("merged file attributes and XDMF sidecar", "[collector]") {
 }
 
 TEST_CASE("only the fields of the run are merged", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 3;
     spec.fields = {Field::Damage, Field::Displacement};
@@ -490,7 +466,7 @@ TEST_CASE("only the fields of the run are merged", "[collector]") {
 }
 
 TEST_CASE("a rank without particles", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nx = 2;
     spec.nranks = 3; // 2 layers along x for 3 slabs: rank 2 owns nothing
@@ -504,7 +480,7 @@ TEST_CASE("a rank without particles", "[collector]") {
 }
 
 TEST_CASE("a run still going: complete frames are merged, the others reported", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
     spec.frames = 3;
@@ -543,7 +519,7 @@ TEST_CASE("a run still going: complete frames are merged, the others reported", 
 }
 
 TEST_CASE("a run without any complete frame yet", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
     spec.frames = 0;
@@ -562,7 +538,7 @@ TEST_CASE("a run without any complete frame yet", "[collector]") {
 }
 
 TEST_CASE("history.csv: a row being appended is not copied", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     sample::write(tmp.path, spec);
     const std::string complete = read_bytes(tmp.path / "history.csv");
@@ -578,7 +554,7 @@ TEST_CASE("history.csv: a row being appended is not copied", "[collector]") {
 
 TEST_CASE("corrupt, foreign or inconsistent inputs: clear error, merged/ untouched",
           "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
     sample::write(tmp.path, spec);
@@ -702,7 +678,7 @@ TEST_CASE("corrupt, foreign or inconsistent inputs: clear error, merged/ untouch
 }
 
 TEST_CASE("a missing geometry file is an error naming it", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
     sample::write(tmp.path, spec);
@@ -733,7 +709,7 @@ bool gnuplot_installed() {
 } // namespace
 
 TEST_CASE("gnuplot scripts are always written; PNGs when gnuplot runs", "[collector]") {
-    TempDir tmp;
+    TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
     spec.boundaries = {"top", "bottom plate'`touch evil`"};

@@ -13,6 +13,8 @@
 
 #include <catch2/catch.hpp>
 
+#include "../support/expect_error.hpp"
+#include "../support/temp_dir.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/common/result_files.hpp"
@@ -25,33 +27,7 @@ using dlsm::ErrorCode;
 namespace {
 
 // A fresh folder per test, removed afterwards.
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        static std::atomic<int> counter{0};
-        const auto stamp = std::chrono::steady_clock::now().time_since_epoch().count();
-        path = fs::temp_directory_path() /
-               ("dlsm_test_particles_" + std::to_string(stamp) + "_" + std::to_string(counter++));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-};
-
 // The message of the dlsm::Error `f` throws, after checking its code.
-template <class F> std::string error_of(F&& f, ErrorCode code) {
-    try {
-        f();
-    } catch (const Error& e) {
-        CHECK(e.code() == code);
-        return e.what();
-    }
-    FAIL("no dlsm::Error thrown");
-    return {};
-}
-
 template <class T> bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
     return a.size() == b.size() &&
            (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0);
@@ -160,7 +136,7 @@ Storage storage_of(const fs::path& path, const char* dataset) {
 } // namespace
 
 TEST_CASE("particles.h5 round trip is bit-exact", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     dlsm::ModelData d = chain(7);
     d.particles.position[2] = {-0.0, std::numeric_limits<double>::denorm_min(),
                                std::numeric_limits<double>::max()};
@@ -176,7 +152,7 @@ TEST_CASE("particles.h5 round trip is bit-exact", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 without bonds (M = 0) round trips", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     dlsm::ModelData d = chain(3);
     d.bonds = {};
     const fs::path path = dir.path / "particles.h5";
@@ -188,7 +164,7 @@ TEST_CASE("particles.h5 without bonds (M = 0) round trips", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 without particles (N = 0) round trips", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, dlsm::ModelData{});
     const dlsm::ModelData back = dlsm::read_particles_h5(path);
@@ -198,7 +174,7 @@ TEST_CASE("particles.h5 without particles (N = 0) round trips", "[particles_h5]"
 }
 
 TEST_CASE("particles.h5 with 200,000 particles is chunked and compressed", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const dlsm::ModelData d = chain(200000);
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, d);
@@ -218,7 +194,7 @@ TEST_CASE("particles.h5 with 200,000 particles is chunked and compressed", "[par
 }
 
 TEST_CASE("particles.h5 chunks never have more rows than the dataset", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const dlsm::ModelData d = chain(5000); // 120 kB of positions: chunked, in one chunk
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, d);
@@ -231,7 +207,7 @@ TEST_CASE("particles.h5 chunks never have more rows than the dataset", "[particl
 }
 
 TEST_CASE("particles.h5 writer replaces an existing file", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(5));
     dlsm::write_particles_h5(path, chain(2));
@@ -240,7 +216,7 @@ TEST_CASE("particles.h5 writer replaces an existing file", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 writer refuses arrays of different lengths", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     dlsm::ModelData d = chain(4);
     d.particles.radius.pop_back();
     const fs::path path = dir.path / "particles.h5";
@@ -252,7 +228,7 @@ TEST_CASE("particles.h5 writer refuses arrays of different lengths", "[particles
 }
 
 TEST_CASE("particles.h5 writer leaves no temp file when the rename fails", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     fs::create_directories(path / "occupied"); // a non-empty folder cannot be replaced
     error_of([&] { dlsm::write_particles_h5(path, chain(3)); }, ErrorCode::Io);
@@ -261,14 +237,14 @@ TEST_CASE("particles.h5 writer leaves no temp file when the rename fails", "[par
 }
 
 TEST_CASE("particles.h5 reader: missing file is an I/O error naming it", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "nothing.h5";
     CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::Io),
                Contains(path.string()));
 }
 
 TEST_CASE("particles.h5 reader: a text file is not an HDF5 file", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     std::ofstream(path) << "id,x,y,z\n0,0,0,0\n";
     const std::string message =
@@ -278,7 +254,7 @@ TEST_CASE("particles.h5 reader: a text file is not an HDF5 file", "[particles_h5
 }
 
 TEST_CASE("particles.h5 reader: wrong format attribute", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     RawFile(path).string_attribute("format", "dlsm-frame");
@@ -288,7 +264,7 @@ TEST_CASE("particles.h5 reader: wrong format attribute", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: no format attribute", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     {
@@ -300,7 +276,7 @@ TEST_CASE("particles.h5 reader: no format attribute", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: a frame file is not a particles file", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "frame.h5";
     dlsm::FrameData f;
     f.id = {1, 2};
@@ -310,7 +286,7 @@ TEST_CASE("particles.h5 reader: a frame file is not a particles file", "[particl
 }
 
 TEST_CASE("particles.h5 reader: newer version", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     RawFile(path).int_attribute("version", dlsm::kParticlesFormatVersion + 1);
@@ -320,7 +296,7 @@ TEST_CASE("particles.h5 reader: newer version", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: missing dataset", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     SECTION("particles") {
@@ -341,7 +317,7 @@ TEST_CASE("particles.h5 reader: missing dataset", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: wrong shape", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(10));
     SECTION("second dimension") {
@@ -361,7 +337,7 @@ TEST_CASE("particles.h5 reader: wrong shape", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: wrong shape of bond pairs", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(10));
     {
@@ -374,7 +350,7 @@ TEST_CASE("particles.h5 reader: wrong shape of bond pairs", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: wrong class (float ids)", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     {
@@ -387,7 +363,7 @@ TEST_CASE("particles.h5 reader: wrong class (float ids)", "[particles_h5]") {
 }
 
 TEST_CASE("particles.h5 reader: wrong class (integer positions)", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     {
@@ -400,7 +376,7 @@ TEST_CASE("particles.h5 reader: wrong class (integer positions)", "[particles_h5
 }
 
 TEST_CASE("particles.h5 reader: length mismatch in a group", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(10));
     SECTION("particles") {
@@ -427,7 +403,7 @@ TEST_CASE("particles.h5 reader: length mismatch in a group", "[particles_h5]") {
 
 TEST_CASE("particles.h5 reader: integers outside int32 are refused, not clipped",
           "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     {
@@ -447,7 +423,7 @@ TEST_CASE("particles.h5 reader: integers outside int32 are refused, not clipped"
 }
 
 TEST_CASE("particles.h5 reader: a group where a dataset should be", "[particles_h5]") {
-    TempDir dir;
+    TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     {

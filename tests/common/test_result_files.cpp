@@ -16,6 +16,8 @@
 
 #include <catch2/catch.hpp>
 
+#include "../support/expect_error.hpp"
+#include "../support/temp_dir.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/common/result_files.hpp"
@@ -27,32 +29,6 @@ using dlsm::ErrorCode;
 using dlsm::FrameData;
 
 namespace {
-
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        static std::atomic<int> counter{0};
-        const auto stamp = std::chrono::steady_clock::now().time_since_epoch().count();
-        path = fs::temp_directory_path() /
-               ("dlsm_test_results_" + std::to_string(stamp) + "_" + std::to_string(counter++));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-};
-
-template <class F> std::string error_of(F&& f, ErrorCode code) {
-    try {
-        f();
-    } catch (const Error& e) {
-        CHECK(e.code() == code);
-        return e.what();
-    }
-    FAIL("no dlsm::Error thrown");
-    return {};
-}
 
 template <class T> bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
     return a.size() == b.size() &&
@@ -211,7 +187,7 @@ TEST_CASE("parse_frame_file_name refuses every other name", "[result_files]") {
 // Round trips
 
 TEST_CASE("frame round trip with every field is bit-exact", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const FrameData f = full_frame(9);
     const fs::path path = dir.path / dlsm::frame_file_name(f.frame, f.rank);
     dlsm::write_frame_h5(path, f); // creates frames/
@@ -220,7 +196,7 @@ TEST_CASE("frame round trip with every field is bit-exact", "[result_files]") {
 }
 
 TEST_CASE("frame round trip with some fields", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     FrameData f = full_frame(5);
     SECTION("displacement only") {
         f.velocity.clear();
@@ -246,7 +222,7 @@ TEST_CASE("frame round trip with some fields", "[result_files]") {
 }
 
 TEST_CASE("frame of a rank without particles", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     FrameData f;
     f.rank = 1;
     f.nranks = 2;
@@ -257,7 +233,7 @@ TEST_CASE("frame of a rank without particles", "[result_files]") {
 }
 
 TEST_CASE("large frame round trips (chunked datasets)", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const FrameData f = full_frame(120000);
     const fs::path path = dir.path / "f.h5";
     dlsm::write_frame_h5(path, f);
@@ -268,7 +244,7 @@ TEST_CASE("large frame round trips (chunked datasets)", "[result_files]") {
 // Writer checks
 
 TEST_CASE("frame writer refuses inconsistent data and writes nothing", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     FrameData f = full_frame(4);
     std::string expected;
     SECTION("array of another length") {
@@ -307,7 +283,7 @@ TEST_CASE("frame writer refuses inconsistent data and writes nothing", "[result_
 }
 
 TEST_CASE("frame writer never leaves a .tmp file behind", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     SECTION("after success") {
         for (int frame = 0; frame < 3; ++frame) {
             dlsm::write_frame_h5(dir.path / dlsm::frame_file_name(frame, 0), full_frame(3));
@@ -340,7 +316,7 @@ TEST_CASE("a .tmp frame name is never taken for a frame", "[result_files]") {
 // Reader: one test per class of bad file
 
 TEST_CASE("frame reader: a text file is not an HDF5 file", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = dir.path / "frame_000000.rank_0000.h5";
     std::ofstream(path) << "not hdf5\n";
     CHECK_THAT(error_of([&] { dlsm::read_frame_h5(path); }, ErrorCode::InvalidResult),
@@ -348,14 +324,14 @@ TEST_CASE("frame reader: a text file is not an HDF5 file", "[result_files]") {
 }
 
 TEST_CASE("frame reader: missing file", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = dir.path / "none.h5";
     CHECK_THAT(error_of([&] { dlsm::read_frame_h5(path); }, ErrorCode::Io),
                Contains(path.string()));
 }
 
 TEST_CASE("frame reader: wrong format attribute (a particles file)", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, dlsm::ModelData{});
     CHECK_THAT(error_of([&] { dlsm::read_frame_h5(path); }, ErrorCode::InvalidResult),
@@ -363,7 +339,7 @@ TEST_CASE("frame reader: wrong format attribute (a particles file)", "[result_fi
 }
 
 TEST_CASE("frame reader: newer version", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir);
     RawFile(path).int_attribute("version", 7);
     CHECK_THAT(error_of([&] { dlsm::read_frame_h5(path); }, ErrorCode::InvalidResult),
@@ -371,7 +347,7 @@ TEST_CASE("frame reader: newer version", "[result_files]") {
 }
 
 TEST_CASE("frame reader: missing dataset or attribute", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir);
     SECTION("id") {
         RawFile(path).remove("/id");
@@ -399,7 +375,7 @@ TEST_CASE("frame reader: missing dataset or attribute", "[result_files]") {
 }
 
 TEST_CASE("frame reader: wrong shape", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     {
         RawFile f(path);
@@ -412,7 +388,7 @@ TEST_CASE("frame reader: wrong shape", "[result_files]") {
 }
 
 TEST_CASE("frame reader: wrong class (float ids)", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     {
         RawFile f(path);
@@ -424,7 +400,7 @@ TEST_CASE("frame reader: wrong class (float ids)", "[result_files]") {
 }
 
 TEST_CASE("frame reader: wrong attribute class", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     RawFile(path).int_attribute("time", 3);
     CHECK_THAT(error_of([&] { dlsm::read_frame_h5(path); }, ErrorCode::InvalidResult),
@@ -432,7 +408,7 @@ TEST_CASE("frame reader: wrong attribute class", "[result_files]") {
 }
 
 TEST_CASE("frame reader: length mismatch", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     {
         RawFile f(path);
@@ -445,7 +421,7 @@ TEST_CASE("frame reader: length mismatch", "[result_files]") {
 }
 
 TEST_CASE("frame reader: ids not ascending", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     {
         RawFile f(path);
@@ -458,7 +434,7 @@ TEST_CASE("frame reader: ids not ascending", "[result_files]") {
 }
 
 TEST_CASE("frame reader: inconsistent rank attributes", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     RawFile(path).int_attribute("rank", 4); // nranks = 4
     CHECK_THAT(error_of([&] { dlsm::read_frame_h5(path); }, ErrorCode::InvalidResult),
@@ -466,7 +442,7 @@ TEST_CASE("frame reader: inconsistent rank attributes", "[result_files]") {
 }
 
 TEST_CASE("frame reader: damage outside [0, 1]", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = written_frame(dir, 4);
     {
         RawFile f(path);
@@ -482,7 +458,7 @@ TEST_CASE("frame reader: damage outside [0, 1]", "[result_files]") {
 // write_file_atomic
 
 TEST_CASE("write_file_atomic writes and replaces a file", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = dir.path / "model.json";
     dlsm::write_file_atomic(path, "first");
     dlsm::write_file_atomic(path, std::string("sec\0ond\n", 8));
@@ -494,7 +470,7 @@ TEST_CASE("write_file_atomic writes and replaces a file", "[result_files]") {
 }
 
 TEST_CASE("write_file_atomic: empty contents", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     const fs::path path = dir.path / "empty.txt";
     dlsm::write_file_atomic(path, "");
     CHECK(fs::exists(path));
@@ -502,7 +478,7 @@ TEST_CASE("write_file_atomic: empty contents", "[result_files]") {
 }
 
 TEST_CASE("write_file_atomic: failures are I/O errors and leave no temp file", "[result_files]") {
-    TempDir dir;
+    TempDir dir("results");
     SECTION("missing folder") {
         const fs::path path = dir.path / "missing" / "a.txt";
         CHECK_THAT(error_of([&] { dlsm::write_file_atomic(path, "x"); }, ErrorCode::Io),

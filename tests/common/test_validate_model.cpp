@@ -16,6 +16,8 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include "../support/expect_error.hpp"
+#include "../support/temp_dir.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_config.hpp"
 #include "dlsm/common/model_data.hpp"
@@ -29,32 +31,6 @@ using dlsm::ModelConfig;
 using dlsm::ModelData;
 
 namespace {
-
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        static std::atomic<int> counter{0};
-        const auto stamp = std::chrono::steady_clock::now().time_since_epoch().count();
-        path = fs::temp_directory_path() /
-               ("dlsm_test_validate_" + std::to_string(stamp) + "_" + std::to_string(counter++));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-};
-
-template <class F> std::string error_of(F&& f, ErrorCode code) {
-    try {
-        f();
-    } catch (const Error& e) {
-        CHECK(e.code() == code);
-        return e.what();
-    }
-    FAIL("no dlsm::Error thrown");
-    return {};
-}
 
 std::string invalid(const ModelConfig& config, const ModelData& data) {
     return error_of([&] { dlsm::validate_model(config, data); }, ErrorCode::InvalidModel);
@@ -448,7 +424,7 @@ TEST_CASE("validate_model handles a million particles quickly", "[validate_model
 // Model folder
 
 TEST_CASE("save_model and load_model round trip a model folder", "[model]") {
-    TempDir dir;
+    TempDir dir("validate");
     const ModelConfig c = config_for_block(3);
     const ModelData d = sparse(block(3));
     const fs::path folder = dir.path / "new" / "model";
@@ -468,7 +444,7 @@ TEST_CASE("save_model and load_model round trip a model folder", "[model]") {
 }
 
 TEST_CASE("save_model validates before writing anything", "[model]") {
-    TempDir dir;
+    TempDir dir("validate");
     ModelData d = block(3);
     d.bonds.pairs[17] = {4, 4};
     const fs::path folder = dir.path / "model";
@@ -479,7 +455,7 @@ TEST_CASE("save_model validates before writing anything", "[model]") {
 }
 
 TEST_CASE("load_model prefixes config errors with the file name", "[model]") {
-    TempDir dir;
+    TempDir dir("validate");
     const ModelConfig c = config_for_block(3);
     dlsm::save_model(dir.path, c, block(3));
     nlohmann::json j = dlsm::to_json(c);
@@ -496,7 +472,7 @@ TEST_CASE("load_model prefixes config errors with the file name", "[model]") {
 }
 
 TEST_CASE("load_model checks the data against the config", "[model]") {
-    TempDir dir;
+    TempDir dir("validate");
     ModelConfig c = config_for_block(3);
     dlsm::save_model(dir.path, c, block(3));
     c.materials.pop_back(); // particles use material 1
@@ -507,7 +483,7 @@ TEST_CASE("load_model checks the data against the config", "[model]") {
 }
 
 TEST_CASE("load_model reports a missing particles.h5", "[model]") {
-    TempDir dir;
+    TempDir dir("validate");
     const ModelConfig c = config_for_block(3);
     dlsm::save_model(dir.path, c, block(3));
     fs::remove(dir.path / dlsm::kParticlesH5);

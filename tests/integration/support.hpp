@@ -35,6 +35,7 @@
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/common/protocol.hpp"
 #include "dlsm/common/protocol_names.hpp"
+#include "../support/temp_dir.hpp"
 
 extern char** environ;
 
@@ -56,20 +57,6 @@ inline std::vector<std::string> mpi_env() {
             "OMPI_MCA_mpi_yield_when_idle=1", "OMP_WAIT_POLICY=passive", "OMPI_MCA_btl=self,vader,tcp",
             "OMPI_MCA_btl_vader_single_copy_mechanism=none"};
 }
-
-// A fresh folder with a short path (ipc socket paths are limited), removed at the end.
-struct TempDir {
-    fs::path path;
-    explicit TempDir(const std::string& tag) {
-        std::string tmpl = "/tmp/dlsm-" + tag + "-XXXXXX";
-        if (!::mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp failed");
-        path = tmpl;
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-};
 
 // Polls `condition` until it holds or `timeout` passes (the check, not the sleep, synchronises).
 inline bool wait_until(const std::function<bool()>& condition, milliseconds timeout) {

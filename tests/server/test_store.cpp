@@ -21,7 +21,6 @@
 #include "transfer.hpp"
 
 using namespace dlsm::server;
-using dlsm::itest::TempDir;
 using dlsm::itest::wait_until;
 namespace fs = std::filesystem;
 using nlohmann::json;

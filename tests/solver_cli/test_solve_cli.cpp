@@ -18,7 +18,6 @@
 
 namespace fs = std::filesystem;
 using dlsm::test::Process;
-using dlsm::test::TempDir;
 
 namespace {
 

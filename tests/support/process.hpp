@@ -16,6 +16,7 @@
 #include <string>
 #include <thread>
 #include <vector>
+#include "temp_dir.hpp"
 
 extern char** environ;
 
@@ -85,20 +86,6 @@ inline bool wait_for(const std::function<bool()>& condition, std::chrono::second
     }
     return condition();
 }
-
-// A fresh empty folder under the system temporary folder, removed by the destructor.
-struct TempDir {
-    std::filesystem::path path;
-    explicit TempDir(const std::string& tag) {
-        std::string tmpl = (std::filesystem::temp_directory_path() / ("dlsm-" + tag + "-XXXXXX")).string();
-        if (!mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp failed");
-        path = tmpl;
-    }
-    ~TempDir() {
-        std::error_code ec;
-        std::filesystem::remove_all(path, ec);
-    }
-};
 
 // The environment mpirun needs as root in tests.
 inline std::vector<std::string> mpi_env() {
