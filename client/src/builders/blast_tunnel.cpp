@@ -18,17 +18,7 @@ void check_inside(double value, double lo, double hi, const char* option) {
 
 } // namespace
 
-std::array<GridAxis, 3> blast_tunnel_grid(const BlastTunnelOptions& o, double d) {
-    std::array<GridAxis, 3> g;
-    for (std::size_t k = 0; k < 3; ++k) {
-        if (!(std::isfinite(o.size[k]) && o.size[k] > 0)) {
-            refuse(std::string("--size ") + "xyz"[k] + " = " + num(o.size[k]) +
-                   ": must be a length > 0 (m)");
-        }
-        g[k] = centred_axis(0, o.size[k], d, 2);
-    }
-    return g;
-}
+std::array<GridAxis, 3> blast_tunnel_grid(const BlastTunnelOptions& o, double d) { return block_grid(o.size, d); }
 
 BuiltModel build_blast_tunnel(const BlastTunnelOptions& o) {
     const double r_tunnel = 0.5 * o.tunnel_diameter;

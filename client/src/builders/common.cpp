@@ -253,6 +253,17 @@ GridAxis centred_axis(double lo, double hi, double step, std::int64_t min_sites)
     return a;
 }
 
+std::array<GridAxis, 3> block_grid(const std::array<double, 3>& size, double d) {
+    std::array<GridAxis, 3> g;
+    for (std::size_t k = 0; k < 3; ++k) {
+        if (!(std::isfinite(size[k]) && size[k] > 0)) {
+            refuse(std::string("--size ") + "xyz"[k] + " = " + num(size[k]) + ": must be a length > 0 (m)");
+        }
+        g[k] = centred_axis(0, size[k], d, 2);
+    }
+    return g;
+}
+
 std::array<double, 2> band(const GridAxis& axis, double center, double width) {
     const std::int64_t n = std::clamp<std::int64_t>(std::llround(width / axis.step), 1, axis.n);
     // First site index of the n sites centred nearest `center`.

@@ -133,6 +133,11 @@ struct GridAxis {
 // n = max(min_sites, round((hi − lo) / step)) sites centred on (lo + hi) / 2.
 GridAxis centred_axis(double lo, double hi, double step, std::int64_t min_sites = 1);
 
+// The grid of a block of `size` (m, along x, y, z) at spacing d: centred_axis(0, size[k], d, 2)
+// per axis (at least two layers). Refuses a size that is not a finite length > 0, naming
+// `--size x|y|z` and the value.
+std::array<GridAxis, 3> block_grid(const std::array<double, 3>& size, double d);
+
 // The band of max(1, round(width / step)) consecutive sites of `axis` whose centre is nearest
 // `center` (clamped to the axis), as bounds half-way between sites: {lo, hi} (m).
 std::array<double, 2> band(const GridAxis& axis, double center, double width);

@@ -5,17 +5,7 @@
 
 namespace dlsm::builders {
 
-std::array<GridAxis, 3> tbm_cutter_grid(const TbmCutterOptions& o, double d) {
-    std::array<GridAxis, 3> g;
-    for (std::size_t k = 0; k < 3; ++k) {
-        if (!(std::isfinite(o.size[k]) && o.size[k] > 0)) {
-            refuse(std::string("--size ") + "xyz"[k] + " = " + num(o.size[k]) +
-                   ": must be a length > 0 (m)");
-        }
-        g[k] = centred_axis(0, o.size[k], d, 2);
-    }
-    return g;
-}
+std::array<GridAxis, 3> tbm_cutter_grid(const TbmCutterOptions& o, double d) { return block_grid(o.size, d); }
 
 BuiltModel build_tbm_cutter(const TbmCutterOptions& o) {
     const double d = resolve_spacing(o.resolution, kTbmSpacing, [&](double s) {
