@@ -259,8 +259,8 @@ json Connection::connect_ssh() {
             // The SSH user is authenticated: on first use (and by `server start`) the client's
             // key is authorised as that user, if the SSH user may (it owns the daemon).
             if ((first_use || options_.start_remote) && !info.value("user", std::string()).empty()) {
-                session->authorize_key(options_.ssh, target, info.value("user", std::string()),
-                                       client_key_pair().public_key);
+                authorize_error_ = session->authorize_key(options_.ssh, target, info.value("user", std::string()),
+                                                          client_key_pair().public_key);
             }
         }
         tunnel_ = std::make_unique<SshTunnel>(std::move(session), target, options_.ssh, info);
@@ -385,8 +385,11 @@ std::optional<Incoming> Connection::receive_incoming(Ms timeout) {
                 if (id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
                     throw UsageError("dlsmd at " + endpoint_ + " refused this client: its CURVE key " +
                                      client_key_pair().public_key +
-                                     " is not in the daemon's authorized_clients (ask its administrator: `dlsmd "
-                                     "authorize USER KEY`)");
+                                     " is not in the daemon's authorized_clients (" +
+                                     (authorize_error_.empty()
+                                          ? std::string("ask its administrator: `dlsmd authorize -- USER KEY`")
+                                          : "authorising it over SSH failed: " + authorize_error_) +
+                                     ")");
                 }
                 if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) {
                     throw UsageError("dlsmd at " + endpoint_ + " refused the connection: " +

@@ -136,6 +136,7 @@ private:
     std::string endpoint_, epoch_, client_id_;
     std::string socket_endpoint_; // where the DEALER connects (the tunnel's local side for ssh://)
     std::string curve_server_key_; // "" = plain text
+    std::string authorize_error_;  // why `dlsmd authorize` over SSH failed, if it did
     std::uint64_t next_req_ = 1;
     bool first_ping_ = false;
     std::unique_ptr<SshTunnel> tunnel_; // ssh:// servers

@@ -346,7 +346,9 @@ json SshSession::daemon_info(const SshOptions& o, const SshTarget& t) {
 
 std::string SshSession::authorize_key(const SshOptions& o, const SshTarget& t,
                                       const std::string& user, const std::string& key) {
+    // `--`: a Z85 key may begin with '-' and must not be read as an option.
     std::vector<std::string> argv = dlsmd_argv(o, t, {"authorize"});
+    argv.emplace_back("--");
     argv.push_back(user);
     argv.push_back(key);
     const auto r = exec(argv, std::chrono::seconds(30));

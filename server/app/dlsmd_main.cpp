@@ -7,7 +7,7 @@
 // already serves the state folder, 1 on any other failure.
 // Subcommands for the client over SSH and for the administrator:
 //   dlsmd info [--state-dir DIR]              JSON: {running, endpoint, public_key, state_dir, pid}
-//   dlsmd authorize [--state-dir DIR] USER KEY  adds a client's CURVE key to authorized_clients
+//   dlsmd authorize [--state-dir DIR] -- USER KEY  adds a client's CURVE key to authorized_clients
 // Hidden subcommands used by the daemon itself:
 //   dlsmd shepherd --attempt-dir D --lock-fd N -- ARGV...   (launcher.hpp)
 //   dlsmd validate-model DIR                                 (load_model; JSON on stdout)

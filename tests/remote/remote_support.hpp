@@ -224,6 +224,17 @@ struct ClientConfig {
             throw std::runtime_error("dlsm keys init failed: " + r.err);
         public_key = r.out.substr(0, r.out.find('\n'));
     }
+    // An identity whose public key begins with `first` (one key in 83 begins with '-', which a
+    // command line reads as an option).
+    ClientConfig(const fs::path& d, char first) : dir(d) {
+        dlsm::CurveKeyPair p;
+        do {
+            p = dlsm::make_curve_key_pair();
+        } while (p.public_key[0] != first);
+        fs::create_directories(dir);
+        dlsm::save_key_pair(dir / "client.key", p);
+        public_key = p.public_key;
+    }
     std::vector<std::string> env(std::vector<std::string> more = {}) const {
         more.push_back("DLSM_CONFIG_DIR=" + dir.string());
         return more;
@@ -233,7 +244,7 @@ struct ClientConfig {
 // Appends `key` acting as `user` to the daemon's authorized_clients (dlsmd authorize).
 inline void authorize(const fs::path& state, const std::string& user, const std::string& key,
                       const fs::path& scratch) {
-    must_run({kDaemon, "authorize", "--state-dir", state.string(), user, key}, scratch);
+    must_run({kDaemon, "authorize", "--state-dir", state.string(), "--", user, key}, scratch);
 }
 
 } // namespace dlsm::rtest

@@ -255,6 +255,29 @@ TEST_CASE(
     check_fetched(out, state / "jobs" / job / "results");
 }
 
+TEST_CASE("a client key beginning with '-': authorised over SSH on first use and by dlsmd "
+          "authorize, then served",
+          "[odd-keys]") {
+    Remote r("oddkeys");
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true);
+    // Over SSH: the client runs `dlsmd authorize -- USER KEY` itself on first use.
+    const ClientConfig first(r.tmp.path / "first", '-');
+    const auto l = r.dlsm({"list"}, r.ssh_args(state), {"SSH_AUTH_SOCK="}, &first);
+    INFO(l.err);
+    CHECK(l.status == 0);
+    // By the administrator's command, then straight to the CURVE endpoint.
+    const ClientConfig second(r.tmp.path / "second", '-');
+    authorize(state, "root", second.public_key, r.tmp.path);
+    const auto s = run_client({"list", "--server", d.endpoint(), "--server-key", public_key_of_daemon(state)},
+                              r.tmp.path, second.env(), kLong);
+    INFO(s.err);
+    CHECK(s.status == 0);
+    const std::string listed = slurp(state / "authorized_clients");
+    CHECK(listed.find(first.public_key + " root\n") != std::string::npos);
+    CHECK(listed.find(second.public_key + " root\n") != std::string::npos);
+}
+
 TEST_CASE("CURVE: an unauthorised key and a plain-text client are refused; the authorised client "
           "is served throughout",
           "[curve]") {
