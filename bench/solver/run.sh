@@ -142,7 +142,10 @@ for c in "${sizes[@]}"; do
     m=$work/$mode-$c
     "$dlsm" model box --cells "$c" "$c" "$c" --load none --poisson-ratio "$nu" --steps "$steps" \
       --frames 0 -o "$m" >/dev/null
-    "$solve" cut "$m" --ranks 2 >/dev/null # the cut is set-up: not inside the timed runs
+    # The cuts are a separate step (`dlsm-solve cut`): neither in the timed loop nor in the
+    # runs' peak memory (a run without a partition for its rank count cuts one in-process).
+    "$solve" cut "$m" --ranks 1 >/dev/null
+    "$solve" cut "$m" --ranks 2 >/dev/null
     for layout in "1 1" "1 2" "2 1"; do
       read -r r t <<<"$layout"
       dlsm_run "$m" "$n" "$steps" "$r" "$t" "$mode"

@@ -416,10 +416,11 @@ void write_merged_h5(const fs::path& tmp, const fs::path& final_path, const fs::
                 vertex[k] = static_cast<std::int64_t>(k);
             h5::write_column(particles, "vertex", vertex);
         }
-        // Not needed any more: keep memory at a few arrays of N.
-        geometry.position = {};
-        geometry.material = {};
-        geometry.volume = {};
+        // Not needed any more: keep memory at a few arrays of N (swapped out: `= {}` would
+        // keep the capacity).
+        decltype(geometry.position)().swap(geometry.position);
+        decltype(geometry.material)().swap(geometry.material);
+        decltype(geometry.volume)().swap(geometry.volume);
 
         const h5::Group frames_group = h5::create_group(root, "frames");
         MergedFrame merged;

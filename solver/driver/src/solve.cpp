@@ -92,18 +92,18 @@ std::string format_number(double x) {
     return buf;
 }
 
-physics::LocalModel to_local_model(const PartitionData& p, const ModelConfig& config) {
+// Moves the partition's columns into the LocalModel (no second copy at the set-up peak).
+physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config) {
     physics::LocalModel m;
-    m.gid = p.id;
-    m.x0 = p.position;
-    m.volume = p.volume;
-    m.radius = p.radius;
-    m.material = p.material;
+    m.gid = std::move(p.id);
+    m.x0 = std::move(p.position);
+    m.volume = std::move(p.volume);
+    m.radius = std::move(p.radius);
+    m.material = std::move(p.material);
     m.bond_offset.assign(p.bond_offset.begin(), p.bond_offset.end());
-    m.bonds.resize(p.bond_partner.size());
-    for (std::size_t k = 0; k < m.bonds.size(); ++k) {
-        m.bonds[k] = {p.bond_partner[k], p.bond_vector[k], p.bond_material[k]};
-    }
+    m.bond_partner = std::move(p.bond_partner);
+    m.bond_vector = std::move(p.bond_vector);
+    m.bond_material = std::move(p.bond_material);
     m.global_bounds = p.global_bounds;
     m.subdomain = physics::make_subdomain(config, p.global_bounds, p.decomposition, p.coords);
     m.global_particles = p.global_particles;
@@ -133,11 +133,9 @@ PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
     p.radius = m.radius;
     p.material = m.material;
     p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
-    for (const auto& b : m.bonds) {
-        p.bond_partner.push_back(b.partner_gid);
-        p.bond_vector.push_back(b.d);
-        p.bond_material.push_back(b.material);
-    }
+    p.bond_partner = m.bond_partner;
+    p.bond_vector = m.bond_vector;
+    p.bond_material = m.bond_material;
     p.ghost_needs = needs;
     return p;
 }
@@ -270,10 +268,11 @@ int Run::setup() {
     if (auto o = collective(comm_, false, [&] {
             const fs::path file = opt_.model_dir / partition_dir_name(dims_) /
                                   partition_file_name(comm_.rank());
-            // The partition data is released before the Simulation is built (peak memory).
+            // The partition's columns move into the LocalModel, which the Simulation consumes
+            // (it releases the bond columns once it has its own arrays): the set-up peak.
             physics::LocalModel local;
             {
-                const PartitionData part = read_partition_h5(file);
+                PartitionData part = read_partition_h5(file);
                 if (part.rank != comm_.rank() || part.nranks != nranks ||
                     part.model_fingerprint != fingerprint_) {
                     throw Error(ErrorCode::InvalidModel,
@@ -281,9 +280,9 @@ int Run::setup() {
                 }
                 global_particles_ = part.global_particles;
                 global_bonds_ = part.global_bonds;
-                local = to_local_model(part, config_);
+                local = to_local_model(std::move(part), config_);
             }
-            sim_ = std::make_unique<physics::Simulation>(config_, local, comm_);
+            sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_);
         });
         o.code) {
         return o.code;
@@ -421,7 +420,7 @@ void Run::checkpoint(std::int64_t step) {
         d.bond_state.push_back(b.state[k]);
     }
     d.damage_n = b.damage_n;
-    d.damage_s = b.damage_s;
+    d.damage_s = b.damage_s.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_s; // D_s ≡ 0 unstored
     d.bond_slip = b.slip;
     d.contacts_built_step = c.built_step;
     d.contact_offset.assign(c.offset.begin(), c.offset.end());
@@ -503,7 +502,7 @@ void Run::restore() {
                 }
                 b.state[k] = static_cast<std::uint8_t>(d.bond_state[k]);
                 b.damage_n[k] = d.damage_n[k];
-                b.damage_s[k] = d.damage_s[k];
+                if (!b.damage_s.empty()) b.damage_s[k] = d.damage_s[k];
             }
             if (!b.slip.empty()) b.slip = d.bond_slip;
             // Contacts: partner local copies from (global id, image).

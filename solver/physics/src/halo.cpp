@@ -35,7 +35,7 @@ void resize_ghost_arrays(Particles& p, std::size_t n) {
     p.radius.resize(n);
     p.u.resize(n, Vec3{});
     p.strain.resize(n, Sym6{});
-    p.shear_w.resize(n, Mat3{});
+    if (p.uses_shear_w) p.shear_w.resize(n, Mat3{});
     p.v.resize(n, Vec3{});
 }
 

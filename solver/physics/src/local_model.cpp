@@ -175,8 +175,10 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
                 return x.partner_gid < y.partner_gid;
             });
             m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
-            m.bonds.insert(m.bonds.end(), list.begin(), list.end());
             for (const LocalBond& lb : list) {
+                m.bond_partner.push_back(lb.partner_gid);
+                m.bond_vector.push_back(lb.d);
+                m.bond_material.push_back(lb.material);
                 const int o = owner[model_index.at(lb.partner_gid)];
                 if (o != r) needs.push_back({lb.partner_gid, o});
             }

@@ -62,7 +62,7 @@ std::size_t min_threaded_particles() { return g_min_threaded; }
 // -------------------------------------------------------------------------------------------
 // Set-up
 
-Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm& comm)
+Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     : config_(config), comm_(comm) {
     spacing_ = config.lattice.spacing;
     bounds_ = model.global_bounds;
@@ -80,17 +80,19 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
     const std::size_t n = model.gid.size();
     p_.n_owned = n;
     threaded_ = n >= g_min_threaded;
-    p_.gid = model.gid;
-    p_.x0 = model.x0;
+    p_.gid = std::move(model.gid);
+    p_.x0 = std::move(model.x0);
     p_.image.assign(n, Image{0, 0, 0});
-    p_.material = model.material;
-    p_.radius = model.radius;
-    p_.volume = model.volume;
+    p_.material = std::move(model.material);
+    p_.radius = std::move(model.radius);
+    p_.volume = std::move(model.volume);
     p_.u.assign(n, Vec3{});
     p_.v.assign(n, Vec3{});
     p_.f.assign(n, Vec3{});
     p_.strain.assign(n, Sym6{});
-    p_.shear_w.assign(n, zero_mat());
+    // W of the energy shear form (shear_force_pass); not allocated when no bond has k_s.
+    p_.uses_shear_w = !normal_only_ && config.solver.shear == ShearForm::Energy;
+    if (p_.uses_shear_w) p_.shear_w.assign(n, zero_mat());
     p_.mass.resize(n);
     for (std::size_t i = 0; i < n; ++i) {
         p_.mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
@@ -99,7 +101,7 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
     // 2. Ghost layer: wide enough for every bond partner and, with contact search, every
     //    particle within contact reach.
     double longest = 0, max_radius = 0;
-    for (const auto& lb : model.bonds) longest = std::max(longest, norm(lb.d));
+    for (const Vec3& d : model.bond_vector) longest = std::max(longest, norm(d));
     for (double r : p_.radius) max_radius = std::max(max_radius, r);
     longest = comm_.max_of(longest);
     max_radius = comm_.max_of(max_radius);
@@ -110,11 +112,12 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
 
     // 3. Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
     //    reference position is x_i + d: the right periodic image).
+    b_.offset = std::move(model.bond_offset);
+    const std::size_t nb = model.bond_partner.size();
+    {
     std::unordered_multimap<std::int64_t, std::int32_t> where;
     where.reserve(p_.size());
     for (std::size_t i = 0; i < p_.size(); ++i) where.emplace(p_.gid[i], std::int32_t(i));
-    b_.offset = model.bond_offset;
-    const std::size_t nb = model.bonds.size();
     b_.partner.resize(nb);
     b_.d.index.resize(nb);
     b_.d.table.clear();
@@ -135,16 +138,15 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
     };
     std::unordered_map<VecBits, std::uint32_t, VecBitsHash> geometry_of;
     b_.type.resize(nb);
-    b_.state.assign(nb, kIntact);
-    b_.damage_n.assign(nb, 0.0);
-    b_.damage_s.assign(nb, 0.0);
     const double tol = 1e-6 * spacing_;
     for (std::size_t i = 0; i < n; ++i) {
         for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            const LocalBond& lb = model.bonds[k];
-            const Vec3 target = p_.x0[i] + lb.d;
+            const Vec3& bond_d = model.bond_vector[k];
+            const std::int64_t partner_gid = model.bond_partner[k];
+            const std::int32_t material = model.bond_material[k];
+            const Vec3 target = p_.x0[i] + bond_d;
             std::int32_t found = -1;
-            auto [lo, hi] = where.equal_range(lb.partner_gid);
+            auto [lo, hi] = where.equal_range(partner_gid);
             for (auto it = lo; it != hi; ++it) {
                 const Vec3 diff = p_.x0[it->second] - target;
                 if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
@@ -155,24 +157,35 @@ Simulation::Simulation(const ModelConfig& config, const LocalModel& model, Comm&
             }
             if (found < 0) {
                 std::ostringstream msg;
-                msg << "bond (" << p_.gid[i] << ", " << lb.partner_gid << "): particle "
-                    << lb.partner_gid << " is neither owned by nor a ghost on rank "
+                msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle "
+                    << partner_gid << " is neither owned by nor a ghost on rank "
                     << comm_.rank() << " (ghost layer " << ghost_width_ << " m)";
                 throw Error(ErrorCode::InvalidModel, msg.str());
             }
-            if (lb.material < 0 || std::size_t(lb.material) >= b_.params.size()) {
+            if (material < 0 || std::size_t(material) >= b_.params.size()) {
                 throw Error(ErrorCode::InvalidModel, "bond material out of range");
             }
             b_.partner[k] = found;
             VecBits bits;
-            std::memcpy(bits.c, lb.d.data(), sizeof bits.c);
+            std::memcpy(bits.c, bond_d.data(), sizeof bits.c);
             auto [at, inserted] =
                 geometry_of.try_emplace(bits, static_cast<std::uint32_t>(b_.d.table.size()));
-            if (inserted) b_.d.table.push_back({lb.d, (1.0 / norm(lb.d)) * lb.d});
+            if (inserted) b_.d.table.push_back({bond_d, (1.0 / norm(bond_d)) * bond_d});
             b_.d.index[k] = at->second;
-            b_.type[k] = static_cast<std::uint16_t>(lb.material);
+            b_.type[k] = static_cast<std::uint16_t>(material);
         }
     }
+    }
+    // The model's bond columns are not needed any more: released before the per-bond state
+    // is allocated (the set-up's memory peak).
+    // (swap with empty vectors: `v = {}` would keep the capacity)
+    std::vector<std::int64_t>().swap(model.bond_partner);
+    std::vector<Vec3>().swap(model.bond_vector);
+    std::vector<std::int32_t>().swap(model.bond_material);
+    b_.state.assign(nb, kIntact);
+    b_.damage_n.assign(nb, 0.0);
+    // D_s only ever changes under a shear law: without one it is 0 and not stored.
+    if (any_shear_law_) b_.damage_s.assign(nb, 0.0);
     const Sym6& e = config.domain.macro_strain;
     has_macro_ = std::any_of(e.begin(), e.end(), [](double x) { return x != 0.0; });
     if (has_macro_) {

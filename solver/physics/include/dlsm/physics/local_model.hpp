@@ -26,9 +26,13 @@ struct LocalModel {
     std::vector<double> volume;    // m^3
     std::vector<double> radius;    // m
     std::vector<std::int32_t> material;
-    // Bonds of owned particle i: bonds[bond_offset[i] .. bond_offset[i+1]), partner gid ascending.
+    // Bonds of owned particle i: entries bond_offset[i] .. bond_offset[i+1] of the three bond
+    // arrays, partner gid ascending (arrays, not LocalBond records: they are moved in from the
+    // partition file's columns and released by the Simulation once it has its own copies).
     std::vector<std::uint32_t> bond_offset;
-    std::vector<LocalBond> bonds;
+    std::vector<std::int64_t> bond_partner; // global id of the partner
+    std::vector<Vec3> bond_vector;          // m: reference vector owner → partner (minimum image)
+    std::vector<std::int32_t> bond_material;
 
     Bounds global_bounds;          // of all reference positions (Face regions)
     Subdomain subdomain;

@@ -68,8 +68,10 @@ class Simulation {
 public:
     // Collective. Derives the micro parameters, builds ghosts and bond copies, compiles the
     // boundary conditions, applies the initial conditions and chooses Δt: the user's (refused
-    // with Error(Unstable) naming the limit if above Δt_crit) or dt_safety × Δt_crit.
-    Simulation(const ModelConfig& config, const LocalModel& model, Comm& comm);
+    // with Error(Unstable) naming the limit if above Δt_crit) or dt_safety × Δt_crit. The model
+    // is taken by value: pass it with std::move and its bond columns are released as soon as
+    // the bond arrays are built (the set-up's memory peak).
+    Simulation(const ModelConfig& config, LocalModel model, Comm& comm);
 
     // Collective. One step t_n → t_{n+1}. With `record`, the values of the history row at t_n
     // are kept for history_row().

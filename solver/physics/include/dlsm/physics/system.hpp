@@ -35,7 +35,9 @@ struct Particles {
     std::vector<double> radius;    // m: contact radius
     std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
     std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
-    std::vector<Mat3> shear_w;     // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded)
+    std::vector<Mat3> shear_w;     // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
+                                   // allocated only if uses_shear_w)
+    bool uses_shear_w = false;     // the energy shear form runs with some k_s ≠ 0
     std::vector<Vec3> v;           // m/s: velocity at t − Δt/2, leapfrog (ghosts: forwarded
                                    // only when contacts need it)
 
@@ -97,7 +99,8 @@ struct Bonds {
     std::vector<std::uint16_t> type;     // index into params
     std::vector<std::uint8_t> state;     // BondState
     std::vector<double> damage_n;        // normal-spring damage D, never decreases
-    std::vector<double> damage_s;        // shear-spring damage D_s, never decreases
+    std::vector<double> damage_s;        // shear-spring damage D_s, never decreases (empty: no
+                                         // shear law anywhere, D_s ≡ 0)
     std::vector<Vec3> macro_du;          // m: macro-strain displacement jump (periodic); may be empty
     std::vector<Vec3> slip;              // m: tangential contact spring of broken bonds; may be empty
     std::vector<BondParams> params;
