@@ -432,14 +432,22 @@ void Simulation::compute_forces(bool record, bool linear) {
         // k_s = 0 and no shear law: the bond strain enters no force, no energy and no damage
         // (eqs. 5–6 vanish identically), so the strain pass, both strain/shear-state halos and
         // the shear-force pass are skipped; the strain is computed on demand (update_strain).
-        bond_pass<false>(record, linear);
+        if (lean_step(record, linear)) {
+            bond_pass<false, true>(record, linear);
+        } else {
+            bond_pass<false, false>(record, linear);
+        }
     } else {
         strain_pass();
         {
             ScopedTimer t(timers_.halo);
             halo_.forward_strain(p_, comm_);
         }
-        bond_pass<true>(record, linear);
+        if (lean_step(record, linear)) {
+            bond_pass<true, true>(record, linear);
+        } else {
+            bond_pass<true, false>(record, linear);
+        }
         if (config_.solver.shear == ShearForm::Energy) {
             {
                 ScopedTimer t(timers_.halo);
@@ -486,15 +494,24 @@ void Simulation::strain_pass() {
 // û_s (eq. 6), the shear force k_s(1 − D)û_s (eq. 5) and the energy-form τ_i are all exactly
 // zero there and are not computed; the normal spring (eq. 4), damage (eqs. 7–11) and contacts
 // are evaluated with the same operations in the same order as with kShear = true.
-template <bool kShear>
-void Simulation::bond_pass(bool record, bool linear) {
+// The common step: nothing recorded, no virial, no macroscopic strain, no friction slip, not
+// the linearised operator. bond_pass<…, true> is compiled for it with those branches gone (the
+// same operations on the values that remain: the same bits).
+bool Simulation::lean_step(bool record, bool linear) const {
+    return !record && !linear && !measure_virial_ && !has_macro_ && b_.slip.empty();
+}
+
+template <bool kShear, bool kLean>
+void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     ScopedTimer t(timers_.bonds);
     const std::size_t n = p_.n_owned;
+    const bool record = !kLean && record_arg;
+    const bool linear = !kLean && linear_arg;
     const bool energy_form = config_.solver.shear == ShearForm::Energy;
     const bool contacts = config_.solver.contacts && !linear;
-    const bool macro = has_macro_;
-    const bool slip = !b_.slip.empty();
-    const bool virial = measure_virial_;
+    const bool macro = !kLean && has_macro_;
+    const bool slip = !kLean && !b_.slip.empty();
+    const bool virial = !kLean && measure_virial_;
     if (virial) virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
     const std::uint32_t* const offset = b_.offset.data();

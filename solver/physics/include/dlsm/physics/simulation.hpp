@@ -133,8 +133,9 @@ public:
 private:
     void compute_forces(bool record, bool linear);
     void strain_pass();
-    template <bool kShear>
+    template <bool kShear, bool kLean>
     void bond_pass(bool record, bool linear);
+    bool lean_step(bool record, bool linear) const;
     void shear_force_pass(bool record);
     void external_forces(bool record);
     void integrate(bool record);
