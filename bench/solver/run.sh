@@ -142,6 +142,10 @@ for c in "${sizes[@]}"; do
     m=$work/$mode-$c
     "$dlsm" model box --cells "$c" "$c" "$c" --load none --poisson-ratio "$nu" --steps "$steps" \
       --frames 0 -o "$m" >/dev/null
+    # History and progress at the first and last step only (as LAMMPS's `thermo 0`): a short
+    # benchmark run would otherwise record a history row every step (the builder's default is
+    # every steps/2000).
+    sed -i -E 's/"(history|progress)_interval": [0-9]+/"\1_interval": '"$steps"'/' "$m/model.json"
     # The cuts are a separate step (`dlsm-solve cut`): neither in the timed loop nor in the
     # runs' peak memory (a run without a partition for its rank count cuts one in-process).
     "$solve" cut "$m" --ranks 1 >/dev/null

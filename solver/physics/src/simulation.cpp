@@ -547,8 +547,9 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                 double dn = b_.damage_n[k];
                 if constexpr (kShear) {
                     // Shear deformation from the bond strain (eq. 6): û_s = ε_b d − (n·ε_b d) n.
-                    const Sym6 eb = scaled(0.5, ei + strain[j]);
-                    const Vec3 w = mul(eb, d);
+                    // ε_b d = ½ ((ε_i + ε_j) d): the ½ applied to the 3 components of the
+                    // product instead of the 6 of the sum (an exact scaling either way).
+                    const Vec3 w = 0.5 * mul(ei + strain[j], d);
                     const Vec3 us = w - dot(w, nrm) * nrm;
                     // D_s only ever changes under a shear law: without one it is 0 (not read).
                     double ds = any_shear_law_ ? b_.damage_s[k] : 0.0;
@@ -652,17 +653,20 @@ void Simulation::shear_force_pass(bool record) {
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
-        // of the least-squares set (docs/PHYSICS.md, "Shear forces").
-        Vec3 force{};
+        // of the least-squares set (docs/PHYSICS.md, "Shear forces"), evaluated as
+        // W_i Σ_j x_ij + Σ_j W_j x_ij (one matrix-vector product per bond, not two).
+        Vec3 force{}, sum_d{};
         const Mat3 wi = w[i];
         Mat3 vir{};
         for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
             if (state[k] == kBroken) continue;
             const Vec3& d = geom[gidx[k]].d;
-            const Vec3 fk = mul(wi + w[partner[k]], d);
-            force += fk;
-            if (virial) add_outer(vir, 0.5 * fk, d);
+            const Mat3& wj = w[partner[k]];
+            force += mul(wj, d);
+            sum_d += d;
+            if (virial) add_outer(vir, 0.5 * mul(wi + wj, d), d);
         }
+        force += mul(wi, sum_d);
         p_.f[i] += force;
         if (virial) virial_[i] = virial_[i] + vir;
     }
