@@ -255,6 +255,42 @@ TEST_CASE(
     check_fetched(out, state / "jobs" / job / "results");
 }
 
+TEST_CASE("the SSH connection killed during watch: watch reconnects through a new SSH session and "
+          "follows the job to its end",
+          "[ssh-watch-drop]") {
+    Remote r("swatch");
+    // Long enough that it is still running when the connection drops; cancelled at the end.
+    make_bar(r.tmp.path / "model", 400000, 2, 1.0);
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true);
+    const auto args = r.ssh_args(state);
+    const std::string job =
+        job_of(r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args));
+    std::vector<std::string> argv{kClient, "watch", job, "--json"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    auto env = mpi_env();
+    for (const auto& e : r.client.env({"SSH_AUTH_SOCK="}))
+        env.push_back(e);
+    Proc watch(argv, r.tmp.path / "watch.err", env);
+    const auto progress = watch.line_where(
+        [](const std::string& l) { return l.find("\"type\":\"progress\"") != std::string::npos; },
+        kLong);
+    REQUIRE(progress); // the job runs and watch is connected
+    REQUIRE(r.sshd.kill_sessions() > 0);
+    const bool back = wait_until(
+        [&] { return watch.err().find("reconnected to dlsmd") != std::string::npos; }, kLong);
+    INFO(watch.err());
+    REQUIRE(back);
+    CHECK(watch.err().find("lost the connection") != std::string::npos);
+    // Still following: the job's end (a cancel) reaches it through the new session.
+    const auto c = r.dlsm({"cancel", job}, args);
+    INFO(c.err);
+    REQUIRE(c.status == 0);
+    const auto rc = watch.wait_exit(kLong);
+    REQUIRE(rc == 3); // cancelled
+    CHECK(watch.out().find("\"state\":\"cancelled\"") != std::string::npos);
+}
+
 TEST_CASE("a client key beginning with '-': authorised over SSH on first use and by dlsmd "
           "authorize, then served",
           "[odd-keys]") {
