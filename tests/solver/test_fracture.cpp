@@ -130,7 +130,8 @@ TEST_CASE("compression never breaks a bond", "[physics][damage]") {
         const double fc = bond_force(run, a * us);
         CHECK(fc == Approx(kn * a * us).epsilon(1e-12));
         CHECK(run->bonds().state[0] == kIntact);
-        CHECK(run->bonds().damage_n[0] == 0.0);
+        // Brittle: an intact bond has D = 0, which is not stored (no law softens).
+        CHECK(run->bonds().damage_n.empty());
     }
     CHECK(run->broken_bonds() == 0);
     bond_force(run, 0.999 * us);

@@ -419,7 +419,7 @@ void Run::checkpoint(std::int64_t step) {
         d.bond_partner.push_back(p.gid[b.partner[k]]);
         d.bond_state.push_back(b.state[k]);
     }
-    d.damage_n = b.damage_n;
+    d.damage_n = b.damage_n.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_n; // D_n ≡ 0 unstored
     d.damage_s = b.damage_s.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_s; // D_s ≡ 0 unstored
     d.bond_slip = b.slip;
     d.contacts_built_step = c.built_step;
@@ -501,7 +501,7 @@ void Run::restore() {
                     throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
                 }
                 b.state[k] = static_cast<std::uint8_t>(d.bond_state[k]);
-                b.damage_n[k] = d.damage_n[k];
+                if (!b.damage_n.empty()) b.damage_n[k] = d.damage_n[k];
                 if (!b.damage_s.empty()) b.damage_s[k] = d.damage_s[k];
             }
             if (!b.slip.empty()) b.slip = d.bond_slip;

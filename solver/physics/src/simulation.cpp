@@ -70,6 +70,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     b_.params = derive_bond_params(config, alpha);
     // ν = 0.25 everywhere (k_s = 0) and no shear damage law: the strain has no effect on the
     // step (compute_forces).
+    any_softening_ = std::any_of(b_.params.begin(), b_.params.end(),
+                                 [](const BondParams& bp) { return bp.normal.softens(); });
     any_shear_law_ = std::any_of(b_.params.begin(), b_.params.end(),
                                  [](const BondParams& bp) { return bp.has_shear_law; });
     normal_only_ = std::all_of(b_.params.begin(), b_.params.end(), [](const BondParams& bp) {
@@ -183,7 +185,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     std::vector<Vec3>().swap(model.bond_vector);
     std::vector<std::int32_t>().swap(model.bond_material);
     b_.state.assign(nb, kIntact);
-    b_.damage_n.assign(nb, 0.0);
+    // D_n of an intact bond is 0 unless some law softens: then it is not stored.
+    if (any_softening_) b_.damage_n.assign(nb, 0.0);
     // D_s only ever changes under a shear law: without one it is 0 and not stored.
     if (any_shear_law_) b_.damage_s.assign(nb, 0.0);
     const Sym6& e = config.domain.macro_strain;
@@ -544,7 +547,7 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
             const BondParams& bp = params[type[k]];
             Vec3 fk{};
             if (state[k] == kIntact) {
-                double dn = b_.damage_n[k];
+                double dn = any_softening_ ? b_.damage_n[k] : 0.0;
                 if constexpr (kShear) {
                     // Shear deformation from the bond strain (eq. 6): û_s = ε_b d − (n·ε_b d) n.
                     // ε_b d = ½ ((ε_i + ε_j) d): the ½ applied to the 3 components of the
@@ -556,7 +559,7 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                     if (!linear) {
                         if (un > 0 && bp.normal.can_break()) {
                             dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
-                            b_.damage_n[k] = dn;
+                            if (any_softening_) b_.damage_n[k] = dn;
                         }
                         if (bp.has_shear_law) {
                             ds = std::max(ds, bp.shear.damage(norm(us)));
@@ -585,7 +588,7 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                     // Without a shear law D_s stays 0, so only D_n can break the bond.
                     if (!linear && un > 0 && bp.normal.can_break()) {
                         dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
-                        b_.damage_n[k] = dn;
+                        if (any_softening_) b_.damage_n[k] = dn;
                         if (dn >= 1.0) {
                             state[k] = kBrokenNow;
                             ++broke;

@@ -29,6 +29,9 @@ public:
           d1_(law.delta1), d2_(law.delta2), k_(law.k_red), beta_(law.beta) {}
 
     bool can_break() const { return type_ != LawType::Elastic; }
+    // Whether damage() takes values strictly between 0 and 1 (softening laws). Elastic and
+    // brittle springs are intact with D = 0 or broken: their D need not be stored.
+    bool softens() const { return type_ != LawType::Elastic && type_ != LawType::Brittle; }
     double u_ult() const { return can_break() ? 1.0 / inv_u_ult_ : 0.0; }
 
     // Normalised force f̃(α) for α ≥ 0 (monotonic loading curve).

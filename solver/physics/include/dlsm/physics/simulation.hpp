@@ -166,6 +166,7 @@ private:
     bool need_ghost_v_ = false; // friction needs the partners' velocities
     bool threaded_ = true;      // OpenMP loops on (n_owned ≥ min_threaded_particles())
     bool any_shear_law_ = false; // some material has a shear damage law (else D_s ≡ 0)
+    bool any_softening_ = false; // some normal law softens (else an intact bond has D_n = 0)
     bool normal_only_ = false;  // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
     bool breaks_pending_ = false; // bond_pass marked bonds kBrokenNow since the last commit
     TimeStepInfo dt_info_;

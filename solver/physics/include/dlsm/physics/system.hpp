@@ -98,7 +98,8 @@ struct Bonds {
     BondVectors d;                       // m: reference vector from the owner to the partner
     std::vector<std::uint16_t> type;     // index into params
     std::vector<std::uint8_t> state;     // BondState
-    std::vector<double> damage_n;        // normal-spring damage D, never decreases
+    std::vector<double> damage_n;        // normal-spring damage D, never decreases (empty: no
+                                         // law softens, an intact bond has D = 0)
     std::vector<double> damage_s;        // shear-spring damage D_s, never decreases (empty: no
                                          // shear law anywhere, D_s ≡ 0)
     std::vector<Vec3> macro_du;          // m: macro-strain displacement jump (periodic); may be empty
