@@ -12,6 +12,7 @@
 
 #include <hdf5.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstring>
@@ -297,14 +298,23 @@ private:
     std::uint64_t next_ = 1;
 };
 
-// A small brittle bar in tension (the box builder): `cells` planes, `steps` steps, `frames`
-// frames. 6x6x12 = 432 particles: a 2-rank run of 1,000 steps takes well under a second.
+// Under AddressSanitizer (the asan preset: a Debug build whose solver runs ~50x slower) the
+// jobs are 10x shorter, so that the same code paths run within the tests' timeouts.
+#if defined(__SANITIZE_ADDRESS__)
+inline constexpr std::int64_t kSanitizerStepDivisor = 10;
+#else
+inline constexpr std::int64_t kSanitizerStepDivisor = 1;
+#endif
+
+// A small brittle bar in tension (the box builder): `cells` planes, `steps` steps (divided by
+// kSanitizerStepDivisor), `frames` frames. 6x6x12 = 432 particles: a 2-rank run of 1,000 steps
+// takes well under a second.
 inline void make_bar(const fs::path& dir, std::int64_t steps, std::int64_t frames, double strain_rate = 4.0,
                      std::array<std::int64_t, 3> cells = {6, 6, 12}) {
     builders::BoxOptions o;
     o.cells = cells;
     o.strain_rate = strain_rate;
-    o.run.steps = steps;
+    o.run.steps = std::max<std::int64_t>(steps / kSanitizerStepDivisor, frames + 1);
     o.run.frames = frames;
     const auto m = builders::build_box(o);
     save_model(dir, m.config, m.data);
