@@ -33,6 +33,8 @@ cleanup() {
 }
 trap cleanup EXIT
 now_ms() { date +%s%3N; }
+# CPU time (user + system, ms) a process has used so far, children waited for included.
+cpu_ms() { awk -v hz="$(getconf CLK_TCK)" '{print int(($14 + $15 + $16 + $17) * 1000 / hz)}' "/proc/$1/stat"; }
 
 echo "== building the raw TCP baseline"
 g++ -O2 -std=c++17 bench/transfer/raw_copy.cpp -o "$work/raw_copy"
@@ -55,28 +57,39 @@ for f in "${files[@]}"; do bytes=$((bytes + $(stat -c %s "$results/$f"))); done
 (cd "$results" && cat "${files[@]}" >/dev/null) # both sides read from the page cache
 echo "   ${#files[@]} files, $bytes bytes"
 
-best_dlsm=999999999; best_raw=999999999
+best_dlsm=999999999; best_raw=999999999; cpu_dlsm=""; cpu_raw=""
 for i in $(seq "$runs"); do
   rm -rf "$work/out"
-  t0=$(now_ms); "$dlsm" fetch "$job" -o "$work/out" --server "$ep" >/dev/null 2>&1; t1=$(now_ms)
-  d_ms=$((t1 - t0))
-  ((d_ms < best_dlsm)) && best_dlsm=$d_ms
+  # Each side's CPU time: the client (and the raw fetcher) in a subshell that waits for it, the
+  # daemon from its /proc counters.
+  d0=$(cpu_ms "$daemon_pid")
+  t0=$(now_ms)
+  c=$(bash -c '"$@" >/dev/null 2>&1 || exit 1; awk -v hz="$(getconf CLK_TCK)" "{print int((\$16 + \$17) * 1000 / hz)}" /proc/$$/stat' _ \
+        "$dlsm" fetch "$job" -o "$work/out" --server "$ep")
+  t1=$(now_ms)
+  d_ms=$((t1 - t0)); d_cpu="client $c + daemon $(($(cpu_ms "$daemon_pid") - d0))"
+  ((d_ms < best_dlsm)) && { best_dlsm=$d_ms; cpu_dlsm=$d_cpu; }
   rm -rf "$work/raw" "$work/port"; mkdir "$work/raw"
-  (cd "$results" && exec "$work/raw_copy" serve "$work/port" "${files[@]}") &
+  (cd "$results" && "$work/raw_copy" serve "$work/port" "${files[@]}" || exit 1; cpu_ms $BASHPID >"$work/serve_cpu") &
   serve=$!
   for _ in $(seq 200); do [[ -s $work/port ]] && break; sleep 0.01; done
-  t0=$(now_ms); got=$("$work/raw_copy" fetch "$(cat "$work/port")" "$work/raw"); t1=$(now_ms)
+  t0=$(now_ms)
+  out=$(bash -c '"$@" || exit 1; awk -v hz="$(getconf CLK_TCK)" "{print int((\$16 + \$17) * 1000 / hz)}" /proc/$$/stat' _ \
+          "$work/raw_copy" fetch "$(cat "$work/port")" "$work/raw")
+  t1=$(now_ms)
   wait "$serve"
+  got=${out%%$'\n'*}
   [[ $got -eq $bytes ]] || { echo "bench: raw copy moved $got of $bytes bytes" >&2; exit 1; }
-  r_ms=$((t1 - t0))
-  ((r_ms < best_raw)) && best_raw=$r_ms
-  echo "   run $i: dlsm fetch $d_ms ms, raw TCP $r_ms ms"
+  r_ms=$((t1 - t0)); r_cpu="fetch ${out##*$'\n'} + serve $(cat "$work/serve_cpu")"
+  ((r_ms < best_raw)) && { best_raw=$r_ms; cpu_raw=$r_cpu; }
+  echo "   run $i: dlsm fetch $d_ms ms (CPU ms: $d_cpu), raw TCP $r_ms ms (CPU ms: $r_cpu)"
 done
 # dlsm fetch's time includes starting the client, connecting, the manifest, hashing every byte
-# (SHA-256, verified), the .part files and renames.
+# (SHA-256, verified), the .part files and renames. With as many busy threads as cores, the CPU
+# time of both sides over the number of cores bounds the wall time from below.
 mb() { python3 -c "print(f'{$1 / 1e6 / ($2 / 1e3):.0f}')"; }
-echo "   dlsm fetch: best ${best_dlsm} ms  ($(mb "$bytes" "$best_dlsm") MB/s)"
-echo "   raw TCP:    best ${best_raw} ms  ($(mb "$bytes" "$best_raw") MB/s)"
+echo "   dlsm fetch: best ${best_dlsm} ms  ($(mb "$bytes" "$best_dlsm") MB/s; CPU ms: $cpu_dlsm; $(nproc) cores)"
+echo "   raw TCP:    best ${best_raw} ms  ($(mb "$bytes" "$best_raw") MB/s; CPU ms: $cpu_raw)"
 
 echo "== submit-to-running latency on an idle daemon ($jobs jobs, 432 particles)"
 "$dlsm" model box --cells 6 6 12 --steps 200 --frames 1 -o "$work/tiny" >/dev/null

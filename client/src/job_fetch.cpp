@@ -1,21 +1,31 @@
 // `dlsm fetch JOB [-o DIR] [--follow]`: downloads a job's result files with the credit-based
 // chunked transfer (docs/PROTOCOL.md, "File transfer"): manifest first; `window` chunk requests
-// in flight; each file written to "<name>.part", its SHA-256 computed as the bytes arrive,
-// compared with the manifest's, then renamed. A killed fetch resumes: DIR/.dlsm-fetch.json
-// records which hash each .part belongs to, so a later fetch continues the .part if the file is
-// still the same and starts it over otherwise. --follow keeps fetching as the solver closes
-// files, until the job ends, then merges (merge_results).
+// in flight; each file written to "<name>.part", its SHA-256 computed as the bytes arrive (on a
+// hashing thread fed the received chunks, so that hashing overlaps with receiving), compared
+// with the manifest's, then renamed. A killed fetch resumes: DIR/.dlsm-fetch.json records which
+// hash each .part belongs to (written before any byte of the .part), so a later fetch continues
+// the .part if the file is still the same and starts it over otherwise; the verified files it
+// records (written at most once a second, and at the end of each round) are skipped, and a
+// verified file it does not record yet is hashed again and skipped when it matches. --follow
+// keeps fetching as the solver closes files, until the job ends, then merges (merge_results).
 #include <fcntl.h>
 #include <malloc.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <condition_variable>
 #include <cstring>
+#include <deque>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
@@ -80,6 +90,127 @@ Manifest get_manifest(Connection& conn, const std::string& job) {
     return m;
 }
 
+// SHA-256 of the files being fetched, computed on threads of their own ("lanes") from the
+// received chunks (ZeroMQ frames, kept alive until hashed: no copy), so that hashing overlaps
+// with receiving and writing. A file always goes to lane `file % lanes`, which hashes its chunks
+// in the order add() was called for them. Contract: finish(file, hash) after the file's last
+// add(); its hex digest is then returned by take_done()/drain() (files of one lane in the order
+// finished). Every Sha256 given must outlive the Hasher (its destructor joins the threads and
+// drops what was not hashed yet). add() blocks while a lane holds `max_queued` bytes or more,
+// so memory stays bounded when hashing is slower than the network.
+class Hasher {
+public:
+    Hasher(int lanes, std::size_t max_queued) : max_queued_(max_queued) {
+        for (int i = 0; i < std::max(lanes, 1); ++i) lanes_.push_back(std::make_unique<Lane>());
+        for (auto& lane : lanes_) lane->thread = std::thread([this, l = lane.get()] { run(*l); });
+    }
+    ~Hasher() {
+        for (auto& lane : lanes_) {
+            {
+                std::lock_guard lock(lane->mutex);
+                lane->stop = true;
+            }
+            lane->wake.notify_all();
+        }
+        for (auto& lane : lanes_) lane->thread.join();
+    }
+    Hasher(const Hasher&) = delete;
+    Hasher& operator=(const Hasher&) = delete;
+
+    void add(std::size_t file, Sha256* hash, zmq::message_t chunk) {
+        Lane& lane = lane_of(file);
+        std::unique_lock lock(lane.mutex);
+        lane.space.wait(lock, [&] { return lane.queued_bytes < max_queued_; });
+        lane.queued_bytes += chunk.size();
+        lane.work.push_back({hash, std::move(chunk), file, false});
+        lock.unlock();
+        lane.wake.notify_one();
+    }
+    void finish(std::size_t file, Sha256* hash) {
+        {
+            std::lock_guard lock(done_mutex_);
+            ++pending_files_; // before the lane can count it done
+        }
+        Lane& lane = lane_of(file);
+        {
+            std::lock_guard lock(lane.mutex);
+            lane.work.push_back({hash, zmq::message_t(), file, true});
+        }
+        lane.wake.notify_one();
+    }
+    // The files whose hash is done (index given to finish(), hex digest), without waiting.
+    std::vector<std::pair<std::size_t, std::string>> take_done() {
+        std::lock_guard lock(done_mutex_);
+        return std::exchange(done_, {});
+    }
+    // Waits until every file given to finish() is hashed and returns the ones not taken yet.
+    std::vector<std::pair<std::size_t, std::string>> drain() {
+        std::unique_lock lock(done_mutex_);
+        all_done_.wait(lock, [&] { return pending_files_ == 0; });
+        return std::exchange(done_, {});
+    }
+
+private:
+    struct Item {
+        Sha256* hash;
+        zmq::message_t chunk;
+        std::size_t file;
+        bool end;
+    };
+    struct Lane {
+        std::mutex mutex;
+        std::condition_variable wake;  // work queued, or stop
+        std::condition_variable space; // bytes hashed
+        std::deque<Item> work;
+        std::size_t queued_bytes = 0;
+        bool stop = false;
+        std::thread thread;
+    };
+    Lane& lane_of(std::size_t file) { return *lanes_[file % lanes_.size()]; }
+    void run(Lane& lane) {
+        std::unique_lock lock(lane.mutex);
+        while (true) {
+            lane.wake.wait(lock, [&] { return lane.stop || !lane.work.empty(); });
+            if (lane.stop) return;
+            Item item = std::move(lane.work.front());
+            lane.work.pop_front();
+            lock.unlock();
+            std::string hex;
+            if (item.end) {
+                hex = item.hash->hex();
+                std::lock_guard done_lock(done_mutex_);
+                done_.emplace_back(item.file, std::move(hex));
+                if (--pending_files_ == 0) all_done_.notify_all();
+            } else {
+                item.hash->update(item.chunk.data(), item.chunk.size());
+            }
+            const std::size_t size = item.chunk.size();
+            item.chunk = zmq::message_t(); // freed outside the lock
+            lock.lock();
+            lane.queued_bytes -= size;
+            lane.space.notify_all();
+        }
+    }
+
+    const std::size_t max_queued_;
+    std::vector<std::unique_ptr<Lane>> lanes_;
+    std::mutex done_mutex_;
+    std::condition_variable all_done_; // pending_files_ reached 0
+    std::vector<std::pair<std::size_t, std::string>> done_;
+    std::size_t pending_files_ = 0;
+};
+
+// Chunks queued per hashing lane at most: enough to keep receiving while a chunk is hashed, few
+// enough that the buffers stay in the CPU's caches (2-core bench machine: 1, 2 or 4 alike, 16 costs
+// more CPU).
+constexpr std::size_t kHashQueueChunks = 2;
+
+// Hashing lanes: one, or two where the CPU has cores to spare (SHA-256 at ~1.6 GB/s per core
+// is then the slowest step; two files are hashed at once). On a 2-core machine the daemon, the
+// ZeroMQ I/O thread and the writes already share the cores, and a second lane only adds
+// switching.
+int hash_lanes() { return std::thread::hardware_concurrency() >= 4 ? 2 : 1; }
+
 class Fetcher {
 public:
     Fetcher(Connection& conn, const FetchArgs& a) : conn_(conn), a_(a), dir_(a.out) { load_state(); }
@@ -99,9 +230,11 @@ private:
     };
     void load_state();
     void save_state();
+    // Saves the state when a file was verified more than a second ago and not saved since.
+    void save_state_now_and_then();
     bool held(const FileEntry& e);
     std::int64_t prepare(Active& act);
-    void complete(Active& act, const std::string& job_state);
+    void complete(Active& act, const std::string& sha256, const std::string& job_state);
     void report(const json& line);
 
     Connection& conn_;
@@ -112,6 +245,9 @@ private:
     int files_ = 0;
     std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
     std::int64_t requested_bytes_ = 0;
+    bool unsaved_ = false; // state_ has verified files the state file does not list yet
+    std::chrono::steady_clock::time_point saved_at_ = std::chrono::steady_clock::now();
+    fs::path made_dir_;    // the folder prepare() made last (most files share one)
 };
 
 void Fetcher::load_state() {
@@ -139,6 +275,12 @@ void Fetcher::save_state() {
         if (!out) throw Error(ErrorCode::Io, tmp.string() + ": cannot write");
     }
     fs::rename(tmp, dir_ / kFetchState);
+    unsaved_ = false;
+    saved_at_ = std::chrono::steady_clock::now();
+}
+
+void Fetcher::save_state_now_and_then() {
+    if (unsaved_ && std::chrono::steady_clock::now() - saved_at_ >= std::chrono::seconds(1)) save_state();
 }
 
 void Fetcher::report(const json& line) {
@@ -155,24 +297,30 @@ bool Fetcher::held(const FileEntry& e) {
     if (rec.contains(e.path) && rec[e.path].value("sha256", std::string()) == e.sha256) return true;
     if (sha256_file(p) == e.sha256) {
         state_["files"][e.path] = {{"sha256", e.sha256}, {"size", e.size}};
+        state_["parts"].erase(e.path);
+        unsaved_ = true;
         return true;
     }
     return false;
 }
 
 // Opens "<name>.part": continued when it belongs to this version of the file, else emptied.
-// Returns the bytes already held (their hash is in act.hash).
+// Returns the bytes already held (their hash is in act.hash). Records the version the .part
+// belongs to in state_ only: the caller saves the state before writing any byte to it.
 std::int64_t Fetcher::prepare(Active& act) {
     const fs::path part = dir_ / (act.entry.path + ".part");
-    fs::create_directories(part.parent_path());
+    if (part.parent_path() != made_dir_) {
+        fs::create_directories(part.parent_path());
+        made_dir_ = part.parent_path();
+    }
     act.fd = ::open(part.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
     if (act.fd < 0) throw Error(ErrorCode::Io, part.string() + ": cannot open: " + std::strerror(errno));
     act.hash = std::make_unique<Sha256>();
     std::int64_t have = 0;
     auto& parts = state_["parts"];
+    struct stat st {};
+    if (::fstat(act.fd, &st) != 0) throw Error(ErrorCode::Io, part.string() + ": cannot stat: " + std::strerror(errno));
     if (parts.value(act.entry.path, std::string()) == act.entry.sha256) {
-        struct stat st {};
-        ::fstat(act.fd, &st);
         have = std::min<std::int64_t>(st.st_size, act.entry.size);
         std::string buf(1 << 20, '\0');
         for (std::int64_t at = 0; at < have;) {
@@ -185,17 +333,21 @@ std::int64_t Fetcher::prepare(Active& act) {
             at += n;
         }
     }
-    if (::ftruncate(act.fd, off_t(have)) != 0) throw Error(ErrorCode::Io, part.string() + ": cannot truncate");
+    // Not truncated when it already has that length (a new, empty .part): on ext4 a truncate
+    // makes close() start the writeback of the whole file (auto_da_alloc).
+    if (std::int64_t(st.st_size) != have && ::ftruncate(act.fd, off_t(have)) != 0) {
+        throw Error(ErrorCode::Io, part.string() + ": cannot truncate");
+    }
     if (parts.value(act.entry.path, std::string()) != act.entry.sha256) {
-        parts[act.entry.path] = act.entry.sha256; // recorded before any byte is written
-        save_state();
+        parts[act.entry.path] = act.entry.sha256; // saved by the caller before any byte is written
     }
     act.resumed_from = have;
     return have;
 }
 
-void Fetcher::complete(Active& act, const std::string& job_state) {
-    const std::string got = act.hash->hex();
+// `got`: the SHA-256 of the bytes received. Renames the .part into place when it is the
+// manifest's; the state file lists the file from its next save on.
+void Fetcher::complete(Active& act, const std::string& got, const std::string& job_state) {
     ::close(act.fd);
     act.fd = -1;
     const fs::path part = dir_ / (act.entry.path + ".part");
@@ -206,10 +358,16 @@ void Fetcher::complete(Active& act, const std::string& job_state) {
         throw Error(ErrorCode::InvalidResult, act.entry.path + ": the bytes received do not have the SHA-256 of "
                                                                "the manifest; fetch again");
     }
+    if (state_["files"].contains(act.entry.path)) {
+        // An older version is replaced: the state file must stop vouching for it first.
+        state_["files"].erase(act.entry.path);
+        save_state();
+    }
     fs::rename(part, dir_ / act.entry.path);
     state_["parts"].erase(act.entry.path);
     state_["files"][act.entry.path] = {{"sha256", act.entry.sha256}, {"size", act.entry.size}};
-    save_state();
+    unsaved_ = true;
+    save_state_now_and_then();
     ++files_;
     report({{"event", "fetched"}, {"path", act.entry.path}, {"size", act.entry.size}, {"sha256", act.entry.sha256},
             {"resumed_from", act.resumed_from}, {"job_state", job_state}, {"time_ms", std::chrono::duration_cast<Ms>(
@@ -222,24 +380,39 @@ void Fetcher::complete(Active& act, const std::string& job_state) {
 int Fetcher::round(const Manifest& m) {
     std::vector<Active> active;
     protocol::TransferWindow window(a_.window, a_.chunk);
-    for (const auto& e : m.files) {
-        if (!e.complete || held(e)) continue;
-        Active act;
-        act.entry = e;
-        const std::int64_t have = prepare(act);
-        window.add(e.path, e.size, have);
-        active.push_back(std::move(act));
+    try {
+        for (const auto& e : m.files) {
+            if (!e.complete || held(e)) continue;
+            Active act;
+            act.entry = e;
+            active.push_back(std::move(act));
+            const std::int64_t have = prepare(active.back());
+            window.add(e.path, e.size, have);
+        }
+        // One save for every .part of the round, before any byte is written to them.
+        if (!active.empty() || unsaved_) save_state();
+    } catch (...) {
+        for (auto& act : active) {
+            if (act.fd >= 0) ::close(act.fd);
+        }
+        throw;
     }
     int refused = 0;
     std::map<std::uint64_t, std::size_t> req_file; // request id → file
     const bool tty = !a_.json && isatty(STDERR_FILENO);
     const std::int64_t total = window.bytes_total();
+    // Declared after `active`: joined before the hashes it uses go.
+    Hasher hasher(hash_lanes(), std::size_t(a_.chunk) * kHashQueueChunks);
+    const auto complete_hashed = [&](std::vector<std::pair<std::size_t, std::string>> done) {
+        for (const auto& [f, sha] : done) complete(active[f], sha, m.state);
+    };
     try {
         // Files already whole (empty, or a .part complete before a kill) finish at once.
         for (std::size_t i = 0; i < active.size(); ++i) {
-            if (window.file_done(i)) complete(active[i], m.state);
+            if (window.file_done(i)) hasher.finish(i, active[i].hash.get());
         }
         while (!window.all_done()) {
+            complete_hashed(hasher.take_done());
             // Ask for chunks while the window (and the rate limit) allows.
             while (true) {
                 if (a_.limit_rate > 0) {
@@ -287,17 +460,25 @@ int Fetcher::round(const Manifest& m) {
                 if (n < 0) throw Error(ErrorCode::Io, act.entry.path + ".part: cannot write: " + std::strerror(errno));
                 done += std::size_t(n);
             }
-            act.hash->update(data.data(), data.size());
             bytes_ += std::int64_t(data.size());
+            hasher.add(f, act.hash.get(), std::move(in->frames.at(3))); // `data` views this frame
             if (tty) {
                 std::fprintf(stderr, "\r\033[Kfetching %s / %s", human_bytes(window.bytes_received()).c_str(),
                              human_bytes(total).c_str());
             }
-            if (window.file_done(f)) complete(act, m.state);
+            if (window.file_done(f)) hasher.finish(f, act.hash.get());
         }
+        complete_hashed(hasher.drain());
+        if (unsaved_) save_state();
     } catch (...) {
         for (auto& act : active) {
             if (act.fd >= 0) ::close(act.fd);
+        }
+        if (unsaved_) {
+            try {
+                save_state(); // best effort: what was verified is not hashed again next time
+            } catch (const std::exception&) {
+            }
         }
         if (tty) std::fprintf(stderr, "\n");
         throw;

@@ -299,7 +299,8 @@ private:
 };
 
 // Under AddressSanitizer (the asan preset: a Debug build whose solver runs ~50x slower) the
-// jobs are 10x shorter, so that the same code paths run within the tests' timeouts.
+// jobs are 10x shorter at a 10x higher strain rate (the same final strain), so that the same
+// code paths run within the tests' timeouts.
 #if defined(__SANITIZE_ADDRESS__)
 inline constexpr std::int64_t kSanitizerStepDivisor = 10;
 #else
@@ -313,7 +314,7 @@ inline void make_bar(const fs::path& dir, std::int64_t steps, std::int64_t frame
                      std::array<std::int64_t, 3> cells = {6, 6, 12}) {
     builders::BoxOptions o;
     o.cells = cells;
-    o.strain_rate = strain_rate;
+    o.strain_rate = strain_rate * double(kSanitizerStepDivisor); // the same final strain
     o.run.steps = std::max<std::int64_t>(steps / kSanitizerStepDivisor, frames + 1);
     o.run.frames = frames;
     const auto m = builders::build_box(o);
