@@ -102,8 +102,14 @@ physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config)
     m.material = std::move(p.material);
     m.bond_offset.assign(p.bond_offset.begin(), p.bond_offset.end());
     m.bond_partner = std::move(p.bond_partner);
-    m.bond_vector = std::move(p.bond_vector);
     m.bond_material = std::move(p.bond_material);
+    // 24-byte vectors → 4-byte indices into the distinct directions, the column then released.
+    {
+        physics::DirectionTable directions(m.directions);
+        m.bond_direction.resize(p.bond_vector.size());
+        for (std::size_t k = 0; k < p.bond_vector.size(); ++k) m.bond_direction[k] = directions.index_of(p.bond_vector[k]);
+        std::vector<Vec3>().swap(p.bond_vector);
+    }
     m.global_bounds = p.global_bounds;
     m.subdomain = physics::make_subdomain(config, p.global_bounds, p.decomposition, p.coords);
     m.global_particles = p.global_particles;
@@ -134,7 +140,8 @@ PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
     p.material = m.material;
     p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
     p.bond_partner = m.bond_partner;
-    p.bond_vector = m.bond_vector;
+    p.bond_vector.resize(m.bond_direction.size());
+    for (std::size_t k = 0; k < m.bond_direction.size(); ++k) p.bond_vector[k] = m.bond_vector(k);
     p.bond_material = m.bond_material;
     p.ghost_needs = needs;
     return p;

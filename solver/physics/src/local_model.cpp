@@ -167,6 +167,7 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
     }
     for (int r = 0; r < nranks; ++r) {
         LocalModel& m = out.ranks[r];
+        DirectionTable directions(m.directions);
         m.bond_offset.assign(owned[r].size() + 1, 0);
         std::vector<std::array<std::int64_t, 2>> needs;
         for (std::size_t k = 0; k < owned[r].size(); ++k) {
@@ -177,7 +178,7 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
             m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
             for (const LocalBond& lb : list) {
                 m.bond_partner.push_back(lb.partner_gid);
-                m.bond_vector.push_back(lb.d);
+                m.bond_direction.push_back(directions.index_of(lb.d));
                 m.bond_material.push_back(lb.material);
                 const int o = owner[model_index.at(lb.partner_gid)];
                 if (o != r) needs.push_back({lb.partner_gid, o});

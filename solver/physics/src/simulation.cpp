@@ -103,7 +103,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     // 2. Ghost layer: wide enough for every bond partner and, with contact search, every
     //    particle within contact reach.
     double longest = 0, max_radius = 0;
-    for (const Vec3& d : model.bond_vector) longest = std::max(longest, norm(d));
+    for (const Vec3& d : model.directions) longest = std::max(longest, norm(d));
     for (double r : p_.radius) max_radius = std::max(max_radius, r);
     longest = comm_.max_of(longest);
     max_radius = comm_.max_of(max_radius);
@@ -121,29 +121,17 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     where.reserve(p_.size());
     for (std::size_t i = 0; i < p_.size(); ++i) where.emplace(p_.gid[i], std::int32_t(i));
     b_.partner.resize(nb);
-    b_.d.index.resize(nb);
+    // The distinct reference vectors (BondVectors) are the model's directions; the bond copies'
+    // indices into them are taken over as they are.
     b_.d.table.clear();
-    // Distinct reference vectors by their bit patterns (BondVectors).
-    struct VecBits {
-        std::uint64_t c[3];
-        bool operator==(const VecBits& o) const {
-            return c[0] == o.c[0] && c[1] == o.c[1] && c[2] == o.c[2];
-        }
-    };
-    struct VecBitsHash {
-        std::size_t operator()(const VecBits& v) const {
-            std::uint64_t h = v.c[0] * 0x9E3779B97F4A7C15ull;
-            h = (h ^ (h >> 29) ^ v.c[1]) * 0xBF58476D1CE4E5B9ull;
-            h = (h ^ (h >> 31) ^ v.c[2]) * 0x94D049BB133111EBull;
-            return static_cast<std::size_t>(h ^ (h >> 32));
-        }
-    };
-    std::unordered_map<VecBits, std::uint32_t, VecBitsHash> geometry_of;
+    b_.d.table.reserve(model.directions.size());
+    for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
+    b_.d.index = std::move(model.bond_direction);
     b_.type.resize(nb);
     const double tol = 1e-6 * spacing_;
     for (std::size_t i = 0; i < n; ++i) {
         for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            const Vec3& bond_d = model.bond_vector[k];
+            const Vec3& bond_d = b_.d.table[b_.d.index[k]].d;
             const std::int64_t partner_gid = model.bond_partner[k];
             const std::int32_t material = model.bond_material[k];
             const Vec3 target = p_.x0[i] + bond_d;
@@ -168,12 +156,6 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
                 throw Error(ErrorCode::InvalidModel, "bond material out of range");
             }
             b_.partner[k] = found;
-            VecBits bits;
-            std::memcpy(bits.c, bond_d.data(), sizeof bits.c);
-            auto [at, inserted] =
-                geometry_of.try_emplace(bits, static_cast<std::uint32_t>(b_.d.table.size()));
-            if (inserted) b_.d.table.push_back({bond_d, (1.0 / norm(bond_d)) * bond_d});
-            b_.d.index[k] = at->second;
             b_.type[k] = static_cast<std::uint16_t>(material);
         }
     }
@@ -182,7 +164,6 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     // is allocated (the set-up's memory peak).
     // (swap with empty vectors: `v = {}` would keep the capacity)
     std::vector<std::int64_t>().swap(model.bond_partner);
-    std::vector<Vec3>().swap(model.bond_vector);
     std::vector<std::int32_t>().swap(model.bond_material);
     b_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.

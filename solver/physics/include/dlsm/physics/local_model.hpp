@@ -5,6 +5,8 @@
 // (make_serial_model); the parallel layer's domain cutter builds one per rank.
 
 #include <cstdint>
+#include <cstring>
+#include <unordered_map>
 #include <vector>
 
 #include "dlsm/common/model_config.hpp"
@@ -27,12 +29,17 @@ struct LocalModel {
     std::vector<double> radius;    // m
     std::vector<std::int32_t> material;
     // Bonds of owned particle i: entries bond_offset[i] .. bond_offset[i+1] of the three bond
-    // arrays, partner gid ascending (arrays, not LocalBond records: they are moved in from the
-    // partition file's columns and released by the Simulation once it has its own copies).
+    // arrays, partner gid ascending (arrays, not LocalBond records; the Simulation takes the
+    // direction indices over and releases the rest once it has its own arrays).
     std::vector<std::uint32_t> bond_offset;
-    std::vector<std::int64_t> bond_partner; // global id of the partner
-    std::vector<Vec3> bond_vector;          // m: reference vector owner → partner (minimum image)
+    std::vector<std::int64_t> bond_partner;    // global id of the partner
+    std::vector<std::uint32_t> bond_direction; // entry of `directions`
     std::vector<std::int32_t> bond_material;
+    // m: the distinct reference vectors owner → partner (minimum image), bit for bit, in order
+    // of first appearance (DirectionTable): a lattice has a few hundred.
+    std::vector<Vec3> directions;
+
+    Vec3 bond_vector(std::size_t k) const { return directions[bond_direction[k]]; }
 
     Bounds global_bounds;          // of all reference positions (Face regions)
     Subdomain subdomain;
@@ -41,6 +48,41 @@ struct LocalModel {
     // Lattice coefficient α = Σl²/V of the bulk (1/m), measured from the whole model for random
     // packings (0: use the lattice's closed form).
     double measured_alpha = 0;
+};
+
+// Deduplicates bond vectors by their bit patterns: index_of(d) is the entry of d in the table,
+// appended on first sight.
+class DirectionTable {
+public:
+    explicit DirectionTable(std::vector<Vec3>& table) : table_(table) {
+        for (std::size_t t = 0; t < table_.size(); ++t) index_.emplace(bits_of(table_[t]), std::uint32_t(t));
+    }
+    std::uint32_t index_of(const Vec3& d) {
+        auto [at, inserted] = index_.try_emplace(bits_of(d), std::uint32_t(table_.size()));
+        if (inserted) table_.push_back(d);
+        return at->second;
+    }
+
+private:
+    struct Bits {
+        std::uint64_t c[3];
+        bool operator==(const Bits& o) const { return c[0] == o.c[0] && c[1] == o.c[1] && c[2] == o.c[2]; }
+    };
+    struct BitsHash {
+        std::size_t operator()(const Bits& v) const {
+            std::uint64_t h = v.c[0] * 0x9E3779B97F4A7C15ull;
+            h = (h ^ (h >> 29) ^ v.c[1]) * 0xBF58476D1CE4E5B9ull;
+            h = (h ^ (h >> 31) ^ v.c[2]) * 0x94D049BB133111EBull;
+            return static_cast<std::size_t>(h ^ (h >> 32));
+        }
+    };
+    static Bits bits_of(const Vec3& d) {
+        Bits b;
+        std::memcpy(b.c, d.data(), sizeof b.c);
+        return b;
+    }
+    std::vector<Vec3>& table_;
+    std::unordered_map<Bits, std::uint32_t, BitsHash> index_;
 };
 
 // The canonical reference vector of bond (a, b), a < b: x_b − x_a, wrapped to the minimum image
