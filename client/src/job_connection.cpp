@@ -267,16 +267,11 @@ json Connection::connect_ssh() {
     }
     endpoint_ = options_.server;
     socket_endpoint_ = tunnel_->local_endpoint();
-    open_socket();
-    try {
-        const auto pong = first_ping();
-        epoch_ = pong.header.value("epoch", std::string());
-        return pong.header;
-    } catch (const Unreachable&) {
+    return open_and_greet([&] {
         const std::string why = tunnel_->last_error();
-        throw Unreachable("no answer from dlsmd through " + options_.server +
-                          (why.empty() ? std::string(" (is it running?)") : ": " + why));
-    }
+        return "no answer from dlsmd through " + options_.server +
+               (why.empty() ? std::string(" (is it running?)") : ": " + why);
+    });
 }
 
 json Connection::connect() {
@@ -311,18 +306,26 @@ json Connection::connect() {
                              "(`dlsmd info` on its machine prints it) or reach it with ssh://, which learns it");
         }
     }
+    return open_and_greet([&] {
+        return "no answer from dlsmd at " + endpoint_ +
+               (local ? " (is it stuck? see " + (options_.state_dir / "dlsmd.log").string() + ")"
+                      : curve_server_key_.empty()
+                            ? " (is it running? is the address right? a CURVE daemon needs --server-key)"
+                            : " (is it running? is the address right? is this client's key, `dlsm keys "
+                              "show`, in the daemon's authorized_clients?)");
+    });
+}
+
+// A new socket and its first ping; the daemon's epoch is kept. No answer: Unreachable with
+// `no_answer()` as its message.
+json Connection::open_and_greet(const std::function<std::string()>& no_answer) {
     open_socket();
     try {
         const auto pong = first_ping();
         epoch_ = pong.header.value("epoch", std::string());
         return pong.header;
     } catch (const Unreachable&) {
-        throw Unreachable("no answer from dlsmd at " + endpoint_ +
-                          (local ? " (is it stuck? see " + (options_.state_dir / "dlsmd.log").string() + ")"
-                                 : curve_server_key_.empty()
-                                       ? " (is it running? is the address right? a CURVE daemon needs --server-key)"
-                                       : " (is it running? is the address right? is this client's key, `dlsm keys "
-                                         "show`, in the daemon's authorized_clients?)"));
+        throw Unreachable(no_answer());
     }
 }
 

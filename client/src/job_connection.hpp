@@ -122,6 +122,7 @@ private:
     void open_socket();
     nlohmann::json connect_ssh();
     protocol::Message first_ping();
+    nlohmann::json open_and_greet(const std::function<std::string()>& no_answer);
     void setup_curve(const std::string& server_key);
     std::optional<std::string> resolve_endpoint() const;
     std::string local_daemon_key() const;

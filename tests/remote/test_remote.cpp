@@ -41,6 +41,17 @@ struct Remote {
         args.insert(args.end(), more_args.begin(), more_args.end());
         return run_client(args, tmp.path, (who ? *who : client).env(env), kLong);
     }
+    // `dlsm COMMAND… SERVER_ARGS…` started in the background (stderr to scratch/ERR_NAME).
+    Proc start(std::vector<std::string> command, const std::vector<std::string>& server_args,
+               const std::string& err_name, std::vector<std::string> env = {"SSH_AUTH_SOCK="}) const {
+        std::vector<std::string> argv{kClient};
+        argv.insert(argv.end(), command.begin(), command.end());
+        argv.insert(argv.end(), server_args.begin(), server_args.end());
+        auto penv = mpi_env();
+        for (const auto& e : client.env(std::move(env)))
+            penv.push_back(e);
+        return Proc(argv, tmp.path / err_name, penv);
+    }
 };
 
 std::string public_key_of_daemon(const fs::path& state) {
@@ -91,19 +102,12 @@ TEST_CASE(
     Agent agent(r.tmp.path);
     agent.add(r.sshd.user_key());
     const auto args = r.ssh_args(state, false);
-    const auto env = r.client.env({agent.env()});
 
     const std::string job = job_of(
         r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args, {agent.env()}));
-    std::vector<std::string> fetch_argv{
-        kClient, "fetch", job, "--follow", "--json", "-o", (r.tmp.path / "fetched").string()};
-    fetch_argv.insert(fetch_argv.end(), args.begin(), args.end());
-    std::vector<std::string> watch_argv{kClient, "watch", job, "--json"};
-    watch_argv.insert(watch_argv.end(), args.begin(), args.end());
-    auto penv = mpi_env();
-    penv.insert(penv.end(), env.begin(), env.end());
-    Proc fetch(fetch_argv, r.tmp.path / "fetch.err", penv);
-    Proc watch(watch_argv, r.tmp.path / "watch.err", penv);
+    Proc fetch = r.start({"fetch", job, "--follow", "--json", "-o", (r.tmp.path / "fetched").string()},
+                         args, "fetch.err", {agent.env()});
+    Proc watch = r.start({"watch", job, "--json"}, args, "watch.err", {agent.env()});
     const auto wrc = watch.wait_exit(kLong);
     INFO(watch.err());
     REQUIRE(wrc == 0);
@@ -228,14 +232,9 @@ TEST_CASE(
 
     // A slow fetch (4 KiB chunks, one in flight, 32 KiB/s) through the tunnel.
     const fs::path out = r.tmp.path / "out";
-    std::vector<std::string> argv{kClient,        "fetch",        job,    "-o",       out.string(),
-                                  "--json",       "--chunk-size", "4096", "--window", "1",
-                                  "--limit-rate", "32768"};
-    argv.insert(argv.end(), args.begin(), args.end());
-    auto env = mpi_env();
-    for (const auto& e : r.client.env({"SSH_AUTH_SOCK="}))
-        env.push_back(e);
-    Proc fetch(argv, r.tmp.path / "fetch.err", env);
+    Proc fetch = r.start({"fetch", job, "-o", out.string(), "--json", "--chunk-size", "4096",
+                          "--window", "1", "--limit-rate", "32768"},
+                         args, "fetch.err");
     const bool mid_file = wait_until(
         [&] {
             std::error_code ec;
@@ -266,12 +265,7 @@ TEST_CASE("the SSH connection killed during watch: watch reconnects through a ne
     const auto args = r.ssh_args(state);
     const std::string job =
         job_of(r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args));
-    std::vector<std::string> argv{kClient, "watch", job, "--json"};
-    argv.insert(argv.end(), args.begin(), args.end());
-    auto env = mpi_env();
-    for (const auto& e : r.client.env({"SSH_AUTH_SOCK="}))
-        env.push_back(e);
-    Proc watch(argv, r.tmp.path / "watch.err", env);
+    Proc watch = r.start({"watch", job, "--json"}, args, "watch.err");
     const auto progress = watch.line_where(
         [](const std::string& l) { return l.find("\"type\":\"progress\"") != std::string::npos; },
         kLong);

@@ -116,49 +116,49 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     //    reference position is x_i + d: the right periodic image).
     b_.offset = std::move(model.bond_offset);
     const std::size_t nb = model.bond_partner.size();
-    {
-    std::unordered_multimap<std::int64_t, std::int32_t> where;
-    where.reserve(p_.size());
-    for (std::size_t i = 0; i < p_.size(); ++i) where.emplace(p_.gid[i], std::int32_t(i));
-    b_.partner.resize(nb);
-    // The distinct reference vectors (BondVectors) are the model's directions; the bond copies'
-    // indices into them are taken over as they are.
-    b_.d.table.clear();
-    b_.d.table.reserve(model.directions.size());
-    for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
-    b_.d.index = std::move(model.bond_direction);
-    b_.type.resize(nb);
-    const double tol = 1e-6 * spacing_;
-    for (std::size_t i = 0; i < n; ++i) {
-        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            const Vec3& bond_d = b_.d.table[b_.d.index[k]].d;
-            const std::int64_t partner_gid = model.bond_partner[k];
-            const std::int32_t material = model.bond_material[k];
-            const Vec3 target = p_.x0[i] + bond_d;
-            std::int32_t found = -1;
-            auto [lo, hi] = where.equal_range(partner_gid);
-            for (auto it = lo; it != hi; ++it) {
-                const Vec3 diff = p_.x0[it->second] - target;
-                if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
-                    std::fabs(diff[2]) <= tol) {
-                    found = it->second;
-                    break;
+    { // `where` (gid → local entries) lives only while the partners are resolved
+        std::unordered_multimap<std::int64_t, std::int32_t> where;
+        where.reserve(p_.size());
+        for (std::size_t i = 0; i < p_.size(); ++i) where.emplace(p_.gid[i], std::int32_t(i));
+        b_.partner.resize(nb);
+        // The distinct reference vectors (BondVectors) are the model's directions; the bond copies'
+        // indices into them are taken over as they are.
+        b_.d.table.clear();
+        b_.d.table.reserve(model.directions.size());
+        for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
+        b_.d.index = std::move(model.bond_direction);
+        b_.type.resize(nb);
+        const double tol = 1e-6 * spacing_;
+        for (std::size_t i = 0; i < n; ++i) {
+            for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+                const Vec3& bond_d = b_.d.table[b_.d.index[k]].d;
+                const std::int64_t partner_gid = model.bond_partner[k];
+                const std::int32_t material = model.bond_material[k];
+                const Vec3 target = p_.x0[i] + bond_d;
+                std::int32_t found = -1;
+                auto [lo, hi] = where.equal_range(partner_gid);
+                for (auto it = lo; it != hi; ++it) {
+                    const Vec3 diff = p_.x0[it->second] - target;
+                    if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
+                        std::fabs(diff[2]) <= tol) {
+                        found = it->second;
+                        break;
+                    }
                 }
+                if (found < 0) {
+                    std::ostringstream msg;
+                    msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle "
+                        << partner_gid << " is neither owned by nor a ghost on rank "
+                        << comm_.rank() << " (ghost layer " << ghost_width_ << " m)";
+                    throw Error(ErrorCode::InvalidModel, msg.str());
+                }
+                if (material < 0 || std::size_t(material) >= b_.params.size()) {
+                    throw Error(ErrorCode::InvalidModel, "bond material out of range");
+                }
+                b_.partner[k] = found;
+                b_.type[k] = static_cast<std::uint16_t>(material);
             }
-            if (found < 0) {
-                std::ostringstream msg;
-                msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle "
-                    << partner_gid << " is neither owned by nor a ghost on rank "
-                    << comm_.rank() << " (ghost layer " << ghost_width_ << " m)";
-                throw Error(ErrorCode::InvalidModel, msg.str());
-            }
-            if (material < 0 || std::size_t(material) >= b_.params.size()) {
-                throw Error(ErrorCode::InvalidModel, "bond material out of range");
-            }
-            b_.partner[k] = found;
-            b_.type[k] = static_cast<std::uint16_t>(material);
         }
-    }
     }
     // The model's bond columns are not needed any more: released before the per-bond state
     // is allocated (the set-up's memory peak).
