@@ -483,6 +483,36 @@ void DatasetReader::read(void* out) const {
     }
 }
 
+void DatasetReader::read_rows(void* out, std::size_t first, std::size_t count) const {
+    if (count == 0)
+        return;
+    const ElementInfo info = info_of(element_);
+    const std::string what = "dataset " + path_;
+    if (first > rows_ || count > rows_ - first)
+        group_.fail("cannot read rows " + std::to_string(first) + "+" + std::to_string(count) +
+                    " of " + what + " (" + std::to_string(rows_) + " rows)");
+    ConversionState state;
+    PropListHandle dxpl(H5Pcreate(H5P_DATASET_XFER));
+    if (!dxpl.valid() || H5Pset_type_conv_cb(dxpl.get(), on_conversion_exception, &state) < 0) {
+        group_.fail_io("cannot read " + what);
+    }
+    const int rank = cols_ == 0 ? 1 : 2;
+    const hsize_t start[2] = {hsize_t(first), 0};
+    const hsize_t size[2] = {hsize_t(count), hsize_t(cols_)};
+    DataspaceHandle file_space(H5Dget_space(dataset_.get()));
+    DataspaceHandle memory_space(H5Screate_simple(rank, size, nullptr));
+    if (!file_space.valid() || !memory_space.valid() ||
+        H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) < 0) {
+        group_.fail("cannot select rows of " + what + ": " + last_error());
+    }
+    if (H5Dread(dataset_.get(), info.memory, memory_space.get(), file_space.get(), dxpl.get(), out) < 0) {
+        if (state.out_of_range) {
+            group_.fail(what + " holds values outside the range of " + info.name);
+        }
+        group_.fail("cannot read " + what + ": " + last_error());
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Attributes
 

@@ -175,6 +175,8 @@ public:
     // Reads every element, converted to `element`, into `out` (rows × max(cols, 1) elements).
     // Values outside the range of the memory type are refused (Error(code)), never clipped.
     void read(void* out) const;
+    // Reads rows [first, first + count) (first + count ≤ rows()) into `out`, as read() does.
+    void read_rows(void* out, std::size_t first, std::size_t count) const;
 
 private:
     const Group& group_;

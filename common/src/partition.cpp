@@ -78,7 +78,9 @@ void write_partition_h5(const fs::path& path, const PartitionData& p) {
     });
 }
 
-PartitionData read_partition_h5(const fs::path& path) {
+PartitionData read_partition_h5(const fs::path& path) { return read_partition_h5(path, {}); }
+
+PartitionData read_partition_h5(const fs::path& path, const BondVectorSink& sink) {
     h5::File file = h5::open_file(path, ErrorCode::InvalidModel);
     PartitionData p;
     {
@@ -109,7 +111,18 @@ PartitionData read_partition_h5(const fs::path& path) {
                                                       h5::ExpectedRows{p.id.size() + 1, "/id + 1"});
         p.bond_partner = h5::read_column<std::int64_t>(root, "bond_partner");
         const h5::ExpectedRows m{p.bond_partner.size(), "/bond_partner"};
-        p.bond_vector = h5::read_rows<double, 3>(root, "bond_vector", m);
+        if (sink) {
+            const h5::DatasetReader reader(root, "bond_vector", h5::Element::Float64, 3, m);
+            std::vector<Vec3> chunk;
+            const std::size_t step = std::size_t(1) << 20;
+            for (std::size_t first = 0; first < reader.rows(); first += step) {
+                chunk.resize(std::min(step, reader.rows() - first));
+                reader.read_rows(chunk.data(), first, chunk.size());
+                sink(reader.rows(), chunk);
+            }
+        } else {
+            p.bond_vector = h5::read_rows<double, 3>(root, "bond_vector", m);
+        }
         p.bond_material = h5::read_column<std::int32_t>(root, "bond_material", m);
         p.ghost_needs = h5::read_rows<std::int64_t, 2>(root, "ghost_needs");
         if (p.bond_offset.front() != 0 ||
