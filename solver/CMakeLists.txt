@@ -9,6 +9,7 @@ add_library(dlsm_physics STATIC
   physics/src/micro_params.cpp
   physics/src/reduce.cpp
   physics/src/simulation.cpp
+  physics/src/structured.cpp
 )
 target_include_directories(dlsm_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/physics/include)
 target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
@@ -17,6 +18,9 @@ target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
 # chain; without it they stay in registers (same operations per value: same bits).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set_source_files_properties(physics/src/simulation.cpp PROPERTIES COMPILE_OPTIONS -fno-tree-slp-vectorize)
+  # structured.cpp's 8-lane vector types (GCC vector extensions) live in internal functions
+  # only: the ABI note GCC prints for them without AVX-512 concerns no interface.
+  set_source_files_properties(physics/src/structured.cpp PROPERTIES COMPILE_OPTIONS -Wno-psabi)
 endif()
 
 # The MPI layer: all MPI calls of the solver.

@@ -93,7 +93,11 @@ std::string format_number(double x) {
 }
 
 // Moves the partition's columns into the LocalModel (no second copy at the set-up peak).
-physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config) {
+// `directions` and `bond_direction`: the bond vectors of p as distinct vectors and per-copy
+// indices into them, built while p was read (read_partition_h5 with a sink; p.bond_vector empty).
+physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config,
+                                   std::vector<Vec3>&& directions,
+                                   std::vector<std::uint32_t>&& bond_direction) {
     physics::LocalModel m;
     m.gid = std::move(p.id);
     m.x0 = std::move(p.position);
@@ -103,12 +107,10 @@ physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config)
     m.bond_offset.assign(p.bond_offset.begin(), p.bond_offset.end());
     m.bond_partner = std::move(p.bond_partner);
     m.bond_material = std::move(p.bond_material);
-    // 24-byte vectors → 4-byte indices into the distinct directions, the column then released.
-    {
-        physics::DirectionTable directions(m.directions);
-        m.bond_direction.resize(p.bond_vector.size());
-        for (std::size_t k = 0; k < p.bond_vector.size(); ++k) m.bond_direction[k] = directions.index_of(p.bond_vector[k]);
-        std::vector<Vec3>().swap(p.bond_vector);
+    m.directions = std::move(directions);
+    m.bond_direction = std::move(bond_direction);
+    if (m.bond_direction.size() != m.bond_partner.size()) {
+        throw Error(ErrorCode::InvalidModel, "partition: bond_vector and bond_partner differ in length");
     }
     m.global_bounds = p.global_bounds;
     m.subdomain = physics::make_subdomain(config, p.global_bounds, p.decomposition, p.coords);
@@ -279,7 +281,16 @@ int Run::setup() {
             // (it releases the bond columns once it has its own arrays): the set-up peak.
             physics::LocalModel local;
             {
-                PartitionData part = read_partition_h5(file);
+                // The 24-byte bond vectors are condensed chunk by chunk into 4-byte indices
+                // into the distinct directions as they are read (never all held at once).
+                std::vector<Vec3> directions;
+                std::vector<std::uint32_t> bond_direction;
+                physics::DirectionTable table(directions);
+                PartitionData part = read_partition_h5(
+                    file, [&](std::size_t total, const std::vector<Vec3>& chunk) {
+                        bond_direction.reserve(total);
+                        for (const Vec3& d : chunk) bond_direction.push_back(table.index_of(d));
+                    });
                 if (part.rank != comm_.rank() || part.nranks != nranks ||
                     part.model_fingerprint != fingerprint_) {
                     throw Error(ErrorCode::InvalidModel,
@@ -287,7 +298,8 @@ int Run::setup() {
                 }
                 global_particles_ = part.global_particles;
                 global_bonds_ = part.global_bonds;
-                local = to_local_model(std::move(part), config_);
+                local = to_local_model(std::move(part), config_, std::move(directions),
+                                       std::move(bond_direction));
             }
             sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_);
         });
@@ -653,6 +665,7 @@ int Run::execute() {
     }
 
     loop_start_ = std::chrono::steady_clock::now();
+    sim_->reset_timers();
     const auto& out = config_.output;
     try {
         for (std::int64_t n = first_step_; n < steps_; ++n) {

@@ -33,10 +33,6 @@ void resize_ghost_arrays(Particles& p, std::size_t n) {
     p.image.resize(n);
     p.material.resize(n);
     p.radius.resize(n);
-    p.u.resize(n, Vec3{});
-    p.strain.resize(n, Sym6{});
-    if (p.uses_shear_w) p.shear_w.resize(n, Mat3{});
-    p.v.resize(n, Vec3{});
 }
 
 } // namespace
@@ -161,7 +157,26 @@ void Halo::forward_displacement(Particles& p, Comm& comm, bool with_velocity) co
 
 void Halo::forward_strain(Particles& p, Comm& comm) const { forward(p.strain, comm); }
 
-void Halo::forward_shear_state(Particles& p, Comm& comm) const { forward(p.shear_w, comm); }
+void Halo::forward_shear_state(Particles& p, Comm& comm) const {
+    // W is stored component-major (Mat3Field): packed and unpacked entry by entry as Mat3.
+    std::vector<std::byte>& out = out_;
+    std::vector<std::byte>& in = in_;
+    Mat3Field& w = p.shear_w;
+    for (const Swap& s : swaps_) {
+        out.resize(s.send.size() * sizeof(Mat3));
+        for (std::size_t k = 0; k < s.send.size(); ++k) {
+            const Mat3 m = w.get(std::size_t(s.send[k]));
+            std::memcpy(out.data() + k * sizeof(Mat3), &m, sizeof(Mat3));
+        }
+        in.resize(static_cast<std::size_t>(s.recv_count) * sizeof(Mat3));
+        comm.exchange(s.dest, out, s.src, in, s.tag);
+        for (std::int32_t k = 0; k < s.recv_count; ++k) {
+            Mat3 m;
+            std::memcpy(&m, in.data() + std::size_t(k) * sizeof(Mat3), sizeof(Mat3));
+            w.set(std::size_t(s.recv_first + k), m);
+        }
+    }
+}
 
 std::size_t Halo::ghost_sends() const {
     std::size_t n = 0;

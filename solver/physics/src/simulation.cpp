@@ -48,7 +48,6 @@ double interpolate(const TimeHistory& h, double t) {
     return h.value[k - 1] + w * (h.value[k] - h.value[k - 1]);
 }
 
-Mat3 zero_mat() { return Mat3{}; }
 
 } // namespace
 
@@ -88,13 +87,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     p_.material = std::move(model.material);
     p_.radius = std::move(model.radius);
     p_.volume = std::move(model.volume);
-    p_.u.assign(n, Vec3{});
-    p_.v.assign(n, Vec3{});
-    p_.f.assign(n, Vec3{});
-    p_.strain.assign(n, Sym6{});
-    // W of the energy shear form (shear_force_pass); not allocated when no bond has k_s.
+    // (u, v, f, strain and W are allocated in step 3, once the model's bond columns are gone)
     p_.uses_shear_w = !normal_only_ && config.solver.shear == ShearForm::Energy;
-    if (p_.uses_shear_w) p_.shear_w.assign(n, zero_mat());
     p_.mass.resize(n);
     for (std::size_t i = 0; i < n; ++i) {
         p_.mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
@@ -127,13 +121,25 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
         b_.d.table.reserve(model.directions.size());
         for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
         b_.d.index = std::move(model.bond_direction);
+        // Bond materials first (the model's 4-byte column released before the partners are
+        // resolved: the set-up's memory peak).
         b_.type.resize(nb);
+        for (std::size_t k = 0; k < nb; ++k) {
+            const std::int32_t material = model.bond_material[k];
+            if (material < 0 || std::size_t(material) >= b_.params.size()) {
+                throw Error(ErrorCode::InvalidModel,
+                            "bond material " + std::to_string(material) + " of bond copy " +
+                                std::to_string(k) + " is not one of the " +
+                                std::to_string(b_.params.size()) + " materials");
+            }
+            b_.type[k] = static_cast<std::uint16_t>(material);
+        }
+        std::vector<std::int32_t>().swap(model.bond_material);
         const double tol = 1e-6 * spacing_;
         for (std::size_t i = 0; i < n; ++i) {
             for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
                 const Vec3& bond_d = b_.d.table[b_.d.index[k]].d;
                 const std::int64_t partner_gid = model.bond_partner[k];
-                const std::int32_t material = model.bond_material[k];
                 const Vec3 target = p_.x0[i] + bond_d;
                 std::int32_t found = -1;
                 auto [lo, hi] = where.equal_range(partner_gid);
@@ -152,11 +158,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
                         << comm_.rank() << " (ghost layer " << ghost_width_ << " m)";
                     throw Error(ErrorCode::InvalidModel, msg.str());
                 }
-                if (material < 0 || std::size_t(material) >= b_.params.size()) {
-                    throw Error(ErrorCode::InvalidModel, "bond material out of range");
-                }
                 b_.partner[k] = found;
-                b_.type[k] = static_cast<std::uint16_t>(material);
             }
         }
     }
@@ -164,7 +166,16 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     // is allocated (the set-up's memory peak).
     // (swap with empty vectors: `v = {}` would keep the capacity)
     std::vector<std::int64_t>().swap(model.bond_partner);
-    std::vector<std::int32_t>().swap(model.bond_material);
+    // The state arrays, owned + ghost (f owned only); W of the energy shear form
+    // (shear_force_pass) only when some bond has k_s.
+    p_.u.assign(p_.size(), Vec3{});
+    p_.v.assign(p_.size(), Vec3{});
+    p_.f.assign(n, Vec3{});
+    p_.strain.assign(p_.size(), Sym6{});
+    if (p_.uses_shear_w) p_.shear_w.assign(p_.size());
+    // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and the
+    // time step use them), particles for the structured kernels marked.
+    sc_setup();
     b_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.
     if (any_softening_) b_.damage_n.assign(nb, 0.0);
@@ -195,6 +206,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
         p_.initial_bonds[i] = static_cast<std::int32_t>(b_.offset[i + 1] - b_.offset[i]);
         update_lsq(i);
     }
+    sc_classify();
 
     compile_boundaries(model);
     apply_initial_conditions(model);
@@ -220,6 +232,7 @@ void Simulation::rebuild_least_squares() {
         }
         update_lsq(i);
     }
+    sc_classify();
 }
 
 void Simulation::compile_boundaries(const LocalModel& model) {
@@ -255,6 +268,17 @@ void Simulation::compile_boundaries(const LocalModel& model) {
         const double vn = norm(bc.velocity);
         if (vn > 0) cb.direction = (1.0 / vn) * bc.velocity;
         bcs_.push_back(std::move(cb));
+    }
+
+    // Particles whose velocity some boundary may prescribe (integrate's fused pass skips them).
+    prescribed_.assign(p_.n_owned, 0);
+    prescribed_list_.clear();
+    for (const CompiledBoundary& cb : bcs_) {
+        if (cb.config.type != BoundaryType::Fixed && cb.config.type != BoundaryType::Velocity) continue;
+        for (std::int32_t i : cb.particles) prescribed_[std::size_t(i)] = 1;
+    }
+    for (std::size_t i = 0; i < p_.n_owned; ++i) {
+        if (prescribed_[i]) prescribed_list_.push_back(std::int32_t(i));
     }
 
     // Probes: the particle nearest to each probe position, ties to the smaller id.
@@ -454,8 +478,10 @@ void Simulation::strain_pass() {
     const std::uint32_t* const gidx = b_.d.index.data();
     const BondGeometry* const geom = b_.d.table.data();
     const Vec3* const u = p_.u.data();
+    const bool sc = sc_on_ && !macro; // the structured kernel takes its particles
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
+        if (sc && sc_cls_[i] != 0) continue;
         if (!p_.lsq_ok[i]) {
             p_.strain[i] = Sym6{};
             continue;
@@ -472,6 +498,7 @@ void Simulation::strain_pass() {
         // ε_i = sym(B_i A_i⁻¹): least-squares displacement gradient, symmetric part.
         p_.strain[i] = sym_product(bmat, p_.a_inv[i]);
     }
+    if (sc) sc_strain_pass();
 }
 
 // kShear = false only when normal_only_ (every k_s = 0, no shear law): the shear deformation
@@ -508,8 +535,12 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     const Vec3* const u = p_.u.data();
     const Sym6* const strain = p_.strain.data();
     std::int64_t broke = 0;
+    // The structured kernels take their particles unless the virial is measured or there is a
+    // macroscopic strain or friction slip (structured.cpp).
+    const bool sc = sc_on_ && !measure_virial_ && !has_macro_ && b_.slip.empty();
 #pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
+        if (sc && sc_cls_[i] != 0) continue;
         Vec3 force{};
         Sym6 tau{};
         double energy = 0;
@@ -614,12 +645,13 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
         p_.f[i] = force;
         if constexpr (kShear) {
             if (energy_form) {
-                p_.shear_w[i] = p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{};
+                p_.shear_w.set(i, p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{});
             }
         }
         if (record) p_.energy[i] = energy;
         if (virial) virial_[i] = vir;
     }
+    if (sc) broke += sc_bond_pass<kShear>(linear_arg, record_arg);
     if (broke > 0) breaks_pending_ = true;
 }
 
@@ -633,19 +665,21 @@ void Simulation::shear_force_pass(bool record) {
     const std::uint8_t* const state = b_.state.data();
     const std::uint32_t* const gidx = b_.d.index.data();
     const BondGeometry* const geom = b_.d.table.data();
-    const Mat3* const w = p_.shear_w.data();
+    const Mat3Field& w = p_.shear_w;
+    const bool sc = sc_on_ && !virial; // the structured kernel takes its particles
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
+        if (sc && sc_cls_[i] != 0) continue;
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
         // of the least-squares set (docs/PHYSICS.md, "Shear forces"), evaluated as
         // W_i Σ_j x_ij + Σ_j W_j x_ij (one matrix-vector product per bond, not two).
         Vec3 force{}, sum_d{};
-        const Mat3 wi = w[i];
+        const Mat3 wi = w.get(i);
         Mat3 vir{};
         for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
             if (state[k] == kBroken) continue;
             const Vec3& d = geom[gidx[k]].d;
-            const Mat3& wj = w[partner[k]];
+            const Mat3 wj = w.get(std::size_t(partner[k]));
             force += mul(wj, d);
             sum_d += d;
             if (virial) add_outer(vir, 0.5 * mul(wi + wj, d), d);
@@ -654,6 +688,7 @@ void Simulation::shear_force_pass(bool record) {
         p_.f[i] += force;
         if (virial) virial_[i] = virial_[i] + vir;
     }
+    if (sc) sc_shear_pass();
 }
 
 void Simulation::external_forces(bool record) {
@@ -757,6 +792,21 @@ void Simulation::integrate(bool record) {
     ScopedTimer t(timers_.integrate);
     const std::size_t n = p_.n_owned;
     const double dt = dt_info_.dt;
+    if (!record) {
+        // One pass over the particles no boundary prescribes (eqs. 2 and 3 back to back, the
+        // same operations as below); the prescribed ones get eq. 2, their prescription, eq. 3.
+        const std::uint8_t* const prescribed = prescribed_.data();
+#pragma omp parallel for schedule(static) if (threaded_)
+        for (std::size_t i = 0; i < n; ++i) {
+            if (prescribed[i]) continue;
+            p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+            p_.u[i] += dt * p_.v[i];
+        }
+        for (std::int32_t i : prescribed_list_) p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+        prescribe_velocities((double(step_) + 0.5) * dt);
+        for (std::int32_t i : prescribed_list_) p_.u[i] += dt * p_.v[i];
+        return;
+    }
     if (record) v_before_.assign(p_.v.begin(), p_.v.begin() + static_cast<std::ptrdiff_t>(n));
     // Eq. 2: v^{n+½} = v^{n−½} + ΣF^n / m Δt.
 #pragma omp parallel for schedule(static) if (threaded_)
@@ -805,7 +855,10 @@ void Simulation::commit_breaks() {
                 ++newly;
             }
         }
-        if (changed) update_lsq(i);
+        if (changed) {
+            update_lsq(i);
+            if (!sc_cls_.empty() && sc_cls_[i] == 2) sc_cls_[i] = 1; // no longer all intact
+        }
     }
     broken_local_ += newly;
 }

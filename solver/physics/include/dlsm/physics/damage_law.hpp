@@ -33,6 +33,9 @@ public:
     // brittle springs are intact with D = 0 or broken: their D need not be stored.
     bool softens() const { return type_ != LawType::Elastic && type_ != LawType::Brittle; }
     double u_ult() const { return can_break() ? 1.0 / inv_u_ult_ : 0.0; }
+    // 1/u* (1/m; 0 for elastic): damage() breaks a brittle spring at u · (1/u*) ≥ 1.
+    double inv_u_ult() const { return inv_u_ult_; }
+    bool brittle() const { return type_ == LawType::Brittle; }
 
     // Normalised force f̃(α) for α ≥ 0 (monotonic loading curve).
     double force_ratio(double alpha) const {

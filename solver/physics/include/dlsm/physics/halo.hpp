@@ -35,8 +35,9 @@ int grid_rank(const std::array<int, 3>& coords, const std::array<int, 3>& dims);
 class Halo {
 public:
     // Collective. Appends the ghost copies of every particle within `width` (m) of this rank's
-    // subdomain (gid, x0, image, material, radius; other per-particle arrays are resized) and
-    // records the plan. `width` must be below half of every periodic period.
+    // subdomain (gid, x0, image, material, radius; the state arrays u, v, strain, W are the
+    // caller's to size to p.size() afterwards) and records the plan. `width` must be below
+    // half of every periodic period.
     void build(Particles& p, const Subdomain& sd, double width, Comm& comm);
 
     // Collective: ghost displacement u ← owner's (and ghost velocity when `with_velocity`).

@@ -22,6 +22,7 @@
 //                             u^{n+1} = u^n + v^{n+½} Δt (eq. 3)
 //   9. commit breaks          bonds broken this step leave the least-squares sets (A⁻¹ rebuilt)
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -63,6 +64,14 @@ struct TimeStepInfo {
 // depend on it (every loop writes only its own entries). Set before constructing a Simulation.
 void set_min_threaded_particles(std::size_t n);
 std::size_t min_threaded_particles();
+
+// Structured kernels (structured.cpp): the common step of SC-18 particles whose 18 bonds are
+// the canonical lattice directions runs an unrolled kernel with the directions' zero components
+// known at compile time. It computes the same values as the general loops (at most the sign of
+// an exact zero differs), so this switch exists for the test that checks exactly that. On by
+// default; set before constructing a Simulation.
+void set_structured_kernels(bool on);
+bool structured_kernels();
 
 class Simulation {
 public:
@@ -117,6 +126,9 @@ public:
     const Halo& halo() const { return halo_; }
     Comm& comm() { return comm_; }
     double ghost_width() const { return ghost_width_; }
+    // Owned particles the structured kernels take (0: the general loops do everything);
+    // with cls 1 or 2 those of that class only (2: regular, the vector kernels' particles).
+    std::size_t structured_particles(int cls = -1) const;
 
     // Restart support: the step counter, and the full rebuild of least-squares inverses from
     // the bond states (after bond states were restored).
@@ -129,6 +141,9 @@ public:
                integrate = 0, breaks = 0;
     };
     const Timers& timers() const { return timers_; }
+    // Zeroes the timers (the driver does at the start of the step loop, so that they leave out
+    // the set-up's power iteration).
+    void reset_timers() { timers_ = Timers{}; }
 
 private:
     void compute_forces(bool record, bool linear);
@@ -148,6 +163,14 @@ private:
     void prescribe_velocities(double t_half);
     void contact_pass(bool record);
     void search_contacts();
+    // Structured kernels (structured.cpp): set-up (snaps SC-18 bond vectors to a·s and marks
+    // the particles they serve) and the three passes over those particles only.
+    void sc_setup();
+    void sc_classify();
+    void sc_strain_pass();
+    template <bool kShear>
+    std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
+    void sc_shear_pass();
 
     ModelConfig config_;
     Comm& comm_;
@@ -157,6 +180,8 @@ private:
     double contact_skin_ = 0; // m: search margin of the contact list
     Halo halo_;
     std::vector<CompiledBoundary> bcs_;
+    std::vector<std::uint8_t> prescribed_;       // owned: 1 if a Fixed/Velocity boundary holds it
+    std::vector<std::int32_t> prescribed_list_;  // those particles, ascending
     std::vector<std::vector<std::int32_t>> probe_owner_; // per probe: {local index} or {}
     std::vector<std::int64_t> probe_gid_;
     Bounds bounds_;
@@ -169,6 +194,16 @@ private:
     bool any_softening_ = false; // some normal law softens (else an intact bond has D_n = 0)
     bool normal_only_ = false;  // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
     bool breaks_pending_ = false; // bond_pass marked bonds kBrokenNow since the last commit
+    bool sc_on_ = false;          // some owned particle takes the structured kernels
+    // Owned, per particle: 0 general loops; 1 its bonds are canonical SC-18 directions in
+    // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
+    // all intact, partners at the offsets sc_off_ (vector kernel, several at a time).
+    std::vector<std::uint8_t> sc_cls_;
+    std::vector<std::uint32_t> sc_mask_;     // owned, class ≥ 1: bit K set if direction K is bonded
+    std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
+    std::array<std::int64_t, 18> sc_off_{};  // local index offsets of an interior particle's partners
+    bool sc_regular_ = false;                // sc_off_ was found
+    std::size_t sc_nx_ = 0, sc_ny_ = 0, sc_nz_ = 0; // owned particles as an nx·ny·nz block (nx = 0: not)
     TimeStepInfo dt_info_;
     std::int64_t step_ = 0;
     std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)

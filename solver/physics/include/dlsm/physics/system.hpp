@@ -24,6 +24,29 @@ namespace dlsm::physics {
 
 using Image = std::array<std::int8_t, 3>; // periodic image shift, in periods per direction
 
+// A per-particle 3×3 field stored component-major (structure of arrays): component c
+// (row-major) of entry i at data[c · stride + i], stride = the number of entries. The
+// structured vector kernels load one component of consecutive entries with one contiguous load.
+struct Mat3Field {
+    std::vector<double> data;
+    std::size_t stride = 0;
+
+    std::size_t size() const { return stride; }
+    bool empty() const { return stride == 0; }
+    void assign(std::size_t n) {
+        data.assign(9 * n, 0.0);
+        stride = n;
+    }
+    Mat3 get(std::size_t i) const {
+        Mat3 m;
+        for (std::size_t c = 0; c < 9; ++c) m[c] = data[c * stride + i];
+        return m;
+    }
+    void set(std::size_t i, const Mat3& m) {
+        for (std::size_t c = 0; c < 9; ++c) data[c * stride + i] = m[c];
+    }
+};
+
 struct Particles {
     std::size_t n_owned = 0;
 
@@ -35,7 +58,7 @@ struct Particles {
     std::vector<double> radius;    // m: contact radius
     std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
     std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
-    std::vector<Mat3> shear_w;     // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
+    Mat3Field shear_w;             // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
                                    // allocated only if uses_shear_w)
     bool uses_shear_w = false;     // the energy shear form runs with some k_s ≠ 0
     std::vector<Vec3> v;           // m/s: velocity at t − Δt/2, leapfrog (ghosts: forwarded

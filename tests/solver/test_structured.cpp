@@ -1,0 +1,113 @@
+// The structured SC-18 kernels (solver/physics/src/structured.cpp) against the general bond
+// loops: the same brittle fracture run with each must end in the same bits (displacement,
+// velocity, strain, energy-form W) and the same broken bonds, in each shear form and with the
+// shear spring off. The run breaks bonds and lets broken bonds close again as contacts, so
+// the kernels' breaking, contact and broken-bond branches are all exercised.
+#include <catch2/catch.hpp>
+
+#include <cstring>
+
+#include "support.hpp"
+
+using namespace dlsm;
+using namespace dlsm::physics;
+using dlsm::test::SerialRun;
+
+namespace {
+
+struct Outcome {
+    std::vector<Vec3> u, v;
+    std::vector<Sym6> strain;
+    std::vector<double> w; // W, component-major
+    std::vector<std::uint8_t> state;
+    std::vector<double> history; // the last step's row: energies, reactions
+    std::int64_t broken = 0;
+    std::size_t structured = 0;
+    std::size_t regular_at_start = 0, regular_at_end = 0;
+    double dt = 0; // from the power iteration on the linearised operator
+};
+
+template <class T>
+bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
+    return a.size() == b.size() &&
+           (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0);
+}
+
+Outcome run_block(double nu, ShearForm form, bool structured) {
+    const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
+    auto c = test::elastic_config(e_mod, nu, 2450, d);
+    c.materials[0].normal.type = LawType::Brittle;
+    c.materials[0].normal.u_ult = us;
+    c.solver.shear = form;
+    c.solver.contacts = true;
+    const int n = 12, nz = 12;
+    c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5 * d), {true, true, true}));
+    BoundaryConfig top;
+    top.name = "top";
+    top.type = BoundaryType::Velocity;
+    top.region = test::face(2, +1, 0.5 * d);
+    top.components = {true, false, true};
+    // Pulled (and sheared) fast for 300 steps, then released: bonds break near the ends,
+    // the block rebounds and broken bonds come back into contact.
+    // (strain rate ~10 /s: failure strain u*/d = 1e-4 after ~10 us, ~80 steps of ~0.13 us)
+    top.velocity = {0.03, 0, 0.1};
+    top.end = 4e-5;
+    top.after = AfterEnd::Free;
+    c.boundaries.push_back(top);
+    const auto data = test::block(c, {n, n, nz});
+    set_structured_kernels(structured);
+    SerialRun run(c, data);
+    set_structured_kernels(true);
+    const std::size_t regular_at_start = run->structured_particles(2);
+    for (int s = 0; s < 800; ++s) run->step(s % 97 == 0 || s == 799); // history now and then
+    run->update_strain();
+    Outcome o;
+    const auto& p = run->particles();
+    o.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(p.n_owned));
+    o.v = p.v;
+    o.strain.assign(p.strain.begin(), p.strain.begin() + std::ptrdiff_t(p.n_owned));
+    o.w = p.shear_w.data;
+    o.state = run->bonds().state;
+    o.history = run->history_row().values;
+    o.broken = run->broken_bonds();
+    o.structured = run->structured_particles();
+    o.regular_at_start = regular_at_start;
+    o.dt = run->dt();
+    o.regular_at_end = run->structured_particles(2);
+    return o;
+}
+
+} // namespace
+
+TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][structured]") {
+    struct Case {
+        const char* name;
+        double nu;
+        ShearForm form;
+    };
+    for (const Case& k : {Case{"energy shear form", 0.2, ShearForm::Energy},
+                          Case{"pairwise shear form", 0.2, ShearForm::Pairwise},
+                          Case{"normal springs only", 0.25, ShearForm::Energy}}) {
+        SECTION(k.name) {
+            const Outcome general = run_block(k.nu, k.form, false);
+            const Outcome fast = run_block(k.nu, k.form, true);
+            REQUIRE(general.structured == 0);
+            // Every particle's bonds are canonical directions (the scalar kernels take the
+            // surface); the interior, 10 x 10 x 10, is regular (vector kernels) at first, and
+            // some of it stops being regular as its bonds break.
+            CHECK(fast.structured == 12u * 12u * 12u);
+            CHECK(fast.regular_at_start == 1000u);
+            CHECK(fast.regular_at_end < fast.regular_at_start);
+            INFO("broken bonds " << general.broken);
+            REQUIRE(general.broken > 0);
+            CHECK(fast.dt == general.dt);
+            CHECK(fast.broken == general.broken);
+            CHECK(same_bits(fast.state, general.state));
+            CHECK(same_bits(fast.u, general.u));
+            CHECK(same_bits(fast.v, general.v));
+            CHECK(same_bits(fast.strain, general.strain));
+            CHECK(same_bits(fast.w, general.w));
+            CHECK(same_bits(fast.history, general.history));
+        }
+    }
+}
