@@ -173,10 +173,24 @@ TEST_CASE("halo: every ghost holds its owner's value after each exchange", "[Par
         for (std::size_t i = p.n_owned; i < p.size(); ++i) {
             for (int k = 0; k < 3; ++k) ok = ok && p.u[i][k] == value(p.gid[i], k);
         }
-        // Strain: owners' least-squares strain forwarded.
-        sim.update_strain();
-        std::map<std::int64_t, Sym6> owners;
-        for (std::size_t i = 0; i < p.n_owned; ++i) owners[p.gid[i]] = p.strain[i];
+        // Strain (6 values) and W of the energy shear form (9, stored component-major).
+        for (std::size_t i = 0; i < p.n_owned; ++i) {
+            Sym6 e;
+            for (int k = 0; k < 6; ++k) e[std::size_t(k)] = value(p.gid[i], 10 + k);
+            p.strain[i] = e;
+            Mat3 w;
+            for (int k = 0; k < 9; ++k) w[std::size_t(k)] = value(p.gid[i], 20 + k);
+            p.shear_w.set(i, w);
+        }
+        sim.halo().forward_strain(p, comm);
+        sim.halo().forward_shear_state(p, comm);
+        REQUIRE(p.uses_shear_w);
+        for (std::size_t i = p.n_owned; i < p.size(); ++i) {
+            const Sym6 e = p.strain[i];
+            const Mat3 w = p.shear_w.get(i);
+            for (int k = 0; k < 6; ++k) ok = ok && e[std::size_t(k)] == value(p.gid[i], 10 + k);
+            for (int k = 0; k < 9; ++k) ok = ok && w[std::size_t(k)] == value(p.gid[i], 20 + k);
+        }
         INFO("grid " << dims[0] << "x" << dims[1] << "x" << dims[2] << ": " << p.n_owned
                      << " owned, " << p.n_ghost() << " ghosts on rank " << comm.rank());
         CHECK(all_ranks(comm, ok));
