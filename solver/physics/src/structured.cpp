@@ -511,32 +511,13 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
     return total;
 }
 
-// The owned particles as an nx × ny × nz block in local order (x fastest), when they are one.
-struct Tiling {
-    std::size_t nx = 0, ny = 0, nz = 0, rows_per_tile = 0; // nx = 0: not a block
-};
-
-// Tiles of rows whose partner planes (3 planes of rows_per_tile + 2 rows, `bytes` per particle
-// read from partners) fit in ~512 kB of cache; nx = 0 (no tiling) unless the owned particles
-// are one block.
-Tiling make_tiling(std::size_t nx, std::size_t ny, std::size_t nz, std::size_t bytes) {
-    Tiling t;
-    if (nx == 0 || ny == 0 || nz == 0) return t;
-    t.nx = nx;
-    t.ny = ny;
-    t.nz = nz;
-    const std::size_t rows = (512 * 1024) / (3 * nx * bytes);
-    t.rows_per_tile = std::max<std::size_t>(4, rows > 2 ? rows - 2 : 0);
-    return t;
-}
-
-// Runs the kernels over every owned particle, each exactly once, split among the threads
-// (each writes only its own particles; the order changes no result). With a Tiling, row by row
-// in tiles of rows_per_tile rows of y swept along z, so that the three planes of partners a
-// tile reads stay in cache; else over contiguous shares of [0, n).
+// Runs the kernels over every owned particle, each exactly once, split among the threads in
+// contiguous shares (each writes only its own particles; the split changes no result).
+// (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
+// gain at 1,000,000 particles.)
 template <class Scalar, class IsBlock, class Block>
-std::int64_t sweep(std::size_t n, bool threaded, const Tiling& tiling, const std::uint8_t* cls,
-                   Scalar scalar, IsBlock is_block, Block block) {
+std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, Scalar scalar,
+                   IsBlock is_block, Block block) {
     std::int64_t total = 0;
 #pragma omp parallel reduction(+ : total) if (threaded)
     {
@@ -546,21 +527,7 @@ std::int64_t sweep(std::size_t n, bool threaded, const Tiling& tiling, const std
 #else
         const std::size_t t = 0, nt = 1;
 #endif
-        if (tiling.nx == 0) {
-            total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, scalar, is_block, block);
-        } else {
-            const std::size_t nx = tiling.nx, ny = tiling.ny, nz = tiling.nz;
-            const std::size_t z0 = nz * t / nt, z1 = nz * (t + 1) / nt;
-            for (std::size_t y0 = 0; y0 < ny; y0 += tiling.rows_per_tile) {
-                const std::size_t y1 = std::min(ny, y0 + tiling.rows_per_tile);
-                for (std::size_t z = z0; z < z1; ++z) {
-                    for (std::size_t y = y0; y < y1; ++y) {
-                        const std::size_t row = nx * (y + ny * z);
-                        total += sweep_range(row, row + nx, cls, scalar, is_block, block);
-                    }
-                }
-            }
-        }
+        total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, scalar, is_block, block);
     }
     return total;
 }
@@ -641,16 +608,6 @@ void Simulation::sc_setup() {
         }
         sc_regular_ = true;
     }
-    // The owned particles as one lattice block (x fastest): the sweeps run it in tiles.
-    sc_nx_ = sc_ny_ = sc_nz_ = 0;
-    if (sc_regular_) {
-        const auto nx = std::size_t(sc_off_[11]), plane = std::size_t(sc_off_[15]); // (0,1,0), (0,0,1)
-        if (sc_off_[9] == 1 && nx > 0 && plane % nx == 0 && plane > 0 && n % plane == 0) {
-            sc_nx_ = nx;
-            sc_ny_ = plane / nx;
-            sc_nz_ = n / plane;
-        }
-    }
     // (class 2 is assigned by sc_classify once bond states and least-squares sets exist)
 }
 
@@ -727,7 +684,7 @@ void Simulation::sc_strain_pass() {
     auto is_block = [](std::size_t) { return false; };
     auto block = [](std::size_t, int) -> std::int64_t { return 0; };
 #endif
-    sweep(n, threaded_, make_tiling(sc_nx_, sc_ny_, sc_nz_, 24), cls, scalar, is_block, block);
+    sweep(n, threaded_, cls, scalar, is_block, block);
 }
 
 template <bool kShear>
@@ -823,8 +780,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     auto is_block = [](std::size_t) { return false; };
     auto block = [](std::size_t, int) -> std::int64_t { return 0; };
 #endif
-    return sweep(n, threaded_, make_tiling(sc_nx_, sc_ny_, sc_nz_, kShear ? 72 : 24), cls, scalar,
-                 is_block, block);
+    return sweep(n, threaded_, cls, scalar, is_block, block);
 }
 
 template std::int64_t Simulation::sc_bond_pass<true>(bool, bool);
@@ -878,7 +834,7 @@ void Simulation::sc_shear_pass() {
     auto is_block = [](std::size_t) { return false; };
     auto block = [](std::size_t, int) -> std::int64_t { return 0; };
 #endif
-    sweep(n, threaded_, make_tiling(sc_nx_, sc_ny_, sc_nz_, 72), cls, scalar, is_block, block);
+    sweep(n, threaded_, cls, scalar, is_block, block);
 }
 
 } // namespace dlsm::physics

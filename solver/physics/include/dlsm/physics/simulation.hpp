@@ -203,7 +203,6 @@ private:
     std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
     std::array<std::int64_t, 18> sc_off_{};  // local index offsets of an interior particle's partners
     bool sc_regular_ = false;                // sc_off_ was found
-    std::size_t sc_nx_ = 0, sc_ny_ = 0, sc_nz_ = 0; // owned particles as an nx·ny·nz block (nx = 0: not)
     TimeStepInfo dt_info_;
     std::int64_t step_ = 0;
     std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)
