@@ -48,7 +48,6 @@ double interpolate(const TimeHistory& h, double t) {
     return h.value[k - 1] + w * (h.value[k] - h.value[k - 1]);
 }
 
-
 } // namespace
 
 namespace {

@@ -21,6 +21,10 @@
 //   8. integrate              v^{n+½} = v^{n−½} + F/m Δt (eq. 2); prescribed velocities;
 //                             u^{n+1} = u^n + v^{n+½} Δt (eq. 3)
 //   9. commit breaks          bonds broken this step leave the least-squares sets (A⁻¹ rebuilt)
+//
+// Passes 2, 4 and 5 also exist as structured SC-18 kernels (structured.cpp) that serve the
+// particles whose bonds are lattice directions in canonical order; they give the general
+// loops' bits (tests/solver/test_structured.cpp), so either may serve any particle.
 
 #include <array>
 #include <cstdint>
