@@ -197,8 +197,9 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     need_ghost_v_ = friction && (config.solver.contacts || config.solver.new_contacts);
 
     // 4. Least-squares inverses over the intact bonds.
-    p_.a_inv.assign(n, Sym6{});
-    p_.lsq_ok.assign(n, 0);
+    p_.lsq.assign(n, 0);
+    p_.a_inv_table.assign(1, Sym6{});
+    lsq_entries_.clear();
     p_.initial_bonds.resize(n);
     p_.energy.assign(n, 0.0);
     for (std::size_t i = 0; i < n; ++i) {
@@ -219,8 +220,16 @@ void Simulation::update_lsq(std::size_t i) {
         add_self_outer(a, b_.d[k]);
     }
     Sym6 inv{};
-    p_.lsq_ok[i] = invert_sym(a, inv) ? 1 : 0;
-    p_.a_inv[i] = p_.lsq_ok[i] ? inv : Sym6{};
+    if (!invert_sym(a, inv)) {
+        p_.lsq[i] = 0;
+        return;
+    }
+    // The entry with these bits, or a new one (serial: the table and its index are shared).
+    std::array<std::uint64_t, 6> bits;
+    std::memcpy(bits.data(), inv.data(), sizeof bits);
+    const auto [at, added] = lsq_entries_.try_emplace(bits, std::uint32_t(p_.a_inv_table.size()));
+    if (added) p_.a_inv_table.push_back(inv);
+    p_.lsq[i] = at->second;
 }
 
 void Simulation::rebuild_least_squares() {
@@ -481,7 +490,7 @@ void Simulation::strain_pass() {
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
-        if (!p_.lsq_ok[i]) {
+        if (!p_.lsq_ok(i)) {
             p_.strain[i] = Sym6{};
             continue;
         }
@@ -495,7 +504,7 @@ void Simulation::strain_pass() {
             add_outer(bmat, du, geom[gidx[k]].d);
         }
         // ε_i = sym(B_i A_i⁻¹): least-squares displacement gradient, symmetric part.
-        p_.strain[i] = sym_product(bmat, p_.a_inv[i]);
+        p_.strain[i] = sym_product(bmat, p_.a_inv(i));
     }
     if (sc) sc_strain_pass();
 }
@@ -644,7 +653,7 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
         p_.f[i] = force;
         if constexpr (kShear) {
             if (energy_form) {
-                p_.shear_w.set(i, p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{});
+                p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
             }
         }
         if (record) p_.energy[i] = energy;
@@ -844,20 +853,24 @@ void Simulation::commit_breaks() {
     breaks_pending_ = false;
     const std::size_t n = p_.n_owned;
     std::int64_t newly = 0;
+    lsq_dirty_.resize(n, 0);
+    std::uint8_t* const dirty = lsq_dirty_.data();
 #pragma omp parallel for schedule(static) reduction(+ : newly) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
-        bool changed = false;
         for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
             if (b_.state[k] == kBrokenNow) {
                 b_.state[k] = kBroken;
-                changed = true;
+                dirty[i] = 1;
                 ++newly;
             }
         }
-        if (changed) {
-            update_lsq(i);
-            if (!sc_cls_.empty() && sc_cls_[i] == 2) sc_cls_[i] = 1; // no longer all intact
-        }
+    }
+    // The least-squares sets of the particles that lost bonds, serially (shared A⁻¹ table).
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!dirty[i]) continue;
+        dirty[i] = 0;
+        update_lsq(i);
+        if (!sc_cls_.empty() && sc_cls_[i] == 2) sc_cls_[i] = 1; // no longer all intact
     }
     broken_local_ += newly;
 }

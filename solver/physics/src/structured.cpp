@@ -274,6 +274,14 @@ typedef double vd __attribute__((vector_size(8 * kLanes)));
 typedef long long vm __attribute__((vector_size(8 * kLanes))); // comparison masks: −1 or 0
 
 DLSM_INLINE vd vzero() { return vd{0, 0, 0, 0, 0, 0, 0, 0}; }
+DLSM_INLINE vd broadcast(double x) { return vd{x, x, x, x, x, x, x, x}; }
+// The lanes from i share one A⁻¹ entry (regular particles do: the same 18 intact bonds).
+DLSM_INLINE bool same_lsq(const std::uint32_t* lsq, std::size_t i) {
+    for (int l = 1; l < kLanes; ++l) {
+        if (lsq[i + std::size_t(l)] != lsq[i]) return false;
+    }
+    return true;
+}
 DLSM_INLINE vd load_vd(const double* p) {
     vd v;
     std::memcpy(&v, p, sizeof v);
@@ -621,7 +629,7 @@ void Simulation::sc_classify() {
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_cls_[i] == 0) continue;
         sc_cls_[i] = 1;
-        if (!sc_regular_ || !p_.lsq_ok[i] || sc_mask_[i] != kAllBonds) continue;
+        if (!sc_regular_ || !p_.lsq_ok(i) || sc_mask_[i] != kAllBonds) continue;
         const std::uint32_t o = b_.offset[i];
         const DamageEvaluator& law = b_.params[b_.type[o]].normal;
         if (law.can_break() && !law.brittle()) continue;
@@ -647,11 +655,10 @@ void Simulation::sc_strain_pass() {
     const std::uint8_t* const state = b_.state.data();
     const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const mask = sc_mask_.data();
-    const std::uint8_t* const lsq_ok = p_.lsq_ok.data();
     const BondGeometry* const g = sc_geom_.data();
     const double* const u = p_.u.data()->data();
     auto scalar = [&](std::size_t i) -> std::int64_t {
-        if (!lsq_ok[i]) {
+        if (!p_.lsq_ok(i)) {
             p_.strain[i] = Sym6{};
             return 0;
         }
@@ -660,14 +667,14 @@ void Simulation::sc_strain_pass() {
                    std::make_index_sequence<18>{});
         Mat3 bmat;
         for (int k = 0; k < 9; ++k) bmat[std::size_t(k)] = acc.b[k];
-        p_.strain[i] = sym_product(bmat, p_.a_inv[i]);
+        p_.strain[i] = sym_product(bmat, p_.a_inv(i));
         return 0;
     };
 #ifdef DLSM_SC_LANES
     const std::int64_t* const off = sc_off_.data();
     double* const strain = p_.strain.data()->data();
-    const double* const a_inv = p_.a_inv.data()->data();
-    auto is_block = [](std::size_t) { return true; };
+    const std::uint32_t* const lsq = p_.lsq.data();
+    auto is_block = [&](std::size_t i) { return same_lsq(lsq, i); };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         vd ui[3];
         load3(u + 3 * i, ui);
@@ -675,7 +682,8 @@ void Simulation::sc_strain_pass() {
         for (auto& x : b) x = vzero();
         vstrain_all(b, u, ui, i, off, g, std::make_index_sequence<18>{});
         vd ai[6], e[6];
-        load6(a_inv + 6 * i, ai);
+        const Sym6& a = p_.a_inv(i);
+        for (int c = 0; c < 6; ++c) ai[c] = broadcast(a[std::size_t(c)]);
         sym_product_v(b, ai, e);
         for (int c = 0; c < 6; ++c) store_lanes<6>(strain + 6 * i, c, e[c], first);
         return 0;
@@ -724,7 +732,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         if constexpr (kShear) {
             if (energy_form) {
                 const Sym6 tau{acc.tau[0], acc.tau[1], acc.tau[2], acc.tau[3], acc.tau[4], acc.tau[5]};
-                p_.shear_w.set(i, p_.lsq_ok[i] ? product(tau, p_.a_inv[i]) : Mat3{});
+                p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
             }
         }
         return acc.broke;
@@ -734,9 +742,10 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     double* const f = p_.f.data()->data();
     double* const w = p_.uses_shear_w ? p_.shear_w.data.data() : nullptr;
     const std::size_t stride = p_.shear_w.stride;
-    const double* const a_inv = p_.a_inv.data()->data();
-    // Lanes share one bond material (its constants are scalars).
+    const std::uint32_t* const lsq = p_.lsq.data();
+    // Lanes share one bond material (its constants are scalars) and one A⁻¹.
     auto is_block = [&](std::size_t i) {
+        if (!same_lsq(lsq, i)) return false;
         const std::uint16_t t0 = type[offset[i]];
         for (int l = 1; l < kLanes; ++l) {
             if (type[offset[i + std::size_t(l)]] != t0) return false;
@@ -758,7 +767,8 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             if (energy_form) {
                 // (lanes before `first` get the values the previous vector gave them)
                 vd ai[6], wv[9];
-                load6(a_inv + 6 * i, ai);
+                const Sym6& a = p_.a_inv(i);
+                for (int k = 0; k < 6; ++k) ai[k] = broadcast(a[std::size_t(k)]);
                 product_v(acc.tau, ai, wv);
                 for (int k = 0; k < 9; ++k) store_vd(w + std::size_t(k) * stride + i, wv[k]);
             }

@@ -30,6 +30,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "dlsm/common/model_config.hpp"
@@ -184,6 +185,16 @@ private:
     double contact_skin_ = 0; // m: search margin of the contact list
     Halo halo_;
     std::vector<CompiledBoundary> bcs_;
+    // A⁻¹ entries by their bits (update_lsq), and commit_breaks' particles to update.
+    struct LsqBitsHash {
+        std::size_t operator()(const std::array<std::uint64_t, 6>& b) const {
+            std::uint64_t h = 0x9E3779B97F4A7C15ull;
+            for (std::uint64_t x : b) h = (h ^ x) * 0xBF58476D1CE4E5B9ull + (h >> 29);
+            return static_cast<std::size_t>(h ^ (h >> 32));
+        }
+    };
+    std::unordered_map<std::array<std::uint64_t, 6>, std::uint32_t, LsqBitsHash> lsq_entries_;
+    std::vector<std::uint8_t> lsq_dirty_;
     std::vector<std::uint8_t> prescribed_;       // owned: 1 if a Fixed/Velocity boundary holds it
     std::vector<std::int32_t> prescribed_list_;  // those particles, ascending
     std::vector<std::vector<std::int32_t>> probe_owner_; // per probe: {local index} or {}

@@ -68,8 +68,14 @@ struct Particles {
     std::vector<Vec3> f;           // N: total force at t
     std::vector<double> mass;      // kg
     std::vector<double> volume;    // m^3
-    std::vector<Sym6> a_inv;       // 1/m^2: inverse least-squares matrix (Σ x⊗x over intact bonds)⁻¹
-    std::vector<std::uint8_t> lsq_ok; // 1 if a_inv is valid (≥ 3 non-coplanar intact bonds)
+    // Inverse least-squares matrices (Σ x⊗x over intact bonds)⁻¹ (1/m^2), shared: A⁻¹ depends
+    // only on a particle's intact bond vectors, so identical neighbourhoods (every interior
+    // particle of a lattice) hold one entry. Entry 0 is "no valid inverse" (fewer than three
+    // non-coplanar intact bonds; zeros). Entries are never removed.
+    std::vector<std::uint32_t> lsq;   // owned: entry of a_inv_table
+    std::vector<Sym6> a_inv_table;
+    bool lsq_ok(std::size_t i) const { return lsq[i] != 0; }
+    const Sym6& a_inv(std::size_t i) const { return a_inv_table[lsq[i]]; }
     std::vector<std::int32_t> initial_bonds; // bonds at t = 0
     std::vector<double> energy;    // J: per-particle strain energy (half of each bond's), when asked
 
