@@ -76,6 +76,56 @@ DLSM_INLINE auto dotm(const A* a, const B* b) {
 // Voigt index of tensor component (r, c) (xx yy zz yz xz xy).
 constexpr int kVoigtOf[3][3] = {{0, 5, 4}, {5, 1, 3}, {4, 3, 2}};
 
+// The per-bond pieces shared by the scalar kernels (T = double) and the vector ones (T = 8
+// lanes), each written once so that both do the same operations.
+
+// B += Δu ⊗ d (add_outer of math.hpp) without its zero products.
+template <unsigned M, class T>
+DLSM_INLINE void add_outer_m(T (&b)[9], const T (&du)[3], const double* d) {
+    for (int r = 0; r < 3; ++r) {
+        if constexpr (has<M, 0>()) b[3 * r + 0] += du[r] * d[0];
+        if constexpr (has<M, 1>()) b[3 * r + 1] += du[r] * d[1];
+        if constexpr (has<M, 2>()) b[3 * r + 2] += du[r] * d[2];
+    }
+}
+
+// Δu = u_j − u_i on the components in M (the others stay `zero`: u_n needs only those).
+template <unsigned M, class T>
+DLSM_INLINE void delta_m(T (&du)[3], const T* uj, const T* ui, T zero) {
+    du[0] = du[1] = du[2] = zero;
+    if constexpr (has<M, 0>()) du[0] = uj[0] - ui[0];
+    if constexpr (has<M, 1>()) du[1] = uj[1] - ui[1];
+    if constexpr (has<M, 2>()) du[2] = uj[2] - ui[2];
+}
+
+// The bond's share of the strain energy (J, record only): ½ (½ f_n u_n + ½ k_s |û_s|²), the
+// shear term only with kShear.
+template <bool kShear, class T>
+DLSM_INLINE T bond_energy(T fn, T un, double ks, const T (&us)[3]) {
+    if constexpr (kShear) return 0.5 * (0.5 * fn * un + 0.5 * ks * (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]));
+    else return 0.5 * (0.5 * fn * un);
+}
+
+// Shear deformation (eq. 6): w = ½ ((ε_i + ε_j) d) with ε_b = ½(ε_i + ε_j), û_s = w − (w·n) n,
+// from the Voigt components of ε_i and ε_j (ej(c): component c of the partner's).
+template <unsigned M, class T, class Ej>
+DLSM_INLINE void shear_deformation(T (&us)[3], const T* ei, Ej ej, const double* d,
+                                   const double* nrm, T zero) {
+    T w[3];
+    for (int r = 0; r < 3; ++r) {
+        T e[3] = {zero, zero, zero};
+        if constexpr (has<M, 0>()) e[0] = ei[kVoigtOf[r][0]] + ej(kVoigtOf[r][0]);
+        if constexpr (has<M, 1>()) e[1] = ei[kVoigtOf[r][1]] + ej(kVoigtOf[r][1]);
+        if constexpr (has<M, 2>()) e[2] = ei[kVoigtOf[r][2]] + ej(kVoigtOf[r][2]);
+        w[r] = 0.5 * dotm<M>(e, d);
+    }
+    const T t = dotm<M>(w, nrm);
+    for (int r = 0; r < 3; ++r) us[r] = w[r];
+    if constexpr (has<M, 0>()) us[0] = w[0] - t * nrm[0];
+    if constexpr (has<M, 1>()) us[1] = w[1] - t * nrm[1];
+    if constexpr (has<M, 2>()) us[2] = w[2] - t * nrm[2];
+}
+
 // Per-particle constants of the bond pass (one bond material per structured particle).
 struct BondConsts {
     double kn = 0, ks = 0;
@@ -103,12 +153,7 @@ DLSM_INLINE void strain_bond(StrainAcc& acc, std::uint32_t mask, std::uint32_t& 
     if (state[k] == kBroken) return;
     const double* uj = u + 3 * std::size_t(partner[k]);
     const double du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
-    const double* d = g[K].d.data();
-    for (int r = 0; r < 3; ++r) {
-        if constexpr (has<M, 0>()) acc.b[3 * r + 0] += du[r] * d[0];
-        if constexpr (has<M, 1>()) acc.b[3 * r + 1] += du[r] * d[1];
-        if constexpr (has<M, 2>()) acc.b[3 * r + 2] += du[r] * d[2];
-    }
+    add_outer_m<M>(acc.b, du, g[K].d.data());
 }
 
 template <std::size_t... K>
@@ -154,48 +199,29 @@ DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask
     const double* uj = u + 3 * j;
     const double* d = g[K].d.data();
     const double* nrm = g[K].n.data();
-    double du[3] = {0, 0, 0};
-    if constexpr (has<M, 0>()) du[0] = uj[0] - ui[0];
-    if constexpr (has<M, 1>()) du[1] = uj[1] - ui[1];
-    if constexpr (has<M, 2>()) du[2] = uj[2] - ui[2];
+    double du[3];
+    delta_m<M>(du, uj, ui, 0.0);
     const double un = dotm<M>(du, nrm);
     double fk[3] = {0, 0, 0}; // only components in M are non-zero (energy form)
+    auto normal_force = [&](double fn) { // F = f_n n on the components in M
+        if constexpr (has<M, 0>()) fk[0] = fn * nrm[0];
+        if constexpr (has<M, 1>()) fk[1] = fn * nrm[1];
+        if constexpr (has<M, 2>()) fk[2] = fn * nrm[2];
+    };
     bool pair_shear = false;
     double us[3] = {0, 0, 0};
     if (state[k] == kIntact) {
         if constexpr (kShear) {
-            // w = ½ ((ε_i + ε_j) d) (eq. 6 with ε_b = ½(ε_i + ε_j)), û_s = w − (w·n) n.
             const double* ej = strain + 6 * j;
-            double w[3];
-            for (int r = 0; r < 3; ++r) {
-                double e[3] = {0, 0, 0};
-                if constexpr (has<M, 0>()) e[0] = ei[kVoigtOf[r][0]] + ej[kVoigtOf[r][0]];
-                if constexpr (has<M, 1>()) e[1] = ei[kVoigtOf[r][1]] + ej[kVoigtOf[r][1]];
-                if constexpr (has<M, 2>()) e[2] = ei[kVoigtOf[r][2]] + ej[kVoigtOf[r][2]];
-                w[r] = 0.5 * dotm<M>(e, d);
-            }
-            const double t = dotm<M>(w, nrm);
-            for (int r = 0; r < 3; ++r) us[r] = w[r];
-            if constexpr (has<M, 0>()) us[0] = w[0] - t * nrm[0];
-            if constexpr (has<M, 1>()) us[1] = w[1] - t * nrm[1];
-            if constexpr (has<M, 2>()) us[2] = w[2] - t * nrm[2];
+            shear_deformation<M>(us, ei, [&](int c) { return ej[c]; }, d, nrm, 0.0);
         }
         if (un > 0 && c.can_break && std::max(0.0, c.law->damage(un)) >= 1.0) {
             state[k] = kBrokenNow; // eqs. 7–11: D = 1
             ++acc.broke;
         } else {
             const double fn = c.kn * un; // eq. 4 with D = 0
-            if constexpr (has<M, 0>()) fk[0] = fn * nrm[0];
-            if constexpr (has<M, 1>()) fk[1] = fn * nrm[1];
-            if constexpr (has<M, 2>()) fk[2] = fn * nrm[2];
-            if (c.record) {
-                if constexpr (kShear) {
-                    acc.energy += 0.5 * (0.5 * fn * un +
-                                         0.5 * c.ks * (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]));
-                } else {
-                    acc.energy += 0.5 * (0.5 * fn * un);
-                }
-            }
+            normal_force(fn);
+            if (c.record) acc.energy += bond_energy<kShear>(fn, un, c.ks, us);
             if constexpr (kShear) {
                 if (c.energy_form) {
                     add_tau<M>(acc.tau, 0.5 * c.ks, us, d, [](double x) { return x; });
@@ -208,9 +234,7 @@ DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask
     if (state[k] != kIntact && c.contacts && un < 0) {
         // A broken bond is a compression-only contact with the normal stiffness.
         const double fn = c.kn * un;
-        if constexpr (has<M, 0>()) fk[0] = fn * nrm[0];
-        if constexpr (has<M, 1>()) fk[1] = fn * nrm[1];
-        if constexpr (has<M, 2>()) fk[2] = fn * nrm[2];
+        normal_force(fn);
         if (c.record) acc.energy += 0.5 * 0.5 * fn * un;
     }
     if (pair_shear) {
@@ -373,12 +397,7 @@ DLSM_INLINE void vstrain_bond(vd (&b)[9], const double* u, const vd (&ui)[3], st
     vd uj[3];
     load3(u + 3 * std::size_t(std::int64_t(i) + off[K]), uj);
     const vd du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
-    const double* d = g[K].d.data();
-    for (int r = 0; r < 3; ++r) {
-        if constexpr (has<M, 0>()) b[3 * r + 0] += du[r] * d[0];
-        if constexpr (has<M, 1>()) b[3 * r + 1] += du[r] * d[1];
-        if constexpr (has<M, 2>()) b[3 * r + 2] += du[r] * d[2];
-    }
+    add_outer_m<M>(b, du, g[K].d.data());
 }
 template <std::size_t... K>
 DLSM_INLINE void vstrain_all(vd (&b)[9], const double* u, const vd (&ui)[3], std::size_t i,
@@ -403,28 +422,14 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const BondConsts& c, double inv_u, co
     const double* nrm = g[K].n.data();
     vd uj[3];
     load3(u + 3 * j0, uj);
-    vd du[3] = {vzero(), vzero(), vzero()};
-    if constexpr (has<M, 0>()) du[0] = uj[0] - ui[0];
-    if constexpr (has<M, 1>()) du[1] = uj[1] - ui[1];
-    if constexpr (has<M, 2>()) du[2] = uj[2] - ui[2];
+    vd du[3];
+    delta_m<M>(du, uj, ui, vzero());
     const vd un = dotm<M>(du, nrm);
     vd us[3] = {vzero(), vzero(), vzero()};
     if constexpr (kShear) {
         vd ej[6];
         load6(strain + 6 * j0, ej);
-        vd w[3];
-        for (int r = 0; r < 3; ++r) {
-            vd e[3] = {vzero(), vzero(), vzero()};
-            if constexpr (has<M, 0>()) e[0] = ei[kVoigtOf[r][0]] + ej[kVoigtOf[r][0]];
-            if constexpr (has<M, 1>()) e[1] = ei[kVoigtOf[r][1]] + ej[kVoigtOf[r][1]];
-            if constexpr (has<M, 2>()) e[2] = ei[kVoigtOf[r][2]] + ej[kVoigtOf[r][2]];
-            w[r] = 0.5 * dotm<M>(e, d);
-        }
-        const vd t = dotm<M>(w, nrm);
-        for (int r = 0; r < 3; ++r) us[r] = w[r];
-        if constexpr (has<M, 0>()) us[0] = w[0] - t * nrm[0];
-        if constexpr (has<M, 1>()) us[1] = w[1] - t * nrm[1];
-        if constexpr (has<M, 2>()) us[2] = w[2] - t * nrm[2];
+        shear_deformation<M>(us, ei, [&](int c) { return ej[c]; }, d, nrm, vzero());
     }
     // Brittle: damage(u_n) = 1 exactly when u_n > 0 and u_n · (1/u*) ≥ 1 (damage_law.hpp).
     const vm brk = c.can_break ? vm((un > 0.0) & (un * inv_u >= 1.0)) : vm{0, 0, 0, 0, 0, 0, 0, 0};
@@ -432,14 +437,7 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const BondConsts& c, double inv_u, co
     const vd z = vzero();
     auto keep = [&](vd x) { return brk ? z : x; };
     const vd fn = c.kn * un;
-    if (c.record) {
-        if constexpr (kShear) {
-            acc.energy += keep(0.5 * (0.5 * fn * un +
-                                      0.5 * c.ks * (us[0] * us[0] + us[1] * us[1] + us[2] * us[2])));
-        } else {
-            acc.energy += keep(0.5 * (0.5 * fn * un));
-        }
-    }
+    if (c.record) acc.energy += keep(bond_energy<kShear>(fn, un, c.ks, us));
     if (kShear && !c.energy_form) {
         for (int r = 0; r < 3; ++r) {
             const vd fk = ((M >> r) & 1u) ? fn * nrm[r] : z;
