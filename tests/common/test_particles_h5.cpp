@@ -14,6 +14,7 @@
 #include <catch2/catch.hpp>
 
 #include "../support/expect_error.hpp"
+#include "../support/same_bits.hpp"
 #include "../support/temp_dir.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_data.hpp"
@@ -28,10 +29,7 @@ namespace {
 
 // A fresh folder per test, removed afterwards.
 // The message of the dlsm::Error `f` throws, after checking its code.
-template <class T> bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
-    return a.size() == b.size() &&
-           (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0);
-}
+using ::same_bits; // the arrays' overload (support/same_bits.hpp), beside the model's
 
 bool same_bits(const dlsm::ModelData& a, const dlsm::ModelData& b) {
     return same_bits(a.particles.id, b.particles.id) &&

@@ -17,6 +17,7 @@
 #include <catch2/catch.hpp>
 
 #include "../support/expect_error.hpp"
+#include "../support/same_bits.hpp"
 #include "../support/temp_dir.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_data.hpp"
@@ -29,11 +30,6 @@ using dlsm::ErrorCode;
 using dlsm::FrameData;
 
 namespace {
-
-template <class T> bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
-    return a.size() == b.size() &&
-           (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0);
-}
 
 // Every file name under `dir`, recursively, relative to it.
 std::vector<std::string> files_under(const fs::path& dir) {

@@ -5,8 +5,7 @@
 // the kernels' breaking, contact and broken-bond branches are all exercised.
 #include <catch2/catch.hpp>
 
-#include <cstring>
-
+#include "../support/same_bits.hpp"
 #include "support.hpp"
 
 using namespace dlsm;
@@ -26,12 +25,6 @@ struct Outcome {
     std::size_t regular_at_start = 0, regular_at_end = 0;
     double dt = 0; // from the power iteration on the linearised operator
 };
-
-template <class T>
-bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
-    return a.size() == b.size() &&
-           (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0);
-}
 
 Outcome run_block(double nu, ShearForm form, bool structured) {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
