@@ -37,11 +37,7 @@ Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false}) {
     const std::array<int, 3> n{7, 6, 10};
     if (periodic[0] || periodic[1] || periodic[2]) test::make_periodic(c, n, periodic);
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5e-3), {true, true, true}));
-    BoundaryConfig top;
-    top.name = "top";
-    top.type = BoundaryType::Velocity;
-    top.region = test::face(2, +1, 0.5e-3);
-    top.velocity = {0.05, 0, 0.4};
+    BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5e-3), {0.05, 0, 0.4});
     top.end = 4e-5;
     top.area = 42e-6;
     c.boundaries.push_back(top);

@@ -85,4 +85,16 @@ inline BoundaryConfig fixed(const std::string& name, Region region, std::array<b
     return b;
 }
 
+// A Velocity boundary: `region` moves at `velocity` in `comps` (from t = 0, no end).
+inline BoundaryConfig velocity(const std::string& name, Region region, Vec3 velocity,
+                               std::array<bool, 3> comps = {true, true, true}) {
+    BoundaryConfig b;
+    b.name = name;
+    b.type = BoundaryType::Velocity;
+    b.region = region;
+    b.velocity = velocity;
+    b.components = comps;
+    return b;
+}
+
 } // namespace dlsm::test

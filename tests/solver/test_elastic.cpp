@@ -87,13 +87,10 @@ double column_speed(double nu, int comp, ShearForm form, double safety) {
     const std::array<int, 3> n{3, 3, 400};
     const std::array<bool, 3> per{true, true, false};
     test::make_periodic(c, n, per);
-    BoundaryConfig b;
-    b.name = "source";
-    b.type = BoundaryType::Velocity;
-    b.region = test::face(2, -1, 0.5 * d);
     const double v0 = 1e-3;
-    b.velocity = {0, 0, 0};
-    b.velocity[comp] = v0;
+    Vec3 source_v{0, 0, 0};
+    source_v[comp] = v0;
+    BoundaryConfig b = test::velocity("source", test::face(2, -1, 0.5 * d), source_v);
     c.boundaries.push_back(b);
     const auto data = test::block(c, n, per);
     SerialRun run(c, data);

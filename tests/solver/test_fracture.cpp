@@ -150,14 +150,10 @@ TEST_CASE("brittle tension: first failure at u*, peak stress 0.85-1.02 E u*/d",
     const int n = 8, nz = 16;
     const double height = (nz - 1) * d;
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5 * d), {false, false, true}));
-    BoundaryConfig top;
-    top.name = "top";
-    top.type = BoundaryType::Velocity;
-    top.region = test::face(2, +1, 0.5 * d);
-    top.components = {false, false, true};
     // Strain rate chosen so that failure (strain u*/d = 1e-4) takes ~120 transit times.
     const double rate = 1e-4 / (120 * height / 4000.0);
-    top.velocity = {0, 0, rate * height};
+    BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5 * d), {0, 0, rate * height},
+                                        {false, false, true});
     top.area = n * n * d * d;
     top.gauge_length = height;
     c.boundaries.push_back(top);
@@ -205,11 +201,7 @@ TEST_CASE("brittle tension: first failure at u*, peak stress 0.85-1.02 E u*/d",
 TEST_CASE("history columns name what they hold", "[physics][history]") {
     auto c = test::elastic_config(1e9, 0.2, 1000, 1e-3);
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5e-3), {false, false, true}));
-    BoundaryConfig top;
-    top.name = "top";
-    top.type = BoundaryType::Velocity;
-    top.region = test::face(2, +1, 0.5e-3);
-    top.velocity = {0, 0, 1e-3};
+    BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5e-3), {0, 0, 1e-3});
     top.area = 1e-6;
     top.gauge_length = 1e-3;
     c.boundaries.push_back(top);
@@ -243,12 +235,8 @@ TEST_CASE("pressure boundary applies P A per particle; velocity boundaries end a
     pr.pressure.t = {0, 1.0};
     pr.pressure.value = {2e6, 2e6};
     c.boundaries.push_back(pr);
-    BoundaryConfig v;
-    v.name = "push";
-    v.type = BoundaryType::Velocity;
-    v.region = test::face(0, +1, 0.5e-3);
-    v.velocity = {-0.1, 0, 0};
-    v.components = {true, false, false};
+    BoundaryConfig v = test::velocity("push", test::face(0, +1, 0.5e-3), {-0.1, 0, 0},
+                                      {true, false, false});
     v.after = AfterEnd::Hold;
     const auto data = test::block(c, {4, 4, 4});
     {

@@ -35,15 +35,11 @@ Outcome run_block(double nu, ShearForm form, bool structured) {
     c.solver.contacts = true;
     const int n = 12, nz = 12;
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5 * d), {true, true, true}));
-    BoundaryConfig top;
-    top.name = "top";
-    top.type = BoundaryType::Velocity;
-    top.region = test::face(2, +1, 0.5 * d);
-    top.components = {true, false, true};
     // Pulled (and sheared) fast for 300 steps, then released: bonds break near the ends,
     // the block rebounds and broken bonds come back into contact.
     // (strain rate ~10 /s: failure strain u*/d = 1e-4 after ~10 us, ~80 steps of ~0.13 us)
-    top.velocity = {0.03, 0, 0.1};
+    BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5 * d), {0.03, 0, 0.1},
+                                        {true, false, true});
     top.end = 4e-5;
     top.after = AfterEnd::Free;
     c.boundaries.push_back(top);
