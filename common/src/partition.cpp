@@ -78,8 +78,6 @@ void write_partition_h5(const fs::path& path, const PartitionData& p) {
     });
 }
 
-PartitionData read_partition_h5(const fs::path& path) { return read_partition_h5(path, {}); }
-
 PartitionData read_partition_h5(const fs::path& path, const BondVectorSink& sink) {
     h5::File file = h5::open_file(path, ErrorCode::InvalidModel);
     PartitionData p;

@@ -541,7 +541,6 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, Scalar
 } // namespace
 
 void set_structured_kernels(bool on) { g_structured = on; }
-bool structured_kernels() { return g_structured; }
 
 void Simulation::sc_setup() {
     sc_on_ = false;

@@ -45,12 +45,11 @@ std::filesystem::path partition_dir_name(const std::array<int, 3>& decomposition
 std::filesystem::path partition_file_name(int rank); // "rank_0003.h5"
 
 void write_partition_h5(const std::filesystem::path& path, const PartitionData& data);
-PartitionData read_partition_h5(const std::filesystem::path& path); // Error(InvalidModel)
-// The same, but the bond vectors are handed to `sink` in order, in chunks of at most 2^20
-// rows (with the total row count), instead of being kept in `bond_vector` (left empty): a
-// reader that condenses them never holds the 24-byte column of every bond copy at once.
+// Error(InvalidModel). With a `sink`, the bond vectors are handed to it in order, in chunks of
+// at most 2^20 rows (with the total row count), instead of being kept in `bond_vector` (left
+// empty): a reader that condenses them never holds the 24-byte column of every bond copy.
 using BondVectorSink = std::function<void(std::size_t total_rows, const std::vector<Vec3>& chunk)>;
-PartitionData read_partition_h5(const std::filesystem::path& path, const BondVectorSink& sink);
+PartitionData read_partition_h5(const std::filesystem::path& path, const BondVectorSink& sink = {});
 
 // partition.json of a partition folder: what it was cut from.
 struct PartitionIndex {

@@ -70,13 +70,12 @@ struct TimeStepInfo {
 void set_min_threaded_particles(std::size_t n);
 std::size_t min_threaded_particles();
 
-// Structured kernels (structured.cpp): the common step of SC-18 particles whose 18 bonds are
-// the canonical lattice directions runs an unrolled kernel with the directions' zero components
-// known at compile time. It computes the same values as the general loops (at most the sign of
-// an exact zero differs), so this switch exists for the test that checks exactly that. On by
-// default; set before constructing a Simulation.
+// Structured kernels (structured.cpp): SC-18 particles whose bonds are lattice directions in
+// canonical order run unrolled (and, inside the block, vector) kernels with the directions'
+// zero components known at compile time. They store the same bits as the general loops, so this
+// switch exists for the test that checks exactly that. On by default; set before constructing
+// a Simulation.
 void set_structured_kernels(bool on);
-bool structured_kernels();
 
 class Simulation {
 public:
