@@ -11,6 +11,24 @@ add_library(dlsm_physics STATIC
   physics/src/simulation.cpp
   physics/src/structured.cpp
 )
+# The structured vector kernels, one translation unit per instruction set (GCC vector
+# extensions), chosen at run time by the CPU (structured.cpp): a default build runs AVX-512 or
+# AVX2 code where the CPU has it. Only structured_simd_<isa>.cpp get the set's flags, and they
+# share no function with the rest by linkage (structured_simd.hpp).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  target_sources(dlsm_physics PRIVATE physics/src/structured_simd_base.cpp)
+  target_compile_definitions(dlsm_physics PRIVATE DLSM_SC_VECTORS)
+  set_source_files_properties(physics/src/structured_simd_base.cpp PROPERTIES COMPILE_OPTIONS -Wno-psabi)
+  if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+    target_sources(dlsm_physics PRIVATE physics/src/structured_simd_avx2.cpp
+                                        physics/src/structured_simd_avx512.cpp)
+    target_compile_definitions(dlsm_physics PRIVATE DLSM_SC_X86)
+    set_source_files_properties(physics/src/structured_simd_avx2.cpp PROPERTIES
+                                COMPILE_OPTIONS "-mavx2;-Wno-psabi")
+    set_source_files_properties(physics/src/structured_simd_avx512.cpp PROPERTIES
+                                COMPILE_OPTIONS "-mavx512f;-Wno-psabi")
+  endif()
+endif()
 target_include_directories(dlsm_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/physics/include)
 target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
 # GCC's straight-line (SLP) vectoriser packs the per-particle accumulators of the bond loops
@@ -18,9 +36,8 @@ target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
 # chain; without it they stay in registers (same operations per value: same bits).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set_source_files_properties(physics/src/simulation.cpp PROPERTIES COMPILE_OPTIONS -fno-tree-slp-vectorize)
-  # structured.cpp's 8-lane vector types (GCC vector extensions) live in internal functions
-  # only: the ABI note GCC prints for them without AVX-512 concerns no interface.
-  set_source_files_properties(physics/src/structured.cpp PROPERTIES COMPILE_OPTIONS -Wno-psabi)
+  # (structured_simd_*.cpp: -Wno-psabi because their vector types live in internal functions
+  # only: the ABI note GCC prints for them concerns no interface.)
 endif()
 
 # The MPI layer: all MPI calls of the solver.

@@ -3,6 +3,8 @@
 //   dlsm-solve cut MODEL_DIR --ranks N [--decomp AxBxC] [--force]
 #include <csignal>
 #include <iostream>
+#include <stdexcept>
+#include <string>
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -12,6 +14,7 @@
 #include "dlsm/common/solver_exit.hpp"
 #include "dlsm/driver/solve.hpp"
 #include "dlsm/parallel/mpi_comm.hpp"
+#include "dlsm/physics/simulation.hpp"
 
 namespace {
 extern "C" void on_signal(int) { dlsm::driver::request_stop(); }
@@ -66,6 +69,11 @@ int main(int argc, char** argv) {
             return dlsm::kSolveBadInput;
         }
         if (!decomp.empty()) opt.decomposition = dlsm::driver::parse_decomposition(decomp);
+        try {
+            dlsm::physics::structured_simd(); // DLSM_SIMD, if set, must name a set this CPU runs
+        } catch (const std::invalid_argument& e) {
+            throw dlsm::Error(dlsm::ErrorCode::InvalidConfig, std::string("environment DLSM_SIMD: ") + e.what());
+        }
     } catch (const dlsm::Error& e) {
         if (comm.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << "\n";
         return dlsm::kSolveBadInput;

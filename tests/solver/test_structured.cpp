@@ -2,7 +2,13 @@
 // loops: the same brittle fracture run with each must end in the same bits (displacement,
 // velocity, strain, energy-form W) and the same broken bonds, in each shear form and with the
 // shear spring off. The run breaks bonds and lets broken bonds close again as contacts, so
-// the kernels' breaking, contact and broken-bond branches are all exercised.
+// the kernels' breaking, contact and broken-bond branches are all exercised. The interior's
+// vector kernels run once per instruction set this CPU has (AVX-512, AVX2, the default set)
+// and once replaced by the scalar structured kernels ("none"): every one must give those bits.
+#include <algorithm>
+#include <stdexcept>
+#include <string>
+
 #include <catch2/catch.hpp>
 
 #include "../support/same_bits.hpp"
@@ -26,7 +32,7 @@ struct Outcome {
     double dt = 0; // from the power iteration on the linearised operator
 };
 
-Outcome run_block(double nu, ShearForm form, bool structured) {
+Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto") {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
     auto c = test::elastic_config(e_mod, nu, 2450, d);
     c.materials[0].normal.type = LawType::Brittle;
@@ -45,6 +51,7 @@ Outcome run_block(double nu, ShearForm form, bool structured) {
     c.boundaries.push_back(top);
     const auto data = test::block(c, {n, n, nz});
     set_structured_kernels(structured);
+    set_structured_simd(simd);
     SerialRun run(c, data);
     set_structured_kernels(true);
     const std::size_t regular_at_start = run->structured_particles(2);
@@ -63,6 +70,7 @@ Outcome run_block(double nu, ShearForm form, bool structured) {
     o.regular_at_start = regular_at_start;
     o.dt = run->dt();
     o.regular_at_end = run->structured_particles(2);
+    set_structured_simd("auto");
     return o;
 }
 
@@ -79,24 +87,51 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                           Case{"normal springs only", 0.25, ShearForm::Energy}}) {
         SECTION(k.name) {
             const Outcome general = run_block(k.nu, k.form, false);
-            const Outcome fast = run_block(k.nu, k.form, true);
             REQUIRE(general.structured == 0);
-            // Every particle's bonds are canonical directions (the scalar kernels take the
-            // surface); the interior, 10 x 10 x 10, is regular (vector kernels) at first, and
-            // some of it stops being regular as its bonds break.
-            CHECK(fast.structured == 12u * 12u * 12u);
-            CHECK(fast.regular_at_start == 1000u);
-            CHECK(fast.regular_at_end < fast.regular_at_start);
             INFO("broken bonds " << general.broken);
             REQUIRE(general.broken > 0);
-            CHECK(fast.dt == general.dt);
-            CHECK(fast.broken == general.broken);
-            CHECK(same_bits(fast.state, general.state));
-            CHECK(same_bits(fast.u, general.u));
-            CHECK(same_bits(fast.v, general.v));
-            CHECK(same_bits(fast.strain, general.strain));
-            CHECK(same_bits(fast.w, general.w));
-            CHECK(same_bits(fast.history, general.history));
+            std::vector<std::string> sets = structured_simd_available();
+            sets.emplace_back("none");
+            // x86-64 builds with GCC compile three sets; the default one runs on any CPU.
+            CHECK(std::find(sets.begin(), sets.end(), "base") != sets.end());
+            for (const std::string& simd : sets) {
+                INFO("vector kernels: " << simd);
+                const Outcome fast = run_block(k.nu, k.form, true, simd);
+                // Every particle's bonds are canonical directions (the scalar kernels take the
+                // surface); the interior, 10 x 10 x 10, is regular (vector kernels) at first,
+                // and some of it stops being regular as its bonds break.
+                CHECK(fast.structured == 12u * 12u * 12u);
+                CHECK(fast.regular_at_start == 1000u);
+                CHECK(fast.regular_at_end < fast.regular_at_start);
+                CHECK(fast.dt == general.dt);
+                CHECK(fast.broken == general.broken);
+                CHECK(same_bits(fast.state, general.state));
+                CHECK(same_bits(fast.u, general.u));
+                CHECK(same_bits(fast.v, general.v));
+                CHECK(same_bits(fast.strain, general.strain));
+                CHECK(same_bits(fast.w, general.w));
+                CHECK(same_bits(fast.history, general.history));
+            }
         }
     }
+}
+
+TEST_CASE("choosing the structured vector kernels", "[physics][structured]") {
+    const std::vector<std::string> sets = structured_simd_available();
+    REQUIRE_FALSE(sets.empty());
+    set_structured_simd(sets.back());
+    CHECK(structured_simd() == sets.back());
+    set_structured_simd("none");
+    CHECK(structured_simd() == "none");
+    try {
+        set_structured_simd("avx9000");
+        FAIL("an unknown set was accepted");
+    } catch (const std::invalid_argument& e) {
+        const std::string what = e.what();
+        CHECK(what.find("\"avx9000\"") != std::string::npos);
+        CHECK(what.find("available: auto, none") != std::string::npos);
+    }
+    CHECK(structured_simd() == "none"); // a refused choice changes nothing
+    set_structured_simd("auto");
+    CHECK(structured_simd() == sets.front());
 }

@@ -656,10 +656,11 @@ int Run::execute() {
         return o.code;
     }
     if (comm_.rank() == 0) {
-        spdlog::info("model {}: {} particles, {} bonds; {} ranks as {}x{}x{}, {} threads each; "
+        spdlog::info("model {}: {} particles, {} bonds; {} ranks as {}x{}x{}, {} threads each, "
+                     "{} vector kernels; "
                      "dt = {:.6g} s ({:.3f} of dt_crit = {:.6g} s, {}); {} steps from step {}",
                      config_.name, global_particles_, global_bonds_, comm_.size(), dims_[0],
-                     dims_[1], dims_[2], omp_get_max_threads(), sim_->dt(),
+                     dims_[1], dims_[2], omp_get_max_threads(), physics::structured_simd(), sim_->dt(),
                      sim_->dt() / sim_->time_step().critical, sim_->time_step().critical,
                      sim_->time_step().source, steps_, first_step_);
     }

@@ -15,17 +15,21 @@
 // Classes (sc_cls_, per owned particle): 0 the general loops; 1 the scalar kernels here (bonds
 // a canonical subset, present ones marked in sc_mask_); 2 "regular": all 18 bonds, all intact,
 // partners at the fixed local offsets i + sc_off_[K] (an interior particle of this rank's
-// lattice block): kLanes consecutive regular particles run as one vector of lanes, each lane
-// doing the scalar kernel's operations in the same order.
+// lattice block): consecutive regular particles run as one vector of lanes, each lane doing
+// the scalar kernel's operations in the same order (structured_simd.inc, compiled once per
+// instruction set — AVX-512 8 lanes, AVX2 4, the default set 2 — and chosen at run time for
+// the CPU: set_structured_simd). The IEEE operations are the same in every set, so the choice
+// changes no bit either.
 //
 // Every step takes these kernels unless it measures the virial, has a macroscopic strain or
 // friction slip (the recording step and the set-up's linearised operator included) and
 // only when no law softens and no shear law is set (an intact bond has D_n = D_s = 0, so
 // k_eff = k).
-#include <array>
 #include <cmath>
 #include <cstdint>
-#include <cstring>
+#include <cstdlib>
+#include <stdexcept>
+#include <string>
 #include <utility>
 
 #ifdef _OPENMP
@@ -33,98 +37,16 @@
 #endif
 
 #include "dlsm/physics/simulation.hpp"
-
-#define DLSM_INLINE [[gnu::always_inline]] inline
+#include "structured_common.hpp"
+#include "structured_simd.hpp"
 
 namespace dlsm::physics {
+
+using namespace sc;
 
 namespace {
 
 bool g_structured = true;
-
-// The 18 SC-18 directions in canonical order: lexicographic in (s_z, s_y, s_x), the order of
-// the partner ids i + s_x + n_x (s_y + n_y s_z) of a lattice numbered x fastest.
-constexpr int kDir[18][3] = {
-    {0, -1, -1}, {-1, 0, -1}, {0, 0, -1}, {1, 0, -1}, {0, 1, -1},
-    {-1, -1, 0}, {0, -1, 0}, {1, -1, 0}, {-1, 0, 0}, {1, 0, 0}, {-1, 1, 0}, {0, 1, 0}, {1, 1, 0},
-    {0, -1, 1}, {-1, 0, 1}, {0, 0, 1}, {1, 0, 1}, {0, 1, 1}};
-constexpr std::uint32_t kAllBonds = (1u << 18) - 1;
-
-// Bit c set: component c of direction K is non-zero.
-template <int K>
-constexpr unsigned kMask = (kDir[K][0] != 0 ? 1u : 0u) | (kDir[K][1] != 0 ? 2u : 0u) |
-                           (kDir[K][2] != 0 ? 4u : 0u);
-
-template <unsigned M, int C>
-constexpr bool has() {
-    return (M >> C) & 1u;
-}
-
-// Σ_c a_c b_c over the components in M, left to right: the 3-term dot() without its exact
-// zero terms.
-template <unsigned M, class A, class B>
-DLSM_INLINE auto dotm(const A* a, const B* b) {
-    if constexpr (M == 1u) return a[0] * b[0];
-    else if constexpr (M == 2u) return a[1] * b[1];
-    else if constexpr (M == 4u) return a[2] * b[2];
-    else if constexpr (M == 3u) return a[0] * b[0] + a[1] * b[1];
-    else if constexpr (M == 5u) return a[0] * b[0] + a[2] * b[2];
-    else if constexpr (M == 6u) return a[1] * b[1] + a[2] * b[2];
-    else return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-
-// Voigt index of tensor component (r, c) (xx yy zz yz xz xy).
-constexpr int kVoigtOf[3][3] = {{0, 5, 4}, {5, 1, 3}, {4, 3, 2}};
-
-// The per-bond pieces shared by the scalar kernels (T = double) and the vector ones (T = 8
-// lanes), each written once so that both do the same operations.
-
-// B += Δu ⊗ d (add_outer of math.hpp) without its zero products.
-template <unsigned M, class T>
-DLSM_INLINE void add_outer_m(T (&b)[9], const T (&du)[3], const double* d) {
-    for (int r = 0; r < 3; ++r) {
-        if constexpr (has<M, 0>()) b[3 * r + 0] += du[r] * d[0];
-        if constexpr (has<M, 1>()) b[3 * r + 1] += du[r] * d[1];
-        if constexpr (has<M, 2>()) b[3 * r + 2] += du[r] * d[2];
-    }
-}
-
-// Δu = u_j − u_i on the components in M (the others stay `zero`: u_n needs only those).
-template <unsigned M, class T>
-DLSM_INLINE void delta_m(T (&du)[3], const T* uj, const T* ui, T zero) {
-    du[0] = du[1] = du[2] = zero;
-    if constexpr (has<M, 0>()) du[0] = uj[0] - ui[0];
-    if constexpr (has<M, 1>()) du[1] = uj[1] - ui[1];
-    if constexpr (has<M, 2>()) du[2] = uj[2] - ui[2];
-}
-
-// The bond's share of the strain energy (J, record only): ½ (½ f_n u_n + ½ k_s |û_s|²), the
-// shear term only with kShear.
-template <bool kShear, class T>
-DLSM_INLINE T bond_energy(T fn, T un, double ks, const T (&us)[3]) {
-    if constexpr (kShear) return 0.5 * (0.5 * fn * un + 0.5 * ks * (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]));
-    else return 0.5 * (0.5 * fn * un);
-}
-
-// Shear deformation (eq. 6): w = ½ ((ε_i + ε_j) d) with ε_b = ½(ε_i + ε_j), û_s = w − (w·n) n,
-// from the Voigt components of ε_i and ε_j (ej(c): component c of the partner's).
-template <unsigned M, class T, class Ej>
-DLSM_INLINE void shear_deformation(T (&us)[3], const T* ei, Ej ej, const double* d,
-                                   const double* nrm, T zero) {
-    T w[3];
-    for (int r = 0; r < 3; ++r) {
-        T e[3] = {zero, zero, zero};
-        if constexpr (has<M, 0>()) e[0] = ei[kVoigtOf[r][0]] + ej(kVoigtOf[r][0]);
-        if constexpr (has<M, 1>()) e[1] = ei[kVoigtOf[r][1]] + ej(kVoigtOf[r][1]);
-        if constexpr (has<M, 2>()) e[2] = ei[kVoigtOf[r][2]] + ej(kVoigtOf[r][2]);
-        w[r] = 0.5 * dotm<M>(e, d);
-    }
-    const T t = dotm<M>(w, nrm);
-    for (int r = 0; r < 3; ++r) us[r] = w[r];
-    if constexpr (has<M, 0>()) us[0] = w[0] - t * nrm[0];
-    if constexpr (has<M, 1>()) us[1] = w[1] - t * nrm[1];
-    if constexpr (has<M, 2>()) us[2] = w[2] - t * nrm[2];
-}
 
 // Per-particle constants of the bond pass (one bond material per structured particle).
 struct BondConsts {
@@ -169,23 +91,6 @@ struct BondAcc {
     double energy = 0; // J (record only)
     std::int64_t broke = 0;
 };
-
-// add_sym_outer(τ, s, û_s, d) of math.hpp without its zero products (d has zeros outside M).
-template <unsigned M, class T, class Z>
-DLSM_INLINE void add_tau(T (&tau)[6], double s, const T (&us)[3], const double* d, Z keep) {
-    if constexpr (has<M, 0>()) tau[0] += keep(s * (us[0] * d[0]));
-    if constexpr (has<M, 1>()) tau[1] += keep(s * (us[1] * d[1]));
-    if constexpr (has<M, 2>()) tau[2] += keep(s * (us[2] * d[2]));
-    if constexpr (has<M, 1>() && has<M, 2>()) tau[3] += keep(s * (0.5 * (us[1] * d[2] + us[2] * d[1])));
-    else if constexpr (has<M, 2>()) tau[3] += keep(s * (0.5 * (us[1] * d[2])));
-    else if constexpr (has<M, 1>()) tau[3] += keep(s * (0.5 * (us[2] * d[1])));
-    if constexpr (has<M, 0>() && has<M, 2>()) tau[4] += keep(s * (0.5 * (us[0] * d[2] + us[2] * d[0])));
-    else if constexpr (has<M, 2>()) tau[4] += keep(s * (0.5 * (us[0] * d[2])));
-    else if constexpr (has<M, 0>()) tau[4] += keep(s * (0.5 * (us[2] * d[0])));
-    if constexpr (has<M, 0>() && has<M, 1>()) tau[5] += keep(s * (0.5 * (us[0] * d[1] + us[1] * d[0])));
-    else if constexpr (has<M, 1>()) tau[5] += keep(s * (0.5 * (us[0] * d[1])));
-    else if constexpr (has<M, 0>()) tau[5] += keep(s * (0.5 * (us[1] * d[0])));
-}
 
 // One bond copy of bond_pass (general loop) with D_n = D_s = 0 on intact bonds.
 template <int K, bool kShear>
@@ -289,204 +194,24 @@ DLSM_INLINE void shear_all(ShearAcc& acc, std::uint32_t mask, std::uint32_t slot
     (shear_bond<int(K)>(acc, mask, slot, w, stride, partner, state, g), ...);
 }
 
-// ---- vector kernels: kLanes consecutive regular particles ------------------------------------
-// A skipped term of the scalar kernel is an added +0 here (see the file's contract).
-#if defined(__GNUC__) && !defined(__clang__)
-#define DLSM_SC_LANES 1
-constexpr int kLanes = 8;
-typedef double vd __attribute__((vector_size(8 * kLanes)));
-typedef long long vm __attribute__((vector_size(8 * kLanes))); // comparison masks: −1 or 0
-
-DLSM_INLINE vd vzero() { return vd{0, 0, 0, 0, 0, 0, 0, 0}; }
-DLSM_INLINE vd broadcast(double x) { return vd{x, x, x, x, x, x, x, x}; }
 // The lanes from i share one A⁻¹ entry (regular particles do: the same 18 intact bonds).
-DLSM_INLINE bool same_lsq(const std::uint32_t* lsq, std::size_t i) {
-    for (int l = 1; l < kLanes; ++l) {
+bool same_lsq(const std::uint32_t* lsq, std::size_t i, int lanes) {
+    for (int l = 1; l < lanes; ++l) {
         if (lsq[i + std::size_t(l)] != lsq[i]) return false;
     }
     return true;
 }
-DLSM_INLINE vd load_vd(const double* p) {
-    vd v;
-    std::memcpy(&v, p, sizeof v);
-    return v;
-}
-DLSM_INLINE void store_vd(double* p, vd v) { std::memcpy(p, &v, sizeof v); }
-
-// Transposed loads of kLanes consecutive records of S = 3 or 6 doubles (3 or 6 contiguous
-// vector loads) into one vector per component, by constant two-input shuffles.
-using Mask = std::array<long long, 8>;
-// Step 1 of component c over records [0, R) (R = 8 for S = 3, 4 per half for S = 6): the
-// lanes found in the first two vectors; step 2: those in the third.
-constexpr Mask step_mask(int s, int c, int step) {
-    Mask m{};
-    const int records = s == 3 ? 8 : 4;
-    for (int l = 0; l < 8; ++l) {
-        if (l >= records) continue;
-        const int pos = s * l + c, q = pos / 8, e = pos % 8;
-        if (step == 1) m[std::size_t(l)] = q == 0 ? e : (q == 1 ? 8 + e : 0);
-        else m[std::size_t(l)] = q == 2 ? 8 + e : l;
-    }
-    return m;
-}
-template <int S, int C>
-DLSM_INLINE vd transposed(const vd* v) {
-    constexpr Mask a = step_mask(S, C, 1), b = step_mask(S, C, 2);
-    const vm m1 = {a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]};
-    const vm m2 = {b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]};
-    if constexpr (S == 3) {
-        return __builtin_shuffle(__builtin_shuffle(v[0], v[1], m1), v[2], m2);
-    } else {
-        const vd lo = __builtin_shuffle(__builtin_shuffle(v[0], v[1], m1), v[2], m2);
-        const vd hi = __builtin_shuffle(__builtin_shuffle(v[3], v[4], m1), v[5], m2);
-        return __builtin_shuffle(lo, hi, vm{0, 1, 2, 3, 8, 9, 10, 11});
-    }
-}
-// x[c] = component c of the Vec3 records p[0 .. 3·kLanes).
-DLSM_INLINE void load3(const double* p, vd (&x)[3]) {
-    const vd v[3] = {load_vd(p), load_vd(p + 8), load_vd(p + 16)};
-    x[0] = transposed<3, 0>(v);
-    x[1] = transposed<3, 1>(v);
-    x[2] = transposed<3, 2>(v);
-}
-// x[c] = component c of the Sym6 records p[0 .. 6·kLanes).
-DLSM_INLINE void load6(const double* p, vd (&x)[6]) {
-    const vd v[6] = {load_vd(p),      load_vd(p + 8),  load_vd(p + 16),
-                     load_vd(p + 24), load_vd(p + 32), load_vd(p + 40)};
-    x[0] = transposed<6, 0>(v);
-    x[1] = transposed<6, 1>(v);
-    x[2] = transposed<6, 2>(v);
-    x[3] = transposed<6, 3>(v);
-    x[4] = transposed<6, 4>(v);
-    x[5] = transposed<6, 5>(v);
-}
-// Component c of lanes [first, kLanes) into records of S doubles at p.
-template <int S>
-DLSM_INLINE void store_lanes(double* p, int c, vd v, int first) {
-    for (int l = first; l < kLanes; ++l) p[l * S + c] = v[l];
-}
-
-// sym(m · s) with the operations of math.hpp's sym_product.
-DLSM_INLINE void sym_product_v(const vd (&m)[9], const vd (&s)[6], vd (&out)[6]) {
-    auto ms = [&](int r, int c) {
-        return m[3 * r + 0] * s[kVoigtOf[0][c]] + m[3 * r + 1] * s[kVoigtOf[1][c]] +
-               m[3 * r + 2] * s[kVoigtOf[2][c]];
-    };
-    out[0] = ms(0, 0);
-    out[1] = ms(1, 1);
-    out[2] = ms(2, 2);
-    out[3] = 0.5 * (ms(1, 2) + ms(2, 1));
-    out[4] = 0.5 * (ms(0, 2) + ms(2, 0));
-    out[5] = 0.5 * (ms(0, 1) + ms(1, 0));
-}
-// a · b of two symmetric tensors with the operations of math.hpp's product.
-DLSM_INLINE void product_v(const vd (&a)[6], const vd (&b)[6], vd (&r)[9]) {
-    for (int i = 0; i < 3; ++i) {
-        for (int j = 0; j < 3; ++j) {
-            r[3 * i + j] = a[kVoigtOf[i][0]] * b[kVoigtOf[0][j]] +
-                           a[kVoigtOf[i][1]] * b[kVoigtOf[1][j]] +
-                           a[kVoigtOf[i][2]] * b[kVoigtOf[2][j]];
-        }
-    }
-}
-
-template <int K>
-DLSM_INLINE void vstrain_bond(vd (&b)[9], const double* u, const vd (&ui)[3], std::size_t i,
-                              const std::int64_t* off, const BondGeometry* g) {
-    constexpr unsigned M = kMask<K>;
-    vd uj[3];
-    load3(u + 3 * std::size_t(std::int64_t(i) + off[K]), uj);
-    const vd du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
-    add_outer_m<M>(b, du, g[K].d.data());
-}
-template <std::size_t... K>
-DLSM_INLINE void vstrain_all(vd (&b)[9], const double* u, const vd (&ui)[3], std::size_t i,
-                             const std::int64_t* off, const BondGeometry* g, std::index_sequence<K...>) {
-    (vstrain_bond<int(K)>(b, u, ui, i, off, g), ...);
-}
-
-struct VBondAcc {
-    vd f[3] = {vzero(), vzero(), vzero()};
-    vd tau[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
-    vd energy = vzero(); // J (record only)
-    vm brk = vm{0, 0, 0, 0, 0, 0, 0, 0}; // bit K: bond K broke this step
-};
-
-template <int K, bool kShear>
-DLSM_INLINE void vbond_bond(VBondAcc& acc, const BondConsts& c, double inv_u, const double* u,
-                            const double* strain, const vd (&ui)[3], const vd (&ei)[6], std::size_t i,
-                            const std::int64_t* off, const BondGeometry* g) {
-    constexpr unsigned M = kMask<K>;
-    const std::size_t j0 = std::size_t(std::int64_t(i) + off[K]);
-    const double* d = g[K].d.data();
-    const double* nrm = g[K].n.data();
-    vd uj[3];
-    load3(u + 3 * j0, uj);
-    vd du[3];
-    delta_m<M>(du, uj, ui, vzero());
-    const vd un = dotm<M>(du, nrm);
-    vd us[3] = {vzero(), vzero(), vzero()};
-    if constexpr (kShear) {
-        vd ej[6];
-        load6(strain + 6 * j0, ej);
-        shear_deformation<M>(us, ei, [&](int c) { return ej[c]; }, d, nrm, vzero());
-    }
-    // Brittle: damage(u_n) = 1 exactly when u_n > 0 and u_n · (1/u*) ≥ 1 (damage_law.hpp).
-    const vm brk = c.can_break ? vm((un > 0.0) & (un * inv_u >= 1.0)) : vm{0, 0, 0, 0, 0, 0, 0, 0};
-    acc.brk |= brk & (1LL << K);
-    const vd z = vzero();
-    auto keep = [&](vd x) { return brk ? z : x; };
-    const vd fn = c.kn * un;
-    if (c.record) acc.energy += keep(bond_energy<kShear>(fn, un, c.ks, us));
-    if (kShear && !c.energy_form) {
-        for (int r = 0; r < 3; ++r) {
-            const vd fk = ((M >> r) & 1u) ? fn * nrm[r] : z;
-            acc.f[r] += keep(fk + c.ks * us[r]);
-        }
-        return;
-    }
-    if constexpr (has<M, 0>()) acc.f[0] += keep(fn * nrm[0]);
-    if constexpr (has<M, 1>()) acc.f[1] += keep(fn * nrm[1]);
-    if constexpr (has<M, 2>()) acc.f[2] += keep(fn * nrm[2]);
-    if constexpr (kShear) add_tau<M>(acc.tau, 0.5 * c.ks, us, d, keep);
-}
-template <bool kShear, std::size_t... K>
-DLSM_INLINE void vbond_all(VBondAcc& acc, const BondConsts& c, double inv_u, const double* u,
-                           const double* strain, const vd (&ui)[3], const vd (&ei)[6], std::size_t i,
-                           const std::int64_t* off, const BondGeometry* g, std::index_sequence<K...>) {
-    (vbond_bond<int(K), kShear>(acc, c, inv_u, u, strain, ui, ei, i, off, g), ...);
-}
-
-template <int K>
-DLSM_INLINE void vshear_bond(vd (&f)[3], const double* w, std::size_t stride, std::size_t i,
-                             const std::int64_t* off, const BondGeometry* g) {
-    constexpr unsigned M = kMask<K>;
-    const double* wj = w + std::size_t(std::int64_t(i) + off[K]);
-    const double* d = g[K].d.data();
-    for (int r = 0; r < 3; ++r) {
-        vd row[3] = {vzero(), vzero(), vzero()};
-        if constexpr (has<M, 0>()) row[0] = load_vd(wj + std::size_t(3 * r + 0) * stride);
-        if constexpr (has<M, 1>()) row[1] = load_vd(wj + std::size_t(3 * r + 1) * stride);
-        if constexpr (has<M, 2>()) row[2] = load_vd(wj + std::size_t(3 * r + 2) * stride);
-        f[r] += dotm<M>(row, d);
-    }
-}
-template <std::size_t... K>
-DLSM_INLINE void vshear_all(vd (&f)[3], const double* w, std::size_t stride, std::size_t i,
-                            const std::int64_t* off, const BondGeometry* g, std::index_sequence<K...>) {
-    (vshear_bond<int(K)>(f, w, stride, i, off, g), ...);
-}
-#endif
 
 // Runs the kernels over [lo, hi): `scalar(i)` for particles of class 1 (and regular ones that
-// fill no vector), `block(b, first)` for kLanes consecutive regular particles from b of which
-// lanes [first, kLanes) are new (a run's last, overlapping vector recomputes lanes the previous
-// one did: `block` writes only the new ones' results and counts only their breaks). Returns the
-// sum of what they return.
+// fill no vector), `block(b, first)` for `lanes` consecutive regular particles from b of which
+// lanes [first, lanes) are new (a run's last, overlapping vector recomputes lanes the previous
+// one did: `block` writes only the new ones' results and counts only their breaks); lanes = 0:
+// no vectors. Returns the sum of what they return.
 template <class Scalar, class IsBlock, class Block>
-std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, Scalar& scalar,
-                         [[maybe_unused]] IsBlock& is_block, [[maybe_unused]] Block& block) {
+std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, int lanes,
+                         Scalar& scalar, IsBlock& is_block, Block& block) {
     std::int64_t total = 0;
+    const std::size_t nl = std::size_t(lanes);
     std::size_t i = lo;
     while (i < hi) {
         if (cls[i] != 2) {
@@ -496,22 +221,20 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
         }
         std::size_t e = i;
         while (e < hi && cls[e] == 2) ++e;
-#ifdef DLSM_SC_LANES
-        if (e - i >= std::size_t(kLanes)) {
+        if (nl > 0 && e - i >= nl) {
             auto one = [&](std::size_t b, int first) {
                 if (is_block(b)) {
                     total += block(b, first);
                 } else {
-                    for (int l = first; l < kLanes; ++l) total += scalar(b + std::size_t(l));
+                    for (int l = first; l < lanes; ++l) total += scalar(b + std::size_t(l));
                 }
             };
             std::size_t b = i;
-            for (; b + std::size_t(kLanes) <= e; b += std::size_t(kLanes)) one(b, 0);
-            if (b < e) one(e - std::size_t(kLanes), int(std::size_t(kLanes) - (e - b)));
+            for (; b + nl <= e; b += nl) one(b, 0);
+            if (b < e) one(e - nl, int(nl - (e - b)));
             i = e;
             continue;
         }
-#endif
         for (; i < e; ++i) total += scalar(i);
     }
     return total;
@@ -522,7 +245,7 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
 // gain at 1,000,000 particles.)
 template <class Scalar, class IsBlock, class Block>
-std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, Scalar scalar,
+std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Scalar scalar,
                    IsBlock is_block, Block block) {
     std::int64_t total = 0;
 #pragma omp parallel reduction(+ : total) if (threaded)
@@ -533,14 +256,91 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, Scalar
 #else
         const std::size_t t = 0, nt = 1;
 #endif
-        total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, scalar, is_block, block);
+        total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, lanes, scalar, is_block, block);
     }
     return total;
+}
+
+// ---- choice of the vector kernels ----
+// The compiled-in sets, best first (nullptr entries: not compiled for this target).
+std::vector<const SimdKernels*> simd_sets() {
+    std::vector<const SimdKernels*> sets;
+    for (const SimdKernels* k : {simd_avx512(), simd_avx2(), simd_base()}) {
+        if (k != nullptr) sets.push_back(k);
+    }
+    return sets;
+}
+
+// Whether this CPU (and its operating system) runs the set.
+bool cpu_runs(const SimdKernels& k) {
+    const std::string name = k.name;
+#if defined(__x86_64__) && defined(__GNUC__)
+    __builtin_cpu_init();
+    if (name == "avx512") return __builtin_cpu_supports("avx512f");
+    if (name == "avx2") return __builtin_cpu_supports("avx2");
+#endif
+    return name == "base";
+}
+
+const SimdKernels* pick_simd(const std::string& want) {
+    for (const SimdKernels* k : simd_sets()) {
+        if ((want.empty() || want == k->name) && cpu_runs(*k)) return k;
+    }
+    return nullptr;
+}
+
+// The kernels in use: the best set this CPU runs unless DLSM_SIMD or set_structured_simd says
+// otherwise ("none": the scalar kernels serve regular particles too).
+struct SimdChoice {
+    bool chosen = false;
+    const SimdKernels* kernels = nullptr;
+};
+SimdChoice g_simd;
+
+const SimdKernels* active_simd() {
+    if (!g_simd.chosen) {
+        const char* env = std::getenv("DLSM_SIMD");
+        set_structured_simd(env != nullptr && *env != 0 ? env : "auto");
+    }
+    return g_simd.kernels;
 }
 
 } // namespace
 
 void set_structured_kernels(bool on) { g_structured = on; }
+
+void set_structured_simd(const std::string& name) {
+    std::vector<std::string> runs{"auto", "none"};
+    for (const SimdKernels* k : simd_sets()) {
+        if (cpu_runs(*k)) runs.push_back(k->name);
+    }
+    if (name == "auto" || name == "none") {
+        g_simd = {true, name == "auto" ? pick_simd("") : nullptr};
+        return;
+    }
+    const SimdKernels* k = pick_simd(name);
+    if (k == nullptr) {
+        std::string list;
+        for (const std::string& r : runs) list += (list.empty() ? "" : ", ") + r;
+        throw std::invalid_argument("structured vector kernels \"" + name +
+                                    "\": not available on this CPU or in this build (available: " +
+                                    list + ")");
+    }
+    g_simd = {true, k};
+}
+
+std::vector<std::string> structured_simd_available() {
+    std::vector<std::string> names;
+    for (const SimdKernels* k : simd_sets()) {
+        if (cpu_runs(*k)) names.emplace_back(k->name);
+    }
+    return names;
+}
+
+std::string structured_simd() {
+    const SimdKernels* k = active_simd();
+    return k == nullptr ? "none" : k->name;
+}
 
 void Simulation::sc_setup() {
     sc_on_ = false;
@@ -552,6 +352,10 @@ void Simulation::sc_setup() {
     for (int k = 0; k < 18; ++k) {
         const Vec3 d{double(kDir[k][0]) * a, double(kDir[k][1]) * a, double(kDir[k][2]) * a};
         sc_geom_[std::size_t(k)] = {d, (1.0 / norm(d)) * d};
+        for (int c = 0; c < 3; ++c) {
+            sc_d_[std::size_t(3 * k + c)] = sc_geom_[std::size_t(k)].d[std::size_t(c)];
+            sc_n_[std::size_t(3 * k + c)] = sc_geom_[std::size_t(k)].n[std::size_t(c)];
+        }
     }
     // Snap the distinct bond vectors that are lattice vectors up to rounding to the canonical
     // ones: exact zeros where the lattice has them, the same vector in both copies of a bond.
@@ -645,6 +449,28 @@ std::size_t Simulation::structured_particles(int cls) const {
     return count;
 }
 
+// The view of this rank's arrays the vector kernels take (structured_simd.hpp).
+SimdView Simulation::sc_view() {
+    SimdView v;
+    v.u = p_.u.data()->data();
+    v.strain = p_.strain.data()->data();
+    v.strain_out = p_.strain.data()->data();
+    v.f = p_.f.data()->data();
+    v.energy = p_.energy.empty() ? nullptr : p_.energy.data();
+    v.w = p_.uses_shear_w ? p_.shear_w.data.data() : nullptr;
+    v.w_stride = p_.shear_w.stride;
+    v.d = sc_d_.data();
+    v.n = sc_n_.data();
+    v.off = sc_off_.data();
+    // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
+    for (int k = 0; k < 18; ++k) {
+        for (int c = 0; c < 3; ++c) {
+            if (kDir[k][c] != 0) v.sum_d[c] += sc_geom_[std::size_t(k)].d[std::size_t(c)];
+        }
+    }
+    return v;
+}
+
 void Simulation::sc_strain_pass() {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
@@ -667,29 +493,15 @@ void Simulation::sc_strain_pass() {
         p_.strain[i] = sym_product(bmat, p_.a_inv(i));
         return 0;
     };
-#ifdef DLSM_SC_LANES
-    const std::int64_t* const off = sc_off_.data();
-    double* const strain = p_.strain.data()->data();
+    const SimdKernels* const simd = active_simd();
+    const SimdView view = sc_view();
     const std::uint32_t* const lsq = p_.lsq.data();
-    auto is_block = [&](std::size_t i) { return same_lsq(lsq, i); };
+    auto is_block = [&](std::size_t i) { return same_lsq(lsq, i, simd->lanes); };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        vd ui[3];
-        load3(u + 3 * i, ui);
-        vd b[9];
-        for (auto& x : b) x = vzero();
-        vstrain_all(b, u, ui, i, off, g, std::make_index_sequence<18>{});
-        vd ai[6], e[6];
-        const Sym6& a = p_.a_inv(i);
-        for (int c = 0; c < 6; ++c) ai[c] = broadcast(a[std::size_t(c)]);
-        sym_product_v(b, ai, e);
-        for (int c = 0; c < 6; ++c) store_lanes<6>(strain + 6 * i, c, e[c], first);
+        simd->strain(view, p_.a_inv(i).data(), i, first);
         return 0;
     };
-#else
-    auto is_block = [](std::size_t) { return false; };
-    auto block = [](std::size_t, int) -> std::int64_t { return 0; };
-#endif
-    sweep(n, threaded_, cls, scalar, is_block, block);
+    sweep(n, threaded_, cls, simd == nullptr ? 0 : simd->lanes, scalar, is_block, block);
 }
 
 template <bool kShear>
@@ -734,48 +546,35 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         return acc.broke;
     };
-#ifdef DLSM_SC_LANES
-    const std::int64_t* const off = sc_off_.data();
-    double* const f = p_.f.data()->data();
-    double* const w = p_.uses_shear_w ? p_.shear_w.data.data() : nullptr;
-    const std::size_t stride = p_.shear_w.stride;
+    const SimdKernels* const simd = active_simd();
+    const int lanes = simd == nullptr ? 0 : simd->lanes;
+    const SimdView view = sc_view();
     const std::uint32_t* const lsq = p_.lsq.data();
     // Lanes share one bond material (its constants are scalars) and one A⁻¹.
     auto is_block = [&](std::size_t i) {
-        if (!same_lsq(lsq, i)) return false;
+        if (!same_lsq(lsq, i, lanes)) return false;
         const std::uint16_t t0 = type[offset[i]];
-        for (int l = 1; l < kLanes; ++l) {
+        for (int l = 1; l < lanes; ++l) {
             if (type[offset[i + std::size_t(l)]] != t0) return false;
         }
         return true;
     };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         const BondConsts c = consts(i);
-        const double inv_u = c.law->inv_u_ult();
-        vd ui[3];
-        load3(u + 3 * i, ui);
-        vd ei[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
-        if constexpr (kShear) load6(strain + 6 * i, ei);
-        VBondAcc acc;
-        vbond_all<kShear>(acc, c, inv_u, u, strain, ui, ei, i, off, g, std::make_index_sequence<18>{});
-        for (int r = 0; r < 3; ++r) store_lanes<3>(f + 3 * i, r, acc.f[r], first);
-        if (record) store_lanes<1>(p_.energy.data() + i, 0, acc.energy, first);
-        if constexpr (kShear) {
-            if (energy_form) {
-                // (lanes before `first` get the values the previous vector gave them)
-                vd ai[6], wv[9];
-                const Sym6& a = p_.a_inv(i);
-                for (int k = 0; k < 6; ++k) ai[k] = broadcast(a[std::size_t(k)]);
-                product_v(acc.tau, ai, wv);
-                for (int k = 0; k < 9; ++k) store_vd(w + std::size_t(k) * stride + i, wv[k]);
-            }
-        }
+        SimdBond sb;
+        sb.kn = c.kn;
+        sb.ks = c.ks;
+        sb.inv_u = c.law->inv_u_ult();
+        sb.can_break = c.can_break;
+        sb.energy_form = energy_form;
+        sb.record = record;
+        std::uint32_t brk[kMaxLanes] = {};
+        (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, p_.a_inv(i).data(), i, first, brk);
         std::int64_t broke = 0;
-        for (int l = first; l < kLanes; ++l) {
-            const auto bits = static_cast<std::uint64_t>(acc.brk[l]);
-            if (bits == 0) continue;
+        for (int l = first; l < lanes; ++l) {
+            if (brk[l] == 0) continue;
             for (std::uint32_t k = 0; k < 18; ++k) {
-                if ((bits >> k) & 1u) {
+                if ((brk[l] >> k) & 1u) {
                     state[offset[i + std::size_t(l)] + k] = kBrokenNow;
                     ++broke;
                 }
@@ -783,11 +582,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         return broke;
     };
-#else
-    auto is_block = [](std::size_t) { return false; };
-    auto block = [](std::size_t, int) -> std::int64_t { return 0; };
-#endif
-    return sweep(n, threaded_, cls, scalar, is_block, block);
+    return sweep(n, threaded_, cls, lanes, scalar, is_block, block);
 }
 
 template std::int64_t Simulation::sc_bond_pass<true>(bool, bool);
@@ -812,36 +607,26 @@ void Simulation::sc_shear_pass() {
         p_.f[i] += force;
         return 0;
     };
-#ifdef DLSM_SC_LANES
-    const std::int64_t* const off = sc_off_.data();
-    double* const f = p_.f.data()->data();
-    // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
-    double sum_d[3] = {0, 0, 0};
-    for (int k = 0; k < 18; ++k) {
-        for (int c = 0; c < 3; ++c) {
-            if (kDir[k][c] != 0) sum_d[c] += sc_geom_[std::size_t(k)].d[std::size_t(c)];
-        }
-    }
+    const SimdKernels* const simd = active_simd();
+    const SimdView view = sc_view();
     auto is_block = [](std::size_t) { return true; };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        vd fv[3] = {vzero(), vzero(), vzero()};
-        vshear_all(fv, w, stride, i, off, g, std::make_index_sequence<18>{});
-        vd fi[3];
-        load3(f + 3 * i, fi);
-        for (int r = 0; r < 3; ++r) {
-            // force_r + (W_i Σd)_r (mul() of math.hpp: all three terms), then f_r += force_r
-            const vd wi_sd = load_vd(w + std::size_t(3 * r + 0) * stride + i) * sum_d[0] +
-                             load_vd(w + std::size_t(3 * r + 1) * stride + i) * sum_d[1] +
-                             load_vd(w + std::size_t(3 * r + 2) * stride + i) * sum_d[2];
-            store_lanes<3>(f + 3 * i, r, fi[r] + (fv[r] + wi_sd), first);
-        }
+        simd->shear(view, i, first);
         return 0;
     };
-#else
-    auto is_block = [](std::size_t) { return false; };
-    auto block = [](std::size_t, int) -> std::int64_t { return 0; };
-#endif
-    sweep(n, threaded_, cls, scalar, is_block, block);
+    sweep(n, threaded_, cls, simd == nullptr ? 0 : simd->lanes, scalar, is_block, block);
 }
+
+#ifndef DLSM_SC_X86
+namespace sc {
+const SimdKernels* simd_avx512() { return nullptr; }
+const SimdKernels* simd_avx2() { return nullptr; }
+} // namespace sc
+#endif
+#ifndef DLSM_SC_VECTORS
+namespace sc {
+const SimdKernels* simd_base() { return nullptr; }
+} // namespace sc
+#endif
 
 } // namespace dlsm::physics

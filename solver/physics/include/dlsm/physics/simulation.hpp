@@ -41,6 +41,10 @@
 
 namespace dlsm::physics {
 
+namespace sc {
+struct SimdView;
+}
+
 // A boundary condition resolved to this rank's owned particles.
 struct CompiledBoundary {
     BoundaryConfig config;
@@ -76,6 +80,15 @@ std::size_t min_threaded_particles();
 // switch exists for the test that checks exactly that. On by default; set before constructing
 // a Simulation.
 void set_structured_kernels(bool on);
+
+// The vector kernels that serve interior SC-18 particles (the structured kernels' "regular"
+// class), one set per instruction set, all storing the same bits: "avx512" (8 lanes), "avx2"
+// (4), "base" (2, the compiler's default set) and "none" (the scalar structured kernels).
+// The default, "auto", is the best set this CPU runs; the DLSM_SIMD environment variable or this
+// call choose another (std::invalid_argument naming the choices if this CPU or build lacks it).
+void set_structured_simd(const std::string& name);
+std::string structured_simd();                       // the set in use ("none" if none)
+std::vector<std::string> structured_simd_available(); // the sets this CPU runs, best first
 
 class Simulation {
 public:
@@ -175,6 +188,7 @@ private:
     template <bool kShear>
     std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
     void sc_shear_pass();
+    sc::SimdView sc_view(); // the arrays the vector kernels read and write
 
     ModelConfig config_;
     Comm& comm_;
@@ -215,6 +229,7 @@ private:
     std::vector<std::uint8_t> sc_cls_;
     std::vector<std::uint32_t> sc_mask_;     // owned, class ≥ 1: bit K set if direction K is bonded
     std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
+    std::array<double, 54> sc_d_{}, sc_n_{}; // the same d and n as plain [18][3] arrays
     std::array<std::int64_t, 18> sc_off_{};  // local index offsets of an interior particle's partners
     bool sc_regular_ = false;                // sc_off_ was found
     TimeStepInfo dt_info_;

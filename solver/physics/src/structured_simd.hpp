@@ -1,0 +1,61 @@
+// Internal to structured*.cpp: the vector kernels of the SC-18 structured passes, one set per
+// instruction set (structured_simd.inc compiled by structured_simd_<isa>.cpp with that set's
+// flags), chosen at run time for the CPU (structured.cpp). Each computes, for `lanes`
+// consecutive regular particles i .. i+lanes−1 (all 18 bonds intact, partners at i + off[K]),
+// the scalar kernel's operations in the same order in every lane, so every set gives the same
+// bits (IEEE operations only, no contraction: -ffp-contract=off). Results are written for
+// lanes [first, lanes) only, except W (all lanes: earlier lanes get the values they had).
+//
+// Only plain types cross this interface: the instruction-set translation units include
+// nothing but this header and structured_common.hpp.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+namespace dlsm::physics::sc {
+
+constexpr int kMaxLanes = 8;
+
+struct SimdView {
+    const double* u = nullptr;      // m: Vec3 per local particle (owned and ghosts)
+    const double* strain = nullptr; // 1: Sym6 per local particle (read by the bond pass)
+    double* strain_out = nullptr;   // 1: Sym6 per owned particle (written by the strain pass)
+    double* f = nullptr;            // N: Vec3 per owned particle
+    double* energy = nullptr;       // J per owned particle (record steps)
+    double* w = nullptr;            // W, component-major (Mat3Field): w[c · w_stride + i]
+    std::size_t w_stride = 0;
+    const double* d = nullptr;      // m: the 18 canonical d = a·s, [18][3]
+    const double* n = nullptr;      // 1: their unit vectors, [18][3]
+    const std::int64_t* off = nullptr; // the 18 partners' local index offsets
+    double sum_d[3] = {0, 0, 0};    // m: Σ d over the 18 directions, summed in canonical order
+};
+
+// Constants of one block's bonds (one material) in the bond pass.
+struct SimdBond {
+    double kn = 0, ks = 0; // N/m
+    double inv_u = 0;      // 1/u* (1/m); brittle: breaks at u_n > 0 and u_n · (1/u*) ≥ 1
+    bool can_break = false, energy_form = true, record = false;
+};
+
+struct SimdKernels {
+    const char* name;
+    int lanes;
+    // ε_i = sym(B A⁻¹) (a_inv: the block's A⁻¹, 6 Voigt components).
+    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, int first);
+    // Bond pass with (shear = true) or without the shear spring: f, energy, W (energy form);
+    // brk[l] gets bit K when bond K of lane l broke (lanes [first, lanes)).
+    void (*bond_shear)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
+                       int first, std::uint32_t* brk);
+    void (*bond_normal)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
+                        int first, std::uint32_t* brk);
+    // Shear pass (energy form): f_i += Σ W_j d + W_i Σd.
+    void (*shear)(const SimdView&, std::size_t i, int first);
+};
+
+// nullptr where the set was not compiled in.
+const SimdKernels* simd_avx512();
+const SimdKernels* simd_avx2();
+const SimdKernels* simd_base(); // the compiler's default instruction set, 2 lanes
+
+} // namespace dlsm::physics::sc

@@ -1,0 +1,269 @@
+// The vector kernels of the SC-18 structured passes (structured_simd.hpp), written once for any
+// lane count. Included by structured_simd_<isa>.cpp, which defines
+//   DLSM_SC_LANES  lanes per vector (8: AVX-512, 4: AVX2, 2: the default SSE2 / NEON)
+//   DLSM_SC_ENTRY  the name of its entry function (simd_avx512, ...)
+// and is compiled with that instruction set's flags. Each lane does the operations of the
+// scalar kernel of structured.cpp in its order; a skipped term of the scalar kernel is an added
+// +0 here (see structured.cpp's contract), so every lane count gives the same bits.
+#include <cstring>
+#include <utility>
+
+#include "structured_common.hpp"
+#include "structured_simd.hpp"
+
+namespace dlsm::physics::sc {
+namespace {
+
+constexpr int L = DLSM_SC_LANES;
+typedef double vd __attribute__((vector_size(8 * L)));
+typedef long long vm __attribute__((vector_size(8 * L))); // comparison masks: −1 or 0
+
+DLSM_INLINE vd vzero() { return vd{}; }
+DLSM_INLINE vd broadcast(double x) {
+    vd v;
+    for (int l = 0; l < L; ++l) v[l] = x;
+    return v;
+}
+DLSM_INLINE vd load_vd(const double* p) {
+    vd v;
+    std::memcpy(&v, p, sizeof v);
+    return v;
+}
+DLSM_INLINE void store_vd(double* p, vd v) { std::memcpy(p, &v, sizeof v); }
+
+// Transposed loads of L consecutive records of S = 3 or 6 doubles (S contiguous vector loads)
+// into one vector per component, by constant two-input shuffles.
+struct Mask {
+    long long v[kMaxLanes];
+};
+// Step 1 of component c over records [0, R) (R = L for S = 3, L/2 per half for S = 6): the
+// lanes found in the first two vectors; step 2: those in the third.
+constexpr Mask step_mask(int s, int c, int step) {
+    Mask m{};
+    const int records = s == 3 ? L : L / 2;
+    for (int l = 0; l < L; ++l) {
+        if (l >= records) continue;
+        const int pos = s * l + c, q = pos / L, e = pos % L;
+        if (step == 1) m.v[l] = q == 0 ? e : (q == 1 ? L + e : 0);
+        else m.v[l] = q == 2 ? L + e : l;
+    }
+    return m;
+}
+// The first L/2 lanes of the first input, then the first L/2 of the second.
+constexpr Mask halves_mask() {
+    Mask m{};
+    for (int l = 0; l < L; ++l) m.v[l] = l < L / 2 ? l : L + (l - L / 2);
+    return m;
+}
+template <Mask A, std::size_t... I>
+DLSM_INLINE vm to_vm(std::index_sequence<I...>) {
+    return vm{A.v[I]...};
+}
+template <Mask A>
+DLSM_INLINE vm mask_of() {
+    return to_vm<A>(std::make_index_sequence<L>{});
+}
+template <int S, int C>
+DLSM_INLINE vd transposed(const vd* v) {
+    const vm m1 = mask_of<step_mask(S, C, 1)>();
+    const vm m2 = mask_of<step_mask(S, C, 2)>();
+    if constexpr (S == 3) {
+        return __builtin_shuffle(__builtin_shuffle(v[0], v[1], m1), v[2], m2);
+    } else {
+        const vd lo = __builtin_shuffle(__builtin_shuffle(v[0], v[1], m1), v[2], m2);
+        const vd hi = __builtin_shuffle(__builtin_shuffle(v[3], v[4], m1), v[5], m2);
+        return __builtin_shuffle(lo, hi, mask_of<halves_mask()>());
+    }
+}
+// x[c] = component c of the Vec3 records p[0 .. 3·L).
+DLSM_INLINE void load3(const double* p, vd (&x)[3]) {
+    const vd v[3] = {load_vd(p), load_vd(p + L), load_vd(p + 2 * L)};
+    x[0] = transposed<3, 0>(v);
+    x[1] = transposed<3, 1>(v);
+    x[2] = transposed<3, 2>(v);
+}
+// x[c] = component c of the Sym6 records p[0 .. 6·L).
+DLSM_INLINE void load6(const double* p, vd (&x)[6]) {
+    const vd v[6] = {load_vd(p),         load_vd(p + L),     load_vd(p + 2 * L),
+                     load_vd(p + 3 * L), load_vd(p + 4 * L), load_vd(p + 5 * L)};
+    x[0] = transposed<6, 0>(v);
+    x[1] = transposed<6, 1>(v);
+    x[2] = transposed<6, 2>(v);
+    x[3] = transposed<6, 3>(v);
+    x[4] = transposed<6, 4>(v);
+    x[5] = transposed<6, 5>(v);
+}
+// Component c of lanes [first, L) into records of S doubles at p.
+template <int S>
+DLSM_INLINE void store_lanes(double* p, int c, vd v, int first) {
+    for (int l = first; l < L; ++l) p[l * S + c] = v[l];
+}
+
+// sym(m · s) with the operations of math.hpp's sym_product.
+DLSM_INLINE void sym_product_v(const vd (&m)[9], const vd (&s)[6], vd (&out)[6]) {
+    auto ms = [&](int r, int c) {
+        return m[3 * r + 0] * s[kVoigtOf[0][c]] + m[3 * r + 1] * s[kVoigtOf[1][c]] +
+               m[3 * r + 2] * s[kVoigtOf[2][c]];
+    };
+    out[0] = ms(0, 0);
+    out[1] = ms(1, 1);
+    out[2] = ms(2, 2);
+    out[3] = 0.5 * (ms(1, 2) + ms(2, 1));
+    out[4] = 0.5 * (ms(0, 2) + ms(2, 0));
+    out[5] = 0.5 * (ms(0, 1) + ms(1, 0));
+}
+// a · b of two symmetric tensors with the operations of math.hpp's product.
+DLSM_INLINE void product_v(const vd (&a)[6], const vd (&b)[6], vd (&r)[9]) {
+    for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) {
+            r[3 * i + j] = a[kVoigtOf[i][0]] * b[kVoigtOf[0][j]] +
+                           a[kVoigtOf[i][1]] * b[kVoigtOf[1][j]] +
+                           a[kVoigtOf[i][2]] * b[kVoigtOf[2][j]];
+        }
+    }
+}
+
+// ---- strain pass: B = Σ Δu ⊗ d ----
+template <int K>
+DLSM_INLINE void vstrain_bond(vd (&b)[9], const SimdView& v, const vd (&ui)[3], std::size_t i) {
+    constexpr unsigned M = kMask<K>;
+    vd uj[3];
+    load3(v.u + 3 * std::size_t(std::int64_t(i) + v.off[K]), uj);
+    const vd du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
+    add_outer_m<M>(b, du, v.d + 3 * K);
+}
+template <std::size_t... K>
+DLSM_INLINE void vstrain_all(vd (&b)[9], const SimdView& v, const vd (&ui)[3], std::size_t i,
+                             std::index_sequence<K...>) {
+    (vstrain_bond<int(K)>(b, v, ui, i), ...);
+}
+
+void strain_block(const SimdView& v, const double* a_inv, std::size_t i, int first) {
+    vd ui[3];
+    load3(v.u + 3 * i, ui);
+    vd b[9];
+    for (auto& x : b) x = vzero();
+    vstrain_all(b, v, ui, i, std::make_index_sequence<18>{});
+    vd ai[6], e[6];
+    for (int c = 0; c < 6; ++c) ai[c] = broadcast(a_inv[c]);
+    sym_product_v(b, ai, e);
+    for (int c = 0; c < 6; ++c) store_lanes<6>(v.strain_out + 6 * i, c, e[c], first);
+}
+
+// ---- bond pass ----
+struct VBondAcc {
+    vd f[3] = {vzero(), vzero(), vzero()};
+    vd tau[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
+    vd energy = vzero(); // J (record only)
+    vm brk = vm{};       // bit K: bond K broke this step
+};
+
+template <int K, bool kShear>
+DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
+                            const vd (&ei)[6], std::size_t i) {
+    constexpr unsigned M = kMask<K>;
+    const std::size_t j0 = std::size_t(std::int64_t(i) + v.off[K]);
+    const double* d = v.d + 3 * K;
+    const double* nrm = v.n + 3 * K;
+    vd uj[3];
+    load3(v.u + 3 * j0, uj);
+    vd du[3];
+    delta_m<M>(du, uj, ui, vzero());
+    const vd un = dotm<M>(du, nrm);
+    vd us[3] = {vzero(), vzero(), vzero()};
+    if constexpr (kShear) {
+        vd ej[6];
+        load6(v.strain + 6 * j0, ej);
+        shear_deformation<M>(us, ei, [&](int k) { return ej[k]; }, d, nrm, vzero());
+    }
+    // Brittle: damage(u_n) = 1 exactly when u_n > 0 and u_n · (1/u*) ≥ 1 (damage_law.hpp).
+    const vm brk = c.can_break ? vm((un > 0.0) & (un * c.inv_u >= 1.0)) : vm{};
+    acc.brk |= brk & (1LL << K);
+    const vd z = vzero();
+    auto keep = [&](vd x) { return brk ? z : x; };
+    const vd fn = c.kn * un;
+    if (c.record) acc.energy += keep(bond_energy<kShear>(fn, un, c.ks, us));
+    if (kShear && !c.energy_form) {
+        for (int r = 0; r < 3; ++r) {
+            const vd fk = ((M >> r) & 1u) ? fn * nrm[r] : z;
+            acc.f[r] += keep(fk + c.ks * us[r]);
+        }
+        return;
+    }
+    if constexpr (has<M, 0>()) acc.f[0] += keep(fn * nrm[0]);
+    if constexpr (has<M, 1>()) acc.f[1] += keep(fn * nrm[1]);
+    if constexpr (has<M, 2>()) acc.f[2] += keep(fn * nrm[2]);
+    if constexpr (kShear) add_tau<M>(acc.tau, 0.5 * c.ks, us, d, keep);
+}
+template <bool kShear, std::size_t... K>
+DLSM_INLINE void vbond_all(VBondAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
+                           const vd (&ei)[6], std::size_t i, std::index_sequence<K...>) {
+    (vbond_bond<int(K), kShear>(acc, c, v, ui, ei, i), ...);
+}
+
+template <bool kShear>
+void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, int first,
+                std::uint32_t* brk) {
+    vd ui[3];
+    load3(v.u + 3 * i, ui);
+    vd ei[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
+    if constexpr (kShear) load6(v.strain + 6 * i, ei);
+    VBondAcc acc;
+    vbond_all<kShear>(acc, c, v, ui, ei, i, std::make_index_sequence<18>{});
+    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], first);
+    if (c.record) store_lanes<1>(v.energy + i, 0, acc.energy, first);
+    if constexpr (kShear) {
+        if (c.energy_form) {
+            vd ai[6], wv[9];
+            for (int k = 0; k < 6; ++k) ai[k] = broadcast(a_inv[k]);
+            product_v(acc.tau, ai, wv);
+            for (int k = 0; k < 9; ++k) store_vd(v.w + std::size_t(k) * v.w_stride + i, wv[k]);
+        }
+    }
+    for (int l = first; l < L; ++l) brk[l] = std::uint32_t(static_cast<unsigned long long>(acc.brk[l]));
+}
+
+// ---- shear pass (energy form): F_i += Σ W_j d over the 18 bonds, then + W_i Σd ----
+template <int K>
+DLSM_INLINE void vshear_bond(vd (&f)[3], const SimdView& v, std::size_t i) {
+    constexpr unsigned M = kMask<K>;
+    const double* wj = v.w + std::size_t(std::int64_t(i) + v.off[K]);
+    const double* d = v.d + 3 * K;
+    for (int r = 0; r < 3; ++r) {
+        vd row[3] = {vzero(), vzero(), vzero()};
+        if constexpr (has<M, 0>()) row[0] = load_vd(wj + std::size_t(3 * r + 0) * v.w_stride);
+        if constexpr (has<M, 1>()) row[1] = load_vd(wj + std::size_t(3 * r + 1) * v.w_stride);
+        if constexpr (has<M, 2>()) row[2] = load_vd(wj + std::size_t(3 * r + 2) * v.w_stride);
+        f[r] += dotm<M>(row, d);
+    }
+}
+template <std::size_t... K>
+DLSM_INLINE void vshear_all(vd (&f)[3], const SimdView& v, std::size_t i, std::index_sequence<K...>) {
+    (vshear_bond<int(K)>(f, v, i), ...);
+}
+
+void shear_block(const SimdView& v, std::size_t i, int first) {
+    vd fv[3] = {vzero(), vzero(), vzero()};
+    vshear_all(fv, v, i, std::make_index_sequence<18>{});
+    vd fi[3];
+    load3(v.f + 3 * i, fi);
+    const double* w = v.w;
+    const std::size_t stride = v.w_stride;
+    for (int r = 0; r < 3; ++r) {
+        // force_r + (W_i Σd)_r (mul() of math.hpp: all three terms), then f_r += force_r
+        const vd wi_sd = load_vd(w + std::size_t(3 * r + 0) * stride + i) * v.sum_d[0] +
+                         load_vd(w + std::size_t(3 * r + 1) * stride + i) * v.sum_d[1] +
+                         load_vd(w + std::size_t(3 * r + 2) * stride + i) * v.sum_d[2];
+        store_lanes<3>(v.f + 3 * i, r, fi[r] + (fv[r] + wi_sd), first);
+    }
+}
+
+} // namespace
+
+const SimdKernels* DLSM_SC_ENTRY() {
+    static const SimdKernels kernels{DLSM_SC_NAME, L, &strain_block, &bond_block<true>,
+                                     &bond_block<false>, &shear_block};
+    return &kernels;
+}
+
+} // namespace dlsm::physics::sc
