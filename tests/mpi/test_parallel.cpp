@@ -25,21 +25,25 @@ struct Problem {
     ModelData data;
 };
 
-Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false}) {
+// Frictionless, the bond pass takes the structured kernels (friction slip needs the general
+// loops), and regular particles the regular form of τ, in the vector kernel inside a rank's
+// block (rows of ≥ 8 interior particles: 12 along x) and in the scalar one next to its
+// boundary: which one depends on the layout, the bits must not.
+Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false}, double friction = 0.5) {
     Problem pr;
     auto& c = pr.config;
     c = test::elastic_config(36e9, 0.2, 2450, 1e-3);
     c.materials[0].normal.type = LawType::Brittle;
     c.materials[0].normal.u_ult = 2e-7;
-    c.materials[0].friction = 0.5;
+    c.materials[0].friction = friction;
     c.solver.new_contacts = true;
     c.solver.contact_interval = 7;
-    const std::array<int, 3> n{7, 6, 10};
+    const std::array<int, 3> n{friction > 0 ? 7 : 12, 6, 10};
     if (periodic[0] || periodic[1] || periodic[2]) test::make_periodic(c, n, periodic);
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5e-3), {true, true, true}));
     BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5e-3), {0.05, 0, 0.4});
     top.end = 4e-5;
-    top.area = 42e-6;
+    top.area = double(n[0] * n[1]) * 1e-6;
     c.boundaries.push_back(top);
     c.output.probes.push_back({"p", {3e-3, 3e-3, 5e-3}});
     pr.data = test::block(c, n, periodic);
@@ -98,13 +102,18 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
     const int np = comm.size();
     const int steps = 900;
     set_min_threaded_particles(0); // a small model, but the threaded loops must run
-    for (std::array<bool, 3> periodic : {std::array<bool, 3>{false, false, false},
-                                         std::array<bool, 3>{true, false, false}}) {
-        const Problem pr = fracture_problem(periodic);
+    struct Variant {
+        std::array<bool, 3> periodic;
+        double friction;
+    };
+    for (const Variant& var : {Variant{{false, false, false}, 0.5}, Variant{{true, false, false}, 0.5},
+                               Variant{{false, false, false}, 0.0}}) {
+        const Problem pr = fracture_problem(var.periodic, var.friction);
         SelfComm self;
         omp_set_num_threads(1);
         const RunResult serial = run(pr, self, {1, 1, 1}, steps);
-        INFO("periodic x: " << periodic[0] << ", broken bonds (serial) " << serial.broken);
+        INFO("periodic x: " << var.periodic[0] << ", friction " << var.friction
+                            << ", broken bonds (serial) " << serial.broken);
         REQUIRE(serial.broken > 20); // the problem fractures
 
         std::vector<std::array<int, 3>> grids;

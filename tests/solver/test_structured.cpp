@@ -1,11 +1,13 @@
 // The structured SC-18 kernels (solver/physics/src/structured.cpp) against the general bond
 // loops: the same brittle fracture run with each must end in the same bits (displacement,
-// velocity, strain, energy-form W) and the same broken bonds, in each shear form and with the
-// shear spring off. The run breaks bonds and lets broken bonds close again as contacts, so
+// velocity, strain, energy-form W) and the same broken bonds, in the pairwise shear form and
+// with the shear spring off; in the energy form, where regular particles take the regular form
+// of τ, the same broken bonds and u to rounding. The run breaks bonds and lets broken bonds close again as contacts, so
 // the kernels' breaking, contact and broken-bond branches are all exercised. The interior's
 // vector kernels run once per instruction set this CPU has (AVX-512, AVX2, the default set)
 // and once replaced by the scalar structured kernels ("none"): every one must give those bits.
 #include <algorithm>
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -32,10 +34,11 @@ struct Outcome {
     double dt = 0; // from the power iteration on the linearised operator
 };
 
-Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto") {
+Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto",
+                  bool brittle = true) {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
     auto c = test::elastic_config(e_mod, nu, 2450, d);
-    c.materials[0].normal.type = LawType::Brittle;
+    if (brittle) c.materials[0].normal.type = LawType::Brittle;
     c.materials[0].normal.u_ult = us;
     c.solver.shear = form;
     c.solver.contacts = true;
@@ -90,6 +93,27 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
             REQUIRE(general.structured == 0);
             INFO("broken bonds " << general.broken);
             REQUIRE(general.broken > 0);
+            // The energy shear form with k_s > 0 gives regular particles the regular form of
+            // τ (structured.cpp): every set must give the scalar regular kernels' bits, and
+            // those must agree with the general loops to rounding (the same bonds break).
+            const bool regular_form = k.form == ShearForm::Energy && k.nu < 0.25;
+            const Outcome reference = regular_form ? run_block(k.nu, k.form, true, "none") : general;
+            if (regular_form) {
+                CHECK(reference.broken == general.broken);
+                CHECK(same_bits(reference.state, general.state));
+                CHECK(reference.dt == Approx(general.dt).epsilon(1e-12));
+                double scale = 0, diff = 0;
+                for (std::size_t i = 0; i < general.u.size(); ++i) {
+                    for (std::size_t c = 0; c < 3; ++c) {
+                        scale = std::max(scale, std::fabs(general.u[i][c]));
+                        diff = std::max(diff, std::fabs(reference.u[i][c] - general.u[i][c]));
+                    }
+                }
+                INFO("max |u|: " << scale << " m, max |u - u_general|: " << diff << " m");
+                CHECK(scale > 0);
+                CHECK(diff < 1e-5 * scale); // (fracture and contacts amplify rounding)
+                CHECK_FALSE(same_bits(reference.u, general.u)); // the regular form did run
+            }
             std::vector<std::string> sets = structured_simd_available();
             sets.emplace_back("none");
             // x86-64 builds with GCC compile three sets; the default one runs on any CPU.
@@ -103,17 +127,42 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                 CHECK(fast.structured == 12u * 12u * 12u);
                 CHECK(fast.regular_at_start == 1000u);
                 CHECK(fast.regular_at_end < fast.regular_at_start);
-                CHECK(fast.dt == general.dt);
-                CHECK(fast.broken == general.broken);
-                CHECK(same_bits(fast.state, general.state));
-                CHECK(same_bits(fast.u, general.u));
-                CHECK(same_bits(fast.v, general.v));
-                CHECK(same_bits(fast.strain, general.strain));
-                CHECK(same_bits(fast.w, general.w));
-                CHECK(same_bits(fast.history, general.history));
+                CHECK(fast.dt == reference.dt);
+                CHECK(fast.broken == reference.broken);
+                CHECK(same_bits(fast.state, reference.state));
+                CHECK(same_bits(fast.u, reference.u));
+                CHECK(same_bits(fast.v, reference.v));
+                CHECK(same_bits(fast.strain, reference.strain));
+                CHECK(same_bits(fast.w, reference.w));
+                CHECK(same_bits(fast.history, reference.history));
             }
         }
     }
+}
+
+TEST_CASE("the regular form of tau agrees with the per-bond sum to rounding", "[physics][structured]") {
+    // Elastic (nothing breaks, nothing amplifies): the two forms differ only by rounding.
+    const Outcome general = run_block(0.2, ShearForm::Energy, false, "auto", false);
+    const Outcome regular = run_block(0.2, ShearForm::Energy, true, "auto", false);
+    REQUIRE(general.broken == 0);
+    CHECK(regular.regular_at_end == 1000u);
+    auto max_diff = [](const auto& a, const auto& b, double& scale) {
+        double diff = 0;
+        for (std::size_t i = 0; i < a.size(); ++i) {
+            for (std::size_t c = 0; c < a[i].size(); ++c) {
+                scale = std::max(scale, std::fabs(b[i][c]));
+                diff = std::max(diff, std::fabs(a[i][c] - b[i][c]));
+            }
+        }
+        return diff;
+    };
+    double su = 0, se = 0;
+    const double du = max_diff(regular.u, general.u, su);
+    const double de = max_diff(regular.strain, general.strain, se);
+    INFO("max |u| " << su << ", max |du| " << du << "; max |strain| " << se << ", max |d strain| " << de);
+    CHECK(su > 0);
+    CHECK(du < 1e-11 * su);
+    CHECK(de < 1e-11 * se);
 }
 
 TEST_CASE("choosing the structured vector kernels", "[physics][structured]") {

@@ -870,7 +870,7 @@ void Simulation::commit_breaks() {
         if (!dirty[i]) continue;
         dirty[i] = 0;
         update_lsq(i);
-        if (!sc_cls_.empty() && sc_cls_[i] == 2) sc_cls_[i] = 1; // no longer all intact
+        if (!sc_cls_.empty() && sc_cls_[i] >= 2) sc_cls_[i] = 1; // no longer all intact
     }
     broken_local_ += newly;
 }

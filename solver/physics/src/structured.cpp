@@ -21,6 +21,15 @@
 // the CPU: set_structured_simd). The IEEE operations are the same in every set, so the choice
 // changes no bit either.
 //
+// Regular form. The exception to the contract: in the energy shear form, a regular particle
+// (classes 2 and 3: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3 has a
+// partner elsewhere than at the offsets, e.g. a ghost) evaluates τ_i in closed form
+// (structured_common.hpp, regular_own/regular_add), with the vector kernel (class 2) or the
+// scalar one here (class 3, or a class-2 particle that fills no vector): the same operations,
+// so the same bits, and which particles are regular does not depend on the ranks, so runs on
+// any layout still agree bit for bit (tests/mpi/test_parallel's frictionless problem). A
+// particle with a bond that breaks this step takes the per-bond kernel for that step.
+//
 // Every step takes these kernels unless it measures the virial, has a macroscopic strain or
 // friction slip (the recording step and the set-up's linearised operator included) and
 // only when no law softens and no shear law is set (an intact bond has D_n = D_s = 0, so
@@ -56,6 +65,8 @@ struct BondConsts {
     bool contacts = false;  // broken bonds as contacts (false in the linearised operator)
     bool energy_form = true;
     bool record = false;    // strain energy per particle (history rows)
+    double inv_u = 0;       // 1/u* (regular form's break test)
+    double c_tau = 0;       // ⅛ k_s a² (regular form)
 };
 
 // ---- scalar kernels: one particle, its present bonds in canonical order -----------------------
@@ -157,6 +168,46 @@ DLSM_INLINE void bond_all(BondAcc& acc, const BondConsts& c, std::uint32_t mask,
                           const std::int32_t* partner, std::uint8_t* state, const BondGeometry* g,
                           std::index_sequence<K...>) {
     (bond_bond<int(K), kShear>(acc, c, mask, slot, u, ui, strain, ei, partner, state, g), ...);
+}
+
+// Regular form of one particle's bond pass (energy shear form, all 18 bonds intact; partners
+// through the bond list): per bond the operations of structured_simd.inc's vregular_bond.
+struct RegularAcc {
+    double f[3] = {0, 0, 0};
+    double s[6];
+    double energy = 0;
+    bool breaks = false;
+};
+
+template <int K>
+DLSM_INLINE void regular_bond(RegularAcc& acc, const BondConsts& c, std::uint32_t o, const double* u,
+                              const double* ui, const double* strain, const double* ei,
+                              const std::int32_t* partner, const BondGeometry* g) {
+    constexpr unsigned M = kMask<K>;
+    const std::size_t j = std::size_t(partner[o + std::uint32_t(K)]);
+    const double* nrm = g[K].n.data();
+    double du[3];
+    delta_m<M>(du, u + 3 * j, ui, 0.0);
+    const double un = dotm<M>(du, nrm);
+    const double* ej = strain + 6 * j;
+    if (c.can_break && un > 0.0 && un * c.inv_u >= 1.0) acc.breaks = true;
+    const double fn = c.kn * un;
+    if (c.record) {
+        double us[3];
+        shear_deformation<M>(us, ei, [&](int k) { return ej[k]; }, g[K].d.data(), nrm, 0.0);
+        acc.energy += bond_energy<true>(fn, un, c.ks, us);
+    }
+    if constexpr (has<M, 0>()) acc.f[0] += fn * nrm[0];
+    if constexpr (has<M, 1>()) acc.f[1] += fn * nrm[1];
+    if constexpr (has<M, 2>()) acc.f[2] += fn * nrm[2];
+    regular_add<K>(acc.s, [&](int k) { return ej[k]; });
+}
+
+template <std::size_t... K>
+DLSM_INLINE void regular_all(RegularAcc& acc, const BondConsts& c, std::uint32_t o, const double* u,
+                             const double* ui, const double* strain, const double* ei,
+                             const std::int32_t* partner, const BondGeometry* g, std::index_sequence<K...>) {
+    (regular_bond<int(K)>(acc, c, o, u, ui, strain, ei, partner, g), ...);
 }
 
 struct ShearAcc {
@@ -420,26 +471,28 @@ void Simulation::sc_setup() {
     // (class 2 is assigned by sc_classify once bond states and least-squares sets exist)
 }
 
-// Class 2 (regular) for the class-1 particles with all 18 bonds intact, a valid least-squares
-// inverse, partners at the offsets sc_off_ and a law the vector kernel evaluates (elastic or
-// brittle); the others stay class 1. Called at set-up and after bond states were restored;
-// commit_breaks demotes 2 → 1 as bonds break.
+// Classes 3 and 2 (regular) for the class-1 particles with all 18 bonds intact, a valid
+// least-squares inverse and a law the regular kernels evaluate (elastic or brittle): a property
+// of the particle alone, the same on any ranks (the regular form's bits depend on it). Class 2
+// also has its partners at the offsets sc_off_ (vector kernels). The others stay class 1.
+// Called at set-up and after bond states were restored; commit_breaks demotes 2, 3 → 1 as
+// bonds break.
 void Simulation::sc_classify() {
     if (!sc_on_) return;
     const std::size_t n = p_.n_owned;
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_cls_[i] == 0) continue;
         sc_cls_[i] = 1;
-        if (!sc_regular_ || !p_.lsq_ok(i) || sc_mask_[i] != kAllBonds) continue;
+        if (!p_.lsq_ok(i) || sc_mask_[i] != kAllBonds) continue;
         const std::uint32_t o = b_.offset[i];
         const DamageEvaluator& law = b_.params[b_.type[o]].normal;
         if (law.can_break() && !law.brittle()) continue;
-        bool regular = true;
-        for (std::uint32_t k = 0; k < 18 && regular; ++k) {
-            regular = b_.state[o + k] == kIntact &&
-                      std::int64_t(b_.partner[o + k]) == std::int64_t(i) + sc_off_[k];
+        bool intact = true, at_offsets = sc_regular_;
+        for (std::uint32_t k = 0; k < 18; ++k) {
+            intact = intact && b_.state[o + k] == kIntact;
+            at_offsets = at_offsets && std::int64_t(b_.partner[o + k]) == std::int64_t(i) + sc_off_[k];
         }
-        if (regular) sc_cls_[i] = 2;
+        if (intact) sc_cls_[i] = at_offsets ? 2 : 3;
     }
 }
 
@@ -528,9 +581,28 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         c.contacts = contacts;
         c.energy_form = energy_form;
         c.record = record;
+        c.inv_u = bp.normal.inv_u_ult();
+        c.c_tau = 0.125 * bp.ks * spacing_ * spacing_;
         return c;
     };
-    auto scalar = [&](std::size_t i) -> std::int64_t {
+    // Regular particles (classes 2 and 3) take the regular form of the energy shear form unless
+    // one of their bonds breaks this step (then the canonical kernel below: eqs. 7–11).
+    const bool regular_form = kShear && energy_form;
+    auto regular = [&](std::size_t i) {
+        const BondConsts c = consts(i);
+        RegularAcc acc;
+        regular_own(acc.s, strain + 6 * i);
+        regular_all(acc, c, offset[i], u, u + 3 * i, strain, strain + 6 * i, partner, g,
+                    std::make_index_sequence<18>{});
+        if (acc.breaks) return false;
+        p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
+        if (record) p_.energy[i] = acc.energy;
+        Sym6 tau;
+        for (std::size_t k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
+        p_.shear_w.set(i, product(tau, p_.a_inv(i)));
+        return true;
+    };
+    auto canonical = [&](std::size_t i) -> std::int64_t {
         const BondConsts c = consts(i);
         BondAcc acc;
         bond_all<kShear>(acc, c, mask[i], offset[i], u, u + 3 * i, strain,
@@ -545,6 +617,10 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             }
         }
         return acc.broke;
+    };
+    auto scalar = [&](std::size_t i) -> std::int64_t {
+        if (regular_form && cls[i] >= 2 && regular(i)) return 0;
+        return canonical(i);
     };
     const SimdKernels* const simd = active_simd();
     const int lanes = simd == nullptr ? 0 : simd->lanes;
@@ -568,7 +644,16 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         sb.can_break = c.can_break;
         sb.energy_form = energy_form;
         sb.record = record;
+        sb.c_tau = c.c_tau;
         std::uint32_t brk[kMaxLanes] = {};
+        if (regular_form) {
+            simd->bond_regular(view, sb, p_.a_inv(i).data(), i, first, brk);
+            std::int64_t broke = 0;
+            for (int l = first; l < lanes; ++l) {
+                if (brk[l] != 0) broke += canonical(i + std::size_t(l));
+            }
+            return broke;
+        }
         (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, p_.a_inv(i).data(), i, first, brk);
         std::int64_t broke = 0;
         for (int l = first; l < lanes; ++l) {

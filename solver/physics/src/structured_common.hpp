@@ -114,5 +114,60 @@ DLSM_INLINE void add_tau(T (&tau)[6], double s, const T (&us)[3], const double* 
     else if constexpr (has<M, 0>()) tau[5] += keep(s * (0.5 * (us[1] * d[0])));
 }
 
+// ---- the regular form of the energy-form τ (a particle whose 18 bonds are all intact) ----
+// For d = a·s and E = ε_i + ε_j, eq. 6's ½ k_s sym(û_s ⊗ d) with û_s = P(½ E d), P = I − n n, is
+// exactly ⅛ k_s a² L_s(E), where (r the third axis, σ = s_p s_q, Voigt E_pq):
+//   s = ±e_p:              L_pq = E_pq, L_pr = E_pr, all others 0;
+//   s = s_p e_p + s_q e_q: L_pp = E_pp − E_qq = −L_qq, L_pr = E_pr + σ E_qr, L_qr = σ E_pr + E_qr,
+//                          L_pq = L_rr = 0.
+// Summed over the 18 directions, τ_i = ⅛ k_s a² (L_own(ε_i) + Σ_K L_K(ε_j)) with
+// L_own(ε) = (4(2ε_xx − ε_yy − ε_zz), 4(2ε_yy − ε_zz − ε_xx), 4(2ε_zz − ε_xx − ε_yy), 12ε_yz,
+// 12ε_xz, 12ε_xy): the same τ as the per-bond sum in exact arithmetic with a sixth of its
+// operations, rounded differently (structured.cpp, "Regular form").
+template <int K>
+struct Axes {
+    static constexpr int nz = (kDir[K][0] != 0) + (kDir[K][1] != 0) + (kDir[K][2] != 0);
+    // face: p the axis; edge: p < q the two axes; r the remaining one (q, r: the others for a face)
+    static constexpr int p = kDir[K][0] != 0 ? 0 : (kDir[K][1] != 0 ? 1 : 2);
+    static constexpr int q = nz == 1 ? (p == 0 ? 1 : 0) : (kDir[K][2] != 0 && p != 2 ? 2 : 1);
+    static constexpr int r = 3 - p - q;
+    static constexpr int sigma = nz == 2 ? kDir[K][p] * kDir[K][q] : 0;
+};
+
+template <class T>
+DLSM_INLINE void regular_own(T (&s)[6], const T* e) {
+    s[0] = 4.0 * ((2.0 * e[0] - e[1]) - e[2]);
+    s[1] = 4.0 * ((2.0 * e[1] - e[2]) - e[0]);
+    s[2] = 4.0 * ((2.0 * e[2] - e[0]) - e[1]);
+    s[3] = 12.0 * e[3];
+    s[4] = 12.0 * e[4];
+    s[5] = 12.0 * e[5];
+}
+
+// s += L_K(ε_j); ej(c): Voigt component c of the partner's strain.
+template <int K, class T, class Ej>
+DLSM_INLINE void regular_add(T (&s)[6], Ej ej) {
+    using A = Axes<K>;
+    constexpr int pq = kVoigtOf[A::p][A::q], pr = kVoigtOf[A::p][A::r], qr = kVoigtOf[A::q][A::r];
+    if constexpr (A::nz == 1) {
+        s[pq] += ej(pq);
+        s[pr] += ej(pr);
+    } else {
+        constexpr int pp = kVoigtOf[A::p][A::p], qq = kVoigtOf[A::q][A::q];
+        const T t = ej(pp) - ej(qq);
+        s[pp] += t;
+        s[qq] -= t;
+        if constexpr (A::sigma > 0) {
+            const T e = ej(pr) + ej(qr);
+            s[pr] += e;
+            s[qr] += e;
+        } else {
+            const T e = ej(pr) - ej(qr);
+            s[pr] += e;
+            s[qr] -= e;
+        }
+    }
+}
+
 } // namespace
 } // namespace dlsm::physics::sc

@@ -35,6 +35,7 @@ struct SimdView {
 struct SimdBond {
     double kn = 0, ks = 0; // N/m
     double inv_u = 0;      // 1/u* (1/m); brittle: breaks at u_n > 0 and u_n · (1/u*) ≥ 1
+    double c_tau = 0;      // ⅛ k_s a² (N·m): τ = c_tau · S in the regular form
     bool can_break = false, energy_form = true, record = false;
 };
 
@@ -49,6 +50,11 @@ struct SimdKernels {
                        int first, std::uint32_t* brk);
     void (*bond_normal)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
                         int first, std::uint32_t* brk);
+    // Bond pass of the energy shear form in the regular form (structured.cpp): f, energy and
+    // W of lanes [first, lanes) only; brk[l] != 0 (bit K: bond K breaks): lane l's results are
+    // not valid, the caller computes that particle with the scalar kernel.
+    void (*bond_regular)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
+                         int first, std::uint32_t* brk);
     // Shear pass (energy form): f_i += Σ W_j d + W_i Σd.
     void (*shear)(const SimdView&, std::size_t i, int first);
 };

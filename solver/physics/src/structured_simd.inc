@@ -223,6 +223,76 @@ void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::
     for (int l = first; l < L; ++l) brk[l] = std::uint32_t(static_cast<unsigned long long>(acc.brk[l]));
 }
 
+// ---- bond pass, regular form (energy shear form; structured.cpp, "Regular form") ----
+struct VRegularAcc {
+    vd f[3] = {vzero(), vzero(), vzero()};
+    vd s[6];             // L_own(ε_i) + Σ L_K(ε_j)
+    vd energy = vzero(); // J (record only)
+    vm brk = vm{};       // bit K: bond K breaks this step (the lane is redone by the caller)
+};
+
+template <int K, bool kRecord>
+DLSM_INLINE void vregular_bond(VRegularAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
+                               const vd (&ei)[6], std::size_t i) {
+    constexpr unsigned M = kMask<K>;
+    const std::size_t j0 = std::size_t(std::int64_t(i) + v.off[K]);
+    const double* nrm = v.n + 3 * K;
+    vd uj[3];
+    load3(v.u + 3 * j0, uj);
+    vd du[3];
+    delta_m<M>(du, uj, ui, vzero());
+    const vd un = dotm<M>(du, nrm);
+    vd ej[6];
+    load6(v.strain + 6 * j0, ej);
+    if (c.can_break) acc.brk |= vm((un > 0.0) & (un * c.inv_u >= 1.0)) & (1LL << K);
+    const vd fn = c.kn * un;
+    if constexpr (kRecord) {
+        vd us[3];
+        shear_deformation<M>(us, ei, [&](int k) { return ej[k]; }, v.d + 3 * K, nrm, vzero());
+        acc.energy += bond_energy<true>(fn, un, c.ks, us);
+    }
+    if constexpr (has<M, 0>()) acc.f[0] += fn * nrm[0];
+    if constexpr (has<M, 1>()) acc.f[1] += fn * nrm[1];
+    if constexpr (has<M, 2>()) acc.f[2] += fn * nrm[2];
+    regular_add<K>(acc.s, [&](int k) { return ej[k]; });
+}
+template <bool kRecord, std::size_t... K>
+DLSM_INLINE void vregular_all(VRegularAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
+                              const vd (&ei)[6], std::size_t i, std::index_sequence<K...>) {
+    (vregular_bond<int(K), kRecord>(acc, c, v, ui, ei, i), ...);
+}
+
+// (the recording step separately: its energy needs every component of ε_j)
+template <bool kRecord>
+void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i,
+                          int first, std::uint32_t* brk) {
+    vd ui[3];
+    load3(v.u + 3 * i, ui);
+    vd ei[6];
+    load6(v.strain + 6 * i, ei);
+    VRegularAcc acc;
+    regular_own(acc.s, ei);
+    vregular_all<kRecord>(acc, c, v, ui, ei, i, std::make_index_sequence<18>{});
+    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], first);
+    if constexpr (kRecord) store_lanes<1>(v.energy + i, 0, acc.energy, first);
+    vd tau[6], ai[6], wv[9];
+    for (int k = 0; k < 6; ++k) {
+        tau[k] = c.c_tau * acc.s[k];
+        ai[k] = broadcast(a_inv[k]);
+    }
+    product_v(tau, ai, wv);
+    for (int k = 0; k < 9; ++k) {
+        for (int l = first; l < L; ++l) v.w[std::size_t(k) * v.w_stride + i + std::size_t(l)] = wv[k][l];
+    }
+    for (int l = first; l < L; ++l) brk[l] = std::uint32_t(static_cast<unsigned long long>(acc.brk[l]));
+}
+
+void bond_regular_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i,
+                        int first, std::uint32_t* brk) {
+    if (c.record) bond_regular_block_t<true>(v, c, a_inv, i, first, brk);
+    else bond_regular_block_t<false>(v, c, a_inv, i, first, brk);
+}
+
 // ---- shear pass (energy form): F_i += Σ W_j d over the 18 bonds, then + W_i Σd ----
 template <int K>
 DLSM_INLINE void vshear_bond(vd (&f)[3], const SimdView& v, std::size_t i) {
@@ -261,8 +331,9 @@ void shear_block(const SimdView& v, std::size_t i, int first) {
 } // namespace
 
 const SimdKernels* DLSM_SC_ENTRY() {
-    static const SimdKernels kernels{DLSM_SC_NAME, L, &strain_block, &bond_block<true>,
-                                     &bond_block<false>, &shear_block};
+    static const SimdKernels kernels{DLSM_SC_NAME,       L,           &strain_block,
+                                     &bond_block<true>,  &bond_block<false>, &bond_regular_block,
+                                     &shear_block};
     return &kernels;
 }
 

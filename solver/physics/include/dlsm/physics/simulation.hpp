@@ -24,7 +24,9 @@
 //
 // Passes 2, 4 and 5 also exist as structured SC-18 kernels (structured.cpp) that serve the
 // particles whose bonds are lattice directions in canonical order; they give the general
-// loops' bits (tests/solver/test_structured.cpp), so either may serve any particle.
+// loops' bits (tests/solver/test_structured.cpp), except the energy-form τ of a particle with
+// all 18 bonds intact (closed form, rounded differently; the class is the particle's own, so
+// results still agree bit for bit on any ranks and threads).
 
 #include <array>
 #include <cstdint>
@@ -76,9 +78,9 @@ std::size_t min_threaded_particles();
 
 // Structured kernels (structured.cpp): SC-18 particles whose bonds are lattice directions in
 // canonical order run unrolled (and, inside the block, vector) kernels with the directions'
-// zero components known at compile time. They store the same bits as the general loops, so this
-// switch exists for the test that checks exactly that. On by default; set before constructing
-// a Simulation.
+// zero components known at compile time. They store the general loops' bits (but for the
+// regular form of τ, docs/PHYSICS.md), so this switch exists for the tests that check exactly
+// that. On by default; set before constructing a Simulation.
 void set_structured_kernels(bool on);
 
 // The vector kernels that serve interior SC-18 particles (the structured kernels' "regular"
