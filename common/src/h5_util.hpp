@@ -21,6 +21,7 @@
 #include <filesystem>
 #include <functional>
 #include <optional>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
@@ -188,15 +189,23 @@ private:
 };
 
 template <class T>
-void write_column(const Group& group, const std::string& name, const std::vector<T>& values) {
+void write_column(const Group& group, const std::string& name, std::span<const T> values) {
     write_dataset_raw(group, name, ElementOf<T>::value, values.data(), values.size(), 0);
+}
+template <class T>
+void write_column(const Group& group, const std::string& name, const std::vector<T>& values) {
+    write_column(group, name, std::span<const T>(values));
 }
 
 template <class T, std::size_t K>
-void write_rows(const Group& group, const std::string& name,
-                const std::vector<std::array<T, K>>& rows) {
+void write_rows(const Group& group, const std::string& name, std::span<const std::array<T, K>> rows) {
     static_assert(sizeof(std::array<T, K>) == K * sizeof(T), "rows must be packed");
     write_dataset_raw(group, name, ElementOf<T>::value, rows.data(), rows.size(), K);
+}
+template <class T, std::size_t K>
+void write_rows(const Group& group, const std::string& name,
+                const std::vector<std::array<T, K>>& rows) {
+    write_rows(group, name, std::span<const std::array<T, K>>(rows));
 }
 
 template <class T>

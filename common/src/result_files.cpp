@@ -85,8 +85,8 @@ bool take_literal(std::string_view& s, std::string_view literal) {
     return true;
 }
 
-// Checks a FrameData before it is written (a bug in the caller if this fails).
-void check_frame(const FrameData& f, const std::string& name) {
+// Checks a frame before it is written (a bug in the caller if this fails).
+void check_frame(const FrameView& f, const std::string& name) {
     auto fail = [&](const std::string& message) {
         throw Error(ErrorCode::Internal, name + ": cannot write frame: " + message);
     };
@@ -148,8 +148,8 @@ int int32_attribute(const h5::Group& root, const char* name) {
     return static_cast<int>(value);
 }
 
-// Checks a GeometryData before it is written (a bug in the caller if this fails).
-void check_geometry(const GeometryData& g, const std::string& name) {
+// Checks a geometry before it is written (a bug in the caller if this fails).
+void check_geometry(const GeometryView& g, const std::string& name) {
     auto fail = [&](const std::string& message) {
         throw Error(ErrorCode::Internal, name + ": cannot write geometry: " + message);
     };
@@ -457,7 +457,25 @@ std::optional<std::pair<int, int>> parse_frame_file_name(const std::string& file
     return std::pair{*frame, *rank};
 }
 
-void write_frame_h5(const fs::path& path, const FrameData& f) {
+FrameView view_of(const FrameData& f) {
+    FrameView v;
+    v.step = f.step;
+    v.time = f.time;
+    v.frame = f.frame;
+    v.rank = f.rank;
+    v.nranks = f.nranks;
+    v.id = f.id;
+    v.displacement = f.displacement;
+    v.velocity = f.velocity;
+    v.strain = f.strain;
+    v.damage = f.damage;
+    v.broken_bonds = f.broken_bonds;
+    return v;
+}
+
+void write_frame_h5(const fs::path& path, const FrameData& f) { write_frame_h5(path, view_of(f)); }
+
+void write_frame_h5(const fs::path& path, const FrameView& f) {
     check_frame(f, path.string());
     h5::write_file_atomic_h5(path, ErrorCode::InvalidResult, [&](const h5::Group& root) {
         h5::write_attribute_string(root, "format", kFormat);
@@ -614,6 +632,17 @@ std::optional<int> parse_geometry_file_name(const std::string& file_name) {
 }
 
 void write_geometry_h5(const fs::path& path, const GeometryData& g) {
+    GeometryView v;
+    v.rank = g.rank;
+    v.nranks = g.nranks;
+    v.id = g.id;
+    v.position = g.position;
+    v.material = g.material;
+    v.volume = g.volume;
+    write_geometry_h5(path, v);
+}
+
+void write_geometry_h5(const fs::path& path, const GeometryView& g) {
     check_geometry(g, path.string());
     h5::write_file_atomic_h5(path, ErrorCode::InvalidResult, [&](const h5::Group& root) {
         h5::write_attribute_string(root, "format", kGeometryFormat);

@@ -189,7 +189,7 @@ private:
     void checkpoint(std::int64_t step);
     void restore();
     void finish(RunStatus status, const std::string& message = {});
-    FrameData frame_data(int frame) const;
+    FrameView frame_view(int frame, FrameData& scratch) const;
 
     SolveOptions opt_;
     Comm& comm_;
@@ -336,34 +336,39 @@ void Run::prepare_results() {
     }
 }
 
-FrameData Run::frame_data(int frame) const {
+// The frame's fields as views of the simulation's arrays (owned particles are the first n
+// entries); damage and broken-bond counts are computed into `scratch`, which must outlive the
+// view.
+FrameView Run::frame_view(int frame, FrameData& scratch) const {
     const auto& p = sim_->particles();
     const auto& b = sim_->bonds();
     const std::size_t n = p.n_owned;
-    FrameData f;
+    FrameView f;
     f.step = sim_->step_index();
     f.time = sim_->time();
     f.frame = frame;
     f.rank = comm_.rank();
     f.nranks = comm_.size();
-    f.id.assign(p.gid.begin(), p.gid.begin() + std::ptrdiff_t(n));
+    f.id = std::span(p.gid).first(n);
     for (Field field : config_.output.fields) {
         switch (field) {
-        case Field::Displacement: f.displacement.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n)); break;
-        case Field::Velocity: f.velocity.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n)); break;
-        case Field::Strain: f.strain.assign(p.strain.begin(), p.strain.begin() + std::ptrdiff_t(n)); break;
+        case Field::Displacement: f.displacement = std::span(p.u).first(n); break;
+        case Field::Velocity: f.velocity = std::span(p.v).first(n); break;
+        case Field::Strain: f.strain = std::span(p.strain).first(n); break;
         case Field::Damage:
-            f.damage.resize(n);
-            f.broken_bonds.resize(n);
+            scratch.damage.resize(n);
+            scratch.broken_bonds.resize(n);
             for (std::size_t i = 0; i < n; ++i) {
                 std::int32_t broken = 0;
                 for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
                     if (b.state[k] != physics::kIntact) ++broken;
                 }
-                f.broken_bonds[i] = broken;
+                scratch.broken_bonds[i] = broken;
                 const auto initial = p.initial_bonds[i];
-                f.damage[i] = initial > 0 ? float(double(broken) / double(initial)) : 0.0f;
+                scratch.damage[i] = initial > 0 ? float(double(broken) / double(initial)) : 0.0f;
             }
+            f.damage = scratch.damage;
+            f.broken_bonds = scratch.broken_bonds;
             break;
         }
     }
@@ -373,7 +378,9 @@ FrameData Run::frame_data(int frame) const {
 void Run::write_frame(int frame) {
     sim_->update_strain();
     if (auto o = collective(comm_, false, [&] {
-            write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()), frame_data(frame));
+            FrameData scratch;
+            write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()),
+                           frame_view(frame, scratch));
         });
         o.code) {
         throw Error(ErrorCode::Io, o.message);
@@ -642,14 +649,14 @@ int Run::execute() {
             }
             // Reference geometry of the owned particles.
             const auto& p = sim_->particles();
-            GeometryData g;
+            GeometryView g;
             g.rank = comm_.rank();
             g.nranks = comm_.size();
-            const auto n = std::ptrdiff_t(p.n_owned);
-            g.id.assign(p.gid.begin(), p.gid.begin() + n);
-            g.position.assign(p.x0.begin(), p.x0.begin() + n);
-            g.material.assign(p.material.begin(), p.material.begin() + n);
-            g.volume.assign(p.volume.begin(), p.volume.begin() + n);
+            const std::size_t n = p.n_owned;
+            g.id = std::span(p.gid).first(n);
+            g.position = std::span(p.x0).first(n);
+            g.material = std::span(p.material).first(n);
+            g.volume = std::span(p.volume).first(n);
             write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
         });
         o.code) {

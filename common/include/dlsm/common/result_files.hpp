@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -35,11 +36,32 @@ struct FrameData {
     std::size_t size() const { return id.size(); }
 };
 
+// What write_frame_h5 writes: FrameData's fields as views, so that the solver writes its own
+// arrays (the owned prefixes of u, v and ε) without copying them (a frame of 10^6 particles
+// would otherwise hold 100 MB of copies while it is written).
+struct FrameView {
+    std::int64_t step = 0;
+    double time = 0;
+    int frame = 0;
+    int rank = 0;
+    int nranks = 1;
+    std::span<const std::int64_t> id;
+    std::span<const Vec3> displacement;
+    std::span<const Vec3> velocity;
+    std::span<const Sym6> strain;
+    std::span<const float> damage;
+    std::span<const std::int32_t> broken_bonds;
+
+    std::size_t size() const { return id.size(); }
+};
+FrameView view_of(const FrameData& frame);
+
 // "frames/frame_000012.rank_0003.h5" under the results folder.
 std::filesystem::path frame_file_name(int frame, int rank);
 // Parses a frame file name back to (frame, rank); nullopt for any other name.
 std::optional<std::pair<int, int>> parse_frame_file_name(const std::string& file_name);
 
+void write_frame_h5(const std::filesystem::path& path, const FrameView& frame);
 void write_frame_h5(const std::filesystem::path& path, const FrameData& frame);
 FrameData read_frame_h5(const std::filesystem::path& path); // throws Error(InvalidResult)
 
@@ -66,6 +88,19 @@ std::optional<int> parse_geometry_file_name(const std::string& file_name);
 // Same checks and atomic-rename contract as the frame files: the writer refuses inconsistent
 // data with Error(Internal) and writes nothing; the reader throws Error(InvalidResult) naming
 // the file and the dataset or attribute.
+// GeometryData's fields as views (the solver writes its own arrays, as FrameView).
+struct GeometryView {
+    int rank = 0;
+    int nranks = 1;
+    std::span<const std::int64_t> id;
+    std::span<const Vec3> position;
+    std::span<const std::int32_t> material;
+    std::span<const double> volume;
+
+    std::size_t size() const { return id.size(); }
+};
+
+void write_geometry_h5(const std::filesystem::path& path, const GeometryView& geometry);
 void write_geometry_h5(const std::filesystem::path& path, const GeometryData& geometry);
 GeometryData read_geometry_h5(const std::filesystem::path& path);
 
