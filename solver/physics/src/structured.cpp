@@ -15,7 +15,8 @@
 // Classes (sc_cls_, per owned particle): 0 the general loops; 1 the scalar kernels here (bonds
 // a canonical subset, present ones marked in sc_mask_); 2 "regular": all 18 bonds, all intact,
 // partners at the fixed local offsets i + sc_off_[K] (an interior particle of this rank's
-// lattice block): consecutive regular particles run as one vector of lanes, each lane doing
+// lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels):
+// consecutive class-2 particles run as one vector of lanes, each lane doing
 // the scalar kernel's operations in the same order (structured_simd.inc, compiled once per
 // instruction set — AVX-512 8 lanes, AVX2 4, the default set 2 — and chosen at run time for
 // the CPU: set_structured_simd). The IEEE operations are the same in every set, so the choice
