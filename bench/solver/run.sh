@@ -17,7 +17,9 @@
 # (particle-steps per run, 2.5e7: 200 steps at 125k, 25 at 1M), DLSM_BENCH_LAMMPS (1: run it),
 # DLSM_BENCH_BASELINE (path of another dlsm-solve, e.g. a build of the previous commit: each
 # dlsm run is repeated with it, rows "dlsm-base", and the before/after ratios are printed),
-# DLSM_BENCH_BASELINE_CELLS (the sizes the baseline runs at; default all).
+# DLSM_BENCH_BASELINE_CELLS (the sizes the baseline runs at; default all). DLSM_SIMD (avx512, avx2,
+# base, none) is passed to dlsm-solve: which structured vector kernels it runs (default: the
+# best this CPU has; each run's line names them).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 root=$PWD
@@ -81,8 +83,10 @@ dlsm_run() {
   [[ -n $loop && -n $bonds ]] || { echo "bench: dlsm-solve failed ($tag):" >&2; cat "$log" >&2; exit 1; }
   rss=$(rss_sum "$work/$tag".time.*)
   rows+=("$code|$mode|$n|${ranks}x${threads}|$steps|$loop|$(echo "$n*$steps/$loop" | bc -l)|$bonds|$(echo "$rss*1024/$n" | bc -l)|$(echo "$t1-$t0" | bc -l)")
-  printf '   %-24s %6d steps  step loop %8.3f s  %.3g particle-steps/s  %4.0f B/particle\n' \
-    "$tag" "$steps" "$loop" "$(echo "$n*$steps/$loop" | bc -l)" "$(echo "$rss*1024/$n" | bc -l)"
+  local simd
+  simd=$(sed -n 's/.* threads each, \([a-z0-9]*\) vector kernels.*/\1/p' "$log" | head -1)
+  printf '   %-24s %6d steps  step loop %8.3f s  %.3g particle-steps/s  %4.0f B/particle  (%s kernels)\n' \
+    "$tag" "$steps" "$loop" "$(echo "$n*$steps/$loop" | bc -l)" "$(echo "$rss*1024/$n" | bc -l)" "${simd:-?}"
   rm -rf "$out" "$work/$tag".time.*
 }
 
