@@ -35,7 +35,7 @@ struct Outcome {
 };
 
 Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto",
-                  bool brittle = true) {
+                  bool brittle = true, int record_every = 97) {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
     auto c = test::elastic_config(e_mod, nu, 2450, d);
     if (brittle) c.materials[0].normal.type = LawType::Brittle;
@@ -58,7 +58,7 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     SerialRun run(c, data);
     set_structured_kernels(true);
     const std::size_t regular_at_start = run->structured_particles(2);
-    for (int s = 0; s < 800; ++s) run->step(s % 97 == 0 || s == 799); // history now and then
+    for (int s = 0; s < 800; ++s) run->step(s % record_every == 0 || s == 799); // history now and then
     run->update_strain();
     Outcome o;
     const auto& p = run->particles();
@@ -163,6 +163,23 @@ TEST_CASE("the regular form of tau agrees with the per-bond sum to rounding", "[
     CHECK(su > 0);
     CHECK(du < 1e-11 * su);
     CHECK(de < 1e-11 * se);
+}
+
+TEST_CASE("recording steps do not change the trajectory", "[physics][structured]") {
+    // A recording step computes per-bond energies besides the forces; the forces, and so the
+    // run, must not depend on how often that happens (in the energy form a regular particle's
+    // τ takes the regular form on every step, recording or not).
+    for (ShearForm form : {ShearForm::Energy, ShearForm::Pairwise}) {
+        const Outcome rare = run_block(0.2, form, true, "auto", true, 97);
+        const Outcome every = run_block(0.2, form, true, "auto", true, 1);
+        REQUIRE(rare.broken > 0);
+        CHECK(every.broken == rare.broken);
+        CHECK(same_bits(every.state, rare.state));
+        CHECK(same_bits(every.u, rare.u));
+        CHECK(same_bits(every.v, rare.v));
+        CHECK(same_bits(every.w, rare.w));
+        CHECK(same_bits(every.history, rare.history));
+    }
 }
 
 TEST_CASE("choosing the structured vector kernels", "[physics][structured]") {
