@@ -77,6 +77,31 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     return o;
 }
 
+// Largest |a − b| over every component, and (in `scale`) the largest |b|.
+template <class Rows>
+double max_diff(const Rows& a, const Rows& b, double& scale) {
+    double diff = 0;
+    scale = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+        for (std::size_t c = 0; c < a[i].size(); ++c) {
+            scale = std::max(scale, std::fabs(b[i][c]));
+            diff = std::max(diff, std::fabs(a[i][c] - b[i][c]));
+        }
+    }
+    return diff;
+}
+
+// The two runs ended in the same state, bit for bit.
+void check_same_run(const Outcome& a, const Outcome& b) {
+    CHECK(a.broken == b.broken);
+    CHECK(same_bits(a.state, b.state));
+    CHECK(same_bits(a.u, b.u));
+    CHECK(same_bits(a.v, b.v));
+    CHECK(same_bits(a.strain, b.strain));
+    CHECK(same_bits(a.w, b.w));
+    CHECK(same_bits(a.history, b.history));
+}
+
 } // namespace
 
 TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][structured]") {
@@ -102,13 +127,8 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                 CHECK(reference.broken == general.broken);
                 CHECK(same_bits(reference.state, general.state));
                 CHECK(reference.dt == Approx(general.dt).epsilon(1e-12));
-                double scale = 0, diff = 0;
-                for (std::size_t i = 0; i < general.u.size(); ++i) {
-                    for (std::size_t c = 0; c < 3; ++c) {
-                        scale = std::max(scale, std::fabs(general.u[i][c]));
-                        diff = std::max(diff, std::fabs(reference.u[i][c] - general.u[i][c]));
-                    }
-                }
+                double scale = 0;
+                const double diff = max_diff(reference.u, general.u, scale);
                 INFO("max |u|: " << scale << " m, max |u - u_general|: " << diff << " m");
                 CHECK(scale > 0);
                 CHECK(diff < 1e-5 * scale); // (fracture and contacts amplify rounding)
@@ -128,13 +148,7 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                 CHECK(fast.regular_at_start == 1000u);
                 CHECK(fast.regular_at_end < fast.regular_at_start);
                 CHECK(fast.dt == reference.dt);
-                CHECK(fast.broken == reference.broken);
-                CHECK(same_bits(fast.state, reference.state));
-                CHECK(same_bits(fast.u, reference.u));
-                CHECK(same_bits(fast.v, reference.v));
-                CHECK(same_bits(fast.strain, reference.strain));
-                CHECK(same_bits(fast.w, reference.w));
-                CHECK(same_bits(fast.history, reference.history));
+                check_same_run(fast, reference);
             }
         }
     }
@@ -146,16 +160,6 @@ TEST_CASE("the regular form of tau agrees with the per-bond sum to rounding", "[
     const Outcome regular = run_block(0.2, ShearForm::Energy, true, "auto", false);
     REQUIRE(general.broken == 0);
     CHECK(regular.regular_at_end == 1000u);
-    auto max_diff = [](const auto& a, const auto& b, double& scale) {
-        double diff = 0;
-        for (std::size_t i = 0; i < a.size(); ++i) {
-            for (std::size_t c = 0; c < a[i].size(); ++c) {
-                scale = std::max(scale, std::fabs(b[i][c]));
-                diff = std::max(diff, std::fabs(a[i][c] - b[i][c]));
-            }
-        }
-        return diff;
-    };
     double su = 0, se = 0;
     const double du = max_diff(regular.u, general.u, su);
     const double de = max_diff(regular.strain, general.strain, se);
@@ -173,12 +177,7 @@ TEST_CASE("recording steps do not change the trajectory", "[physics][structured]
         const Outcome rare = run_block(0.2, form, true, "auto", true, 97);
         const Outcome every = run_block(0.2, form, true, "auto", true, 1);
         REQUIRE(rare.broken > 0);
-        CHECK(every.broken == rare.broken);
-        CHECK(same_bits(every.state, rare.state));
-        CHECK(same_bits(every.u, rare.u));
-        CHECK(same_bits(every.v, rare.v));
-        CHECK(same_bits(every.w, rare.w));
-        CHECK(same_bits(every.history, rare.history));
+        check_same_run(every, rare);
     }
 }
 
