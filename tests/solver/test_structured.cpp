@@ -31,6 +31,7 @@ struct Outcome {
     std::int64_t broken = 0;
     std::size_t structured = 0;
     std::size_t regular_at_start = 0, regular_at_end = 0;
+    std::size_t surface_at_start = 0; // class 4: masked vector kernels
     double dt = 0; // from the power iteration on the linearised operator
 };
 
@@ -58,6 +59,7 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     SerialRun run(c, data);
     set_structured_kernels(true);
     const std::size_t regular_at_start = run->structured_particles(2);
+    const std::size_t surface_at_start = run->structured_particles(4);
     for (int s = 0; s < 800; ++s) run->step(s % record_every == 0 || s == 799); // history now and then
     run->update_strain();
     Outcome o;
@@ -71,6 +73,7 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     o.broken = run->broken_bonds();
     o.structured = run->structured_particles();
     o.regular_at_start = regular_at_start;
+    o.surface_at_start = surface_at_start;
     o.dt = run->dt();
     o.regular_at_end = run->structured_particles(2);
     set_structured_simd("auto");
@@ -141,11 +144,13 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
             for (const std::string& simd : sets) {
                 INFO("vector kernels: " << simd);
                 const Outcome fast = run_block(k.nu, k.form, true, simd);
-                // Every particle's bonds are canonical directions (the scalar kernels take the
-                // surface); the interior, 10 x 10 x 10, is regular (vector kernels) at first,
-                // and some of it stops being regular as its bonds break.
+                // Every particle's bonds are canonical directions; the interior, 10 x 10 x 10,
+                // is regular (vector kernels) at first, and some of it stops being regular as
+                // its bonds break; the surface takes the masked vector kernels (class 4) until
+                // its bonds break.
                 CHECK(fast.structured == 12u * 12u * 12u);
                 CHECK(fast.regular_at_start == 1000u);
+                CHECK(fast.surface_at_start == 12u * 12u * 12u - 1000u);
                 CHECK(fast.regular_at_end < fast.regular_at_start);
                 CHECK(fast.dt == reference.dt);
                 check_same_run(fast, reference);

@@ -15,8 +15,10 @@
 // Classes (sc_cls_, per owned particle): 0 the general loops; 1 the scalar kernels here (bonds
 // a canonical subset, present ones marked in sc_mask_); 2 "regular": all 18 bonds, all intact,
 // partners at the fixed local offsets i + sc_off_[K] (an interior particle of this rank's
-// lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels):
-// consecutive class-2 particles run as one vector of lanes, each lane doing
+// lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels; 4:
+// some bonds absent — a surface particle — the present ones intact at the offsets):
+// consecutive class-2 and class-4 particles run as one vector of lanes (masked if a lane lacks
+// a bond: an absent bond adds +0, as a skipped one does), each lane doing
 // the scalar kernel's operations in the same order (structured_simd.inc, compiled once per
 // instruction set — AVX-512 8 lanes, AVX2 4, the default set 2 — and chosen at run time for
 // the CPU: set_structured_simd). The IEEE operations are the same in every set, so the choice
@@ -35,6 +37,8 @@
 // friction slip (the recording step and the set-up's linearised operator included) and
 // only when no law softens and no shear law is set (an intact bond has D_n = D_s = 0, so
 // k_eff = k).
+#include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
@@ -246,37 +250,50 @@ DLSM_INLINE void shear_all(ShearAcc& acc, std::uint32_t mask, std::uint32_t slot
     (shear_bond<int(K)>(acc, mask, slot, w, stride, partner, state, g), ...);
 }
 
-// The lanes from i share one A⁻¹ entry (regular particles do: the same 18 intact bonds).
-bool same_lsq(const std::uint32_t* lsq, std::size_t i, int lanes) {
-    for (int l = 1; l < lanes; ++l) {
-        if (lsq[i + std::size_t(l)] != lsq[i]) return false;
-    }
-    return true;
+// Lane checks of a block from b, branch-free over its lanes.
+template <class T>
+bool lanes_equal(const T* x, std::size_t b, int lanes) {
+    unsigned diff = 0;
+    for (int l = 1; l < lanes; ++l) diff |= unsigned(x[b + std::size_t(l)] != x[b]);
+    return diff == 0;
+}
+// The lanes from b are all class 2 (no lane lacks a bond).
+bool all_regular(const std::uint8_t* cls, std::size_t b, int lanes) {
+    unsigned diff = 0;
+    for (int l = 0; l < lanes; ++l) diff |= unsigned(cls[b + std::size_t(l)] ^ 2u);
+    return diff == 0;
 }
 
-// Runs the kernels over [lo, hi): `scalar(i)` for particles of class 1 (and regular ones that
-// fill no vector), `block(b, first)` for `lanes` consecutive regular particles from b of which
-// lanes [first, lanes) are new (a run's last, overlapping vector recomputes lanes the previous
-// one did: `block` writes only the new ones' results and counts only their breaks); lanes = 0:
-// no vectors. Returns the sum of what they return.
-template <class Scalar, class IsBlock, class Block>
-std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, int lanes,
-                         Scalar& scalar, IsBlock& is_block, Block& block) {
+// What a block returns when its lanes cannot run as one vector: sweep runs them one by one.
+constexpr std::int64_t kNotBlock = -1;
+
+// Runs the kernels over [lo, hi): `scalar(i)` for particles of class ≥ 1 that run alone,
+// `block(b, first)` for `lanes` consecutive particles from b in one run (a maximal span of equal
+// non-zero key(class)) of which lanes [first, lanes) are new (a run's last, overlapping vector
+// recomputes lanes the previous one did: `block` writes only the new ones' results and counts
+// only their breaks), or kNotBlock if they cannot run as one vector (then `scalar` each, and
+// `block` must have written nothing); lanes = 0: no vectors. Returns the sum of what they
+// return.
+template <class Key, class Scalar, class Block>
+std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, int lanes, Key key,
+                         Scalar& scalar, Block& block) {
     std::int64_t total = 0;
     const std::size_t nl = std::size_t(lanes);
     std::size_t i = lo;
     while (i < hi) {
-        if (cls[i] != 2) {
+        const int k = key(cls[i]);
+        if (k == 0) {
             if (cls[i] != 0) total += scalar(i);
             ++i;
             continue;
         }
         std::size_t e = i;
-        while (e < hi && cls[e] == 2) ++e;
+        while (e < hi && key(cls[e]) == k) ++e;
         if (nl > 0 && e - i >= nl) {
             auto one = [&](std::size_t b, int first) {
-                if (is_block(b)) {
-                    total += block(b, first);
+                const std::int64_t r = block(b, first);
+                if (r != kNotBlock) {
+                    total += r;
                 } else {
                     for (int l = first; l < lanes; ++l) total += scalar(b + std::size_t(l));
                 }
@@ -296,9 +313,9 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
 // contiguous shares (each writes only its own particles; the split changes no result).
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
 // gain at 1,000,000 particles.)
-template <class Scalar, class IsBlock, class Block>
-std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Scalar scalar,
-                   IsBlock is_block, Block block) {
+template <class Key, class Scalar, class Block>
+std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Key key,
+                   Scalar scalar, Block block) {
     std::int64_t total = 0;
 #pragma omp parallel reduction(+ : total) if (threaded)
     {
@@ -308,10 +325,19 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
 #else
         const std::size_t t = 0, nt = 1;
 #endif
-        total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, lanes, scalar, is_block, block);
+        total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, lanes, key, scalar, block);
     }
     return total;
 }
+
+// Run keys: classes 2 and 4 vectorise together (a block with a class-4 lane is masked), or
+// (regular form of the bond pass) each on its own.
+struct VectorKey {
+    int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : 0; }
+};
+struct ClassKey {
+    int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? c : 0; }
+};
 
 // ---- choice of the vector kernels ----
 // The compiled-in sets, best first (nullptr entries: not compiled for this target).
@@ -398,6 +424,7 @@ void Simulation::sc_setup() {
     sc_on_ = false;
     sc_cls_.clear();
     sc_mask_.clear();
+    sc_type_.clear();
     if (config_.lattice.type != LatticeType::SC18) return;
     // Canonical geometry d = a·s, n = d/|d|, with the operations the table uses.
     const double a = spacing_;
@@ -429,6 +456,7 @@ void Simulation::sc_setup() {
     const std::size_t n = p_.n_owned;
     sc_cls_.assign(n, 0);
     sc_mask_.assign(n, 0);
+    sc_type_.assign(n, 0);
     std::size_t structured = 0;
     for (std::size_t i = 0; i < n; ++i) {
         const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
@@ -445,6 +473,7 @@ void Simulation::sc_setup() {
         if (ok) {
             sc_cls_[i] = 1;
             sc_mask_[i] = mask;
+            sc_type_[i] = b_.type[o];
             ++structured;
         }
     }
@@ -452,6 +481,7 @@ void Simulation::sc_setup() {
     if (!sc_on_) {
         sc_cls_.clear();
         sc_mask_.clear();
+        sc_type_.clear();
         return;
     }
     // The local offsets of the 18 partners of an interior particle: from the first particle
@@ -467,6 +497,8 @@ void Simulation::sc_setup() {
         for (std::uint32_t k = 0; k < 18; ++k) {
             sc_off_[k] = std::int64_t(b_.partner[o + k]) - std::int64_t(i);
         }
+        sc_off_min_ = *std::min_element(sc_off_.begin(), sc_off_.end());
+        sc_off_max_ = *std::max_element(sc_off_.begin(), sc_off_.end());
         sc_regular_ = true;
     }
     // (class 2 is assigned by sc_classify once bond states and least-squares sets exist)
@@ -475,7 +507,9 @@ void Simulation::sc_setup() {
 // Classes 3 and 2 (regular) for the class-1 particles with all 18 bonds intact, a valid
 // least-squares inverse and a law the regular kernels evaluate (elastic or brittle): a property
 // of the particle alone, the same on any ranks (the regular form's bits depend on it). Class 2
-// also has its partners at the offsets sc_off_ (vector kernels). The others stay class 1.
+// also has its partners at the offsets sc_off_ (vector kernels). Class 4: the same for a
+// particle that lacks some bonds (a surface), partners at the offsets (masked vector kernels;
+// per-bond τ, not the regular form). The others stay class 1.
 // Called at set-up and after bond states were restored; commit_breaks demotes 2, 3 → 1 as
 // bonds break.
 void Simulation::sc_classify() {
@@ -484,16 +518,22 @@ void Simulation::sc_classify() {
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_cls_[i] == 0) continue;
         sc_cls_[i] = 1;
-        if (!p_.lsq_ok(i) || sc_mask_[i] != kAllBonds) continue;
+        if (!p_.lsq_ok(i)) continue;
         const std::uint32_t o = b_.offset[i];
         const DamageEvaluator& law = b_.params[b_.type[o]].normal;
         if (law.can_break() && !law.brittle()) continue;
+        const std::uint32_t mask = sc_mask_[i];
         bool intact = true, at_offsets = sc_regular_;
-        for (std::uint32_t k = 0; k < 18; ++k) {
-            intact = intact && b_.state[o + k] == kIntact;
-            at_offsets = at_offsets && std::int64_t(b_.partner[o + k]) == std::int64_t(i) + sc_off_[k];
+        std::uint32_t k = o;
+        for (int dir = 0; dir < 18; ++dir) {
+            if (((mask >> dir) & 1u) == 0) continue;
+            intact = intact && b_.state[k] == kIntact;
+            at_offsets = at_offsets && std::int64_t(b_.partner[k]) == std::int64_t(i) + sc_off_[std::size_t(dir)];
+            ++k;
         }
-        if (intact) sc_cls_[i] = at_offsets ? 2 : 3;
+        if (!intact) continue;
+        if (mask == kAllBonds) sc_cls_[i] = at_offsets ? 2 : 3;
+        else if (at_offsets) sc_cls_[i] = 4;
     }
 }
 
@@ -501,6 +541,14 @@ std::size_t Simulation::structured_particles(int cls) const {
     std::size_t count = 0;
     for (std::uint8_t f : sc_cls_) count += cls < 0 ? f != 0 : f == cls;
     return count;
+}
+
+// A masked block from b reads u, ε and W at b + sc_off_[K] + l for every K and lane l, present
+// bond or not: all inside the local arrays (owned and ghosts).
+bool Simulation::sc_in_range(std::size_t b, int lanes) const {
+    const std::int64_t lo = std::int64_t(b) + sc_off_min_;
+    const std::int64_t hi = std::int64_t(b) + sc_off_max_ + lanes;
+    return lo >= 0 && hi <= std::int64_t(p_.size());
 }
 
 // The view of this rank's arrays the vector kernels take (structured_simd.hpp).
@@ -516,6 +564,9 @@ SimdView Simulation::sc_view() {
     v.d = sc_d_.data();
     v.n = sc_n_.data();
     v.off = sc_off_.data();
+    v.mask = sc_mask_.data();
+    v.lsq = p_.lsq.data();
+    v.a_inv_table = p_.a_inv_table.data()->data();
     // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
     for (int k = 0; k < 18; ++k) {
         for (int c = 0; c < 3; ++c) {
@@ -548,14 +599,17 @@ void Simulation::sc_strain_pass() {
         return 0;
     };
     const SimdKernels* const simd = active_simd();
+    const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
     const std::uint32_t* const lsq = p_.lsq.data();
-    auto is_block = [&](std::size_t i) { return same_lsq(lsq, i, simd->lanes); };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        simd->strain(view, p_.a_inv(i).data(), i, first);
+        const bool masked = !all_regular(cls, i, lanes);
+        if (masked && !sc_in_range(i, lanes)) return kNotBlock;
+        const double* a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
+        simd->strain(view, a_inv, i, first, masked);
         return 0;
     };
-    sweep(n, threaded_, cls, simd == nullptr ? 0 : simd->lanes, scalar, is_block, block);
+    sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
 }
 
 template <bool kShear>
@@ -566,14 +620,14 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     std::uint8_t* const state = b_.state.data();
     const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const mask = sc_mask_.data();
-    const std::uint16_t* const type = b_.type.data();
+    const std::uint16_t* const type = sc_type_.data(); // per particle
     const BondGeometry* const g = sc_geom_.data();
     const double* const u = p_.u.data()->data();
     const double* const strain = kShear ? p_.strain.data()->data() : nullptr;
     const bool energy_form = config_.solver.shear == ShearForm::Energy;
     const bool contacts = config_.solver.contacts && !linear;
     auto consts = [&](std::size_t i) {
-        const BondParams& bp = b_.params[type[offset[i]]];
+        const BondParams& bp = b_.params[type[i]];
         BondConsts c;
         c.kn = bp.kn;
         c.ks = bp.ks;
@@ -620,23 +674,21 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         return acc.broke;
     };
     auto scalar = [&](std::size_t i) -> std::int64_t {
-        if (regular_form && cls[i] >= 2 && regular(i)) return 0;
+        if (regular_form && (cls[i] == 2 || cls[i] == 3) && regular(i)) return 0;
         return canonical(i);
     };
     const SimdKernels* const simd = active_simd();
     const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
     const std::uint32_t* const lsq = p_.lsq.data();
-    // Lanes share one bond material (its constants are scalars) and one A⁻¹.
-    auto is_block = [&](std::size_t i) {
-        if (!same_lsq(lsq, i, lanes)) return false;
-        const std::uint16_t t0 = type[offset[i]];
-        for (int l = 1; l < lanes; ++l) {
-            if (type[offset[i + std::size_t(l)]] != t0) return false;
-        }
-        return true;
-    };
+    // Lanes share one bond material (its constants are scalars); regular-form blocks also one
+    // A⁻¹; masked blocks load inside the arrays.
+    // A⁻¹ enters only W (the energy form's τ).
+    const bool uses_a_inv = kShear && energy_form;
     auto block = [&](std::size_t i, int first) -> std::int64_t {
+        if (!lanes_equal(type, i, lanes)) return kNotBlock;
+        const bool masked = !all_regular(cls, i, lanes);
+        if (masked ? !sc_in_range(i, lanes) : regular_form && !lanes_equal(lsq, i, lanes)) return kNotBlock;
         const BondConsts c = consts(i);
         SimdBond sb;
         sb.kn = c.kn;
@@ -647,7 +699,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         sb.record = record;
         sb.c_tau = c.c_tau;
         std::uint32_t brk[kMaxLanes] = {};
-        if (regular_form) {
+        if (regular_form && !masked) {
             simd->bond_regular(view, sb, p_.a_inv(i).data(), i, first, brk);
             std::int64_t broke = 0;
             for (int l = first; l < lanes; ++l) {
@@ -655,20 +707,25 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             }
             return broke;
         }
-        (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, p_.a_inv(i).data(), i, first, brk);
+        const double* a_inv = !uses_a_inv || lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
+        (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, a_inv, i, first, brk, masked);
         std::int64_t broke = 0;
         for (int l = first; l < lanes; ++l) {
             if (brk[l] == 0) continue;
+            const std::size_t il = i + std::size_t(l);
             for (std::uint32_t k = 0; k < 18; ++k) {
                 if ((brk[l] >> k) & 1u) {
-                    state[offset[i + std::size_t(l)] + k] = kBrokenNow;
+                    // copy slot of direction k: the present directions before it
+                    const std::uint32_t before = std::uint32_t(std::popcount(mask[il] & ((1u << k) - 1u)));
+                    state[offset[il] + before] = kBrokenNow;
                     ++broke;
                 }
             }
         }
         return broke;
     };
-    return sweep(n, threaded_, cls, lanes, scalar, is_block, block);
+    if (regular_form) return sweep(n, threaded_, cls, lanes, ClassKey{}, scalar, block);
+    return sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
 }
 
 template std::int64_t Simulation::sc_bond_pass<true>(bool, bool);
@@ -694,13 +751,15 @@ void Simulation::sc_shear_pass() {
         return 0;
     };
     const SimdKernels* const simd = active_simd();
+    const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
-    auto is_block = [](std::size_t) { return true; };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        simd->shear(view, i, first);
+        const bool masked = !all_regular(cls, i, lanes);
+        if (masked && !sc_in_range(i, lanes)) return kNotBlock;
+        simd->shear(view, i, first, masked);
         return 0;
     };
-    sweep(n, threaded_, cls, simd == nullptr ? 0 : simd->lanes, scalar, is_block, block);
+    sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
 }
 
 #ifndef DLSM_SC_X86

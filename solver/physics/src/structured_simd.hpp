@@ -1,10 +1,14 @@
 // Internal to structured*.cpp: the vector kernels of the SC-18 structured passes, one set per
 // instruction set (structured_simd.inc compiled by structured_simd_<isa>.cpp with that set's
 // flags), chosen at run time for the CPU (structured.cpp). Each computes, for `lanes`
-// consecutive regular particles i .. i+lanes−1 (all 18 bonds intact, partners at i + off[K]),
-// the scalar kernel's operations in the same order in every lane, so every set gives the same
-// bits (IEEE operations only, no contraction: -ffp-contract=off). Results are written for
-// lanes [first, lanes) only, except W (all lanes: earlier lanes get the values they had).
+// consecutive particles i .. i+lanes−1 whose present bonds are intact with partners at
+// i + off[K] (classes 2 and 4), the scalar kernel's operations in the same order in every lane,
+// so every set gives the same bits (IEEE operations only, no contraction: -ffp-contract=off).
+// `masked`: some lane lacks a bond (class 4, bit K of mask[i + l] clear): its term is a +0,
+// and the loads at i + off[K] + l must still be inside the local arrays (the caller checks).
+// Not masked: every lane has all 18 bonds. Results are written for lanes [first, lanes) only,
+// except W (all lanes: earlier lanes get the values they had). a_inv: the lanes' shared A⁻¹
+// (6 Voigt components), or nullptr: each lane's own entry lsq[i + l] of a_inv_table.
 //
 // Only plain types cross this interface: the instruction-set translation units include
 // nothing but this header and structured_common.hpp.
@@ -28,6 +32,9 @@ struct SimdView {
     const double* d = nullptr;      // m: the 18 canonical d = a·s, [18][3]
     const double* n = nullptr;      // 1: their unit vectors, [18][3]
     const std::int64_t* off = nullptr; // the 18 partners' local index offsets
+    const std::uint32_t* mask = nullptr; // owned: bit K set if bond K is present (masked blocks)
+    const std::uint32_t* lsq = nullptr;  // owned: entry of a_inv_table
+    const double* a_inv_table = nullptr; // 1/m²: Sym6 entries (6 doubles each)
     double sum_d[3] = {0, 0, 0};    // m: Σ d over the 18 directions, summed in canonical order
 };
 
@@ -43,20 +50,20 @@ struct SimdKernels {
     const char* name;
     int lanes;
     // ε_i = sym(B A⁻¹) (a_inv: the block's A⁻¹, 6 Voigt components).
-    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, int first);
+    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, int first, bool masked);
     // Bond pass with (shear = true) or without the shear spring: f, energy, W (energy form);
     // brk[l] gets bit K when bond K of lane l broke (lanes [first, lanes)).
     void (*bond_shear)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                       int first, std::uint32_t* brk);
+                       int first, std::uint32_t* brk, bool masked);
     void (*bond_normal)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                        int first, std::uint32_t* brk);
+                        int first, std::uint32_t* brk, bool masked);
     // Bond pass of the energy shear form in the regular form (structured.cpp): f, energy and
     // W of lanes [first, lanes) only; brk[l] != 0 (bit K: bond K breaks): lane l's results are
-    // not valid, the caller computes that particle with the scalar kernel.
+    // not valid, the caller computes that particle with the scalar kernel. Never masked.
     void (*bond_regular)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
                          int first, std::uint32_t* brk);
     // Shear pass (energy form): f_i += Σ W_j d + W_i Σd.
-    void (*shear)(const SimdView&, std::size_t i, int first);
+    void (*shear)(const SimdView&, std::size_t i, int first, bool masked);
 };
 
 // nullptr where the set was not compiled in.

@@ -99,6 +99,29 @@ DLSM_INLINE void store_lanes(double* p, int c, vd v, int first) {
     for (int l = first; l < L; ++l) p[l * S + c] = v[l];
 }
 
+// Masked blocks (class 4, structured.cpp): the lanes' bond masks (bit K: bond K present) and
+// whether lane l has bond K. An absent bond adds +0 where the scalar kernel skips it.
+DLSM_INLINE vm load_masks(const std::uint32_t* m) {
+    vm r;
+    for (int l = 0; l < L; ++l) r[l] = static_cast<long long>(m[l]);
+    return r;
+}
+template <int K>
+DLSM_INLINE vm present(vm masks) {
+    return vm((masks & (1LL << K)) != 0);
+}
+// The lanes' A⁻¹ (6 Voigt components): the block's one entry, or each lane's (a == nullptr).
+DLSM_INLINE void load_a_inv(const SimdView& v, const double* a, std::size_t i, vd (&ai)[6]) {
+    if (a != nullptr) {
+        for (int c = 0; c < 6; ++c) ai[c] = broadcast(a[c]);
+        return;
+    }
+    for (int l = 0; l < L; ++l) {
+        const double* e = v.a_inv_table + 6 * std::size_t(v.lsq[i + std::size_t(l)]);
+        for (int c = 0; c < 6; ++c) ai[c][l] = e[c];
+    }
+}
+
 // sym(m · s) with the operations of math.hpp's sym_product.
 DLSM_INLINE void sym_product_v(const vd (&m)[9], const vd (&s)[6], vd (&out)[6]) {
     auto ms = [&](int r, int c) {
@@ -124,30 +147,41 @@ DLSM_INLINE void product_v(const vd (&a)[6], const vd (&b)[6], vd (&r)[9]) {
 }
 
 // ---- strain pass: B = Σ Δu ⊗ d ----
-template <int K>
-DLSM_INLINE void vstrain_bond(vd (&b)[9], const SimdView& v, const vd (&ui)[3], std::size_t i) {
+template <int K, bool kMasked>
+DLSM_INLINE void vstrain_bond(vd (&b)[9], const SimdView& v, const vd (&ui)[3], std::size_t i, vm masks) {
     constexpr unsigned M = kMask<K>;
     vd uj[3];
     load3(v.u + 3 * std::size_t(std::int64_t(i) + v.off[K]), uj);
-    const vd du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
+    vd du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
+    if constexpr (kMasked) {
+        const vm p = present<K>(masks);
+        for (auto& x : du) x = p ? x : vzero();
+    }
     add_outer_m<M>(b, du, v.d + 3 * K);
 }
-template <std::size_t... K>
-DLSM_INLINE void vstrain_all(vd (&b)[9], const SimdView& v, const vd (&ui)[3], std::size_t i,
+template <bool kMasked, std::size_t... K>
+DLSM_INLINE void vstrain_all(vd (&b)[9], const SimdView& v, const vd (&ui)[3], std::size_t i, vm masks,
                              std::index_sequence<K...>) {
-    (vstrain_bond<int(K)>(b, v, ui, i), ...);
+    (vstrain_bond<int(K), kMasked>(b, v, ui, i, masks), ...);
 }
 
-void strain_block(const SimdView& v, const double* a_inv, std::size_t i, int first) {
+template <bool kMasked>
+void strain_block_t(const SimdView& v, const double* a_inv, std::size_t i, int first) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd b[9];
     for (auto& x : b) x = vzero();
-    vstrain_all(b, v, ui, i, std::make_index_sequence<18>{});
+    const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
+    vstrain_all<kMasked>(b, v, ui, i, masks, std::make_index_sequence<18>{});
     vd ai[6], e[6];
-    for (int c = 0; c < 6; ++c) ai[c] = broadcast(a_inv[c]);
+    load_a_inv(v, a_inv, i, ai);
     sym_product_v(b, ai, e);
     for (int c = 0; c < 6; ++c) store_lanes<6>(v.strain_out + 6 * i, c, e[c], first);
+}
+
+void strain_block(const SimdView& v, const double* a_inv, std::size_t i, int first, bool masked) {
+    if (masked) strain_block_t<true>(v, a_inv, i, first);
+    else strain_block_t<false>(v, a_inv, i, first);
 }
 
 // ---- bond pass ----
@@ -158,9 +192,9 @@ struct VBondAcc {
     vm brk = vm{};       // bit K: bond K broke this step
 };
 
-template <int K, bool kShear>
+template <int K, bool kShear, bool kMasked>
 DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
-                            const vd (&ei)[6], std::size_t i) {
+                            const vd (&ei)[6], std::size_t i, vm masks) {
     constexpr unsigned M = kMask<K>;
     const std::size_t j0 = std::size_t(std::int64_t(i) + v.off[K]);
     const double* d = v.d + 3 * K;
@@ -177,10 +211,16 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v,
         shear_deformation<M>(us, ei, [&](int k) { return ej[k]; }, d, nrm, vzero());
     }
     // Brittle: damage(u_n) = 1 exactly when u_n > 0 and u_n · (1/u*) ≥ 1 (damage_law.hpp).
-    const vm brk = c.can_break ? vm((un > 0.0) & (un * c.inv_u >= 1.0)) : vm{};
+    vm brk = c.can_break ? vm((un > 0.0) & (un * c.inv_u >= 1.0)) : vm{};
+    vm drop = brk; // lanes whose bond K adds nothing: broke now (or absent)
+    if constexpr (kMasked) {
+        const vm p = present<K>(masks);
+        brk &= p;
+        drop = brk | ~p;
+    }
     acc.brk |= brk & (1LL << K);
     const vd z = vzero();
-    auto keep = [&](vd x) { return brk ? z : x; };
+    auto keep = [&](vd x) { return drop ? z : x; };
     const vd fn = c.kn * un;
     if (c.record) acc.energy += keep(bond_energy<kShear>(fn, un, c.ks, us));
     if (kShear && !c.energy_form) {
@@ -195,32 +235,40 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v,
     if constexpr (has<M, 2>()) acc.f[2] += keep(fn * nrm[2]);
     if constexpr (kShear) add_tau<M>(acc.tau, 0.5 * c.ks, us, d, keep);
 }
-template <bool kShear, std::size_t... K>
+template <bool kShear, bool kMasked, std::size_t... K>
 DLSM_INLINE void vbond_all(VBondAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
-                           const vd (&ei)[6], std::size_t i, std::index_sequence<K...>) {
-    (vbond_bond<int(K), kShear>(acc, c, v, ui, ei, i), ...);
+                           const vd (&ei)[6], std::size_t i, vm masks, std::index_sequence<K...>) {
+    (vbond_bond<int(K), kShear, kMasked>(acc, c, v, ui, ei, i, masks), ...);
 }
 
-template <bool kShear>
-void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, int first,
-                std::uint32_t* brk) {
+template <bool kShear, bool kMasked>
+void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, int first,
+                  std::uint32_t* brk) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd ei[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
     if constexpr (kShear) load6(v.strain + 6 * i, ei);
+    const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
     VBondAcc acc;
-    vbond_all<kShear>(acc, c, v, ui, ei, i, std::make_index_sequence<18>{});
+    vbond_all<kShear, kMasked>(acc, c, v, ui, ei, i, masks, std::make_index_sequence<18>{});
     for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], first);
     if (c.record) store_lanes<1>(v.energy + i, 0, acc.energy, first);
     if constexpr (kShear) {
         if (c.energy_form) {
             vd ai[6], wv[9];
-            for (int k = 0; k < 6; ++k) ai[k] = broadcast(a_inv[k]);
+            load_a_inv(v, a_inv, i, ai);
             product_v(acc.tau, ai, wv);
             for (int k = 0; k < 9; ++k) store_vd(v.w + std::size_t(k) * v.w_stride + i, wv[k]);
         }
     }
     for (int l = first; l < L; ++l) brk[l] = std::uint32_t(static_cast<unsigned long long>(acc.brk[l]));
+}
+
+template <bool kShear>
+void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, int first,
+                std::uint32_t* brk, bool masked) {
+    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, first, brk);
+    else bond_block_t<kShear, false>(v, c, a_inv, i, first, brk);
 }
 
 // ---- bond pass, regular form (energy shear form; structured.cpp, "Regular form") ----
@@ -294,38 +342,60 @@ void bond_regular_block(const SimdView& v, const SimdBond& c, const double* a_in
 }
 
 // ---- shear pass (energy form): F_i += Σ W_j d over the 18 bonds, then + W_i Σd ----
-template <int K>
-DLSM_INLINE void vshear_bond(vd (&f)[3], const SimdView& v, std::size_t i) {
+// (masked: sd accumulates each lane's Σd over its present bonds, as the scalar kernel does)
+template <int K, bool kMasked>
+DLSM_INLINE void vshear_bond(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::size_t i, vm masks) {
     constexpr unsigned M = kMask<K>;
     const double* wj = v.w + std::size_t(std::int64_t(i) + v.off[K]);
     const double* d = v.d + 3 * K;
+    vm p{};
+    if constexpr (kMasked) p = present<K>(masks);
     for (int r = 0; r < 3; ++r) {
         vd row[3] = {vzero(), vzero(), vzero()};
         if constexpr (has<M, 0>()) row[0] = load_vd(wj + std::size_t(3 * r + 0) * v.w_stride);
         if constexpr (has<M, 1>()) row[1] = load_vd(wj + std::size_t(3 * r + 1) * v.w_stride);
         if constexpr (has<M, 2>()) row[2] = load_vd(wj + std::size_t(3 * r + 2) * v.w_stride);
-        f[r] += dotm<M>(row, d);
+        const vd t = dotm<M>(row, d);
+        if constexpr (kMasked) f[r] += p ? t : vzero();
+        else f[r] += t;
+    }
+    if constexpr (kMasked) {
+        for (int c = 0; c < 3; ++c) {
+            if (((M >> c) & 1u) != 0) sd[c] += p ? broadcast(d[c]) : vzero();
+        }
     }
 }
-template <std::size_t... K>
-DLSM_INLINE void vshear_all(vd (&f)[3], const SimdView& v, std::size_t i, std::index_sequence<K...>) {
-    (vshear_bond<int(K)>(f, v, i), ...);
+template <bool kMasked, std::size_t... K>
+DLSM_INLINE void vshear_all(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::size_t i, vm masks,
+                            std::index_sequence<K...>) {
+    (vshear_bond<int(K), kMasked>(f, sd, v, i, masks), ...);
 }
 
-void shear_block(const SimdView& v, std::size_t i, int first) {
+template <bool kMasked>
+void shear_block_t(const SimdView& v, std::size_t i, int first) {
     vd fv[3] = {vzero(), vzero(), vzero()};
-    vshear_all(fv, v, i, std::make_index_sequence<18>{});
+    vd sd[3] = {vzero(), vzero(), vzero()};
+    const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
+    vshear_all<kMasked>(fv, sd, v, i, masks, std::make_index_sequence<18>{});
+    if constexpr (!kMasked) {
+        for (int c = 0; c < 3; ++c) sd[c] = broadcast(v.sum_d[c]);
+    }
     vd fi[3];
     load3(v.f + 3 * i, fi);
     const double* w = v.w;
     const std::size_t stride = v.w_stride;
     for (int r = 0; r < 3; ++r) {
         // force_r + (W_i Σd)_r (mul() of math.hpp: all three terms), then f_r += force_r
-        const vd wi_sd = load_vd(w + std::size_t(3 * r + 0) * stride + i) * v.sum_d[0] +
-                         load_vd(w + std::size_t(3 * r + 1) * stride + i) * v.sum_d[1] +
-                         load_vd(w + std::size_t(3 * r + 2) * stride + i) * v.sum_d[2];
+        const vd wi_sd = load_vd(w + std::size_t(3 * r + 0) * stride + i) * sd[0] +
+                         load_vd(w + std::size_t(3 * r + 1) * stride + i) * sd[1] +
+                         load_vd(w + std::size_t(3 * r + 2) * stride + i) * sd[2];
         store_lanes<3>(v.f + 3 * i, r, fi[r] + (fv[r] + wi_sd), first);
     }
+}
+
+void shear_block(const SimdView& v, std::size_t i, int first, bool masked) {
+    if (masked) shear_block_t<true>(v, i, first);
+    else shear_block_t<false>(v, i, first);
 }
 
 } // namespace

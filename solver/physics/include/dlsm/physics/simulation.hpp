@@ -191,6 +191,7 @@ private:
     std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
     void sc_shear_pass();
     sc::SimdView sc_view(); // the arrays the vector kernels read and write
+    bool sc_in_range(std::size_t b, int lanes) const; // a masked block from b loads in bounds
 
     ModelConfig config_;
     Comm& comm_;
@@ -227,12 +228,16 @@ private:
     bool sc_on_ = false;          // some owned particle takes the structured kernels
     // Owned, per particle: 0 general loops; 1 its bonds are canonical SC-18 directions in
     // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
-    // all intact, partners at the offsets sc_off_ (vector kernel, several at a time).
+    // all intact, partners at the offsets sc_off_ (vector kernel, several at a time); 3 all 18
+    // intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
+    // intact at the offsets (masked vector kernel). Classes 2–4 also have a valid A⁻¹.
     std::vector<std::uint8_t> sc_cls_;
     std::vector<std::uint32_t> sc_mask_;     // owned, class ≥ 1: bit K set if direction K is bonded
+    std::vector<std::uint16_t> sc_type_;     // owned, class ≥ 1: the bond material of its bonds
     std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
     std::array<double, 54> sc_d_{}, sc_n_{}; // the same d and n as plain [18][3] arrays
     std::array<std::int64_t, 18> sc_off_{};  // local index offsets of an interior particle's partners
+    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // their extremes
     bool sc_regular_ = false;                // sc_off_ was found
     TimeStepInfo dt_info_;
     std::int64_t step_ = 0;
