@@ -264,6 +264,9 @@ bool all_regular(const std::uint8_t* cls, std::size_t b, int lanes) {
     return diff == 0;
 }
 
+// The lanes [first, lanes) of a block as kernel write bits.
+unsigned fresh_lanes(int lanes, int first) { return ((1u << lanes) - 1u) & ~((1u << first) - 1u); }
+
 // What a block returns when its lanes cannot run as one vector: sweep runs them one by one.
 constexpr std::int64_t kNotBlock = -1;
 
@@ -330,14 +333,11 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
     return total;
 }
 
-// Run keys: classes 2 and 4 vectorise together (a block with a class-4 lane is masked), or
-// (regular form of the bond pass) each on its own.
+// Run key: classes 2 and 4 vectorise together (a block with a class-4 lane is masked).
 struct VectorKey {
     int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : 0; }
 };
-struct ClassKey {
-    int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? c : 0; }
-};
+
 
 // ---- choice of the vector kernels ----
 // The compiled-in sets, best first (nullptr entries: not compiled for this target).
@@ -606,7 +606,7 @@ void Simulation::sc_strain_pass() {
         const bool masked = !all_regular(cls, i, lanes);
         if (masked && !sc_in_range(i, lanes)) return kNotBlock;
         const double* a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
-        simd->strain(view, a_inv, i, first, masked);
+        simd->strain(view, a_inv, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
     sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
@@ -681,14 +681,21 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
     const std::uint32_t* const lsq = p_.lsq.data();
-    // Lanes share one bond material (its constants are scalars); regular-form blocks also one
-    // A⁻¹; masked blocks load inside the arrays.
-    // A⁻¹ enters only W (the energy form's τ).
+    // Lanes share one bond material (its constants are scalars); a block with a lane lacking
+    // bonds (class 4) loads inside the arrays. In the regular form its class-2 lanes take the
+    // regular kernel and the others the per-bond one, each writing only its own lanes. A⁻¹
+    // enters only W (the energy form's τ).
     const bool uses_a_inv = kShear && energy_form;
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         if (!lanes_equal(type, i, lanes)) return kNotBlock;
-        const bool masked = !all_regular(cls, i, lanes);
-        if (masked ? !sc_in_range(i, lanes) : regular_form && !lanes_equal(lsq, i, lanes)) return kNotBlock;
+        const unsigned all = (1u << lanes) - 1u;
+        unsigned reg = 0; // class-2 lanes
+        for (int l = 0; l < lanes; ++l) reg |= unsigned(cls[i + std::size_t(l)] == 2) << l;
+        const bool masked = reg != all;
+        if (masked && !sc_in_range(i, lanes)) return kNotBlock;
+        const unsigned fresh = fresh_lanes(lanes, first);
+        const unsigned per_bond = regular_form ? fresh & ~reg : fresh;
+        const unsigned regular_lanes = regular_form ? fresh & reg : 0u;
         const BondConsts c = consts(i);
         SimdBond sb;
         sb.kn = c.kn;
@@ -698,33 +705,34 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         sb.energy_form = energy_form;
         sb.record = record;
         sb.c_tau = c.c_tau;
-        std::uint32_t brk[kMaxLanes] = {};
-        if (regular_form && !masked) {
-            simd->bond_regular(view, sb, p_.a_inv(i).data(), i, first, brk);
-            std::int64_t broke = 0;
-            for (int l = first; l < lanes; ++l) {
-                if (brk[l] != 0) broke += canonical(i + std::size_t(l));
-            }
-            return broke;
-        }
-        const double* a_inv = !uses_a_inv || lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
-        (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, a_inv, i, first, brk, masked);
+        const double* shared_a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
         std::int64_t broke = 0;
-        for (int l = first; l < lanes; ++l) {
-            if (brk[l] == 0) continue;
-            const std::size_t il = i + std::size_t(l);
-            for (std::uint32_t k = 0; k < 18; ++k) {
-                if ((brk[l] >> k) & 1u) {
-                    // copy slot of direction k: the present directions before it
-                    const std::uint32_t before = std::uint32_t(std::popcount(mask[il] & ((1u << k) - 1u)));
-                    state[offset[il] + before] = kBrokenNow;
-                    ++broke;
+        if (per_bond != 0) {
+            std::uint32_t brk[kMaxLanes] = {};
+            const double* a_inv = uses_a_inv ? shared_a_inv : p_.a_inv(i).data();
+            (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, a_inv, i, per_bond, brk, masked);
+            for (int l = 0; l < lanes; ++l) {
+                if (((per_bond >> l) & 1u) == 0 || brk[l] == 0) continue;
+                const std::size_t il = i + std::size_t(l);
+                for (std::uint32_t k = 0; k < 18; ++k) {
+                    if ((brk[l] >> k) & 1u) {
+                        // copy slot of direction k: the present directions before it
+                        const std::uint32_t before = std::uint32_t(std::popcount(mask[il] & ((1u << k) - 1u)));
+                        state[offset[il] + before] = kBrokenNow;
+                        ++broke;
+                    }
                 }
+            }
+        }
+        if (regular_lanes != 0) {
+            std::uint32_t brk[kMaxLanes] = {};
+            simd->bond_regular(view, sb, shared_a_inv, i, regular_lanes, brk);
+            for (int l = 0; l < lanes; ++l) {
+                if (((regular_lanes >> l) & 1u) != 0 && brk[l] != 0) broke += canonical(i + std::size_t(l));
             }
         }
         return broke;
     };
-    if (regular_form) return sweep(n, threaded_, cls, lanes, ClassKey{}, scalar, block);
     return sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
 }
 
@@ -756,7 +764,7 @@ void Simulation::sc_shear_pass() {
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         const bool masked = !all_regular(cls, i, lanes);
         if (masked && !sc_in_range(i, lanes)) return kNotBlock;
-        simd->shear(view, i, first, masked);
+        simd->shear(view, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
     sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);

@@ -6,9 +6,10 @@
 // so every set gives the same bits (IEEE operations only, no contraction: -ffp-contract=off).
 // `masked`: some lane lacks a bond (class 4, bit K of mask[i + l] clear): its term is a +0,
 // and the loads at i + off[K] + l must still be inside the local arrays (the caller checks).
-// Not masked: every lane has all 18 bonds. Results are written for lanes [first, lanes) only,
-// except W (all lanes: earlier lanes get the values they had). a_inv: the lanes' shared A⁻¹
-// (6 Voigt components), or nullptr: each lane's own entry lsq[i + l] of a_inv_table.
+// Not masked: every lane has all 18 bonds. Results (and brk) are written for the lanes in
+// `write` (bit l: lane l) only; the other lanes are computed and dropped (lanes a previous
+// block wrote, or that another kernel serves). a_inv: the lanes' shared A⁻¹ (6 Voigt
+// components), or nullptr: each lane's own entry lsq[i + l] of a_inv_table.
 //
 // Only plain types cross this interface: the instruction-set translation units include
 // nothing but this header and structured_common.hpp.
@@ -50,20 +51,21 @@ struct SimdKernels {
     const char* name;
     int lanes;
     // ε_i = sym(B A⁻¹) (a_inv: the block's A⁻¹, 6 Voigt components).
-    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, int first, bool masked);
+    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, unsigned write, bool masked);
     // Bond pass with (shear = true) or without the shear spring: f, energy, W (energy form);
-    // brk[l] gets bit K when bond K of lane l broke (lanes [first, lanes)).
+    // brk[l] gets bit K when bond K of lane l broke.
     void (*bond_shear)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                       int first, std::uint32_t* brk, bool masked);
+                       unsigned write, std::uint32_t* brk, bool masked);
     void (*bond_normal)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                        int first, std::uint32_t* brk, bool masked);
+                        unsigned write, std::uint32_t* brk, bool masked);
     // Bond pass of the energy shear form in the regular form (structured.cpp): f, energy and
-    // W of lanes [first, lanes) only; brk[l] != 0 (bit K: bond K breaks): lane l's results are
-    // not valid, the caller computes that particle with the scalar kernel. Never masked.
+    // W; brk[l] != 0 (bit K: bond K breaks): lane l's results are not valid, the caller
+    // computes that particle with the scalar kernel. Valid only for lanes with all 18 bonds
+    // intact (write only those); other lanes' loads must be inside the arrays.
     void (*bond_regular)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                         int first, std::uint32_t* brk);
+                         unsigned write, std::uint32_t* brk);
     // Shear pass (energy form): f_i += Σ W_j d + W_i Σd.
-    void (*shear)(const SimdView&, std::size_t i, int first, bool masked);
+    void (*shear)(const SimdView&, std::size_t i, unsigned write, bool masked);
 };
 
 // nullptr where the set was not compiled in.

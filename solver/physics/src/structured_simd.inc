@@ -93,10 +93,29 @@ DLSM_INLINE void load6(const double* p, vd (&x)[6]) {
     x[4] = transposed<6, 4>(v);
     x[5] = transposed<6, 5>(v);
 }
-// Component c of lanes [first, L) into records of S doubles at p.
+// Component c of the lanes in `write` (bit l: lane l) into records of S doubles at p.
+constexpr unsigned kAllLanes = (1u << L) - 1u;
 template <int S>
-DLSM_INLINE void store_lanes(double* p, int c, vd v, int first) {
-    for (int l = first; l < L; ++l) p[l * S + c] = v[l];
+DLSM_INLINE void store_lanes(double* p, int c, vd v, unsigned write) {
+    for (int l = 0; l < L; ++l) {
+        if ((write >> l) & 1u) p[l * S + c] = v[l];
+    }
+}
+// W component k of the lanes in `write` (component-major: one vector store for all lanes).
+DLSM_INLINE void store_w(const SimdView& v, int k, std::size_t i, vd w, unsigned write) {
+    double* p = v.w + std::size_t(k) * v.w_stride + i;
+    if (write == kAllLanes) {
+        store_vd(p, w);
+        return;
+    }
+    for (int l = 0; l < L; ++l) {
+        if ((write >> l) & 1u) p[l] = w[l];
+    }
+}
+DLSM_INLINE void store_breaks(std::uint32_t* brk, vm b, unsigned write) {
+    for (int l = 0; l < L; ++l) {
+        if ((write >> l) & 1u) brk[l] = std::uint32_t(static_cast<unsigned long long>(b[l]));
+    }
 }
 
 // Masked blocks (class 4, structured.cpp): the lanes' bond masks (bit K: bond K present) and
@@ -166,7 +185,7 @@ DLSM_INLINE void vstrain_all(vd (&b)[9], const SimdView& v, const vd (&ui)[3], s
 }
 
 template <bool kMasked>
-void strain_block_t(const SimdView& v, const double* a_inv, std::size_t i, int first) {
+void strain_block_t(const SimdView& v, const double* a_inv, std::size_t i, unsigned write) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd b[9];
@@ -176,12 +195,12 @@ void strain_block_t(const SimdView& v, const double* a_inv, std::size_t i, int f
     vd ai[6], e[6];
     load_a_inv(v, a_inv, i, ai);
     sym_product_v(b, ai, e);
-    for (int c = 0; c < 6; ++c) store_lanes<6>(v.strain_out + 6 * i, c, e[c], first);
+    for (int c = 0; c < 6; ++c) store_lanes<6>(v.strain_out + 6 * i, c, e[c], write);
 }
 
-void strain_block(const SimdView& v, const double* a_inv, std::size_t i, int first, bool masked) {
-    if (masked) strain_block_t<true>(v, a_inv, i, first);
-    else strain_block_t<false>(v, a_inv, i, first);
+void strain_block(const SimdView& v, const double* a_inv, std::size_t i, unsigned write, bool masked) {
+    if (masked) strain_block_t<true>(v, a_inv, i, write);
+    else strain_block_t<false>(v, a_inv, i, write);
 }
 
 // ---- bond pass ----
@@ -242,7 +261,7 @@ DLSM_INLINE void vbond_all(VBondAcc& acc, const SimdBond& c, const SimdView& v, 
 }
 
 template <bool kShear, bool kMasked>
-void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, int first,
+void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, unsigned write,
                   std::uint32_t* brk) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
@@ -251,24 +270,24 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
     const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
     VBondAcc acc;
     vbond_all<kShear, kMasked>(acc, c, v, ui, ei, i, masks, std::make_index_sequence<18>{});
-    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], first);
-    if (c.record) store_lanes<1>(v.energy + i, 0, acc.energy, first);
+    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], write);
+    if (c.record) store_lanes<1>(v.energy + i, 0, acc.energy, write);
     if constexpr (kShear) {
         if (c.energy_form) {
             vd ai[6], wv[9];
             load_a_inv(v, a_inv, i, ai);
             product_v(acc.tau, ai, wv);
-            for (int k = 0; k < 9; ++k) store_vd(v.w + std::size_t(k) * v.w_stride + i, wv[k]);
+            for (int k = 0; k < 9; ++k) store_w(v, k, i, wv[k], write);
         }
     }
-    for (int l = first; l < L; ++l) brk[l] = std::uint32_t(static_cast<unsigned long long>(acc.brk[l]));
+    store_breaks(brk, acc.brk, write);
 }
 
 template <bool kShear>
-void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, int first,
+void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, unsigned write,
                 std::uint32_t* brk, bool masked) {
-    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, first, brk);
-    else bond_block_t<kShear, false>(v, c, a_inv, i, first, brk);
+    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, write, brk);
+    else bond_block_t<kShear, false>(v, c, a_inv, i, write, brk);
 }
 
 // ---- bond pass, regular form (energy shear form; structured.cpp, "Regular form") ----
@@ -313,7 +332,7 @@ DLSM_INLINE void vregular_all(VRegularAcc& acc, const SimdBond& c, const SimdVie
 // (the recording step separately: its energy needs every component of ε_j)
 template <bool kRecord>
 void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i,
-                          int first, std::uint32_t* brk) {
+                          unsigned write, std::uint32_t* brk) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd ei[6];
@@ -321,24 +340,20 @@ void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_
     VRegularAcc acc;
     regular_own(acc.s, ei);
     vregular_all<kRecord>(acc, c, v, ui, ei, i, std::make_index_sequence<18>{});
-    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], first);
-    if constexpr (kRecord) store_lanes<1>(v.energy + i, 0, acc.energy, first);
+    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], write);
+    if constexpr (kRecord) store_lanes<1>(v.energy + i, 0, acc.energy, write);
     vd tau[6], ai[6], wv[9];
-    for (int k = 0; k < 6; ++k) {
-        tau[k] = c.c_tau * acc.s[k];
-        ai[k] = broadcast(a_inv[k]);
-    }
+    for (int k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
+    load_a_inv(v, a_inv, i, ai);
     product_v(tau, ai, wv);
-    for (int k = 0; k < 9; ++k) {
-        for (int l = first; l < L; ++l) v.w[std::size_t(k) * v.w_stride + i + std::size_t(l)] = wv[k][l];
-    }
-    for (int l = first; l < L; ++l) brk[l] = std::uint32_t(static_cast<unsigned long long>(acc.brk[l]));
+    for (int k = 0; k < 9; ++k) store_w(v, k, i, wv[k], write);
+    store_breaks(brk, acc.brk, write);
 }
 
 void bond_regular_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i,
-                        int first, std::uint32_t* brk) {
-    if (c.record) bond_regular_block_t<true>(v, c, a_inv, i, first, brk);
-    else bond_regular_block_t<false>(v, c, a_inv, i, first, brk);
+                        unsigned write, std::uint32_t* brk) {
+    if (c.record) bond_regular_block_t<true>(v, c, a_inv, i, write, brk);
+    else bond_regular_block_t<false>(v, c, a_inv, i, write, brk);
 }
 
 // ---- shear pass (energy form): F_i += Σ W_j d over the 18 bonds, then + W_i Σd ----
@@ -372,7 +387,7 @@ DLSM_INLINE void vshear_all(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::siz
 }
 
 template <bool kMasked>
-void shear_block_t(const SimdView& v, std::size_t i, int first) {
+void shear_block_t(const SimdView& v, std::size_t i, unsigned write) {
     vd fv[3] = {vzero(), vzero(), vzero()};
     vd sd[3] = {vzero(), vzero(), vzero()};
     const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
@@ -389,13 +404,13 @@ void shear_block_t(const SimdView& v, std::size_t i, int first) {
         const vd wi_sd = load_vd(w + std::size_t(3 * r + 0) * stride + i) * sd[0] +
                          load_vd(w + std::size_t(3 * r + 1) * stride + i) * sd[1] +
                          load_vd(w + std::size_t(3 * r + 2) * stride + i) * sd[2];
-        store_lanes<3>(v.f + 3 * i, r, fi[r] + (fv[r] + wi_sd), first);
+        store_lanes<3>(v.f + 3 * i, r, fi[r] + (fv[r] + wi_sd), write);
     }
 }
 
-void shear_block(const SimdView& v, std::size_t i, int first, bool masked) {
-    if (masked) shear_block_t<true>(v, i, first);
-    else shear_block_t<false>(v, i, first);
+void shear_block(const SimdView& v, std::size_t i, unsigned write, bool masked) {
+    if (masked) shear_block_t<true>(v, i, write);
+    else shear_block_t<false>(v, i, write);
 }
 
 } // namespace
