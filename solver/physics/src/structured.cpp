@@ -543,12 +543,32 @@ std::size_t Simulation::structured_particles(int cls) const {
     return count;
 }
 
-// A masked block from b reads u, ε and W at b + sc_off_[K] + l for every K and lane l, present
-// bond or not: all inside the local arrays (owned and ghosts).
-bool Simulation::sc_in_range(std::size_t b, int lanes) const {
-    const std::int64_t lo = std::int64_t(b) + sc_off_min_;
-    const std::int64_t hi = std::int64_t(b) + sc_off_max_ + lanes;
-    return lo >= 0 && hi <= std::int64_t(p_.size());
+// The view a masked block from b runs with. It reads u, ε and W at b + off[K] + l for every K
+// and lane l, present bond or not, so all of those must be inside the local arrays (owned and
+// ghosts). Near the arrays' ends (the first and last planes of a rank's block) a direction no
+// lane has reads the block's own particles instead (off 0 in `local`: the values are masked
+// out). nullptr: a lane's present bond reads outside (cannot happen for a bond at the offsets;
+// the block then runs lane by lane).
+const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
+                                              sc::SimdView& local, std::array<std::int64_t, 18>& off) const {
+    const std::int64_t size = std::int64_t(p_.size());
+    const std::int64_t first = std::int64_t(b);
+    if (first + sc_off_min_ >= 0 && first + sc_off_max_ + lanes <= size) return &view;
+    std::uint32_t present = 0;
+    for (int l = 0; l < lanes; ++l) present |= sc_mask_[b + std::size_t(l)];
+    for (std::size_t k = 0; k < 18; ++k) {
+        const std::int64_t o = sc_off_[k];
+        if (first + o >= 0 && first + o + lanes <= size) {
+            off[k] = o;
+        } else if (((present >> k) & 1u) == 0) {
+            off[k] = 0;
+        } else {
+            return nullptr;
+        }
+    }
+    local = view;
+    local.off = off.data();
+    return &local;
 }
 
 // The view of this rank's arrays the vector kernels take (structured_simd.hpp).
@@ -604,9 +624,12 @@ void Simulation::sc_strain_pass() {
     const std::uint32_t* const lsq = p_.lsq.data();
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         const bool masked = !all_regular(cls, i, lanes);
-        if (masked && !sc_in_range(i, lanes)) return kNotBlock;
+        SimdView local;
+        std::array<std::int64_t, 18> off;
+        const SimdView* vw = masked ? sc_block_view(view, i, lanes, local, off) : &view;
+        if (vw == nullptr) return kNotBlock;
         const double* a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
-        simd->strain(view, a_inv, i, fresh_lanes(lanes, first), masked);
+        simd->strain(*vw, a_inv, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
     sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
@@ -692,7 +715,10 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         unsigned reg = 0; // class-2 lanes
         for (int l = 0; l < lanes; ++l) reg |= unsigned(cls[i + std::size_t(l)] == 2) << l;
         const bool masked = reg != all;
-        if (masked && !sc_in_range(i, lanes)) return kNotBlock;
+        SimdView local;
+        std::array<std::int64_t, 18> off;
+        const SimdView* vw = masked ? sc_block_view(view, i, lanes, local, off) : &view;
+        if (vw == nullptr) return kNotBlock;
         const unsigned fresh = fresh_lanes(lanes, first);
         const unsigned per_bond = regular_form ? fresh & ~reg : fresh;
         const unsigned regular_lanes = regular_form ? fresh & reg : 0u;
@@ -710,7 +736,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         if (per_bond != 0) {
             std::uint32_t brk[kMaxLanes] = {};
             const double* a_inv = uses_a_inv ? shared_a_inv : p_.a_inv(i).data();
-            (kShear ? simd->bond_shear : simd->bond_normal)(view, sb, a_inv, i, per_bond, brk, masked);
+            (kShear ? simd->bond_shear : simd->bond_normal)(*vw, sb, a_inv, i, per_bond, brk, masked);
             for (int l = 0; l < lanes; ++l) {
                 if (((per_bond >> l) & 1u) == 0 || brk[l] == 0) continue;
                 const std::size_t il = i + std::size_t(l);
@@ -726,7 +752,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         if (regular_lanes != 0) {
             std::uint32_t brk[kMaxLanes] = {};
-            simd->bond_regular(view, sb, shared_a_inv, i, regular_lanes, brk);
+            simd->bond_regular(*vw, sb, shared_a_inv, i, regular_lanes, brk);
             for (int l = 0; l < lanes; ++l) {
                 if (((regular_lanes >> l) & 1u) != 0 && brk[l] != 0) broke += canonical(i + std::size_t(l));
             }
@@ -763,8 +789,11 @@ void Simulation::sc_shear_pass() {
     const SimdView view = sc_view();
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         const bool masked = !all_regular(cls, i, lanes);
-        if (masked && !sc_in_range(i, lanes)) return kNotBlock;
-        simd->shear(view, i, fresh_lanes(lanes, first), masked);
+        SimdView local;
+        std::array<std::int64_t, 18> off;
+        const SimdView* vw = masked ? sc_block_view(view, i, lanes, local, off) : &view;
+        if (vw == nullptr) return kNotBlock;
+        simd->shear(*vw, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
     sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);

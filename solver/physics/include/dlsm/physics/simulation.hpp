@@ -191,7 +191,9 @@ private:
     std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
     void sc_shear_pass();
     sc::SimdView sc_view(); // the arrays the vector kernels read and write
-    bool sc_in_range(std::size_t b, int lanes) const; // a masked block from b loads in bounds
+    // the view a masked block from b runs with (nullptr: it cannot), `local` and `off` its storage
+    const sc::SimdView* sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
+                                      sc::SimdView& local, std::array<std::int64_t, 18>& off) const;
 
     ModelConfig config_;
     Comm& comm_;
