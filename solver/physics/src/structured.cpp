@@ -338,7 +338,6 @@ struct VectorKey {
     int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : 0; }
 };
 
-
 // ---- choice of the vector kernels ----
 // The compiled-in sets, best first (nullptr entries: not compiled for this target).
 std::vector<const SimdKernels*> simd_sets() {
@@ -510,7 +509,7 @@ void Simulation::sc_setup() {
 // also has its partners at the offsets sc_off_ (vector kernels). Class 4: the same for a
 // particle that lacks some bonds (a surface), partners at the offsets (masked vector kernels;
 // per-bond τ, not the regular form). The others stay class 1.
-// Called at set-up and after bond states were restored; commit_breaks demotes 2, 3 → 1 as
+// Called at set-up and after bond states were restored; commit_breaks demotes 2, 3, 4 → 1 as
 // bonds break.
 void Simulation::sc_classify() {
     if (!sc_on_) return;
@@ -547,8 +546,9 @@ std::size_t Simulation::structured_particles(int cls) const {
 // and lane l, present bond or not, so all of those must be inside the local arrays (owned and
 // ghosts). Near the arrays' ends (the first and last planes of a rank's block) a direction no
 // lane has reads the block's own particles instead (off 0 in `local`: the values are masked
-// out). nullptr: a lane's present bond reads outside (cannot happen for a bond at the offsets;
-// the block then runs lane by lane).
+// out). nullptr: the window of a direction some lane has crosses an end (a block straddling the
+// edge of the first or last plane, whose present partners are inside but whose absent ones are
+// not): the block then runs lane by lane.
 const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
                                               sc::SimdView& local, std::array<std::int64_t, 18>& off) const {
     const std::int64_t size = std::int64_t(p_.size());
