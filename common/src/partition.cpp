@@ -78,7 +78,7 @@ void write_partition_h5(const fs::path& path, const PartitionData& p) {
     });
 }
 
-PartitionData read_partition_h5(const fs::path& path, const BondVectorSink& sink) {
+PartitionData read_partition_h5(const fs::path& path, const BondSinks& sinks) {
     h5::File file = h5::open_file(path, ErrorCode::InvalidModel);
     PartitionData p;
     {
@@ -107,26 +107,34 @@ PartitionData read_partition_h5(const fs::path& path, const BondVectorSink& sink
         p.material = h5::read_column<std::int32_t>(root, "material", n);
         p.bond_offset = h5::read_column<std::int64_t>(root, "bond_offset",
                                                       h5::ExpectedRows{p.id.size() + 1, "/id + 1"});
-        p.bond_partner = h5::read_column<std::int64_t>(root, "bond_partner");
-        const h5::ExpectedRows m{p.bond_partner.size(), "/bond_partner"};
-        if (sink) {
-            const h5::DatasetReader reader(root, "bond_vector", h5::Element::Float64, 3, m);
-            std::vector<Vec3> chunk;
-            const std::size_t step = std::size_t(1) << 20;
-            for (std::size_t first = 0; first < reader.rows(); first += step) {
-                chunk.resize(std::min(step, reader.rows() - first));
-                reader.read_rows(chunk.data(), first, chunk.size());
-                sink(reader.rows(), chunk);
-            }
-        } else {
-            p.bond_vector = h5::read_rows<double, 3>(root, "bond_vector", m);
-        }
-        p.bond_material = h5::read_column<std::int32_t>(root, "bond_material", m);
-        p.ghost_needs = h5::read_rows<std::int64_t, 2>(root, "ghost_needs");
-        if (p.bond_offset.front() != 0 ||
-            p.bond_offset.back() != static_cast<std::int64_t>(p.bond_partner.size())) {
+        // bond_partner sets the row count the other bond columns must have.
+        const h5::DatasetReader partners(root, "bond_partner", h5::Element::Int64, 0, std::nullopt);
+        const std::size_t rows = partners.rows();
+        const h5::ExpectedRows m{rows, "/bond_partner"};
+        if (p.bond_offset.front() != 0 || p.bond_offset.back() != static_cast<std::int64_t>(rows)) {
             throw Error(ErrorCode::InvalidModel, path.string() + ": /bond_offset is inconsistent");
         }
+        // A column to its sink chunk by chunk, or whole into `whole`.
+        auto column = [&](const h5::DatasetReader& reader, auto& whole, const auto& sink) {
+            using T = typename std::remove_reference_t<decltype(whole)>::value_type;
+            if (!sink) {
+                whole.resize(rows);
+                reader.read(whole.data());
+                return;
+            }
+            std::vector<T> chunk;
+            const std::size_t step = std::size_t(1) << 20;
+            for (std::size_t first = 0; first < rows; first += step) {
+                chunk.resize(std::min(step, rows - first));
+                reader.read_rows(chunk.data(), first, chunk.size());
+                sink(p, first, std::span<const T>(chunk));
+            }
+        };
+        column(partners, p.bond_partner, sinks.partner);
+        column(h5::DatasetReader(root, "bond_vector", h5::Element::Float64, 3, m), p.bond_vector, sinks.vector);
+        column(h5::DatasetReader(root, "bond_material", h5::Element::Int32, 0, m), p.bond_material,
+               sinks.material);
+        p.ghost_needs = h5::read_rows<std::int64_t, 2>(root, "ghost_needs");
     }
     file.close();
     return p;

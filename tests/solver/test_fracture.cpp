@@ -169,10 +169,13 @@ TEST_CASE("brittle tension: first failure at u*, peak stress 0.85-1.02 E u*/d",
         double max_un = 0;
         int above = 0;
         for (std::size_t i = 0; i < p.n_owned; ++i) {
+            Bonds::RowScratch scratch;
+            const Bonds::Row r = b.row(i, scratch);
             for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
                 if (b.state[k] != kIntact) continue;
-                const Vec3 dd = b.d[k];
-                const double un = dot(p.u[b.partner[k]] - p.u[i], (1.0 / norm(dd)) * dd);
+                const std::uint32_t slot = k - b.offset[i];
+                const Vec3 dd = b.d.table[r.dir[slot]].d;
+                const double un = dot(p.u[std::size_t(r.partner[slot])] - p.u[i], (1.0 / norm(dd)) * dd);
                 max_un = std::max(max_un, un);
                 if (un >= us) ++above;
             }

@@ -32,6 +32,8 @@ struct Outcome {
     std::size_t structured = 0;
     std::size_t regular_at_start = 0, regular_at_end = 0;
     std::size_t surface_at_start = 0; // class 4: masked vector kernels
+    std::size_t lattice_rows = 0;     // rows whose partners the lattice implies (Bonds)
+    std::size_t stored_partners = 0;  // partners the explicit rows store
     double dt = 0; // from the power iteration on the linearised operator
 };
 
@@ -60,6 +62,8 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     set_structured_kernels(true);
     const std::size_t regular_at_start = run->structured_particles(2);
     const std::size_t surface_at_start = run->structured_particles(4);
+    std::size_t lattice_rows = 0;
+    for (std::size_t i = 0; i < run->particles().n_owned; ++i) lattice_rows += run->bonds().lattice_row(i);
     for (int s = 0; s < 800; ++s) run->step(s % record_every == 0 || s == 799); // history now and then
     run->update_strain();
     Outcome o;
@@ -74,6 +78,8 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     o.structured = run->structured_particles();
     o.regular_at_start = regular_at_start;
     o.surface_at_start = surface_at_start;
+    o.lattice_rows = lattice_rows;
+    o.stored_partners = run->bonds().partner.size();
     o.dt = run->dt();
     o.regular_at_end = run->structured_particles(2);
     set_structured_simd("auto");
@@ -119,6 +125,8 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
         SECTION(k.name) {
             const Outcome general = run_block(k.nu, k.form, false);
             REQUIRE(general.structured == 0);
+            CHECK(general.lattice_rows == 0);
+            CHECK(general.stored_partners == general.state.size());
             INFO("broken bonds " << general.broken);
             REQUIRE(general.broken > 0);
             // The energy shear form with k_s > 0 gives regular particles the regular form of
@@ -151,6 +159,10 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                 CHECK(fast.structured == 12u * 12u * 12u);
                 CHECK(fast.regular_at_start == 1000u);
                 CHECK(fast.surface_at_start == 12u * 12u * 12u - 1000u);
+                // ... and every particle's partners are at the lattice offsets: no partner,
+                // vector or material is stored per bond copy (the same bits nonetheless).
+                CHECK(fast.lattice_rows == 12u * 12u * 12u);
+                CHECK(fast.stored_partners == 0u);
                 CHECK(fast.regular_at_end < fast.regular_at_start);
                 CHECK(fast.dt == reference.dt);
                 check_same_run(fast, reference);

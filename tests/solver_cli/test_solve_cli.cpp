@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 
 #include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 
@@ -13,6 +14,7 @@
 
 #include "../support/process.hpp"
 #include "dlsm/common/checkpoint.hpp"
+#include "dlsm/common/model_data.hpp"
 #include "dlsm/common/result_files.hpp"
 #include "dlsm/common/solver_exit.hpp"
 
@@ -241,6 +243,46 @@ TEST_CASE("every builder's small model validates and runs a few hundred steps", 
         CHECK(rc == dlsm::kSolveCompleted);
         CHECK(dlsm::read_run_manifest(tmp.path / (std::string(builder) + "-res")).status ==
               dlsm::RunStatus::Completed);
+    }
+}
+
+TEST_CASE("partner ids more than 2^31 apart give the bits of compact ids", "[cli][ids]") {
+    // The partition reader keeps partner ids as 32-bit differences to the owner's id while they
+    // fit and as the ids themselves otherwise: the same model renumbered id → 3·10⁹ id (order
+    // kept) takes the second path and must end in the same state, on 1 and 2 ranks.
+    TempDir tmp("ids");
+    const fs::path model = make_bar(tmp.path, "bar", {{"frame_interval", 100}}, 200);
+    dlsm::Model m = dlsm::load_model(model);
+    const std::int64_t scale = 3'000'000'000;
+    for (auto& id : m.data.particles.id) id *= scale;
+    for (auto& pair : m.data.bonds.pairs) pair = {pair[0] * scale, pair[1] * scale};
+    const fs::path far = tmp.path / "far";
+    dlsm::save_model(far, m.config, m.data);
+    for (int np : {1, 2}) {
+        INFO(np << " ranks");
+        const fs::path ra = tmp.path / ("r" + std::to_string(np)), rb = tmp.path / ("rf" + std::to_string(np));
+        REQUIRE(solve(np, model, ra, ra) == 0);
+        REQUIRE(solve(np, far, rb, rb) == 0);
+        const auto ma = dlsm::read_run_manifest(ra), mb = dlsm::read_run_manifest(rb);
+        REQUIRE(ma.frames.size() == mb.frames.size());
+        REQUIRE(ma.frames.size() >= 2);
+        for (const auto& f : ma.frames) {
+            auto gather = [&](const fs::path& dir, std::int64_t divide) {
+                std::map<std::int64_t, std::tuple<dlsm::Vec3, dlsm::Vec3, dlsm::Sym6, float>> all;
+                for (int r = 0; r < np; ++r) {
+                    const auto fr = dlsm::read_frame_h5(dir / dlsm::frame_file_name(f.frame, r));
+                    for (std::size_t i = 0; i < fr.size(); ++i) {
+                        all[fr.id[i] / divide] = {fr.displacement[i], fr.velocity[i], fr.strain[i], fr.damage[i]};
+                    }
+                }
+                return all;
+            };
+            INFO("frame " << f.frame);
+            const auto fa = gather(ra, 1), fb = gather(rb, scale);
+            REQUIRE(fa.size() == m.data.particles.size());
+            CHECK(fa == fb); // bit-exact
+        }
+        CHECK(slurp(ra / "history.csv") == slurp(rb / "history.csv"));
     }
 }
 

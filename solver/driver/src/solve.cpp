@@ -11,6 +11,8 @@
 #include <fstream>
 #include <functional>
 #include <iostream>
+#include <limits>
+#include <span>
 #include <sstream>
 #include <unordered_map>
 
@@ -92,32 +94,76 @@ std::string format_number(double x) {
     return buf;
 }
 
-// Moves the partition's columns into the LocalModel (no second copy at the set-up peak).
-// `directions` and `bond_direction`: the bond vectors of p as distinct vectors and per-copy
-// indices into them, built while p was read (read_partition_h5 with a sink; p.bond_vector empty).
-physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config,
-                                   std::vector<Vec3>&& directions,
-                                   std::vector<std::uint32_t>&& bond_direction) {
-    physics::LocalModel m;
+// Moves the partition's columns into the LocalModel (no second copy at the set-up peak). The
+// bond columns were condensed while p was read (read_partition_h5 with sinks; p's left empty):
+// `bonds` holds them (partners, direction indices into `directions`, materials).
+physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config, physics::LocalModel&& bonds) {
+    physics::LocalModel m = std::move(bonds);
     m.gid = std::move(p.id);
     m.x0 = std::move(p.position);
     m.volume = std::move(p.volume);
     m.radius = std::move(p.radius);
     m.material = std::move(p.material);
     m.bond_offset.assign(p.bond_offset.begin(), p.bond_offset.end());
-    m.bond_partner = std::move(p.bond_partner);
-    m.bond_material = std::move(p.bond_material);
-    m.directions = std::move(directions);
-    m.bond_direction = std::move(bond_direction);
-    if (m.bond_direction.size() != m.bond_partner.size()) {
-        throw Error(ErrorCode::InvalidModel, "partition: bond_vector and bond_partner differ in length");
-    }
     m.global_bounds = p.global_bounds;
     m.subdomain = physics::make_subdomain(config, p.global_bounds, p.decomposition, p.coords);
     m.global_particles = p.global_particles;
     m.global_bonds = p.global_bonds;
     m.measured_alpha = p.measured_alpha;
     return m;
+}
+
+// The sinks read_partition_h5 hands the bond columns to: partners as differences to the
+// owner's id while they fit 32 bits (else as ids), vectors as indices into the distinct
+// directions, materials as 16-bit indices (Error(InvalidModel) naming a value outside).
+BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalModel& m,
+                           physics::DirectionTable& table, std::size_t& owner) {
+    BondSinks s;
+    s.partner = [&m, &owner](const PartitionData& p, std::size_t first, std::span<const std::int64_t> chunk) {
+        if (first == 0) {
+            owner = 0;
+            m.bond_partner_delta.reserve(std::size_t(p.bond_offset.back()));
+        }
+        for (std::size_t c = 0; c < chunk.size(); ++c) {
+            const std::size_t k = first + c;
+            while (std::int64_t(k) >= p.bond_offset[owner + 1]) ++owner;
+            if (!m.bond_partner.empty()) {
+                m.bond_partner.push_back(chunk[c]);
+                continue;
+            }
+            const std::int64_t delta = chunk[c] - p.id[owner];
+            if (delta >= std::numeric_limits<std::int32_t>::min() &&
+                delta <= std::numeric_limits<std::int32_t>::max()) {
+                m.bond_partner_delta.push_back(std::int32_t(delta));
+                continue;
+            }
+            // A difference beyond 32 bits: this rank keeps the ids themselves.
+            m.bond_partner.reserve(std::size_t(p.bond_offset.back()));
+            std::size_t o = 0;
+            for (std::size_t j = 0; j < m.bond_partner_delta.size(); ++j) {
+                while (std::int64_t(j) >= p.bond_offset[o + 1]) ++o;
+                m.bond_partner.push_back(p.id[o] + m.bond_partner_delta[j]);
+            }
+            std::vector<std::int32_t>().swap(m.bond_partner_delta);
+            m.bond_partner.push_back(chunk[c]);
+        }
+    };
+    s.vector = [&m, &table](const PartitionData& p, std::size_t first, std::span<const Vec3> chunk) {
+        if (first == 0) m.bond_direction.reserve(std::size_t(p.bond_offset.back()));
+        for (const Vec3& d : chunk) m.bond_direction.push_back(table.index_of(d));
+    };
+    s.material = [&m, file](const PartitionData& p, std::size_t first, std::span<const std::int32_t> chunk) {
+        if (first == 0) m.bond_material.reserve(std::size_t(p.bond_offset.back()));
+        for (std::size_t c = 0; c < chunk.size(); ++c) {
+            if (chunk[c] < 0 || chunk[c] > 65535) {
+                throw Error(ErrorCode::InvalidModel, file.string() + ": /bond_material of bond copy " +
+                                                         std::to_string(first + c) + " is " +
+                                                         std::to_string(chunk[c]) + ", not in 0 .. 65535");
+            }
+            m.bond_material.push_back(std::uint16_t(chunk[c]));
+        }
+    };
+    return s;
 }
 
 PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
@@ -141,10 +187,13 @@ PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
     p.radius = m.radius;
     p.material = m.material;
     p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
-    p.bond_partner = m.bond_partner;
+    p.bond_partner.resize(m.bond_copies());
+    for (std::size_t i = 0; i < m.gid.size(); ++i) {
+        for (std::uint32_t k = m.bond_offset[i]; k < m.bond_offset[i + 1]; ++k) p.bond_partner[k] = m.partner_gid(i, k);
+    }
     p.bond_vector.resize(m.bond_direction.size());
     for (std::size_t k = 0; k < m.bond_direction.size(); ++k) p.bond_vector[k] = m.bond_vector(k);
-    p.bond_material = m.bond_material;
+    p.bond_material.assign(m.bond_material.begin(), m.bond_material.end());
     p.ghost_needs = needs;
     return p;
 }
@@ -281,16 +330,13 @@ int Run::setup() {
             // (it releases the bond columns once it has its own arrays): the set-up peak.
             physics::LocalModel local;
             {
-                // The 24-byte bond vectors are condensed chunk by chunk into 4-byte indices
-                // into the distinct directions as they are read (never all held at once).
-                std::vector<Vec3> directions;
-                std::vector<std::uint32_t> bond_direction;
-                physics::DirectionTable table(directions);
-                PartitionData part = read_partition_h5(
-                    file, [&](std::size_t total, const std::vector<Vec3>& chunk) {
-                        bond_direction.reserve(total);
-                        for (const Vec3& d : chunk) bond_direction.push_back(table.index_of(d));
-                    });
+                // The bond columns are condensed chunk by chunk as they are read (never all
+                // held at once): partners as 32-bit differences, the 24-byte vectors as 4-byte
+                // indices into the distinct directions, materials as 16-bit indices.
+                physics::LocalModel bonds;
+                physics::DirectionTable table(bonds.directions);
+                std::size_t owner = 0;
+                PartitionData part = read_partition_h5(file, condensing_sinks(file, bonds, table, owner));
                 if (part.rank != comm_.rank() || part.nranks != nranks ||
                     part.model_fingerprint != fingerprint_) {
                     throw Error(ErrorCode::InvalidModel,
@@ -298,8 +344,7 @@ int Run::setup() {
                 }
                 global_particles_ = part.global_particles;
                 global_bonds_ = part.global_bonds;
-                local = to_local_model(std::move(part), config_, std::move(directions),
-                                       std::move(bond_direction));
+                local = to_local_model(std::move(part), config_, std::move(bonds));
             }
             sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_);
         });
@@ -441,10 +486,15 @@ void Run::checkpoint(std::int64_t step) {
     d.id.assign(p.gid.begin(), p.gid.begin() + std::ptrdiff_t(n));
     d.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n));
     d.v.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n));
-    for (std::size_t k = 0; k < b.size(); ++k) {
-        d.bond_partner.push_back(p.gid[b.partner[k]]);
-        d.bond_state.push_back(b.state[k]);
+    d.bond_partner.reserve(b.size());
+    for (std::size_t i = 0; i < n; ++i) {
+        physics::Bonds::RowScratch scratch;
+        const physics::Bonds::Row r = b.row(i, scratch);
+        for (std::uint32_t k = 0; k < b.offset[i + 1] - b.offset[i]; ++k) {
+            d.bond_partner.push_back(p.gid[std::size_t(r.partner[k])]);
+        }
     }
+    d.bond_state.assign(b.state.begin(), b.state.end());
     d.damage_n = b.damage_n.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_n; // D_n ≡ 0 unstored
     d.damage_s = b.damage_s.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_s; // D_s ≡ 0 unstored
     d.bond_slip = b.slip;
@@ -522,10 +572,16 @@ void Run::restore() {
                 p.u[i] = d.u[i];
                 p.v[i] = d.v[i];
             }
-            for (std::size_t k = 0; k < b.size(); ++k) {
-                if (d.bond_partner[k] != p.gid[b.partner[k]]) {
-                    throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
+            for (std::size_t i = 0; i < n; ++i) {
+                physics::Bonds::RowScratch scratch;
+                const physics::Bonds::Row r = b.row(i, scratch);
+                for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
+                    if (d.bond_partner[k] != p.gid[std::size_t(r.partner[k - b.offset[i]])]) {
+                        throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
+                    }
                 }
+            }
+            for (std::size_t k = 0; k < b.size(); ++k) {
                 b.state[k] = static_cast<std::uint8_t>(d.bond_state[k]);
                 if (!b.damage_n.empty()) b.damage_n[k] = d.damage_n[k];
                 if (!b.damage_s.empty()) b.damage_s[k] = d.damage_s[k];

@@ -65,8 +65,10 @@ void Simulation::search_contacts() {
                         const double lim = p_.radius[i] + p_.radius[j] + contact_skin_;
                         if (dot(dd, dd) >= lim * lim) continue;
                         bool bonded = false;
-                        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-                            if (b_.partner[k] == j) {
+                        Bonds::RowScratch scratch;
+                        const Bonds::Row r = b_.row(i, scratch);
+                        for (std::uint32_t k = 0; k < b_.offset[i + 1] - b_.offset[i]; ++k) {
+                            if (r.partner[k] == j) {
                                 bonded = true;
                                 break;
                             }

@@ -179,7 +179,13 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
             for (const LocalBond& lb : list) {
                 m.bond_partner.push_back(lb.partner_gid);
                 m.bond_direction.push_back(directions.index_of(lb.d));
-                m.bond_material.push_back(lb.material);
+                if (lb.material < 0 || lb.material > 65535) {
+                    throw Error(ErrorCode::InvalidModel,
+                                "bond (" + std::to_string(ps.id[owned[r][k]]) + ", " +
+                                    std::to_string(lb.partner_gid) + "): bond material " +
+                                    std::to_string(lb.material) + " is not in 0 .. 65535");
+                }
+                m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
                 const int o = owner[model_index.at(lb.partner_gid)];
                 if (o != r) needs.push_back({lb.partner_gid, o});
             }

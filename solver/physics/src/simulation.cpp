@@ -1,6 +1,7 @@
 #include "dlsm/physics/simulation.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -106,65 +107,109 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     halo_.build(p_, model.subdomain, ghost_width_, comm_);
 
     // 3. Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
-    //    reference position is x_i + d: the right periodic image).
+    //    reference position is x_i + d: the right periodic image). SC-18 rows the structured
+    //    kernels serve with partners at the lattice offsets keep no partner, vector or material
+    //    of their own (Bonds, "lattice row"): only the other rows' are stored.
     b_.offset = std::move(model.bond_offset);
-    const std::size_t nb = model.bond_partner.size();
-    { // `where` (gid → local entries) lives only while the partners are resolved
-        std::unordered_multimap<std::int64_t, std::int32_t> where;
-        where.reserve(p_.size());
-        for (std::size_t i = 0; i < p_.size(); ++i) where.emplace(p_.gid[i], std::int32_t(i));
-        b_.partner.resize(nb);
-        // The distinct reference vectors (BondVectors) are the model's directions; the bond copies'
-        // indices into them are taken over as they are.
-        b_.d.table.clear();
-        b_.d.table.reserve(model.directions.size());
-        for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
-        b_.d.index = std::move(model.bond_direction);
-        // Bond materials first (the model's 4-byte column released before the partners are
-        // resolved: the set-up's memory peak).
-        b_.type.resize(nb);
+    const std::size_t nb = b_.offset.empty() ? 0 : b_.offset.back();
+    const std::size_t partners =
+        model.bond_partner_delta.empty() ? model.bond_partner.size() : model.bond_partner_delta.size();
+    if (b_.offset.size() != n + 1 || partners != nb || model.bond_direction.size() != nb ||
+        model.bond_material.size() != nb) {
+        throw Error(ErrorCode::InvalidModel, "bond columns of " + std::to_string(nb) +
+                                                 " copies do not match the bond offsets of " +
+                                                 std::to_string(n) + " particles");
+    }
+    // The distinct reference vectors (BondVectors) are the model's directions.
+    b_.d.table.clear();
+    b_.d.table.reserve(model.directions.size());
+    for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
+    {
+        // Bond materials (the model's column taken over).
+        std::vector<std::uint16_t> copy_type = std::move(model.bond_material);
         for (std::size_t k = 0; k < nb; ++k) {
-            const std::int32_t material = model.bond_material[k];
-            if (material < 0 || std::size_t(material) >= b_.params.size()) {
+            if (std::size_t(copy_type[k]) >= b_.params.size()) {
                 throw Error(ErrorCode::InvalidModel,
-                            "bond material " + std::to_string(material) + " of bond copy " +
+                            "bond material " + std::to_string(copy_type[k]) + " of bond copy " +
                                 std::to_string(k) + " is not one of the " +
                                 std::to_string(b_.params.size()) + " materials");
             }
-            b_.type[k] = static_cast<std::uint16_t>(material);
         }
-        std::vector<std::int32_t>().swap(model.bond_material);
+        // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and
+        // the time step use them), the particles the structured kernels may take marked.
+        sc_setup(model.bond_direction, copy_type);
+        // gid → local entries (owned and ghosts; a periodic image shares its gid), sorted.
+        std::vector<std::pair<std::int64_t, std::int32_t>> where(p_.size());
+        for (std::size_t i = 0; i < p_.size(); ++i) where[i] = {p_.gid[i], std::int32_t(i)};
+        std::sort(where.begin(), where.end());
         const double tol = 1e-6 * spacing_;
-        for (std::size_t i = 0; i < n; ++i) {
-            for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-                const Vec3& bond_d = b_.d.table[b_.d.index[k]].d;
-                const std::int64_t partner_gid = model.bond_partner[k];
-                const Vec3 target = p_.x0[i] + bond_d;
-                std::int32_t found = -1;
-                auto [lo, hi] = where.equal_range(partner_gid);
-                for (auto it = lo; it != hi; ++it) {
-                    const Vec3 diff = p_.x0[it->second] - target;
-                    if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
-                        std::fabs(diff[2]) <= tol) {
-                        found = it->second;
-                        break;
-                    }
+        auto resolve = [&](std::size_t i, std::size_t k) {
+            const Vec3& bond_d = b_.d.table[model.bond_direction[k]].d;
+            const std::int64_t partner_gid = model.bond_partner_delta.empty()
+                                                 ? model.bond_partner[k]
+                                                 : p_.gid[i] + model.bond_partner_delta[k]; // (gid moved to p_)
+            const Vec3 target = p_.x0[i] + bond_d;
+            auto it = std::lower_bound(where.begin(), where.end(),
+                                       std::pair<std::int64_t, std::int32_t>{partner_gid, std::numeric_limits<std::int32_t>::min()});
+            for (; it != where.end() && it->first == partner_gid; ++it) {
+                const Vec3 diff = p_.x0[it->second] - target;
+                if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol && std::fabs(diff[2]) <= tol) {
+                    return it->second;
                 }
-                if (found < 0) {
-                    std::ostringstream msg;
-                    msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle "
-                        << partner_gid << " is neither owned by nor a ghost on rank "
-                        << comm_.rank() << " (ghost layer " << ghost_width_ << " m)";
-                    throw Error(ErrorCode::InvalidModel, msg.str());
-                }
-                b_.partner[k] = found;
             }
+            std::ostringstream msg;
+            msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle " << partner_gid
+                << " is neither owned by nor a ghost on rank " << comm_.rank() << " (ghost layer "
+                << ghost_width_ << " m)";
+            throw Error(ErrorCode::InvalidModel, msg.str());
+        };
+        sc_find_offsets(resolve);
+        const bool compact = sc_regular_;
+        std::vector<std::int32_t> row;
+        if (compact) {
+            b_.xrow.assign(n, 0);
+        } else {
+            b_.partner.resize(nb);
+        }
+        for (std::size_t i = 0; i < n; ++i) {
+            const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
+            row.resize(end - o);
+            for (std::uint32_t k = o; k < end; ++k) row[k - o] = resolve(i, k);
+            if (!compact) {
+                std::copy(row.begin(), row.end(), b_.partner.begin() + o);
+                continue;
+            }
+            bool at_offsets = sc_cls_[i] != 0;
+            std::uint32_t m = at_offsets ? b_.lattice.mask[i] : 0;
+            for (std::size_t s = 0; m != 0 && at_offsets; ++s, m &= m - 1) {
+                at_offsets = std::int64_t(row[s]) ==
+                             std::int64_t(i) + b_.lattice.off[std::size_t(__builtin_ctz(m))];
+            }
+            if (at_offsets) {
+                b_.xrow[i] = Bonds::kLatticeRow;
+                continue;
+            }
+            b_.xrow[i] = std::uint32_t(b_.partner.size());
+            b_.partner.insert(b_.partner.end(), row.begin(), row.end());
+            b_.d.index.insert(b_.d.index.end(), model.bond_direction.begin() + o,
+                              model.bond_direction.begin() + end);
+            b_.type.insert(b_.type.end(), copy_type.begin() + o, copy_type.begin() + end);
+        }
+        if (compact) {
+            b_.partner.shrink_to_fit();
+            b_.d.index.shrink_to_fit();
+            b_.type.shrink_to_fit();
+        } else {
+            b_.d.index = std::move(model.bond_direction);
+            b_.type = std::move(copy_type);
         }
     }
     // The model's bond columns are not needed any more: released before the per-bond state
     // is allocated (the set-up's memory peak).
     // (swap with empty vectors: `v = {}` would keep the capacity)
     std::vector<std::int64_t>().swap(model.bond_partner);
+    std::vector<std::int32_t>().swap(model.bond_partner_delta);
+    std::vector<std::uint32_t>().swap(model.bond_direction);
     // The state arrays, owned + ghost (f owned only); W of the energy shear form
     // (shear_force_pass) only when some bond has k_s.
     p_.u.assign(p_.size(), Vec3{});
@@ -172,9 +217,6 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     p_.f.assign(n, Vec3{});
     p_.strain.assign(p_.size(), Sym6{});
     if (p_.uses_shear_w) p_.shear_w.assign(p_.size());
-    // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and the
-    // time step use them), particles for the structured kernels marked.
-    sc_setup();
     b_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.
     if (any_softening_) b_.damage_n.assign(nb, 0.0);
@@ -185,10 +227,14 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     if (has_macro_) {
         b_.macro_du.assign(nb, Vec3{});
         const Vec3& period = model.subdomain.period;
-        for (std::size_t k = 0; k < nb; ++k) {
-            const Image& img = p_.image[b_.partner[k]];
-            const Vec3 shift{img[0] * period[0], img[1] * period[1], img[2] * period[2]};
-            b_.macro_du[k] = mul(e, shift);
+        Bonds::RowScratch scratch;
+        for (std::size_t i = 0; i < n; ++i) {
+            const Bonds::Row r = b_.row(i, scratch);
+            for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+                const Image& img = p_.image[r.partner[k - b_.offset[i]]];
+                const Vec3 shift{img[0] * period[0], img[1] * period[1], img[2] * period[2]};
+                b_.macro_du[k] = mul(e, shift);
+            }
         }
     }
     const bool friction = std::any_of(b_.params.begin(), b_.params.end(),
@@ -215,9 +261,12 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
 
 void Simulation::update_lsq(std::size_t i) {
     Sym6 a{};
-    for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
+    Bonds::RowScratch scratch;
+    const Bonds::Row r = b_.row(i, scratch);
+    const std::uint32_t o = b_.offset[i];
+    for (std::uint32_t k = o; k < b_.offset[i + 1]; ++k) {
         if (b_.state[k] == kBroken) continue;
-        add_self_outer(a, b_.d[k]);
+        add_self_outer(a, b_.d.table[r.dir[k - o]].d);
     }
     Sym6 inv{};
     if (!invert_sym(a, inv)) {
@@ -332,18 +381,28 @@ void Simulation::apply_initial_conditions(const LocalModel& model) {
 // -------------------------------------------------------------------------------------------
 // Time step
 
+// The iterate x lives in the owned displacements (K x = −f of the linearised compute_forces, as
+// apply_stiffness), so the iteration holds two per-particle sums of its own and, only when the
+// initial displacement is not all +0, a copy of it (set-up memory).
 double Simulation::power_iteration_lambda(int iterations) {
     const std::size_t n = p_.n_owned;
-    std::vector<Vec3> x(n), kx(n);
+    const bool zero_u = std::all_of(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), [](const Vec3& v) {
+        return std::bit_cast<std::uint64_t>(v[0]) == 0 && std::bit_cast<std::uint64_t>(v[1]) == 0 &&
+               std::bit_cast<std::uint64_t>(v[2]) == 0;
+    });
+    std::vector<Vec3> saved;
+    if (!zero_u) saved.assign(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n));
+    Vec3* const x = p_.u.data();
     for (std::size_t i = 0; i < n; ++i) {
         x[i] = {unit_hash(p_.gid[i], 0), unit_hash(p_.gid[i], 1), unit_hash(p_.gid[i], 2)};
     }
     double lambda = 0;
     std::vector<std::vector<double>> terms(2, std::vector<double>(n));
     for (int it = 0; it < iterations; ++it) {
-        apply_stiffness(x, kx);
+        compute_forces(false, true);
         for (std::size_t i = 0; i < n; ++i) {
-            terms[0][i] = dot(x[i], kx[i]);
+            const Vec3 kx = -1.0 * p_.f[i];
+            terms[0][i] = dot(x[i], kx);
             terms[1][i] = p_.mass[i] * dot(x[i], x[i]);
         }
         const auto s = reproducible_sums(comm_, terms);
@@ -352,12 +411,17 @@ double Simulation::power_iteration_lambda(int iterations) {
         double big = 0;
         for (std::size_t i = 0; i < n; ++i) {
             const double w = 1.0 / p_.mass[i];
-            x[i] = w * kx[i];
+            x[i] = w * (-1.0 * p_.f[i]);
             big = std::max({big, std::fabs(x[i][0]), std::fabs(x[i][1]), std::fabs(x[i][2])});
         }
         big = comm_.max_of(big);
         if (!(big > 0)) break;
-        for (auto& xi : x) xi = (1.0 / big) * xi;
+        for (std::size_t i = 0; i < n; ++i) x[i] = (1.0 / big) * x[i];
+    }
+    if (zero_u) {
+        std::fill(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), Vec3{});
+    } else {
+        std::copy(saved.begin(), saved.end(), p_.u.begin());
     }
     return lambda;
 }
@@ -378,8 +442,10 @@ void Simulation::choose_time_step() {
         double closed = std::numeric_limits<double>::infinity();
         for (std::size_t i = 0; i < p_.n_owned; ++i) {
             double kn = 0;
+            Bonds::RowScratch scratch;
+            const Bonds::Row r = b_.row(i, scratch);
             for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-                kn = std::max(kn, b_.params[b_.type[k]].kn);
+                kn = std::max(kn, b_.params[r.type[k - b_.offset[i]]].kn);
             }
             if (kn > 0) closed = std::min(closed, std::sqrt(p_.mass[i] / (3.0 * kn)));
         }
@@ -481,9 +547,7 @@ void Simulation::strain_pass() {
     const std::size_t n = p_.n_owned;
     const bool macro = has_macro_;
     const std::uint32_t* const offset = b_.offset.data();
-    const std::int32_t* const partner = b_.partner.data();
     const std::uint8_t* const state = b_.state.data();
-    const std::uint32_t* const gidx = b_.d.index.data();
     const BondGeometry* const geom = b_.d.table.data();
     const Vec3* const u = p_.u.data();
     const bool sc = sc_on_ && !macro; // the structured kernel takes its particles
@@ -497,11 +561,14 @@ void Simulation::strain_pass() {
         // B_i = Σ_j Δu_ij ⊗ x_ij over the intact bonds, in bond order (eq. 1).
         Mat3 bmat{};
         const Vec3 ui = u[i];
-        for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        const std::uint32_t o = offset[i];
+        for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
             if (state[k] == kBroken) continue;
-            Vec3 du = u[partner[k]] - ui;
+            Vec3 du = u[r.partner[k - o]] - ui;
             if (macro) du += b_.macro_du[k];
-            add_outer(bmat, du, geom[gidx[k]].d);
+            add_outer(bmat, du, geom[r.dir[k - o]].d);
         }
         // ε_i = sym(B_i A_i⁻¹): least-squares displacement gradient, symmetric part.
         p_.strain[i] = sym_product(bmat, p_.a_inv(i));
@@ -534,11 +601,8 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     if (virial) virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
     const std::uint32_t* const offset = b_.offset.data();
-    const std::int32_t* const partner = b_.partner.data();
     std::uint8_t* const state = b_.state.data();
-    const std::uint32_t* const gidx = b_.d.index.data();
     const BondGeometry* const geom = b_.d.table.data();
-    const std::uint16_t* const type = b_.type.data();
     const BondParams* const params = b_.params.data();
     const Vec3* const u = p_.u.data();
     const Sym6* const strain = p_.strain.data();
@@ -556,15 +620,18 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
         const Vec3 ui = u[i];
         Sym6 ei{};
         if constexpr (kShear) ei = strain[i];
-        for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
-            const std::int32_t j = partner[k];
-            const BondGeometry& g = geom[gidx[k]];
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        const std::uint32_t o = offset[i];
+        for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
+            const std::int32_t j = r.partner[k - o];
+            const BondGeometry& g = geom[r.dir[k - o]];
             const Vec3 d = g.d;
             const Vec3 nrm = g.n; // (1/|d|) d
             Vec3 du = u[j] - ui;
             if (macro) du += b_.macro_du[k];
             const double un = dot(du, nrm); // normal deformation (m), > 0 in tension
-            const BondParams& bp = params[type[k]];
+            const BondParams& bp = params[r.type[k - o]];
             Vec3 fk{};
             if (state[k] == kIntact) {
                 double dn = any_softening_ ? b_.damage_n[k] : 0.0;
@@ -669,9 +736,7 @@ void Simulation::shear_force_pass(bool record) {
     const std::size_t n = p_.n_owned;
     const bool virial = measure_virial_;
     const std::uint32_t* const offset = b_.offset.data();
-    const std::int32_t* const partner = b_.partner.data();
     const std::uint8_t* const state = b_.state.data();
-    const std::uint32_t* const gidx = b_.d.index.data();
     const BondGeometry* const geom = b_.d.table.data();
     const Mat3Field& w = p_.shear_w;
     const bool sc = sc_on_ && !virial; // the structured kernel takes its particles
@@ -684,10 +749,13 @@ void Simulation::shear_force_pass(bool record) {
         Vec3 force{}, sum_d{};
         const Mat3 wi = w.get(i);
         Mat3 vir{};
-        for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k) {
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        const std::uint32_t o = offset[i];
+        for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
             if (state[k] == kBroken) continue;
-            const Vec3& d = geom[gidx[k]].d;
-            const Mat3 wj = w.get(std::size_t(partner[k]));
+            const Vec3& d = geom[r.dir[k - o]].d;
+            const Mat3 wj = w.get(std::size_t(r.partner[k - o]));
             force += mul(wj, d);
             sum_d += d;
             if (virial) add_outer(vir, 0.5 * mul(wi + wj, d), d);

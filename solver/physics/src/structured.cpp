@@ -13,8 +13,8 @@
 // agree bit for bit.
 //
 // Classes (sc_cls_, per owned particle): 0 the general loops; 1 the scalar kernels here (bonds
-// a canonical subset, present ones marked in sc_mask_); 2 "regular": all 18 bonds, all intact,
-// partners at the fixed local offsets i + sc_off_[K] (an interior particle of this rank's
+// a canonical subset, present ones marked in b_.lattice.mask); 2 "regular": all 18 bonds, all intact,
+// partners at the fixed local offsets i + b_.lattice.off[K] (an interior particle of this rank's
 // lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels; 4:
 // some bonds absent — a surface particle — the present ones intact at the offsets):
 // consecutive class-2 and class-4 particles run as one vector of lanes (masked if a lane lacks
@@ -42,6 +42,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
+#include <functional>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -75,7 +76,8 @@ struct BondConsts {
 };
 
 // ---- scalar kernels: one particle, its present bonds in canonical order -----------------------
-// `slot` walks the particle's bond copies: bond K, when present (bit K of `mask`), is copy slot.
+// `slot` walks the particle's bond copies from 0: bond K, when present (bit K of `mask`), is copy
+// slot of the row (partner: Bonds::row's view, state: the row's first copy on).
 
 struct StrainAcc {
     double b[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
@@ -419,11 +421,13 @@ std::string structured_simd() {
     return k == nullptr ? "none" : k->name;
 }
 
-void Simulation::sc_setup() {
+void Simulation::sc_setup(const std::vector<std::uint32_t>& dir_index,
+                          const std::vector<std::uint16_t>& copy_type) {
     sc_on_ = false;
+    sc_regular_ = false;
     sc_cls_.clear();
-    sc_mask_.clear();
-    sc_type_.clear();
+    b_.lattice.mask.clear();
+    b_.lattice.type.clear();
     if (config_.lattice.type != LatticeType::SC18) return;
     // Canonical geometry d = a·s, n = d/|d|, with the operations the table uses.
     const double a = spacing_;
@@ -437,8 +441,11 @@ void Simulation::sc_setup() {
     }
     // Snap the distinct bond vectors that are lattice vectors up to rounding to the canonical
     // ones: exact zeros where the lattice has them, the same vector in both copies of a bond.
+    // A lattice row's copies of direction K take the first such entry (the same bits).
     const double tol = 1e-6 * a;
     std::vector<std::int8_t> dir_of(b_.d.table.size(), -1);
+    b_.lattice.entry.fill(0);
+    std::array<bool, 18> seen{};
     for (std::size_t e = 0; e < b_.d.table.size(); ++e) {
         const Vec3 d = b_.d.table[e].d;
         for (int k = 0; k < 18; ++k) {
@@ -447,6 +454,8 @@ void Simulation::sc_setup() {
                 std::fabs(d[2] - c[2]) <= tol) {
                 b_.d.table[e] = sc_geom_[std::size_t(k)];
                 dir_of[e] = std::int8_t(k);
+                if (!seen[std::size_t(k)]) b_.lattice.entry[std::size_t(k)] = std::uint32_t(e);
+                seen[std::size_t(k)] = true;
                 break;
             }
         }
@@ -454,8 +463,8 @@ void Simulation::sc_setup() {
     if (!g_structured || any_softening_ || any_shear_law_) return;
     const std::size_t n = p_.n_owned;
     sc_cls_.assign(n, 0);
-    sc_mask_.assign(n, 0);
-    sc_type_.assign(n, 0);
+    b_.lattice.mask.assign(n, 0);
+    b_.lattice.type.assign(n, 0);
     std::size_t structured = 0;
     for (std::size_t i = 0; i < n; ++i) {
         const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
@@ -464,43 +473,50 @@ void Simulation::sc_setup() {
         int last = -1;
         std::uint32_t mask = 0;
         for (std::uint32_t k = o; k < end && ok; ++k) {
-            const int dir = dir_of[b_.d.index[k]];
-            ok = dir > last && b_.type[k] == b_.type[o];
+            const int dir = dir_of[dir_index[k]];
+            ok = dir > last && copy_type[k] == copy_type[o];
             last = dir;
             if (ok) mask |= 1u << dir;
         }
         if (ok) {
             sc_cls_[i] = 1;
-            sc_mask_[i] = mask;
-            sc_type_[i] = b_.type[o];
+            b_.lattice.mask[i] = mask;
+            b_.lattice.type[i] = copy_type[o];
             ++structured;
         }
     }
     sc_on_ = structured > 0;
     if (!sc_on_) {
         sc_cls_.clear();
-        sc_mask_.clear();
-        sc_type_.clear();
-        return;
+        b_.lattice.mask.clear();
+        b_.lattice.type.clear();
     }
-    // The local offsets of the 18 partners of an interior particle: from the first particle
-    // with all 18 bonds whose partners are all owned (lattice order x fastest:
-    // i + s_x + n_x (s_y + n_y s_z) in the rank's block).
+    // (the offsets follow once partners can be resolved: sc_find_offsets; class 2 is assigned
+    // by sc_classify once bond states and least-squares sets exist)
+}
+
+// The local offsets of the 18 partners of an interior particle: from the first particle with
+// all 18 bonds whose partners are all owned (lattice order x fastest: i + s_x + n_x (s_y + n_y s_z)
+// in the rank's block). resolve(i, k): the local index of copy k's partner.
+void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve) {
     sc_regular_ = false;
+    if (!sc_on_) return;
+    const std::size_t n = p_.n_owned;
+    auto& off = b_.lattice.off;
     for (std::size_t i = 0; i < n && !sc_regular_; ++i) {
-        if (sc_cls_[i] == 0 || sc_mask_[i] != kAllBonds) continue;
+        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds) continue;
         const std::uint32_t o = b_.offset[i];
         bool owned = true;
-        for (std::uint32_t k = 0; k < 18; ++k) owned = owned && std::size_t(b_.partner[o + k]) < n;
-        if (!owned) continue;
-        for (std::uint32_t k = 0; k < 18; ++k) {
-            sc_off_[k] = std::int64_t(b_.partner[o + k]) - std::int64_t(i);
+        for (std::uint32_t k = 0; k < 18 && owned; ++k) {
+            const std::int32_t j = resolve(i, o + k);
+            owned = std::size_t(j) < n;
+            off[k] = std::int64_t(j) - std::int64_t(i);
         }
-        sc_off_min_ = *std::min_element(sc_off_.begin(), sc_off_.end());
-        sc_off_max_ = *std::max_element(sc_off_.begin(), sc_off_.end());
+        if (!owned) continue;
+        sc_off_min_ = *std::min_element(off.begin(), off.end());
+        sc_off_max_ = *std::max_element(off.begin(), off.end());
         sc_regular_ = true;
     }
-    // (class 2 is assigned by sc_classify once bond states and least-squares sets exist)
 }
 
 // Classes 3 and 2 (regular) for the class-1 particles with all 18 bonds intact, a valid
@@ -519,15 +535,18 @@ void Simulation::sc_classify() {
         sc_cls_[i] = 1;
         if (!p_.lsq_ok(i)) continue;
         const std::uint32_t o = b_.offset[i];
-        const DamageEvaluator& law = b_.params[b_.type[o]].normal;
+        const DamageEvaluator& law = b_.params[b_.lattice.type[i]].normal;
         if (law.can_break() && !law.brittle()) continue;
-        const std::uint32_t mask = sc_mask_[i];
+        const std::uint32_t mask = b_.lattice.mask[i];
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
         bool intact = true, at_offsets = sc_regular_;
         std::uint32_t k = o;
         for (int dir = 0; dir < 18; ++dir) {
             if (((mask >> dir) & 1u) == 0) continue;
             intact = intact && b_.state[k] == kIntact;
-            at_offsets = at_offsets && std::int64_t(b_.partner[k]) == std::int64_t(i) + sc_off_[std::size_t(dir)];
+            at_offsets = at_offsets && std::int64_t(r.partner[k - o]) ==
+                                           std::int64_t(i) + b_.lattice.off[std::size_t(dir)];
             ++k;
         }
         if (!intact) continue;
@@ -555,9 +574,9 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
     const std::int64_t first = std::int64_t(b);
     if (first + sc_off_min_ >= 0 && first + sc_off_max_ + lanes <= size) return &view;
     std::uint32_t present = 0;
-    for (int l = 0; l < lanes; ++l) present |= sc_mask_[b + std::size_t(l)];
+    for (int l = 0; l < lanes; ++l) present |= b_.lattice.mask[b + std::size_t(l)];
     for (std::size_t k = 0; k < 18; ++k) {
-        const std::int64_t o = sc_off_[k];
+        const std::int64_t o = b_.lattice.off[k];
         if (first + o >= 0 && first + o + lanes <= size) {
             off[k] = o;
         } else if (((present >> k) & 1u) == 0) {
@@ -583,8 +602,8 @@ SimdView Simulation::sc_view() {
     v.w_stride = p_.shear_w.stride;
     v.d = sc_d_.data();
     v.n = sc_n_.data();
-    v.off = sc_off_.data();
-    v.mask = sc_mask_.data();
+    v.off = b_.lattice.off.data();
+    v.mask = b_.lattice.mask.data();
     v.lsq = p_.lsq.data();
     v.a_inv_table = p_.a_inv_table.data()->data();
     // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
@@ -599,10 +618,9 @@ SimdView Simulation::sc_view() {
 void Simulation::sc_strain_pass() {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
-    const std::int32_t* const partner = b_.partner.data();
     const std::uint8_t* const state = b_.state.data();
     const std::uint8_t* const cls = sc_cls_.data();
-    const std::uint32_t* const mask = sc_mask_.data();
+    const std::uint32_t* const mask = b_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
     const double* const u = p_.u.data()->data();
     auto scalar = [&](std::size_t i) -> std::int64_t {
@@ -611,7 +629,9 @@ void Simulation::sc_strain_pass() {
             return 0;
         }
         StrainAcc acc;
-        strain_all(acc, mask[i], offset[i], u, u + 3 * i, partner, state, g,
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        strain_all(acc, mask[i], 0, u, u + 3 * i, r.partner, state + offset[i], g,
                    std::make_index_sequence<18>{});
         Mat3 bmat;
         for (int k = 0; k < 9; ++k) bmat[std::size_t(k)] = acc.b[k];
@@ -639,11 +659,10 @@ template <bool kShear>
 std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
-    const std::int32_t* const partner = b_.partner.data();
     std::uint8_t* const state = b_.state.data();
     const std::uint8_t* const cls = sc_cls_.data();
-    const std::uint32_t* const mask = sc_mask_.data();
-    const std::uint16_t* const type = sc_type_.data(); // per particle
+    const std::uint32_t* const mask = b_.lattice.mask.data();
+    const std::uint16_t* const type = b_.lattice.type.data(); // per particle
     const BondGeometry* const g = sc_geom_.data();
     const double* const u = p_.u.data()->data();
     const double* const strain = kShear ? p_.strain.data()->data() : nullptr;
@@ -670,7 +689,9 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         const BondConsts c = consts(i);
         RegularAcc acc;
         regular_own(acc.s, strain + 6 * i);
-        regular_all(acc, c, offset[i], u, u + 3 * i, strain, strain + 6 * i, partner, g,
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        regular_all(acc, c, 0, u, u + 3 * i, strain, strain + 6 * i, r.partner, g,
                     std::make_index_sequence<18>{});
         if (acc.breaks) return false;
         p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
@@ -683,8 +704,10 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     auto canonical = [&](std::size_t i) -> std::int64_t {
         const BondConsts c = consts(i);
         BondAcc acc;
-        bond_all<kShear>(acc, c, mask[i], offset[i], u, u + 3 * i, strain,
-                         kShear ? strain + 6 * i : nullptr, partner, state, g,
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        bond_all<kShear>(acc, c, mask[i], 0, u, u + 3 * i, strain,
+                         kShear ? strain + 6 * i : nullptr, r.partner, state + offset[i], g,
                          std::make_index_sequence<18>{});
         p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
         if (record) p_.energy[i] = acc.energy;
@@ -768,16 +791,17 @@ template std::int64_t Simulation::sc_bond_pass<false>(bool, bool);
 void Simulation::sc_shear_pass() {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
-    const std::int32_t* const partner = b_.partner.data();
     const std::uint8_t* const state = b_.state.data();
     const std::uint8_t* const cls = sc_cls_.data();
-    const std::uint32_t* const mask = sc_mask_.data();
+    const std::uint32_t* const mask = b_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
     const double* const w = p_.shear_w.data.data();
     const std::size_t stride = p_.shear_w.stride;
     auto scalar = [&](std::size_t i) -> std::int64_t {
         ShearAcc acc;
-        shear_all(acc, mask[i], offset[i], w, stride, partner, state, g, std::make_index_sequence<18>{});
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        shear_all(acc, mask[i], 0, w, stride, r.partner, state + offset[i], g, std::make_index_sequence<18>{});
         const Vec3 sum_d{acc.sum_d[0], acc.sum_d[1], acc.sum_d[2]};
         Vec3 force{acc.f[0], acc.f[1], acc.f[2]};
         force += mul(p_.shear_w.get(i), sum_d);

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -45,11 +46,19 @@ std::filesystem::path partition_dir_name(const std::array<int, 3>& decomposition
 std::filesystem::path partition_file_name(int rank); // "rank_0003.h5"
 
 void write_partition_h5(const std::filesystem::path& path, const PartitionData& data);
-// Error(InvalidModel). With a `sink`, the bond vectors are handed to it in order, in chunks of
-// at most 2^20 rows (with the total row count), instead of being kept in `bond_vector` (left
-// empty): a reader that condenses them never holds the 24-byte column of every bond copy.
-using BondVectorSink = std::function<void(std::size_t total_rows, const std::vector<Vec3>& chunk)>;
-PartitionData read_partition_h5(const std::filesystem::path& path, const BondVectorSink& sink = {});
+// Error(InvalidModel). A bond column with a sink is handed to it in order, in chunks of at most
+// 2^20 rows — sink(p, first row, chunk), p the data read so far (its particle columns and
+// bond_offset complete: p.bond_offset.back() rows in all) — instead of being kept in
+// PartitionData (left empty): a reader that condenses the columns never holds the whole of any
+// of them (the solver's set-up memory peak).
+struct BondSinks {
+    template <class T>
+    using Sink = std::function<void(const PartitionData& p, std::size_t first, std::span<const T> chunk)>;
+    Sink<std::int64_t> partner;
+    Sink<Vec3> vector;
+    Sink<std::int32_t> material;
+};
+PartitionData read_partition_h5(const std::filesystem::path& path, const BondSinks& sinks = {});
 
 // partition.json of a partition folder: what it was cut from.
 struct PartitionIndex {

@@ -30,6 +30,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <unordered_map>
@@ -183,8 +184,11 @@ private:
     void contact_pass(bool record);
     void search_contacts();
     // Structured kernels (structured.cpp): set-up (snaps SC-18 bond vectors to a·s and marks
-    // the particles they serve) and the three passes over those particles only.
-    void sc_setup();
+    // the particles they may serve, from each copy's vector entry and material; then the
+    // partners' lattice offsets, resolve(i, k) giving copy k's partner) and the three passes
+    // over those particles only.
+    void sc_setup(const std::vector<std::uint32_t>& dir_index, const std::vector<std::uint16_t>& copy_type);
+    void sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve);
     void sc_classify();
     void sc_strain_pass();
     template <bool kShear>
@@ -230,17 +234,17 @@ private:
     bool sc_on_ = false;          // some owned particle takes the structured kernels
     // Owned, per particle: 0 general loops; 1 its bonds are canonical SC-18 directions in
     // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
-    // all intact, partners at the offsets sc_off_ (vector kernel, several at a time); 3 all 18
+    // all intact, partners at the offsets b_.lattice.off (vector kernel, several at a time); 3 all 18
     // intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
     // intact at the offsets (masked vector kernel). Classes 2–4 also have a valid A⁻¹.
     std::vector<std::uint8_t> sc_cls_;
-    std::vector<std::uint32_t> sc_mask_;     // owned, class ≥ 1: bit K set if direction K is bonded
-    std::vector<std::uint16_t> sc_type_;     // owned, class ≥ 1: the bond material of its bonds
+    // (per particle, class ≥ 1: the bonded directions and the bond material are b_.lattice's
+    // mask and type; the partners' local offsets b_.lattice.off)
     std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
     std::array<double, 54> sc_d_{}, sc_n_{}; // the same d and n as plain [18][3] arrays
-    std::array<std::int64_t, 18> sc_off_{};  // local index offsets of an interior particle's partners
-    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // their extremes
-    bool sc_regular_ = false;                // sc_off_ was found
+    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // extremes of b_.lattice.off
+    bool sc_regular_ = false;                // b_.lattice.off was found (then rows at the
+                                             // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
     std::int64_t step_ = 0;
     std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)

@@ -112,20 +112,37 @@ struct BondGeometry {
 // the step needs no square root or division per bond. A random packing has about one entry per
 // copy (52 bytes per copy then instead of 24).
 struct BondVectors {
-    std::vector<std::uint32_t> index;  // per bond copy: entry in `table`
+    std::vector<std::uint32_t> index;  // per bond copy of an explicit row: entry in `table`
     std::vector<BondGeometry> table;   // distinct vectors, in order of first appearance
-
-    Vec3 operator[](std::size_t k) const { return table[index[k]].d; }
-    const BondGeometry& geometry(std::size_t k) const { return table[index[k]]; }
-    std::size_t size() const { return index.size(); }
 };
 
-// Bond copies of the owned particles in CSR form: particle i owns [offset[i], offset[i+1]).
+// Bond copies of the owned particles in CSR form: particle i owns copies [offset[i], offset[i+1]),
+// and the per-copy state (state, damage_n, damage_s, macro_du, slip) is indexed by copy.
+//
+// A copy's partner, reference vector and material are stored for the explicit rows only: row i
+// holds them at [xrow[i], xrow[i] + count_i) of partner, d.index and type (xrow empty: every row
+// explicit at offset[i]). A lattice row (xrow[i] == kLatticeRow: an SC-18 particle whose bonds
+// are lattice directions in canonical order with one material and partners at the fixed local
+// offsets, simulation.hpp's structured kernels) stores none of them: they are implied by
+// lattice (copy s of the row is the s-th direction K set in lattice.mask[i], partner
+// i + lattice.off[K], vector entry lattice.entry[K], material lattice.type[i]). A lattice
+// interior particle thus keeps 18 bytes of bond data (its states) instead of 198. Read rows
+// through row().
 struct Bonds {
+    static constexpr std::uint32_t kLatticeRow = 0xFFFFFFFFu;
+
     std::vector<std::uint32_t> offset;   // n_owned + 1
-    std::vector<std::int32_t> partner;   // local index of the other end (owned or ghost)
+    std::vector<std::uint32_t> xrow;     // owned: first explicit entry, or kLatticeRow (may be empty)
+    std::vector<std::int32_t> partner;   // explicit rows: local index of the other end (owned or ghost)
     BondVectors d;                       // m: reference vector from the owner to the partner
-    std::vector<std::uint16_t> type;     // index into params
+                                         // (index: explicit rows; table: every row's vectors)
+    std::vector<std::uint16_t> type;     // explicit rows: index into params
+    struct Lattice {
+        std::array<std::int64_t, 18> off{};    // partner local index − own, per direction K
+        std::array<std::uint32_t, 18> entry{}; // d.table entry of direction K
+        std::vector<std::uint32_t> mask;       // owned (structured rows): bit K set if bonded
+        std::vector<std::uint16_t> type;       // owned (structured rows): the row's material
+    } lattice;
     std::vector<std::uint8_t> state;     // BondState
     std::vector<double> damage_n;        // normal-spring damage D, never decreases (empty: no
                                          // law softens, an intact bond has D = 0)
@@ -135,7 +152,34 @@ struct Bonds {
     std::vector<Vec3> slip;              // m: tangential contact spring of broken bonds; may be empty
     std::vector<BondParams> params;
 
-    std::size_t size() const { return partner.size(); }
+    std::size_t size() const { return offset.empty() ? 0 : offset.back(); }
+
+    // Row i's partners, vector entries and materials, indexed by copy − offset[i]: views of the
+    // explicit arrays, or of `scratch` filled from the lattice (a lattice row has ≤ 18 copies).
+    struct Row {
+        const std::int32_t* partner;
+        const std::uint32_t* dir;
+        const std::uint16_t* type;
+    };
+    struct RowScratch {
+        std::array<std::int32_t, 18> partner;
+        std::array<std::uint32_t, 18> dir;
+        std::array<std::uint16_t, 18> type;
+    };
+    bool lattice_row(std::size_t i) const { return !xrow.empty() && xrow[i] == kLatticeRow; }
+    Row row(std::size_t i, RowScratch& scratch) const {
+        if (xrow.empty()) return {partner.data() + offset[i], d.index.data() + offset[i], type.data() + offset[i]};
+        const std::uint32_t x = xrow[i];
+        if (x != kLatticeRow) return {partner.data() + x, d.index.data() + x, type.data() + x};
+        std::uint32_t m = lattice.mask[i];
+        for (std::size_t s = 0; m != 0; ++s, m &= m - 1) {
+            const int k = __builtin_ctz(m);
+            scratch.partner[s] = std::int32_t(std::int64_t(i) + lattice.off[std::size_t(k)]);
+            scratch.dir[s] = lattice.entry[std::size_t(k)];
+            scratch.type[s] = lattice.type[i];
+        }
+        return {scratch.partner.data(), scratch.dir.data(), scratch.type.data()};
+    }
 };
 
 // Contacts between particles that were never bonded, found through a cell list. Like bonds,
