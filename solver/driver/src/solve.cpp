@@ -409,7 +409,7 @@ FrameView Run::frame_view(int frame, FrameData& scratch) const {
                     if (b.state[k] != physics::kIntact) ++broken;
                 }
                 scratch.broken_bonds[i] = broken;
-                const auto initial = p.initial_bonds[i];
+                const auto initial = b.offset[i + 1] - b.offset[i]; // copies are never removed: the bonds at t = 0
                 scratch.damage[i] = initial > 0 ? float(double(broken) / double(initial)) : 0.0f;
             }
             f.damage = scratch.damage;

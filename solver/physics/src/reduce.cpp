@@ -6,8 +6,7 @@
 
 namespace dlsm::physics {
 
-std::vector<double> reproducible_sums(Comm& comm,
-                                      const std::vector<std::vector<double>>& columns) {
+std::vector<double> reproducible_sums(Comm& comm, std::span<const std::span<const double>> columns) {
     const auto nc = columns.size();
     // Global largest magnitude per column (max is exact in any order); NaN counts as +inf.
     std::vector<double> mag(nc, 0.0);
@@ -58,9 +57,13 @@ std::vector<double> reproducible_sums(Comm& comm,
     return out;
 }
 
+std::vector<double> reproducible_sums(Comm& comm, const std::vector<std::vector<double>>& columns) {
+    const std::vector<std::span<const double>> views(columns.begin(), columns.end());
+    return reproducible_sums(comm, std::span<const std::span<const double>>(views));
+}
+
 double reproducible_sum(Comm& comm, std::span<const double> terms) {
-    std::vector<std::vector<double>> cols(1, std::vector<double>(terms.begin(), terms.end()));
-    return reproducible_sums(comm, cols)[0];
+    return reproducible_sums(comm, std::span<const std::span<const double>>(&terms, 1))[0];
 }
 
 } // namespace dlsm::physics

@@ -246,12 +246,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     p_.lsq.assign(n, 0);
     p_.a_inv_table.assign(1, Sym6{});
     lsq_entries_.clear();
-    p_.initial_bonds.resize(n);
     p_.energy.assign(n, 0.0);
-    for (std::size_t i = 0; i < n; ++i) {
-        p_.initial_bonds[i] = static_cast<std::int32_t>(b_.offset[i + 1] - b_.offset[i]);
-        update_lsq(i);
-    }
+    for (std::size_t i = 0; i < n; ++i) update_lsq(i);
     sc_classify();
 
     compile_boundaries(model);
@@ -883,34 +879,44 @@ void Simulation::integrate(bool record) {
         for (std::int32_t i : prescribed_list_) p_.u[i] += dt * p_.v[i];
         return;
     }
-    if (record) v_before_.assign(p_.v.begin(), p_.v.begin() + static_cast<std::ptrdiff_t>(n));
+    // Recording: the kinetic energy at t_n is ½ m v^{n−½}·v^{n+½} (with it, kinetic + strain
+    // energy is exactly conserved by the leapfrog scheme for a linear conservative system), and
+    // a probe's velocity at t_n the mean of the two. v^{n−½} is kept only where v^{n+½} is not
+    // final after the kick (the prescribed particles) and for the probes' particles.
+    rec_kinetic_.resize(n);
+    std::vector<Vec3> v_prescribed(prescribed_list_.size()), v_probe;
+    for (std::size_t k = 0; k < prescribed_list_.size(); ++k) v_prescribed[k] = p_.v[std::size_t(prescribed_list_[k])];
+    for (const auto& owners : probe_owner_) {
+        for (std::int32_t i : owners) v_probe.push_back(p_.v[std::size_t(i)]);
+    }
     // Eq. 2: v^{n+½} = v^{n−½} + ΣF^n / m Δt.
+    const std::uint8_t* const prescribed = prescribed_.data();
 #pragma omp parallel for schedule(static) if (threaded_)
-    for (std::size_t i = 0; i < n; ++i) p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+    for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 before = p_.v[i];
+        p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+        if (!prescribed[i]) rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(before, p_.v[i]);
+    }
     prescribe_velocities((double(step_) + 0.5) * dt);
-    if (record) {
-        // Probes at t_n: u^n and the mean of v^{n−½} and v^{n+½} (owner rank only; others 0).
-        rec_probe_.assign(6 * probe_owner_.size(), 0.0);
-        for (std::size_t q = 0; q < probe_owner_.size(); ++q) {
-            for (std::int32_t i : probe_owner_[q]) {
-                for (int c = 0; c < 3; ++c) {
-                    rec_probe_[6 * q + c] = p_.u[i][c];
-                    rec_probe_[6 * q + 3 + c] = 0.5 * (v_before_[i][c] + p_.v[i][c]);
-                }
+    for (std::size_t k = 0; k < prescribed_list_.size(); ++k) {
+        const std::size_t i = std::size_t(prescribed_list_[k]);
+        rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(v_prescribed[k], p_.v[i]);
+    }
+    // Probes at t_n: u^n and the mean of v^{n−½} and v^{n+½} (owner rank only; others 0).
+    rec_probe_.assign(6 * probe_owner_.size(), 0.0);
+    std::size_t at = 0;
+    for (std::size_t q = 0; q < probe_owner_.size(); ++q) {
+        for (std::int32_t i : probe_owner_[q]) {
+            const Vec3& before = v_probe[at++];
+            for (int c = 0; c < 3; ++c) {
+                rec_probe_[6 * q + c] = p_.u[i][c];
+                rec_probe_[6 * q + 3 + c] = 0.5 * (before[c] + p_.v[i][c]);
             }
         }
     }
     // Eq. 3: u^{n+1} = u^n + v^{n+½} Δt.
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) p_.u[i] += dt * p_.v[i];
-    if (record) {
-        rec_kinetic_.resize(n);
-        for (std::size_t i = 0; i < n; ++i) {
-            // Kinetic energy at t_n as ½ m v^{n−½}·v^{n+½}: with it, kinetic + strain energy
-            // is exactly conserved by the leapfrog scheme for a linear conservative system.
-            rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(v_before_[i], p_.v[i]);
-        }
-    }
 }
 
 void Simulation::commit_breaks() {
@@ -972,27 +978,29 @@ std::vector<std::string> Simulation::history_columns() const {
 HistoryRow Simulation::history_row() {
     if (!have_record_) throw Error(ErrorCode::Internal, "history_row() before a recorded step");
     const std::size_t n = p_.n_owned;
-    std::vector<std::vector<double>> cols;
-    cols.push_back(rec_kinetic_);
-    cols.emplace_back(p_.energy.begin(), p_.energy.begin() + static_cast<std::ptrdiff_t>(n));
+    // The per-particle columns as views; the boundary and probe columns (few terms) as copies.
+    std::vector<std::vector<double>> small;
     for (std::size_t b = 0; b < bcs_.size(); ++b) {
         for (int c = 0; c < 3; ++c) {
             std::vector<double> col;
             for (std::size_t k = 0; k < bcs_[b].particles.size(); ++k) {
                 col.push_back(rec_reaction_[b][3 * k + c]);
             }
-            cols.push_back(std::move(col));
+            small.push_back(std::move(col));
         }
         for (int c = 0; c < 3; ++c) {
             std::vector<double> col;
             for (std::size_t k = 0; k < bcs_[b].particles.size(); ++k) {
                 col.push_back(rec_mean_u_[b][3 * k + c]);
             }
-            cols.push_back(std::move(col));
+            small.push_back(std::move(col));
         }
     }
-    for (double value : rec_probe_) cols.push_back({value});
-    const auto sums = reproducible_sums(comm_, cols);
+    for (double value : rec_probe_) small.push_back({value});
+    std::vector<std::span<const double>> cols{std::span<const double>(rec_kinetic_),
+                                              std::span<const double>(p_.energy).first(n)};
+    cols.insert(cols.end(), small.begin(), small.end());
+    const auto sums = reproducible_sums(comm_, std::span<const std::span<const double>>(cols));
     HistoryRow row;
     row.step = record_step_;
     row.time = double(record_step_) * dt_info_.dt;

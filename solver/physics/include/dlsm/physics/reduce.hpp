@@ -12,7 +12,9 @@
 
 namespace dlsm::physics {
 
-// Σ terms over all ranks, one sum per column: columns[c] holds this rank's terms of sum c.
+// Σ terms over all ranks, one sum per column: columns[c] holds this rank's terms of sum c
+// (views: the terms are not copied).
+std::vector<double> reproducible_sums(Comm& comm, std::span<const std::span<const double>> columns);
 std::vector<double> reproducible_sums(Comm& comm, const std::vector<std::vector<double>>& columns);
 double reproducible_sum(Comm& comm, std::span<const double> terms);
 

@@ -255,7 +255,6 @@ private:
     std::vector<double> rec_kinetic_;                // J per owned particle at t_n
     std::vector<std::vector<double>> rec_reaction_;  // per boundary: fx fy fz terms
     std::vector<std::vector<double>> rec_mean_u_;    // per boundary: ux uy uz terms
-    std::vector<Vec3> v_before_;                     // v^{n−½} while integrating
     std::vector<double> rec_probe_;                  // per probe: u^n and v at t_n (6 each)
     std::vector<Mat3> virial_;                        // owned, when measuring
     bool measure_virial_ = false;

@@ -76,7 +76,6 @@ struct Particles {
     std::vector<Sym6> a_inv_table;
     bool lsq_ok(std::size_t i) const { return lsq[i] != 0; }
     const Sym6& a_inv(std::size_t i) const { return a_inv_table[lsq[i]]; }
-    std::vector<std::int32_t> initial_bonds; // bonds at t = 0
     std::vector<double> energy;    // J: per-particle strain energy (half of each bond's), when asked
 
     std::size_t size() const { return gid.size(); }
