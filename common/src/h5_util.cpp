@@ -349,43 +349,74 @@ Group open_group(const Group& parent, const std::string& name) {
 // ---------------------------------------------------------------------------------------------
 // Datasets
 
-void write_dataset_raw(const Group& group, const std::string& name, Element element,
-                       const void* data, std::size_t rows, std::size_t cols) {
+DatasetWriter::DatasetWriter(const Group& group, const std::string& name, Element element,
+                             std::size_t rows, std::size_t cols)
+    : group_(group), path_(group.path_of(name)), element_(element), rows_(rows), cols_(cols) {
     init();
     const ElementInfo info = info_of(element);
-    const std::string path = group.path_of(name);
     const std::size_t width = std::max<std::size_t>(cols, 1);
     const std::size_t row_bytes = width * info.size;
     if (rows > std::numeric_limits<std::size_t>::max() / row_bytes) {
-        group.fail_io("dataset " + path + " is too large");
+        group.fail_io("dataset " + path_ + " is too large");
     }
     const std::vector<hsize_t> dims =
         cols == 0 ? std::vector<hsize_t>{rows} : std::vector<hsize_t>{rows, cols};
     DataspaceHandle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr));
     if (!space.valid())
-        group.fail_io("cannot create the dataspace of dataset " + path);
+        group.fail_io("cannot create the dataspace of dataset " + path_);
 
     PropListHandle dcpl = creation_plist(H5P_DATASET_CREATE);
     if (!dcpl.valid())
-        group.fail_io("cannot create dataset " + path);
+        group.fail_io("cannot create dataset " + path_);
     if (rows * row_bytes > kContiguousBytes) {
         const std::size_t chunk_rows = std::clamp<std::size_t>(kChunkBytes / row_bytes, 1, rows);
         std::vector<hsize_t> chunk = dims;
         chunk[0] = chunk_rows;
         if (H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()) < 0 ||
             H5Pset_shuffle(dcpl.get()) < 0 || H5Pset_deflate(dcpl.get(), kDeflateLevel) < 0) {
-            group.fail_io("cannot set the chunking and compression of dataset " + path);
+            group.fail_io("cannot set the chunking and compression of dataset " + path_);
         }
     }
-    DatasetHandle dataset(H5Dcreate2(group.id(), name.c_str(), info.file, space.get(), H5P_DEFAULT,
-                                     dcpl.get(), H5P_DEFAULT));
-    if (!dataset.valid())
-        group.fail_io("cannot create dataset " + path);
-    if (rows > 0 && H5Dwrite(dataset.get(), info.memory, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0) {
-        group.fail_io("cannot write dataset " + path);
+    dataset_ = DatasetHandle(H5Dcreate2(group.id(), name.c_str(), info.file, space.get(), H5P_DEFAULT,
+                                        dcpl.get(), H5P_DEFAULT));
+    if (!dataset_.valid())
+        group.fail_io("cannot create dataset " + path_);
+}
+
+void DatasetWriter::write_rows(const void* data, std::size_t first, std::size_t count) {
+    if (first > rows_ || count > rows_ - first) {
+        group_.fail_io("cannot write rows " + std::to_string(first) + "+" + std::to_string(count) +
+                       " of dataset " + path_ + " (" + std::to_string(rows_) + " rows)");
     }
-    if (!dataset.close())
-        group.fail_io("cannot close dataset " + path);
+    if (count == 0) return;
+    const ElementInfo info = info_of(element_);
+    if (first == 0 && count == rows_) {
+        if (H5Dwrite(dataset_.get(), info.memory, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
+            group_.fail_io("cannot write dataset " + path_);
+        return;
+    }
+    const int rank = cols_ == 0 ? 1 : 2;
+    const hsize_t start[2] = {hsize_t(first), 0};
+    const hsize_t size[2] = {hsize_t(count), hsize_t(cols_)};
+    DataspaceHandle file_space(H5Dget_space(dataset_.get()));
+    DataspaceHandle memory_space(H5Screate_simple(rank, size, nullptr));
+    if (!file_space.valid() || !memory_space.valid() ||
+        H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) < 0 ||
+        H5Dwrite(dataset_.get(), info.memory, memory_space.get(), file_space.get(), H5P_DEFAULT, data) < 0) {
+        group_.fail_io("cannot write rows of dataset " + path_);
+    }
+}
+
+void DatasetWriter::close() {
+    if (!dataset_.close())
+        group_.fail_io("cannot close dataset " + path_);
+}
+
+void write_dataset_raw(const Group& group, const std::string& name, Element element,
+                       const void* data, std::size_t rows, std::size_t cols) {
+    DatasetWriter writer(group, name, element, rows, cols);
+    writer.write_rows(data, 0, rows);
+    writer.close();
 }
 
 DatasetReader::DatasetReader(const Group& group, const std::string& name, Element element,

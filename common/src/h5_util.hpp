@@ -168,6 +168,26 @@ void write_dataset_raw(const Group& group, const std::string& name, Element elem
 // `expected->count` rows when given. Each failure throws Error(group.code()) naming the file
 // and the dataset, e.g. "particles.h5: dataset /particles/position has shape [10, 2],
 // expected [10, 3]".
+// A dataset of `rows` rows (× cols, 0: a column) created at once and written in row ranges
+// (the same layout, chunking and compression as write_dataset_raw), so a writer never needs
+// the whole column in memory. Every row must be written before close().
+class DatasetWriter {
+public:
+    DatasetWriter(const Group& group, const std::string& name, Element element, std::size_t rows,
+                  std::size_t cols);
+    // Rows [first, first + count) from `data` (count × max(cols, 1) elements).
+    void write_rows(const void* data, std::size_t first, std::size_t count);
+    void close();
+
+private:
+    const Group& group_;
+    std::string path_;
+    Element element_;
+    std::size_t rows_ = 0;
+    std::size_t cols_ = 0;
+    DatasetHandle dataset_;
+};
+
 class DatasetReader {
 public:
     DatasetReader(const Group& group, const std::string& name, Element element, std::size_t cols,

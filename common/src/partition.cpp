@@ -3,6 +3,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <type_traits>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -40,11 +41,12 @@ Vec3 read_vec3_attr(const h5::Group& g, const std::string& name) {
 
 } // namespace
 
-void write_partition_h5(const fs::path& path, const PartitionData& p) {
+void write_partition_h5(const fs::path& path, const PartitionData& p, const BondSources& sources) {
     const auto n = p.id.size(), m = p.bond_partner.size();
     if (p.position.size() != n || p.volume.size() != n || p.radius.size() != n ||
-        p.material.size() != n || p.bond_offset.size() != n + 1 || p.bond_vector.size() != m ||
-        p.bond_material.size() != m) {
+        p.material.size() != n || p.bond_offset.size() != n + 1 ||
+        (sources.vector ? !p.bond_vector.empty() : p.bond_vector.size() != m) ||
+        (sources.material ? !p.bond_material.empty() : p.bond_material.size() != m)) {
         throw Error(ErrorCode::Internal, path.string() + ": inconsistent partition arrays");
     }
     h5::write_file_atomic_h5(path, ErrorCode::InvalidModel, [&](const h5::Group& root) {
@@ -72,8 +74,26 @@ void write_partition_h5(const fs::path& path, const PartitionData& p) {
         h5::write_column(root, "material", p.material);
         h5::write_column(root, "bond_offset", p.bond_offset);
         h5::write_column(root, "bond_partner", p.bond_partner);
-        h5::write_rows(root, "bond_vector", p.bond_vector);
-        h5::write_column(root, "bond_material", p.bond_material);
+        // A column from its source, chunk by chunk, or whole.
+        auto column = [&](const std::string& name, const auto& whole, const auto& source, std::size_t cols) {
+            using T = typename std::remove_cvref_t<decltype(whole)>::value_type;
+            using E = std::conditional_t<std::is_same_v<T, Vec3>, double, T>;
+            h5::DatasetWriter writer(root, name, h5::ElementOf<E>::value, m, cols);
+            if (!source) {
+                writer.write_rows(whole.data(), 0, m);
+            } else {
+                std::vector<T> chunk;
+                const std::size_t step = std::max<std::size_t>(sources.chunk_rows, 1);
+                for (std::size_t first = 0; first < m; first += step) {
+                    chunk.resize(std::min(step, m - first));
+                    source(first, std::span<T>(chunk));
+                    writer.write_rows(chunk.data(), first, chunk.size());
+                }
+            }
+            writer.close();
+        };
+        column("bond_vector", p.bond_vector, sources.vector, 3);
+        column("bond_material", p.bond_material, sources.material, 0);
         h5::write_rows(root, "ghost_needs", p.ghost_needs);
     });
 }
@@ -123,7 +143,7 @@ PartitionData read_partition_h5(const fs::path& path, const BondSinks& sinks) {
                 return;
             }
             std::vector<T> chunk;
-            const std::size_t step = std::size_t(1) << 20;
+            const std::size_t step = std::max<std::size_t>(sinks.chunk_rows, 1);
             for (std::size_t first = 0; first < rows; first += step) {
                 chunk.resize(std::min(step, rows - first));
                 reader.read_rows(chunk.data(), first, chunk.size());

@@ -166,9 +166,11 @@ BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalMode
     return s;
 }
 
-PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
+// Takes m's particle and partner columns (moved, or released once converted); its bond vectors
+// and materials stay for bond_sources (the partition's are written from them chunk by chunk).
+PartitionData to_partition(physics::LocalModel&& m, int rank, int nranks,
                            const std::array<int, 3>& dims, const std::string& fingerprint,
-                           const std::vector<std::array<std::int64_t, 2>>& needs) {
+                           std::vector<std::array<std::int64_t, 2>>&& needs) {
     PartitionData p;
     p.rank = rank;
     p.nranks = nranks;
@@ -181,24 +183,28 @@ PartitionData to_partition(const physics::LocalModel& m, int rank, int nranks,
     p.global_particles = m.global_particles;
     p.global_bonds = m.global_bonds;
     p.measured_alpha = m.measured_alpha;
-    p.id = m.gid;
-    p.position = m.x0;
-    p.volume = m.volume;
-    p.radius = m.radius;
-    p.material = m.material;
     p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
-    p.bond_partner.resize(m.bond_copies());
-    for (std::size_t i = 0; i < m.gid.size(); ++i) {
-        for (std::uint32_t k = m.bond_offset[i]; k < m.bond_offset[i + 1]; ++k) p.bond_partner[k] = m.partner_gid(i, k);
+    if (m.bond_partner_delta.empty()) {
+        p.bond_partner = std::move(m.bond_partner);
+    } else {
+        p.bond_partner.resize(m.bond_copies());
+        for (std::size_t i = 0; i < m.gid.size(); ++i) {
+            for (std::uint32_t k = m.bond_offset[i]; k < m.bond_offset[i + 1]; ++k) p.bond_partner[k] = m.partner_gid(i, k);
+        }
+        std::vector<std::int32_t>().swap(m.bond_partner_delta);
     }
-    p.bond_vector.resize(m.bond_direction.size());
-    for (std::size_t k = 0; k < m.bond_direction.size(); ++k) p.bond_vector[k] = m.bond_vector(k);
-    p.bond_material.assign(m.bond_material.begin(), m.bond_material.end());
-    p.ghost_needs = needs;
+    std::vector<std::uint32_t>().swap(m.bond_offset);
+    p.id = std::move(m.gid);
+    p.position = std::move(m.x0);
+    p.volume = std::move(m.volume);
+    p.radius = std::move(m.radius);
+    p.material = std::move(m.material);
+    p.ghost_needs = std::move(needs);
     return p;
 }
 
-// Rank 0: cuts the model into `dims` and writes the partition folder.
+// Rank 0: cuts the model into `dims` and writes the partition folder (one rank's columns at a
+// time: each rank's part is released once written).
 void write_partition(const fs::path& model_dir, const Model& model,
                      const std::array<int, 3>& dims, const std::string& fingerprint) {
     const int nranks = dims[0] * dims[1] * dims[2];
@@ -207,9 +213,19 @@ void write_partition(const fs::path& model_dir, const Model& model,
     fs::create_directories(dir);
     fs::remove(dir / "partition.json"); // the index goes last: a half-written cut is not used
     for (int r = 0; r < nranks; ++r) {
+        physics::LocalModel& m = cut.ranks[r];
+        BondSources sources;
+        sources.vector = [&m](std::size_t first, std::span<Vec3> out) {
+            for (std::size_t c = 0; c < out.size(); ++c) out[c] = m.bond_vector(first + c);
+        };
+        sources.material = [&m](std::size_t first, std::span<std::int32_t> out) {
+            for (std::size_t c = 0; c < out.size(); ++c) out[c] = m.bond_material[first + c];
+        };
         write_partition_h5(dir / partition_file_name(r),
-                           to_partition(cut.ranks[r], r, nranks, dims, fingerprint,
-                                        cut.ghost_needs[r]));
+                           to_partition(std::move(m), r, nranks, dims, fingerprint,
+                                        std::move(cut.ghost_needs[r])),
+                           sources);
+        m = physics::LocalModel{};
     }
     write_partition_index(dir, PartitionIndex{nranks, dims, fingerprint});
 }

@@ -134,10 +134,31 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         }
         owned[owner[i]].push_back(i);
     }
-    std::unordered_map<std::int64_t, std::size_t> model_index;
-    model_index.reserve(ps.size());
-    for (std::size_t i = 0; i < ps.size(); ++i) model_index.emplace(ps.id[i], i);
-    std::vector<std::size_t> local_of(ps.size(), 0);
+    // Model index of a global id: a table when the ids are dense, else binary search.
+    std::int64_t max_id = -1;
+    for (std::int64_t id : ps.id) max_id = std::max(max_id, id);
+    const bool dense = max_id >= 0 && std::uint64_t(max_id) < 2 * std::uint64_t(ps.size()) + 16;
+    std::vector<std::int64_t> table;
+    std::vector<std::pair<std::int64_t, std::size_t>> sorted;
+    if (dense) {
+        table.assign(std::size_t(max_id) + 1, -1);
+        for (std::size_t i = 0; i < ps.size(); ++i) table[std::size_t(ps.id[i])] = std::int64_t(i);
+    } else {
+        sorted.resize(ps.size());
+        for (std::size_t i = 0; i < ps.size(); ++i) sorted[i] = {ps.id[i], i};
+        std::sort(sorted.begin(), sorted.end());
+    }
+    auto model_index = [&](std::int64_t id, std::int64_t other) -> std::size_t {
+        if (dense) {
+            if (id >= 0 && id <= max_id && table[std::size_t(id)] >= 0) return std::size_t(table[std::size_t(id)]);
+        } else {
+            const auto it = std::lower_bound(sorted.begin(), sorted.end(), std::pair<std::int64_t, std::size_t>{id, 0});
+            if (it != sorted.end() && it->first == id) return it->second;
+        }
+        throw Error(ErrorCode::InvalidModel, "bond (" + std::to_string(std::min(id, other)) + ", " +
+                                                 std::to_string(std::max(id, other)) + "): particle " +
+                                                 std::to_string(id) + " is not in the model");
+    };
     for (int r = 0; r < nranks; ++r) {
         auto& list = owned[r];
         std::sort(list.begin(), list.end(),
@@ -145,7 +166,6 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         LocalModel& m = out.ranks[r];
         for (std::size_t k = 0; k < list.size(); ++k) {
             const auto i = list[k];
-            local_of[i] = k;
             m.gid.push_back(ps.id[i]);
             m.x0.push_back(ps.position[i]);
             m.volume.push_back(ps.volume[i]);
@@ -154,24 +174,52 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         }
     }
 
-    // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
-    std::vector<std::vector<LocalBond>> per(ps.size());
-    for (std::size_t k = 0; k < data.bonds.size(); ++k) {
+    // Each particle's bond copies in bond order (CSR, 8 bytes per copy): 2k is bond k from its
+    // end a, 2k + 1 from its end b.
+    const std::size_t nbonds = data.bonds.size();
+    std::vector<std::uint64_t> first(ps.size() + 1, 0);
+    for (std::size_t k = 0; k < nbonds; ++k) {
         const auto [a, b] = data.bonds.pairs[k];
-        const auto ia = model_index.at(a);
-        const auto ib = model_index.at(b);
-        const Vec3 d = bond_vector(ps.position[ia], ps.position[ib], config.domain);
-        const auto mat = data.bonds.material[k];
-        per[ia].push_back({b, d, mat});
-        per[ib].push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+        ++first[model_index(a, b) + 1];
+        ++first[model_index(b, a) + 1];
     }
+    for (std::size_t i = 0; i < ps.size(); ++i) first[i + 1] += first[i];
+    std::vector<std::uint64_t> copies(2 * nbonds);
+    {
+        std::vector<std::uint64_t> fill(first.begin(), first.end() - 1);
+        for (std::size_t k = 0; k < nbonds; ++k) {
+            const auto [a, b] = data.bonds.pairs[k];
+            copies[fill[model_index(a, b)]++] = 2 * k;
+            copies[fill[model_index(b, a)]++] = 2 * k + 1;
+        }
+    }
+    // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
+    std::vector<LocalBond> list;
     for (int r = 0; r < nranks; ++r) {
         LocalModel& m = out.ranks[r];
         DirectionTable directions(m.directions);
         m.bond_offset.assign(owned[r].size() + 1, 0);
+        std::size_t rank_copies = 0;
+        for (std::size_t i : owned[r]) rank_copies += std::size_t(first[i + 1] - first[i]);
+        m.bond_partner.reserve(rank_copies);
+        m.bond_direction.reserve(rank_copies);
+        m.bond_material.reserve(rank_copies);
         std::vector<std::array<std::int64_t, 2>> needs;
         for (std::size_t k = 0; k < owned[r].size(); ++k) {
-            auto& list = per[owned[r][k]];
+            const std::size_t i = owned[r][k];
+            list.clear();
+            for (std::uint64_t c = first[i]; c < first[i + 1]; ++c) {
+                const std::size_t bond = std::size_t(copies[c] / 2);
+                const auto [a, b] = data.bonds.pairs[bond];
+                const Vec3 d = bond_vector(ps.position[model_index(a, b)], ps.position[model_index(b, a)],
+                                           config.domain);
+                const auto mat = data.bonds.material[bond];
+                if (copies[c] % 2 == 0) {
+                    list.push_back({b, d, mat});
+                } else {
+                    list.push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+                }
+            }
             std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
                 return x.partner_gid < y.partner_gid;
             });
@@ -181,12 +229,12 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
                 m.bond_direction.push_back(directions.index_of(lb.d));
                 if (lb.material < 0 || lb.material > 65535) {
                     throw Error(ErrorCode::InvalidModel,
-                                "bond (" + std::to_string(ps.id[owned[r][k]]) + ", " +
+                                "bond (" + std::to_string(ps.id[i]) + ", " +
                                     std::to_string(lb.partner_gid) + "): bond material " +
                                     std::to_string(lb.material) + " is not in 0 .. 65535");
                 }
                 m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
-                const int o = owner[model_index.at(lb.partner_gid)];
+                const int o = owner[model_index(lb.partner_gid, ps.id[i])];
                 if (o != r) needs.push_back({lb.partner_gid, o});
             }
         }

@@ -45,9 +45,18 @@ struct PartitionData {
 std::filesystem::path partition_dir_name(const std::array<int, 3>& decomposition);
 std::filesystem::path partition_file_name(int rank); // "rank_0003.h5"
 
-void write_partition_h5(const std::filesystem::path& path, const PartitionData& data);
+// A bond column with a source is written chunk by chunk from it — source(first row, out) fills
+// rows [first, first + out.size()) — instead of from PartitionData (left empty), so a cutter
+// never holds the column whole (the 24-byte vectors of every copy).
+struct BondSources {
+    std::function<void(std::size_t first, std::span<Vec3> out)> vector;
+    std::function<void(std::size_t first, std::span<std::int32_t> out)> material;
+    std::size_t chunk_rows = std::size_t(1) << 20; // ≥ 1
+};
+void write_partition_h5(const std::filesystem::path& path, const PartitionData& data,
+                        const BondSources& sources = {});
 // Error(InvalidModel). A bond column with a sink is handed to it in order, in chunks of at most
-// 2^20 rows — sink(p, first row, chunk), p the data read so far (its particle columns and
+// chunk_rows rows — sink(p, first row, chunk), p the data read so far (its particle columns and
 // bond_offset complete: p.bond_offset.back() rows in all) — instead of being kept in
 // PartitionData (left empty): a reader that condenses the columns never holds the whole of any
 // of them (the solver's set-up memory peak).
@@ -57,6 +66,7 @@ struct BondSinks {
     Sink<std::int64_t> partner;
     Sink<Vec3> vector;
     Sink<std::int32_t> material;
+    std::size_t chunk_rows = std::size_t(1) << 20; // ≥ 1
 };
 PartitionData read_partition_h5(const std::filesystem::path& path, const BondSinks& sinks = {});
 
