@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <fstream>
 #include <sstream>
+#include <type_traits>
 
 #include <nlohmann/json.hpp>
 
@@ -22,10 +23,16 @@ fs::path checkpoint_file_name(std::int64_t step, int rank) {
     return fs::path("checkpoint") / buf;
 }
 
-void write_checkpoint_h5(const fs::path& path, const CheckpointData& c) {
+void write_checkpoint_h5(const fs::path& path, const CheckpointData& c, const CheckpointBondSources* bonds) {
     const std::size_t n = c.id.size();
-    if (c.u.size() != n || c.v.size() != n || c.bond_state.size() != c.bond_partner.size() ||
-        c.damage_n.size() != c.bond_partner.size() || c.damage_s.size() != c.bond_partner.size()) {
+    const bool columns_ok = bonds != nullptr
+                                ? c.bond_partner.empty() && c.bond_state.empty() && c.damage_n.empty() &&
+                                      c.damage_s.empty() && bonds->partner && bonds->state &&
+                                      bonds->damage_n && bonds->damage_s
+                                : c.bond_state.size() == c.bond_partner.size() &&
+                                      c.damage_n.size() == c.bond_partner.size() &&
+                                      c.damage_s.size() == c.bond_partner.size();
+    if (c.u.size() != n || c.v.size() != n || !columns_ok) {
         throw Error(ErrorCode::Internal, path.string() + ": inconsistent checkpoint arrays");
     }
     h5::write_file_atomic_h5(path, ErrorCode::InvalidResult, [&](const h5::Group& root) {
@@ -45,10 +52,18 @@ void write_checkpoint_h5(const fs::path& path, const CheckpointData& c) {
         h5::write_column(root, "id", c.id);
         h5::write_rows(root, "u", c.u);
         h5::write_rows(root, "v", c.v);
-        h5::write_column(root, "bond_partner", c.bond_partner);
-        h5::write_column(root, "bond_state", c.bond_state);
-        h5::write_column(root, "damage_n", c.damage_n);
-        h5::write_column(root, "damage_s", c.damage_s);
+        if (bonds != nullptr) {
+            const std::size_t m = bonds->rows, step = bonds->chunk_rows;
+            h5::write_chunked<std::int64_t>(root, "bond_partner", m, step, bonds->partner);
+            h5::write_chunked<std::int32_t>(root, "bond_state", m, step, bonds->state);
+            h5::write_chunked<double>(root, "damage_n", m, step, bonds->damage_n);
+            h5::write_chunked<double>(root, "damage_s", m, step, bonds->damage_s);
+        } else {
+            h5::write_column(root, "bond_partner", c.bond_partner);
+            h5::write_column(root, "bond_state", c.bond_state);
+            h5::write_column(root, "damage_n", c.damage_n);
+            h5::write_column(root, "damage_s", c.damage_s);
+        }
         h5::write_rows(root, "bond_slip", c.bond_slip);
         h5::write_column(root, "contact_offset", c.contact_offset);
         h5::write_column(root, "contact_partner", c.contact_partner);
@@ -58,7 +73,7 @@ void write_checkpoint_h5(const fs::path& path, const CheckpointData& c) {
     });
 }
 
-CheckpointData read_checkpoint_h5(const fs::path& path) {
+CheckpointData read_checkpoint_h5(const fs::path& path, const CheckpointBondSinks& sinks) {
     h5::File file = h5::open_file(path, ErrorCode::InvalidResult);
     CheckpointData c;
     {
@@ -79,11 +94,23 @@ CheckpointData read_checkpoint_h5(const fs::path& path) {
         const h5::ExpectedRows np{c.id.size(), "/id"};
         c.u = h5::read_rows<double, 3>(root, "u", np);
         c.v = h5::read_rows<double, 3>(root, "v", np);
-        c.bond_partner = h5::read_column<std::int64_t>(root, "bond_partner");
-        const h5::ExpectedRows nb{c.bond_partner.size(), "/bond_partner"};
-        c.bond_state = h5::read_column<std::int32_t>(root, "bond_state", nb);
-        c.damage_n = h5::read_column<double>(root, "damage_n", nb);
-        c.damage_s = h5::read_column<double>(root, "damage_s", nb);
+        const h5::DatasetReader partners(root, "bond_partner", h5::Element::Int64, 0, std::nullopt);
+        const h5::ExpectedRows nb{partners.rows(), "/bond_partner"};
+        // A bond column into its sink chunk by chunk, or whole into `whole`.
+        auto column = [&](const h5::DatasetReader& reader, auto& whole, const auto& sink) {
+            using T = typename std::remove_reference_t<decltype(whole)>::value_type;
+            if (!sink) {
+                whole.resize(reader.rows());
+                reader.read(whole.data());
+                return;
+            }
+            h5::read_chunked<T>(reader, sinks.chunk_rows,
+                                [&](std::size_t first, std::span<const T> chunk) { sink(c, first, chunk); });
+        };
+        column(partners, c.bond_partner, sinks.partner);
+        column(h5::DatasetReader(root, "bond_state", h5::Element::Int32, 0, nb), c.bond_state, sinks.state);
+        column(h5::DatasetReader(root, "damage_n", h5::Element::Float64, 0, nb), c.damage_n, sinks.damage_n);
+        column(h5::DatasetReader(root, "damage_s", h5::Element::Float64, 0, nb), c.damage_s, sinks.damage_s);
         c.bond_slip = h5::read_rows<double, 3>(root, "bond_slip");
         c.contact_offset = h5::read_column<std::int64_t>(root, "contact_offset");
         c.contact_partner = h5::read_column<std::int64_t>(root, "contact_partner");

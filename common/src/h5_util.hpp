@@ -24,6 +24,7 @@
 #include <span>
 #include <string>
 #include <utility>
+#include <type_traits>
 #include <vector>
 
 #include "dlsm/common/error.hpp"
@@ -207,6 +208,38 @@ private:
     std::size_t cols_ = 0;
     DatasetHandle dataset_;
 };
+
+// A new dataset of `rows` rows produced chunk by chunk: fill(first, out) fills the out.size()
+// rows from `first` (R = T for a column, std::array<T, K> for rows of K), at most chunk_rows at
+// a time, so the writer never holds the whole dataset.
+template <class T, std::size_t K = 0, class Fill>
+void write_chunked(const Group& group, const std::string& name, std::size_t rows,
+                   std::size_t chunk_rows, Fill&& fill) {
+    using R = std::conditional_t<K == 0, T, std::array<T, K>>;
+    static_assert(sizeof(R) == std::max<std::size_t>(K, 1) * sizeof(T), "rows must be packed");
+    DatasetWriter writer(group, name, ElementOf<T>::value, rows, K);
+    std::vector<R> chunk;
+    const std::size_t step = std::max<std::size_t>(chunk_rows, 1);
+    for (std::size_t first = 0; first < rows; first += step) {
+        chunk.resize(std::min(step, rows - first));
+        fill(first, std::span<R>(chunk));
+        writer.write_rows(chunk.data(), first, chunk.size());
+    }
+    writer.close();
+}
+
+// Every row of `reader` (opened with R's element type and width), chunk by chunk:
+// sink(first, std::span<const R>) with at most chunk_rows rows.
+template <class R, class Sink>
+void read_chunked(const DatasetReader& reader, std::size_t chunk_rows, Sink&& sink) {
+    std::vector<R> chunk;
+    const std::size_t step = std::max<std::size_t>(chunk_rows, 1);
+    for (std::size_t first = 0; first < reader.rows(); first += step) {
+        chunk.resize(std::min(step, reader.rows() - first));
+        reader.read_rows(chunk.data(), first, chunk.size());
+        sink(first, std::span<const R>(chunk));
+    }
+}
 
 template <class T>
 void write_column(const Group& group, const std::string& name, std::span<const T> values) {

@@ -75,25 +75,16 @@ void write_partition_h5(const fs::path& path, const PartitionData& p, const Bond
         h5::write_column(root, "bond_offset", p.bond_offset);
         h5::write_column(root, "bond_partner", p.bond_partner);
         // A column from its source, chunk by chunk, or whole.
-        auto column = [&](const std::string& name, const auto& whole, const auto& source, std::size_t cols) {
-            using T = typename std::remove_cvref_t<decltype(whole)>::value_type;
-            using E = std::conditional_t<std::is_same_v<T, Vec3>, double, T>;
-            h5::DatasetWriter writer(root, name, h5::ElementOf<E>::value, m, cols);
-            if (!source) {
-                writer.write_rows(whole.data(), 0, m);
-            } else {
-                std::vector<T> chunk;
-                const std::size_t step = std::max<std::size_t>(sources.chunk_rows, 1);
-                for (std::size_t first = 0; first < m; first += step) {
-                    chunk.resize(std::min(step, m - first));
-                    source(first, std::span<T>(chunk));
-                    writer.write_rows(chunk.data(), first, chunk.size());
-                }
-            }
-            writer.close();
-        };
-        column("bond_vector", p.bond_vector, sources.vector, 3);
-        column("bond_material", p.bond_material, sources.material, 0);
+        if (sources.vector) {
+            h5::write_chunked<double, 3>(root, "bond_vector", m, sources.chunk_rows, sources.vector);
+        } else {
+            h5::write_rows(root, "bond_vector", p.bond_vector);
+        }
+        if (sources.material) {
+            h5::write_chunked<std::int32_t>(root, "bond_material", m, sources.chunk_rows, sources.material);
+        } else {
+            h5::write_column(root, "bond_material", p.bond_material);
+        }
         h5::write_rows(root, "ghost_needs", p.ghost_needs);
     });
 }
@@ -142,13 +133,8 @@ PartitionData read_partition_h5(const fs::path& path, const BondSinks& sinks) {
                 reader.read(whole.data());
                 return;
             }
-            std::vector<T> chunk;
-            const std::size_t step = std::max<std::size_t>(sinks.chunk_rows, 1);
-            for (std::size_t first = 0; first < rows; first += step) {
-                chunk.resize(std::min(step, rows - first));
-                reader.read_rows(chunk.data(), first, chunk.size());
-                sink(p, first, std::span<const T>(chunk));
-            }
+            h5::read_chunked<T>(reader, sinks.chunk_rows,
+                                [&](std::size_t first, std::span<const T> chunk) { sink(p, first, chunk); });
         };
         column(partners, p.bond_partner, sinks.partner);
         column(h5::DatasetReader(root, "bond_vector", h5::Element::Float64, 3, m), p.bond_vector, sinks.vector);

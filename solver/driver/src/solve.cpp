@@ -502,17 +502,30 @@ void Run::checkpoint(std::int64_t step) {
     d.id.assign(p.gid.begin(), p.gid.begin() + std::ptrdiff_t(n));
     d.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n));
     d.v.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n));
-    d.bond_partner.reserve(b.size());
-    for (std::size_t i = 0; i < n; ++i) {
-        physics::Bonds::RowScratch scratch;
-        const physics::Bonds::Row r = b.row(i, scratch);
-        for (std::uint32_t k = 0; k < b.offset[i + 1] - b.offset[i]; ++k) {
-            d.bond_partner.push_back(p.gid[std::size_t(r.partner[k])]);
+    // The per-copy columns go to the file chunk by chunk from the simulation's arrays (never
+    // copied whole: 24 bytes per bond copy).
+    CheckpointBondSources bonds;
+    bonds.rows = b.size();
+    std::size_t owner = 0;
+    physics::Bonds::RowScratch scratch;
+    physics::Bonds::Row row = n > 0 ? b.row(0, scratch) : physics::Bonds::Row{};
+    bonds.partner = [&](std::size_t first, std::span<std::int64_t> out) {
+        for (std::size_t c = 0; c < out.size(); ++c) {
+            const std::size_t k = first + c;
+            while (k >= b.offset[owner + 1]) row = b.row(++owner, scratch);
+            out[c] = p.gid[std::size_t(row.partner[k - b.offset[owner]])];
         }
-    }
-    d.bond_state.assign(b.state.begin(), b.state.end());
-    d.damage_n = b.damage_n.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_n; // D_n ≡ 0 unstored
-    d.damage_s = b.damage_s.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_s; // D_s ≡ 0 unstored
+    };
+    bonds.state = [&](std::size_t first, std::span<std::int32_t> out) {
+        for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.state[first + c];
+    };
+    // (D_n ≡ 0 and D_s ≡ 0 when not stored)
+    bonds.damage_n = [&](std::size_t first, std::span<double> out) {
+        for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.damage_n.empty() ? 0.0 : b.damage_n[first + c];
+    };
+    bonds.damage_s = [&](std::size_t first, std::span<double> out) {
+        for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.damage_s.empty() ? 0.0 : b.damage_s[first + c];
+    };
     d.bond_slip = b.slip;
     d.contacts_built_step = c.built_step;
     d.contact_offset.assign(c.offset.begin(), c.offset.end());
@@ -521,7 +534,7 @@ void Run::checkpoint(std::int64_t step) {
     d.contact_slip = c.slip;
     d.contact_u_at_build = c.u_at_build;
     const fs::path name = checkpoint_file_name(step, comm_.rank());
-    if (auto o = collective(comm_, false, [&] { write_checkpoint_h5(opt_.results_dir / name, d); });
+    if (auto o = collective(comm_, false, [&] { write_checkpoint_h5(opt_.results_dir / name, d, &bonds); });
         o.code) {
         throw Error(ErrorCode::Io, o.message);
     }
@@ -573,34 +586,56 @@ void Run::restore() {
     std::vector<std::int64_t> step(1, comm_.rank() == 0 ? idx.step : 0);
     comm_.max(step.data(), 1);
     if (auto o = collective(comm_, false, [&] {
-            const CheckpointData d =
-                read_checkpoint_h5(opt_.results_dir / checkpoint_file_name(step[0], comm_.rank()));
             auto& p = sim_->particles();
             auto& b = sim_->bonds();
             const std::size_t n = p.n_owned;
-            if (d.id.size() != n || d.bond_partner.size() != b.size() || d.step != step[0]) {
-                throw Error(ErrorCode::InvalidResult, "the checkpoint does not match this rank's part");
-            }
+            // The per-copy columns arrive chunk by chunk, in file order: every partner is checked
+            // before any state is taken over (a checkpoint that does not match changes nothing
+            // that the failed restart would keep).
+            CheckpointBondSinks sinks;
+            std::size_t partners = 0, owner = 0;
+            physics::Bonds::RowScratch scratch;
+            physics::Bonds::Row row = n > 0 ? b.row(0, scratch) : physics::Bonds::Row{};
+            auto mismatch = [] { throw Error(ErrorCode::InvalidResult, "the checkpoint does not match this rank's part"); };
+            sinks.partner = [&](const CheckpointData& d, std::size_t first, std::span<const std::int64_t> chunk) {
+                if (d.id.size() != n || first + chunk.size() > b.size()) mismatch();
+                for (std::size_t c = 0; c < chunk.size(); ++c) {
+                    const std::size_t k = first + c;
+                    while (k >= b.offset[owner + 1]) row = b.row(++owner, scratch);
+                    if (chunk[c] != p.gid[std::size_t(row.partner[k - b.offset[owner]])]) {
+                        throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
+                    }
+                }
+                partners = first + chunk.size();
+            };
+            sinks.state = [&](const CheckpointData&, std::size_t first, std::span<const std::int32_t> chunk) {
+                if (partners != b.size()) mismatch();
+                for (std::size_t c = 0; c < chunk.size(); ++c) {
+                    if (chunk[c] < 0 || chunk[c] > physics::kBroken) {
+                        throw Error(ErrorCode::InvalidResult, "checkpoint bond state " + std::to_string(chunk[c]) +
+                                                                  " of bond copy " + std::to_string(first + c) +
+                                                                  " is not 0, 1 or 2");
+                    }
+                    b.state[first + c] = static_cast<std::uint8_t>(chunk[c]);
+                }
+            };
+            sinks.damage_n = [&](const CheckpointData&, std::size_t first, std::span<const double> chunk) {
+                if (b.damage_n.empty()) return;
+                std::copy(chunk.begin(), chunk.end(), b.damage_n.begin() + std::ptrdiff_t(first));
+            };
+            sinks.damage_s = [&](const CheckpointData&, std::size_t first, std::span<const double> chunk) {
+                if (b.damage_s.empty()) return;
+                std::copy(chunk.begin(), chunk.end(), b.damage_s.begin() + std::ptrdiff_t(first));
+            };
+            const CheckpointData d =
+                read_checkpoint_h5(opt_.results_dir / checkpoint_file_name(step[0], comm_.rank()), sinks);
+            if (d.id.size() != n || partners != b.size() || d.step != step[0]) mismatch();
             for (std::size_t i = 0; i < n; ++i) {
                 if (d.id[i] != p.gid[i]) {
                     throw Error(ErrorCode::InvalidResult, "checkpoint particle order differs");
                 }
                 p.u[i] = d.u[i];
                 p.v[i] = d.v[i];
-            }
-            for (std::size_t i = 0; i < n; ++i) {
-                physics::Bonds::RowScratch scratch;
-                const physics::Bonds::Row r = b.row(i, scratch);
-                for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
-                    if (d.bond_partner[k] != p.gid[std::size_t(r.partner[k - b.offset[i]])]) {
-                        throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
-                    }
-                }
-            }
-            for (std::size_t k = 0; k < b.size(); ++k) {
-                b.state[k] = static_cast<std::uint8_t>(d.bond_state[k]);
-                if (!b.damage_n.empty()) b.damage_n[k] = d.damage_n[k];
-                if (!b.damage_s.empty()) b.damage_s[k] = d.damage_s[k];
             }
             if (!b.slip.empty()) b.slip = d.bond_slip;
             // Contacts: partner local copies from (global id, image).

@@ -7,6 +7,8 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -49,8 +51,31 @@ struct CheckpointData {
 // "checkpoint/ckpt_000000012000.rank_0003.h5" under the results folder.
 std::filesystem::path checkpoint_file_name(std::int64_t step, int rank);
 
-void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointData& data);
-CheckpointData read_checkpoint_h5(const std::filesystem::path& path); // Error(InvalidResult)
+// The four per-bond-copy columns (bond_partner, bond_state, damage_n, damage_s) can be written
+// from sources and read into sinks chunk by chunk (at most chunk_rows rows per call) instead of
+// through CheckpointData (left empty), so a checkpoint of a large rank never holds them whole.
+// Sources: fill(first row, out); all four or none. Sinks: sink(c, first row, chunk), c the data
+// read so far (id, u and v complete).
+struct CheckpointBondSources {
+    std::size_t rows = 0; // bond copies
+    std::function<void(std::size_t first, std::span<std::int64_t> out)> partner;
+    std::function<void(std::size_t first, std::span<std::int32_t> out)> state;
+    std::function<void(std::size_t first, std::span<double> out)> damage_n, damage_s;
+    std::size_t chunk_rows = std::size_t(1) << 20; // ≥ 1
+};
+struct CheckpointBondSinks {
+    template <class T>
+    using Sink = std::function<void(const CheckpointData& c, std::size_t first, std::span<const T> chunk)>;
+    Sink<std::int64_t> partner;
+    Sink<std::int32_t> state;
+    Sink<double> damage_n, damage_s;
+    std::size_t chunk_rows = std::size_t(1) << 20; // ≥ 1
+};
+
+void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointData& data,
+                         const CheckpointBondSources* bonds = nullptr);
+// Error(InvalidResult)
+CheckpointData read_checkpoint_h5(const std::filesystem::path& path, const CheckpointBondSinks& sinks = {});
 
 struct CheckpointFile {
     std::string name;       // relative to the results folder
