@@ -522,7 +522,7 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
 // Classes 3 and 2 (regular) for the class-1 particles with all 18 bonds intact, a valid
 // least-squares inverse and a law the regular kernels evaluate (elastic or brittle): a property
 // of the particle alone, the same on any ranks (the regular form's bits depend on it). Class 2
-// also has its partners at the offsets sc_off_ (vector kernels). Class 4: the same for a
+// also has its partners at the offsets b_.lattice.off (vector kernels). Class 4: the same for a
 // particle that lacks some bonds (a surface), partners at the offsets (masked vector kernels;
 // per-bond τ, not the regular form). The others stay class 1.
 // Called at set-up and after bond states were restored; commit_breaks demotes 2, 3, 4 → 1 as
