@@ -4,7 +4,6 @@
 #include <cstdio>
 #include <fstream>
 #include <sstream>
-#include <type_traits>
 
 #include <nlohmann/json.hpp>
 
@@ -96,21 +95,14 @@ CheckpointData read_checkpoint_h5(const fs::path& path, const CheckpointBondSink
         c.v = h5::read_rows<double, 3>(root, "v", np);
         const h5::DatasetReader partners(root, "bond_partner", h5::Element::Int64, 0, std::nullopt);
         const h5::ExpectedRows nb{partners.rows(), "/bond_partner"};
-        // A bond column into its sink chunk by chunk, or whole into `whole`.
-        auto column = [&](const h5::DatasetReader& reader, auto& whole, const auto& sink) {
-            using T = typename std::remove_reference_t<decltype(whole)>::value_type;
-            if (!sink) {
-                whole.resize(reader.rows());
-                reader.read(whole.data());
-                return;
-            }
-            h5::read_chunked<T>(reader, sinks.chunk_rows,
-                                [&](std::size_t first, std::span<const T> chunk) { sink(c, first, chunk); });
-        };
-        column(partners, c.bond_partner, sinks.partner);
-        column(h5::DatasetReader(root, "bond_state", h5::Element::Int32, 0, nb), c.bond_state, sinks.state);
-        column(h5::DatasetReader(root, "damage_n", h5::Element::Float64, 0, nb), c.damage_n, sinks.damage_n);
-        column(h5::DatasetReader(root, "damage_s", h5::Element::Float64, 0, nb), c.damage_s, sinks.damage_s);
+        const std::size_t step = sinks.chunk_rows;
+        h5::read_whole_or_chunked(partners, c.bond_partner, sinks.partner, c, step);
+        h5::read_whole_or_chunked(h5::DatasetReader(root, "bond_state", h5::Element::Int32, 0, nb),
+                                  c.bond_state, sinks.state, c, step);
+        h5::read_whole_or_chunked(h5::DatasetReader(root, "damage_n", h5::Element::Float64, 0, nb),
+                                  c.damage_n, sinks.damage_n, c, step);
+        h5::read_whole_or_chunked(h5::DatasetReader(root, "damage_s", h5::Element::Float64, 0, nb),
+                                  c.damage_s, sinks.damage_s, c, step);
         c.bond_slip = h5::read_rows<double, 3>(root, "bond_slip");
         c.contact_offset = h5::read_column<std::int64_t>(root, "contact_offset");
         c.contact_partner = h5::read_column<std::int64_t>(root, "contact_partner");

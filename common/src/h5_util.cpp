@@ -349,6 +349,24 @@ Group open_group(const Group& parent, const std::string& name) {
 // ---------------------------------------------------------------------------------------------
 // Datasets
 
+namespace {
+// Rows [first, first + count) of a dataset of `cols` columns (0: a column): the file space with
+// them selected and a memory space of their shape.
+struct RowSelection {
+    DataspaceHandle file, memory;
+    bool selected = false;
+    RowSelection(const DatasetHandle& dataset, std::size_t first, std::size_t count, std::size_t cols)
+        : file(H5Dget_space(dataset.get())) {
+        const hsize_t start[2] = {hsize_t(first), 0};
+        const hsize_t size[2] = {hsize_t(count), hsize_t(cols)};
+        memory = DataspaceHandle(H5Screate_simple(cols == 0 ? 1 : 2, size, nullptr));
+        selected = file.valid() && memory.valid() &&
+                   H5Sselect_hyperslab(file.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) >= 0;
+    }
+    bool valid() const { return selected; }
+};
+} // namespace
+
 DatasetWriter::DatasetWriter(const Group& group, const std::string& name, Element element,
                              std::size_t rows, std::size_t cols)
     : group_(group), path_(group.path_of(name)), element_(element), rows_(rows), cols_(cols) {
@@ -395,14 +413,9 @@ void DatasetWriter::write_rows(const void* data, std::size_t first, std::size_t 
             group_.fail_io("cannot write dataset " + path_);
         return;
     }
-    const int rank = cols_ == 0 ? 1 : 2;
-    const hsize_t start[2] = {hsize_t(first), 0};
-    const hsize_t size[2] = {hsize_t(count), hsize_t(cols_)};
-    DataspaceHandle file_space(H5Dget_space(dataset_.get()));
-    DataspaceHandle memory_space(H5Screate_simple(rank, size, nullptr));
-    if (!file_space.valid() || !memory_space.valid() ||
-        H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) < 0 ||
-        H5Dwrite(dataset_.get(), info.memory, memory_space.get(), file_space.get(), H5P_DEFAULT, data) < 0) {
+    const RowSelection rows(dataset_, first, count, cols_);
+    if (!rows.valid() ||
+        H5Dwrite(dataset_.get(), info.memory, rows.memory.get(), rows.file.get(), H5P_DEFAULT, data) < 0) {
         group_.fail_io("cannot write rows of dataset " + path_);
     }
 }
@@ -527,16 +540,9 @@ void DatasetReader::read_rows(void* out, std::size_t first, std::size_t count) c
     if (!dxpl.valid() || H5Pset_type_conv_cb(dxpl.get(), on_conversion_exception, &state) < 0) {
         group_.fail_io("cannot read " + what);
     }
-    const int rank = cols_ == 0 ? 1 : 2;
-    const hsize_t start[2] = {hsize_t(first), 0};
-    const hsize_t size[2] = {hsize_t(count), hsize_t(cols_)};
-    DataspaceHandle file_space(H5Dget_space(dataset_.get()));
-    DataspaceHandle memory_space(H5Screate_simple(rank, size, nullptr));
-    if (!file_space.valid() || !memory_space.valid() ||
-        H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) < 0) {
-        group_.fail("cannot select rows of " + what + ": " + last_error());
-    }
-    if (H5Dread(dataset_.get(), info.memory, memory_space.get(), file_space.get(), dxpl.get(), out) < 0) {
+    const RowSelection rows(dataset_, first, count, cols_);
+    if (!rows.valid()) group_.fail("cannot select rows of " + what + ": " + last_error());
+    if (H5Dread(dataset_.get(), info.memory, rows.memory.get(), rows.file.get(), dxpl.get(), out) < 0) {
         if (state.out_of_range) {
             group_.fail(what + " holds values outside the range of " + info.name);
         }

@@ -241,6 +241,20 @@ void read_chunked(const DatasetReader& reader, std::size_t chunk_rows, Sink&& si
     }
 }
 
+// Every row of `reader` into `whole`, or, when `sink` is set, to sink(context, first, chunk)
+// chunk by chunk instead (whole left empty): the readers' optional column sinks.
+template <class T, class Sink, class Context>
+void read_whole_or_chunked(const DatasetReader& reader, std::vector<T>& whole, const Sink& sink,
+                           const Context& context, std::size_t chunk_rows) {
+    if (!sink) {
+        whole.resize(reader.rows());
+        reader.read(whole.data());
+        return;
+    }
+    read_chunked<T>(reader, chunk_rows,
+                    [&](std::size_t first, std::span<const T> chunk) { sink(context, first, chunk); });
+}
+
 template <class T>
 void write_column(const Group& group, const std::string& name, std::span<const T> values) {
     write_dataset_raw(group, name, ElementOf<T>::value, values.data(), values.size(), 0);

@@ -3,7 +3,6 @@
 
 #include <cstdio>
 #include <fstream>
-#include <type_traits>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -125,21 +124,12 @@ PartitionData read_partition_h5(const fs::path& path, const BondSinks& sinks) {
         if (p.bond_offset.front() != 0 || p.bond_offset.back() != static_cast<std::int64_t>(rows)) {
             throw Error(ErrorCode::InvalidModel, path.string() + ": /bond_offset is inconsistent");
         }
-        // A column to its sink chunk by chunk, or whole into `whole`.
-        auto column = [&](const h5::DatasetReader& reader, auto& whole, const auto& sink) {
-            using T = typename std::remove_reference_t<decltype(whole)>::value_type;
-            if (!sink) {
-                whole.resize(rows);
-                reader.read(whole.data());
-                return;
-            }
-            h5::read_chunked<T>(reader, sinks.chunk_rows,
-                                [&](std::size_t first, std::span<const T> chunk) { sink(p, first, chunk); });
-        };
-        column(partners, p.bond_partner, sinks.partner);
-        column(h5::DatasetReader(root, "bond_vector", h5::Element::Float64, 3, m), p.bond_vector, sinks.vector);
-        column(h5::DatasetReader(root, "bond_material", h5::Element::Int32, 0, m), p.bond_material,
-               sinks.material);
+        const std::size_t step = sinks.chunk_rows;
+        h5::read_whole_or_chunked(partners, p.bond_partner, sinks.partner, p, step);
+        h5::read_whole_or_chunked(h5::DatasetReader(root, "bond_vector", h5::Element::Float64, 3, m),
+                                  p.bond_vector, sinks.vector, p, step);
+        h5::read_whole_or_chunked(h5::DatasetReader(root, "bond_material", h5::Element::Int32, 0, m),
+                                  p.bond_material, sinks.material, p, step);
         p.ghost_needs = h5::read_rows<std::int64_t, 2>(root, "ghost_needs");
     }
     file.close();

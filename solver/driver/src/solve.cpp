@@ -117,13 +117,11 @@ physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config,
 // owner's id while they fit 32 bits (else as ids), vectors as indices into the distinct
 // directions, materials as 16-bit indices (Error(InvalidModel) naming a value outside).
 BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalModel& m,
-                           physics::DirectionTable& table, std::size_t& owner) {
+                           physics::DirectionTable& table) {
     BondSinks s;
-    s.partner = [&m, &owner](const PartitionData& p, std::size_t first, std::span<const std::int64_t> chunk) {
-        if (first == 0) {
-            owner = 0;
-            m.bond_partner_delta.reserve(std::size_t(p.bond_offset.back()));
-        }
+    s.partner = [&m, owner = std::size_t(0)](const PartitionData& p, std::size_t first,
+                                             std::span<const std::int64_t> chunk) mutable {
+        if (first == 0) m.bond_partner_delta.reserve(std::size_t(p.bond_offset.back()));
         for (std::size_t c = 0; c < chunk.size(); ++c) {
             const std::size_t k = first + c;
             while (std::int64_t(k) >= p.bond_offset[owner + 1]) ++owner;
@@ -184,15 +182,11 @@ PartitionData to_partition(physics::LocalModel&& m, int rank, int nranks,
     p.global_bonds = m.global_bonds;
     p.measured_alpha = m.measured_alpha;
     p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
-    if (m.bond_partner_delta.empty()) {
-        p.bond_partner = std::move(m.bond_partner);
-    } else {
-        p.bond_partner.resize(m.bond_copies());
-        for (std::size_t i = 0; i < m.gid.size(); ++i) {
-            for (std::uint32_t k = m.bond_offset[i]; k < m.bond_offset[i + 1]; ++k) p.bond_partner[k] = m.partner_gid(i, k);
-        }
-        std::vector<std::int32_t>().swap(m.bond_partner_delta);
+    // (cut_model keeps the ids themselves; only the partition reader condenses them)
+    if (!m.bond_partner_delta.empty()) {
+        throw Error(ErrorCode::Internal, "to_partition: partners held as differences");
     }
+    p.bond_partner = std::move(m.bond_partner);
     std::vector<std::uint32_t>().swap(m.bond_offset);
     p.id = std::move(m.gid);
     p.position = std::move(m.x0);
@@ -239,6 +233,26 @@ bool partition_matches(const fs::path& dir, const std::array<int, 3>& dims,
 }
 
 // ---------------------------------------------------------------------------------------------
+
+// The partner global ids of a rank's bond copies, asked for in ascending copy order (the
+// checkpoint's column, chunk by chunk), through Bonds::row.
+class PartnerIds {
+public:
+    PartnerIds(const physics::Particles& p, const physics::Bonds& b) : p_(p), b_(b) {
+        if (p.n_owned > 0) row_ = b.row(0, scratch_);
+    }
+    std::int64_t operator()(std::size_t k) {
+        while (k >= b_.offset[owner_ + 1]) row_ = b_.row(++owner_, scratch_);
+        return p_.gid[std::size_t(row_.partner[k - b_.offset[owner_]])];
+    }
+
+private:
+    const physics::Particles& p_;
+    const physics::Bonds& b_;
+    std::size_t owner_ = 0;
+    physics::Bonds::RowScratch scratch_;
+    physics::Bonds::Row row_{};
+};
 
 class Run {
 public:
@@ -351,8 +365,7 @@ int Run::setup() {
                 // indices into the distinct directions, materials as 16-bit indices.
                 physics::LocalModel bonds;
                 physics::DirectionTable table(bonds.directions);
-                std::size_t owner = 0;
-                PartitionData part = read_partition_h5(file, condensing_sinks(file, bonds, table, owner));
+                PartitionData part = read_partition_h5(file, condensing_sinks(file, bonds, table));
                 if (part.rank != comm_.rank() || part.nranks != nranks ||
                     part.model_fingerprint != fingerprint_) {
                     throw Error(ErrorCode::InvalidModel,
@@ -506,15 +519,9 @@ void Run::checkpoint(std::int64_t step) {
     // copied whole: 24 bytes per bond copy).
     CheckpointBondSources bonds;
     bonds.rows = b.size();
-    std::size_t owner = 0;
-    physics::Bonds::RowScratch scratch;
-    physics::Bonds::Row row = n > 0 ? b.row(0, scratch) : physics::Bonds::Row{};
+    PartnerIds partner_id(p, b);
     bonds.partner = [&](std::size_t first, std::span<std::int64_t> out) {
-        for (std::size_t c = 0; c < out.size(); ++c) {
-            const std::size_t k = first + c;
-            while (k >= b.offset[owner + 1]) row = b.row(++owner, scratch);
-            out[c] = p.gid[std::size_t(row.partner[k - b.offset[owner]])];
-        }
+        for (std::size_t c = 0; c < out.size(); ++c) out[c] = partner_id(first + c);
     };
     bonds.state = [&](std::size_t first, std::span<std::int32_t> out) {
         for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.state[first + c];
@@ -593,16 +600,13 @@ void Run::restore() {
             // before any state is taken over (a checkpoint that does not match changes nothing
             // that the failed restart would keep).
             CheckpointBondSinks sinks;
-            std::size_t partners = 0, owner = 0;
-            physics::Bonds::RowScratch scratch;
-            physics::Bonds::Row row = n > 0 ? b.row(0, scratch) : physics::Bonds::Row{};
+            std::size_t partners = 0;
+            PartnerIds partner_id(p, b);
             auto mismatch = [] { throw Error(ErrorCode::InvalidResult, "the checkpoint does not match this rank's part"); };
             sinks.partner = [&](const CheckpointData& d, std::size_t first, std::span<const std::int64_t> chunk) {
                 if (d.id.size() != n || first + chunk.size() > b.size()) mismatch();
                 for (std::size_t c = 0; c < chunk.size(); ++c) {
-                    const std::size_t k = first + c;
-                    while (k >= b.offset[owner + 1]) row = b.row(++owner, scratch);
-                    if (chunk[c] != p.gid[std::size_t(row.partner[k - b.offset[owner]])]) {
+                    if (chunk[c] != partner_id(first + c)) {
                         throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
                     }
                 }

@@ -147,7 +147,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
             const Vec3& bond_d = b_.d.table[model.bond_direction[k]].d;
             const std::int64_t partner_gid = model.bond_partner_delta.empty()
                                                  ? model.bond_partner[k]
-                                                 : p_.gid[i] + model.bond_partner_delta[k]; // (gid moved to p_)
+                                                 : p_.gid[i] + model.bond_partner_delta[k];
             const Vec3 target = p_.x0[i] + bond_d;
             auto it = std::lower_bound(where.begin(), where.end(),
                                        std::pair<std::int64_t, std::int32_t>{partner_gid, std::numeric_limits<std::int32_t>::min()});

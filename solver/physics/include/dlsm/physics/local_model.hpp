@@ -31,9 +31,9 @@ struct LocalModel {
     // Bonds of owned particle i: entries bond_offset[i] .. bond_offset[i+1] of the three bond
     // arrays, partner gid ascending (arrays, not LocalBond records; the Simulation takes the
     // direction indices over and releases the rest once it has its own arrays).
-    // The partner's global id is held in one of two forms (partner_gid): bond_partner, or, when
-    // every copy's difference to its owner's id fits 32 bits (any lattice), bond_partner_delta
-    // (half the bytes; bond_partner empty then).
+    // The partner's global id is held in one of two forms: bond_partner, or, when every copy's
+    // difference to its owner's id fits 32 bits (any lattice), bond_partner_delta (half the
+    // bytes; bond_partner empty then: the partition reader's form; cut_model keeps the ids).
     std::vector<std::uint32_t> bond_offset;
     std::vector<std::int64_t> bond_partner;       // global id of the partner
     std::vector<std::int32_t> bond_partner_delta; // partner id − owner id
@@ -44,11 +44,6 @@ struct LocalModel {
     std::vector<Vec3> directions;
 
     Vec3 bond_vector(std::size_t k) const { return directions[bond_direction[k]]; }
-    // Copy k of owned particle i.
-    std::int64_t partner_gid(std::size_t i, std::size_t k) const {
-        return bond_partner_delta.empty() ? bond_partner[k] : gid[i] + bond_partner_delta[k];
-    }
-    std::size_t bond_copies() const { return bond_offset.empty() ? 0 : bond_offset.back(); }
 
     Bounds global_bounds;          // of all reference positions (Face regions)
     Subdomain subdomain;
