@@ -50,6 +50,7 @@ constexpr const char* kGeometryFormat = "dlsm-geometry";
 constexpr const char* kRunFormat = "dlsm-run";
 constexpr const char* kRunFileName = "run.json";
 constexpr std::string_view kFramesPrefix = "frames/";
+constexpr std::size_t kStrainChunkRows = 1 << 16; // rows a FrameView::strain_rows call fills (3 MB)
 
 std::string base_frame_name(int frame, int rank) {
     char buffer[64];
@@ -112,6 +113,8 @@ void check_frame(const FrameView& f, const std::string& name) {
     check_length(f.displacement.size(), "displacement");
     check_length(f.velocity.size(), "velocity");
     check_length(f.strain.size(), "strain");
+    if (!f.strain.empty() && f.strain_rows)
+        fail("strain is given both as rows and as a row function");
     check_length(f.damage.size(), "damage");
     check_length(f.broken_bonds.size(), "broken_bonds");
     if (f.damage.empty() != f.broken_bonds.empty()) {
@@ -477,6 +480,7 @@ void write_frame_h5(const fs::path& path, const FrameData& f) { write_frame_h5(p
 
 void write_frame_h5(const fs::path& path, const FrameView& f) {
     check_frame(f, path.string());
+    const std::size_t n = f.size();
     h5::write_file_atomic_h5(path, ErrorCode::InvalidResult, [&](const h5::Group& root) {
         h5::write_attribute_string(root, "format", kFormat);
         h5::write_attribute_i32(root, "version", kFrameFormatVersion);
@@ -490,8 +494,11 @@ void write_frame_h5(const fs::path& path, const FrameView& f) {
             h5::write_rows(root, "displacement", f.displacement);
         if (!f.velocity.empty())
             h5::write_rows(root, "velocity", f.velocity);
-        if (!f.strain.empty())
+        if (!f.strain.empty()) {
             h5::write_rows(root, "strain", f.strain);
+        } else if (f.strain_rows) {
+            h5::write_chunked<double, 6>(root, "strain", n, kStrainChunkRows, f.strain_rows);
+        }
         if (!f.damage.empty()) {
             h5::write_column(root, "damage", f.damage);
             h5::write_column(root, "broken_bonds", f.broken_bonds);

@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <span>
+#include <utility>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -234,6 +236,38 @@ TEST_CASE("large frame round trips (chunked datasets)", "[result_files]") {
     const fs::path path = dir.path / "f.h5";
     dlsm::write_frame_h5(path, f);
     check_same(f, dlsm::read_frame_h5(path));
+}
+
+TEST_CASE("strain computed row by row is written chunk by chunk, the same file", "[result_files]") {
+    TempDir dir("results");
+    const FrameData f = full_frame(150000); // three chunks of rows
+    dlsm::FrameView v = dlsm::view_of(f);
+    v.strain = {};
+    std::vector<std::pair<std::size_t, std::size_t>> calls; // (first, count)
+    v.strain_rows = [&](std::size_t first, std::span<dlsm::Sym6> out) {
+        calls.emplace_back(first, out.size());
+        std::copy_n(f.strain.begin() + std::ptrdiff_t(first), out.size(), out.begin());
+    };
+    const fs::path path = dir.path / "f.h5";
+    dlsm::write_frame_h5(path, v);
+    check_same(f, dlsm::read_frame_h5(path));
+    // every row asked for exactly once, in order, never the whole field at once
+    REQUIRE(calls.size() >= 2);
+    std::size_t next = 0;
+    for (const auto& [first, count] : calls) {
+        CHECK(first == next);
+        CHECK(count < f.size());
+        next = first + count;
+    }
+    CHECK(next == f.size());
+
+    SECTION("not both rows and a row function") {
+        v.strain = f.strain;
+        const fs::path other = dir.path / "g.h5";
+        CHECK_THAT(error_of([&] { dlsm::write_frame_h5(other, v); }, ErrorCode::Internal),
+                   Contains("strain is given both as rows and as a row function"));
+        CHECK_FALSE(fs::exists(other));
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -8,10 +8,13 @@
 // and once replaced by the scalar structured kernels ("none"): every one must give those bits.
 #include <algorithm>
 #include <cmath>
+#include <span>
 #include <stdexcept>
 #include <string>
 
 #include <catch2/catch.hpp>
+
+#include "dlsm/common/error.hpp"
 
 #include "../support/same_bits.hpp"
 #include "support.hpp"
@@ -25,6 +28,8 @@ namespace {
 struct Outcome {
     std::vector<Vec3> u, v;
     std::vector<Sym6> strain;
+    bool strain_stored = true;      // the step kept ε (not with normal springs only)
+    std::vector<Sym6> strain_rows;  // ε computed row by row (Simulation::strain_rows)
     std::vector<double> w; // W, component-major
     std::vector<std::uint8_t> state;
     std::vector<double> history; // the last step's row: energies, reactions
@@ -65,9 +70,19 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     std::size_t lattice_rows = 0;
     for (std::size_t i = 0; i < run->particles().n_owned; ++i) lattice_rows += run->bonds().lattice_row(i);
     for (int s = 0; s < 800; ++s) run->step(s % record_every == 0 || s == 799); // history now and then
-    run->update_strain();
     Outcome o;
     const auto& p = run->particles();
+    o.strain_stored = run->strain_stored();
+    if (!o.strain_stored) CHECK(p.strain.empty()); // normal springs only: ε is not held
+    // Row by row, in two uneven pieces (as a frame's writer asks for them), before
+    // update_strain() so that nothing it stores can leak into them.
+    run->prepare_strain_rows();
+    o.strain_rows.resize(p.n_owned);
+    const std::size_t cut = p.n_owned / 3;
+    run->strain_rows(0, std::span(o.strain_rows).first(cut));
+    run->strain_rows(cut, std::span(o.strain_rows).subspan(cut));
+    CHECK_THROWS_AS(run->strain_rows(cut, std::span(o.strain_rows)), Error);
+    run->update_strain();
     o.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(p.n_owned));
     o.v = p.v;
     o.strain.assign(p.strain.begin(), p.strain.begin() + std::ptrdiff_t(p.n_owned));
@@ -107,6 +122,7 @@ void check_same_run(const Outcome& a, const Outcome& b) {
     CHECK(same_bits(a.u, b.u));
     CHECK(same_bits(a.v, b.v));
     CHECK(same_bits(a.strain, b.strain));
+    CHECK(same_bits(a.strain_rows, b.strain));
     CHECK(same_bits(a.w, b.w));
     CHECK(same_bits(a.history, b.history));
 }
@@ -129,6 +145,8 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
             CHECK(general.stored_partners == general.state.size());
             INFO("broken bonds " << general.broken);
             REQUIRE(general.broken > 0);
+            CHECK(general.strain_stored == (k.nu < 0.25));
+            CHECK(same_bits(general.strain_rows, general.strain));
             // The energy shear form with k_s > 0 gives regular particles the regular form of
             // τ (structured.cpp): every set must give the scalar regular kernels' bits, and
             // those must agree with the general loops to rounding (the same bonds break).

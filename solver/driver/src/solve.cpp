@@ -428,7 +428,15 @@ FrameView Run::frame_view(int frame, FrameData& scratch) const {
         switch (field) {
         case Field::Displacement: f.displacement = std::span(p.u).first(n); break;
         case Field::Velocity: f.velocity = std::span(p.v).first(n); break;
-        case Field::Strain: f.strain = std::span(p.strain).first(n); break;
+        case Field::Strain:
+            if (sim_->strain_stored()) {
+                f.strain = std::span(p.strain).first(n);
+            } else {
+                f.strain_rows = [this](std::size_t first, std::span<Sym6> out) {
+                    sim_->strain_rows(first, out);
+                };
+            }
+            break;
         case Field::Damage:
             scratch.damage.resize(n);
             scratch.broken_bonds.resize(n);
@@ -450,7 +458,13 @@ FrameView Run::frame_view(int frame, FrameData& scratch) const {
 }
 
 void Run::write_frame(int frame) {
-    sim_->update_strain();
+    // ε^n of the frame: stored by update_strain, or (normal springs only) computed row by row
+    // as the frame is written from the ghosts' forwarded u.
+    if (sim_->strain_stored()) {
+        sim_->update_strain();
+    } else {
+        sim_->prepare_strain_rows();
+    }
     if (auto o = collective(comm_, false, [&] {
             FrameData scratch;
             write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()),

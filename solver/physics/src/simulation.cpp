@@ -215,7 +215,9 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     p_.u.assign(p_.size(), Vec3{});
     p_.v.assign(p_.size(), Vec3{});
     p_.f.assign(n, Vec3{});
-    p_.strain.assign(p_.size(), Sym6{});
+    // ε only where the step reads it: with normal springs only it enters nothing and is computed
+    // on demand (update_strain, strain_rows).
+    if (!normal_only_) p_.strain.assign(p_.size(), Sym6{});
     if (p_.uses_shear_w) p_.shear_w.assign(p_.size());
     b_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.
@@ -495,9 +497,49 @@ void Simulation::update_strain() {
         ScopedTimer t(timers_.halo);
         halo_.forward_displacement(p_, comm_, false);
     }
+    if (p_.strain.size() != p_.size()) p_.strain.assign(p_.size(), Sym6{});
     strain_pass();
     ScopedTimer t(timers_.halo);
     halo_.forward_strain(p_, comm_);
+}
+
+void Simulation::prepare_strain_rows() {
+    ScopedTimer t(timers_.halo);
+    halo_.forward_displacement(p_, comm_, false);
+}
+
+void Simulation::strain_rows(std::size_t first, std::span<Sym6> out) const {
+    if (first > p_.n_owned || out.size() > p_.n_owned - first) {
+        throw Error(ErrorCode::Internal, "strain rows " + std::to_string(first) + "+" +
+                                             std::to_string(out.size()) + " of " +
+                                             std::to_string(p_.n_owned) + " owned particles");
+    }
+    const bool threads = threaded_ && out.size() >= g_min_threaded;
+#pragma omp parallel for schedule(static) if (threads)
+    for (std::size_t r = 0; r < out.size(); ++r) out[r] = strain_of(first + r);
+}
+
+// ε_i = sym(B_i A_i⁻¹), B_i = Σ_j Δu_ij ⊗ x_ij over the intact bonds in bond order (eq. 1), from
+// the current u (ghosts' u forwarded). The general loop's operations: the structured kernels
+// store the same bits (tests/solver/test_structured.cpp).
+Sym6 Simulation::strain_of(std::size_t i) const {
+    if (!p_.lsq_ok(i)) return Sym6{};
+    const std::uint32_t* const offset = b_.offset.data();
+    const std::uint8_t* const state = b_.state.data();
+    const BondGeometry* const geom = b_.d.table.data();
+    const Vec3* const u = p_.u.data();
+    Mat3 bmat{};
+    const Vec3 ui = u[i];
+    Bonds::RowScratch scratch;
+    const Bonds::Row r = b_.row(i, scratch);
+    const std::uint32_t o = offset[i];
+    for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
+        if (state[k] == kBroken) continue;
+        Vec3 du = u[r.partner[k - o]] - ui;
+        if (has_macro_) du += b_.macro_du[k];
+        add_outer(bmat, du, geom[r.dir[k - o]].d);
+    }
+    return sym_product(bmat, p_.a_inv(i));
 }
 
 void Simulation::compute_forces(bool record, bool linear) {
@@ -541,33 +583,11 @@ void Simulation::compute_forces(bool record, bool linear) {
 void Simulation::strain_pass() {
     ScopedTimer t(timers_.strain);
     const std::size_t n = p_.n_owned;
-    const bool macro = has_macro_;
-    const std::uint32_t* const offset = b_.offset.data();
-    const std::uint8_t* const state = b_.state.data();
-    const BondGeometry* const geom = b_.d.table.data();
-    const Vec3* const u = p_.u.data();
-    const bool sc = sc_on_ && !macro; // the structured kernel takes its particles
+    const bool sc = sc_on_ && !has_macro_; // the structured kernel takes its particles
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
-        if (!p_.lsq_ok(i)) {
-            p_.strain[i] = Sym6{};
-            continue;
-        }
-        // B_i = Σ_j Δu_ij ⊗ x_ij over the intact bonds, in bond order (eq. 1).
-        Mat3 bmat{};
-        const Vec3 ui = u[i];
-        Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
-        const std::uint32_t o = offset[i];
-        for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
-            if (state[k] == kBroken) continue;
-            Vec3 du = u[r.partner[k - o]] - ui;
-            if (macro) du += b_.macro_du[k];
-            add_outer(bmat, du, geom[r.dir[k - o]].d);
-        }
-        // ε_i = sym(B_i A_i⁻¹): least-squares displacement gradient, symmetric part.
-        p_.strain[i] = sym_product(bmat, p_.a_inv(i));
+        p_.strain[i] = strain_of(i);
     }
     if (sc) sc_strain_pass();
 }

@@ -6,6 +6,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <span>
 #include <string>
@@ -49,6 +50,9 @@ struct FrameView {
     std::span<const Vec3> displacement;
     std::span<const Vec3> velocity;
     std::span<const Sym6> strain;
+    // Instead of `strain` (left empty): strain_rows(first, out) fills rows [first, first +
+    // out.size()); the writer asks for them chunk by chunk and never holds the whole field.
+    std::function<void(std::size_t, std::span<Sym6>)> strain_rows;
     std::span<const float> damage;
     std::span<const std::int32_t> broken_bonds;
 

@@ -8,7 +8,8 @@
 //   2. strain pass            ε_i = sym(Σ Δu⊗x · A_i⁻¹) over intact bonds (least squares)
 //                             (steps 2, 3 and 5 are skipped when every k_s = 0 and no shear
 //                             law is set, ν = 0.25: the strain enters nothing then, and
-//                             particles().strain is only current after update_strain())
+//                             particles().strain is not allocated: update_strain()
+//                             or strain_rows() compute it on demand)
 //   3. forward_strain         ghosts get ε^n
 //   4. bond pass              bond strain ε_b = ½(ε_i + ε_j); damage update (eqs. 7–11);
 //                             normal force k_n(1 − D) u_n n (eq. 4); shear (eqs. 5–6):
@@ -32,6 +33,7 @@
 #include <cstdint>
 #include <functional>
 #include <optional>
+#include <span>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -106,9 +108,19 @@ public:
     // are kept for history_row().
     void step(bool record = false);
 
-    // Collective: least-squares strain of the current displacement (after the last step, for
-    // output of the final state).
+    // Collective: least-squares strain of the current displacement into particles().strain
+    // (after the last step; allocates it in a normal-springs-only run, which does not keep it).
     void update_strain();
+    // Whether the step keeps particles().strain (ε^n, ghosts included): not with normal springs
+    // only (every k_s = 0, no shear law), where the strain enters nothing; output then computes
+    // it row by row (prepare_strain_rows, strain_rows) instead of holding 48 bytes per particle.
+    bool strain_stored() const { return !normal_only_; }
+    // Collective: forwards the ghosts' displacement that strain_rows reads (after the last step).
+    void prepare_strain_rows();
+    // Local (threads, no communication): ε of owned particles [first, first + out.size()) at the
+    // current displacement, bit for bit what update_strain() stores. Needs prepare_strain_rows()
+    // since the last step; throws Error(Internal) for rows past the owned particles.
+    void strain_rows(std::size_t first, std::span<Sym6> out) const;
 
     // Collective: the history row recorded by the last step(record = true).
     HistoryRow history_row();
@@ -168,6 +180,7 @@ public:
 private:
     void compute_forces(bool record, bool linear);
     void strain_pass();
+    Sym6 strain_of(std::size_t i) const; // owned i, current u (the general loop's bits)
     template <bool kShear, bool kLean>
     void bond_pass(bool record, bool linear);
     bool lean_step(bool record, bool linear) const;
