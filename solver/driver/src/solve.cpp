@@ -115,7 +115,8 @@ physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config,
 
 // The sinks read_partition_h5 hands the bond columns to: partners as differences to the
 // owner's id while they fit 32 bits (else as ids), vectors as indices into the distinct
-// directions, materials as 16-bit indices (Error(InvalidModel) naming a value outside).
+// directions, materials as indices ≤ 65535 (Error(InvalidModel) naming a value outside); the
+// three in packed columns (16 bits, or none for one material, where the values allow).
 BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalModel& m,
                            physics::DirectionTable& table) {
     BondSinks s;
@@ -142,7 +143,7 @@ BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalMode
                 while (std::int64_t(j) >= p.bond_offset[o + 1]) ++o;
                 m.bond_partner.push_back(p.id[o] + m.bond_partner_delta[j]);
             }
-            std::vector<std::int32_t>().swap(m.bond_partner_delta);
+            m.bond_partner_delta.clear();
             m.bond_partner.push_back(chunk[c]);
         }
     };
@@ -158,7 +159,7 @@ BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalMode
                                                          std::to_string(first + c) + " is " +
                                                          std::to_string(chunk[c]) + ", not in 0 .. 65535");
             }
-            m.bond_material.push_back(std::uint16_t(chunk[c]));
+            m.bond_material.push_back(std::uint32_t(chunk[c]));
         }
     };
     return s;

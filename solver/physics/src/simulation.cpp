@@ -125,8 +125,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     b_.d.table.reserve(model.directions.size());
     for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
     {
-        // Bond materials (the model's column taken over).
-        std::vector<std::uint16_t> copy_type = std::move(model.bond_material);
+        // Bond materials (the model's packed column).
+        const PackedColumn<std::uint32_t>& copy_type = model.bond_material;
         for (std::size_t k = 0; k < nb; ++k) {
             if (std::size_t(copy_type[k]) >= b_.params.size()) {
                 throw Error(ErrorCode::InvalidModel,
@@ -134,6 +134,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
                                 std::to_string(k) + " is not one of the " +
                                 std::to_string(b_.params.size()) + " materials");
             }
+            if (copy_type.form() == PackedColumn<std::uint32_t>::Form::Uniform) break; // one value
         }
         // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and
         // the time step use them), the particles the structured kernels may take marked.
@@ -191,25 +192,26 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
             }
             b_.xrow[i] = std::uint32_t(b_.partner.size());
             b_.partner.insert(b_.partner.end(), row.begin(), row.end());
-            b_.d.index.insert(b_.d.index.end(), model.bond_direction.begin() + o,
-                              model.bond_direction.begin() + end);
-            b_.type.insert(b_.type.end(), copy_type.begin() + o, copy_type.begin() + end);
+            model.bond_direction.append_to(b_.d.index, o, end);
+            copy_type.append_to(b_.type, o, end);
         }
         if (compact) {
             b_.partner.shrink_to_fit();
             b_.d.index.shrink_to_fit();
             b_.type.shrink_to_fit();
         } else {
-            b_.d.index = std::move(model.bond_direction);
-            b_.type = std::move(copy_type);
+            b_.d.index = model.bond_direction.take_wide();
+            b_.type.reserve(nb);
+            copy_type.append_to(b_.type, 0, nb);
         }
     }
     // The model's bond columns are not needed any more: released before the per-bond state
     // is allocated (the set-up's memory peak).
     // (swap with empty vectors: `v = {}` would keep the capacity)
     std::vector<std::int64_t>().swap(model.bond_partner);
-    std::vector<std::int32_t>().swap(model.bond_partner_delta);
-    std::vector<std::uint32_t>().swap(model.bond_direction);
+    model.bond_partner_delta.clear();
+    model.bond_direction.clear();
+    model.bond_material.clear();
     // The state arrays, owned + ghost (f owned only); W of the energy shear form
     // (shear_force_pass) only when some bond has k_s.
     p_.u.assign(p_.size(), Vec3{});

@@ -421,8 +421,8 @@ std::string structured_simd() {
     return k == nullptr ? "none" : k->name;
 }
 
-void Simulation::sc_setup(const std::vector<std::uint32_t>& dir_index,
-                          const std::vector<std::uint16_t>& copy_type) {
+void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
+                          const PackedColumn<std::uint32_t>& copy_type) {
     sc_on_ = false;
     sc_regular_ = false;
     sc_cls_.clear();
@@ -481,7 +481,7 @@ void Simulation::sc_setup(const std::vector<std::uint32_t>& dir_index,
         if (ok) {
             sc_cls_[i] = 1;
             b_.lattice.mask[i] = mask;
-            b_.lattice.type[i] = copy_type[o];
+            b_.lattice.type[i] = std::uint16_t(copy_type[o]);
             ++structured;
         }
     }

@@ -12,6 +12,7 @@
 #include "dlsm/common/model_config.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/physics/halo.hpp"
+#include "dlsm/physics/packed_column.hpp"
 
 namespace dlsm::physics {
 
@@ -29,16 +30,18 @@ struct LocalModel {
     std::vector<double> radius;    // m
     std::vector<std::int32_t> material;
     // Bonds of owned particle i: entries bond_offset[i] .. bond_offset[i+1] of the three bond
-    // arrays, partner gid ascending (arrays, not LocalBond records; the Simulation takes the
-    // direction indices over and releases the rest once it has its own arrays).
+    // columns, partner gid ascending (columns, not LocalBond records; the Simulation releases
+    // them once it has its own arrays).
     // The partner's global id is held in one of two forms: bond_partner, or, when every copy's
-    // difference to its owner's id fits 32 bits (any lattice), bond_partner_delta (half the
-    // bytes; bond_partner empty then: the partition reader's form; cut_model keeps the ids).
+    // difference to its owner's id fits 32 bits (any lattice), bond_partner_delta (bond_partner
+    // empty then: the partition reader's form; cut_model keeps the ids). Directions and
+    // materials are packed columns (one value for all, 16 bits, or 32: packed_column.hpp): a
+    // one-material lattice block holds 2 bytes of direction and none of material per copy.
     std::vector<std::uint32_t> bond_offset;
     std::vector<std::int64_t> bond_partner;       // global id of the partner
-    std::vector<std::int32_t> bond_partner_delta; // partner id − owner id
-    std::vector<std::uint32_t> bond_direction;    // entry of `directions`
-    std::vector<std::uint16_t> bond_material;
+    PackedColumn<std::int32_t> bond_partner_delta; // partner id − owner id
+    PackedColumn<std::uint32_t> bond_direction;   // entry of `directions`
+    PackedColumn<std::uint32_t> bond_material;    // index into the materials, ≤ 65535
     // m: the distinct reference vectors owner → partner (minimum image), bit for bit, in order
     // of first appearance (DirectionTable): a lattice has a few hundred.
     std::vector<Vec3> directions;

@@ -200,7 +200,7 @@ private:
     // the particles they may serve, from each copy's vector entry and material; then the
     // partners' lattice offsets, resolve(i, k) giving copy k's partner) and the three passes
     // over those particles only.
-    void sc_setup(const std::vector<std::uint32_t>& dir_index, const std::vector<std::uint16_t>& copy_type);
+    void sc_setup(const PackedColumn<std::uint32_t>& dir_index, const PackedColumn<std::uint32_t>& copy_type);
     void sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve);
     void sc_classify();
     void sc_strain_pass();
