@@ -50,7 +50,7 @@ constexpr const char* kGeometryFormat = "dlsm-geometry";
 constexpr const char* kRunFormat = "dlsm-run";
 constexpr const char* kRunFileName = "run.json";
 constexpr std::string_view kFramesPrefix = "frames/";
-constexpr std::size_t kStrainChunkRows = 1 << 16; // rows a FrameView::strain_rows call fills (3 MB)
+constexpr std::size_t kChunkRows = 1 << 16; // rows a strain_rows or volume_rows call fills at most
 
 std::string base_frame_name(int frame, int rank) {
     char buffer[64];
@@ -152,6 +152,12 @@ int int32_attribute(const h5::Group& root, const char* name) {
 }
 
 // Checks a geometry before it is written (a bug in the caller if this fails).
+template <class Fail>
+void check_volume(double v, std::size_t k, const Fail& fail) {
+    if (!(std::isfinite(v) && v > 0))
+        fail("volume[" + std::to_string(k) + "] = " + std::to_string(v) + " is not finite and > 0");
+}
+
 void check_geometry(const GeometryView& g, const std::string& name) {
     auto fail = [&](const std::string& message) {
         throw Error(ErrorCode::Internal, name + ": cannot write geometry: " + message);
@@ -171,7 +177,12 @@ void check_geometry(const GeometryView& g, const std::string& name) {
     };
     check_length(g.position.size(), "position");
     check_length(g.material.size(), "material");
-    check_length(g.volume.size(), "volume");
+    if (g.volume_rows) {
+        if (!g.volume.empty())
+            fail("volume is given both as rows and as a row function");
+    } else {
+        check_length(g.volume.size(), "volume");
+    }
     for (std::size_t k = 0; k < n; ++k) {
         const std::string row = "[" + std::to_string(k) + "]";
         if (g.id[k] < 0)
@@ -186,8 +197,8 @@ void check_geometry(const GeometryView& g, const std::string& name) {
         }
         if (g.material[k] < 0)
             fail("material" + row + " = " + std::to_string(g.material[k]) + " is negative");
-        if (!(std::isfinite(g.volume[k]) && g.volume[k] > 0))
-            fail("volume" + row + " = " + std::to_string(g.volume[k]) + " is not finite and > 0");
+        if (!g.volume_rows)
+            check_volume(g.volume[k], k, fail);
     }
 }
 
@@ -497,7 +508,7 @@ void write_frame_h5(const fs::path& path, const FrameView& f) {
         if (!f.strain.empty()) {
             h5::write_rows(root, "strain", f.strain);
         } else if (f.strain_rows) {
-            h5::write_chunked<double, 6>(root, "strain", n, kStrainChunkRows, f.strain_rows);
+            h5::write_chunked<double, 6>(root, "strain", n, kChunkRows, f.strain_rows);
         }
         if (!f.damage.empty()) {
             h5::write_column(root, "damage", f.damage);
@@ -659,7 +670,20 @@ void write_geometry_h5(const fs::path& path, const GeometryView& g) {
         h5::write_column(root, "id", g.id);
         h5::write_rows(root, "position", g.position);
         h5::write_column(root, "material", g.material);
-        h5::write_column(root, "volume", g.volume);
+        if (g.volume_rows) {
+            h5::write_chunked<double>(root, "volume", g.size(), kChunkRows,
+                                      [&](std::size_t first, std::span<double> out) {
+                                          g.volume_rows(first, out);
+                                          for (std::size_t k = 0; k < out.size(); ++k) {
+                                              check_volume(out[k], first + k, [&](const std::string& m) {
+                                                  throw Error(ErrorCode::Internal, path.string() +
+                                                                  ": cannot write geometry: " + m);
+                                              });
+                                          }
+                                      });
+        } else {
+            h5::write_column(root, "volume", g.volume);
+        }
     });
 }
 

@@ -12,6 +12,7 @@
 #include <fstream>
 #include <map>
 #include <set>
+#include <span>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -226,6 +227,38 @@ TEST_CASE("geometry round trip is bit-exact and checked", "[collector][result_fi
     CHECK_THAT(
         error_of([&] { dlsm::read_geometry_h5(tmp.path / "frame.h5"); }, ErrorCode::InvalidResult),
         Contains("frame.h5") && Contains("not a dlsm geometry file"));
+}
+
+TEST_CASE("geometry with volumes computed row by row: the same file, the same checks", "[collector][result_files]") {
+    TempDir tmp("collector");
+    sample::Spec spec;
+    spec.nranks = 2;
+    const dlsm::GeometryData g = sample::geometry_data(spec, 0);
+    REQUIRE(g.size() > 2);
+    std::vector<double> volume = g.volume;
+    dlsm::GeometryView v;
+    v.rank = g.rank;
+    v.nranks = g.nranks;
+    v.id = g.id;
+    v.position = g.position;
+    v.material = g.material;
+    v.volume_rows = [&](std::size_t first, std::span<double> out) {
+        std::copy_n(volume.begin() + std::ptrdiff_t(first), out.size(), out.begin());
+    };
+    const fs::path path = tmp.path / "rows.h5";
+    dlsm::write_geometry_h5(path, v);
+    const dlsm::GeometryData back = dlsm::read_geometry_h5(path);
+    CHECK(back.id == g.id);
+    CHECK(back.volume == g.volume);
+
+    volume[2] = -1;
+    CHECK_THAT(error_of([&] { dlsm::write_geometry_h5(tmp.path / "bad.h5", v); }, ErrorCode::Internal),
+               Contains("volume[2]") && Contains("not finite and > 0"));
+    CHECK_FALSE(fs::exists(tmp.path / "bad.h5"));
+    CHECK_FALSE(fs::exists(tmp.path / "bad.h5.tmp"));
+    v.volume = g.volume;
+    CHECK_THAT(error_of([&] { dlsm::write_geometry_h5(tmp.path / "bad.h5", v); }, ErrorCode::Internal),
+               Contains("volume is given both"));
 }
 
 TEST_CASE("run.json round trip", "[collector][result_files]") {

@@ -782,7 +782,11 @@ int Run::execute() {
             g.id = std::span(p.gid).first(n);
             g.position = std::span(p.x0).first(n);
             g.material = std::span(p.material).first(n);
-            g.volume = std::span(p.volume).first(n);
+            if (p.volume.is_uniform()) {
+                g.volume_rows = [&p](std::size_t first, std::span<double> out) { p.volume.copy_rows(first, out); };
+            } else {
+                g.volume = std::span(p.volume.values).first(n);
+            }
             write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
         });
         o.code) {

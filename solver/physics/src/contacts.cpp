@@ -35,7 +35,7 @@ void Simulation::search_contacts() {
     const std::size_t n = p_.n_owned;
     const std::size_t total = p_.size();
     double max_r = 0;
-    for (double r : p_.radius) max_r = std::max(max_r, r);
+    max_r = std::max(max_r, p_.radius.max());
     const double reach = 2.0 * max_r + contact_skin_;
     const double cell = reach;
     std::vector<Vec3> x(total);

@@ -32,7 +32,7 @@ void resize_ghost_arrays(Particles& p, std::size_t n) {
     p.x0.resize(n);
     p.image.resize(n);
     p.material.resize(n);
-    p.radius.resize(n);
+    p.radius.resize(n, p.radius.size() > 0 ? p.radius[0] : 0.0); // (each entry then set)
 }
 
 } // namespace
@@ -123,7 +123,7 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
                     p.x0[at] = g.x0;
                     p.image[at] = g.image;
                     p.material[at] = g.material;
-                    p.radius[at] = g.radius;
+                    p.radius.set(at, g.radius);
                 }
                 cand_begin = s.recv_first;
                 cand_end = s.recv_first + s.recv_count;

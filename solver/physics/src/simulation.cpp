@@ -85,20 +85,21 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     p_.x0 = std::move(model.x0);
     p_.image.assign(n, Image{0, 0, 0});
     p_.material = std::move(model.material);
-    p_.radius = std::move(model.radius);
-    p_.volume = std::move(model.volume);
+    p_.radius.assign(std::move(model.radius));
+    p_.volume.assign(std::move(model.volume));
     // (u, v, f, strain and W are allocated in step 3, once the model's bond columns are gone)
     p_.uses_shear_w = !normal_only_ && config.solver.shear == ShearForm::Energy;
-    p_.mass.resize(n);
-    for (std::size_t i = 0; i < n; ++i) {
-        p_.mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
+    {
+        std::vector<double> mass(n);
+        for (std::size_t i = 0; i < n; ++i) mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
+        p_.mass.assign(std::move(mass));
     }
 
     // 2. Ghost layer: wide enough for every bond partner and, with contact search, every
     //    particle within contact reach.
     double longest = 0, max_radius = 0;
     for (const Vec3& d : model.directions) longest = std::max(longest, norm(d));
-    for (double r : p_.radius) max_radius = std::max(max_radius, r);
+    max_radius = p_.radius.max();
     longest = comm_.max_of(longest);
     max_radius = comm_.max_of(max_radius);
     double reach = longest;
@@ -397,15 +398,12 @@ double Simulation::power_iteration_lambda(int iterations) {
         x[i] = {unit_hash(p_.gid[i], 0), unit_hash(p_.gid[i], 1), unit_hash(p_.gid[i], 2)};
     }
     double lambda = 0;
-    std::vector<std::vector<double>> terms(2, std::vector<double>(n));
     for (int it = 0; it < iterations; ++it) {
         compute_forces(false, true);
-        for (std::size_t i = 0; i < n; ++i) {
-            const Vec3 kx = -1.0 * p_.f[i];
-            terms[0][i] = dot(x[i], kx);
-            terms[1][i] = p_.mass[i] * dot(x[i], x[i]);
-        }
-        const auto s = reproducible_sums(comm_, terms);
+        // xᵀKx and xᵀMx, terms computed where summed (no per-particle arrays)
+        const auto s = reproducible_sums_of(comm_, 2, n, [&](std::size_t c, std::size_t i) {
+            return c == 0 ? dot(x[i], -1.0 * p_.f[i]) : p_.mass[i] * dot(x[i], x[i]);
+        });
         if (s[1] > 0) lambda = std::max(lambda, s[0] / s[1]);
         // x ← M⁻¹ K x normalised by its largest component (an exact global max).
         double big = 0;
@@ -890,11 +888,21 @@ void Simulation::integrate(bool record) {
         // One pass over the particles no boundary prescribes (eqs. 2 and 3 back to back, the
         // same operations as below); the prescribed ones get eq. 2, their prescription, eq. 3.
         const std::uint8_t* const prescribed = prescribed_.data();
+        if (p_.mass.is_uniform()) {
+            const double dt_m = dt / p_.mass.uniform; // (the same bits as per particle)
 #pragma omp parallel for schedule(static) if (threaded_)
-        for (std::size_t i = 0; i < n; ++i) {
-            if (prescribed[i]) continue;
-            p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
-            p_.u[i] += dt * p_.v[i];
+            for (std::size_t i = 0; i < n; ++i) {
+                if (prescribed[i]) continue;
+                p_.v[i] += dt_m * p_.f[i];
+                p_.u[i] += dt * p_.v[i];
+            }
+        } else {
+#pragma omp parallel for schedule(static) if (threaded_)
+            for (std::size_t i = 0; i < n; ++i) {
+                if (prescribed[i]) continue;
+                p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+                p_.u[i] += dt * p_.v[i];
+            }
         }
         for (std::int32_t i : prescribed_list_) p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
         prescribe_velocities((double(step_) + 0.5) * dt);
@@ -977,9 +985,9 @@ void Simulation::commit_breaks() {
 std::int64_t Simulation::broken_bonds() { return comm_.sum_of(broken_local_) / 2; }
 
 double Simulation::kinetic_energy_half_step() {
-    std::vector<double> ke(p_.n_owned);
-    for (std::size_t i = 0; i < p_.n_owned; ++i) ke[i] = 0.5 * p_.mass[i] * dot(p_.v[i], p_.v[i]);
-    return reproducible_sum(comm_, ke);
+    return reproducible_sums_of(comm_, 1, p_.n_owned, [&](std::size_t, std::size_t i) {
+        return 0.5 * p_.mass[i] * dot(p_.v[i], p_.v[i]);
+    })[0];
 }
 
 std::vector<std::string> Simulation::history_columns() const {

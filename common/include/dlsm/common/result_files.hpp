@@ -100,6 +100,9 @@ struct GeometryView {
     std::span<const Vec3> position;
     std::span<const std::int32_t> material;
     std::span<const double> volume;
+    // Instead of `volume` (left empty): volume_rows(first, out) fills rows [first, first +
+    // out.size()), asked for chunk by chunk (a solver holding one volume for all particles).
+    std::function<void(std::size_t, std::span<double>)> volume_rows;
 
     std::size_t size() const { return id.size(); }
 };

@@ -13,7 +13,9 @@
 // and every particle sums its forces in an order independent of ranks and threads.
 
 #include <array>
+#include <bit>
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "dlsm/common/model_config.hpp"
@@ -47,6 +49,65 @@ struct Mat3Field {
     }
 };
 
+// A per-particle scalar that is often the same for every entry (a lattice block's cell volume,
+// mass and contact radius): then held once, not 8 bytes per particle. `values` empty ⇔ every
+// entry is `uniform`; writing an entry another value expands it to per-entry values (once).
+struct ScalarField {
+    std::vector<double> values;
+    double uniform = 0;
+    std::size_t count = 0;
+
+    std::size_t size() const { return count; }
+    bool is_uniform() const { return values.empty(); }
+    double operator[](std::size_t i) const { return values.empty() ? uniform : values[i]; }
+    double max() const {
+        double m = count > 0 ? (*this)[0] : 0.0;
+        for (double x : values) m = x > m ? x : m;
+        return m;
+    }
+    // Takes v over: one value if every entry has the same bits.
+    void assign(std::vector<double>&& v) {
+        count = v.size();
+        uniform = count > 0 ? v[0] : 0.0;
+        bool same = true;
+        for (double x : v) same = same && std::bit_cast<std::uint64_t>(x) == std::bit_cast<std::uint64_t>(uniform);
+        if (same) {
+            std::vector<double>().swap(values);
+        } else {
+            values = std::move(v);
+        }
+    }
+    // n entries; new ones are x.
+    void resize(std::size_t n, double x) {
+        if (values.empty()) {
+            if (count == 0) uniform = x;
+            if (n <= count || same_bits(x, uniform)) {
+                count = n;
+                return;
+            }
+            values.assign(count, uniform);
+        }
+        values.resize(n, x);
+        count = n;
+    }
+    void set(std::size_t i, double x) {
+        if (values.empty()) {
+            if (same_bits(x, uniform)) return;
+            values.assign(count, uniform);
+        }
+        values[i] = x;
+    }
+    // Entries [first, first + out.size()).
+    void copy_rows(std::size_t first, std::span<double> out) const {
+        for (std::size_t k = 0; k < out.size(); ++k) out[k] = (*this)[first + k];
+    }
+
+private:
+    static bool same_bits(double a, double b) {
+        return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+    }
+};
+
 struct Particles {
     std::size_t n_owned = 0;
 
@@ -55,7 +116,7 @@ struct Particles {
     std::vector<Vec3> x0;          // m: reference position; ghosts: of this image (shifted)
     std::vector<Image> image;      // periodic image of the copy (0 for owned particles)
     std::vector<std::int32_t> material;
-    std::vector<double> radius;    // m: contact radius
+    ScalarField radius;            // m: contact radius
     std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
     std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
     Mat3Field shear_w;             // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
@@ -66,8 +127,8 @@ struct Particles {
 
     // Owned only ---------------------------------------------------------------------------
     std::vector<Vec3> f;           // N: total force at t
-    std::vector<double> mass;      // kg
-    std::vector<double> volume;    // m^3
+    ScalarField mass;              // kg
+    ScalarField volume;            // m^3
     // Inverse least-squares matrices (Σ x⊗x over intact bonds)⁻¹ (1/m^2), shared: A⁻¹ depends
     // only on a particle's intact bond vectors, so identical neighbourhoods (every interior
     // particle of a lattice) hold one entry. Entry 0 is "no valid inverse" (fewer than three

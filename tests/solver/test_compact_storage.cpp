@@ -1,0 +1,156 @@
+// The solver's memory-saving forms give exactly what the plain ones do: PackedColumn
+// (physics/packed_column.hpp, the model's bond columns) and ScalarField (physics/system.hpp,
+// per-particle mass, volume, radius) return the values given and hold one value when every entry
+// has it; reproducible_sums_of (physics/reduce.hpp) sums computed terms to the bits of the same
+// terms stored.
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include "dlsm/physics/packed_column.hpp"
+#include "dlsm/physics/reduce.hpp"
+#include "dlsm/physics/system.hpp"
+
+#include "../support/same_bits.hpp"
+
+using dlsm::physics::PackedColumn;
+
+namespace {
+
+template <class T>
+void check_holds(const PackedColumn<T>& c, const std::vector<T>& values) {
+    REQUIRE(c.size() == values.size());
+    for (std::size_t k = 0; k < values.size(); ++k) {
+        INFO("entry " << k);
+        CHECK(c[k] == values[k]);
+    }
+}
+
+template <class T>
+PackedColumn<T> column_of(const std::vector<T>& values) {
+    PackedColumn<T> c;
+    c.reserve(values.size());
+    for (T v : values) c.push_back(v);
+    return c;
+}
+
+} // namespace
+
+TEST_CASE("a packed column stores one value for all, 16 bits, or 32, and returns what was appended",
+          "[physics][compact]") {
+    using Form = PackedColumn<std::int32_t>::Form;
+    SECTION("one material everywhere: no bytes per entry") {
+        const std::vector<std::uint32_t> v(1000, 3u);
+        const auto c = column_of(v);
+        CHECK(c.form() == PackedColumn<std::uint32_t>::Form::Uniform);
+        CHECK(c.bytes_per_entry() == 0);
+        check_holds(c, v);
+    }
+    SECTION("differences within 16 bits, the extremes included") {
+        const std::vector<std::int32_t> v{-10101, -10101, -1, 0, 32767, -32768, 7};
+        const auto c = column_of(v);
+        CHECK(c.form() == Form::Narrow);
+        CHECK(c.bytes_per_entry() == 2);
+        check_holds(c, v);
+    }
+    SECTION("a value past 16 bits widens the column, in each earlier form") {
+        for (const std::vector<std::int32_t>& v :
+             {std::vector<std::int32_t>{5, 5, 5, 40401}, std::vector<std::int32_t>{5, -6, 7, -32769, 3},
+              std::vector<std::int32_t>{70000}, std::vector<std::int32_t>{70000, 70000, 1}}) {
+            const auto c = column_of(v);
+            INFO("first " << v.front() << ", last " << v.back());
+            CHECK(c.form() == (v.size() == 1 ? Form::Uniform : Form::Wide));
+            check_holds(c, v);
+        }
+    }
+    SECTION("unsigned: 65535 is narrow, 65536 is not") {
+        const auto narrow = column_of(std::vector<std::uint32_t>{0, 65535});
+        CHECK(narrow.form() == PackedColumn<std::uint32_t>::Form::Narrow);
+        check_holds(narrow, {0, 65535});
+        const auto wide = column_of(std::vector<std::uint32_t>{65535, 65536});
+        CHECK(wide.form() == PackedColumn<std::uint32_t>::Form::Wide);
+        check_holds(wide, {65535, 65536});
+    }
+    SECTION("append_to, take_wide and clear") {
+        const std::vector<std::uint32_t> v{9, 1, 400, 2};
+        auto c = column_of(v);
+        std::vector<std::uint16_t> part;
+        c.append_to(part, 1, 3);
+        CHECK(part == std::vector<std::uint16_t>{1, 400});
+        CHECK(c.take_wide() == v);
+        CHECK(c.empty());
+        CHECK(c.form() == PackedColumn<std::uint32_t>::Form::Uniform);
+        c.push_back(4);
+        check_holds(c, {4});
+    }
+}
+
+TEST_CASE("a scalar field holds one value while every entry has its bits", "[physics][compact]") {
+    using dlsm::physics::ScalarField;
+    ScalarField f;
+    f.assign(std::vector<double>(5, 1e-9));
+    CHECK(f.is_uniform());
+    CHECK(f.size() == 5);
+    CHECK(f[4] == 1e-9);
+    CHECK(f.max() == 1e-9);
+    SECTION("growing with the same value stays uniform; another value expands it") {
+        f.resize(8, 1e-9);
+        CHECK(f.is_uniform());
+        f.resize(10, 2e-9);
+        CHECK_FALSE(f.is_uniform());
+        CHECK(f[7] == 1e-9);
+        CHECK(f[9] == 2e-9);
+        CHECK(f.max() == 2e-9);
+    }
+    SECTION("setting an entry another value expands it, the others kept") {
+        f.set(3, 1e-9);
+        CHECK(f.is_uniform());
+        f.set(3, 4e-9);
+        CHECK_FALSE(f.is_uniform());
+        std::vector<double> rows(4);
+        f.copy_rows(1, rows);
+        CHECK(rows == std::vector<double>{1e-9, 1e-9, 4e-9, 1e-9});
+    }
+    SECTION("-0 and +0 are different bits") {
+        ScalarField z;
+        z.assign({0.0, -0.0});
+        CHECK_FALSE(z.is_uniform());
+        CHECK(std::signbit(z[1]));
+    }
+    SECTION("values that differ are kept per entry") {
+        ScalarField r;
+        r.assign({3.0, 1.0, 2.0});
+        CHECK_FALSE(r.is_uniform());
+        CHECK(r.max() == 3.0);
+        CHECK(r[1] == 1.0);
+    }
+}
+
+TEST_CASE("sums of computed terms have the bits of the stored terms' sums", "[physics][compact]") {
+    dlsm::physics::SelfComm comm;
+    std::vector<std::vector<double>> cols(3);
+    for (int i = 0; i < 5000; ++i) {
+        cols[0].push_back(std::sin(0.37 * i) * std::pow(10.0, (i % 13) - 6));
+        cols[1].push_back(1.0 / (i + 1));
+        cols[2].push_back(0.0); // a column of zeros sums to 0
+    }
+    const std::vector<double> stored = dlsm::physics::reproducible_sums(comm, cols);
+    std::size_t asked = 0;
+    const std::vector<double> computed =
+        dlsm::physics::reproducible_sums_of(comm, 3, cols[0].size(), [&](std::size_t c, std::size_t i) {
+            ++asked;
+            return cols[c][i];
+        });
+    REQUIRE(computed.size() == 3);
+    CHECK(same_bits(computed, stored));
+    CHECK(computed[2] == 0.0);
+    CHECK(asked == 2 * 2 * cols[0].size() + cols[0].size()); // twice per term, once for zeros
+    // a NaN term makes its sum NaN, in both forms
+    cols[1][7] = std::nan("");
+    const auto with_nan = dlsm::physics::reproducible_sums_of(comm, 2, cols[0].size(),
+                                                              [&](std::size_t c, std::size_t i) { return cols[c][i]; });
+    CHECK(std::isnan(with_nan[1]));
+    CHECK(std::isnan(dlsm::physics::reproducible_sums(comm, cols)[1]));
+}
