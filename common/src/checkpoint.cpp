@@ -22,7 +22,37 @@ fs::path checkpoint_file_name(std::int64_t step, int rank) {
     return fs::path("checkpoint") / buf;
 }
 
+CheckpointView view_of(const CheckpointData& c) {
+    CheckpointView v;
+    v.step = c.step;
+    v.dt = c.dt;
+    v.rank = c.rank;
+    v.nranks = c.nranks;
+    v.decomposition = c.decomposition;
+    v.model_fingerprint = c.model_fingerprint;
+    v.broken_copies = c.broken_copies;
+    v.id = c.id;
+    v.u = c.u;
+    v.v = c.v;
+    v.bond_partner = c.bond_partner;
+    v.bond_state = c.bond_state;
+    v.damage_n = c.damage_n;
+    v.damage_s = c.damage_s;
+    v.bond_slip = c.bond_slip;
+    v.contacts_built_step = c.contacts_built_step;
+    v.contact_offset = c.contact_offset;
+    v.contact_partner = c.contact_partner;
+    v.contact_image = c.contact_image;
+    v.contact_slip = c.contact_slip;
+    v.contact_u_at_build = c.contact_u_at_build;
+    return v;
+}
+
 void write_checkpoint_h5(const fs::path& path, const CheckpointData& c, const CheckpointBondSources* bonds) {
+    write_checkpoint_h5(path, view_of(c), bonds);
+}
+
+void write_checkpoint_h5(const fs::path& path, const CheckpointView& c, const CheckpointBondSources* bonds) {
     const std::size_t n = c.id.size();
     const bool columns_ok = bonds != nullptr
                                 ? c.bond_partner.empty() && c.bond_state.empty() && c.damage_n.empty() &&

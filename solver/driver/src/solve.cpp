@@ -517,7 +517,7 @@ void Run::checkpoint(std::int64_t step) {
     const auto& b = sim_->bonds();
     const auto& c = sim_->contacts();
     const std::size_t n = p.n_owned;
-    CheckpointData d;
+    CheckpointView d; // views of the simulation's arrays (owned entries first)
     d.step = step;
     d.dt = sim_->dt();
     d.rank = comm_.rank();
@@ -527,9 +527,9 @@ void Run::checkpoint(std::int64_t step) {
     std::int64_t broken = 0;
     for (auto s : b.state) broken += s != physics::kIntact;
     d.broken_copies = broken;
-    d.id.assign(p.gid.begin(), p.gid.begin() + std::ptrdiff_t(n));
-    d.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n));
-    d.v.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n));
+    d.id = std::span(p.gid).first(n);
+    d.u = std::span(p.u).first(n);
+    d.v = std::span(p.v).first(n);
     // The per-copy columns go to the file chunk by chunk from the simulation's arrays (never
     // copied whole: 24 bytes per bond copy).
     CheckpointBondSources bonds;
@@ -550,9 +550,14 @@ void Run::checkpoint(std::int64_t step) {
     };
     d.bond_slip = b.slip;
     d.contacts_built_step = c.built_step;
-    d.contact_offset.assign(c.offset.begin(), c.offset.end());
+    // (the file's wider integer types: copies, 8 bytes per particle and 12 per contact)
+    const std::vector<std::int64_t> contact_offset(c.offset.begin(), c.offset.end());
+    std::vector<std::array<std::int32_t, 3>> contact_image;
+    contact_image.reserve(c.partner_image.size());
+    for (const auto& img : c.partner_image) contact_image.push_back({img[0], img[1], img[2]});
+    d.contact_offset = contact_offset;
     d.contact_partner = c.partner_gid;
-    for (const auto& img : c.partner_image) d.contact_image.push_back({img[0], img[1], img[2]});
+    d.contact_image = contact_image;
     d.contact_slip = c.slip;
     d.contact_u_at_build = c.u_at_build;
     const fs::path name = checkpoint_file_name(step, comm_.rank());

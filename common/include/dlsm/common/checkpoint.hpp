@@ -72,6 +72,33 @@ struct CheckpointBondSinks {
     std::size_t chunk_rows = std::size_t(1) << 20; // ≥ 1
 };
 
+// What write_checkpoint_h5 writes, as views of the caller's arrays (the solver's own: a
+// checkpoint copies none of its per-particle state), fields as in CheckpointData.
+struct CheckpointView {
+    std::int64_t step = 0;
+    double dt = 0;
+    int rank = 0;
+    int nranks = 1;
+    std::array<int, 3> decomposition{1, 1, 1};
+    std::string model_fingerprint;
+    std::int64_t broken_copies = 0;
+    std::span<const std::int64_t> id;
+    std::span<const Vec3> u, v;
+    std::span<const std::int64_t> bond_partner;
+    std::span<const std::int32_t> bond_state;
+    std::span<const double> damage_n, damage_s;
+    std::span<const Vec3> bond_slip;
+    std::int64_t contacts_built_step = -1;
+    std::span<const std::int64_t> contact_offset;
+    std::span<const std::int64_t> contact_partner;
+    std::span<const std::array<std::int32_t, 3>> contact_image;
+    std::span<const Vec3> contact_slip;
+    std::span<const Vec3> contact_u_at_build;
+};
+CheckpointView view_of(const CheckpointData& data);
+
+void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointView& data,
+                         const CheckpointBondSources* bonds = nullptr);
 void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointData& data,
                          const CheckpointBondSources* bonds = nullptr);
 // Error(InvalidResult)
