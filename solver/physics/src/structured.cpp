@@ -594,8 +594,9 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
 SimdView Simulation::sc_view() {
     SimdView v;
     v.u = p_.u.data()->data();
-    v.strain = p_.strain.data()->data();
-    v.strain_out = p_.strain.data()->data();
+    // (ε is not allocated in a normal-springs-only run: no kernel reads or writes it then)
+    v.strain_out = p_.strain.empty() ? nullptr : p_.strain.data()->data();
+    v.strain = v.strain_out;
     v.f = p_.f.data()->data();
     v.energy = p_.energy.empty() ? nullptr : p_.energy.data();
     v.w = p_.uses_shear_w ? p_.shear_w.data.data() : nullptr;
