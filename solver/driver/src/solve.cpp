@@ -797,7 +797,14 @@ int Run::execute() {
         o.code) {
         return o.code;
     }
+    // (which kernels the particles take: the speed a rank can reach depends on it)
+    const std::int64_t in_vector =
+        comm_.sum_of(std::int64_t(sim_->structured_particles(2) + sim_->structured_particles(4)));
+    const std::int64_t in_structured = comm_.sum_of(std::int64_t(sim_->structured_particles()));
     if (comm_.rank() == 0) {
+        spdlog::info("kernels: {} of {} particles in the {} vector kernels, {} more in the scalar "
+                     "structured ones, the rest in the general loops",
+                     in_vector, global_particles_, physics::structured_simd(), in_structured - in_vector);
         spdlog::info("model {}: {} particles, {} bonds; {} ranks as {}x{}x{}, {} threads each, "
                      "{} vector kernels; "
                      "dt = {:.6g} s ({:.3f} of dt_crit = {:.6g} s, {}); {} steps from step {}",
