@@ -184,7 +184,11 @@ TEST_CASE("the domain cutter writes per-rank partitions and refuses to overwrite
 TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals the serial one",
           "[cli][merge]") {
     TempDir tmp("merge");
-    const fs::path model = make_bar(tmp.path, "bar", {{"frame_interval", 150}}, 450);
+    std::vector<std::string> material;
+    SECTION("full DLSM (nu = 0.2)") {}
+    // normal springs only: the step keeps no strain, frames compute it row by row
+    SECTION("normal springs only (nu = 0.25)") { material = {"--nu", "0.25"}; }
+    const fs::path model = make_bar(tmp.path, "bar", {{"frame_interval", 150}}, 450, material);
     REQUIRE(solve(1, model, tmp.path / "serial", tmp.path / "serial") == 0);
     REQUIRE(solve(4, model, tmp.path / "par", tmp.path / "par", {"--decomp", "2x2x1"}) == 0);
     // Ownership: the geometry files of the 4 ranks partition the ids.
