@@ -151,17 +151,24 @@ int int32_attribute(const h5::Group& root, const char* name) {
     return static_cast<int>(value);
 }
 
-// Checks a geometry before it is written (a bug in the caller if this fails).
+// A cell volume must be finite and > 0 (row k of the geometry).
 template <class Fail>
 void check_volume(double v, std::size_t k, const Fail& fail) {
     if (!(std::isfinite(v) && v > 0))
         fail("volume[" + std::to_string(k) + "] = " + std::to_string(v) + " is not finite and > 0");
 }
 
-void check_geometry(const GeometryView& g, const std::string& name) {
-    auto fail = [&](const std::string& message) {
+// The error a geometry the writer refuses throws (`name`: the file).
+auto geometry_failure(const std::string& name) {
+    return [name](const std::string& message) {
         throw Error(ErrorCode::Internal, name + ": cannot write geometry: " + message);
     };
+}
+
+// Checks a geometry before it is written (a bug in the caller if this fails); volumes given as
+// a row function are checked as they are written.
+void check_geometry(const GeometryView& g, const std::string& name) {
+    const auto fail = geometry_failure(name);
     if (g.nranks < 1)
         fail("nranks = " + std::to_string(g.nranks) + " is not ≥ 1");
     if (g.rank < 0 || g.rank >= g.nranks) {
@@ -672,14 +679,11 @@ void write_geometry_h5(const fs::path& path, const GeometryView& g) {
         h5::write_column(root, "material", g.material);
         if (g.volume_rows) {
             h5::write_chunked<double>(root, "volume", g.size(), kChunkRows,
-                                      [&](std::size_t first, std::span<double> out) {
+                                      [&, fail = geometry_failure(path.string())](
+                                          std::size_t first, std::span<double> out) {
                                           g.volume_rows(first, out);
-                                          for (std::size_t k = 0; k < out.size(); ++k) {
-                                              check_volume(out[k], first + k, [&](const std::string& m) {
-                                                  throw Error(ErrorCode::Internal, path.string() +
-                                                                  ": cannot write geometry: " + m);
-                                              });
-                                          }
+                                          for (std::size_t k = 0; k < out.size(); ++k)
+                                              check_volume(out[k], first + k, fail);
                                       });
         } else {
             h5::write_column(root, "volume", g.volume);

@@ -41,21 +41,9 @@ std::vector<double> finish(Comm& comm, Limbs& s) {
 } // namespace detail
 
 std::vector<double> reproducible_sums(Comm& comm, std::span<const std::span<const double>> columns) {
-    detail::Limbs s;
-    const std::size_t nc = columns.size();
-    s.mag.assign(nc, 0.0);
-    for (std::size_t c = 0; c < nc; ++c) {
-        for (double x : columns[c]) {
-            const double a = detail::magnitude(x);
-            if (a > s.mag[c]) s.mag[c] = a;
-        }
-    }
-    detail::reduce_magnitudes(comm, s);
-    for (std::size_t c = 0; c < nc; ++c) {
-        if (!(s.mag[c] > 0) || !std::isfinite(s.mag[c])) continue;
-        for (double x : columns[c]) detail::add_limbs(x, s.expo[c], &s.limbs[3 * c]);
-    }
-    return detail::finish(comm, s);
+    return detail::sums(
+        comm, columns.size(), [&](std::size_t c) { return columns[c].size(); },
+        [&](std::size_t c, std::size_t i) { return columns[c][i]; });
 }
 
 std::vector<double> reproducible_sums(Comm& comm, const std::vector<std::vector<double>>& columns) {

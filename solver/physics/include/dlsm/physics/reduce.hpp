@@ -52,22 +52,30 @@ void reduce_magnitudes(Comm& comm, Limbs& s); // collective: global max, exponen
 std::vector<double> finish(Comm& comm, Limbs& s); // collective: global limb sums, rebuilt
 } // namespace detail
 
-template <class Term>
-std::vector<double> reproducible_sums_of(Comm& comm, std::size_t nc, std::size_t n, Term&& term) {
-    detail::Limbs s;
+namespace detail {
+// The two passes over column c's size(c) terms term(c, i): magnitudes, then limbs.
+template <class Size, class Term>
+std::vector<double> sums(Comm& comm, std::size_t nc, const Size& size, const Term& term) {
+    Limbs s;
     s.mag.assign(nc, 0.0);
     for (std::size_t c = 0; c < nc; ++c) {
-        for (std::size_t i = 0; i < n; ++i) {
-            const double a = detail::magnitude(term(c, i));
+        for (std::size_t i = 0, n = size(c); i < n; ++i) {
+            const double a = magnitude(term(c, i));
             if (a > s.mag[c]) s.mag[c] = a;
         }
     }
-    detail::reduce_magnitudes(comm, s);
+    reduce_magnitudes(comm, s);
     for (std::size_t c = 0; c < nc; ++c) {
         if (!(s.mag[c] > 0) || !std::isfinite(s.mag[c])) continue;
-        for (std::size_t i = 0; i < n; ++i) detail::add_limbs(term(c, i), s.expo[c], &s.limbs[3 * c]);
+        for (std::size_t i = 0, n = size(c); i < n; ++i) add_limbs(term(c, i), s.expo[c], &s.limbs[3 * c]);
     }
-    return detail::finish(comm, s);
+    return finish(comm, s);
+}
+} // namespace detail
+
+template <class Term>
+std::vector<double> reproducible_sums_of(Comm& comm, std::size_t nc, std::size_t n, Term&& term) {
+    return detail::sums(comm, nc, [n](std::size_t) { return n; }, term);
 }
 
 } // namespace dlsm::physics
