@@ -41,9 +41,12 @@ Vec3 read_vec3_attr(const h5::Group& g, const std::string& name) {
 } // namespace
 
 void write_partition_h5(const fs::path& path, const PartitionData& p, const BondSources& sources) {
-    const auto n = p.id.size(), m = p.bond_partner.size();
+    const auto n = p.id.size();
+    const std::size_t m = sources.partner ? (p.bond_offset.empty() ? 0 : std::size_t(p.bond_offset.back()))
+                                          : p.bond_partner.size();
     if (p.position.size() != n || p.volume.size() != n || p.radius.size() != n ||
         p.material.size() != n || p.bond_offset.size() != n + 1 ||
+        (sources.partner && !p.bond_partner.empty()) ||
         (sources.vector ? !p.bond_vector.empty() : p.bond_vector.size() != m) ||
         (sources.material ? !p.bond_material.empty() : p.bond_material.size() != m)) {
         throw Error(ErrorCode::Internal, path.string() + ": inconsistent partition arrays");
@@ -72,8 +75,12 @@ void write_partition_h5(const fs::path& path, const PartitionData& p, const Bond
         h5::write_column(root, "radius", p.radius);
         h5::write_column(root, "material", p.material);
         h5::write_column(root, "bond_offset", p.bond_offset);
-        h5::write_column(root, "bond_partner", p.bond_partner);
         // A column from its source, chunk by chunk, or whole.
+        if (sources.partner) {
+            h5::write_chunked<std::int64_t>(root, "bond_partner", m, sources.chunk_rows, sources.partner);
+        } else {
+            h5::write_column(root, "bond_partner", p.bond_partner);
+        }
         if (sources.vector) {
             h5::write_chunked<double, 3>(root, "bond_vector", m, sources.chunk_rows, sources.vector);
         } else {

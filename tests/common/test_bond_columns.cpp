@@ -43,12 +43,17 @@ TEST_CASE("partition bond columns round-trip through sources and sinks in chunks
     REQUIRE(whole.bond_partner.size() > 20);
     for (std::size_t chunk : {std::size_t(1), std::size_t(3), std::size_t(7), std::size_t(1) << 20}) {
         INFO("chunk rows " << chunk);
-        // Written from sources (the vectors and materials left out of the data).
+        // Written from sources (the partners, vectors and materials left out of the data).
         dlsm::PartitionData cut = whole;
+        cut.bond_partner.clear();
         cut.bond_vector.clear();
         cut.bond_material.clear();
         dlsm::BondSources sources;
         sources.chunk_rows = chunk;
+        sources.partner = [&](std::size_t first, std::span<std::int64_t> out) {
+            REQUIRE(out.size() <= chunk);
+            for (std::size_t c = 0; c < out.size(); ++c) out[c] = whole.bond_partner[first + c];
+        };
         sources.vector = [&](std::size_t first, std::span<dlsm::Vec3> out) {
             REQUIRE(out.size() <= chunk);
             for (std::size_t c = 0; c < out.size(); ++c) out[c] = whole.bond_vector[first + c];

@@ -1,19 +1,23 @@
 // The solver's memory-saving forms give exactly what the plain ones do: PackedColumn
-// (physics/packed_column.hpp, the model's bond columns) and ScalarField (physics/system.hpp,
+// (physics/packed_column.hpp, the model's bond columns; the cutter's partner differences) and ScalarField (physics/system.hpp,
 // per-particle mass, volume, radius) return the values given and hold one value when every entry
 // has it; reproducible_sums_of (physics/reduce.hpp) sums computed terms to the bits of the same
 // terms stored.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <map>
 #include <vector>
 
 #include <catch2/catch.hpp>
 
+#include "dlsm/physics/local_model.hpp"
 #include "dlsm/physics/packed_column.hpp"
 #include "dlsm/physics/reduce.hpp"
 #include "dlsm/physics/system.hpp"
 
 #include "../support/same_bits.hpp"
+#include "support.hpp"
 
 using dlsm::physics::PackedColumn;
 
@@ -153,4 +157,52 @@ TEST_CASE("sums of computed terms have the bits of the stored terms' sums", "[ph
                                                               [&](std::size_t c, std::size_t i) { return cols[c][i]; });
     CHECK(std::isnan(with_nan[1]));
     CHECK(std::isnan(dlsm::physics::reproducible_sums(comm, cols)[1]));
+}
+
+// The cutter's partner column (local_model.cpp): each copy's partner as the difference to its
+// owner's id while every difference fits 32 bits, else the ids themselves — the same partners
+// either way, in each row's partner-id order.
+TEST_CASE("cut_model holds partners as differences, or as ids once one does not fit 32 bits",
+          "[compact]") {
+    using namespace dlsm;
+    const ModelConfig c = test::elastic_config(1e9, 0.2, 2000, 1e-3);
+    ModelData d = test::block(c, {4, 3, 3});
+    for (const bool far : {false, true}) {
+        INFO((far ? "ids 0 .. 17 and 3e9 + 18 .. 35" : "dense ids"));
+        ModelData m = d;
+        auto shift = [&](std::int64_t id) { return far && id >= 18 ? id + 3'000'000'000LL : id; };
+        for (auto& id : m.particles.id) id = shift(id);
+        for (auto& p : m.bonds.pairs) p = {shift(p[0]), shift(p[1])};
+        std::map<std::int64_t, std::vector<std::int64_t>> expected;
+        for (const auto& p : m.bonds.pairs) {
+            expected[p[0]].push_back(p[1]);
+            expected[p[1]].push_back(p[0]);
+        }
+        for (auto& [id, partners] : expected) std::sort(partners.begin(), partners.end());
+        for (const std::array<int, 3> dims : {std::array<int, 3>{1, 1, 1}, std::array<int, 3>{2, 1, 1}}) {
+            INFO("ranks " << dims[0]);
+            const physics::Decomposition cut = physics::cut_model(c, m, dims);
+            std::size_t rows = 0;
+            for (const physics::LocalModel& lm : cut.ranks) {
+                // a rank whose rows reach the far ids holds ids; the first rank (ids < 18) may not
+                const bool ids = !lm.bond_partner.empty();
+                CHECK((ids ? lm.bond_partner_delta.empty() : lm.bond_partner.empty()));
+                for (std::size_t k = 0; k < lm.gid.size(); ++k, ++rows) {
+                    std::vector<std::int64_t> got;
+                    for (std::size_t e = lm.bond_offset[k]; e < lm.bond_offset[k + 1]; ++e) {
+                        got.push_back(ids ? lm.bond_partner[e] : lm.gid[k] + lm.bond_partner_delta[e]);
+                    }
+                    INFO("particle " << lm.gid[k]);
+                    CHECK(got == expected[lm.gid[k]]);
+                }
+            }
+            CHECK(rows == m.particles.size());
+            if (!far) {
+                for (const physics::LocalModel& lm : cut.ranks) CHECK(lm.bond_partner.empty());
+            } else {
+                CHECK(std::any_of(cut.ranks.begin(), cut.ranks.end(),
+                                  [](const physics::LocalModel& lm) { return !lm.bond_partner.empty(); }));
+            }
+        }
+    }
 }

@@ -2,6 +2,7 @@
 
 #include <omp.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -183,10 +184,7 @@ PartitionData to_partition(physics::LocalModel&& m, int rank, int nranks,
     p.global_bonds = m.global_bonds;
     p.measured_alpha = m.measured_alpha;
     p.bond_offset.assign(m.bond_offset.begin(), m.bond_offset.end());
-    // (cut_model keeps the ids themselves; only the partition reader condenses them)
-    if (!m.bond_partner_delta.empty()) {
-        throw Error(ErrorCode::Internal, "to_partition: partners held as differences");
-    }
+    // (partners held as differences stay in m: write_partition's source expands them)
     p.bond_partner = std::move(m.bond_partner);
     std::vector<std::uint32_t>().swap(m.bond_offset);
     p.id = std::move(m.gid);
@@ -209,17 +207,28 @@ void write_partition(const fs::path& model_dir, const Model& model,
     fs::remove(dir / "partition.json"); // the index goes last: a half-written cut is not used
     for (int r = 0; r < nranks; ++r) {
         physics::LocalModel& m = cut.ranks[r];
+        const PartitionData p =
+            to_partition(std::move(m), r, nranks, dims, fingerprint, std::move(cut.ghost_needs[r]));
         BondSources sources;
+        if (!m.bond_partner_delta.empty()) {
+            // the ids of copies [first, first + out.size()): owner id + difference
+            sources.partner = [&m, &p](std::size_t first, std::span<std::int64_t> out) {
+                const auto at = std::int64_t(first);
+                std::size_t row = std::size_t(std::upper_bound(p.bond_offset.begin(), p.bond_offset.end(), at) -
+                                              p.bond_offset.begin()) - 1;
+                for (std::size_t c = 0; c < out.size(); ++c) {
+                    while (at + std::int64_t(c) >= p.bond_offset[row + 1]) ++row;
+                    out[c] = p.id[row] + m.bond_partner_delta[first + c];
+                }
+            };
+        }
         sources.vector = [&m](std::size_t first, std::span<Vec3> out) {
             for (std::size_t c = 0; c < out.size(); ++c) out[c] = m.bond_vector(first + c);
         };
         sources.material = [&m](std::size_t first, std::span<std::int32_t> out) {
             for (std::size_t c = 0; c < out.size(); ++c) out[c] = m.bond_material[first + c];
         };
-        write_partition_h5(dir / partition_file_name(r),
-                           to_partition(std::move(m), r, nranks, dims, fingerprint,
-                                        std::move(cut.ghost_needs[r])),
-                           sources);
+        write_partition_h5(dir / partition_file_name(r), p, sources);
         m = physics::LocalModel{};
     }
     write_partition_index(dir, PartitionIndex{nranks, dims, fingerprint});

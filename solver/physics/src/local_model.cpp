@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <unordered_map>
 
@@ -96,6 +97,30 @@ bool inside(const Subdomain& sd, const Vec3& x) {
     return true;
 }
 
+// Appends the partner id of copy row `row` (owned particle m.gid[row], whose copies so far are
+// the column's entries from m.bond_offset[row]) to m's partner column: as the difference to the
+// owner's id while every difference fits 32 bits (bond_partner_delta: a lattice's 2 bytes per
+// copy), else as the ids themselves (bond_partner, the differences so far converted once).
+void append_partner(LocalModel& m, std::size_t row, std::int64_t partner) {
+    if (m.bond_partner.empty()) {
+        std::int64_t d = 0;
+        if (!__builtin_sub_overflow(partner, m.gid[row], &d) && d >= std::numeric_limits<std::int32_t>::min() &&
+            d <= std::numeric_limits<std::int32_t>::max()) {
+            m.bond_partner_delta.push_back(std::int32_t(d));
+            return;
+        }
+        std::vector<std::int64_t> ids;
+        ids.reserve(m.bond_partner_delta.size() + 1);
+        for (std::size_t r = 0; r <= row; ++r) {
+            const std::size_t end = r < row ? m.bond_offset[r + 1] : m.bond_partner_delta.size();
+            for (std::size_t c = m.bond_offset[r]; c < end; ++c) ids.push_back(m.gid[r] + m.bond_partner_delta[c]);
+        }
+        m.bond_partner_delta = PackedColumn<std::int32_t>{};
+        m.bond_partner = std::move(ids);
+    }
+    m.bond_partner.push_back(partner);
+}
+
 } // namespace
 
 Decomposition cut_model(const ModelConfig& config, const ModelData& data,
@@ -174,8 +199,8 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         }
     }
 
-    // Each particle's bond copies in bond order (CSR, 8 bytes per copy): 2k is bond k from its
-    // end a, 2k + 1 from its end b.
+    // Each particle's bond copies in bond order (CSR): 2k is bond k from its end a, 2k + 1 from
+    // its end b — 4 bytes per copy below 2^32 copies, else 8.
     const std::size_t nbonds = data.bonds.size();
     std::vector<std::uint64_t> first(ps.size() + 1, 0);
     for (std::size_t k = 0; k < nbonds; ++k) {
@@ -184,63 +209,71 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         ++first[model_index(b, a) + 1];
     }
     for (std::size_t i = 0; i < ps.size(); ++i) first[i + 1] += first[i];
-    std::vector<std::uint64_t> copies(2 * nbonds);
-    {
-        std::vector<std::uint64_t> fill(first.begin(), first.end() - 1);
-        for (std::size_t k = 0; k < nbonds; ++k) {
-            const auto [a, b] = data.bonds.pairs[k];
-            copies[fill[model_index(a, b)]++] = 2 * k;
-            copies[fill[model_index(b, a)]++] = 2 * k + 1;
-        }
-    }
-    // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
-    std::vector<LocalBond> list;
-    for (int r = 0; r < nranks; ++r) {
-        LocalModel& m = out.ranks[r];
-        DirectionTable directions(m.directions);
-        m.bond_offset.assign(owned[r].size() + 1, 0);
-        std::size_t rank_copies = 0;
-        for (std::size_t i : owned[r]) rank_copies += std::size_t(first[i + 1] - first[i]);
-        m.bond_partner.reserve(rank_copies);
-        m.bond_direction.reserve(rank_copies);
-        m.bond_material.reserve(rank_copies);
-        std::vector<std::array<std::int64_t, 2>> needs;
-        for (std::size_t k = 0; k < owned[r].size(); ++k) {
-            const std::size_t i = owned[r][k];
-            list.clear();
-            for (std::uint64_t c = first[i]; c < first[i + 1]; ++c) {
-                const std::size_t bond = std::size_t(copies[c] / 2);
-                const auto [a, b] = data.bonds.pairs[bond];
-                const Vec3 d = bond_vector(ps.position[model_index(a, b)], ps.position[model_index(b, a)],
-                                           config.domain);
-                const auto mat = data.bonds.material[bond];
-                if (copies[c] % 2 == 0) {
-                    list.push_back({b, d, mat});
-                } else {
-                    list.push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
-                }
-            }
-            std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
-                return x.partner_gid < y.partner_gid;
-            });
-            m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
-            for (const LocalBond& lb : list) {
-                m.bond_partner.push_back(lb.partner_gid);
-                m.bond_direction.push_back(directions.index_of(lb.d));
-                if (lb.material < 0 || lb.material > 65535) {
-                    throw Error(ErrorCode::InvalidModel,
-                                "bond (" + std::to_string(ps.id[i]) + ", " +
-                                    std::to_string(lb.partner_gid) + "): bond material " +
-                                    std::to_string(lb.material) + " is not in 0 .. 65535");
-                }
-                m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
-                const int o = owner[model_index(lb.partner_gid, ps.id[i])];
-                if (o != r) needs.push_back({lb.partner_gid, o});
+    auto bonds_of_ranks = [&]<class C>(std::vector<C>& copies) {
+        {
+            std::vector<std::uint64_t> fill(first.begin(), first.end() - 1);
+            for (std::size_t k = 0; k < nbonds; ++k) {
+                const auto [a, b] = data.bonds.pairs[k];
+                copies[fill[model_index(a, b)]++] = C(2 * k);
+                copies[fill[model_index(b, a)]++] = C(2 * k + 1);
             }
         }
-        std::sort(needs.begin(), needs.end());
-        needs.erase(std::unique(needs.begin(), needs.end()), needs.end());
-        out.ghost_needs[r] = std::move(needs);
+        // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
+        std::vector<LocalBond> list;
+        for (int r = 0; r < nranks; ++r) {
+            LocalModel& m = out.ranks[r];
+            DirectionTable directions(m.directions);
+            m.bond_offset.assign(owned[r].size() + 1, 0);
+            std::size_t rank_copies = 0;
+            for (std::size_t i : owned[r]) rank_copies += std::size_t(first[i + 1] - first[i]);
+            m.bond_partner_delta.reserve(rank_copies);
+            m.bond_direction.reserve(rank_copies);
+            m.bond_material.reserve(rank_copies);
+            std::vector<std::array<std::int64_t, 2>> needs;
+            for (std::size_t k = 0; k < owned[r].size(); ++k) {
+                const std::size_t i = owned[r][k];
+                list.clear();
+                for (std::uint64_t c = first[i]; c < first[i + 1]; ++c) {
+                    const std::size_t bond = std::size_t(copies[c] / 2);
+                    const auto [a, b] = data.bonds.pairs[bond];
+                    const Vec3 d = bond_vector(ps.position[model_index(a, b)], ps.position[model_index(b, a)],
+                                               config.domain);
+                    const auto mat = data.bonds.material[bond];
+                    if (copies[c] % 2 == 0) {
+                        list.push_back({b, d, mat});
+                    } else {
+                        list.push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+                    }
+                }
+                std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
+                    return x.partner_gid < y.partner_gid;
+                });
+                m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
+                for (const LocalBond& lb : list) {
+                    append_partner(m, k, lb.partner_gid);
+                    m.bond_direction.push_back(directions.index_of(lb.d));
+                    if (lb.material < 0 || lb.material > 65535) {
+                        throw Error(ErrorCode::InvalidModel,
+                                    "bond (" + std::to_string(ps.id[i]) + ", " +
+                                        std::to_string(lb.partner_gid) + "): bond material " +
+                                        std::to_string(lb.material) + " is not in 0 .. 65535");
+                    }
+                    m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
+                    const int o = owner[model_index(lb.partner_gid, ps.id[i])];
+                    if (o != r) needs.push_back({lb.partner_gid, o});
+                }
+            }
+            std::sort(needs.begin(), needs.end());
+            needs.erase(std::unique(needs.begin(), needs.end()), needs.end());
+            out.ghost_needs[r] = std::move(needs);
+        }
+    };
+    if (2 * nbonds <= std::numeric_limits<std::uint32_t>::max()) {
+        std::vector<std::uint32_t> copies(2 * nbonds);
+        bonds_of_ranks(copies);
+    } else {
+        std::vector<std::uint64_t> copies(2 * nbonds);
+        bonds_of_ranks(copies);
     }
     return out;
 }

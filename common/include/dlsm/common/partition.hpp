@@ -47,8 +47,10 @@ std::filesystem::path partition_file_name(int rank); // "rank_0003.h5"
 
 // A bond column with a source is written chunk by chunk from it — source(first row, out) fills
 // rows [first, first + out.size()) — instead of from PartitionData (left empty), so a cutter
-// never holds the column whole (the 24-byte vectors of every copy).
+// never holds the column whole (the 24-byte vectors of every copy, the 8-byte partner ids). With
+// a partner source the rows are bond_offset.back().
 struct BondSources {
+    std::function<void(std::size_t first, std::span<std::int64_t> out)> partner;
     std::function<void(std::size_t first, std::span<Vec3> out)> vector;
     std::function<void(std::size_t first, std::span<std::int32_t> out)> material;
     std::size_t chunk_rows = std::size_t(1) << 20; // ≥ 1

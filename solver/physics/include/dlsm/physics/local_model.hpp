@@ -34,7 +34,7 @@ struct LocalModel {
     // them once it has its own arrays).
     // The partner's global id is held in one of two forms: bond_partner, or, when every copy's
     // difference to its owner's id fits 32 bits (any lattice), bond_partner_delta (bond_partner
-    // empty then: the partition reader's form; cut_model keeps the ids). Directions and
+    // empty then: what cut_model and the partition reader make whenever they can). Directions and
     // materials are packed columns (one value for all, 16 bits, or 32: packed_column.hpp): a
     // one-material lattice block holds 2 bytes of direction and none of material per copy.
     std::vector<std::uint32_t> bond_offset;
