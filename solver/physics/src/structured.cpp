@@ -314,24 +314,30 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
     return total;
 }
 
-// Runs the kernels over every owned particle, each exactly once, split among the threads in
-// contiguous shares (each writes only its own particles; the split changes no result).
+// Runs the kernels over every owned particle, each exactly once, in contiguous shares that the
+// threads take as they come free (~8 per thread): a thread on a slower core — a shared or
+// throttled CPU, which this kind of machine has — takes fewer, instead of the others waiting for
+// it at the pass's end. Each share writes only its own particles; which thread runs a share,
+// and the split, change no result.
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
 // gain at 1,000,000 particles.)
 template <class Key, class Scalar, class Block>
 std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Key key,
                    Scalar scalar, Block block) {
     std::int64_t total = 0;
-#pragma omp parallel reduction(+ : total) if (threaded)
-    {
 #ifdef _OPENMP
-        const std::size_t t = std::size_t(omp_get_thread_num());
-        const std::size_t nt = std::size_t(omp_get_num_threads());
-#else
-        const std::size_t t = 0, nt = 1;
-#endif
-        total += sweep_range(n * t / nt, n * (t + 1) / nt, cls, lanes, key, scalar, block);
+    if (threaded && omp_get_max_threads() > 1) {
+        const std::size_t shares = std::max<std::size_t>(1, std::min(n / 64, 8 * std::size_t(omp_get_max_threads())));
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : total)
+        for (std::size_t s = 0; s < shares; ++s) {
+            total += sweep_range(n * s / shares, n * (s + 1) / shares, cls, lanes, key, scalar, block);
+        }
+        return total;
     }
+#else
+    (void)threaded;
+#endif
+    total += sweep_range(0, n, cls, lanes, key, scalar, block);
     return total;
 }
 
