@@ -584,7 +584,7 @@ void Simulation::strain_pass() {
     ScopedTimer t(timers_.strain);
     const std::size_t n = p_.n_owned;
     const bool sc = sc_on_ && !has_macro_; // the structured kernel takes its particles
-#pragma omp parallel for schedule(dynamic, 512) if (threaded_)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         p_.strain[i] = strain_of(i);
@@ -626,7 +626,7 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     // The structured kernels take their particles unless the virial is measured or there is a
     // macroscopic strain or friction slip (structured.cpp).
     const bool sc = sc_on_ && !measure_virial_ && !has_macro_ && b_.slip.empty();
-#pragma omp parallel for schedule(dynamic, 512) reduction(+ : broke) if (threaded_)
+#pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         Vec3 force{};
@@ -756,7 +756,7 @@ void Simulation::shear_force_pass(bool record) {
     const BondGeometry* const geom = b_.d.table.data();
     const Mat3Field& w = p_.shear_w;
     const bool sc = sc_on_ && !virial; // the structured kernel takes its particles
-#pragma omp parallel for schedule(dynamic, 512) if (threaded_)
+#pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds

@@ -38,6 +38,7 @@
 // only when no law softens and no shear law is set (an intact bond has D_n = D_s = 0, so
 // k_eff = k).
 #include <algorithm>
+#include <atomic>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -314,23 +315,57 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
     return total;
 }
 
-// Runs the kernels over every owned particle, each exactly once, in contiguous shares that the
-// threads take as they come free (~8 per thread): a thread on a slower core — a shared or
-// throttled CPU, which this kind of machine has — takes fewer, instead of the others waiting for
-// it at the pass's end. Each share writes only its own particles; which thread runs a share,
-// and the split, change no result.
+// Claims the next share of a queue (front: its owner, from the low end; else a thread that ran
+// out of its own, from the high end). The queue is [lo, hi) packed as lo << 32 | hi, changed
+// only by compare-exchange, so every share is claimed once.
+bool take_share(std::atomic<std::uint64_t>& queue, bool front, std::uint64_t& share) {
+    std::uint64_t cur = queue.load(std::memory_order_relaxed);
+    for (;;) {
+        const std::uint64_t lo = cur >> 32, hi = cur & 0xffffffffu;
+        if (lo >= hi) return false;
+        const std::uint64_t next = front ? ((lo + 1) << 32 | hi) : (lo << 32 | (hi - 1));
+        if (queue.compare_exchange_weak(cur, next, std::memory_order_relaxed)) {
+            share = front ? lo : hi - 1;
+            return true;
+        }
+    }
+}
+
+// Runs the kernels over every owned particle, each exactly once. Threaded: thread t owns the
+// contiguous t-th of the particles (the split of the other, static, per-particle loops, so each
+// thread finds the data it last wrote in its own caches) cut into up to 8 shares; it runs its
+// shares from the front, then takes what is left of the others' from their back ends. A thread
+// on a slower CPU — this kind of machine's two vCPUs differ by up to 35 % at the same moment —
+// thus hands work over instead of the others waiting for it at the pass's end. Each share writes
+// only its own particles; which thread runs a share changes no result.
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
-// gain at 1,000,000 particles.)
+// gain at 1,000,000 particles. Shares handed out first come, first served, without the owned
+// split: the integration after the passes then ran 1.7x slower on two threads.)
 template <class Key, class Scalar, class Block>
 std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Key key,
                    Scalar scalar, Block block) {
     std::int64_t total = 0;
 #ifdef _OPENMP
     if (threaded && omp_get_max_threads() > 1) {
-        const std::size_t shares = std::max<std::size_t>(1, std::min(n / 64, 8 * std::size_t(omp_get_max_threads())));
-#pragma omp parallel for schedule(dynamic, 1) reduction(+ : total)
-        for (std::size_t s = 0; s < shares; ++s) {
-            total += sweep_range(n * s / shares, n * (s + 1) / shares, cls, lanes, key, scalar, block);
+        const std::size_t nq = std::size_t(omp_get_max_threads());
+        std::vector<std::atomic<std::uint64_t>> queues(nq);
+#pragma omp parallel reduction(+ : total)
+        {
+            const auto nt = std::uint64_t(omp_get_num_threads()), t = std::uint64_t(omp_get_thread_num());
+            // shares per thread: up to 8, each ≥ 64 particles (share s: [n s / S, n (s + 1) / S))
+            const std::uint64_t per = std::clamp<std::uint64_t>(std::uint64_t(n) / (64 * nt), 1, 8);
+            const std::uint64_t shares = per * nt;
+            queues[t].store((t * per) << 32 | ((t + 1) * per), std::memory_order_relaxed);
+#pragma omp barrier
+            auto run = [&](std::uint64_t s) {
+                total += sweep_range(std::size_t(n * s / shares), std::size_t(n * (s + 1) / shares), cls, lanes,
+                                     key, scalar, block);
+            };
+            std::uint64_t s = 0;
+            while (take_share(queues[t], true, s)) run(s);
+            for (std::uint64_t k = 1; k < nt; ++k) {
+                while (take_share(queues[(t + k) % nt], false, s)) run(s);
+            }
         }
         return total;
     }
