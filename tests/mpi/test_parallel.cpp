@@ -209,9 +209,16 @@ TEST_CASE("the automatic process grid has the least ghost volume", "[Parallel][g
     DomainConfig open;
     Bounds slab{{0, 0, 0}, {400e-3, 5e-3, 200e-3}}; // the TBM slab
     CHECK(choose_grid(8, slab, open, 1.5e-3) == std::array<int, 3>{4, 1, 2});
-    CHECK(choose_grid(4, slab, open, 1.5e-3) == std::array<int, 3>{4, 1, 1});
+    CHECK(choose_grid(2, slab, open, 1.5e-3) == std::array<int, 3>{2, 1, 1}); // half the area of 1x1x2
+    // Equal areas (4x1x1 and 2x1x2: three x cross-sections or one of each): the one that cuts
+    // fewer lattice rows, i.e. the most cuts along z, then y.
+    CHECK(choose_grid(4, slab, open, 1.5e-3) == std::array<int, 3>{2, 1, 2});
     Bounds cube{{0, 0, 0}, {1, 1, 1}};
     CHECK(choose_grid(8, cube, open, 0.01) == std::array<int, 3>{2, 2, 2});
     CHECK(choose_grid(1, cube, open, 0.01) == std::array<int, 3>{1, 1, 1});
-    CHECK(choose_grid(6, cube, open, 0.01) == std::array<int, 3>{3, 2, 1});
+    CHECK(choose_grid(2, cube, open, 0.01) == std::array<int, 3>{1, 1, 2});
+    CHECK(choose_grid(4, cube, open, 0.01) == std::array<int, 3>{1, 2, 2});
+    CHECK(choose_grid(6, cube, open, 0.01) == std::array<int, 3>{1, 2, 3});
+    Bounds tall{{0, 0, 0}, {1, 1, 3}};
+    CHECK(choose_grid(3, tall, open, 0.01) == std::array<int, 3>{1, 1, 3}); // least area anyway
 }

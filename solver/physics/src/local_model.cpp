@@ -293,13 +293,18 @@ std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainCon
                                        : bounds.max[k] - bounds.min[k];
         extent[k] = std::max(extent[k], ghost_width);
     }
-    std::array<int, 3> best{nranks, 1, 1};
+    // Ties go to the grid with the most cuts along z, then y: lattice particles are numbered x
+    // fastest, so a cut across x breaks every row into two runs, each ending next to the cut in
+    // the scalar kernels (partners are ghosts there) and in an overlapping vector block; a cut
+    // across z leaves whole planes. Measured at 1,000,000 particles on 2 ranks: 1x1x2 runs the
+    // step loop 1.2-1.5x faster than 2x1x1 (bench/README.md).
+    std::array<int, 3> best{1, 1, nranks};
     double best_cost = kInfinity;
-    for (int nx = nranks; nx >= 1; --nx) {
-        if (nranks % nx) continue;
-        for (int ny = nranks / nx; ny >= 1; --ny) {
-            if ((nranks / nx) % ny) continue;
-            const int nz = nranks / nx / ny;
+    for (int nz = nranks; nz >= 1; --nz) {
+        if (nranks % nz) continue;
+        for (int ny = nranks / nz; ny >= 1; --ny) {
+            if ((nranks / nz) % ny) continue;
+            const int nx = nranks / nz / ny;
             const std::array<int, 3> n{nx, ny, nz};
             // Total ghost volume ∝ the total area of the cuts: (n_k − 1) cross-sections along
             // each direction, n_k when periodic (the wrap-around cut).
