@@ -4,6 +4,7 @@ dlsm_add_unit_test(test_stability SOURCES test_stability.cpp LIBS dlsm_physics)
 dlsm_add_unit_test(test_fracture SOURCES test_fracture.cpp LIBS dlsm_physics)
 dlsm_add_unit_test(test_structured SOURCES test_structured.cpp LIBS dlsm_physics)
 dlsm_add_unit_test(test_compact_storage SOURCES test_compact_storage.cpp LIBS dlsm_physics)
+dlsm_add_unit_test(test_share_queue SOURCES test_share_queue.cpp LIBS dlsm_physics)
 
 # The AVX2/AVX-512 kernels share no function by linkage with the rest (check_simd_symbols.sh).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")

@@ -38,7 +38,6 @@
 // only when no law softens and no shear law is set (an intact bond has D_n = D_s = 0, so
 // k_eff = k).
 #include <algorithm>
-#include <atomic>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -52,6 +51,7 @@
 #include <omp.h>
 #endif
 
+#include "dlsm/physics/share_queue.hpp"
 #include "dlsm/physics/simulation.hpp"
 #include "structured_common.hpp"
 #include "structured_simd.hpp"
@@ -315,22 +315,6 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
     return total;
 }
 
-// Claims the next share of a queue (front: its owner, from the low end; else a thread that ran
-// out of its own, from the high end). The queue is [lo, hi) packed as lo << 32 | hi, changed
-// only by compare-exchange, so every share is claimed once.
-bool take_share(std::atomic<std::uint64_t>& queue, bool front, std::uint64_t& share) {
-    std::uint64_t cur = queue.load(std::memory_order_relaxed);
-    for (;;) {
-        const std::uint64_t lo = cur >> 32, hi = cur & 0xffffffffu;
-        if (lo >= hi) return false;
-        const std::uint64_t next = front ? ((lo + 1) << 32 | hi) : (lo << 32 | (hi - 1));
-        if (queue.compare_exchange_weak(cur, next, std::memory_order_relaxed)) {
-            share = front ? lo : hi - 1;
-            return true;
-        }
-    }
-}
-
 // Runs the kernels over every owned particle, each exactly once. Threaded: thread t owns the
 // contiguous t-th of the particles (the split of the other, static, per-particle loops, so each
 // thread finds the data it last wrote in its own caches) cut into up to 8 shares; it runs its
@@ -347,24 +331,19 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
     std::int64_t total = 0;
 #ifdef _OPENMP
     if (threaded && omp_get_max_threads() > 1) {
-        const std::size_t nq = std::size_t(omp_get_max_threads());
-        std::vector<std::atomic<std::uint64_t>> queues(nq);
+        ShareQueues queues{std::size_t(omp_get_max_threads())};
 #pragma omp parallel reduction(+ : total)
         {
-            const auto nt = std::uint64_t(omp_get_num_threads()), t = std::uint64_t(omp_get_thread_num());
+            const auto nt = std::size_t(omp_get_num_threads()), t = std::size_t(omp_get_thread_num());
             // shares per thread: up to 8, each ≥ 64 particles (share s: [n s / S, n (s + 1) / S))
             const std::uint64_t per = std::clamp<std::uint64_t>(std::uint64_t(n) / (64 * nt), 1, 8);
             const std::uint64_t shares = per * nt;
-            queues[t].store((t * per) << 32 | ((t + 1) * per), std::memory_order_relaxed);
+            queues.reset(t, t * per, (t + 1) * per);
 #pragma omp barrier
-            auto run = [&](std::uint64_t s) {
+            std::uint64_t s = 0;
+            while (queues.next(t, nt, s)) {
                 total += sweep_range(std::size_t(n * s / shares), std::size_t(n * (s + 1) / shares), cls, lanes,
                                      key, scalar, block);
-            };
-            std::uint64_t s = 0;
-            while (take_share(queues[t], true, s)) run(s);
-            for (std::uint64_t k = 1; k < nt; ++k) {
-                while (take_share(queues[(t + k) % nt], false, s)) run(s);
             }
         }
         return total;
