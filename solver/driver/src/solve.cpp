@@ -125,27 +125,8 @@ BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalMode
                                              std::span<const std::int64_t> chunk) mutable {
         if (first == 0) m.bond_partner_delta.reserve(std::size_t(p.bond_offset.back()));
         for (std::size_t c = 0; c < chunk.size(); ++c) {
-            const std::size_t k = first + c;
-            while (std::int64_t(k) >= p.bond_offset[owner + 1]) ++owner;
-            if (!m.bond_partner.empty()) {
-                m.bond_partner.push_back(chunk[c]);
-                continue;
-            }
-            const std::int64_t delta = chunk[c] - p.id[owner];
-            if (delta >= std::numeric_limits<std::int32_t>::min() &&
-                delta <= std::numeric_limits<std::int32_t>::max()) {
-                m.bond_partner_delta.push_back(std::int32_t(delta));
-                continue;
-            }
-            // A difference beyond 32 bits: this rank keeps the ids themselves.
-            m.bond_partner.reserve(std::size_t(p.bond_offset.back()));
-            std::size_t o = 0;
-            for (std::size_t j = 0; j < m.bond_partner_delta.size(); ++j) {
-                while (std::int64_t(j) >= p.bond_offset[o + 1]) ++o;
-                m.bond_partner.push_back(p.id[o] + m.bond_partner_delta[j]);
-            }
-            m.bond_partner_delta.clear();
-            m.bond_partner.push_back(chunk[c]);
+            while (std::int64_t(first + c) >= p.bond_offset[owner + 1]) ++owner;
+            m.append_partner(p.id[owner], chunk[c], p.bond_offset, p.id, std::size_t(p.bond_offset.back()));
         }
     };
     s.vector = [&m, &table](const PartitionData& p, std::size_t first, std::span<const Vec3> chunk) {

@@ -97,30 +97,6 @@ bool inside(const Subdomain& sd, const Vec3& x) {
     return true;
 }
 
-// Appends the partner id of copy row `row` (owned particle m.gid[row], whose copies so far are
-// the column's entries from m.bond_offset[row]) to m's partner column: as the difference to the
-// owner's id while every difference fits 32 bits (bond_partner_delta: a lattice's 2 bytes per
-// copy), else as the ids themselves (bond_partner, the differences so far converted once).
-void append_partner(LocalModel& m, std::size_t row, std::int64_t partner) {
-    if (m.bond_partner.empty()) {
-        std::int64_t d = 0;
-        if (!__builtin_sub_overflow(partner, m.gid[row], &d) && d >= std::numeric_limits<std::int32_t>::min() &&
-            d <= std::numeric_limits<std::int32_t>::max()) {
-            m.bond_partner_delta.push_back(std::int32_t(d));
-            return;
-        }
-        std::vector<std::int64_t> ids;
-        ids.reserve(m.bond_partner_delta.size() + 1);
-        for (std::size_t r = 0; r <= row; ++r) {
-            const std::size_t end = r < row ? m.bond_offset[r + 1] : m.bond_partner_delta.size();
-            for (std::size_t c = m.bond_offset[r]; c < end; ++c) ids.push_back(m.gid[r] + m.bond_partner_delta[c]);
-        }
-        m.bond_partner_delta = PackedColumn<std::int32_t>{};
-        m.bond_partner = std::move(ids);
-    }
-    m.bond_partner.push_back(partner);
-}
-
 } // namespace
 
 Decomposition cut_model(const ModelConfig& config, const ModelData& data,
@@ -250,7 +226,7 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
                 });
                 m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
                 for (const LocalBond& lb : list) {
-                    append_partner(m, k, lb.partner_gid);
+                    m.append_partner(m.gid[k], lb.partner_gid, m.bond_offset, m.gid, rank_copies);
                     m.bond_direction.push_back(directions.index_of(lb.d));
                     if (lb.material < 0 || lb.material > 65535) {
                         throw Error(ErrorCode::InvalidModel,

@@ -4,8 +4,10 @@
 // box, the lattice coefficient). The serial path builds it from the whole model
 // (make_serial_model); the parallel layer's domain cutter builds one per rank.
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <unordered_map>
 #include <vector>
 
@@ -47,6 +49,32 @@ struct LocalModel {
     std::vector<Vec3> directions;
 
     Vec3 bond_vector(std::size_t k) const { return directions[bond_direction[k]]; }
+
+    // Appends the next copy's partner (global id `partner`, owned by the particle `owner_id`):
+    // as the difference while every one so far fits 32 bits, else as the ids, the differences so
+    // far converted once — copy j's owner is owner_ids[r] for offset[r] <= j < offset[r + 1]
+    // (the rows up to this copy's complete). `expected` copies in all (a capacity hint).
+    template <class Offsets, class Ids>
+    void append_partner(std::int64_t owner_id, std::int64_t partner, const Offsets& offset,
+                        const Ids& owner_ids, std::size_t expected) {
+        if (bond_partner.empty()) {
+            std::int64_t d = 0;
+            if (!__builtin_sub_overflow(partner, owner_id, &d) && d >= std::numeric_limits<std::int32_t>::min() &&
+                d <= std::numeric_limits<std::int32_t>::max()) {
+                bond_partner_delta.push_back(std::int32_t(d));
+                return;
+            }
+            std::vector<std::int64_t> ids;
+            ids.reserve(std::max(expected, bond_partner_delta.size() + 1));
+            for (std::size_t j = 0, r = 0; j < bond_partner_delta.size(); ++j) {
+                while (j >= std::size_t(offset[r + 1])) ++r;
+                ids.push_back(owner_ids[r] + bond_partner_delta[j]);
+            }
+            bond_partner_delta = PackedColumn<std::int32_t>{};
+            bond_partner = std::move(ids);
+        }
+        bond_partner.push_back(partner);
+    }
 
     Bounds global_bounds;          // of all reference positions (Face regions)
     Subdomain subdomain;
