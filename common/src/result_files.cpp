@@ -86,11 +86,28 @@ bool take_literal(std::string_view& s, std::string_view literal) {
     return true;
 }
 
-// Checks a frame before it is written (a bug in the caller if this fails).
-void check_frame(const FrameView& f, const std::string& name) {
-    auto fail = [&](const std::string& message) {
+// Row k of a frame's damage and broken-bond count.
+template <class Fail>
+void check_damage(float damage, std::int32_t broken, std::size_t k, const Fail& fail) {
+    if (!(damage >= 0.0f && damage <= 1.0f)) {
+        fail("damage[" + std::to_string(k) + "] = " + std::to_string(damage) + " is not in [0, 1]");
+    }
+    if (broken < 0) {
+        fail("broken_bonds[" + std::to_string(k) + "] = " + std::to_string(broken) + " is negative");
+    }
+}
+
+// The error a frame the writer refuses throws (`name`: the file).
+auto frame_failure(const std::string& name) {
+    return [name](const std::string& message) {
         throw Error(ErrorCode::Internal, name + ": cannot write frame: " + message);
     };
+}
+
+// Checks a frame before it is written (a bug in the caller if this fails); damage given as a
+// row function is checked as it is written.
+void check_frame(const FrameView& f, const std::string& name) {
+    const auto fail = frame_failure(name);
     if (f.nranks < 1)
         fail("nranks = " + std::to_string(f.nranks) + " is not ≥ 1");
     if (f.rank < 0 || f.rank >= f.nranks) {
@@ -120,6 +137,8 @@ void check_frame(const FrameView& f, const std::string& name) {
     if (f.damage.empty() != f.broken_bonds.empty()) {
         fail("damage and broken_bonds must be both present or both empty");
     }
+    if (!f.damage.empty() && f.damage_rows)
+        fail("damage is given both as rows and as a row function");
     for (std::size_t k = 0; k < n; ++k) {
         if (f.id[k] < 0)
             fail("id[" + std::to_string(k) + "] = " + std::to_string(f.id[k]) + " is negative");
@@ -129,17 +148,7 @@ void check_frame(const FrameView& f, const std::string& name) {
                  "] = " + std::to_string(f.id[k]));
         }
     }
-    for (std::size_t k = 0; k < f.damage.size(); ++k) {
-        if (!(f.damage[k] >= 0.0f && f.damage[k] <= 1.0f)) {
-            fail("damage[" + std::to_string(k) + "] = " + std::to_string(f.damage[k]) +
-                 " is not in [0, 1]");
-        }
-        if (f.broken_bonds[k] < 0) {
-            fail("broken_bonds[" + std::to_string(k) + "] = " + std::to_string(f.broken_bonds[k]) +
-                 " is negative");
-        }
-    }
-}
+    for (std::size_t k = 0; k < f.damage.size(); ++k) check_damage(f.damage[k], f.broken_bonds[k], k, fail);}
 
 int int32_attribute(const h5::Group& root, const char* name) {
     const std::int64_t value = h5::read_attribute_int(root, name);
@@ -520,6 +529,26 @@ void write_frame_h5(const fs::path& path, const FrameView& f) {
         if (!f.damage.empty()) {
             h5::write_column(root, "damage", f.damage);
             h5::write_column(root, "broken_bonds", f.broken_bonds);
+        } else if (f.damage_rows) {
+            // (each dataset asks for the rows once; the other column's chunk is scratch)
+            const auto fail = frame_failure(path.string());
+            std::vector<float> damage;
+            std::vector<std::int32_t> broken;
+            auto rows = [&](std::size_t first, std::size_t count) {
+                damage.resize(count);
+                broken.resize(count);
+                f.damage_rows(first, damage, broken);
+                for (std::size_t k = 0; k < count; ++k) check_damage(damage[k], broken[k], first + k, fail);
+            };
+            h5::write_chunked<float>(root, "damage", n, kChunkRows, [&](std::size_t first, std::span<float> out) {
+                rows(first, out.size());
+                std::copy(damage.begin(), damage.end(), out.begin());
+            });
+            h5::write_chunked<std::int32_t>(root, "broken_bonds", n, kChunkRows,
+                                            [&](std::size_t first, std::span<std::int32_t> out) {
+                                                rows(first, out.size());
+                                                std::copy(broken.begin(), broken.end(), out.begin());
+                                            });
         }
     });
 }

@@ -270,6 +270,65 @@ TEST_CASE("strain computed row by row is written chunk by chunk, the same file",
     }
 }
 
+TEST_CASE("damage computed row by row is written chunk by chunk, the same file", "[result_files]") {
+    TempDir dir("results");
+    const FrameData f = full_frame(150000); // three chunks of rows
+    dlsm::FrameView v = dlsm::view_of(f);
+    v.damage = {};
+    v.broken_bonds = {};
+    std::vector<std::pair<std::size_t, std::size_t>> calls; // (first, count)
+    v.damage_rows = [&](std::size_t first, std::span<float> damage, std::span<std::int32_t> broken) {
+        REQUIRE(damage.size() == broken.size());
+        calls.emplace_back(first, damage.size());
+        std::copy_n(f.damage.begin() + std::ptrdiff_t(first), damage.size(), damage.begin());
+        std::copy_n(f.broken_bonds.begin() + std::ptrdiff_t(first), broken.size(), broken.begin());
+    };
+    const fs::path path = dir.path / "f.h5";
+    dlsm::write_frame_h5(path, v);
+    check_same(f, dlsm::read_frame_h5(path));
+    // rows asked for in order, a chunk at a time, once per dataset (damage, then broken_bonds)
+    REQUIRE(calls.size() >= 4);
+    std::size_t next = 0, passes = 0;
+    for (const auto& [first, count] : calls) {
+        if (first == 0 && next != 0) {
+            CHECK(next == f.size());
+            next = 0;
+        }
+        passes += first == 0;
+        CHECK(first == next);
+        CHECK(count < f.size());
+        next = first + count;
+    }
+    CHECK(next == f.size());
+    CHECK(passes == 2);
+
+    SECTION("not both rows and a row function") {
+        v.damage = f.damage;
+        v.broken_bonds = f.broken_bonds;
+        const fs::path other = dir.path / "g.h5";
+        CHECK_THAT(error_of([&] { dlsm::write_frame_h5(other, v); }, ErrorCode::Internal),
+                   Contains("damage is given both as rows and as a row function"));
+        CHECK_FALSE(fs::exists(other));
+    }
+    SECTION("rows outside [0, 1] or negative counts are refused, and nothing is left") {
+        const bool bad_damage = GENERATE(true, false);
+        v.damage_rows = [&](std::size_t first, std::span<float> damage, std::span<std::int32_t> broken) {
+            for (std::size_t k = 0; k < damage.size(); ++k) {
+                damage[k] = 0.5f;
+                broken[k] = 1;
+                if (first + k != 140000) continue;
+                if (bad_damage) damage[k] = 1.5f;
+                else broken[k] = -2;
+            }
+        };
+        const fs::path other = dir.path / "h.h5";
+        CHECK_THAT(error_of([&] { dlsm::write_frame_h5(other, v); }, ErrorCode::Internal),
+                   Contains(bad_damage ? "damage[140000] = 1.5" : "broken_bonds[140000] = -2"));
+        CHECK_FALSE(fs::exists(other));
+        CHECK(files_under(dir.path) == std::vector<std::string>{"f.h5"});
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Writer checks
 

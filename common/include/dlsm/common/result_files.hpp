@@ -55,6 +55,10 @@ struct FrameView {
     std::function<void(std::size_t, std::span<Sym6>)> strain_rows;
     std::span<const float> damage;
     std::span<const std::int32_t> broken_bonds;
+    // Instead of `damage` and `broken_bonds` (left empty): damage_rows(first, damage, broken)
+    // fills rows [first, first + damage.size()) of both (damage.size() == broken.size()),
+    // chunk by chunk as strain_rows.
+    std::function<void(std::size_t, std::span<float>, std::span<std::int32_t>)> damage_rows;
 
     std::size_t size() const { return id.size(); }
 };
