@@ -4,7 +4,9 @@
 // has it; reproducible_sums_of (physics/reduce.hpp) sums computed terms to the bits of the same
 // terms stored.
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <limits>
 #include <cstdint>
 #include <map>
 #include <vector>
@@ -157,6 +159,88 @@ TEST_CASE("sums of computed terms have the bits of the stored terms' sums", "[ph
                                                               [&](std::size_t c, std::size_t i) { return cols[c][i]; });
     CHECK(std::isnan(with_nan[1]));
     CHECK(std::isnan(dlsm::physics::reproducible_sums(comm, cols)[1]));
+}
+
+// The same column for the particles' periodic images and materials (one value each in a
+// one-material model without periodicity) and the bond rows' explicit-entry index.
+TEST_CASE("a uniform column of images or materials holds one value until an entry differs", "[physics][compact]") {
+    using dlsm::physics::Image;
+    dlsm::physics::UniformColumn<Image> image;
+    CHECK(image.empty());
+    image.resize(6, Image{0, 0, 0});
+    CHECK(image.is_uniform());
+    CHECK(image.size() == 6);
+    image.set(2, Image{0, 0, 0});
+    CHECK(image.is_uniform());
+    image.set(4, Image{1, 0, -1});
+    CHECK_FALSE(image.is_uniform());
+    CHECK(image[4] == Image{1, 0, -1});
+    CHECK(image[5] == Image{0, 0, 0});
+    image.resize(8, Image{0, -1, 0});
+    CHECK(image[7] == Image{0, -1, 0});
+
+    dlsm::physics::UniformColumn<std::int32_t> material;
+    material.assign({3, 3, 3});
+    CHECK(material.is_uniform());
+    CHECK(material.max() == 3);
+    material.assign({3, 0, 7});
+    CHECK_FALSE(material.is_uniform());
+    CHECK(material.max() == 7);
+    CHECK(material[1] == 0);
+}
+
+// ExactSum (reduce.hpp): the record steps' energies are summed where the passes compute them,
+// by whichever thread runs a particle, so only an exact sum gives the same bits on any layout.
+TEST_CASE("an exact sum is exact, correctly rounded and independent of order and split", "[physics][compact]") {
+    using dlsm::physics::ExactSum;
+    auto sum = [](std::initializer_list<double> terms) {
+        ExactSum s;
+        for (double x : terms) s.add(x);
+        return s.value();
+    };
+    const double big = std::ldexp(1.0, 1000), tiny = std::ldexp(1.0, -1074);
+    CHECK(sum({big, 1.0, -big}) == 1.0);
+    CHECK(sum({-big, -1.0, big}) == -1.0);
+    CHECK(sum({1e308, 1e308, -1e308}) == 1e308); // no intermediate overflow
+    CHECK(sum({tiny, tiny, tiny}) == 3 * tiny);  // subnormals, exactly
+    CHECK(sum({}) == 0.0);
+    CHECK(sum({0.5, -0.5}) == 0.0);
+    // round to nearest, ties to even, with everything below the last kept bit counted
+    const double half_ulp = std::ldexp(1.0, -53);
+    CHECK(sum({1.0, half_ulp}) == 1.0);
+    CHECK(sum({1.0, half_ulp, std::ldexp(1.0, -200)}) == std::nextafter(1.0, 2.0));
+    CHECK(sum({-1.0, -half_ulp, -std::ldexp(1.0, -200)}) == std::nextafter(-1.0, -2.0));
+    CHECK(sum({1.0, 3 * half_ulp}) == 1.0 + 4 * half_ulp); // tie between odd and even: even
+    CHECK(sum({1e308, 1e308}) == std::numeric_limits<double>::infinity());
+    CHECK(std::isnan(sum({1.0, std::numeric_limits<double>::infinity(), 2.0})));
+    CHECK(std::isnan(sum({1.0, std::nan("")})));
+
+    // Terms over 600 orders of magnitude with cancellations: forward, backward, and in 7
+    // pieces merged in another order, all the same bits.
+    std::vector<double> terms;
+    for (int i = 0; i < 20000; ++i) {
+        const double x = std::sin(0.37 * i) * std::pow(10.0, (i % 61) * 10 - 300);
+        terms.push_back(x);
+        if (i % 3 == 0) terms.push_back(-x * 0.999);
+    }
+    ExactSum forward, backward, merged;
+    for (double x : terms) forward.add(x);
+    for (auto it = terms.rbegin(); it != terms.rend(); ++it) backward.add(*it);
+    std::vector<ExactSum> pieces(7);
+    for (std::size_t i = 0; i < terms.size(); ++i) pieces[(i * 2654435761u) % 7].add(terms[i]);
+    for (int p : {3, 0, 6, 1, 5, 2, 4}) merged.merge(pieces[std::size_t(p)]);
+    const double f = forward.value();
+    CHECK(std::bit_cast<std::uint64_t>(f) == std::bit_cast<std::uint64_t>(backward.value()));
+    CHECK(std::bit_cast<std::uint64_t>(f) == std::bit_cast<std::uint64_t>(merged.value()));
+    // and the value of the fixed-point sums (n·2⁻⁹⁰ of the largest term)
+    dlsm::physics::SelfComm comm;
+    CHECK(f == Approx(dlsm::physics::reproducible_sum(comm, terms)).epsilon(1e-12));
+    CHECK(f != 0.0);
+    // exact_sums on one rank: the same values
+    std::vector<ExactSum> both{forward, pieces[0]};
+    const std::vector<double> out = dlsm::physics::exact_sums(comm, both);
+    CHECK(out[0] == f);
+    CHECK(out[1] == ExactSum(pieces[0]).value());
 }
 
 // The cutter's partner column (local_model.cpp): each copy's partner as the difference to its

@@ -259,7 +259,7 @@ private:
     void checkpoint(std::int64_t step);
     void restore();
     void finish(RunStatus status, const std::string& message = {});
-    FrameView frame_view(int frame, FrameData& scratch) const;
+    FrameView frame_view(int frame) const;
 
     SolveOptions opt_;
     Comm& comm_;
@@ -343,7 +343,11 @@ int Run::setup() {
     comm_.max(dims.data(), 3);
     dims_ = {int(dims[0]), int(dims[1]), int(dims[2])};
 
-    // 3. Each rank reads its own partition and builds its part of the system (collective).
+    // 3. The results folder checked and prepared (before anything is written into it).
+    if (auto o = collective(comm_, false, [&] { prepare_results(); }); o.code) return o.code;
+
+    // 4. Each rank reads its own partition, writes its reference geometry and builds its part of
+    // the system (collective).
     if (auto o = collective(comm_, false, [&] {
             const fs::path file = opt_.model_dir / partition_dir_name(dims_) /
                                   partition_file_name(comm_.rank());
@@ -366,7 +370,20 @@ int Run::setup() {
                 global_bonds_ = part.global_bonds;
                 local = to_local_model(std::move(part), config_, std::move(bonds));
             }
-            sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_);
+            // The reference geometry of the owned particles, from the model: the Simulation
+            // then need not keep the positions (the step does not read them, but for the
+            // contact search), which it would hold next to its state arrays.
+            GeometryView g;
+            g.rank = comm_.rank();
+            g.nranks = comm_.size();
+            g.id = local.gid;
+            g.position = local.x0;
+            g.material = local.material;
+            g.volume = local.volume;
+            write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
+            physics::SetupOptions options;
+            options.keep_reference_positions = false;
+            sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_, options);
         });
         o.code) {
         return o.code;
@@ -402,9 +419,8 @@ void Run::prepare_results() {
 }
 
 // The frame's fields as views of the simulation's arrays (owned particles are the first n
-// entries); damage and broken-bond counts are computed into `scratch`, which must outlive the
-// view.
-FrameView Run::frame_view(int frame, FrameData& scratch) const {
+// entries); strain (normal springs only), damage and broken-bond counts as row functions.
+FrameView Run::frame_view(int frame) const {
     const auto& p = sim_->particles();
     const auto& b = sim_->bonds();
     const std::size_t n = p.n_owned;
@@ -429,19 +445,19 @@ FrameView Run::frame_view(int frame, FrameData& scratch) const {
             }
             break;
         case Field::Damage:
-            scratch.damage.resize(n);
-            scratch.broken_bonds.resize(n);
-            for (std::size_t i = 0; i < n; ++i) {
-                std::int32_t broken = 0;
-                for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
-                    if (b.state[k] != physics::kIntact) ++broken;
+            // (row by row as the frame is written: no per-particle copy)
+            f.damage_rows = [&b](std::size_t first, std::span<float> damage, std::span<std::int32_t> broken) {
+                for (std::size_t r = 0; r < damage.size(); ++r) {
+                    const std::size_t i = first + r;
+                    std::int32_t count = 0;
+                    for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
+                        if (b.state[k] != physics::kIntact) ++count;
+                    }
+                    broken[r] = count;
+                    const auto initial = b.offset[i + 1] - b.offset[i]; // copies are never removed: the bonds at t = 0
+                    damage[r] = initial > 0 ? float(double(count) / double(initial)) : 0.0f;
                 }
-                scratch.broken_bonds[i] = broken;
-                const auto initial = b.offset[i + 1] - b.offset[i]; // copies are never removed: the bonds at t = 0
-                scratch.damage[i] = initial > 0 ? float(double(broken) / double(initial)) : 0.0f;
-            }
-            f.damage = scratch.damage;
-            f.broken_bonds = scratch.broken_bonds;
+            };
             break;
         }
     }
@@ -457,9 +473,7 @@ void Run::write_frame(int frame) {
         sim_->prepare_strain_rows();
     }
     if (auto o = collective(comm_, false, [&] {
-            FrameData scratch;
-            write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()),
-                           frame_view(frame, scratch));
+            write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()), frame_view(frame));
         });
         o.code) {
         throw Error(ErrorCode::Io, o.message);
@@ -701,7 +715,6 @@ void Run::finish(RunStatus status, const std::string& message) {
 
 int Run::execute() {
     if (int code = setup()) return code;
-    if (auto o = collective(comm_, false, [&] { prepare_results(); }); o.code) return o.code;
     if (opt_.restart) {
         try {
             restore();
@@ -768,21 +781,6 @@ int Run::execute() {
                                                    opt_.results_dir.string());
                 }
             }
-            // Reference geometry of the owned particles.
-            const auto& p = sim_->particles();
-            GeometryView g;
-            g.rank = comm_.rank();
-            g.nranks = comm_.size();
-            const std::size_t n = p.n_owned;
-            g.id = std::span(p.gid).first(n);
-            g.position = std::span(p.x0).first(n);
-            g.material = std::span(p.material).first(n);
-            if (p.volume.is_uniform()) {
-                g.volume_rows = [&p](std::size_t first, std::span<double> out) { p.volume.copy_rows(first, out); };
-            } else {
-                g.volume = std::span(p.volume.values).first(n);
-            }
-            write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
         });
         o.code) {
         return o.code;

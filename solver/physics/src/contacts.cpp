@@ -176,7 +176,7 @@ void Simulation::contact_pass(bool record) {
             if (record) energy += 0.5 * 0.5 * fn * overlap;
         }
         p_.f[i] += force;
-        if (record) p_.energy[i] += energy;
+        if (record) thread_sums().strain.add(energy);
     }
     timers_.contacts += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }

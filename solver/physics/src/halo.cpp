@@ -30,8 +30,8 @@ void append_bytes(std::vector<std::byte>& buf, const T& value) {
 void resize_ghost_arrays(Particles& p, std::size_t n) {
     p.gid.resize(n);
     p.x0.resize(n);
-    p.image.resize(n);
-    p.material.resize(n);
+    p.image.resize(n, Image{0, 0, 0}); // (each entry then set)
+    p.material.resize(n, p.material.size() > 0 ? p.material[0] : 0);
     p.radius.resize(n, p.radius.size() > 0 ? p.radius[0] : 0.0); // (each entry then set)
 }
 
@@ -121,8 +121,8 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
                     const auto at = static_cast<std::size_t>(s.recv_first + k);
                     p.gid[at] = g.gid;
                     p.x0[at] = g.x0;
-                    p.image[at] = g.image;
-                    p.material[at] = g.material;
+                    p.image.set(at, g.image);
+                    p.material.set(at, g.material);
                     p.radius.set(at, g.radius);
                 }
                 cand_begin = s.recv_first;

@@ -9,6 +9,14 @@
 #include <sstream>
 #include <unordered_map>
 
+#ifdef __GLIBC__
+#include <malloc.h>
+#endif
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 #include "dlsm/common/error.hpp"
 #include "dlsm/physics/micro_params.hpp"
 #include "dlsm/physics/reduce.hpp"
@@ -61,7 +69,7 @@ std::size_t min_threaded_particles() { return g_min_threaded; }
 // -------------------------------------------------------------------------------------------
 // Set-up
 
-Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
+Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, SetupOptions options)
     : config_(config), comm_(comm) {
     spacing_ = config.lattice.spacing;
     bounds_ = model.global_bounds;
@@ -83,8 +91,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     threaded_ = n >= g_min_threaded;
     p_.gid = std::move(model.gid);
     p_.x0 = std::move(model.x0);
-    p_.image.assign(n, Image{0, 0, 0});
-    p_.material = std::move(model.material);
+    p_.image.resize(n, Image{0, 0, 0});
+    p_.material.assign(std::move(model.material));
     p_.radius.assign(std::move(model.radius));
     p_.volume.assign(std::move(model.volume));
     // (u, v, f, strain and W are allocated in step 3, once the model's bond columns are gone)
@@ -169,7 +177,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
         const bool compact = sc_regular_;
         std::vector<std::int32_t> row;
         if (compact) {
-            b_.xrow.assign(n, 0);
+            b_.xrow.resize(n, Bonds::kLatticeRow); // (one value while every row is a lattice row)
         } else {
             b_.partner.resize(nb);
         }
@@ -187,11 +195,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
                 at_offsets = std::int64_t(row[s]) ==
                              std::int64_t(i) + b_.lattice.off[std::size_t(__builtin_ctz(m))];
             }
-            if (at_offsets) {
-                b_.xrow[i] = Bonds::kLatticeRow;
-                continue;
-            }
-            b_.xrow[i] = std::uint32_t(b_.partner.size());
+            if (at_offsets) continue;
+            b_.xrow.set(i, std::uint32_t(b_.partner.size()));
             b_.partner.insert(b_.partner.end(), row.begin(), row.end());
             model.bond_direction.append_to(b_.d.index, o, end);
             copy_type.append_to(b_.type, o, end);
@@ -213,15 +218,10 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     model.bond_partner_delta.clear();
     model.bond_direction.clear();
     model.bond_material.clear();
-    // The state arrays, owned + ghost (f owned only); W of the energy shear form
-    // (shear_force_pass) only when some bond has k_s.
+    // The state arrays, owned + ghost (f owned only); ε and W at the end of the set-up.
     p_.u.assign(p_.size(), Vec3{});
     p_.v.assign(p_.size(), Vec3{});
     p_.f.assign(n, Vec3{});
-    // ε only where the step reads it: with normal springs only it enters nothing and is computed
-    // on demand (update_strain, strain_rows).
-    if (!normal_only_) p_.strain.assign(p_.size(), Sym6{});
-    if (p_.uses_shear_w) p_.shear_w.assign(p_.size());
     b_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.
     if (any_softening_) b_.damage_n.assign(nb, 0.0);
@@ -236,7 +236,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
         for (std::size_t i = 0; i < n; ++i) {
             const Bonds::Row r = b_.row(i, scratch);
             for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-                const Image& img = p_.image[r.partner[k - b_.offset[i]]];
+                const Image img = p_.image[r.partner[k - b_.offset[i]]];
                 const Vec3 shift{img[0] * period[0], img[1] * period[1], img[2] * period[2]};
                 b_.macro_du[k] = mul(e, shift);
             }
@@ -251,12 +251,26 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm)
     p_.lsq.assign(n, 0);
     p_.a_inv_table.assign(1, Sym6{});
     lsq_entries_.clear();
-    p_.energy.assign(n, 0.0);
     for (std::size_t i = 0; i < n; ++i) update_lsq(i);
     sc_classify();
 
     compile_boundaries(model);
     apply_initial_conditions(model);
+
+    // What only the set-up read is released before ε and W (the largest state arrays) are
+    // allocated: the rest of the model, and the reference positions if not kept.
+    model = LocalModel{};
+    if (!options.keep_reference_positions && !config.solver.new_contacts) std::vector<Vec3>().swap(p_.x0);
+#ifdef __GLIBC__
+    // (the freed set-up columns are scattered through the heap: handed back to the system so
+    // that they do not count on top of the state arrays; measured at 10⁶ particles: 15 MB)
+    malloc_trim(0);
+#endif
+    // ε only where the step reads it: with normal springs only it enters nothing and is computed
+    // on demand (update_strain, strain_rows). W of the energy shear form (shear_force_pass) only
+    // when some bond has k_s.
+    if (!normal_only_) p_.strain.assign(p_.size(), Sym6{});
+    if (p_.uses_shear_w) p_.shear_w.assign(p_.size());
     choose_time_step();
 }
 
@@ -481,7 +495,22 @@ void Simulation::choose_time_step() {
 // -------------------------------------------------------------------------------------------
 // The step
 
+Simulation::ThreadSums& Simulation::thread_sums() {
+#ifdef _OPENMP
+    return rec_sums_[std::size_t(omp_get_thread_num())];
+#else
+    return rec_sums_[0];
+#endif
+}
+
 void Simulation::step(bool record) {
+    if (record) {
+#ifdef _OPENMP
+        rec_sums_.assign(std::size_t(omp_get_max_threads()), ThreadSums{});
+#else
+        rec_sums_.assign(1, ThreadSums{});
+#endif
+    }
     compute_forces(record, false);
     integrate(record);
     commit_breaks();
@@ -739,7 +768,7 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                 p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
             }
         }
-        if (record) p_.energy[i] = energy;
+        if (record) thread_sums().strain.add(energy);
         if (virial) virial_[i] = vir;
     }
     if (sc) broke += sc_bond_pass<kShear>(linear_arg, record_arg);
@@ -913,7 +942,6 @@ void Simulation::integrate(bool record) {
     // energy is exactly conserved by the leapfrog scheme for a linear conservative system), and
     // a probe's velocity at t_n the mean of the two. v^{n−½} is kept only where v^{n+½} is not
     // final after the kick (the prescribed particles) and for the probes' particles.
-    rec_kinetic_.resize(n);
     std::vector<Vec3> v_prescribed(prescribed_list_.size()), v_probe;
     for (std::size_t k = 0; k < prescribed_list_.size(); ++k) v_prescribed[k] = p_.v[std::size_t(prescribed_list_[k])];
     for (const auto& owners : probe_owner_) {
@@ -925,12 +953,12 @@ void Simulation::integrate(bool record) {
     for (std::size_t i = 0; i < n; ++i) {
         const Vec3 before = p_.v[i];
         p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
-        if (!prescribed[i]) rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(before, p_.v[i]);
+        if (!prescribed[i]) thread_sums().kinetic.add(0.5 * p_.mass[i] * dot(before, p_.v[i]));
     }
     prescribe_velocities((double(step_) + 0.5) * dt);
     for (std::size_t k = 0; k < prescribed_list_.size(); ++k) {
         const std::size_t i = std::size_t(prescribed_list_[k]);
-        rec_kinetic_[i] = 0.5 * p_.mass[i] * dot(v_prescribed[k], p_.v[i]);
+        rec_sums_[0].kinetic.add(0.5 * p_.mass[i] * dot(v_prescribed[k], p_.v[i]));
     }
     // Probes at t_n: u^n and the mean of v^{n−½} and v^{n+½} (owner rank only; others 0).
     rec_probe_.assign(6 * probe_owner_.size(), 0.0);
@@ -1007,8 +1035,14 @@ std::vector<std::string> Simulation::history_columns() const {
 
 HistoryRow Simulation::history_row() {
     if (!have_record_) throw Error(ErrorCode::Internal, "history_row() before a recorded step");
-    const std::size_t n = p_.n_owned;
-    // The per-particle columns as views; the boundary and probe columns (few terms) as copies.
+    // The energies: the threads' exact sums, merged; the boundary and probe columns (few
+    // terms) as copies.
+    std::array<ExactSum, 2> energies;
+    for (ThreadSums& t : rec_sums_) {
+        energies[0].merge(t.kinetic);
+        energies[1].merge(t.strain);
+    }
+    const std::vector<double> esum = exact_sums(comm_, energies);
     std::vector<std::vector<double>> small;
     for (std::size_t b = 0; b < bcs_.size(); ++b) {
         for (int c = 0; c < 3; ++c) {
@@ -1027,16 +1061,13 @@ HistoryRow Simulation::history_row() {
         }
     }
     for (double value : rec_probe_) small.push_back({value});
-    std::vector<std::span<const double>> cols{std::span<const double>(rec_kinetic_),
-                                              std::span<const double>(p_.energy).first(n)};
-    cols.insert(cols.end(), small.begin(), small.end());
-    const auto sums = reproducible_sums(comm_, std::span<const std::span<const double>>(cols));
+    const auto sums = reproducible_sums(comm_, small);
     HistoryRow row;
     row.step = record_step_;
     row.time = double(record_step_) * dt_info_.dt;
     std::size_t at = 0;
-    const double ke = sums[at++];
-    const double se = sums[at++];
+    const double ke = esum[0];
+    const double se = esum[1];
     row.values = {ke, se, ke + se, double(broken_bonds())};
     for (const CompiledBoundary& cb : bcs_) {
         Vec3 f{sums[at], sums[at + 1], sums[at + 2]};

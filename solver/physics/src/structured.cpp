@@ -618,7 +618,6 @@ SimdView Simulation::sc_view() {
     v.strain_out = p_.strain.empty() ? nullptr : p_.strain.data()->data();
     v.strain = v.strain_out;
     v.f = p_.f.data()->data();
-    v.energy = p_.energy.empty() ? nullptr : p_.energy.data();
     v.w = p_.uses_shear_w ? p_.shear_w.data.data() : nullptr;
     v.w_stride = p_.shear_w.stride;
     v.d = sc_d_.data();
@@ -716,7 +715,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
                     std::make_index_sequence<18>{});
         if (acc.breaks) return false;
         p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
-        if (record) p_.energy[i] = acc.energy;
+        if (record) thread_sums().strain.add(acc.energy);
         Sym6 tau;
         for (std::size_t k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
         p_.shear_w.set(i, product(tau, p_.a_inv(i)));
@@ -731,7 +730,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
                          kShear ? strain + 6 * i : nullptr, r.partner, state + offset[i], g,
                          std::make_index_sequence<18>{});
         p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
-        if (record) p_.energy[i] = acc.energy;
+        if (record) thread_sums().strain.add(acc.energy);
         if constexpr (kShear) {
             if (energy_form) {
                 const Sym6 tau{acc.tau[0], acc.tau[1], acc.tau[2], acc.tau[3], acc.tau[4], acc.tau[5]};
@@ -777,10 +776,20 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         sb.c_tau = c.c_tau;
         const double* shared_a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
         std::int64_t broke = 0;
+        double energy_lanes[kMaxLanes] = {};
+        double* const energy = record ? energy_lanes : nullptr;
+        auto add_energies = [&](unsigned lanes_written) {
+            if (!record) return;
+            ThreadSums& sums = thread_sums();
+            for (int l = 0; l < lanes; ++l) {
+                if ((lanes_written >> l) & 1u) sums.strain.add(energy_lanes[l]);
+            }
+        };
         if (per_bond != 0) {
             std::uint32_t brk[kMaxLanes] = {};
             const double* a_inv = uses_a_inv ? shared_a_inv : p_.a_inv(i).data();
-            (kShear ? simd->bond_shear : simd->bond_normal)(*vw, sb, a_inv, i, per_bond, brk, masked);
+            (kShear ? simd->bond_shear : simd->bond_normal)(*vw, sb, a_inv, i, per_bond, brk, energy, masked);
+            add_energies(per_bond);
             for (int l = 0; l < lanes; ++l) {
                 if (((per_bond >> l) & 1u) == 0 || brk[l] == 0) continue;
                 const std::size_t il = i + std::size_t(l);
@@ -796,10 +805,14 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         if (regular_lanes != 0) {
             std::uint32_t brk[kMaxLanes] = {};
-            simd->bond_regular(*vw, sb, shared_a_inv, i, regular_lanes, brk);
+            simd->bond_regular(*vw, sb, shared_a_inv, i, regular_lanes, brk, energy);
+            unsigned valid = regular_lanes; // (a lane with a break is redone, energy included)
             for (int l = 0; l < lanes; ++l) {
-                if (((regular_lanes >> l) & 1u) != 0 && brk[l] != 0) broke += canonical(i + std::size_t(l));
+                if (((regular_lanes >> l) & 1u) == 0 || brk[l] == 0) continue;
+                valid &= ~(1u << l);
+                broke += canonical(i + std::size_t(l));
             }
+            add_energies(valid);
         }
         return broke;
     };

@@ -262,7 +262,7 @@ DLSM_INLINE void vbond_all(VBondAcc& acc, const SimdBond& c, const SimdView& v, 
 
 template <bool kShear, bool kMasked>
 void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, unsigned write,
-                  std::uint32_t* brk) {
+                  std::uint32_t* brk, double* energy) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd ei[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
@@ -271,7 +271,7 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
     VBondAcc acc;
     vbond_all<kShear, kMasked>(acc, c, v, ui, ei, i, masks, std::make_index_sequence<18>{});
     for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], write);
-    if (c.record) store_lanes<1>(v.energy + i, 0, acc.energy, write);
+    if (c.record) store_lanes<1>(energy, 0, acc.energy, write);
     if constexpr (kShear) {
         if (c.energy_form) {
             vd ai[6], wv[9];
@@ -285,9 +285,9 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
 
 template <bool kShear>
 void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, unsigned write,
-                std::uint32_t* brk, bool masked) {
-    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, write, brk);
-    else bond_block_t<kShear, false>(v, c, a_inv, i, write, brk);
+                std::uint32_t* brk, double* energy, bool masked) {
+    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, write, brk, energy);
+    else bond_block_t<kShear, false>(v, c, a_inv, i, write, brk, energy);
 }
 
 // ---- bond pass, regular form (energy shear form; structured.cpp, "Regular form") ----
@@ -332,7 +332,7 @@ DLSM_INLINE void vregular_all(VRegularAcc& acc, const SimdBond& c, const SimdVie
 // (the recording step separately: its energy needs every component of ε_j)
 template <bool kRecord>
 void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i,
-                          unsigned write, std::uint32_t* brk) {
+                          unsigned write, std::uint32_t* brk, double* energy) {
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd ei[6];
@@ -341,7 +341,7 @@ void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_
     regular_own(acc.s, ei);
     vregular_all<kRecord>(acc, c, v, ui, ei, i, std::make_index_sequence<18>{});
     for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], write);
-    if constexpr (kRecord) store_lanes<1>(v.energy + i, 0, acc.energy, write);
+    if constexpr (kRecord) store_lanes<1>(energy, 0, acc.energy, write);
     vd tau[6], ai[6], wv[9];
     for (int k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
     load_a_inv(v, a_inv, i, ai);
@@ -351,9 +351,9 @@ void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_
 }
 
 void bond_regular_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i,
-                        unsigned write, std::uint32_t* brk) {
-    if (c.record) bond_regular_block_t<true>(v, c, a_inv, i, write, brk);
-    else bond_regular_block_t<false>(v, c, a_inv, i, write, brk);
+                        unsigned write, std::uint32_t* brk, double* energy) {
+    if (c.record) bond_regular_block_t<true>(v, c, a_inv, i, write, brk, energy);
+    else bond_regular_block_t<false>(v, c, a_inv, i, write, brk, energy);
 }
 
 // ---- shear pass (energy form): F_i += Σ W_j d over the 18 bonds, then + W_i Σd ----

@@ -42,6 +42,7 @@
 #include "dlsm/physics/comm.hpp"
 #include "dlsm/physics/halo.hpp"
 #include "dlsm/physics/local_model.hpp"
+#include "dlsm/physics/reduce.hpp"
 #include "dlsm/physics/system.hpp"
 
 namespace dlsm::physics {
@@ -95,6 +96,14 @@ void set_structured_simd(const std::string& name);
 std::string structured_simd();                       // the set in use ("none" if none)
 std::vector<std::string> structured_simd_available(); // the sets this CPU runs, best first
 
+// What the set-up keeps beyond what the step needs.
+struct SetupOptions {
+    // particles().x0 after construction. The step reads the reference positions only for the
+    // contact search between never-bonded particles (solver.new_contacts, then always kept);
+    // false frees them at the end of the set-up (x0 empty), before the time-step estimate.
+    bool keep_reference_positions = true;
+};
+
 class Simulation {
 public:
     // Collective. Derives the micro parameters, builds ghosts and bond copies, compiles the
@@ -102,7 +111,7 @@ public:
     // with Error(Unstable) naming the limit if above Δt_crit) or dt_safety × Δt_crit. The model
     // is taken by value: pass it with std::move and its bond columns are released as soon as
     // the bond arrays are built (the set-up's memory peak).
-    Simulation(const ModelConfig& config, LocalModel model, Comm& comm);
+    Simulation(const ModelConfig& config, LocalModel model, Comm& comm, SetupOptions options = {});
 
     // Collective. One step t_n → t_{n+1}. With `record`, the values of the history row at t_n
     // are kept for history_row().
@@ -265,7 +274,13 @@ private:
     // Recorded at the last step(record = true).
     bool have_record_ = false;
     std::int64_t record_step_ = 0;
-    std::vector<double> rec_kinetic_;                // J per owned particle at t_n
+    // The kinetic and strain energies at t_n (J), summed exactly where the passes compute each
+    // particle's term: one accumulator pair per thread, no per-particle terms kept.
+    struct alignas(64) ThreadSums {
+        ExactSum kinetic, strain;
+    };
+    std::vector<ThreadSums> rec_sums_;
+    ThreadSums& thread_sums(); // the calling thread's (inside a pass's parallel region or not)
     std::vector<std::vector<double>> rec_reaction_;  // per boundary: fx fy fz terms
     std::vector<std::vector<double>> rec_mean_u_;    // per boundary: ux uy uz terms
     std::vector<double> rec_probe_;                  // per probe: u^n and v at t_n (6 each)

@@ -15,6 +15,8 @@
 #include <array>
 #include <bit>
 #include <cstdint>
+#include <cstring>
+#include <type_traits>
 #include <span>
 #include <vector>
 
@@ -49,36 +51,42 @@ struct Mat3Field {
     }
 };
 
-// A per-particle scalar that is often the same for every entry (a lattice block's cell volume,
-// mass and contact radius): then held once, not 8 bytes per particle. `values` empty ⇔ every
-// entry is `uniform`; writing an entry another value expands it to per-entry values (once).
-struct ScalarField {
-    std::vector<double> values;
-    double uniform = 0;
+// A per-particle value that is often the same for every entry (a lattice block's cell volume,
+// mass and contact radius, a one-material model's material, a periodic image outside periodic
+// runs): then held once, not per entry. `values` empty ⇔ every entry is `uniform`; writing an
+// entry another value (other bits) expands it to per-entry values (once). T: trivially copyable,
+// compared by its bytes (so −0 and +0 differ).
+template <class T>
+struct UniformColumn {
+    std::vector<T> values;
+    T uniform{};
     std::size_t count = 0;
 
     std::size_t size() const { return count; }
+    bool empty() const { return count == 0; }
     bool is_uniform() const { return values.empty(); }
-    double operator[](std::size_t i) const { return values.empty() ? uniform : values[i]; }
-    double max() const {
-        double m = count > 0 ? (*this)[0] : 0.0;
-        for (double x : values) m = x > m ? x : m;
+    T operator[](std::size_t i) const { return values.empty() ? uniform : values[i]; }
+    T max() const
+        requires std::is_arithmetic_v<T>
+    {
+        T m = count > 0 ? (*this)[0] : T{};
+        for (T x : values) m = x > m ? x : m;
         return m;
     }
     // Takes v over: one value if every entry has the same bits.
-    void assign(std::vector<double>&& v) {
+    void assign(std::vector<T>&& v) {
         count = v.size();
-        uniform = count > 0 ? v[0] : 0.0;
+        uniform = count > 0 ? v[0] : T{};
         bool same = true;
-        for (double x : v) same = same && std::bit_cast<std::uint64_t>(x) == std::bit_cast<std::uint64_t>(uniform);
+        for (const T& x : v) same = same && same_bits(x, uniform);
         if (same) {
-            std::vector<double>().swap(values);
+            std::vector<T>().swap(values);
         } else {
             values = std::move(v);
         }
     }
     // n entries; new ones are x.
-    void resize(std::size_t n, double x) {
+    void resize(std::size_t n, T x) {
         if (values.empty()) {
             if (count == 0) uniform = x;
             if (n <= count || same_bits(x, uniform)) {
@@ -90,7 +98,7 @@ struct ScalarField {
         values.resize(n, x);
         count = n;
     }
-    void set(std::size_t i, double x) {
+    void set(std::size_t i, T x) {
         if (values.empty()) {
             if (same_bits(x, uniform)) return;
             values.assign(count, uniform);
@@ -98,24 +106,24 @@ struct ScalarField {
         values[i] = x;
     }
     // Entries [first, first + out.size()).
-    void copy_rows(std::size_t first, std::span<double> out) const {
+    void copy_rows(std::size_t first, std::span<T> out) const {
         for (std::size_t k = 0; k < out.size(); ++k) out[k] = (*this)[first + k];
     }
 
 private:
-    static bool same_bits(double a, double b) {
-        return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
-    }
+    static bool same_bits(const T& a, const T& b) { return std::memcmp(&a, &b, sizeof(T)) == 0; }
 };
+using ScalarField = UniformColumn<double>;
 
 struct Particles {
     std::size_t n_owned = 0;
 
     // Owned + ghost ------------------------------------------------------------------------
     std::vector<std::int64_t> gid;
-    std::vector<Vec3> x0;          // m: reference position; ghosts: of this image (shifted)
-    std::vector<Image> image;      // periodic image of the copy (0 for owned particles)
-    std::vector<std::int32_t> material;
+    std::vector<Vec3> x0;          // m: reference position; ghosts: of this image (shifted);
+                                   // empty if the set-up was told not to keep it (SetupOptions)
+    UniformColumn<Image> image;    // periodic image of the copy (0 for owned particles)
+    UniformColumn<std::int32_t> material;
     ScalarField radius;            // m: contact radius
     std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
     std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
@@ -137,7 +145,6 @@ struct Particles {
     std::vector<Sym6> a_inv_table;
     bool lsq_ok(std::size_t i) const { return lsq[i] != 0; }
     const Sym6& a_inv(std::size_t i) const { return a_inv_table[lsq[i]]; }
-    std::vector<double> energy;    // J: per-particle strain energy (half of each bond's), when asked
 
     std::size_t size() const { return gid.size(); }
     std::size_t n_ghost() const { return size() - n_owned; }
@@ -192,7 +199,8 @@ struct Bonds {
     static constexpr std::uint32_t kLatticeRow = 0xFFFFFFFFu;
 
     std::vector<std::uint32_t> offset;   // n_owned + 1
-    std::vector<std::uint32_t> xrow;     // owned: first explicit entry, or kLatticeRow (may be empty)
+    UniformColumn<std::uint32_t> xrow;   // owned: first explicit entry, or kLatticeRow (may be empty;
+                                         // one value for a block of lattice rows)
     std::vector<std::int32_t> partner;   // explicit rows: local index of the other end (owned or ghost)
     BondVectors d;                       // m: reference vector from the owner to the partner
                                          // (index: explicit rows; table: every row's vectors)
