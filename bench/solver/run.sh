@@ -17,9 +17,12 @@
 # (particle-steps per run, 2.5e7: 200 steps at 125k, 25 at 1M), DLSM_BENCH_LAMMPS (1: run it),
 # DLSM_BENCH_BASELINE (path of another dlsm-solve, e.g. a build of the previous commit: each
 # dlsm run is repeated with it, rows "dlsm-base", and the before/after ratios are printed),
-# DLSM_BENCH_BASELINE_CELLS (the sizes the baseline runs at; default all). DLSM_SIMD (avx512, avx2,
-# base, none) is passed to dlsm-solve: which structured vector kernels it runs (default: the
-# best this CPU has; each run's line names them).
+# DLSM_BENCH_BASELINE_CELLS (the sizes the baseline runs at; default all), DLSM_BENCH_REPEATS
+# (rounds, default 3: every configuration of a size, LAMMPS included, runs once per round, the
+# rounds one after the other, and each row reports the median round; this machine's speed drifts
+# by tens of percent within minutes, so only configurations measured in the same rounds are
+# compared). DLSM_SIMD (avx512, avx2, base, none) is passed to dlsm-solve: which structured
+# vector kernels it runs (default: the best this CPU has; each run's line names them).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 root=$PWD
@@ -27,6 +30,7 @@ build=$(realpath -m "${1:-${DLSM_BUILD_DIR:-build/bench}}")
 read -r -a sizes <<<"${DLSM_BENCH_CELLS:-50 100}"
 budget=${DLSM_BENCH_STEPS:-25000000}
 run_lammps=${DLSM_BENCH_LAMMPS:-1}
+repeats=${DLSM_BENCH_REPEATS:-3}
 baseline=${DLSM_BENCH_BASELINE:-}
 read -r -a baseline_cells <<<"${DLSM_BENCH_BASELINE_CELLS:-${sizes[*]}}"
 if [[ $(id -u) -eq 0 ]]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
@@ -65,7 +69,7 @@ rows=() # code|mode|N|layout|steps|loop_s|psteps|bonds|bytes_per_particle|total_
 dlsm_run() {
   local model=$1 n=$2 steps=$3 ranks=$4 threads=$5 mode=$6 solve=${7:-$solve} code=${8:-dlsm}
   local tag out log t0 t1
-  tag=$code-$(basename "$model")-${ranks}r${threads}t
+  tag=$code-$(basename "$model")-${ranks}r${threads}t-$round
   out=$work/out-$tag
   log=$work/$tag.log
   t0=$(date +%s.%N)
@@ -93,7 +97,7 @@ dlsm_run() {
 # lammps_run DATA N STEPS RANKS
 lammps_run() {
   local data=$1 n=$2 steps=$3 ranks=$4 tag in log t0 t1
-  tag=lammps-$n-${ranks}r
+  tag=lammps-$n-${ranks}r-$round
   in=$work/$tag.in
   log=$work/$tag.log
   # SI units; k_n of the nu = 0.25 DLSM run: E a / (5 (1 - 2 nu)), E = 36 GPa, a = 1 mm;
@@ -140,7 +144,7 @@ EOF
 for c in "${sizes[@]}"; do
   n=$((c * c * c))
   steps=$(( budget / n )); (( steps >= 10 )) || steps=10
-  echo "== N = $n ($c x $c x $c), $steps steps"
+  echo "== N = $n ($c x $c x $c), $steps steps, $repeats rounds"
   for mode in full normal; do
     nu=0.2; [[ $mode == normal ]] && nu=0.25
     m=$work/$mode-$c
@@ -154,19 +158,48 @@ for c in "${sizes[@]}"; do
     # runs' peak memory (a run without a partition for its rank count cuts one in-process).
     "$solve" cut "$m" --ranks 1 >/dev/null
     "$solve" cut "$m" --ranks 2 >/dev/null
-    for layout in "1 1" "1 2" "2 1"; do
-      read -r r t <<<"$layout"
-      dlsm_run "$m" "$n" "$steps" "$r" "$t" "$mode"
-      [[ -n $baseline && " ${baseline_cells[*]} " == *" $c "* ]] && dlsm_run "$m" "$n" "$steps" "$r" "$t" "$mode" "$baseline" dlsm-base
-    done
-    rm -rf "$m"
   done
-  if [[ $run_lammps == 1 ]]; then
-    "$work/lammps_lattice" "$c" "$c" "$c" 1.0e-3 "$work/lattice-$c.data"
-    lammps_run "$work/lattice-$c.data" "$n" "$steps" 1
-    lammps_run "$work/lattice-$c.data" "$n" "$steps" 2
-    rm -f "$work/lattice-$c.data"
-  fi
+  [[ $run_lammps == 1 ]] && "$work/lammps_lattice" "$c" "$c" "$c" 1.0e-3 "$work/lattice-$c.data"
+  for round in $(seq "$repeats"); do
+    echo "   -- round $round"
+    for mode in full normal; do
+      for layout in "1 1" "1 2" "2 1"; do
+        read -r r t <<<"$layout"
+        dlsm_run "$work/$mode-$c" "$n" "$steps" "$r" "$t" "$mode"
+        [[ -n $baseline && " ${baseline_cells[*]} " == *" $c "* ]] &&
+          dlsm_run "$work/$mode-$c" "$n" "$steps" "$r" "$t" "$mode" "$baseline" dlsm-base
+      done
+    done
+    if [[ $run_lammps == 1 ]]; then
+      lammps_run "$work/lattice-$c.data" "$n" "$steps" 1
+      lammps_run "$work/lattice-$c.data" "$n" "$steps" 2
+    fi
+  done
+  rm -rf "$work/full-$c" "$work/normal-$c" "$work/lattice-$c.data"
+done
+
+# ---- the rounds of each configuration: the median step loop (and its spread), the largest
+# memory, the median command wall
+raw=("${rows[@]}")
+rows=()
+declare -A seen=()
+for r in "${raw[@]}"; do
+  IFS='|' read -r -a f <<<"$r"
+  key="${f[0]}|${f[1]}|${f[2]}|${f[3]}"
+  [[ -n ${seen[$key]:-} ]] && continue
+  seen[$key]=1
+  loops=() bpps=() tots=()
+  for q in "${raw[@]}"; do
+    IFS='|' read -r -a g <<<"$q"
+    [[ "${g[0]}|${g[1]}|${g[2]}|${g[3]}" == "$key" ]] || continue
+    loops+=("${g[5]}") bpps+=("${g[8]}") tots+=("${g[9]}")
+  done
+  median() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+  loop=$(median "${loops[@]}")
+  lo=$(printf '%s\n' "${loops[@]}" | sort -g | head -1)
+  hi=$(printf '%s\n' "${loops[@]}" | sort -g | tail -1)
+  bpp=$(printf '%s\n' "${bpps[@]}" | sort -g | tail -1)
+  rows+=("${f[0]}|${f[1]}|${f[2]}|${f[3]}|${f[4]}|$loop|$(echo "${f[2]}*${f[4]}/$loop" | bc -l)|${f[7]}|$bpp|$(median "${tots[@]}")|$lo|$hi")
 done
 
 # ---- table and ratios
@@ -181,17 +214,17 @@ get() { # get CODE MODE N LAYOUT FIELD(1-based in the row)
   echo ""
 }
 echo
-echo "| code | mode | N | ranks x threads | steps | step loop (s) | particle-steps/s | bond evaluations/s | bytes/particle | command wall (s) |"
-echo "|---|---|---|---|---|---|---|---|---|---|"
+echo "| code | mode | N | ranks x threads | steps | step loop (s), median | rounds' range (s) | particle-steps/s | bond evaluations/s | bytes/particle | command wall (s) |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for r in "${rows[@]}"; do
-  IFS='|' read -r code mode n lay steps loop ps bonds bpp tot <<<"$r"
-  printf '| %s | %s | %s | %s | %s | %.3f | %.3g | %.3g | %.0f | %.1f |\n' "$code" "$mode" "$n" "$lay" \
-    "$steps" "$loop" "$ps" "$(echo "$bonds*$steps/$loop" | bc -l)" "$bpp" "$tot"
+  IFS='|' read -r code mode n lay steps loop ps bonds bpp tot lo hi <<<"$r"
+  printf '| %s | %s | %s | %s | %s | %.3f | %.3f–%.3f | %.3g | %.3g | %.0f | %.1f |\n' "$code" "$mode" "$n" "$lay" \
+    "$steps" "$loop" "$lo" "$hi" "$ps" "$(echo "$bonds*$steps/$loop" | bc -l)" "$bpp" "$tot"
 done
 echo
 echo "(bond evaluations/s counts each bond once; dlsm-solve evaluates every bond from both ends)"
 echo
-echo "Ratios (same run):"
+echo "Ratios (same run, medians of $repeats rounds):"
 ratio() { # ratio LABEL A B TARGET
   if [[ -n $2 && -n $3 ]]; then
     printf '  %-58s %6.2f   (target %s)\n' "$1" "$(echo "$2/$3" | bc -l)" "$4"
