@@ -79,6 +79,9 @@ void add_server_options(CLI::App& cmd, ServerOptions& o) {
     cmd.add_flag("--accept-new-host-key", o.ssh.accept_new_host_key,
                  "ssh://: trust and record the head node's host key if known_hosts has none (never a changed one)");
     cmd.add_option("--ssh-key", o.ssh.identity, "ssh://: private key file (default: the agent, then ~/.ssh/id_*)");
+    cmd.add_option("--ssh-key-passphrase-file", o.ssh.passphrase_file,
+                   "ssh://: file whose first line is the --ssh-key file's passphrase (readable by its owner only; "
+                   "default: asked on the terminal)");
     cmd.add_option("--known-hosts", o.ssh.known_hosts, "ssh://: known_hosts file (default ~/.ssh/known_hosts)");
     cmd.add_option("--remote-dlsmd", o.ssh.remote_dlsmd, "ssh://: the dlsmd program on the head node (default dlsmd)");
     cmd.add_option("--server-key", o.server_key, "tcp://: the daemon's CURVE public key (Z85; else the pinned one)");

@@ -91,11 +91,11 @@ void apply_profile(ServerOptions& o) {
         return p.at(field).get<std::string>();
     };
     for (const auto& [k, v] : p.items()) {
-        if (k != "server" && k != "ssh_key" && k != "known_hosts" && k != "remote_dlsmd" &&
-            k != "server_key") {
-            throw UsageError(
-                where + "." + k +
-                ": unknown field (server, ssh_key, known_hosts, remote_dlsmd, server_key)");
+        if (k != "server" && k != "ssh_key" && k != "ssh_key_passphrase_file" && k != "known_hosts" &&
+            k != "remote_dlsmd" && k != "server_key") {
+            throw UsageError(where + "." + k +
+                             ": unknown field (server, ssh_key, ssh_key_passphrase_file, known_hosts, "
+                             "remote_dlsmd, server_key)");
         }
     }
     const auto server = text("server");
@@ -105,6 +105,8 @@ void apply_profile(ServerOptions& o) {
     o.server = *server;
     if (auto v = text("ssh_key"); v && o.ssh.identity.empty())
         o.ssh.identity = *v;
+    if (auto v = text("ssh_key_passphrase_file"); v && o.ssh.passphrase_file.empty())
+        o.ssh.passphrase_file = *v;
     if (auto v = text("known_hosts"); v && o.ssh.known_hosts.empty())
         o.ssh.known_hosts = *v;
     if (auto v = text("remote_dlsmd"); v && o.ssh.remote_dlsmd.empty())

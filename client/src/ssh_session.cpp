@@ -2,8 +2,14 @@
 #include "ssh_session.hpp"
 
 #include <libssh/libssh.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <cerrno>
+#include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <fstream>
 #include <sstream>
 
 #include "job_connection.hpp"
@@ -221,19 +227,72 @@ void SshSession::verify_host_key(const SshOptions& o) {
     }
 }
 
+namespace {
+
+// The first line of a passphrase file, refused unless only its owner may read it (as ssh refuses
+// a private key others can read).
+std::string read_passphrase(const fs::path& file) {
+    struct stat st {};
+    if (::stat(file.c_str(), &st) != 0) {
+        throw UsageError("--ssh-key-passphrase-file " + file.string() + ": cannot read it (" +
+                         std::strerror(errno) + ")");
+    }
+    if ((st.st_mode & 077) != 0) {
+        char mode[8];
+        std::snprintf(mode, sizeof mode, "%04o", unsigned(st.st_mode & 07777));
+        throw UsageError("--ssh-key-passphrase-file " + file.string() + ": mode " + mode +
+                         " lets others read the passphrase; make it readable by its owner only "
+                         "(chmod 600)");
+    }
+    std::ifstream in(file);
+    std::string line;
+    if (!in || !std::getline(in, line)) {
+        throw UsageError("--ssh-key-passphrase-file " + file.string() + ": cannot read a first line");
+    }
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    return line;
+}
+
+// libssh's passphrase prompt (ssh_pki_import_privkey_file): on the terminal, without echo.
+int ask_passphrase(const char* prompt, char* buf, size_t len, int echo, int verify, void*) {
+    return ssh_getpass(prompt, buf, len, echo, verify);
+}
+
+} // namespace
+
+// --ssh-key: the key as it is, or decrypted with the passphrase of --ssh-key-passphrase-file, or
+// with one typed on the terminal (only when stdin is one).
+ssh_key_struct* SshSession::load_identity(const SshOptions& o) {
+    const std::string name = "--ssh-key " + o.identity.string();
+    if (::access(o.identity.c_str(), R_OK) != 0) {
+        throw UsageError(name + ": cannot read the private key (" + std::strerror(errno) + ")");
+    }
+    ssh_key key = nullptr;
+    if (!o.passphrase_file.empty()) {
+        const std::string pass = read_passphrase(o.passphrase_file);
+        if (ssh_pki_import_privkey_file(o.identity.c_str(), pass.c_str(), nullptr, nullptr, &key) != SSH_OK) {
+            throw UsageError(name + ": cannot read the private key with the passphrase of " +
+                             o.passphrase_file.string() + " (wrong passphrase, or not a private key)");
+        }
+        return key;
+    }
+    if (ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, nullptr, nullptr, &key) == SSH_OK) return key;
+    if (::isatty(STDIN_FILENO) &&
+        ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, ask_passphrase, nullptr, &key) == SSH_OK) {
+        return key;
+    }
+    throw UsageError(name +
+                     ": cannot read the private key (not a private key, or protected by a passphrase: then "
+                     "give it with --ssh-key-passphrase-file FILE, type it on a terminal, or add the key to "
+                     "the agent with ssh-add and leave out --ssh-key)");
+}
+
 void SshSession::authenticate(const SshOptions& o, const std::string& user) {
     if (ssh_userauth_none(session_, nullptr) == SSH_AUTH_SUCCESS)
         return;
     std::vector<std::string> tried;
     if (!o.identity.empty()) {
-        ssh_key key = nullptr;
-        if (ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, nullptr, nullptr, &key) !=
-            SSH_OK) {
-            throw UsageError(
-                "--ssh-key " + o.identity.string() +
-                ": cannot read the private key (missing, unreadable, or protected by a passphrase: "
-                "then add it to the agent with ssh-add and leave out --ssh-key)");
-        }
+        ssh_key key = load_identity(o);
         const int rc = ssh_userauth_publickey(session_, nullptr, key);
         ssh_key_free(key);
         if (rc == SSH_AUTH_SUCCESS)

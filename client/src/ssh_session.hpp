@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 struct ssh_session_struct;
+struct ssh_key_struct;
 
 namespace dlsm::client {
 
@@ -35,6 +36,8 @@ struct SshOptions {
     bool accept_new_host_key = false;  // an unknown host key is refused unless this is set
     std::filesystem::path known_hosts; // "" = ~/.ssh/known_hosts
     std::filesystem::path identity;    // a private key file; "" = the agent, then ~/.ssh/id_*
+    std::filesystem::path passphrase_file; // the identity's passphrase (first line; owner-only
+                                           // file); "" = asked on the terminal, if there is one
     std::string remote_dlsmd;          // the daemon's program on the head node ("" = dlsmd)
     int connect_timeout_s = 10;
 };
@@ -76,6 +79,7 @@ public:
 private:
     void verify_host_key(const SshOptions& options);
     void authenticate(const SshOptions& options, const std::string& user);
+    static ssh_key_struct* load_identity(const SshOptions& options); // --ssh-key, decrypted
 
     ssh_session_struct* session_ = nullptr;
     std::string where_;

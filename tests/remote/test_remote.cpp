@@ -216,6 +216,63 @@ TEST_CASE("a wrong SSH key or no agent: a clear authentication error", "[ssh-aut
                      ": cannot read the private key") != std::string::npos);
 }
 
+TEST_CASE("a key file with a passphrase: read with --ssh-key-passphrase-file, refused clearly without it",
+          "[ssh-passphrase]") {
+    Remote r("spass");
+    const fs::path state = r.tmp.path / "state";
+    const fs::path key = r.tmp.path / "locked_key";
+    must_run({"/usr/bin/ssh-keygen", "-q", "-t", "ed25519", "-N", "open sesame", "-C", "locked", "-f", key.string()},
+             r.tmp.path);
+    std::ofstream(r.tmp.path / "ssh" / "authorized_keys", std::ios::app) << slurp(key.string() + ".pub");
+    auto args = r.ssh_args(state, false);
+    args.insert(args.end(), {"--ssh-key", key.string()});
+    auto with_file = [&](const fs::path& file) {
+        auto a = args;
+        a.insert(a.end(), {"--ssh-key-passphrase-file", file.string()});
+        return r.dlsm({"server", "status"}, a);
+    };
+    auto pass_file = [&](const std::string& name, const std::string& text, fs::perms mode) {
+        const fs::path f = r.tmp.path / name;
+        std::ofstream(f) << text;
+        fs::permissions(f, mode);
+        return f;
+    };
+    const auto owner_only = fs::perms::owner_read | fs::perms::owner_write;
+
+    // No passphrase and no terminal: the key cannot be read, and the message says what to do.
+    const auto none = r.dlsm({"server", "status"}, args);
+    CHECK(none.status == 2);
+    CHECK(none.err.find("--ssh-key " + key.string() + ": cannot read the private key") != std::string::npos);
+    CHECK(none.err.find("--ssh-key-passphrase-file") != std::string::npos);
+
+    // The right passphrase (the first line, without its newline): the session works (no daemon
+    // runs there: `server status` says so, which it learned over SSH).
+    const auto ok = with_file(pass_file("pass", "open sesame\nignored second line\n", owner_only));
+    INFO(ok.err);
+    CHECK(ok.status == 1);
+    CHECK(ok.out.find("no dlsmd is running on") != std::string::npos);
+
+    // A wrong one: refused, naming both files.
+    const fs::path wrong = pass_file("wrong", "open sesame!\n", owner_only);
+    const auto bad = with_file(wrong);
+    CHECK(bad.status == 2);
+    CHECK(bad.err.find("--ssh-key " + key.string() + ": cannot read the private key with the passphrase of " +
+                       wrong.string()) != std::string::npos);
+
+    // A passphrase file others may read is not used.
+    const fs::path open = pass_file("open", "open sesame\n", owner_only | fs::perms::group_read);
+    const auto shared = with_file(open);
+    CHECK(shared.status == 2);
+    CHECK(shared.err.find("--ssh-key-passphrase-file " + open.string() + ": mode 0640 lets others read") !=
+          std::string::npos);
+
+    // A missing passphrase file.
+    const auto missing = with_file(r.tmp.path / "nowhere");
+    CHECK(missing.status == 2);
+    CHECK(missing.err.find("--ssh-key-passphrase-file " + (r.tmp.path / "nowhere").string() +
+                           ": cannot read it") != std::string::npos);
+}
+
 TEST_CASE(
     "the SSH connection killed mid-fetch: the client reconnects and the fetch completes verified",
     "[ssh-reconnect]") {
