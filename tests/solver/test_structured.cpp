@@ -32,7 +32,8 @@ struct Outcome {
     std::vector<Sym6> strain_rows;  // ε computed row by row (Simulation::strain_rows)
     std::vector<double> w; // W, component-major
     std::vector<std::uint8_t> state;
-    std::vector<double> history; // the last step's row: energies, reactions
+    std::vector<double> history; // every recorded step's row, one after the other: energies, reactions
+    std::vector<double> last_row; // the last step's
     std::int64_t broken = 0;
     std::size_t structured = 0;
     std::size_t regular_at_start = 0, regular_at_end = 0;
@@ -43,7 +44,7 @@ struct Outcome {
 };
 
 Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto",
-                  bool brittle = true, int record_every = 97) {
+                  bool brittle = true, int record_every = 3) {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
     auto c = test::elastic_config(e_mod, nu, 2450, d);
     if (brittle) c.materials[0].normal.type = LawType::Brittle;
@@ -69,8 +70,17 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     const std::size_t surface_at_start = run->structured_particles(4);
     std::size_t lattice_rows = 0;
     for (std::size_t i = 0; i < run->particles().n_owned; ++i) lattice_rows += run->bonds().lattice_row(i);
-    for (int s = 0; s < 800; ++s) run->step(s % record_every == 0 || s == 799); // history now and then
+    // History on every third step (and the last): the recording steps' energies are summed by
+    // whichever kernel serves a particle, also on the steps where bonds break (a regular lane
+    // with a break is redone by the canonical kernel), so the rows must agree on each of them.
     Outcome o;
+    for (int s = 0; s < 800; ++s) {
+        const bool record = s % record_every == 0 || s == 799;
+        run->step(record);
+        if (!record) continue;
+        o.last_row = run->history_row().values;
+        o.history.insert(o.history.end(), o.last_row.begin(), o.last_row.end());
+    }
     const auto& p = run->particles();
     o.strain_stored = run->strain_stored();
     if (!o.strain_stored) CHECK(p.strain.empty()); // normal springs only: ε is not held
@@ -88,7 +98,6 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     o.strain.assign(p.strain.begin(), p.strain.begin() + std::ptrdiff_t(p.n_owned));
     o.w = p.shear_w.data;
     o.state = run->bonds().state;
-    o.history = run->history_row().values;
     o.broken = run->broken_bonds();
     o.structured = run->structured_particles();
     o.regular_at_start = regular_at_start;
@@ -115,8 +124,9 @@ double max_diff(const Rows& a, const Rows& b, double& scale) {
     return diff;
 }
 
-// The two runs ended in the same state, bit for bit.
-void check_same_run(const Outcome& a, const Outcome& b) {
+// The two runs ended in the same state, bit for bit (and, recorded on the same steps, gave the
+// same history rows).
+void check_same_run(const Outcome& a, const Outcome& b, bool same_records = true) {
     CHECK(a.broken == b.broken);
     CHECK(same_bits(a.state, b.state));
     CHECK(same_bits(a.u, b.u));
@@ -124,7 +134,8 @@ void check_same_run(const Outcome& a, const Outcome& b) {
     CHECK(same_bits(a.strain, b.strain));
     CHECK(same_bits(a.strain_rows, b.strain));
     CHECK(same_bits(a.w, b.w));
-    CHECK(same_bits(a.history, b.history));
+    CHECK(same_bits(a.last_row, b.last_row));
+    if (same_records) CHECK(same_bits(a.history, b.history));
 }
 
 } // namespace
@@ -212,7 +223,7 @@ TEST_CASE("recording steps do not change the trajectory", "[physics][structured]
         const Outcome rare = run_block(0.2, form, true, "auto", true, 97);
         const Outcome every = run_block(0.2, form, true, "auto", true, 1);
         REQUIRE(rare.broken > 0);
-        check_same_run(every, rare);
+        check_same_run(every, rare, false);
     }
 }
 
