@@ -180,6 +180,7 @@ done
 
 # ---- the rounds of each configuration: the median step loop (and its spread), the largest
 # memory, the median command wall
+median() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
 raw=("${rows[@]}")
 rows=()
 declare -A seen=()
@@ -194,7 +195,6 @@ for r in "${raw[@]}"; do
     [[ "${g[0]}|${g[1]}|${g[2]}|${g[3]}" == "$key" ]] || continue
     loops+=("${g[5]}") bpps+=("${g[8]}") tots+=("${g[9]}")
   done
-  median() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
   loop=$(median "${loops[@]}")
   lo=$(printf '%s\n' "${loops[@]}" | sort -g | head -1)
   hi=$(printf '%s\n' "${loops[@]}" | sort -g | tail -1)

@@ -6,9 +6,11 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -16,6 +18,7 @@
 #include "dlsm/physics/local_model.hpp"
 #include "dlsm/physics/packed_column.hpp"
 #include "dlsm/physics/reduce.hpp"
+#include "dlsm/physics/simulation.hpp"
 #include "dlsm/physics/system.hpp"
 
 #include "../support/same_bits.hpp"
@@ -187,6 +190,42 @@ TEST_CASE("a uniform column of images or materials holds one value until an entr
     CHECK_FALSE(material.is_uniform());
     CHECK(material.max() == 7);
     CHECK(material[1] == 0);
+}
+
+// SetupOptions: the step does not read the reference positions (but for the contact search
+// between never-bonded particles), so a set-up told not to keep them frees them and the run is
+// the same, bit for bit.
+TEST_CASE("a set-up that does not keep the reference positions frees them and runs the same",
+          "[physics][compact]") {
+    using namespace dlsm;
+    auto c = test::elastic_config(36e9, 0.2, 2450, 1e-3);
+    c.materials[0].normal.type = LawType::Brittle;
+    c.materials[0].normal.u_ult = 1e-7;
+    c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5e-3), {true, true, true}));
+    c.boundaries.push_back(test::velocity("top", test::face(2, +1, 0.5e-3), {0.03, 0, 0.1}, {true, false, true}));
+    const ModelData data = test::block(c, {6, 6, 8});
+    physics::SelfComm comm;
+    auto run = [&](bool keep, const ModelConfig& cfg) {
+        physics::SetupOptions options;
+        options.keep_reference_positions = keep;
+        auto sim = std::make_unique<physics::Simulation>(cfg, physics::make_serial_model(cfg, data), comm, options);
+        for (int s = 0; s < 300; ++s) sim->step(s % 50 == 0);
+        return sim;
+    };
+    const auto kept = run(true, c);
+    const auto freed = run(false, c);
+    CHECK(kept->particles().x0.size() == data.particles.id.size());
+    CHECK(freed->particles().x0.empty());
+    REQUIRE(kept->broken_bonds() > 0);
+    CHECK(freed->broken_bonds() == kept->broken_bonds());
+    const std::size_t n = kept->particles().n_owned;
+    CHECK(std::memcmp(kept->particles().u.data(), freed->particles().u.data(), n * sizeof(Vec3)) == 0);
+    CHECK(std::memcmp(kept->particles().v.data(), freed->particles().v.data(), n * sizeof(Vec3)) == 0);
+    CHECK(same_bits(kept->history_row().values, freed->history_row().values));
+    // the contact search reads them: kept whatever the options say
+    ModelConfig with_search = c;
+    with_search.solver.new_contacts = true;
+    CHECK(run(false, with_search)->particles().x0.size() == data.particles.id.size());
 }
 
 // ExactSum (reduce.hpp): the record steps' energies are summed where the passes compute them,

@@ -5,6 +5,7 @@
 // clear error and exit status 2.
 #include <catch2/catch.hpp>
 
+#include <cstring>
 #include <fstream>
 #include <map>
 #include <set>
@@ -201,6 +202,26 @@ TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals th
     }
     CHECK(total == ids.size());
     CHECK(std::int64_t(total) == dlsm::read_run_manifest(tmp.path / "par").particles);
+    // ... and hold the model's reference geometry (written from the model before the solver
+    // drops its positions): every rank's rows equal the particles file's, bit for bit.
+    {
+        const dlsm::Model m = dlsm::load_model(model);
+        std::map<std::int64_t, std::size_t> row_of;
+        for (std::size_t k = 0; k < m.data.particles.id.size(); ++k) row_of[m.data.particles.id[k]] = k;
+        std::size_t checked = 0, differing = 0;
+        for (int r = 0; r < 4; ++r) {
+            const auto g = dlsm::read_geometry_h5(tmp.path / "par" / dlsm::geometry_file_name(r));
+            for (std::size_t k = 0; k < g.size(); ++k) {
+                const std::size_t at = row_of.at(g.id[k]);
+                differing += std::memcmp(&g.position[k], &m.data.particles.position[at], sizeof(dlsm::Vec3)) != 0 ||
+                             g.material[k] != m.data.particles.material[at] ||
+                             std::memcmp(&g.volume[k], &m.data.particles.volume[at], sizeof(double)) != 0;
+                ++checked;
+            }
+        }
+        CHECK(checked == m.data.particles.id.size());
+        CHECK(differing == 0);
+    }
     for (const char* which : {"serial", "par"}) {
         REQUIRE(dlsm::test::run({kCli, "merge", (tmp.path / which).string(), "--no-plots"},
                                 tmp.path / (std::string("merge-") + which)) == 0);
