@@ -178,24 +178,37 @@ TEST_CASE("halo: every ghost holds its owner's value after each exchange", "[Par
         for (std::size_t i = p.n_owned; i < p.size(); ++i) {
             for (int k = 0; k < 3; ++k) ok = ok && p.u[i][k] == value(p.gid[i], k);
         }
-        // Strain (6 values) and W of the energy shear form (9, stored component-major).
+        // Strain (6 values) and W of the energy shear form: its symmetric part (6, stored
+        // component-major) and its skew part (3, held by the owner only where A⁻¹ is
+        // anisotropic: zero elsewhere, and so on the ghosts).
+        REQUIRE(p.uses_shear_w);
+        auto skew = [&](std::int64_t gid, bool held) {
+            return held ? Vec3{value(gid, 30), value(gid, 31), value(gid, 32)} : Vec3{};
+        };
+        std::vector<std::int64_t> held(data.particles.size(), 0);
+        std::int64_t n_held = 0;
         for (std::size_t i = 0; i < p.n_owned; ++i) {
-            Sym6 e;
+            Sym6 e, s;
             for (int k = 0; k < 6; ++k) e[std::size_t(k)] = value(p.gid[i], 10 + k);
+            for (int k = 0; k < 6; ++k) s[std::size_t(k)] = value(p.gid[i], 20 + k);
             p.strain[i] = e;
-            Mat3 w;
-            for (int k = 0; k < 9; ++k) w[std::size_t(k)] = value(p.gid[i], 20 + k);
-            p.shear_w.set(i, w);
+            held[std::size_t(p.gid[i])] = p.shear_w.is_held(i) ? 1 : 0;
+            n_held += held[std::size_t(p.gid[i])];
+            p.shear_w.set(i, s, skew(p.gid[i], true));
         }
+        comm.max(held.data(), int(held.size())); // every rank learns which particles their owners hold
         sim.halo().forward_strain(p, comm);
         sim.halo().forward_shear_state(p, comm);
-        REQUIRE(p.uses_shear_w);
         for (std::size_t i = p.n_owned; i < p.size(); ++i) {
             const Sym6 e = p.strain[i];
-            const Mat3 w = p.shear_w.get(i);
-            for (int k = 0; k < 6; ++k) ok = ok && e[std::size_t(k)] == value(p.gid[i], 10 + k);
-            for (int k = 0; k < 9; ++k) ok = ok && w[std::size_t(k)] == value(p.gid[i], 20 + k);
+            const Sym6 s = p.shear_w.sym_of(i);
+            const Vec3 k = p.shear_w.skew_value(i);
+            for (int c = 0; c < 6; ++c) ok = ok && e[std::size_t(c)] == value(p.gid[i], 10 + c);
+            for (int c = 0; c < 6; ++c) ok = ok && s[std::size_t(c)] == value(p.gid[i], 20 + c);
+            ok = ok && k == skew(p.gid[i], held[std::size_t(p.gid[i])] != 0);
         }
+        // (the block's surface particles have an anisotropic A⁻¹)
+        CHECK(comm.sum_of(n_held) > 0);
         INFO("grid " << dims[0] << "x" << dims[1] << "x" << dims[2] << ": " << p.n_owned
                      << " owned, " << p.n_ghost() << " ghosts on rank " << comm.rank());
         CHECK(all_ranks(comm, ok));

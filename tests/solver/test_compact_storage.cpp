@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <random>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -327,5 +328,113 @@ TEST_CASE("cut_model holds partners as differences, or as ids once one does not 
                                   [](const physics::LocalModel& lm) { return !lm.bond_partner.empty(); }));
             }
         }
+    }
+}
+
+// W of the energy shear form is held as its symmetric part for every particle and its skew part
+// only where A⁻¹ is anisotropic (ShearWField, system.hpp): with an isotropic A⁻¹ = a I the skew
+// part of τ A⁻¹ is zero bit for bit, whatever τ.
+TEST_CASE("the skew part of W is zero bit for bit where A⁻¹ is isotropic", "[physics][compact]") {
+    using namespace dlsm::physics;
+    std::mt19937_64 rng(11);
+    std::uniform_real_distribution<double> r(-1, 1);
+    const Sym6 iso{0.1 / 3, 0.1 / 3, 0.1 / 3, 0, 0, 0};
+    const Sym6 aniso{0.1, 0.2, 0.3, 0.01, -0.02, 0.03};
+    for (int trial = 0; trial < 1000; ++trial) {
+        Sym6 tau;
+        for (double& x : tau) x = r(rng) * std::ldexp(1.0, int(r(rng) * 40));
+        const Mat3 w = product(tau, iso);
+        CHECK(is_zero(skew_part(w)));
+        CHECK(std::memcmp(from_parts(sym_part(w), skew_part(w)).data(), w.data(), sizeof w) == 0);
+        // an anisotropic A⁻¹: S + K is W, and K a is the skew matrix times a
+        const Mat3 wa = product(tau, aniso);
+        const Mat3 back = from_parts(sym_part(wa), skew_part(wa));
+        const Vec3 k = skew_part(wa);
+        CHECK(!is_zero(k));
+        const Vec3 a{r(rng), r(rng), r(rng)};
+        const Vec3 ka = skew_mul(k, a);
+        const Mat3 km = from_parts(Sym6{}, k);
+        const Vec3 kma = mul(km, a);
+        // (to round-off of the largest entry: S + K cancels where W_rc and W_cr differ in sign)
+        double scale = 0;
+        for (double x : wa) scale = std::max(scale, std::fabs(x));
+        for (int c = 0; c < 9; ++c) CHECK(std::fabs(back[std::size_t(c)] - wa[std::size_t(c)]) <= 1e-15 * scale);
+        for (int c = 0; c < 3; ++c) CHECK(std::fabs(ka[std::size_t(c)] - kma[std::size_t(c)]) <= 1e-15 * scale);
+    }
+}
+
+TEST_CASE("a shear-state field numbers the skew slots of its held particles, then its ghosts",
+          "[physics][compact]") {
+    using namespace dlsm::physics;
+    ShearWField w;
+    w.assign(203, 200); // 200 owned, 3 ghosts
+    for (std::size_t i : {3u, 64u, 65u, 130u, 199u}) w.hold(i);
+    w.renumber();
+    CHECK(w.n_held == 5);
+    CHECK(w.skew.size() == 3 * (5 + 3));
+    std::vector<const double*> slots;
+    for (std::size_t i = 0; i < w.size(); ++i) {
+        const bool has = w.skew_of(i) != nullptr;
+        CHECK(has == (i >= 200 || w.is_held(i)));
+        if (has) slots.push_back(w.skew_of(i));
+    }
+    REQUIRE(slots.size() == 8);
+    for (std::size_t k = 0; k < slots.size(); ++k) CHECK(slots[k] == w.skew.data() + 3 * k);
+    const Mat3 m{1, 2, 3, 4, 5, 6, 7, 8, 9};
+    w.set(64, m);
+    w.set(200, m);
+    w.set(5, m); // not held: its skew part is dropped, the symmetric part kept
+    CHECK(w.get(64) == m);
+    CHECK(w.get(200) == m);
+    CHECK(w.sym_of(5) == sym_part(m));
+    CHECK(is_zero(w.skew_value(5)));
+}
+
+// The shear force of the energy form is −∂E/∂u of the recorded strain energy, on the general
+// loops and on the structured kernels (vector, scalar and the skew parts of the surface):
+// E is quadratic in u for elastic springs, so a central difference gives its slope exactly.
+TEST_CASE("the energy form's force is the gradient of the strain energy with W held as S + K",
+          "[physics][compact]") {
+    using namespace dlsm;
+    auto c = test::elastic_config(36e9, 0.2, 2450, 1e-3);
+    const ModelData data = test::block(c, {9, 10, 11});
+    physics::SelfComm comm;
+    for (bool structured : {true, false}) {
+        INFO((structured ? "structured kernels" : "general loops"));
+        physics::set_structured_kernels(structured);
+        physics::Simulation sim(c, physics::make_serial_model(c, data), comm);
+        physics::set_structured_kernels(true);
+        auto& p = sim.particles();
+        const std::size_t n = p.n_owned;
+        std::size_t held = 0;
+        for (std::size_t i = 0; i < n; ++i) held += p.shear_w.is_held(i) ? 1 : 0;
+        CHECK(held > 0); // the surface
+        if (structured) {
+            CHECK(held < n); // not the interior
+            CHECK(sim.structured_particles(2) > 0);
+        }
+        std::mt19937_64 rng(5);
+        std::uniform_real_distribution<double> r(-1, 1);
+        std::vector<Vec3> u0(n), e(n);
+        for (std::size_t i = 0; i < n; ++i) {
+            u0[i] = {1e-7 * r(rng), 1e-7 * r(rng), 1e-7 * r(rng)};
+            e[i] = {r(rng), r(rng), r(rng)};
+        }
+        std::vector<Vec3> f;
+        auto energy = [&](double h, bool keep_force) {
+            for (std::size_t i = 0; i < n; ++i) p.u[i] = physics::operator+(u0[i], physics::operator*(h, e[i]));
+            sim.step(true);
+            if (keep_force) f.assign(p.f.begin(), p.f.begin() + std::ptrdiff_t(n));
+            return sim.history_row().values[1]; // strain_energy
+        };
+        energy(0, true);
+        bool any_skew = false;
+        for (std::size_t i = 0; i < n; ++i) any_skew = any_skew || !physics::is_zero(p.shear_w.skew_value(i));
+        CHECK(any_skew);
+        const double h = 1e-7;
+        const double slope = (energy(h, false) - energy(-h, false)) / (2 * h);
+        double fe = 0;
+        for (std::size_t i = 0; i < n; ++i) fe += physics::dot(f[i], e[i]);
+        CHECK(std::fabs(slope + fe) <= 1e-9 * std::fabs(fe));
     }
 }

@@ -30,7 +30,7 @@ struct Outcome {
     std::vector<Sym6> strain;
     bool strain_stored = true;      // the step kept ε (not with normal springs only)
     std::vector<Sym6> strain_rows;  // ε computed row by row (Simulation::strain_rows)
-    std::vector<double> w; // W, component-major
+    std::vector<double> w; // W = S + K of the owned particles, 9 values each
     std::vector<std::uint8_t> state;
     std::vector<double> history; // every recorded step's row, one after the other: energies, reactions
     std::vector<double> last_row; // the last step's
@@ -96,7 +96,12 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     o.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(p.n_owned));
     o.v = p.v;
     o.strain.assign(p.strain.begin(), p.strain.begin() + std::ptrdiff_t(p.n_owned));
-    o.w = p.shear_w.data;
+    if (p.uses_shear_w) {
+        for (std::size_t i = 0; i < p.n_owned; ++i) {
+            const Mat3 w = p.shear_w.get(i);
+            o.w.insert(o.w.end(), w.begin(), w.end());
+        }
+    }
     o.state = run->bonds().state;
     o.broken = run->broken_bonds();
     o.structured = run->structured_particles();

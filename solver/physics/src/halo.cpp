@@ -158,22 +158,29 @@ void Halo::forward_displacement(Particles& p, Comm& comm, bool with_velocity) co
 void Halo::forward_strain(Particles& p, Comm& comm) const { forward(p.strain, comm); }
 
 void Halo::forward_shear_state(Particles& p, Comm& comm) const {
-    // W is stored component-major (Mat3Field): packed and unpacked entry by entry as Mat3.
+    // W as its symmetric part S (6 values, component-major columns) and its skew part K (3:
+    // the owner's slot, or zeros), packed entry by entry; every ghost has a K slot.
+    constexpr std::size_t kEntry = 9 * sizeof(double);
     std::vector<std::byte>& out = out_;
     std::vector<std::byte>& in = in_;
-    Mat3Field& w = p.shear_w;
+    ShearWField& w = p.shear_w;
     for (const Swap& s : swaps_) {
-        out.resize(s.send.size() * sizeof(Mat3));
+        out.resize(s.send.size() * kEntry);
         for (std::size_t k = 0; k < s.send.size(); ++k) {
-            const Mat3 m = w.get(std::size_t(s.send[k]));
-            std::memcpy(out.data() + k * sizeof(Mat3), &m, sizeof(Mat3));
+            const std::size_t i = std::size_t(s.send[k]);
+            double e[9];
+            const Sym6 sym = w.sym_of(i);
+            const Vec3 skew = w.skew_value(i);
+            for (std::size_t c = 0; c < 6; ++c) e[c] = sym[c];
+            for (std::size_t c = 0; c < 3; ++c) e[6 + c] = skew[c];
+            std::memcpy(out.data() + k * kEntry, e, kEntry);
         }
-        in.resize(static_cast<std::size_t>(s.recv_count) * sizeof(Mat3));
+        in.resize(static_cast<std::size_t>(s.recv_count) * kEntry);
         comm.exchange(s.dest, out, s.src, in, s.tag);
         for (std::int32_t k = 0; k < s.recv_count; ++k) {
-            Mat3 m;
-            std::memcpy(&m, in.data() + std::size_t(k) * sizeof(Mat3), sizeof(Mat3));
-            w.set(std::size_t(s.recv_first + k), m);
+            double e[9];
+            std::memcpy(e, in.data() + std::size_t(k) * kEntry, kEntry);
+            w.set(std::size_t(s.recv_first + k), Sym6{e[0], e[1], e[2], e[3], e[4], e[5]}, Vec3{e[6], e[7], e[8]});
         }
     }
 }

@@ -270,7 +270,10 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     // on demand (update_strain, strain_rows). W of the energy shear form (shear_force_pass) only
     // when some bond has k_s.
     if (!normal_only_) p_.strain.assign(p_.size(), Sym6{});
-    if (p_.uses_shear_w) p_.shear_w.assign(p_.size());
+    if (p_.uses_shear_w) {
+        p_.shear_w.assign(p_.size(), n);
+        hold_skew_all();
+    }
     choose_time_step();
 }
 
@@ -305,6 +308,89 @@ void Simulation::rebuild_least_squares() {
         update_lsq(i);
     }
     sc_classify();
+    if (p_.uses_shear_w) hold_skew_all();
+}
+
+bool Simulation::lsq_anisotropic(std::size_t i) const {
+    const Sym6& a = p_.a_inv(i);
+    return !(a[0] == a[1] && a[1] == a[2] && a[3] == 0.0 && a[4] == 0.0 && a[5] == 0.0);
+}
+
+void Simulation::hold_skew_all() {
+    ShearWField& w = p_.shear_w;
+    const std::size_t n = p_.n_owned;
+    for (std::size_t i = 0; i < n; ++i) {
+        if (lsq_anisotropic(i)) w.hold(i);
+    }
+    w.renumber();
+    skew_near_.assign(w.held.size(), 0);
+    std::uint64_t* const near = skew_near_.data();
+    const std::size_t words = skew_near_.size();
+#pragma omp parallel for schedule(static) if (threaded_)
+    for (std::size_t word = 0; word < words; ++word) {
+        std::uint64_t bits = 0;
+        Bonds::RowScratch scratch;
+        for (std::size_t i = 64 * word; i < std::min(n, 64 * word + 64); ++i) {
+            bool near_i = w.is_held(i);
+            const Bonds::Row r = b_.row(i, scratch);
+            for (std::uint32_t k = 0; k < b_.offset[i + 1] - b_.offset[i] && !near_i; ++k) {
+                const std::size_t j = std::size_t(r.partner[k]);
+                near_i = j >= n || w.is_held(j);
+            }
+            if (near_i) bits |= std::uint64_t(1) << (i - 64 * word);
+        }
+        near[word] = bits;
+    }
+}
+
+void Simulation::hold_skew(std::size_t i) {
+    ShearWField& w = p_.shear_w;
+    if (w.is_held(i) || !lsq_anisotropic(i)) return;
+    w.hold(i);
+    skew_near_[i >> 6] |= std::uint64_t(1) << (i & 63);
+    Bonds::RowScratch scratch;
+    const Bonds::Row r = b_.row(i, scratch);
+    for (std::uint32_t k = 0; k < b_.offset[i + 1] - b_.offset[i]; ++k) {
+        const std::size_t j = std::size_t(r.partner[k]);
+        if (j < p_.n_owned) skew_near_[j >> 6] |= std::uint64_t(1) << (j & 63);
+    }
+    skew_renumber_ = true;
+}
+
+void Simulation::add_skew_shear(std::size_t i) {
+    const ShearWField& w = p_.shear_w;
+    const std::uint8_t* const state = b_.state.data();
+    Vec3 force{}, sum_d{};
+    bool any = false;
+    auto bond = [&](std::uint32_t k, std::size_t j, const Vec3& d) {
+        if (state[k] == kBroken) return;
+        sum_d += d;
+        const double* kj = w.skew_of(j);
+        if (kj == nullptr || (kj[0] == 0.0 && kj[1] == 0.0 && kj[2] == 0.0)) return;
+        force += skew_mul(Vec3{kj[0], kj[1], kj[2]}, d);
+        any = true;
+    };
+    const std::uint32_t o = b_.offset[i];
+    if (b_.lattice_row(i)) {
+        // (row() without its scratch: copy k of the row is the k-th direction in the mask)
+        std::uint32_t k = o;
+        for (std::uint32_t m = b_.lattice.mask[i]; m != 0; m &= m - 1, ++k) {
+            const std::size_t dir = std::size_t(std::countr_zero(m));
+            bond(k, std::size_t(std::int64_t(i) + b_.lattice.off[dir]), b_.d.table[b_.lattice.entry[dir]].d);
+        }
+    } else {
+        Bonds::RowScratch scratch;
+        const Bonds::Row r = b_.row(i, scratch);
+        for (std::uint32_t k = o; k < b_.offset[i + 1]; ++k) {
+            bond(k, std::size_t(r.partner[k - o]), b_.d.table[r.dir[k - o]].d);
+        }
+    }
+    const Vec3 ki = w.skew_value(i);
+    if (!is_zero(ki)) {
+        force += skew_mul(ki, sum_d);
+        any = true;
+    }
+    if (any) p_.f[i] += force;
 }
 
 void Simulation::compile_boundaries(const LocalModel& model) {
@@ -783,33 +869,50 @@ void Simulation::shear_force_pass(bool record) {
     const std::uint32_t* const offset = b_.offset.data();
     const std::uint8_t* const state = b_.state.data();
     const BondGeometry* const geom = b_.d.table.data();
-    const Mat3Field& w = p_.shear_w;
+    const ShearWField& w = p_.shear_w;
     const bool sc = sc_on_ && !virial; // the structured kernel takes its particles
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
-        // of the least-squares set (docs/PHYSICS.md, "Shear forces"), evaluated as
-        // W_i Σ_j x_ij + Σ_j W_j x_ij (one matrix-vector product per bond, not two).
+        // of the least-squares set (docs/PHYSICS.md, "Shear forces"), with W = S + K (S
+        // symmetric, K skew, ShearWField), evaluated as f_i += Σ_j S_j x_ij + S_i Σ_j x_ij (one
+        // matrix-vector product per bond, not two), then f_i += Σ_j K_j x_ij + K_i Σ_j x_ij over
+        // the non-zero K (add_skew_shear): the same bits on every path.
         Vec3 force{}, sum_d{};
-        const Mat3 wi = w.get(i);
-        Mat3 vir{};
+        const Sym6 si = w.sym_of(i);
+        Mat3 vir{}, wi{};
+        if (virial) wi = w.get(i);
         Bonds::RowScratch scratch;
         const Bonds::Row r = b_.row(i, scratch);
         const std::uint32_t o = offset[i];
         for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
             if (state[k] == kBroken) continue;
             const Vec3& d = geom[r.dir[k - o]].d;
-            const Mat3 wj = w.get(std::size_t(r.partner[k - o]));
-            force += mul(wj, d);
+            const std::size_t j = std::size_t(r.partner[k - o]);
+            force += mul(w.sym_of(j), d);
             sum_d += d;
-            if (virial) add_outer(vir, 0.5 * mul(wi + wj, d), d);
+            if (virial) add_outer(vir, 0.5 * mul(wi + w.get(j), d), d);
         }
-        force += mul(wi, sum_d);
+        force += mul(si, sum_d);
         p_.f[i] += force;
+        add_skew_shear(i);
         if (virial) virial_[i] = virial_[i] + vir;
     }
-    if (sc) sc_shear_pass();
+    if (sc) {
+        sc_shear_pass();
+        // the skew parts of the structured particles next to an anisotropic A⁻¹ or a ghost
+        const std::uint64_t* const near = skew_near_.data();
+        const std::size_t words = skew_near_.size();
+        const std::uint8_t* const cls = sc_cls_.data();
+#pragma omp parallel for schedule(static) if (threaded_)
+        for (std::size_t word = 0; word < words; ++word) {
+            for (std::uint64_t bits = near[word]; bits != 0; bits &= bits - 1) {
+                const std::size_t i = 64 * word + std::size_t(std::countr_zero(bits));
+                if (cls[i] != 0) add_skew_shear(i);
+            }
+        }
+    }
 }
 
 void Simulation::external_forces(bool record) {
@@ -997,12 +1100,18 @@ void Simulation::commit_breaks() {
             }
         }
     }
-    // The least-squares sets of the particles that lost bonds, serially (shared A⁻¹ table).
+    // The least-squares sets of the particles that lost bonds, serially (shared A⁻¹ table);
+    // an A⁻¹ made anisotropic gets its particle a slot for W's skew part.
     for (std::size_t i = 0; i < n; ++i) {
         if (!dirty[i]) continue;
         dirty[i] = 0;
         update_lsq(i);
         if (!sc_cls_.empty() && sc_cls_[i] >= 2) sc_cls_[i] = 1; // no longer all intact
+        if (p_.uses_shear_w) hold_skew(i);
+    }
+    if (skew_renumber_) {
+        p_.shear_w.renumber();
+        skew_renumber_ = false;
     }
     broken_local_ += newly;
 }
@@ -1086,17 +1195,6 @@ HistoryRow Simulation::history_row() {
     return row;
 }
 
-namespace {
-constexpr int kVoigt[6][2] = {{0, 0}, {1, 1}, {2, 2}, {1, 2}, {0, 2}, {0, 1}};
-Sym6 sym_part(const Mat3& m) {
-    Sym6 s;
-    for (int c = 0; c < 6; ++c) {
-        const int r = kVoigt[c][0], q = kVoigt[c][1];
-        s[c] = 0.5 * (m[3 * r + q] + m[3 * q + r]);
-    }
-    return s;
-}
-} // namespace
 
 Sym6 Simulation::virial_stress(double volume) {
     measure_virial_ = true;

@@ -223,7 +223,7 @@ struct ShearAcc {
     double sum_d[3] = {0, 0, 0};
 };
 
-// F_i += W_j d over the bonds of the least-squares set; W component-major (Mat3Field).
+// F_i += S_j d over the bonds of the least-squares set; S = sym W component-major (ShearWField).
 template <int K>
 DLSM_INLINE void shear_bond(ShearAcc& acc, std::uint32_t mask, std::uint32_t& slot, const double* w,
                             std::size_t stride, const std::int32_t* partner, const std::uint8_t* state,
@@ -236,9 +236,9 @@ DLSM_INLINE void shear_bond(ShearAcc& acc, std::uint32_t mask, std::uint32_t& sl
     const double* d = g[K].d.data();
     for (int r = 0; r < 3; ++r) {
         double row[3] = {0, 0, 0};
-        if constexpr (has<M, 0>()) row[0] = wj[std::size_t(3 * r + 0) * stride];
-        if constexpr (has<M, 1>()) row[1] = wj[std::size_t(3 * r + 1) * stride];
-        if constexpr (has<M, 2>()) row[2] = wj[std::size_t(3 * r + 2) * stride];
+        if constexpr (has<M, 0>()) row[0] = wj[std::size_t(kVoigtOf[r][0]) * stride];
+        if constexpr (has<M, 1>()) row[1] = wj[std::size_t(kVoigtOf[r][1]) * stride];
+        if constexpr (has<M, 2>()) row[2] = wj[std::size_t(kVoigtOf[r][2]) * stride];
         acc.f[r] += dotm<M>(row, d);
     }
     if constexpr (has<M, 0>()) acc.sum_d[0] += d[0];
@@ -618,7 +618,7 @@ SimdView Simulation::sc_view() {
     v.strain_out = p_.strain.empty() ? nullptr : p_.strain.data()->data();
     v.strain = v.strain_out;
     v.f = p_.f.data()->data();
-    v.w = p_.uses_shear_w ? p_.shear_w.data.data() : nullptr;
+    v.w = p_.uses_shear_w ? p_.shear_w.sym.data() : nullptr;
     v.w_stride = p_.shear_w.stride;
     v.d = sc_d_.data();
     v.n = sc_n_.data();
@@ -788,8 +788,19 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         if (per_bond != 0) {
             std::uint32_t brk[kMaxLanes] = {};
             const double* a_inv = uses_a_inv ? shared_a_inv : p_.a_inv(i).data();
-            (kShear ? simd->bond_shear : simd->bond_normal)(*vw, sb, a_inv, i, per_bond, brk, energy, masked);
+            double skew[3 * kMaxLanes];
+            const bool with_skew = uses_a_inv && p_.shear_w.n_held > 0;
+            (kShear ? simd->bond_shear : simd->bond_normal)(*vw, sb, a_inv, i, per_bond, brk, energy,
+                                                            with_skew ? skew : nullptr, masked);
             add_energies(per_bond);
+            if (with_skew) {
+                for (int l = 0; l < lanes; ++l) {
+                    if (((per_bond >> l) & 1u) == 0) continue;
+                    if (double* k = p_.shear_w.skew_of(i + std::size_t(l))) {
+                        for (int c = 0; c < 3; ++c) k[c] = skew[c * kMaxLanes + l];
+                    }
+                }
+            }
             for (int l = 0; l < lanes; ++l) {
                 if (((per_bond >> l) & 1u) == 0 || brk[l] == 0) continue;
                 const std::size_t il = i + std::size_t(l);
@@ -829,7 +840,7 @@ void Simulation::sc_shear_pass() {
     const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const mask = b_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
-    const double* const w = p_.shear_w.data.data();
+    const double* const w = p_.shear_w.sym.data();
     const std::size_t stride = p_.shear_w.stride;
     auto scalar = [&](std::size_t i) -> std::int64_t {
         ShearAcc acc;
@@ -838,7 +849,7 @@ void Simulation::sc_shear_pass() {
         shear_all(acc, mask[i], 0, w, stride, r.partner, state + offset[i], g, std::make_index_sequence<18>{});
         const Vec3 sum_d{acc.sum_d[0], acc.sum_d[1], acc.sum_d[2]};
         Vec3 force{acc.f[0], acc.f[1], acc.f[2]};
-        force += mul(p_.shear_w.get(i), sum_d);
+        force += mul(p_.shear_w.sym_of(i), sum_d);
         p_.f[i] += force;
         return 0;
     };

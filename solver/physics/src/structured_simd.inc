@@ -101,7 +101,7 @@ DLSM_INLINE void store_lanes(double* p, int c, vd v, unsigned write) {
         if ((write >> l) & 1u) p[l * S + c] = v[l];
     }
 }
-// W component k of the lanes in `write` (component-major: one vector store for all lanes).
+// S component k of the lanes in `write` (component-major: one vector store for all lanes).
 DLSM_INLINE void store_w(const SimdView& v, int k, std::size_t i, vd w, unsigned write) {
     double* p = v.w + std::size_t(k) * v.w_stride + i;
     if (write == kAllLanes) {
@@ -110,6 +110,23 @@ DLSM_INLINE void store_w(const SimdView& v, int k, std::size_t i, vd w, unsigned
     }
     for (int l = 0; l < L; ++l) {
         if ((write >> l) & 1u) p[l] = w[l];
+    }
+}
+// W = wv (row-major) as S = ½(W + Wᵀ) into the S columns and, with `skew`, K = ½(W − Wᵀ) into
+// skew[c · kMaxLanes + l] (sym_part and skew_part of math.hpp, lane by lane).
+DLSM_INLINE void store_w_parts(const SimdView& v, std::size_t i, const vd (&wv)[9], unsigned write, double* skew) {
+    store_w(v, 0, i, wv[0], write);
+    store_w(v, 1, i, wv[4], write);
+    store_w(v, 2, i, wv[8], write);
+    store_w(v, 3, i, 0.5 * (wv[5] + wv[7]), write);
+    store_w(v, 4, i, 0.5 * (wv[2] + wv[6]), write);
+    store_w(v, 5, i, 0.5 * (wv[1] + wv[3]), write);
+    if (skew == nullptr) return;
+    const vd k[3] = {0.5 * (wv[5] - wv[7]), 0.5 * (wv[2] - wv[6]), 0.5 * (wv[1] - wv[3])};
+    for (int c = 0; c < 3; ++c) {
+        for (int l = 0; l < L; ++l) {
+            if ((write >> l) & 1u) skew[c * kMaxLanes + l] = k[c][l];
+        }
     }
 }
 DLSM_INLINE void store_breaks(std::uint32_t* brk, vm b, unsigned write) {
@@ -262,7 +279,8 @@ DLSM_INLINE void vbond_all(VBondAcc& acc, const SimdBond& c, const SimdView& v, 
 
 template <bool kShear, bool kMasked>
 void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, unsigned write,
-                  std::uint32_t* brk, double* energy) {
+                  std::uint32_t* brk, double* energy, double* skew) {
+    (void)skew; // (energy form only)
     vd ui[3];
     load3(v.u + 3 * i, ui);
     vd ei[6] = {vzero(), vzero(), vzero(), vzero(), vzero(), vzero()};
@@ -277,7 +295,7 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
             vd ai[6], wv[9];
             load_a_inv(v, a_inv, i, ai);
             product_v(acc.tau, ai, wv);
-            for (int k = 0; k < 9; ++k) store_w(v, k, i, wv[k], write);
+            store_w_parts(v, i, wv, write, skew);
         }
     }
     store_breaks(brk, acc.brk, write);
@@ -285,9 +303,9 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
 
 template <bool kShear>
 void bond_block(const SimdView& v, const SimdBond& c, const double* a_inv, std::size_t i, unsigned write,
-                std::uint32_t* brk, double* energy, bool masked) {
-    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, write, brk, energy);
-    else bond_block_t<kShear, false>(v, c, a_inv, i, write, brk, energy);
+                std::uint32_t* brk, double* energy, double* skew, bool masked) {
+    if (masked) bond_block_t<kShear, true>(v, c, a_inv, i, write, brk, energy, skew);
+    else bond_block_t<kShear, false>(v, c, a_inv, i, write, brk, energy, skew);
 }
 
 // ---- bond pass, regular form (energy shear form; structured.cpp, "Regular form") ----
@@ -346,7 +364,7 @@ void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_
     for (int k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
     load_a_inv(v, a_inv, i, ai);
     product_v(tau, ai, wv);
-    for (int k = 0; k < 9; ++k) store_w(v, k, i, wv[k], write);
+    store_w_parts(v, i, wv, write, nullptr); // (regular lanes: A⁻¹ isotropic, K = 0)
     store_breaks(brk, acc.brk, write);
 }
 
@@ -356,7 +374,8 @@ void bond_regular_block(const SimdView& v, const SimdBond& c, const double* a_in
     else bond_regular_block_t<false>(v, c, a_inv, i, write, brk, energy);
 }
 
-// ---- shear pass (energy form): F_i += Σ W_j d over the 18 bonds, then + W_i Σd ----
+// ---- shear pass (energy form): F_i += Σ S_j d over the 18 bonds, then + S_i Σd ----
+// (the skew parts K of W are added afterwards by Simulation::skew_shear_pass)
 // (masked: sd accumulates each lane's Σd over its present bonds, as the scalar kernel does)
 template <int K, bool kMasked>
 DLSM_INLINE void vshear_bond(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::size_t i, vm masks) {
@@ -367,9 +386,9 @@ DLSM_INLINE void vshear_bond(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::si
     if constexpr (kMasked) p = present<K>(masks);
     for (int r = 0; r < 3; ++r) {
         vd row[3] = {vzero(), vzero(), vzero()};
-        if constexpr (has<M, 0>()) row[0] = load_vd(wj + std::size_t(3 * r + 0) * v.w_stride);
-        if constexpr (has<M, 1>()) row[1] = load_vd(wj + std::size_t(3 * r + 1) * v.w_stride);
-        if constexpr (has<M, 2>()) row[2] = load_vd(wj + std::size_t(3 * r + 2) * v.w_stride);
+        if constexpr (has<M, 0>()) row[0] = load_vd(wj + std::size_t(kVoigtOf[r][0]) * v.w_stride);
+        if constexpr (has<M, 1>()) row[1] = load_vd(wj + std::size_t(kVoigtOf[r][1]) * v.w_stride);
+        if constexpr (has<M, 2>()) row[2] = load_vd(wj + std::size_t(kVoigtOf[r][2]) * v.w_stride);
         const vd t = dotm<M>(row, d);
         if constexpr (kMasked) f[r] += p ? t : vzero();
         else f[r] += t;
@@ -400,10 +419,10 @@ void shear_block_t(const SimdView& v, std::size_t i, unsigned write) {
     const double* w = v.w;
     const std::size_t stride = v.w_stride;
     for (int r = 0; r < 3; ++r) {
-        // force_r + (W_i Σd)_r (mul() of math.hpp: all three terms), then f_r += force_r
-        const vd wi_sd = load_vd(w + std::size_t(3 * r + 0) * stride + i) * sd[0] +
-                         load_vd(w + std::size_t(3 * r + 1) * stride + i) * sd[1] +
-                         load_vd(w + std::size_t(3 * r + 2) * stride + i) * sd[2];
+        // force_r + (S_i Σd)_r (mul() of math.hpp: all three terms), then f_r += force_r
+        const vd wi_sd = load_vd(w + std::size_t(kVoigtOf[r][0]) * stride + i) * sd[0] +
+                         load_vd(w + std::size_t(kVoigtOf[r][1]) * stride + i) * sd[1] +
+                         load_vd(w + std::size_t(kVoigtOf[r][2]) * stride + i) * sd[2];
         store_lanes<3>(v.f + 3 * i, r, fi[r] + (fv[r] + wi_sd), write);
     }
 }

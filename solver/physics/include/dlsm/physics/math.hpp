@@ -56,6 +56,22 @@ inline Mat3 operator+(const Mat3& a, const Mat3& b) {
     return r;
 }
 
+// The symmetric part ½(m + mᵀ) (Voigt) and the skew part ½(m − mᵀ) of a general matrix, the
+// skew part as its three upper entries (K_yz, K_xz, K_xy); from_parts(S, K) = S + K.
+inline Sym6 sym_part(const Mat3& m) {
+    return {m[0], m[4], m[8], 0.5 * (m[5] + m[7]), 0.5 * (m[2] + m[6]), 0.5 * (m[1] + m[3])};
+}
+inline Vec3 skew_part(const Mat3& m) { return {0.5 * (m[5] - m[7]), 0.5 * (m[2] - m[6]), 0.5 * (m[1] - m[3])}; }
+inline Mat3 from_parts(const Sym6& s, const Vec3& k) {
+    return {s[0], s[5] + k[2], s[4] + k[1], s[5] - k[2], s[1], s[3] + k[0], s[4] - k[1], s[3] - k[0], s[2]};
+}
+// K a for the skew matrix of k = (K_yz, K_xz, K_xy): (K_xy a_y + K_xz a_z, K_yz a_z − K_xy a_x,
+// −(K_xz a_x + K_yz a_y)).
+inline Vec3 skew_mul(const Vec3& k, const Vec3& a) {
+    return {k[2] * a[1] + k[1] * a[2], k[0] * a[2] - k[2] * a[0], -(k[1] * a[0] + k[0] * a[1])};
+}
+inline bool is_zero(const Vec3& a) { return a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0; }
+
 // a ⊗ b accumulated into a general matrix: m += a bᵀ.
 inline void add_outer(Mat3& m, const Vec3& a, const Vec3& b) {
     for (int r = 0; r < 3; ++r) {

@@ -202,6 +202,14 @@ private:
     void choose_time_step();
     double power_iteration_lambda(int iterations);
     void update_lsq(std::size_t i);
+    // W's skew parts (ShearWField): whether owned i's A⁻¹ is anisotropic (then K_i may be
+    // non-zero); slots for every such particle and the particles next to one or to a ghost
+    // (skew_near_), from scratch (set-up, restart) or for one particle whose A⁻¹ changed
+    // (commit_breaks; renumbered after); and f_i += the skew parts' shear force of owned i.
+    bool lsq_anisotropic(std::size_t i) const;
+    void hold_skew_all();
+    void hold_skew(std::size_t i);
+    void add_skew_shear(std::size_t i);
     void prescribe_velocities(double t_half);
     void contact_pass(bool record);
     void search_contacts();
@@ -260,6 +268,11 @@ private:
     // intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
     // intact at the offsets (masked vector kernel). Classes 2–4 also have a valid A⁻¹.
     std::vector<std::uint8_t> sc_cls_;
+    // Owned, bit i % 64 of word i / 64: i holds a skew slot, or some partner of its bond row
+    // does or is a ghost (the structured particles whose shear force needs add_skew_shear).
+    // Grows with the slots, never shrinks.
+    std::vector<std::uint64_t> skew_near_;
+    bool skew_renumber_ = false;
     // (per particle, class ≥ 1: the bonded directions and the bond material are b_.lattice's
     // mask and type; the partners' local offsets b_.lattice.off)
     std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|

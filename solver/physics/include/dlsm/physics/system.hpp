@@ -28,27 +28,83 @@ namespace dlsm::physics {
 
 using Image = std::array<std::int8_t, 3>; // periodic image shift, in periods per direction
 
-// A per-particle 3×3 field stored component-major (structure of arrays): component c
-// (row-major) of entry i at data[c · stride + i], stride = the number of entries. The
-// structured vector kernels load one component of consecutive entries with one contiguous load.
-struct Mat3Field {
-    std::vector<double> data;
-    std::size_t stride = 0;
+// W = τ A⁻¹ of the energy shear form (N/m), per local particle (owned and ghosts), stored as its
+// symmetric part S = ½(W + Wᵀ) and its skew part K = ½(W − Wᵀ) (math.hpp: sym_part, skew_part).
+// S: 6 columns component-major (structure of arrays), Voigt component c of entry i at
+// sym[c · stride + i], so the structured vector kernels load one component of consecutive
+// entries with one contiguous load. K is zero unless A⁻¹ is anisotropic (τ is symmetric, and an
+// isotropic A⁻¹ = a I makes τ A⁻¹ symmetric bit for bit: every interior particle of a lattice),
+// so it is held for few entries: the owned particles marked `held` (their A⁻¹ was anisotropic
+// at some time since the set-up: a superset, never shrunk) and every ghost (its owner decides),
+// 3 values (K_yz, K_xz, K_xy) per slot, owned held entries first in index order, then the ghosts.
+// An entry without a slot has K = 0. The step's passes rewrite S and K of every owned entry
+// before they are read (the bond pass, then the halo), so slots may be renumbered between steps.
+struct ShearWField {
+    std::vector<double> sym;   // S, component-major
+    std::size_t stride = 0;    // entries (owned + ghosts)
+    std::size_t n_owned = 0;
+    std::vector<std::uint64_t> held;         // owned: bit i % 64 of word i / 64
+    std::vector<std::uint32_t> held_before;  // per word: held entries in the words before it
+    std::size_t n_held = 0;
+    std::vector<double> skew;                // K, 3 per slot: n_held + ghosts slots
 
     std::size_t size() const { return stride; }
     bool empty() const { return stride == 0; }
-    void assign(std::size_t n) {
-        data.assign(9 * n, 0.0);
+    // n entries, n_owned of them owned, none held, all zero.
+    void assign(std::size_t n, std::size_t owned) {
+        sym.assign(6 * n, 0.0);
         stride = n;
+        n_owned = owned;
+        held.assign((owned + 63) / 64, 0);
+        renumber();
     }
-    Mat3 get(std::size_t i) const {
-        Mat3 m;
-        for (std::size_t c = 0; c < 9; ++c) m[c] = data[c * stride + i];
-        return m;
+    bool is_held(std::size_t i) const { return (held[i >> 6] >> (i & 63)) & 1u; }
+    // Marks owned entry i held (renumber() before the slots are used again).
+    void hold(std::size_t i) { held[i >> 6] |= std::uint64_t(1) << (i & 63); }
+    // Recounts the slots after hold(); every K value is zeroed (the next bond pass writes them).
+    void renumber() {
+        held_before.resize(held.size());
+        std::uint32_t c = 0;
+        for (std::size_t w = 0; w < held.size(); ++w) {
+            held_before[w] = c;
+            c += std::uint32_t(std::popcount(held[w]));
+        }
+        n_held = c;
+        skew.assign(3 * (n_held + (stride - n_owned)), 0.0);
     }
-    void set(std::size_t i, const Mat3& m) {
-        for (std::size_t c = 0; c < 9; ++c) data[c * stride + i] = m[c];
+    // K of entry i (3 values), or nullptr: K = 0.
+    const double* skew_of(std::size_t i) const {
+        if (i >= n_owned) return skew.data() + 3 * (n_held + (i - n_owned));
+        const std::uint64_t word = held[i >> 6];
+        const std::uint64_t bit = std::uint64_t(1) << (i & 63);
+        if ((word & bit) == 0) return nullptr;
+        return skew.data() + 3 * (held_before[i >> 6] + std::size_t(std::popcount(word & (bit - 1))));
     }
+    double* skew_of(std::size_t i) {
+        return const_cast<double*>(static_cast<const ShearWField*>(this)->skew_of(i));
+    }
+    Sym6 sym_of(std::size_t i) const {
+        Sym6 s;
+        for (std::size_t c = 0; c < 6; ++c) s[c] = sym[c * stride + i];
+        return s;
+    }
+    // Stores S and K of W; an owned entry without a slot keeps K = 0 (its A⁻¹ is isotropic, so
+    // K is zero bit for bit: tests/solver/test_compact_storage.cpp).
+    void set(std::size_t i, const Mat3& w) { set(i, sym_part(w), skew_part(w)); }
+    void set(std::size_t i, const Sym6& s, const Vec3& k) {
+        for (std::size_t c = 0; c < 6; ++c) sym[c * stride + i] = s[c];
+        if (double* p = skew_of(i)) {
+            p[0] = k[0];
+            p[1] = k[1];
+            p[2] = k[2];
+        }
+    }
+    Vec3 skew_value(std::size_t i) const {
+        const double* p = skew_of(i);
+        return p ? Vec3{p[0], p[1], p[2]} : Vec3{};
+    }
+    // W = S + K (diagnostics and tests; the passes use S and K apart).
+    Mat3 get(std::size_t i) const { return from_parts(sym_of(i), skew_value(i)); }
 };
 
 // A per-particle value that is often the same for every entry (a lattice block's cell volume,
@@ -127,7 +183,7 @@ struct Particles {
     ScalarField radius;            // m: contact radius
     std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
     std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
-    Mat3Field shear_w;             // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
+    ShearWField shear_w;           // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
                                    // allocated only if uses_shear_w)
     bool uses_shear_w = false;     // the energy shear form runs with some k_s ≠ 0
     std::vector<Vec3> v;           // m/s: velocity at t − Δt/2, leapfrog (ghosts: forwarded
