@@ -28,7 +28,9 @@ struct Problem {
 // Frictionless, the bond pass takes the structured kernels (friction slip needs the general
 // loops), and regular particles the regular form of τ, in the vector kernel inside a rank's
 // block (rows of ≥ 8 interior particles: 12 along x) and in the scalar one next to its
-// boundary: which one depends on the layout, the bits must not.
+// boundary (or, next to a cut along z, in the vector kernel with the partners across the cut
+// at the ghost plane's offsets: classes 5 and 6): which one depends on the layout, the bits
+// must not.
 Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false}, double friction = 0.5) {
     Problem pr;
     auto& c = pr.config;
@@ -77,6 +79,7 @@ struct RunResult {
     std::map<std::int64_t, State> state;
     std::int64_t broken = 0;
     std::vector<double> history;
+    std::int64_t alt_at_start = 0; // particles in the vector kernels at the other offset set
 };
 
 RunResult run(const Problem& pr, Comm& comm, const std::array<int, 3>& dims, int steps) {
@@ -84,6 +87,7 @@ RunResult run(const Problem& pr, Comm& comm, const std::array<int, 3>& dims, int
                                     comm.rank() / (dims[0] * dims[1])};
     Simulation sim(pr.config, make_local_model(pr.config, pr.data, dims, coords), comm);
     RunResult r;
+    r.alt_at_start = comm.sum_of(std::int64_t(sim.structured_particles(5) + sim.structured_particles(6)));
     for (int s = 0; s < steps; ++s) sim.step(s + 1 == steps);
     r.history = sim.history_row().values;
     sim.update_strain();
@@ -141,6 +145,8 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
                 // Every particle owned exactly once (test 5).
                 const auto owned = comm.sum_of(std::int64_t(par.state.size()));
                 CHECK(owned == std::int64_t(pr.data.particles.size()));
+                // the planes next to a cut along z run as vectors (frictionless: structured)
+                if (var.friction == 0 && !var.periodic[0] && dims[2] > 1) CHECK(par.alt_at_start > 0);
             }
         }
     }

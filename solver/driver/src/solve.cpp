@@ -787,7 +787,8 @@ int Run::execute() {
     }
     // (which kernels the particles take: the speed a rank can reach depends on it)
     const std::int64_t in_vector =
-        comm_.sum_of(std::int64_t(sim_->structured_particles(2) + sim_->structured_particles(4)));
+        comm_.sum_of(std::int64_t(sim_->structured_particles(2) + sim_->structured_particles(4) +
+                                  sim_->structured_particles(5) + sim_->structured_particles(6)));
     const std::int64_t in_structured = comm_.sum_of(std::int64_t(sim_->structured_particles()));
     if (comm_.rank() == 0) {
         spdlog::info("kernels: {} of {} particles in the {} vector kernels, {} more in the scalar "
@@ -836,8 +837,12 @@ int Run::execute() {
         return kSolveFailed;
     }
     finish(RunStatus::Completed);
+    // Collective: each region's largest time over the ranks (a rank that waits in the halo for a
+    // slower one shows it as halo time; the slowest rank's compute regions show why).
+    const auto& t = sim_->timers();
+    double most[8] = {t.halo, t.strain, t.bonds, t.shear, t.contacts, t.external, t.integrate, t.breaks};
+    comm_.max(most, 8);
     if (comm_.rank() == 0) {
-        const auto& t = sim_->timers();
         const double wall =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - loop_start_).count();
         // "step loop": the time inside Simulation::step only (no frames, history rows,
@@ -846,10 +851,17 @@ int Run::execute() {
         spdlog::info("completed {} steps in {:.3f} s ({:.4g} particle-steps/s); step loop "
                      "{:.3f} s ({:.4g} particle-steps/s); rank 0 regions "
                      "(s): halo {:.3f}, strain {:.3f}, bonds {:.3f}, shear {:.3f}, contacts {:.3f}, "
-                     "external {:.3f}, integrate {:.3f}, breaks {:.3f}",
+                     "external {:.3f}, integrate {:.3f}, breaks {:.3f}{}",
                      steps_ - first_step_, wall, wall > 0 ? ps / wall : 0.0, step_seconds_,
                      step_seconds_ > 0 ? ps / step_seconds_ : 0.0, t.halo, t.strain, t.bonds,
-                     t.shear, t.contacts, t.external, t.integrate, t.breaks);
+                     t.shear, t.contacts, t.external, t.integrate, t.breaks,
+                     comm_.size() == 1
+                         ? std::string()
+                         : fmt::format("; largest over ranks (s): halo {:.3f}, strain {:.3f}, bonds "
+                                       "{:.3f}, shear {:.3f}, contacts {:.3f}, external {:.3f}, "
+                                       "integrate {:.3f}, breaks {:.3f}",
+                                       most[0], most[1], most[2], most[3], most[4], most[5],
+                                       most[6], most[7]));
     }
     return kSolveCompleted;
 }

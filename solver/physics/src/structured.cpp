@@ -260,10 +260,10 @@ bool lanes_equal(const T* x, std::size_t b, int lanes) {
     for (int l = 1; l < lanes; ++l) diff |= unsigned(x[b + std::size_t(l)] != x[b]);
     return diff == 0;
 }
-// The lanes from b are all class 2 (no lane lacks a bond).
-bool all_regular(const std::uint8_t* cls, std::size_t b, int lanes) {
+// The lanes from b are all class c (no lane lacks a bond: c = 2 or 5).
+bool all_class(const std::uint8_t* cls, std::size_t b, int lanes, unsigned c) {
     unsigned diff = 0;
-    for (int l = 0; l < lanes; ++l) diff |= unsigned(cls[b + std::size_t(l)] ^ 2u);
+    for (int l = 0; l < lanes; ++l) diff |= unsigned(cls[b + std::size_t(l)] ^ c);
     return diff == 0;
 }
 
@@ -355,9 +355,10 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
     return total;
 }
 
-// Run key: classes 2 and 4 vectorise together (a block with a class-4 lane is masked).
+// Run key: classes 2 and 4 vectorise together (a block with a class-4 lane is masked), and so
+// do 5 and 6 (their partners at the other offset set), apart from the first two.
 struct VectorKey {
-    int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : 0; }
+    int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : (c == 5 || c == 6 ? 2 : 0); }
 };
 
 // ---- choice of the vector kernels ----
@@ -537,6 +538,25 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
         sc_off_max_ = *std::max_element(off.begin(), off.end());
         sc_regular_ = true;
     }
+    // The other offset set: of the first particle with all 18 bonds and a ghost partner (the
+    // plane next to a cut: its partners across the cut are the ghost plane, at one shift from
+    // the lattice offsets when the ghosts are held in lattice order; nothing is assumed here,
+    // sc_classify checks each particle's partners).
+    sc_alt_ = false;
+    for (std::size_t i = 0; i < n && sc_regular_ && !sc_alt_; ++i) {
+        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds) continue;
+        const std::uint32_t o = b_.offset[i];
+        bool ghost = false;
+        for (std::uint32_t k = 0; k < 18; ++k) {
+            const std::int32_t j = resolve(i, o + k);
+            ghost = ghost || std::size_t(j) >= n;
+            sc_alt_off_[k] = std::int64_t(j) - std::int64_t(i);
+        }
+        if (!ghost || sc_alt_off_ == off) continue;
+        sc_alt_min_ = *std::min_element(sc_alt_off_.begin(), sc_alt_off_.end());
+        sc_alt_max_ = *std::max_element(sc_alt_off_.begin(), sc_alt_off_.end());
+        sc_alt_ = true;
+    }
 }
 
 // Classes 3 and 2 (regular) for the class-1 particles with all 18 bonds intact, a valid
@@ -560,18 +580,20 @@ void Simulation::sc_classify() {
         const std::uint32_t mask = b_.lattice.mask[i];
         Bonds::RowScratch scratch;
         const Bonds::Row r = b_.row(i, scratch);
-        bool intact = true, at_offsets = sc_regular_;
+        bool intact = true, at_offsets = sc_regular_, at_alt = sc_alt_;
         std::uint32_t k = o;
         for (int dir = 0; dir < 18; ++dir) {
             if (((mask >> dir) & 1u) == 0) continue;
             intact = intact && b_.state[k] == kIntact;
-            at_offsets = at_offsets && std::int64_t(r.partner[k - o]) ==
-                                           std::int64_t(i) + b_.lattice.off[std::size_t(dir)];
+            const std::int64_t j = std::int64_t(r.partner[k - o]);
+            at_offsets = at_offsets && j == std::int64_t(i) + b_.lattice.off[std::size_t(dir)];
+            at_alt = at_alt && j == std::int64_t(i) + sc_alt_off_[std::size_t(dir)];
             ++k;
         }
         if (!intact) continue;
-        if (mask == kAllBonds) sc_cls_[i] = at_offsets ? 2 : 3;
+        if (mask == kAllBonds) sc_cls_[i] = at_offsets ? 2 : (at_alt ? 5 : 3);
         else if (at_offsets) sc_cls_[i] = 4;
+        else if (at_alt) sc_cls_[i] = 6;
     }
 }
 
@@ -581,22 +603,34 @@ std::size_t Simulation::structured_particles(int cls) const {
     return count;
 }
 
-// The view a masked block from b runs with. It reads u, ε and W at b + off[K] + l for every K
-// and lane l, present bond or not, so all of those must be inside the local arrays (owned and
-// ghosts). Near the arrays' ends (the first and last planes of a rank's block) a direction no
-// lane has reads the block's own particles instead (off 0 in `local`: the values are masked
-// out). nullptr: the window of a direction some lane has crosses an end (a block straddling the
-// edge of the first or last plane, whose present partners are inside but whose absent ones are
-// not): the block then runs lane by lane.
+// The view the block of `lanes` particles from b runs with: its lanes share one offset set
+// (classes 2 and 4: the lattice's, b_.lattice.off; 5 and 6: sc_alt_off_), and `masked` says
+// whether some lane lacks a bond (class 4 or 6). A masked block reads u, ε and S at b + off[K] + l
+// for every K and lane l, present bond or not, so all of those must be inside the local arrays
+// (owned and ghosts). Near the arrays' ends (the first and last planes of a rank's block) a
+// direction no lane has reads the block's own particles instead (off 0 in `local`: the values
+// are masked out). nullptr: the window of a direction some lane has crosses an end (a block
+// straddling the edge of the first or last plane, whose present partners are inside but whose
+// absent ones are not): the block then runs lane by lane.
 const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
-                                              sc::SimdView& local, std::array<std::int64_t, 18>& off) const {
+                                              sc::SimdView& local, std::array<std::int64_t, 18>& off,
+                                              bool& masked) const {
+    const bool alt = sc_cls_[b] >= 5;
+    masked = !all_class(sc_cls_.data(), b, lanes, alt ? 5u : 2u);
+    const std::array<std::int64_t, 18>& set = alt ? sc_alt_off_ : b_.lattice.off;
     const std::int64_t size = std::int64_t(p_.size());
     const std::int64_t first = std::int64_t(b);
-    if (first + sc_off_min_ >= 0 && first + sc_off_max_ + lanes <= size) return &view;
+    if (!masked || (first + (alt ? sc_alt_min_ : sc_off_min_) >= 0 &&
+                    first + (alt ? sc_alt_max_ : sc_off_max_) + lanes <= size)) {
+        if (!alt) return &view;
+        local = view;
+        local.off = set.data();
+        return &local;
+    }
     std::uint32_t present = 0;
     for (int l = 0; l < lanes; ++l) present |= b_.lattice.mask[b + std::size_t(l)];
     for (std::size_t k = 0; k < 18; ++k) {
-        const std::int64_t o = b_.lattice.off[k];
+        const std::int64_t o = set[k];
         if (first + o >= 0 && first + o + lanes <= size) {
             off[k] = o;
         } else if (((present >> k) & 1u) == 0) {
@@ -663,10 +697,10 @@ void Simulation::sc_strain_pass() {
     const SimdView view = sc_view();
     const std::uint32_t* const lsq = p_.lsq.data();
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        const bool masked = !all_regular(cls, i, lanes);
+        bool masked = false;
         SimdView local;
         std::array<std::int64_t, 18> off;
-        const SimdView* vw = masked ? sc_block_view(view, i, lanes, local, off) : &view;
+        const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
         if (vw == nullptr) return kNotBlock;
         const double* a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
         simd->strain(*vw, a_inv, i, fresh_lanes(lanes, first), masked);
@@ -740,7 +774,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         return acc.broke;
     };
     auto scalar = [&](std::size_t i) -> std::int64_t {
-        if (regular_form && (cls[i] == 2 || cls[i] == 3) && regular(i)) return 0;
+        if (regular_form && (cls[i] == 2 || cls[i] == 3 || cls[i] == 5) && regular(i)) return 0;
         return canonical(i);
     };
     const SimdKernels* const simd = active_simd();
@@ -754,13 +788,15 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     const bool uses_a_inv = kShear && energy_form;
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         if (!lanes_equal(type, i, lanes)) return kNotBlock;
-        const unsigned all = (1u << lanes) - 1u;
-        unsigned reg = 0; // class-2 lanes
-        for (int l = 0; l < lanes; ++l) reg |= unsigned(cls[i + std::size_t(l)] == 2) << l;
-        const bool masked = reg != all;
+        unsigned reg = 0; // class-2 (class-5) lanes
+        for (int l = 0; l < lanes; ++l) {
+            const std::uint8_t c = cls[i + std::size_t(l)];
+            reg |= unsigned(c == 2 || c == 5) << l;
+        }
+        bool masked = false;
         SimdView local;
         std::array<std::int64_t, 18> off;
-        const SimdView* vw = masked ? sc_block_view(view, i, lanes, local, off) : &view;
+        const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
         if (vw == nullptr) return kNotBlock;
         const unsigned fresh = fresh_lanes(lanes, first);
         const unsigned per_bond = regular_form ? fresh & ~reg : fresh;
@@ -857,10 +893,10 @@ void Simulation::sc_shear_pass() {
     const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        const bool masked = !all_regular(cls, i, lanes);
+        bool masked = false;
         SimdView local;
         std::array<std::int64_t, 18> off;
-        const SimdView* vw = masked ? sc_block_view(view, i, lanes, local, off) : &view;
+        const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
         if (vw == nullptr) return kNotBlock;
         simd->shear(*vw, i, fresh_lanes(lanes, first), masked);
         return 0;

@@ -225,9 +225,11 @@ private:
     std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
     void sc_shear_pass();
     sc::SimdView sc_view(); // the arrays the vector kernels read and write
-    // the view a masked block from b runs with (nullptr: it cannot), `local` and `off` its storage
+    // the view a block from b runs with (nullptr: it cannot), `local` and `off` its storage,
+    // `masked`: some lane lacks a bond
     const sc::SimdView* sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
-                                      sc::SimdView& local, std::array<std::int64_t, 18>& off) const;
+                                      sc::SimdView& local, std::array<std::int64_t, 18>& off,
+                                      bool& masked) const;
 
     ModelConfig config_;
     Comm& comm_;
@@ -266,7 +268,9 @@ private:
     // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
     // all intact, partners at the offsets b_.lattice.off (vector kernel, several at a time); 3 all 18
     // intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
-    // intact at the offsets (masked vector kernel). Classes 2–4 also have a valid A⁻¹.
+    // intact at the offsets (masked vector kernel); 5 and 6 as 2 and 4 with the partners at the
+    // other offset set sc_alt_off_ (the plane next to a cut, whose partners across it are
+    // ghosts). Classes 2–6 also have a valid A⁻¹; 2, 3 and 5 are "regular" (all 18 intact).
     std::vector<std::uint8_t> sc_cls_;
     // Owned, bit i % 64 of word i / 64: i holds a skew slot, or some partner of its bond row
     // does or is a ghost (the structured particles whose shear force needs add_skew_shear).
@@ -278,6 +282,9 @@ private:
     std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
     std::array<double, 54> sc_d_{}, sc_n_{}; // the same d and n as plain [18][3] arrays
     std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // extremes of b_.lattice.off
+    std::array<std::int64_t, 18> sc_alt_off_{};    // the other offset set (classes 5 and 6)
+    std::int64_t sc_alt_min_ = 0, sc_alt_max_ = 0;
+    bool sc_alt_ = false;                          // sc_alt_off_ was found
     bool sc_regular_ = false;                // b_.lattice.off was found (then rows at the
                                              // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
