@@ -16,8 +16,10 @@
 // a canonical subset, present ones marked in b_.lattice.mask); 2 "regular": all 18 bonds, all intact,
 // partners at the fixed local offsets i + b_.lattice.off[K] (an interior particle of this rank's
 // lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels; 4:
-// some bonds absent — a surface particle — the present ones intact at the offsets):
-// consecutive class-2 and class-4 particles run as one vector of lanes (masked if a lane lacks
+// some bonds absent — a surface particle — the present ones intact at the offsets; 5 and 6:
+// as 2 and 4 with the partners at a second offset set, sc_alt_off_, the plane next to a cut
+// whose partners across it are the ghost plane): consecutive class-2 and class-4 particles
+// (class-5 and class-6 ones) run as one vector of lanes (masked if a lane lacks
 // a bond: an absent bond adds +0, as a skipped one does), each lane doing
 // the scalar kernel's operations in the same order (structured_simd.inc, compiled once per
 // instruction set — AVX-512 8 lanes, AVX2 4, the default set 2 — and chosen at run time for
@@ -25,9 +27,9 @@
 // changes no bit either.
 //
 // Regular form. The exception to the contract: in the energy shear form, a regular particle
-// (classes 2 and 3: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3 has a
+// (classes 2, 3 and 5: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3 has a
 // partner elsewhere than at the offsets, e.g. a ghost) evaluates τ_i in closed form
-// (structured_common.hpp, regular_own/regular_add), with the vector kernel (class 2) or the
+// (structured_common.hpp, regular_own/regular_add), with the vector kernel (classes 2 and 5) or the
 // scalar one here (class 3, or a class-2 particle that fills no vector): the same operations,
 // so the same bits, and which particles are regular does not depend on the ranks, so runs on
 // any layout still agree bit for bit (tests/mpi/test_parallel's frictionless problem). A
@@ -736,7 +738,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         c.c_tau = 0.125 * bp.ks * spacing_ * spacing_;
         return c;
     };
-    // Regular particles (classes 2 and 3) take the regular form of the energy shear form unless
+    // Regular particles (classes 2, 3 and 5) take the regular form of the energy shear form unless
     // one of their bonds breaks this step (then the canonical kernel below: eqs. 7–11).
     const bool regular_form = kShear && energy_form;
     auto regular = [&](std::size_t i) {
