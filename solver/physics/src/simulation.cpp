@@ -365,9 +365,11 @@ void Simulation::add_skew_shear(std::size_t i) {
     auto bond = [&](std::uint32_t k, std::size_t j, const Vec3& d) {
         if (state[k] == kBroken) return;
         sum_d += d;
-        const double* kj = w.skew_of(j);
-        if (kj == nullptr || (kj[0] == 0.0 && kj[1] == 0.0 && kj[2] == 0.0)) return;
-        force += skew_mul(Vec3{kj[0], kj[1], kj[2]}, d);
+        const double* p = w.skew_of(j);
+        if (p == nullptr) return;
+        const Vec3 kj{p[0], p[1], p[2]};
+        if (is_zero(kj)) return;
+        force += skew_mul(kj, d);
         any = true;
     };
     const std::uint32_t o = b_.offset[i];

@@ -834,9 +834,8 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             if (with_skew) {
                 for (int l = 0; l < lanes; ++l) {
                     if (((per_bond >> l) & 1u) == 0) continue;
-                    if (double* k = p_.shear_w.skew_of(i + std::size_t(l))) {
-                        for (int c = 0; c < 3; ++c) k[c] = skew[c * kMaxLanes + l];
-                    }
+                    p_.shear_w.set_skew(i + std::size_t(l),
+                                        {skew[l], skew[kMaxLanes + l], skew[2 * kMaxLanes + l]});
                 }
             }
             for (int l = 0; l < lanes; ++l) {

@@ -375,7 +375,7 @@ void bond_regular_block(const SimdView& v, const SimdBond& c, const double* a_in
 }
 
 // ---- shear pass (energy form): F_i += Σ S_j d over the 18 bonds, then + S_i Σd ----
-// (the skew parts K of W are added afterwards by Simulation::skew_shear_pass)
+// (the skew parts K of W are added afterwards: Simulation::add_skew_shear)
 // (masked: sd accumulates each lane's Σd over its present bonds, as the scalar kernel does)
 template <int K, bool kMasked>
 DLSM_INLINE void vshear_bond(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::size_t i, vm masks) {

@@ -93,6 +93,10 @@ struct ShearWField {
     void set(std::size_t i, const Mat3& w) { set(i, sym_part(w), skew_part(w)); }
     void set(std::size_t i, const Sym6& s, const Vec3& k) {
         for (std::size_t c = 0; c < 6; ++c) sym[c * stride + i] = s[c];
+        set_skew(i, k);
+    }
+    // K of entry i alone (dropped without a slot).
+    void set_skew(std::size_t i, const Vec3& k) {
         if (double* p = skew_of(i)) {
             p[0] = k[0];
             p[1] = k[1];
