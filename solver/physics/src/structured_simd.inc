@@ -129,7 +129,52 @@ DLSM_INLINE void store_w_parts(const SimdView& v, std::size_t i, const vd (&wv)[
         }
     }
 }
+// Output vector q of the records (S doubles each) of L lanes, built from the component vectors
+// x[0 .. S) (the inverse of transposed()): element e is component (qL + e) % S of lane
+// (qL + e) / S. First x[0] and x[1], then component c into the lanes built so far.
+constexpr Mask record_first_mask(int s, int q) {
+    Mask m{};
+    for (int e = 0; e < L; ++e) {
+        const int pos = q * L + e, c = pos % s;
+        m.v[e] = c == 0 ? pos / s : (c == 1 ? L + pos / s : 0);
+    }
+    return m;
+}
+constexpr Mask record_mask(int s, int q, int c) {
+    Mask m{};
+    for (int e = 0; e < L; ++e) {
+        const int pos = q * L + e;
+        m.v[e] = pos % s == c ? L + pos / s : e;
+    }
+    return m;
+}
+template <int S, int Q, int... C>
+DLSM_INLINE vd record_vector(const vd* x, std::integer_sequence<int, C...>) {
+    vd out = __builtin_shuffle(x[0], x[1], mask_of<record_first_mask(S, Q)>());
+    ((out = __builtin_shuffle(out, x[C + 2], mask_of<record_mask(S, Q, C + 2)>())), ...);
+    return out;
+}
+// The records p[0 .. S·L) from the component vectors x[0 .. S) of the lanes in `write`: all
+// lanes by S shuffled vector stores, else lane by lane (store_lanes).
+template <int S, int... Q>
+DLSM_INLINE void store_all_records(double* p, const vd* x, std::integer_sequence<int, Q...>) {
+    (store_vd(p + Q * L, record_vector<S, Q>(x, std::make_integer_sequence<int, S - 2>{})), ...);
+}
+template <int S>
+DLSM_INLINE void store_records(double* p, const vd* x, unsigned write) {
+    if (write == kAllLanes) {
+        store_all_records<S>(p, x, std::make_integer_sequence<int, S>{});
+        return;
+    }
+    for (int c = 0; c < S; ++c) store_lanes<S>(p, c, x[c], write);
+}
 DLSM_INLINE void store_breaks(std::uint32_t* brk, vm b, unsigned write) {
+    if (write == kAllLanes) {
+        typedef std::uint32_t vu __attribute__((vector_size(4 * L)));
+        const vu narrow = __builtin_convertvector(b, vu); // (the masks fit in 18 bits)
+        std::memcpy(brk, &narrow, sizeof narrow);
+        return;
+    }
     for (int l = 0; l < L; ++l) {
         if ((write >> l) & 1u) brk[l] = std::uint32_t(static_cast<unsigned long long>(b[l]));
     }
@@ -212,7 +257,7 @@ void strain_block_t(const SimdView& v, const double* a_inv, std::size_t i, unsig
     vd ai[6], e[6];
     load_a_inv(v, a_inv, i, ai);
     sym_product_v(b, ai, e);
-    for (int c = 0; c < 6; ++c) store_lanes<6>(v.strain_out + 6 * i, c, e[c], write);
+    store_records<6>(v.strain_out + 6 * i, e, write);
 }
 
 void strain_block(const SimdView& v, const double* a_inv, std::size_t i, unsigned write, bool masked) {
@@ -288,7 +333,7 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
     const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
     VBondAcc acc;
     vbond_all<kShear, kMasked>(acc, c, v, ui, ei, i, masks, std::make_index_sequence<18>{});
-    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], write);
+    store_records<3>(v.f + 3 * i, acc.f, write);
     if (c.record) store_lanes<1>(energy, 0, acc.energy, write);
     if constexpr (kShear) {
         if (c.energy_form) {
@@ -358,7 +403,7 @@ void bond_regular_block_t(const SimdView& v, const SimdBond& c, const double* a_
     VRegularAcc acc;
     regular_own(acc.s, ei);
     vregular_all<kRecord>(acc, c, v, ui, ei, i, std::make_index_sequence<18>{});
-    for (int r = 0; r < 3; ++r) store_lanes<3>(v.f + 3 * i, r, acc.f[r], write);
+    store_records<3>(v.f + 3 * i, acc.f, write);
     if constexpr (kRecord) store_lanes<1>(energy, 0, acc.energy, write);
     vd tau[6], ai[6], wv[9];
     for (int k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
@@ -418,13 +463,15 @@ void shear_block_t(const SimdView& v, std::size_t i, unsigned write) {
     load3(v.f + 3 * i, fi);
     const double* w = v.w;
     const std::size_t stride = v.w_stride;
+    vd fo[3];
     for (int r = 0; r < 3; ++r) {
         // force_r + (S_i Σd)_r (mul() of math.hpp: all three terms), then f_r += force_r
         const vd wi_sd = load_vd(w + std::size_t(kVoigtOf[r][0]) * stride + i) * sd[0] +
                          load_vd(w + std::size_t(kVoigtOf[r][1]) * stride + i) * sd[1] +
                          load_vd(w + std::size_t(kVoigtOf[r][2]) * stride + i) * sd[2];
-        store_lanes<3>(v.f + 3 * i, r, fi[r] + (fv[r] + wi_sd), write);
+        fo[r] = fi[r] + (fv[r] + wi_sd);
     }
+    store_records<3>(v.f + 3 * i, fo, write);
 }
 
 void shear_block(const SimdView& v, std::size_t i, unsigned write, bool masked) {
