@@ -23,6 +23,12 @@
 # by tens of percent within minutes, so only configurations measured in the same rounds are
 # compared). DLSM_SIMD (avx512, avx2, base, none) is passed to dlsm-solve: which structured
 # vector kernels it runs (default: the best this CPU has; each run's line names them).
+# DLSM_BENCH_PIN (1: default): every one-core configuration (dlsm 1x1, LAMMPS 1 rank) runs once
+# per CPU per round, pinned with taskset (rows "1x1@cpuK"): this kind of machine's two vCPUs
+# differ by up to 40 % at the same moment, so a one-core run on whichever CPU the kernel chose
+# made the per-core ratios and the efficiencies a coin toss. Per-core ratios are then given per
+# CPU, and a parallel efficiency is the two-core rate over the sum of the one-core rates of the
+# CPUs (what perfect use of both would reach), not over twice one of them.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 root=$PWD
@@ -36,6 +42,16 @@ read -r -a baseline_cells <<<"${DLSM_BENCH_BASELINE_CELLS:-${sizes[*]}}"
 if [[ $(id -u) -eq 0 ]]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
 export OMP_PROC_BIND=false OMP_WAIT_POLICY=active
 mpirun_=(mpirun --oversubscribe --bind-to none -x OMP_NUM_THREADS=1)
+pin=${DLSM_BENCH_PIN:-1}
+command -v taskset >/dev/null || pin=0
+(( $(nproc) >= 2 )) || pin=0
+cpus=(-) # the CPUs one-core configurations run on ("-": unpinned)
+[[ $pin == 1 ]] && mapfile -t cpus < <(seq 0 $(( $(nproc) - 1 )))
+# pinned CPU: the command prefix (one_core_) and layout suffix (at_) of a one-core run on CPU $1
+one_core() {
+  one_core_=() at_=""
+  if [[ $1 != - ]]; then one_core_=(taskset -c "$1") at_="@cpu$1"; fi
+}
 
 echo "== building (${build})"
 if [[ ! -x $build/solver/dlsm-solve || ! -x $build/client/dlsm ]]; then
@@ -65,16 +81,17 @@ g++ -O2 -std=c++17 bench/solver/lammps_lattice.cpp -o "$work/lammps_lattice"
 rss_sum() { awk '/Maximum resident set size/ {s += $NF} END {print s + 0}' "$@"; }
 rows=() # code|mode|N|layout|steps|loop_s|psteps|bonds|bytes_per_particle|total_s
 
-# dlsm_run MODEL N STEPS RANKS THREADS MODE [SOLVER CODE]
+# dlsm_run MODEL N STEPS RANKS THREADS MODE CPU [SOLVER CODE]   (CPU: a one-core run's, or -)
 dlsm_run() {
-  local model=$1 n=$2 steps=$3 ranks=$4 threads=$5 mode=$6 solve=${7:-$solve} code=${8:-dlsm}
+  local model=$1 n=$2 steps=$3 ranks=$4 threads=$5 mode=$6 cpu=$7 solve=${8:-$solve} code=${9:-dlsm}
   local tag out log t0 t1
-  tag=$code-$(basename "$model")-${ranks}r${threads}t-$round
+  one_core "$cpu"
+  tag=$code-$(basename "$model")-${ranks}r${threads}t${at_}-$round
   out=$work/out-$tag
   log=$work/$tag.log
   t0=$(date +%s.%N)
   if [[ $ranks == 1 ]]; then
-    OMP_NUM_THREADS=$threads /usr/bin/time -v -o "$work/$tag.time.0" \
+    OMP_NUM_THREADS=$threads "${one_core_[@]}" /usr/bin/time -v -o "$work/$tag.time.0" \
       "$solve" "$model" -o "$out" --threads "$threads" -q 2>"$log"
   else
     "${mpirun_[@]}" -np "$ranks" sh -c '/usr/bin/time -v -o "$0.$OMPI_COMM_WORLD_RANK" "$@"' \
@@ -86,7 +103,7 @@ dlsm_run() {
   bonds=$(sed -n 's/.*particles, \([0-9]*\) bonds.*/\1/p' "$log" | tail -1)
   [[ -n $loop && -n $bonds ]] || { echo "bench: dlsm-solve failed ($tag):" >&2; cat "$log" >&2; exit 1; }
   rss=$(rss_sum "$work/$tag".time.*)
-  rows+=("$code|$mode|$n|${ranks}x${threads}|$steps|$loop|$(echo "$n*$steps/$loop" | bc -l)|$bonds|$(echo "$rss*1024/$n" | bc -l)|$(echo "$t1-$t0" | bc -l)")
+  rows+=("$code|$mode|$n|${ranks}x${threads}${at_}|$steps|$loop|$(echo "$n*$steps/$loop" | bc -l)|$bonds|$(echo "$rss*1024/$n" | bc -l)|$(echo "$t1-$t0" | bc -l)")
   local simd
   simd=$(sed -n 's/.* threads each, \([a-z0-9]*\) vector kernels.*/\1/p' "$log" | head -1)
   printf '   %-24s %6d steps  step loop %8.3f s  %.3g particle-steps/s  %4.0f B/particle  (%s kernels)\n' \
@@ -94,10 +111,11 @@ dlsm_run() {
   rm -rf "$out" "$work/$tag".time.*
 }
 
-# lammps_run DATA N STEPS RANKS
+# lammps_run DATA N STEPS RANKS CPU
 lammps_run() {
-  local data=$1 n=$2 steps=$3 ranks=$4 tag in log t0 t1
-  tag=lammps-$n-${ranks}r-$round
+  local data=$1 n=$2 steps=$3 ranks=$4 cpu=$5 tag in log t0 t1
+  one_core "$cpu"
+  tag=lammps-$n-${ranks}r${at_}-$round
   in=$work/$tag.in
   log=$work/$tag.log
   # SI units; k_n of the nu = 0.25 DLSM run: E a / (5 (1 - 2 nu)), E = 36 GPa, a = 1 mm;
@@ -124,7 +142,7 @@ run $steps
 EOF
   t0=$(date +%s.%N)
   if [[ $ranks == 1 ]]; then
-    /usr/bin/time -v -o "$work/$tag.time.0" lmp -in "$in" -log none -screen "$log" >/dev/null
+    "${one_core_[@]}" /usr/bin/time -v -o "$work/$tag.time.0" lmp -in "$in" -log none -screen "$log" >/dev/null
   else
     "${mpirun_[@]}" -np "$ranks" sh -c '/usr/bin/time -v -o "$0.$OMPI_COMM_WORLD_RANK" "$@"' \
       "$work/$tag.time" lmp -in "$in" -log none -screen "$log" >/dev/null
@@ -135,7 +153,7 @@ EOF
   bonds=$(sed -n 's/^ *\([0-9]*\) bonds$/\1/p' "$log" | head -1)
   [[ -n $loop ]] || { echo "bench: lmp failed ($tag):" >&2; cat "$log" >&2; exit 1; }
   rss=$(rss_sum "$work/$tag".time.*)
-  rows+=("lammps|harmonic|$n|${ranks}x1|$steps|$loop|$(echo "$n*$steps/$loop" | bc -l)|${bonds:-0}|$(echo "$rss*1024/$n" | bc -l)|$(echo "$t1-$t0" | bc -l)")
+  rows+=("lammps|harmonic|$n|${ranks}x1${at_}|$steps|$loop|$(echo "$n*$steps/$loop" | bc -l)|${bonds:-0}|$(echo "$rss*1024/$n" | bc -l)|$(echo "$t1-$t0" | bc -l)")
   printf '   %-24s %6d steps  loop time %8.3f s  %.3g particle-steps/s  %4.0f B/particle\n' \
     "$tag" "$steps" "$loop" "$(echo "$n*$steps/$loop" | bc -l)" "$(echo "$rss*1024/$n" | bc -l)"
   rm -f "$work/$tag".time.*
@@ -163,16 +181,19 @@ for c in "${sizes[@]}"; do
   for round in $(seq "$repeats"); do
     echo "   -- round $round"
     for mode in full normal; do
-      for layout in "1 1" "1 2" "2 1"; do
-        read -r r t <<<"$layout"
-        dlsm_run "$work/$mode-$c" "$n" "$steps" "$r" "$t" "$mode"
+      layouts=()
+      for cpu in "${cpus[@]}"; do layouts+=("1 1 $cpu"); done
+      layouts+=("1 2 -" "2 1 -")
+      for layout in "${layouts[@]}"; do
+        read -r r t cpu <<<"$layout"
+        dlsm_run "$work/$mode-$c" "$n" "$steps" "$r" "$t" "$mode" "$cpu"
         [[ -n $baseline && " ${baseline_cells[*]} " == *" $c "* ]] &&
-          dlsm_run "$work/$mode-$c" "$n" "$steps" "$r" "$t" "$mode" "$baseline" dlsm-base
+          dlsm_run "$work/$mode-$c" "$n" "$steps" "$r" "$t" "$mode" "$cpu" "$baseline" dlsm-base
       done
     done
     if [[ $run_lammps == 1 ]]; then
-      lammps_run "$work/lattice-$c.data" "$n" "$steps" 1
-      lammps_run "$work/lattice-$c.data" "$n" "$steps" 2
+      for cpu in "${cpus[@]}"; do lammps_run "$work/lattice-$c.data" "$n" "$steps" 1 "$cpu"; done
+      lammps_run "$work/lattice-$c.data" "$n" "$steps" 2 -
     fi
   done
   rm -rf "$work/full-$c" "$work/normal-$c" "$work/lattice-$c.data"
@@ -230,32 +251,44 @@ ratio() { # ratio LABEL A B TARGET
     printf '  %-58s %6.2f   (target %s)\n' "$1" "$(echo "$2/$3" | bc -l)" "$4"
   fi
 }
+# one_layouts: the one-core layouts ("1x1@cpu0" ...; "1x1" unpinned)
+one_layouts=()
+for cpu in "${cpus[@]}"; do one_core "$cpu"; one_layouts+=("1x1$at_"); done
 for c in "${sizes[@]}"; do
   n=$((c * c * c))
-  lmp1=$(get lammps harmonic "$n" 1x1 6)
   lmp2=$(get lammps harmonic "$n" 2x1 6)
-  ratio "N=$n full DLSM / LAMMPS, 1 core" "$(get dlsm full "$n" 1x1 6)" "$lmp1" ">= 2"
+  for lay in "${one_layouts[@]}"; do
+    on=${lay#1x1}; on=${on:+ on ${on#@}}
+    lmp1=$(get lammps harmonic "$n" "$lay" 6)
+    ratio "N=$n full DLSM / LAMMPS, 1 core$on" "$(get dlsm full "$n" "$lay" 6)" "$lmp1" ">= 2"
+    ratio "N=$n normal springs / LAMMPS, 1 core$on" "$(get dlsm normal "$n" "$lay" 6)" "$lmp1" ">= 4"
+  done
   ratio "N=$n full DLSM 2 ranks / LAMMPS 2 ranks" "$(get dlsm full "$n" 2x1 6)" "$lmp2" ">= 2"
-  ratio "N=$n normal springs / LAMMPS, 1 core" "$(get dlsm normal "$n" 1x1 6)" "$lmp1" ">= 4"
   ratio "N=$n normal springs 2 ranks / LAMMPS 2 ranks" "$(get dlsm normal "$n" 2x1 6)" "$lmp2" ">= 4"
   for mode in full normal; do
-    p1=$(get dlsm $mode "$n" 1x1 6)
+    # the one-core rates of the CPUs summed (unpinned: twice the one run's)
+    sum1=0
+    for lay in "${one_layouts[@]}"; do
+      p=$(get dlsm $mode "$n" "$lay" 6)
+      [[ -n $p ]] && sum1=$(echo "$sum1+$p" | bc -l)
+    done
+    (( ${#one_layouts[@]} == 1 )) && sum1=$(echo "2*$sum1" | bc -l)
     p2t=$(get dlsm $mode "$n" 1x2 6)
     p2r=$(get dlsm $mode "$n" 2x1 6)
-    [[ -n $p1 ]] && ratio "N=$n $mode: efficiency 1 -> 2 threads" "$p2t" "$(echo "2*$p1" | bc -l)" ">= 0.9"
-    [[ -n $p1 ]] && ratio "N=$n $mode: efficiency 1 -> 2 ranks" "$p2r" "$(echo "2*$p1" | bc -l)" ">= 0.9"
+    [[ $sum1 != 0 ]] && ratio "N=$n $mode: efficiency 1 -> 2 threads" "$p2t" "$sum1" ">= 0.9"
+    [[ $sum1 != 0 ]] && ratio "N=$n $mode: efficiency 1 -> 2 ranks" "$p2r" "$sum1" ">= 0.9"
   done
-  if [[ -n $(get dlsm-base full "$n" 1x1 6) ]]; then
+  if [[ -n $(get dlsm-base full "$n" "${one_layouts[0]}" 6) ]]; then
     for mode in full normal; do
-      for lay in 1x1 1x2 2x1; do
+      for lay in "${one_layouts[@]}" 1x2 2x1; do
         ratio "N=$n $mode $lay: speed-up over the baseline" "$(get dlsm $mode "$n" $lay 6)" \
           "$(get dlsm-base $mode "$n" $lay 6)" "> 1"
       done
     done
   fi
   for mode in full normal; do
-    b=$(get dlsm $mode "$n" 1x1 8)
+    b=$(get dlsm $mode "$n" "${one_layouts[0]}" 8)
     [[ -n $b ]] && printf '  %-58s %6.0f   (target <= 250; LAMMPS %.0f)\n' "N=$n $mode: bytes/particle, 1 rank" \
-      "$b" "$(get lammps harmonic "$n" 1x1 8)"
+      "$b" "$(get lammps harmonic "$n" "${one_layouts[0]}" 8)"
   done
 done
