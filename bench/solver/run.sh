@@ -45,8 +45,10 @@ mpirun_=(mpirun --oversubscribe --bind-to none -x OMP_NUM_THREADS=1)
 pin=${DLSM_BENCH_PIN:-1}
 command -v taskset >/dev/null || pin=0
 (( $(nproc) >= 2 )) || pin=0
-cpus=(-) # the CPUs one-core configurations run on ("-": unpinned)
-[[ $pin == 1 ]] && mapfile -t cpus < <(seq 0 $(( $(nproc) - 1 )))
+# the CPUs one-core configurations run on ("-": unpinned): the two that the two-core runs use
+# (the efficiencies compare two-core rates with the sum of these CPUs' one-core rates)
+cpus=(-)
+[[ $pin == 1 ]] && cpus=(0 1)
 # pinned CPU: the command prefix (one_core_) and layout suffix (at_) of a one-core run on CPU $1
 one_core() {
   one_core_=() at_=""
