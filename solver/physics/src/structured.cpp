@@ -281,8 +281,11 @@ constexpr std::int64_t kNotBlock = -1;
 // recomputes lanes the previous one did: `block` writes only the new ones' results and counts
 // only their breaks), or kNotBlock if they cannot run as one vector (then `scalar` each, and
 // `block` must have written nothing); lanes = 0: no vectors. Returns the sum of what they
-// return.
-template <class Key, class Scalar, class Block>
+// return. kWholeSpans: a block does not end inside a span of lanes lacking bonds (key.lacks) that
+// goes on past it — it ends where the span starts, recomputing lanes of the block before, so the
+// span runs in one block: in the bond pass a block with such lanes runs two kernels (the
+// regular one and the per-bond one), and the two ends of neighbouring x-rows are such a span.
+template <bool kWholeSpans, class Key, class Scalar, class Block>
 std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, int lanes, Key key,
                          Scalar& scalar, Block& block) {
     std::int64_t total = 0;
@@ -307,7 +310,22 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
                 }
             };
             std::size_t b = i;
-            for (; b + nl <= e; b += nl) one(b, 0);
+            while (b + nl <= e) {
+                if constexpr (kWholeSpans) {
+                    const std::size_t end = b + nl;
+                    if (end < e && key.lacks(cls[end]) && key.lacks(cls[end - 1])) {
+                        std::size_t s = end - 1;
+                        while (s > b && key.lacks(cls[s - 1])) --s;
+                        if (s > b && s >= i + nl) {
+                            one(s - nl, int(nl - (s - b)));
+                            b = s;
+                            continue;
+                        }
+                    }
+                }
+                one(b, 0);
+                b += nl;
+            }
             if (b < e) one(e - nl, int(nl - (e - b)));
             i = e;
             continue;
@@ -327,7 +345,7 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
 // gain at 1,000,000 particles. Shares handed out first come, first served, without the owned
 // split: the integration after the passes then ran 1.7x slower on two threads.)
-template <class Key, class Scalar, class Block>
+template <bool kWholeSpans = false, class Key, class Scalar, class Block>
 std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Key key,
                    Scalar scalar, Block block) {
     std::int64_t total = 0;
@@ -344,8 +362,8 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
 #pragma omp barrier
             std::uint64_t s = 0;
             while (queues.next(t, nt, s)) {
-                total += sweep_range(std::size_t(n * s / shares), std::size_t(n * (s + 1) / shares), cls, lanes,
-                                     key, scalar, block);
+                total += sweep_range<kWholeSpans>(std::size_t(n * s / shares), std::size_t(n * (s + 1) / shares),
+                                                  cls, lanes, key, scalar, block);
             }
         }
         return total;
@@ -353,7 +371,7 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
 #else
     (void)threaded;
 #endif
-    total += sweep_range(0, n, cls, lanes, key, scalar, block);
+    total += sweep_range<kWholeSpans>(0, n, cls, lanes, key, scalar, block);
     return total;
 }
 
@@ -361,6 +379,7 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
 // do 5 and 6 (their partners at the other offset set), apart from the first two.
 struct VectorKey {
     int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : (c == 5 || c == 6 ? 2 : 0); }
+    bool lacks(std::uint8_t c) const { return c == 4 || c == 6; } // (a vector lane lacking bonds)
 };
 
 // ---- choice of the vector kernels ----
@@ -864,6 +883,9 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         return broke;
     };
+    // (the regular form runs two kernels on a block with lanes lacking bonds; the per-bond
+    // form's one masked kernel costs the same for any lanes, so there a whole span gains nothing)
+    if (regular_form) return sweep<true>(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
     return sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
 }
 
