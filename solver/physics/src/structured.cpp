@@ -362,8 +362,9 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
 #pragma omp barrier
             std::uint64_t s = 0;
             while (queues.next(t, nt, s)) {
-                total += sweep_range<kWholeSpans>(std::size_t(n * s / shares), std::size_t(n * (s + 1) / shares),
-                                                  cls, lanes, key, scalar, block);
+                total += sweep_range<kWholeSpans>(std::size_t(n * s / shares),
+                                                  std::size_t(n * (s + 1) / shares), cls, lanes,
+                                                  key, scalar, block);
             }
         }
         return total;
