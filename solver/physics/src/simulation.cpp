@@ -701,8 +701,9 @@ void Simulation::strain_pass() {
     ScopedTimer t(timers_.strain);
     const std::size_t n = p_.n_owned;
     const bool sc = sc_on_ && !has_macro_; // the structured kernel takes its particles
-#pragma omp parallel for schedule(static) if (threaded_)
-    for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
+#pragma omp parallel for schedule(static) if (threaded_ && general > 0)
+    for (std::size_t i = 0; i < general; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         p_.strain[i] = strain_of(i);
     }
@@ -743,8 +744,9 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     // The structured kernels take their particles unless the virial is measured or there is a
     // macroscopic strain or friction slip (structured.cpp).
     const bool sc = sc_on_ && !measure_virial_ && !has_macro_ && b_.slip.empty();
-#pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_)
-    for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
+#pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_ && general > 0)
+    for (std::size_t i = 0; i < general; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         Vec3 force{};
         Sym6 tau{};
@@ -873,8 +875,9 @@ void Simulation::shear_force_pass(bool record) {
     const BondGeometry* const geom = b_.d.table.data();
     const ShearWField& w = p_.shear_w;
     const bool sc = sc_on_ && !virial; // the structured kernel takes its particles
-#pragma omp parallel for schedule(static) if (threaded_)
-    for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
+#pragma omp parallel for schedule(static) if (threaded_ && general > 0)
+    for (std::size_t i = 0; i < general; ++i) {
         if (sc && sc_cls_[i] != 0) continue;
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
         // of the least-squares set (docs/PHYSICS.md, "Shear forces"), with W = S + K (S
@@ -1109,6 +1112,7 @@ void Simulation::commit_breaks() {
         dirty[i] = 0;
         update_lsq(i);
         if (!sc_cls_.empty() && sc_cls_[i] >= 2) sc_cls_[i] = 1; // no longer all intact
+        sc_plan_lanes_.fill(-1); // a class or an A⁻¹ changed: the plans are rebuilt
         if (p_.uses_shear_w) hold_skew(i);
     }
     if (skew_renumber_) {

@@ -45,6 +45,7 @@
 #include <cstdint>
 #include <cstdlib>
 #include <functional>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -271,6 +272,7 @@ bool all_class(const std::uint8_t* cls, std::size_t b, int lanes, unsigned c) {
 
 // The lanes [first, lanes) of a block as kernel write bits.
 unsigned fresh_lanes(int lanes, int first) { return ((1u << lanes) - 1u) & ~((1u << first) - 1u); }
+unsigned all_lanes(int lanes) { return (1u << lanes) - 1u; }
 
 // What a block returns when its lanes cannot run as one vector: sweep runs them one by one.
 constexpr std::int64_t kNotBlock = -1;
@@ -339,7 +341,7 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
 // contiguous t-th of the particles (the split of the other, static, per-particle loops, so each
 // thread finds the data it last wrote in its own caches) cut into up to 8 shares; it runs its
 // shares from the front, then takes what is left of the others' from their back ends. A thread
-// on a slower CPU — this kind of machine's two vCPUs differ by up to 35 % at the same moment —
+// on a slower CPU — this kind of machine's two vCPUs differ by up to 45 % at the same moment —
 // thus hands work over instead of the others waiting for it at the pass's end. Each share writes
 // only its own particles; which thread runs a share changes no result.
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
@@ -373,6 +375,86 @@ std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int la
     (void)threaded;
 #endif
     total += sweep_range<kWholeSpans>(0, n, cls, lanes, key, scalar, block);
+    return total;
+}
+
+// ---- Plans ----
+// A pass's sweep of the classes, recorded once (Simulation::sc_plan) and replayed by every pass
+// until a class changes: sweep_range's decisions (which particles run alone, where the blocks
+// start and which of their lanes are new) do not depend on the pass, only on the classes. A
+// block of lanes that are all class 2 (or all 5) with one A⁻¹ and one bond material is "plain":
+// the pass knows its view and constants without looking at its lanes, and consecutive plain
+// blocks are one entry. Any other block is looked at when it runs, as sweep does (and may
+// still run lane by lane). Each particle is computed exactly once, by the same kernel as in
+// sweep; which thread runs which entry changes no result.
+constexpr std::uint16_t kPlanRun = 32; // blocks per plain entry at most (the threads' grain)
+
+// Runs the plan's entries [lo, hi): scalar(i), block(b, first) (kNotBlock: its new lanes by
+// scalar) and plain(b, count, first, alt); returns the sum of what they return.
+template <class Scalar, class Block, class Plain>
+std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, std::size_t hi, int lanes,
+                         Scalar& scalar, Block& block, Plain& plain) {
+    std::int64_t total = 0;
+    for (std::size_t e = lo; e < hi; ++e) {
+        const sc::PlanEntry& p = plan[e];
+        switch (p.kind) {
+        case sc::PlanEntry::kScalar:
+            for (std::size_t k = 0; k < p.count; ++k) total += scalar(std::size_t(p.b) + k);
+            break;
+        case sc::PlanEntry::kBlock: {
+            const std::int64_t r = block(std::size_t(p.b), int(p.first));
+            if (r != kNotBlock) {
+                total += r;
+            } else {
+                for (int l = p.first; l < lanes; ++l) {
+                    total += scalar(std::size_t(p.b) + std::size_t(l));
+                }
+            }
+            break;
+        }
+        default:
+            total += plain(std::size_t(p.b), int(p.count), int(p.first),
+                           p.kind == sc::PlanEntry::kPlainAlt);
+        }
+    }
+    return total;
+}
+
+// The plan over the owned particles, threaded as sweep is: thread t owns the entries that
+// start in the contiguous t-th of the particles, cut into up to 8 shares by where entries start.
+template <class Scalar, class Block, class Plain>
+std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, bool threaded,
+                      int lanes, Scalar scalar, Block block, Plain plain) {
+    std::int64_t total = 0;
+#ifdef _OPENMP
+    if (threaded && omp_get_max_threads() > 1) {
+        ShareQueues queues{std::size_t(omp_get_max_threads())};
+#pragma omp parallel reduction(+ : total)
+        {
+            const auto nt = std::size_t(omp_get_num_threads()), t = std::size_t(omp_get_thread_num());
+            const std::uint64_t per = std::clamp<std::uint64_t>(std::uint64_t(n) / (64 * nt), 1, 8);
+            const std::uint64_t shares = per * nt;
+            queues.reset(t, t * per, (t + 1) * per);
+            // the first entry starting at or after particle n·s / shares
+            auto start = [&](std::uint64_t s) {
+                const std::uint64_t at = std::uint64_t(n) * s / shares;
+                auto before = [&](const sc::PlanEntry& p) { return p.b < at; };
+                return std::size_t(std::partition_point(plan.begin(), plan.end(), before) -
+                                   plan.begin());
+            };
+#pragma omp barrier
+            std::uint64_t s = 0;
+            while (queues.next(t, nt, s)) {
+                total += run_entries(plan.data(), start(s), start(s + 1), lanes, scalar, block,
+                                     plain);
+            }
+        }
+        return total;
+    }
+#else
+    (void)threaded;
+#endif
+    total += run_entries(plan.data(), 0, plan.size(), lanes, scalar, block, plain);
     return total;
 }
 
@@ -529,6 +611,8 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
         }
     }
     sc_on_ = structured > 0;
+    sc_general_ = n - structured;
+    sc_plan_lanes_.fill(-1);
     if (!sc_on_) {
         sc_cls_.clear();
         b_.lattice.mask.clear();
@@ -591,6 +675,7 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
 // bonds break.
 void Simulation::sc_classify() {
     if (!sc_on_) return;
+    sc_plan_lanes_.fill(-1);
     const std::size_t n = p_.n_owned;
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_cls_[i] == 0) continue;
@@ -691,6 +776,54 @@ SimdView Simulation::sc_view() {
     return v;
 }
 
+const std::vector<PlanEntry>* Simulation::sc_plan(bool whole_spans, int lanes) {
+    const std::size_t n = p_.n_owned;
+    if (n > std::size_t(std::numeric_limits<std::uint32_t>::max())) return nullptr;
+    std::vector<PlanEntry>& plan = sc_plans_[whole_spans ? 1 : 0];
+    int& built = sc_plan_lanes_[whole_spans ? 1 : 0];
+    if (built == lanes) return &plan;
+    plan.clear();
+    const std::uint8_t* const cls = sc_cls_.data();
+    const std::uint32_t* const lsq = p_.lsq.data();
+    const std::uint16_t* const type = b_.lattice.type.data();
+    auto scalar = [&](std::size_t i) -> std::int64_t {
+        if (!plan.empty() && plan.back().kind == PlanEntry::kScalar &&
+            std::size_t(plan.back().b) + plan.back().count == i && plan.back().count < UINT16_MAX) {
+            ++plan.back().count;
+        } else {
+            plan.push_back({std::uint32_t(i), 1, 0, PlanEntry::kScalar});
+        }
+        return 0;
+    };
+    // (one A⁻¹ and one material are implied for consecutive class-2 lanes — x-neighbours share
+    // their x bond, hence its material, and all 18 intact bonds give one A⁻¹ — and checked anyway)
+    auto block = [&](std::size_t b, int first) -> std::int64_t {
+        const std::uint8_t c = cls[b];
+        const bool plain = (c == 2 || c == 5) && all_class(cls, b, lanes, c) &&
+                           lanes_equal(lsq, b, lanes) && lanes_equal(type, b, lanes);
+        if (!plain) {
+            plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), PlanEntry::kBlock});
+            return 0;
+        }
+        const PlanEntry::Kind kind = c == 5 ? PlanEntry::kPlainAlt : PlanEntry::kPlain;
+        if (first == 0 && !plan.empty()) {
+            PlanEntry& last = plan.back();
+            if (last.kind == kind && last.first == 0 && last.count < kPlanRun &&
+                std::size_t(last.b) + std::size_t(last.count) * std::size_t(lanes) == b &&
+                lsq[last.b] == lsq[b] && type[last.b] == type[b]) {
+                ++last.count;
+                return 0;
+            }
+        }
+        plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), kind});
+        return 0;
+    };
+    if (whole_spans) sweep_range<true>(0, n, cls, lanes, VectorKey{}, scalar, block);
+    else sweep_range<false>(0, n, cls, lanes, VectorKey{}, scalar, block);
+    built = lanes;
+    return &plan;
+}
+
 void Simulation::sc_strain_pass() {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
@@ -728,7 +861,23 @@ void Simulation::sc_strain_pass() {
         simd->strain(*vw, a_inv, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
-    sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+    const std::vector<PlanEntry>* plan = sc_plan(false, lanes);
+    if (plan == nullptr) {
+        sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+        return;
+    }
+    SimdView alt_view = view;
+    alt_view.off = sc_alt_off_.data();
+    auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
+        const SimdView& vw = alt ? alt_view : view;
+        const double* a_inv = p_.a_inv(b).data();
+        for (int k = 0; k < count; ++k) {
+            simd->strain(vw, a_inv, b + std::size_t(k * lanes),
+                         fresh_lanes(lanes, k == 0 ? first : 0), false);
+        }
+        return 0;
+    };
+    run_plan(*plan, n, threaded_, lanes, scalar, block, plain);
 }
 
 template <bool kShear>
@@ -808,21 +957,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     // regular kernel and the others the per-bond one, each writing only its own lanes. A⁻¹
     // enters only W (the energy form's τ).
     const bool uses_a_inv = kShear && energy_form;
-    auto block = [&](std::size_t i, int first) -> std::int64_t {
-        if (!lanes_equal(type, i, lanes)) return kNotBlock;
-        unsigned reg = 0; // class-2 (class-5) lanes
-        for (int l = 0; l < lanes; ++l) {
-            const std::uint8_t c = cls[i + std::size_t(l)];
-            reg |= unsigned(c == 2 || c == 5) << l;
-        }
-        bool masked = false;
-        SimdView local;
-        std::array<std::int64_t, 18> off;
-        const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
-        if (vw == nullptr) return kNotBlock;
-        const unsigned fresh = fresh_lanes(lanes, first);
-        const unsigned per_bond = regular_form ? fresh & ~reg : fresh;
-        const unsigned regular_lanes = regular_form ? fresh & reg : 0u;
+    auto simd_bond = [&](std::size_t i) {
         const BondConsts c = consts(i);
         SimdBond sb;
         sb.kn = c.kn;
@@ -832,7 +967,15 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         sb.energy_form = energy_form;
         sb.record = record;
         sb.c_tau = c.c_tau;
-        const double* shared_a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
+        return sb;
+    };
+    // The block of lanes from i (lanes [first, lanes) new) with its view, its class-2 (class-5)
+    // lanes `reg`, its bond constants and its lanes' shared A⁻¹ (nullptr: each its own).
+    auto run_block = [&](std::size_t i, int first, const SimdView& vw, bool masked, unsigned reg,
+                         const SimdBond& sb, const double* shared_a_inv) -> std::int64_t {
+        const unsigned fresh = fresh_lanes(lanes, first);
+        const unsigned per_bond = regular_form ? fresh & ~reg : fresh;
+        const unsigned regular_lanes = regular_form ? fresh & reg : 0u;
         std::int64_t broke = 0;
         double energy_lanes[kMaxLanes] = {};
         double* const energy = record ? energy_lanes : nullptr;
@@ -848,7 +991,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             const double* a_inv = uses_a_inv ? shared_a_inv : p_.a_inv(i).data();
             double skew[3 * kMaxLanes];
             const bool with_skew = uses_a_inv && p_.shear_w.n_held > 0;
-            (kShear ? simd->bond_shear : simd->bond_normal)(*vw, sb, a_inv, i, per_bond, brk, energy,
+            (kShear ? simd->bond_shear : simd->bond_normal)(vw, sb, a_inv, i, per_bond, brk, energy,
                                                             with_skew ? skew : nullptr, masked);
             add_energies(per_bond);
             if (with_skew) {
@@ -873,7 +1016,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         if (regular_lanes != 0) {
             std::uint32_t brk[kMaxLanes] = {};
-            simd->bond_regular(*vw, sb, shared_a_inv, i, regular_lanes, brk, energy);
+            simd->bond_regular(vw, sb, shared_a_inv, i, regular_lanes, brk, energy);
             unsigned valid = regular_lanes; // (a lane with a break is redone, energy included)
             for (int l = 0; l < lanes; ++l) {
                 if (((regular_lanes >> l) & 1u) == 0 || brk[l] == 0) continue;
@@ -884,10 +1027,42 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         return broke;
     };
+    auto block = [&](std::size_t i, int first) -> std::int64_t {
+        if (!lanes_equal(type, i, lanes)) return kNotBlock;
+        unsigned reg = 0; // class-2 (class-5) lanes
+        for (int l = 0; l < lanes; ++l) {
+            const std::uint8_t c = cls[i + std::size_t(l)];
+            reg |= unsigned(c == 2 || c == 5) << l;
+        }
+        bool masked = false;
+        SimdView local;
+        std::array<std::int64_t, 18> off;
+        const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
+        if (vw == nullptr) return kNotBlock;
+        const double* shared_a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
+        return run_block(i, first, *vw, masked, reg, simd_bond(i), shared_a_inv);
+    };
     // (the regular form runs two kernels on a block with lanes lacking bonds; the per-bond
     // form's one masked kernel costs the same for any lanes, so there a whole span gains nothing)
-    if (regular_form) return sweep<true>(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
-    return sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+    const std::vector<PlanEntry>* plan = sc_plan(regular_form, lanes);
+    if (plan == nullptr) {
+        if (regular_form) return sweep<true>(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+        return sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+    }
+    SimdView alt_view = view;
+    alt_view.off = sc_alt_off_.data();
+    auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
+        const SimdView& vw = alt ? alt_view : view;
+        const SimdBond sb = simd_bond(b);
+        const double* a_inv = p_.a_inv(b).data();
+        std::int64_t broke = 0;
+        for (int k = 0; k < count; ++k) {
+            broke += run_block(b + std::size_t(k * lanes), k == 0 ? first : 0, vw, false,
+                               all_lanes(lanes), sb, a_inv);
+        }
+        return broke;
+    };
+    return run_plan(*plan, n, threaded_, lanes, scalar, block, plain);
 }
 
 template std::int64_t Simulation::sc_bond_pass<true>(bool, bool);
@@ -925,7 +1100,22 @@ void Simulation::sc_shear_pass() {
         simd->shear(*vw, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
-    sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+    const std::vector<PlanEntry>* plan = sc_plan(false, lanes);
+    if (plan == nullptr) {
+        sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
+        return;
+    }
+    SimdView alt_view = view;
+    alt_view.off = sc_alt_off_.data();
+    auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
+        const SimdView& vw = alt ? alt_view : view;
+        for (int k = 0; k < count; ++k) {
+            simd->shear(vw, b + std::size_t(k * lanes), fresh_lanes(lanes, k == 0 ? first : 0),
+                        false);
+        }
+        return 0;
+    };
+    run_plan(*plan, n, threaded_, lanes, scalar, block, plain);
 }
 
 #ifndef DLSM_SC_X86

@@ -49,7 +49,19 @@ namespace dlsm::physics {
 
 namespace sc {
 struct SimdView;
-}
+// One step of a structured pass's sweep over the owned particles (structured.cpp, "Plans"):
+// `count` scalar-kernel particles from b (kScalar); one vector block from b whose lanes
+// [first, lanes) are new (kBlock: its view and constants found when it runs); or `count`
+// vector blocks b, b + lanes, … of lanes of class 2 (kPlain) or 5 (kPlainAlt) with one A⁻¹ and
+// one bond material, lanes [first, lanes) of the first new (first > 0 only when count = 1).
+struct PlanEntry {
+    enum Kind : std::uint8_t { kScalar, kBlock, kPlain, kPlainAlt };
+    std::uint32_t b = 0;
+    std::uint16_t count = 0;
+    std::uint8_t first = 0;
+    Kind kind = kScalar;
+};
+} // namespace sc
 
 // A boundary condition resolved to this rank's owned particles.
 struct CompiledBoundary {
@@ -220,6 +232,10 @@ private:
     void sc_setup(const PackedColumn<std::uint32_t>& dir_index, const PackedColumn<std::uint32_t>& copy_type);
     void sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve);
     void sc_classify();
+    // The pass's sweep (whole_spans: the regular-form bond pass's, structured.cpp), rebuilt
+    // after the classes changed or the vector kernels did; nullptr: none (more owned particles
+    // than a plan indexes), the passes sweep the classes each time.
+    const std::vector<sc::PlanEntry>* sc_plan(bool whole_spans, int lanes);
     void sc_strain_pass();
     template <bool kShear>
     std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
@@ -272,6 +288,12 @@ private:
     // other offset set sc_alt_off_ (the plane next to a cut, whose partners across it are
     // ghosts). Classes 2–6 also have a valid A⁻¹; 2, 3 and 5 are "regular" (all 18 intact).
     std::vector<std::uint8_t> sc_cls_;
+    std::size_t sc_general_ = 0; // owned particles of class 0 (the general loops' work)
+    // The passes' sweeps of sc_cls_ (sc_plan): [0] without, [1] with whole spans, built for
+    // sc_plan_lanes_ lanes (−1: to be rebuilt, once a class or an A⁻¹ changed: sc_classify,
+    // commit_breaks).
+    std::array<std::vector<sc::PlanEntry>, 2> sc_plans_;
+    std::array<int, 2> sc_plan_lanes_{-1, -1};
     // Owned, bit i % 64 of word i / 64: i holds a skew slot, or some partner of its bond row
     // does or is a ghost (the structured particles whose shear force needs add_skew_shear).
     // Grows with the slots, never shrinks.
