@@ -54,3 +54,9 @@ add_executable(dlsm-solve app/solve_main.cpp)
 target_link_libraries(dlsm-solve PRIVATE dlsm_solver dlsm_parallel CLI11::CLI11 spdlog::spdlog)
 target_compile_definitions(dlsm-solve PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
 install(TARGETS dlsm-solve RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The structured vector kernels timed alone (bench/solver/kernels.cpp, bench/README.md): not
+# built by default and never part of the test run.
+add_executable(dlsm-kernel-bench EXCLUDE_FROM_ALL ${PROJECT_SOURCE_DIR}/bench/solver/kernels.cpp)
+target_include_directories(dlsm-kernel-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/physics/src)
+target_link_libraries(dlsm-kernel-bench PRIVATE dlsm_physics)
