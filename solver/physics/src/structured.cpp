@@ -274,7 +274,7 @@ bool all_class(const std::uint8_t* cls, std::size_t b, int lanes, unsigned c) {
 unsigned fresh_lanes(int lanes, int first) { return ((1u << lanes) - 1u) & ~((1u << first) - 1u); }
 unsigned all_lanes(int lanes) { return (1u << lanes) - 1u; }
 
-// What a block returns when its lanes cannot run as one vector: sweep runs them one by one.
+// What a block returns when its lanes cannot run as one vector: they then run one by one.
 constexpr std::int64_t kNotBlock = -1;
 
 // Runs the kernels over [lo, hi): `scalar(i)` for particles of class ≥ 1 that run alone,
@@ -337,63 +337,22 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
     return total;
 }
 
-// Runs the kernels over every owned particle, each exactly once. Threaded: thread t owns the
-// contiguous t-th of the particles (the split of the other, static, per-particle loops, so each
-// thread finds the data it last wrote in its own caches) cut into up to 8 shares; it runs its
-// shares from the front, then takes what is left of the others' from their back ends. A thread
-// on a slower CPU — this kind of machine's two vCPUs differ by up to 45 % at the same moment —
-// thus hands work over instead of the others waiting for it at the pass's end. Each share writes
-// only its own particles; which thread runs a share changes no result.
-// (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
-// gain at 1,000,000 particles. Shares handed out first come, first served, without the owned
-// split: the integration after the passes then ran 1.7x slower on two threads.)
-template <bool kWholeSpans = false, class Key, class Scalar, class Block>
-std::int64_t sweep(std::size_t n, bool threaded, const std::uint8_t* cls, int lanes, Key key,
-                   Scalar scalar, Block block) {
-    std::int64_t total = 0;
-#ifdef _OPENMP
-    if (threaded && omp_get_max_threads() > 1) {
-        ShareQueues queues{std::size_t(omp_get_max_threads())};
-#pragma omp parallel reduction(+ : total)
-        {
-            const auto nt = std::size_t(omp_get_num_threads()), t = std::size_t(omp_get_thread_num());
-            // shares per thread: up to 8, each ≥ 64 particles (share s: [n s / S, n (s + 1) / S))
-            const std::uint64_t per = std::clamp<std::uint64_t>(std::uint64_t(n) / (64 * nt), 1, 8);
-            const std::uint64_t shares = per * nt;
-            queues.reset(t, t * per, (t + 1) * per);
-#pragma omp barrier
-            std::uint64_t s = 0;
-            while (queues.next(t, nt, s)) {
-                total += sweep_range<kWholeSpans>(std::size_t(n * s / shares),
-                                                  std::size_t(n * (s + 1) / shares), cls, lanes,
-                                                  key, scalar, block);
-            }
-        }
-        return total;
-    }
-#else
-    (void)threaded;
-#endif
-    total += sweep_range<kWholeSpans>(0, n, cls, lanes, key, scalar, block);
-    return total;
-}
-
 // ---- Plans ----
-// A pass's sweep of the classes, recorded once (Simulation::sc_plan) and replayed by every pass
-// until a class changes: sweep_range's decisions (which particles run alone, where the blocks
-// start and which of their lanes are new) do not depend on the pass, only on the classes. A
-// block of lanes that are all class 2 (or all 5) with one A⁻¹ and one bond material is "plain":
-// the pass knows its view and constants without looking at its lanes, and consecutive plain
-// blocks are one entry. Any other block is looked at when it runs, as sweep does (and may
-// still run lane by lane). Each particle is computed exactly once, by the same kernel as in
-// sweep; which thread runs which entry changes no result.
+// A pass's sweep of the classes (sweep_range), recorded once (Simulation::sc_plan) and replayed
+// by every pass until a class changes: its decisions (which particles run alone, where the
+// blocks start and which of their lanes are new) do not depend on the pass, only on the classes.
+// A block of lanes that are all class 2 (or all 5) with one A⁻¹ and one bond material is
+// "plain": the pass knows its view and constants without looking at its lanes, and consecutive
+// plain blocks are one entry. Any other block is looked at when it runs (and may still run lane
+// by lane). Each particle is computed exactly once; which thread runs which entry changes no
+// result.
 constexpr std::uint16_t kPlanRun = 32; // blocks per plain entry at most (the threads' grain)
 
 // Runs the plan's entries [lo, hi): scalar(i), block(b, first) (kNotBlock: its new lanes by
 // scalar) and plain(b, count, first, alt); returns the sum of what they return.
 template <class Scalar, class Block, class Plain>
-std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, std::size_t hi, int lanes,
-                         Scalar& scalar, Block& block, Plain& plain) {
+DLSM_INLINE std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, std::size_t hi,
+                                     int lanes, Scalar& scalar, Block& block, Plain& plain) {
     std::int64_t total = 0;
     for (std::size_t e = lo; e < hi; ++e) {
         const sc::PlanEntry& p = plan[e];
@@ -420,11 +379,19 @@ std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, std::size_t 
     return total;
 }
 
-// The plan over the owned particles, threaded as sweep is: thread t owns the entries that
-// start in the contiguous t-th of the particles, cut into up to 8 shares by where entries start.
-template <class Scalar, class Block, class Plain>
-std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, bool threaded,
-                      int lanes, Scalar scalar, Block block, Plain plain) {
+// Runs range(lo, hi) over the owned particles [0, n) cut into parts, each exactly once, and
+// returns the sum of what it returns. Threaded: thread t owns the contiguous t-th of the
+// particles (the split of the other, static, per-particle loops, so each thread finds the data it
+// last wrote in its own caches) cut into up to 8 shares; it runs its shares from the front, then
+// takes what is left of the others' from their back ends. A thread on a slower CPU — this kind
+// of machine's two vCPUs differ by up to 45 % at the same moment — thus hands work over instead
+// of the others waiting for it at the pass's end. Each share writes only its own particles; which
+// thread runs a share changes no result.
+// (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
+// gain at 1,000,000 particles. Shares handed out first come, first served, without the owned
+// split: the integration after the passes then ran 1.7x slower on two threads.)
+template <class Range>
+std::int64_t for_shares(std::size_t n, bool threaded, Range range) {
     std::int64_t total = 0;
 #ifdef _OPENMP
     if (threaded && omp_get_max_threads() > 1) {
@@ -432,21 +399,14 @@ std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, boo
 #pragma omp parallel reduction(+ : total)
         {
             const auto nt = std::size_t(omp_get_num_threads()), t = std::size_t(omp_get_thread_num());
+            // shares per thread: up to 8, each ≥ 64 particles (share s: [n s / S, n (s + 1) / S))
             const std::uint64_t per = std::clamp<std::uint64_t>(std::uint64_t(n) / (64 * nt), 1, 8);
             const std::uint64_t shares = per * nt;
             queues.reset(t, t * per, (t + 1) * per);
-            // the first entry starting at or after particle n·s / shares
-            auto start = [&](std::uint64_t s) {
-                const std::uint64_t at = std::uint64_t(n) * s / shares;
-                auto before = [&](const sc::PlanEntry& p) { return p.b < at; };
-                return std::size_t(std::partition_point(plan.begin(), plan.end(), before) -
-                                   plan.begin());
-            };
 #pragma omp barrier
             std::uint64_t s = 0;
             while (queues.next(t, nt, s)) {
-                total += run_entries(plan.data(), start(s), start(s + 1), lanes, scalar, block,
-                                     plain);
+                total += range(std::size_t(n * s / shares), std::size_t(n * (s + 1) / shares));
             }
         }
         return total;
@@ -454,8 +414,23 @@ std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, boo
 #else
     (void)threaded;
 #endif
-    total += run_entries(plan.data(), 0, plan.size(), lanes, scalar, block, plain);
+    total += range(0, n);
     return total;
+}
+
+// The plan over the owned particles [0, n): a share of particles runs the entries that start in
+// it (for_shares).
+template <class Scalar, class Block, class Plain>
+std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, bool threaded,
+                      int lanes, Scalar scalar, Block block, Plain plain) {
+    // the first entry starting at or after particle i
+    auto start = [&](std::size_t i) {
+        auto before = [&](const sc::PlanEntry& p) { return std::size_t(p.b) < i; };
+        return std::size_t(std::partition_point(plan.begin(), plan.end(), before) - plan.begin());
+    };
+    return for_shares(n, threaded, [&](std::size_t lo, std::size_t hi) {
+        return run_entries(plan.data(), start(lo), start(hi), lanes, scalar, block, plain);
+    });
 }
 
 // Run key: classes 2 and 4 vectorise together (a block with a class-4 lane is masked), and so
@@ -587,6 +562,7 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
     }
     if (!g_structured || any_softening_ || any_shear_law_) return;
     const std::size_t n = p_.n_owned;
+    if (n > std::size_t(std::numeric_limits<std::uint32_t>::max())) return; // (plans: 32-bit indices)
     sc_cls_.assign(n, 0);
     b_.lattice.mask.assign(n, 0);
     b_.lattice.type.assign(n, 0);
@@ -710,6 +686,13 @@ std::size_t Simulation::structured_particles(int cls) const {
     return count;
 }
 
+// `view` with the partners at the other offset set (classes 5 and 6).
+SimdView Simulation::sc_alt_view(const SimdView& view) const {
+    SimdView v = view;
+    v.off = sc_alt_off_.data();
+    return v;
+}
+
 // The view the block of `lanes` particles from b runs with: its lanes share one offset set
 // (classes 2 and 4: the lattice's, b_.lattice.off; 5 and 6: sc_alt_off_), and `masked` says
 // whether some lane lacks a bond (class 4 or 6). A masked block reads u, ε and S at b + off[K] + l
@@ -730,8 +713,7 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
     if (!masked || (first + (alt ? sc_alt_min_ : sc_off_min_) >= 0 &&
                     first + (alt ? sc_alt_max_ : sc_off_max_) + lanes <= size)) {
         if (!alt) return &view;
-        local = view;
-        local.off = set.data();
+        local = sc_alt_view(view);
         return &local;
     }
     std::uint32_t present = 0;
@@ -776,12 +758,11 @@ SimdView Simulation::sc_view() {
     return v;
 }
 
-const std::vector<PlanEntry>* Simulation::sc_plan(bool whole_spans, int lanes) {
+const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
     const std::size_t n = p_.n_owned;
-    if (n > std::size_t(std::numeric_limits<std::uint32_t>::max())) return nullptr;
     std::vector<PlanEntry>& plan = sc_plans_[whole_spans ? 1 : 0];
     int& built = sc_plan_lanes_[whole_spans ? 1 : 0];
-    if (built == lanes) return &plan;
+    if (built == lanes) return plan;
     plan.clear();
     const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const lsq = p_.lsq.data();
@@ -821,14 +802,13 @@ const std::vector<PlanEntry>* Simulation::sc_plan(bool whole_spans, int lanes) {
     if (whole_spans) sweep_range<true>(0, n, cls, lanes, VectorKey{}, scalar, block);
     else sweep_range<false>(0, n, cls, lanes, VectorKey{}, scalar, block);
     built = lanes;
-    return &plan;
+    return plan;
 }
 
 void Simulation::sc_strain_pass() {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
     const std::uint8_t* const state = b_.state.data();
-    const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const mask = b_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
     const double* const u = p_.u.data()->data();
@@ -861,13 +841,7 @@ void Simulation::sc_strain_pass() {
         simd->strain(*vw, a_inv, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
-    const std::vector<PlanEntry>* plan = sc_plan(false, lanes);
-    if (plan == nullptr) {
-        sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
-        return;
-    }
-    SimdView alt_view = view;
-    alt_view.off = sc_alt_off_.data();
+    const SimdView alt_view = sc_alt_view(view);
     auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
         const SimdView& vw = alt ? alt_view : view;
         const double* a_inv = p_.a_inv(b).data();
@@ -877,7 +851,7 @@ void Simulation::sc_strain_pass() {
         }
         return 0;
     };
-    run_plan(*plan, n, threaded_, lanes, scalar, block, plain);
+    run_plan(sc_plan(false, lanes), n, threaded_, lanes, scalar, block, plain);
 }
 
 template <bool kShear>
@@ -1044,13 +1018,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     };
     // (the regular form runs two kernels on a block with lanes lacking bonds; the per-bond
     // form's one masked kernel costs the same for any lanes, so there a whole span gains nothing)
-    const std::vector<PlanEntry>* plan = sc_plan(regular_form, lanes);
-    if (plan == nullptr) {
-        if (regular_form) return sweep<true>(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
-        return sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
-    }
-    SimdView alt_view = view;
-    alt_view.off = sc_alt_off_.data();
+    const SimdView alt_view = sc_alt_view(view);
     auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
         const SimdView& vw = alt ? alt_view : view;
         const SimdBond sb = simd_bond(b);
@@ -1062,7 +1030,7 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         }
         return broke;
     };
-    return run_plan(*plan, n, threaded_, lanes, scalar, block, plain);
+    return run_plan(sc_plan(regular_form, lanes), n, threaded_, lanes, scalar, block, plain);
 }
 
 template std::int64_t Simulation::sc_bond_pass<true>(bool, bool);
@@ -1072,7 +1040,6 @@ void Simulation::sc_shear_pass() {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
     const std::uint8_t* const state = b_.state.data();
-    const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const mask = b_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
     const double* const w = p_.shear_w.sym.data();
@@ -1100,13 +1067,7 @@ void Simulation::sc_shear_pass() {
         simd->shear(*vw, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
-    const std::vector<PlanEntry>* plan = sc_plan(false, lanes);
-    if (plan == nullptr) {
-        sweep(n, threaded_, cls, lanes, VectorKey{}, scalar, block);
-        return;
-    }
-    SimdView alt_view = view;
-    alt_view.off = sc_alt_off_.data();
+    const SimdView alt_view = sc_alt_view(view);
     auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
         const SimdView& vw = alt ? alt_view : view;
         for (int k = 0; k < count; ++k) {
@@ -1115,7 +1076,7 @@ void Simulation::sc_shear_pass() {
         }
         return 0;
     };
-    run_plan(*plan, n, threaded_, lanes, scalar, block, plain);
+    run_plan(sc_plan(false, lanes), n, threaded_, lanes, scalar, block, plain);
 }
 
 #ifndef DLSM_SC_X86

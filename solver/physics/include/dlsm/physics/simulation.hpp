@@ -233,14 +233,14 @@ private:
     void sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve);
     void sc_classify();
     // The pass's sweep (whole_spans: the regular-form bond pass's, structured.cpp), rebuilt
-    // after the classes changed or the vector kernels did; nullptr: none (more owned particles
-    // than a plan indexes), the passes sweep the classes each time.
-    const std::vector<sc::PlanEntry>* sc_plan(bool whole_spans, int lanes);
+    // after the classes changed or the vector kernels did.
+    const std::vector<sc::PlanEntry>& sc_plan(bool whole_spans, int lanes);
     void sc_strain_pass();
     template <bool kShear>
     std::int64_t sc_bond_pass(bool linear, bool record); // returns the bond copies broken this step
     void sc_shear_pass();
     sc::SimdView sc_view(); // the arrays the vector kernels read and write
+    sc::SimdView sc_alt_view(const sc::SimdView& view) const; // ... at the other offset set
     // the view a block from b runs with (nullptr: it cannot), `local` and `off` its storage,
     // `masked`: some lane lacks a bond
     const sc::SimdView* sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
