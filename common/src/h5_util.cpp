@@ -1,6 +1,8 @@
 // HDF5 helpers private to dlsm_common (h5_util.hpp).
 #include "h5_util.hpp"
 
+#include <H5PLpublic.h>
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -171,10 +173,84 @@ void sync_path(const fs::path& path, bool directory) {
     ::close(fd);
 }
 
+// Refuses to traverse any external link: whatever the path, no object of another file is
+// opened through a file we read (an external link reached through a soft link included).
+herr_t refuse_external_link(const char*, const char*, const char*, const char*, unsigned*, hid_t, void*) {
+    return -1;
+}
+
+// A link or dataset access property list of class `cls` whose external-link traversal fails.
+// Created once per class and kept for the process (HDF5 identifiers are process-wide).
+hid_t no_external_links(hid_t cls) {
+    const auto make = [](hid_t c) {
+        const hid_t plist = H5Pcreate(c);
+        if (plist < 0 || H5Pset_elink_cb(plist, refuse_external_link, nullptr) < 0) {
+            throw Error(ErrorCode::Internal, "h5: cannot create an access property list");
+        }
+        return plist;
+    };
+    static const hid_t link = make(H5P_LINK_ACCESS);
+    static const hid_t group = make(H5P_GROUP_ACCESS);
+    static const hid_t dataset = make(H5P_DATASET_ACCESS);
+    if (cls == H5P_GROUP_ACCESS) return group;
+    if (cls == H5P_DATASET_ACCESS) return dataset;
+    return link;
+}
+
+// The filters HDF5 itself implements; any other (user-defined, id >= 256) would be loaded as
+// a plugin and run on bytes from the network.
+bool is_builtin_filter(H5Z_filter_t id) {
+    return id == H5Z_FILTER_DEFLATE || id == H5Z_FILTER_SHUFFLE || id == H5Z_FILTER_FLETCHER32 ||
+           id == H5Z_FILTER_SZIP || id == H5Z_FILTER_NBIT || id == H5Z_FILTER_SCALEOFFSET;
+}
+
+// Refuses a dataset whose data is not stored inside its own file: external raw files
+// (H5Pset_external: any file the reader can read, /etc/shadow included), virtual datasets
+// (their sources are other datasets, of any file), and filters HDF5 does not implement.
+// The message names the dataset and what it asks for, never the contents.
+void check_storage(const Group& group, hid_t dataset, const std::string& what) {
+    PropListHandle dcpl(H5Dget_create_plist(dataset));
+    if (!dcpl.valid())
+        group.fail("cannot read the storage properties of " + what + ": " + last_error());
+    const H5D_layout_t layout = H5Pget_layout(dcpl.get());
+    if (layout == H5D_VIRTUAL) {
+        group.fail(what + " is a virtual dataset (its data would come from other datasets or "
+                          "files; refused)");
+    }
+    if (layout < 0)
+        group.fail("cannot read the layout of " + what + ": " + last_error());
+    const int external = H5Pget_external_count(dcpl.get());
+    if (external != 0) {
+        group.fail(what + " stores its data in " +
+                   (external > 0 ? std::to_string(external) : std::string("unknown")) +
+                   " external file(s) (refused: the data must be inside the file)");
+    }
+    const int nfilters = H5Pget_nfilters(dcpl.get());
+    if (nfilters < 0)
+        group.fail("cannot read the filters of " + what + ": " + last_error());
+    for (int k = 0; k < nfilters; ++k) {
+        unsigned flags = 0;
+        std::size_t n_values = 0;
+        unsigned config = 0;
+        const H5Z_filter_t id =
+            H5Pget_filter2(dcpl.get(), unsigned(k), &flags, &n_values, nullptr, 0, nullptr, &config);
+        if (id < 0)
+            group.fail("cannot read the filters of " + what + ": " + last_error());
+        if (!is_builtin_filter(id)) {
+            group.fail(what + " uses filter " + std::to_string(id) +
+                       " (refused: only HDF5's own deflate, shuffle, fletcher32, szip, nbit and "
+                       "scale-offset filters are read)");
+        }
+    }
+}
+
 } // namespace
 
 void init() {
     H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    // Filter plugins are never loaded: a file from the network must not choose code to run.
+    static const bool no_plugins = H5PLset_loading_state(0) >= 0;
+    (void)no_plugins;
 }
 
 std::string last_error() {
@@ -334,13 +410,18 @@ Group open_group(const Group& parent, const std::string& name) {
     const std::string path = parent.path_of(name);
     if (!has_link(parent, name))
         parent.fail("missing group " + path);
-    ObjectHandle object(H5Oopen(parent.id(), name.c_str(), H5P_DEFAULT));
+    H5L_info_t link{};
+    if (H5Lget_info(parent.id(), name.c_str(), &link, H5P_DEFAULT) < 0)
+        parent.fail("cannot inspect group " + path + ": " + last_error());
+    if (link.type == H5L_TYPE_EXTERNAL)
+        parent.fail("group " + path + " is an external link (refused)");
+    ObjectHandle object(H5Oopen(parent.id(), name.c_str(), no_external_links(H5P_LINK_ACCESS)));
     if (!object.valid())
         parent.fail("cannot open group " + path + ": " + last_error());
     if (H5Iget_type(object.get()) != H5I_GROUP)
         parent.fail(path + " is not a group");
     object.reset();
-    GroupHandle g(H5Gopen2(parent.id(), name.c_str(), H5P_DEFAULT));
+    GroupHandle g(H5Gopen2(parent.id(), name.c_str(), no_external_links(H5P_GROUP_ACCESS)));
     if (!g.valid())
         parent.fail("cannot open group " + path + ": " + last_error());
     return Group(std::move(g), parent.file(), path, parent.code());
@@ -448,15 +529,16 @@ DatasetReader::DatasetReader(const Group& group, const std::string& name, Elemen
     if (link.type == H5L_TYPE_EXTERNAL)
         group.fail(what + " is an external link (refused)");
     {
-        ObjectHandle object(H5Oopen(group.id(), name.c_str(), H5P_DEFAULT));
+        ObjectHandle object(H5Oopen(group.id(), name.c_str(), no_external_links(H5P_LINK_ACCESS)));
         if (!object.valid())
             group.fail("cannot open " + what + ": " + last_error());
         if (H5Iget_type(object.get()) != H5I_DATASET)
             group.fail(path_ + " is not a dataset");
     }
-    dataset_ = DatasetHandle(H5Dopen2(group.id(), name.c_str(), H5P_DEFAULT));
+    dataset_ = DatasetHandle(H5Dopen2(group.id(), name.c_str(), no_external_links(H5P_DATASET_ACCESS)));
     if (!dataset_.valid())
         group.fail("cannot open " + what + ": " + last_error());
+    check_storage(group, dataset_.get(), what);
 
     {
         DatatypeHandle type(H5Dget_type(dataset_.get()));

@@ -12,6 +12,11 @@
 //   are chunked along the row index (about 1 MiB per chunk, never more rows than exist) with
 //   shuffle + deflate level 4; small ones are contiguous. No timestamps are stored, so equal
 //   contents give equal files.
+// - Nothing is read from outside the file opened (these files come from the network): no
+//   external link is traversed (directly or through a soft link), a dataset whose data lives
+//   in external raw files or is virtual (VDS) is refused, as is one with a filter HDF5 does not
+//   implement itself; filter plugins are never loaded. Refusals name the dataset, never the
+//   bytes.
 
 #include <hdf5.h>
 

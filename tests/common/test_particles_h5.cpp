@@ -435,3 +435,130 @@ TEST_CASE("particles.h5 reader: a group where a dataset should be", "[particles_
     CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
                Contains("/particles/volume is not a dataset"));
 }
+
+// ---------------------------------------------------------------------------------------------
+// Nothing outside the file is read (issue 20, finding 1): a particles.h5 from the network
+// must not make the daemon or the solver read another file, whatever HDF5 feature it uses.
+
+namespace {
+
+// A file of 3 float64 values standing for a secret the reader may read (a key, /etc/shadow).
+fs::path secret_file(const fs::path& dir) {
+    const fs::path path = dir / "secret.bin";
+    const double values[3] = {4242.4242, 4343.4343, 4444.4444};
+    std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(values), sizeof values);
+    return path;
+}
+
+// Replaces /particles/volume (3 rows) with a float64 dataset made with `dcpl`.
+void replace_volume(const fs::path& path, hid_t dcpl) {
+    RawFile f(path);
+    f.remove("/particles/volume");
+    const hsize_t dims[1] = {3};
+    const hid_t space = H5Screate_simple(1, dims, nullptr);
+    const hid_t ds = H5Dcreate2(f.id, "/particles/volume", H5T_IEEE_F64LE, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+    REQUIRE(ds >= 0);
+    H5Dclose(ds);
+    H5Sclose(space);
+}
+
+// A filter HDF5 does not implement (id 32000, as a plugin would register): passes data through.
+std::size_t pass_through(unsigned, std::size_t, const unsigned[], std::size_t nbytes, std::size_t*, void**) {
+    return nbytes;
+}
+
+} // namespace
+
+TEST_CASE("particles.h5 reader: data in an external raw file is refused, its bytes never shown",
+          "[particles_h5][security]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    const fs::path secret = secret_file(dir.path);
+    const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    REQUIRE(H5Pset_external(dcpl, secret.c_str(), 0, 3 * sizeof(double)) >= 0);
+    replace_volume(path, dcpl);
+    H5Pclose(dcpl);
+    // The file is valid HDF5 that reads the secret: HDF5 itself would serve it.
+    {
+        const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+        const hid_t ds = H5Dopen2(f, "/particles/volume", H5P_DEFAULT);
+        double v[3] = {};
+        REQUIRE(H5Dread(ds, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v) >= 0);
+        CHECK(v[0] == 4242.4242);
+        H5Dclose(ds);
+        H5Fclose(f);
+    }
+    const std::string message = error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel);
+    CHECK_THAT(message, Contains("/particles/volume") && Contains("external file"));
+    CHECK_THAT(message, !Contains("4242") && !Contains(secret.string()));
+}
+
+TEST_CASE("particles.h5 reader: a virtual dataset (VDS) is refused", "[particles_h5][security]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    const fs::path other = dir.path / "other.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    dlsm::write_particles_h5(other, chain(3));
+    const hsize_t dims[1] = {3};
+    const hid_t source = H5Screate_simple(1, dims, nullptr);
+    const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    REQUIRE(H5Pset_virtual(dcpl, source, other.c_str(), "/particles/volume", source) >= 0);
+    replace_volume(path, dcpl);
+    H5Pclose(dcpl);
+    H5Sclose(source);
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
+               Contains("/particles/volume is a virtual dataset"));
+}
+
+TEST_CASE("particles.h5 reader: a filter HDF5 does not implement is refused", "[particles_h5][security]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    const H5Z_filter_t id = 32000;
+    const H5Z_class2_t filter{H5Z_CLASS_T_VERS, id, 1, 1, "pass-through", nullptr, nullptr, pass_through};
+    REQUIRE(H5Zregister(&filter) >= 0);
+    const hsize_t chunk[1] = {3};
+    const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    REQUIRE(H5Pset_chunk(dcpl, 1, chunk) >= 0);
+    REQUIRE(H5Pset_filter(dcpl, id, H5Z_FLAG_MANDATORY, 0, nullptr) >= 0);
+    replace_volume(path, dcpl);
+    H5Pclose(dcpl);
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
+               Contains("/particles/volume uses filter 32000"));
+    H5Zunregister(id);
+}
+
+TEST_CASE("particles.h5 reader: external links are refused, also behind a soft link",
+          "[particles_h5][security]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    const fs::path other = dir.path / "other.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    dlsm::write_particles_h5(other, chain(3));
+    SECTION("a dataset that is an external link") {
+        RawFile f(path);
+        f.remove("/particles/volume");
+        REQUIRE(H5Lcreate_external(other.c_str(), "/particles/volume", f.id, "/particles/volume", H5P_DEFAULT,
+                                   H5P_DEFAULT) >= 0);
+    }
+    SECTION("a group that is an external link") {
+        RawFile f(path);
+        f.remove("/bonds");
+        REQUIRE(H5Lcreate_external(other.c_str(), "/bonds", f.id, "/bonds", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+    }
+    SECTION("a soft link to an external link") {
+        RawFile f(path);
+        f.remove("/particles/volume");
+        REQUIRE(H5Lcreate_external(other.c_str(), "/particles/volume", f.id, "/outside", H5P_DEFAULT,
+                                   H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_soft("/outside", f.id, "/particles/volume", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+    }
+    SECTION("a soft link to a group behind an external link") {
+        RawFile f(path);
+        f.remove("/bonds");
+        REQUIRE(H5Lcreate_external(other.c_str(), "/bonds", f.id, "/outside", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_soft("/outside", f.id, "/bonds", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+    }
+    CHECK_THROWS_AS(dlsm::read_particles_h5(path), Error);
+}
