@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 
@@ -72,7 +73,9 @@ nlohmann::json Journal::read_line(std::int64_t seq) const {
 
 std::vector<nlohmann::json> Journal::read(std::int64_t after, std::size_t max) const {
     std::vector<nlohmann::json> out;
-    for (std::int64_t s = std::max<std::int64_t>(after, 0) + 1; s <= last() && out.size() < max; ++s) {
+    // Clamped before the +1: `after` may be anything a caller passes, INT64_MAX included.
+    const std::int64_t first = std::clamp<std::int64_t>(after, 0, last()) + 1;
+    for (std::int64_t s = first; s <= last() && out.size() < max; ++s) {
         out.push_back(read_line(s));
     }
     return out;

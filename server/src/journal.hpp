@@ -31,7 +31,8 @@ public:
     // fsync when something was appended since the last sync.
     void sync();
     bool dirty() const { return dirty_; }
-    // Events after `after`, at most `max`, in order.
+    // Events after `after`, at most `max`, in order; none when `after` >= last(). Any `after`
+    // is safe (negative reads from the first event).
     std::vector<nlohmann::json> read(std::int64_t after, std::size_t max) const;
     // Calls fn on every event in order (used once at load to rebuild in-memory state).
     void for_each(const std::function<void(const nlohmann::json&)>& fn) const;

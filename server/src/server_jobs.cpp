@@ -480,13 +480,21 @@ void Server::serve_parked(bool expire_only) {
             p = parked_.erase(p);
             continue;
         }
-        const bool ready = !expire_only && j->second.journal->last() > p->after;
-        if (ready || now >= p->deadline_ms) {
-            reply_events(*p, j->second);
-            p = parked_.erase(p);
-        } else {
-            ++p;
+        // A parked request that fails is answered with the error and dropped on its own: it
+        // must never stay parked and fail again on every turn, stalling the others behind it.
+        bool done = false;
+        try {
+            const bool ready = !expire_only && j->second.journal->last() > p->after;
+            if (ready || now >= p->deadline_ms) {
+                done = true;
+                reply_events(*p, j->second);
+            }
+        } catch (const std::exception& ex) {
+            done = true;
+            spdlog::error("job {}: events request {} failed: {}", p->job, p->req, ex.what());
+            send_error(p->routing, ProtocolError(Code::Internal, "reading the events failed"), p->req);
         }
+        p = done ? parked_.erase(p) : std::next(p);
     }
 }
 

@@ -260,7 +260,9 @@ void Server::on_events(const std::string& routing, const std::string& user, cons
     p.req = req_of(r);
     JobEntry& e = owned_job(user, r);
     p.job = e.job.id;
-    p.after = r.integer("after", 0, INT64_MAX);
+    // `after` is a seq the client has seen: never beyond the journal's last event (the journal
+    // only grows), so a larger value is a client's error, named, not a wait that never ends.
+    p.after = r.integer("after", 0, std::max<std::int64_t>(e.journal->last(), 0));
     p.max = std::size_t(r.opt_integer("max", 1, protocol::kMaxEventsPerReply).value_or(protocol::kMaxEventsPerReply));
     const std::int64_t wait = r.opt_integer("wait_ms", 0, protocol::kMaxWaitMs).value_or(0);
     r.finish();

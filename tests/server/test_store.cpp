@@ -11,6 +11,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <limits>
+
 #include "dlsm/common/hash.hpp"
 #include "dlsm/common/protocol.hpp"
 #include "job_store.hpp"
@@ -60,6 +62,10 @@ TEST_CASE("the journal numbers events from 1 and cuts a torn last line", "[store
     CHECK(evs[1]["seq"] == 3);
     CHECK(j.read(0, 1).size() == 1);
     CHECK(j.read(3, 10).empty());
+    // Any `after` is safe: past the end (INT64_MAX, where after + 1 overflowed) and negative.
+    CHECK(j.read(std::numeric_limits<std::int64_t>::max(), 10).empty());
+    CHECK(j.read(4, 10).empty());
+    CHECK(j.read(std::numeric_limits<std::int64_t>::min(), 10).size() == 3);
 }
 
 TEST_CASE("job records: created whole, saved durably, unreadable ones left alone", "[store]") {
