@@ -184,12 +184,14 @@ Message decode(const std::vector<std::string_view>& frames, bool copy_payload) {
                                                           ? "more"
                                                           : std::to_string(frames.size())));
     }
-    // Frame 0: "DLSM/<digits>".
+    // Frame 0: "DLSM/" version, version = "0" / %x31-39 0*8DIGIT (no leading zeros: exactly
+    // one spelling per version, so "DLSM/01" is not version 1).
     const std::string tag(frames[0]);
     const std::string_view prefix = kTagPrefix;
     const bool digits = tag.size() > prefix.size() && tag.size() <= prefix.size() + 9 &&
                         std::all_of(tag.begin() + std::ptrdiff_t(prefix.size()), tag.end(),
-                                    [](char c) { return c >= '0' && c <= '9'; });
+                                    [](char c) { return c >= '0' && c <= '9'; }) &&
+                        (tag[prefix.size()] != '0' || tag.size() == prefix.size() + 1);
     if (tag.compare(0, prefix.size(), prefix) != 0 || !digits) {
         throw ProtocolError(Code::Malformed, "frame 0 must be the protocol tag \"DLSM/" +
                                                  std::to_string(kVersion) + "\"; got " +

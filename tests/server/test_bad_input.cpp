@@ -4,6 +4,8 @@
 // events and result files are unchanged, and no job appeared).
 #include <catch2/catch.hpp>
 
+#include <limits>
+
 #include "dlsm/common/hash.hpp"
 #include "dlsm/common/protocol_names.hpp"
 #include "support.hpp"
@@ -135,6 +137,11 @@ TEST_CASE("wrong protocol version: unsupported_version naming the supported one"
     const auto h = expect_error(c, {"DLSM/2", "ping", ok_header}, "unsupported_version");
     CHECK(h["supported"] == json::array({1}));
     expect_error(c, {"DLSM/0", "status", R"({"req":1,"job":"0123456789ab"})"}, "unsupported_version");
+    // Exactly the grammar: one spelling per version, no leading zeros, no sign, no space.
+    for (const char* tag : {"DLSM/01", "DLSM/001", "DLSM/+1", "DLSM/ 1", "DLSM/1 ", "dlsm/1", "DLSM/1x"}) {
+        INFO(tag);
+        expect_error(c, {tag, "ping", ok_header}, "malformed");
+    }
     check_serving(c);
     CHECK(snapshot() == before);
 }
@@ -317,6 +324,31 @@ TEST_CASE("cancel of a finished job: invalid_state, the job unchanged", "[bad]")
     const auto cl = run_client({"cancel", fx().job, "--server", fx().daemon->endpoint()}, fx().tmp.path);
     CHECK(cl.status == 2);
     CHECK(cl.err.find("invalid_state") != std::string::npos);
+    check_serving(c);
+    CHECK(snapshot() == before);
+}
+
+TEST_CASE("events: an `after` beyond the journal is named, and no request stalls the long-polls", "[bad]") {
+    const Snapshot before = snapshot();
+    RawClient c(fx().daemon->endpoint());
+    const std::int64_t huge = std::numeric_limits<std::int64_t>::max();
+    // At once (wait_ms 0) and as a long-poll: both refused by name, neither parked.
+    for (const std::int64_t wait : {0, 20000}) {
+        const auto h = call_error(c, Type::Events, {{"job", fx().job}, {"after", huge}, {"wait_ms", wait}},
+                                  "invalid_field");
+        CHECK(h.value("field", std::string()) == "header.after");
+        CHECK(h.value("message", std::string()).find(std::to_string(huge)) != std::string::npos);
+    }
+    // Everyone else's long-poll is still answered: from the start, and at the end (by its deadline).
+    const auto all = c.call(Type::Events, {{"job", fx().job}, {"after", 0}, {"wait_ms", 1000}});
+    REQUIRE(all.type == Type::EventList);
+    const std::int64_t last = all.header["last"].get<std::int64_t>();
+    CHECK(last > 0);
+    RawClient other(fx().daemon->endpoint());
+    const auto tail = other.call(Type::Events, {{"job", fx().job}, {"after", last}, {"wait_ms", 300}});
+    REQUIRE(tail.type == Type::EventList);
+    CHECK(tail.header["events"].empty());
+    call_error(c, Type::Events, {{"job", fx().job}, {"after", last + 1}}, "invalid_field");
     check_serving(c);
     CHECK(snapshot() == before);
 }
