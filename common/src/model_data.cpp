@@ -431,7 +431,7 @@ void validate_model(const ModelConfig& config, const ModelData& data) {
     check_selections(config, data.particles);
 }
 
-Model load_model(const fs::path& dir) {
+Model load_model(const fs::path& dir, const ModelLimits& limits) {
     Model model;
     model.dir = dir;
     const fs::path json = dir / kModelJson;
@@ -443,7 +443,7 @@ Model load_model(const fs::path& dir) {
             throw;
         throw FileConfigError(e, kModelJson);
     }
-    model.data = read_particles_h5(dir / kParticlesH5);
+    model.data = read_particles_h5(dir / kParticlesH5, limits);
     validate_model(model.config, model.data);
     return model;
 }

@@ -435,3 +435,157 @@ TEST_CASE("particles.h5 reader: a group where a dataset should be", "[particles_
     CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
                Contains("/particles/volume is not a dataset"));
 }
+
+namespace {
+
+// Peak resident set of this process since the last reset_peak_rss(), bytes (VmHWM). Not
+// getrusage's ru_maxrss: that one never goes down, so an earlier test could hide a peak.
+std::int64_t peak_rss_bytes() {
+    std::ifstream in("/proc/self/status");
+    for (std::string line; std::getline(in, line);) {
+        if (line.rfind("VmHWM:", 0) == 0)
+            return std::stoll(line.substr(6)) * 1024; // "VmHWM:   123456 kB"
+    }
+    FAIL("no VmHWM in /proc/self/status");
+    return 0;
+}
+
+// Sets the peak resident set (VmHWM) back to the current one (Linux >= 4.0).
+void reset_peak_rss() {
+    std::ofstream out("/proc/self/clear_refs");
+    out << "5";
+    out.close();
+    REQUIRE(out.good());
+}
+
+// Replaces `name` by a [rows] or [rows, cols] dataset chunked by `chunk_rows` with shuffle +
+// deflate (as write_particles_h5 stores large datasets). With `written`, every chunk holds
+// compressed zeros: the first is compressed by HDF5, the others are copies of its stored bytes
+// (H5Dwrite_chunk: no need to deflate a GiB of zeros again). Else no chunk is written (they
+// read as the fill value, 0).
+void zero_dataset(RawFile& f, const char* name, hid_t type, hsize_t rows, hsize_t cols,
+                  hsize_t chunk_rows, bool written) {
+    REQUIRE(rows % chunk_rows == 0);
+    f.remove(name);
+    const int rank = cols == 0 ? 1 : 2;
+    const hsize_t dims[2] = {rows, cols};
+    const hsize_t chunk[2] = {chunk_rows, cols};
+    const hid_t space = H5Screate_simple(rank, dims, nullptr);
+    const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    REQUIRE(H5Pset_chunk(dcpl, rank, chunk) >= 0);
+    REQUIRE(H5Pset_shuffle(dcpl) >= 0);
+    REQUIRE(H5Pset_deflate(dcpl, 4) >= 0);
+    const hid_t ds = H5Dcreate2(f.id, name, type, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+    REQUIRE(ds >= 0);
+    if (written) {
+        const std::size_t width = cols == 0 ? 1 : cols;
+        {
+            const std::vector<char> zeros(chunk_rows * width * H5Tget_size(type), 0);
+            const hsize_t start[2] = {0, 0};
+            const hid_t file_space = H5Dget_space(ds);
+            REQUIRE(H5Sselect_hyperslab(file_space, H5S_SELECT_SET, start, nullptr, chunk,
+                                        nullptr) >= 0);
+            const hid_t memory = H5Screate_simple(rank, chunk, nullptr);
+            REQUIRE(H5Dwrite(ds, type, memory, file_space, H5P_DEFAULT, zeros.data()) >= 0);
+            H5Sclose(memory);
+            H5Sclose(file_space);
+        }
+        REQUIRE(H5Fflush(ds, H5F_SCOPE_LOCAL) >= 0);
+        const hsize_t origin[2] = {0, 0};
+        hsize_t stored = 0;
+        REQUIRE(H5Dget_chunk_storage_size(ds, origin, &stored) >= 0);
+        std::vector<char> raw(stored);
+        std::uint32_t filters = 0;
+        REQUIRE(H5Dread_chunk(ds, H5P_DEFAULT, origin, &filters, raw.data()) >= 0);
+        for (hsize_t first = chunk_rows; first < rows; first += chunk_rows) {
+            const hsize_t offset[2] = {first, 0};
+            REQUIRE(H5Dwrite_chunk(ds, H5P_DEFAULT, filters, offset, raw.size(), raw.data()) >= 0);
+        }
+    }
+    H5Dclose(ds);
+    H5Pclose(dcpl);
+    H5Sclose(space);
+}
+
+} // namespace
+
+TEST_CASE("particles.h5 reader: a deflate bomb of 2^27 ids is refused before anything is "
+          "allocated for it",
+          "[particles_h5][limits]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    const hsize_t n = hsize_t{1} << 27; // 1 GiB of int64 ids, 7 GiB of particle data in all
+    {
+        RawFile f(path);
+        // The ids written: zeros deflate ~1000x, 1 GiB into about a MiB.
+        zero_dataset(f, "/particles/id", H5T_STD_I64LE, n, 0, hsize_t{1} << 20, true);
+        // The other columns declared as long, never written.
+        zero_dataset(f, "/particles/position", H5T_IEEE_F64LE, n, 3, hsize_t{1} << 16, false);
+        zero_dataset(f, "/particles/volume", H5T_IEEE_F64LE, n, 0, hsize_t{1} << 17, false);
+        zero_dataset(f, "/particles/radius", H5T_IEEE_F64LE, n, 0, hsize_t{1} << 17, false);
+        zero_dataset(f, "/particles/material", H5T_STD_I32LE, n, 0, hsize_t{1} << 18, false);
+    }
+    INFO("file size " << fs::file_size(path));
+    REQUIRE(fs::file_size(path) < (std::uintmax_t{4} << 20));
+
+    reset_peak_rss();
+    const std::int64_t rss_before = peak_rss_bytes();
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::string message =
+        error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel);
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const std::int64_t rss_growth = peak_rss_bytes() - rss_before;
+    INFO(message);
+    CHECK_THAT(message, Contains("particles.h5"));
+    CHECK_THAT(message, Contains("dataset /particles/position, has shape [134217728, 3]"));
+    CHECK_THAT(message, Contains("max_expansion"));
+    CHECK_THAT(message, Contains("256 times"));
+    CHECK(rss_growth < (std::int64_t{64} << 20)); // before the fix: > 1 GiB
+    CHECK(seconds < 2.0);                         // shapes and chunk sizes only, no data
+
+    // The same file is also refused by a lower particle limit, before the sizes are looked at.
+    dlsm::ModelLimits low;
+    low.max_particles = 1000;
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path, low); }, ErrorCode::InvalidModel),
+               Contains("dataset /particles/id declares 134217728 particles, more than the limit "
+                        "of 1000 (max_particles)"));
+}
+
+TEST_CASE("particles.h5 reader: a bomb in one column with short others fails on the shapes "
+          "without reading the bomb",
+          "[particles_h5][limits]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    {
+        RawFile f(path);
+        zero_dataset(f, "/particles/id", H5T_STD_I64LE, hsize_t{1} << 27, 0, hsize_t{1} << 20, true);
+    }
+    reset_peak_rss();
+    const std::int64_t rss_before = peak_rss_bytes();
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
+               Contains("dataset /particles/position has shape [3, 3], expected [134217728, 3]"));
+    CHECK(peak_rss_bytes() - rss_before < (std::int64_t{64} << 20)); // before the fix: 1 GiB
+}
+
+TEST_CASE("particles.h5 reader: a model within the limits is read; lower limits refuse it",
+          "[particles_h5][limits]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    dlsm::write_particles_h5(path, chain(200000)); // 14 MB declared, chunked and compressed
+    dlsm::ModelLimits limits;
+    limits.max_particles = 200000;
+    limits.max_bonds = 199999;
+    CHECK(dlsm::read_particles_h5(path, limits).particles.size() == 200000);
+    limits.max_bonds = 199998;
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path, limits); }, ErrorCode::InvalidModel),
+               Contains("dataset /bonds/pairs declares 199999 bonds, more than the limit of "
+                        "199998 (max_bonds)"));
+    limits.max_bonds = 199999;
+    limits.free_bytes = 0;
+    limits.max_expansion = 1.0; // compressed: stores less than it declares
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path, limits); }, ErrorCode::InvalidModel),
+               Contains("more than 1 times what they store"));
+}
