@@ -209,7 +209,7 @@ void Connection::open_socket() {
     const std::string addr = "inproc://dlsm-monitor-" + std::to_string(monitors++);
     if (zmq_socket_monitor(sock_->handle(), addr.c_str(),
                            ZMQ_EVENT_DISCONNECTED | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
-                               ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) != 0) {
+                               ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL | ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) != 0) {
         throw Error(ErrorCode::Internal, "zmq_socket_monitor failed");
     }
     monitor_ = std::make_unique<zmq::socket_t>(*ctx_, zmq::socket_type::pair);
@@ -294,6 +294,7 @@ json Connection::connect() {
     }
     endpoint_ = *ep;
     curve_server_key_.clear();
+    unverified_key_ = false;
     if (endpoint_.rfind("tcp://", 0) == 0 && !options_.plaintext) {
         // CURVE: --server-key, else the key pinned for this address, else (the local daemon)
         // the key it published in STATE_DIR/endpoint. A loopback daemon with no known key is
@@ -302,21 +303,46 @@ json Connection::connect() {
         if (key.empty() && local) key = local_daemon_key();
         if (key.empty()) key = pinned_daemon_key(endpoint_).value_or("");
         if (!key.empty()) {
-            if (!options_.server_key.empty()) pin_daemon_key(endpoint_, key);
             setup_curve(key);
+            if (!options_.server_key.empty()) {
+                // A given key must agree with a pinned one; it is pinned only once the daemon
+                // has answered over CURVE with it (below).
+                check_daemon_key(endpoint_, key);
+                unverified_key_ = !pinned_daemon_key(endpoint_);
+            }
         } else if (!is_loopback(endpoint_)) {
             throw UsageError("--server " + endpoint_ + ": the daemon's CURVE public key is unknown: give --server-key KEY "
                              "(`dlsmd info` on its machine prints it) or reach it with ssh://, which learns it");
         }
     }
-    return open_and_greet([&] {
+    json pong = open_and_greet([&] {
+        if (unverified_key_) {
+            // A CURVE server whose key is not the one given drops the handshake without a
+            // word (ZeroMQ reports only that the connection closed): the likeliest cause.
+            return "no answer from dlsmd at " + endpoint_ +
+                   (handshake_drops_ > 0 ? " (it closed the connection during the CURVE handshake " +
+                                               std::to_string(handshake_drops_) + " times)"
+                                         : " within " + std::to_string(kFirstPingMs / 1000) + " s") +
+                   ": wrong server key? --server-key " + curve_server_key_ +
+                   " is not pinned for this address and may not be this daemon's public key (`dlsmd info` on "
+                   "its machine prints it); nothing was pinned";
+        }
         return "no answer from dlsmd at " + endpoint_ +
                (local ? " (is it stuck? see " + (options_.state_dir / "dlsmd.log").string() + ")"
-                      : curve_server_key_.empty()
-                            ? " (is it running? is the address right? a CURVE daemon needs --server-key)"
-                            : " (is it running? is the address right? is this client's key, `dlsm keys "
-                              "show`, in the daemon's authorized_clients?)");
+                : curve_server_key_.empty()
+                    ? " (is it running? is the address right? a CURVE daemon needs --server-key)"
+                : handshake_drops_ > 0
+                    ? " (it closed the connection during the CURVE handshake " + std::to_string(handshake_drops_) +
+                          " times: has the daemon's key changed? `dlsmd info` on its machine prints it)"
+                    : " (is it running? is the address right? is this client's key, `dlsm keys "
+                      "show`, in the daemon's authorized_clients?)");
     });
+    if (unverified_key_) {
+        // The pong came over CURVE with this key: the daemon holds its secret half.
+        pin_daemon_key(endpoint_, curve_server_key_);
+        unverified_key_ = false;
+    }
+    return pong;
 }
 
 // A new socket and its first ping; the daemon's epoch is kept. No answer: Unreachable with
@@ -337,8 +363,9 @@ json Connection::open_and_greet(const std::function<std::string()>& no_answer) {
 // this is waiting to tell apart from a daemon that does not answer.
 protocol::Message Connection::first_ping() {
     first_ping_ = true;
+    handshake_drops_ = 0;
     try {
-        auto pong = call(Type::Ping, json::object(), Ms(5000));
+        auto pong = call(Type::Ping, json::object(), Ms(kFirstPingMs));
         first_ping_ = false;
         return pong;
     } catch (...) {
@@ -385,6 +412,15 @@ std::optional<Incoming> Connection::receive_incoming(Ms timeout) {
                 !event.empty() && event[0].size() >= 2) {
                 std::uint16_t id = 0;
                 std::memcpy(&id, event[0].data(), sizeof id);
+                if (id == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL && first_ping_ && !curve_server_key_.empty()) {
+                    // The peer closed the connection before the CURVE handshake completed:
+                    // what a CURVE server does with a HELLO for another server key (libzmq
+                    // 4.3 sends the client no ERROR then). Twice in a row with a key not
+                    // verified yet: give up now rather than after the first ping's timeout.
+                    if (++handshake_drops_ >= kWrongKeyDrops && unverified_key_) {
+                        throw Unreachable("the CURVE handshake was dropped");
+                    }
+                }
                 if (id == ZMQ_EVENT_DISCONNECTED && !first_ping_) {
                     throw Unreachable("the connection to dlsmd at " + endpoint_ + " was lost");
                 }

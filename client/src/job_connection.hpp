@@ -86,6 +86,12 @@ struct Incoming {
 
 class Connection {
 public:
+    // The first ping of a new socket waits this long for the pong (ms).
+    static constexpr int kFirstPingMs = 5000;
+    // Dropped CURVE handshakes after which a key given by hand (not pinned) is taken to be
+    // wrong, before kFirstPingMs has passed.
+    static constexpr int kWrongKeyDrops = 2;
+
     explicit Connection(ServerOptions options);
     ~Connection();
     Connection(const Connection&) = delete;
@@ -137,6 +143,11 @@ private:
     std::string endpoint_, epoch_, client_id_;
     std::string socket_endpoint_; // where the DEALER connects (the tunnel's local side for ssh://)
     std::string curve_server_key_; // "" = plain text
+    // curve_server_key_ came from --server-key (or a profile) and is not pinned yet: pinned
+    // once the daemon answers over CURVE with it, never before (a wrong key would lock the
+    // user out with "key CHANGED").
+    bool unverified_key_ = false;
+    int handshake_drops_ = 0; // CURVE handshakes the peer dropped during the first ping
     std::string authorize_error_;  // why `dlsmd authorize` over SSH failed, if it did
     std::uint64_t next_req_ = 1;
     bool first_ping_ = false;

@@ -49,20 +49,23 @@ std::optional<std::string> pinned_daemon_key(const std::string& server) {
     return std::nullopt;
 }
 
-void pin_daemon_key(const std::string& server, const std::string& key) {
+void check_daemon_key(const std::string& server, const std::string& key) {
     if (!is_z85_key(key))
         throw UsageError(server + ": the daemon's public key \"" + key +
                          "\" is not 40 Z85 characters");
-    if (const auto pinned = pinned_daemon_key(server)) {
-        if (*pinned == key)
-            return;
+    if (const auto pinned = pinned_daemon_key(server); pinned && *pinned != key) {
         throw UsageError(server + ": the daemon's CURVE key has CHANGED: pinned " + *pinned +
                          ", now " + key +
                          "; refusing to connect. If the daemon's key was replaced on purpose, "
                          "remove the line of " +
                          server + " from " + (config_dir() / "known_daemons").string());
     }
-    append_key_list(config_dir() / "known_daemons", {key, server});
+}
+
+void pin_daemon_key(const std::string& server, const std::string& key) {
+    check_daemon_key(server, key);
+    if (!pinned_daemon_key(server))
+        append_key_list(config_dir() / "known_daemons", {key, server});
 }
 
 void apply_profile(ServerOptions& o) {

@@ -27,8 +27,12 @@ std::filesystem::path client_key_path();
 CurveKeyPair client_key_pair();
 // The daemon key pinned for `server`, if any.
 std::optional<std::string> pinned_daemon_key(const std::string& server);
-// Pins `key` for `server` on first use; throws UsageError (with both keys) when another key is
-// pinned: the daemon changed its key or someone is impersonating it.
+// Throws UsageError (with both keys) when another key than `key` is pinned for `server`: the
+// daemon changed its key or someone is impersonating it. Writes nothing.
+void check_daemon_key(const std::string& server, const std::string& key);
+// Pins `key` for `server` on first use (check_daemon_key first). Callers pin only a key the
+// daemon has proved it holds: a reply received over CURVE with it, or a key learned over an
+// authenticated SSH session. A wrong key given by hand must never be pinned.
 void pin_daemon_key(const std::string& server, const std::string& key);
 // `--server NAME` (no "://"): fills `o` from the profile NAME (command-line values win).
 // Throws UsageError naming the profile and the field.

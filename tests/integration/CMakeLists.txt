@@ -10,7 +10,7 @@ target_compile_definitions(test_jobs PRIVATE
   DLSM_CLIENT_EXE="$<TARGET_FILE:dlsm>"
   DLSM_DAEMON_EXE="$<TARGET_FILE:dlsmd>"
   DLSM_SOLVER_EXE="$<TARGET_FILE:dlsm-solve>")
-foreach(tag flow fetch-running daemon-restart fetch-resume cancel queue)
+foreach(tag flow fetch-running daemon-restart fetch-resume cancel queue wrong-server-key)
   add_test(NAME integration.${tag} COMMAND test_jobs "[${tag}]")
   set_tests_properties(integration.${tag} PROPERTIES
     LABELS "integration" PROCESSORS 2 TIMEOUT 300 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")

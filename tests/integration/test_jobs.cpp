@@ -7,6 +7,7 @@
 
 #include <catch2/catch.hpp>
 
+#include "dlsm/common/curve_keys.hpp"
 #include "support.hpp"
 
 using namespace dlsm::itest;
@@ -300,4 +301,63 @@ TEST_CASE("with a limit of one job at a time a second job waits, then runs", "[q
     REQUIRE(!a_done.empty());
     REQUIRE(!b_start.empty());
     CHECK(a_done <= b_start); // B started only after A had ended
+}
+
+TEST_CASE("a wrong --server-key is refused naming the key and is not pinned; the right key then "
+          "connects and is pinned",
+          "[wrong-server-key]") {
+    TempDir tmp("wrongkey");
+    const fs::path config = tmp.path / "config";
+    const std::vector<std::string> env{"DLSM_CONFIG_DIR=" + config.string()};
+    const auto init = run_client({"keys", "init"}, tmp.path, env);
+    INFO(init.err);
+    REQUIRE(init.status == 0);
+    const std::string client_key = init.out.substr(0, init.out.find('\n'));
+
+    const fs::path state = tmp.path / "state";
+    Daemon d(state, {}, true); // CURVE
+    {
+        Proc a({kDaemon, "authorize", "--state-dir", state.string(), "--", "root", client_key},
+               tmp.path / "authorize.err");
+        REQUIRE(a.wait_exit(seconds(30)) == 0);
+    }
+    std::string daemon_key;
+    {
+        std::ifstream in(state / "server.key");
+        for (std::string line; std::getline(in, line);) {
+            if (line.rfind("public ", 0) == 0) daemon_key = line.substr(7);
+        }
+    }
+    REQUIRE(dlsm::is_z85_key(daemon_key));
+    const std::string wrong_key = dlsm::make_curve_key_pair().public_key;
+    const fs::path known = config / "known_daemons";
+    REQUIRE_FALSE(fs::exists(known));
+
+    // Wrong key: refused, quickly, saying the key may be wrong; nothing pinned.
+    const auto t0 = Clock::now();
+    const auto w = run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
+    const auto took = std::chrono::duration_cast<milliseconds>(Clock::now() - t0);
+    INFO(w.err);
+    CHECK(w.status != 0);
+    CHECK(w.err.find("wrong server key?") != std::string::npos);
+    CHECK(w.err.find(wrong_key) != std::string::npos);
+    CHECK(w.err.find(d.endpoint()) != std::string::npos);
+    CHECK(took < seconds(5)); // the first ping's timeout (Connection::kFirstPingMs)
+    CHECK_FALSE(fs::exists(known));
+
+    // Right key: served (not "CHANGED"), and now pinned.
+    const auto r = run_client({"list", "--server", d.endpoint(), "--server-key", daemon_key}, tmp.path, env);
+    INFO(r.err);
+    CHECK(r.status == 0);
+    CHECK(r.err.find("CHANGED") == std::string::npos);
+    std::ifstream in(known);
+    std::stringstream pinned;
+    pinned << in.rdbuf();
+    CHECK(pinned.str() == daemon_key + " " + d.endpoint() + "\n");
+
+    // Pinned: the key may be left out; a different key is now refused as a changed key.
+    CHECK(run_client({"list", "--server", d.endpoint()}, tmp.path, env).status == 0);
+    const auto c = run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
+    CHECK(c.status == 2);
+    CHECK(c.err.find("CHANGED") != std::string::npos);
 }
