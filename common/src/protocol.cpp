@@ -12,7 +12,7 @@ namespace {
 
 using nlohmann::json;
 
-constexpr std::array<std::pair<Code, const char*>, 19> kCodes{{
+constexpr std::array<std::pair<Code, const char*>, 21> kCodes{{
     {Code::Malformed, "malformed"},
     {Code::UnsupportedVersion, "unsupported_version"},
     {Code::UnknownType, "unknown_type"},
@@ -31,6 +31,8 @@ constexpr std::array<std::pair<Code, const char*>, 19> kCodes{{
     {Code::KeyConflict, "key_conflict"},
     {Code::NoSuchFile, "no_such_file"},
     {Code::FileChanged, "file_changed"},
+    {Code::Busy, "busy"},
+    {Code::Unauthorized, "unauthorized"},
     {Code::Internal, "internal"},
 }};
 

@@ -101,7 +101,7 @@ TEST_CASE("every code and type has a stable name", "[protocol]") {
     for (const char* c : {"malformed", "unsupported_version", "unknown_type", "header_too_large", "frame_too_large",
                           "too_many_frames", "invalid_field", "invalid_name", "invalid_model", "checksum_mismatch",
                           "quota_exceeded", "no_space", "exceeds_limits", "unknown_job", "invalid_state",
-                          "key_conflict", "no_such_file", "file_changed", "internal"}) {
+                          "key_conflict", "no_such_file", "file_changed", "busy", "unauthorized", "internal"}) {
         const auto code = code_from_string(c);
         REQUIRE(code);
         CHECK(std::string(to_string(*code)) == c);

@@ -58,7 +58,7 @@ enum class Code {
     InvalidName,        // an upload name breaks the naming rules
     InvalidModel,       // the uploaded model is refused by the validator (load_model)
     ChecksumMismatch,   // an uploaded file does not have its announced SHA-256
-    QuotaExceeded,      // the upload would exceed the user's quota
+    QuotaExceeded,      // a per-user limit: upload quota, jobs in total, jobs waiting
     NoSpace,            // the upload would leave less than the daemon's reserve free
     ExceedsLimits,      // the job asks for more cores than the daemon may ever run
     UnknownJob,         // no such job (or not the caller's)
@@ -66,6 +66,8 @@ enum class Code {
     KeyConflict,        // idempotency key reused with a different request
     NoSuchFile,         // the file is not (or not yet) a complete result of the job
     FileChanged,        // the file's content changed since the manifest the client used
+    Busy,               // the daemon holds too many unread replies for this connection or user
+    Unauthorized,       // the connection's CURVE key is no longer in authorized_clients
     Internal,           // the daemon failed (I/O); nothing was changed
 };
 const char* to_string(Code code);
