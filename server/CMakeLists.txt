@@ -23,6 +23,7 @@ add_library(dlsm_server STATIC
   src/server_requests.cpp
   src/server_jobs.cpp
   src/auth.cpp
+  src/reply_ledger.cpp
 )
 target_include_directories(dlsm_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_server

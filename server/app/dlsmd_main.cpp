@@ -1,6 +1,8 @@
 // dlsmd: the dlsm job daemon (docs/PROTOCOL.md).
 //   dlsmd [--foreground] [--state-dir DIR] [--endpoint EP] [--max-jobs N] [--max-cores N]
 //         [--retention 7d] [--quota 50G] [--min-free 256M] [--cancel-grace 20s]
+//         [--max-user-jobs 1000] [--max-user-queued 100]
+//         [--max-unread-per-connection 72M] [--max-unread-per-user 256M]
 //         [--solver PATH] [--mpirun PATH] [--mpirun-arg ARG]... [--log-level info]
 // Without --foreground it detaches (own session, logs in STATE_DIR/dlsmd.log) and returns once
 // it listens, printing the endpoint; exit status 0 when it is serving, 3 when another dlsmd
@@ -249,6 +251,7 @@ int main(int argc, char** argv) {
     std::string state_dir, solver, mpirun, log_level = "info";
     double retention = 7 * 86400, grace = 20, upload_timeout = 3600;
     long long quota = 0, min_free = 256ll << 20;
+    long long unread_conn = cfg.max_unread_connection_bytes, unread_user = cfg.max_unread_user_bytes;
     app.add_flag("--foreground", foreground, "stay in the foreground, log to stderr (tests, systemd)");
     app.add_option("--state-dir", state_dir, "state folder (default $DLSM_STATE_DIR, $XDG_STATE_HOME/dlsm or ~/.local/state/dlsm)");
     app.add_option("--endpoint", cfg.endpoint, "ZeroMQ endpoint (default ipc://STATE_DIR/dlsmd.sock; tcp://127.0.0.1:* picks a port)");
@@ -258,6 +261,27 @@ int main(int argc, char** argv) {
     app.add_option("--retention", retention, "finished jobs are deleted this long after they end (e.g. 7d)")
         ->transform(duration_validator());
     app.add_option("--quota", quota, "upload quota per user (e.g. 50G; 0: none)")->transform(size_validator());
+    app.add_option("--max-user-jobs", cfg.max_user_jobs,
+                   "jobs a user may hold in any state, until closed or deleted by --retention (default 1000)")
+        ->check(CLI::Range(1, 1000000));
+    app.add_option("--max-user-queued", cfg.max_user_queued,
+                   "jobs of a user that may wait, uploading or queued (default 100)")
+        ->check(CLI::Range(1, 1000000));
+    // At least one largest chunk and its header fit; below 72M a client with a large --window
+    // may be refused.
+    const auto at_least_a_chunk = CLI::Validator(
+        [](std::string& in) -> std::string {
+            return std::stoll(in) >= (1ll << 20) + 4096 ? std::string() : "must be at least 1M + 4K (one chunk)";
+        },
+        "");
+    app.add_option("--max-unread-per-connection", unread_conn,
+                   "replies a connection has not read that the daemon holds for it (default 72M; more: busy)")
+        ->transform(size_validator())
+        ->check(at_least_a_chunk);
+    app.add_option("--max-unread-per-user", unread_user,
+                   "replies all connections of a user have not read (default 256M; more: busy)")
+        ->transform(size_validator())
+        ->check(at_least_a_chunk);
     app.add_option("--min-free", min_free, "free disk space an upload must leave (e.g. 1G)")->transform(size_validator());
     app.add_option("--cancel-grace", grace, "time between SIGTERM and SIGKILL of a cancelled job")->transform(duration_validator());
     app.add_option("--upload-timeout", upload_timeout, "an upload without data this long is abandoned")
@@ -317,6 +341,8 @@ int main(int argc, char** argv) {
         cfg.upload_timeout_s = std::int64_t(upload_timeout);
         cfg.quota_bytes = quota;
         cfg.min_free_bytes = min_free;
+        cfg.max_unread_connection_bytes = unread_conn;
+        cfg.max_unread_user_bytes = unread_user;
         cfg.self_exe = self_executable();
         // The small dlsm-shepherd next to dlsmd starts fastest; else `dlsmd shepherd`.
         if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd"; ::access(s.c_str(), X_OK) == 0) {

@@ -72,7 +72,7 @@ void ZapHandler::handle_all() {
         if (!zmq::recv_multipart(sock_, std::back_inserter(req), zmq::recv_flags::dontwait))
             return;
         // version, request id, domain, address, identity, mechanism, credentials…
-        std::string status = "400", text = "refused", user;
+        std::string status = "400", text = "refused", user, metadata;
         if (req.size() >= 6 && req[0].to_string() == "1.0") {
             const std::string mechanism = req[5].to_string();
             if (mechanism == "CURVE" && req.size() >= 7 && req[6].size() == 32) {
@@ -83,6 +83,13 @@ void ZapHandler::handle_all() {
                     status = "200";
                     text = "OK";
                     user = it->second;
+                    // ZMTP metadata: name length (1 byte), name, value length (4 bytes, big
+                    // endian), value.
+                    const std::string name = kKeyProperty, value = z85;
+                    metadata.push_back(char(name.size()));
+                    metadata += name;
+                    for (int shift : {24, 16, 8, 0}) metadata.push_back(char((value.size() >> shift) & 0xff));
+                    metadata += value;
                 } else {
                     text = "client key not authorised";
                     spdlog::warn("refused a CURVE client from {}: key {} is not in {}",
@@ -95,12 +102,18 @@ void ZapHandler::handle_all() {
             }
         }
         const std::string request_id = req.size() >= 2 ? req[1].to_string() : std::string();
-        const std::vector<std::string> reply{"1.0", request_id, status, text, user, ""};
+        const std::vector<std::string> reply{"1.0", request_id, status, text, user, metadata};
         for (std::size_t i = 0; i < reply.size(); ++i) {
             sock_.send(zmq::buffer(reply[i]),
                        i + 1 < reply.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
         }
     }
+}
+
+bool ZapHandler::still_authorised(const std::string& key, const std::string& user) {
+    reload_if_changed();
+    const auto it = users_.find(key);
+    return it != users_.end() && it->second == user;
 }
 
 } // namespace dlsm::server

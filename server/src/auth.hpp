@@ -7,7 +7,10 @@
 // "User-Id" property). The routing id is never an identity.
 //
 // Single-threaded: the daemon's loop polls socket() and calls handle_all(); the file is read
-// again when it changes (size, mtime, inode), so keys are added without a restart.
+// again when it changes (size, mtime, inode), so keys are added without a restart. The ZAP reply
+// also names the client's key (metadata property kKeyProperty of every message of the
+// connection): the loop asks still_authorised() at every request, so a key removed from the
+// file loses its open connections at their next request.
 
 #include <sys/types.h>
 
@@ -27,6 +30,11 @@ public:
     zmq::socket_t& socket() { return sock_; }
     // Answers every pending ZAP request (non-blocking).
     void handle_all();
+    // Does authorized_clients (read again if it changed) still list `key` (Z85) as `user`?
+    bool still_authorised(const std::string& key, const std::string& user);
+
+    // The ZAP metadata property that carries the client's Z85 public key.
+    static constexpr const char* kKeyProperty = "X-Dlsm-Client-Key";
 
 private:
     void reload_if_changed();

@@ -14,9 +14,20 @@ namespace dlsm::server {
 
 namespace fs = std::filesystem;
 
+int Journal::fd() const {
+    if (!fd_) {
+        fd_.reset(::open(file_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0600));
+        if (!fd_) throw Error(ErrorCode::Io, file_.string() + ": cannot open: " + std::strerror(errno));
+    }
+    return fd_.get();
+}
+
+void Journal::release() {
+    if (!dirty_) fd_.reset();
+}
+
 Journal::Journal(fs::path file) : file_(std::move(file)) {
-    fd_.reset(::open(file_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0600));
-    if (!fd_) throw Error(ErrorCode::Io, file_.string() + ": cannot open: " + std::strerror(errno));
+    fd();
     // Index the complete lines; cut a torn tail.
     offsets_.push_back(0);
     std::int64_t pos = 0;
@@ -36,6 +47,7 @@ Journal::Journal(fs::path file) : file_(std::move(file)) {
         }
         ::fsync(fd_.get());
     }
+    fd_.reset(); // opened again when used (journal.hpp, "Descriptors")
 }
 
 std::int64_t Journal::append(nlohmann::json event) {
@@ -43,7 +55,7 @@ std::int64_t Journal::append(nlohmann::json event) {
     nlohmann::json line{{"seq", seq}, {"time", utc_now()}};
     for (auto& [k, v] : event.items()) line[k] = std::move(v);
     const std::string text = line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
-    write_all(fd_.get(), text.data(), text.size(), file_.string() + ": cannot append");
+    write_all(fd(), text.data(), text.size(), file_.string() + ": cannot append");
     offsets_.push_back(offsets_.back() + std::int64_t(text.size()));
     dirty_ = true;
     return seq;
@@ -61,7 +73,7 @@ nlohmann::json Journal::read_line(std::int64_t seq) const {
     const std::int64_t begin = offsets_[std::size_t(seq - 1)];
     const std::int64_t end = offsets_[std::size_t(seq)];
     std::string text(std::size_t(end - begin), '\0');
-    pread_full(fd_.get(), text.data(), text.size(), begin, file_.string() + ": cannot read");
+    pread_full(fd(), text.data(), text.size(), begin, file_.string() + ": cannot read");
     auto j = nlohmann::json::parse(text, nullptr, false);
     if (j.is_discarded() || !j.is_object()) {
         return {{"seq", seq}, {"type", "note"}, {"message", "event " + std::to_string(seq) + " is unreadable"}};

@@ -7,6 +7,11 @@
 // Crash safety: a torn last line (no newline, from a crash during write) is cut off when the
 // journal is opened; every complete line keeps its number. A line that is not JSON is served
 // as a "note" event saying so (the numbering never shifts).
+//
+// Descriptors: the file is open only while it is used. append(), read() and for_each() open it
+// when it is closed; release() closes it unless an append awaits its sync (the server loop
+// calls it after the syncs of each iteration), so an idle job holds no descriptor. The index of
+// line offsets stays in memory (8 bytes per event).
 
 #include <cstdint>
 #include <filesystem>
@@ -28,9 +33,13 @@ public:
     std::int64_t last() const { return std::int64_t(offsets_.size()) - 1; }
     // Appends {"seq": last()+1, "time": now, …event}; returns the number. Throws Error(Io).
     std::int64_t append(nlohmann::json event);
-    // fsync when something was appended since the last sync.
+    // fdatasync (on the descriptor the appends were written with) when something was appended
+    // since the last sync. Throws Error(Io).
     void sync();
     bool dirty() const { return dirty_; }
+    // Closes the file unless an append awaits its sync; the next use opens it again.
+    void release();
+    bool is_open() const { return bool(fd_); }
     // Events after `after`, at most `max`, in order.
     std::vector<nlohmann::json> read(std::int64_t after, std::size_t max) const;
     // Calls fn on every event in order (used once at load to rebuild in-memory state).
@@ -38,8 +47,10 @@ public:
 
 private:
     nlohmann::json read_line(std::int64_t seq) const;
+    // The open file (opened O_APPEND when closed). Throws Error(Io).
+    int fd() const;
     std::filesystem::path file_;
-    UniqueFd fd_;
+    mutable UniqueFd fd_;
     std::vector<std::int64_t> offsets_; // offsets_[k-1] = start of line k; back() = end of file
     bool dirty_ = false;
 };

@@ -110,8 +110,13 @@ void Server::open_socket() {
     sock_.set(zmq::sockopt::heartbeat_timeout, protocol::kHeartbeatTimeoutMs);
     sock_.set(zmq::sockopt::heartbeat_ttl, protocol::kHeartbeatTimeoutMs);
     sock_.set(zmq::sockopt::linger, 0);
-    sock_.set(zmq::sockopt::sndhwm, 10000);
-    sock_.set(zmq::sockopt::rcvhwm, 10000);
+    // High-water marks (messages per connection). Large replies are bounded in bytes by the
+    // ledger (admit()); what is never refused (pongs, acknowledgements, errors: < 1 KiB each)
+    // is bounded by the send HWM: at it a reply is dropped (ZMQ_ROUTER_MANDATORY: send() says
+    // EAGAIN instead of dropping silently; flush() logs it). Honest clients have at most
+    // kMaxWindow + a few requests in flight. The receive HWM only slows a sender down.
+    sock_.set(zmq::sockopt::sndhwm, 1000);
+    sock_.set(zmq::sockopt::rcvhwm, 1000);
     try {
         sock_.bind(ep);
     } catch (const zmq::error_t& e) {
@@ -128,7 +133,8 @@ void Server::open_socket() {
 
 int Server::run() {
     lock_state_dir();
-    // Many journals stay open: raise the descriptor limit to the hard limit.
+    // Each connection, upload and followed attempt holds descriptors (idle jobs none): raise
+    // the descriptor limit to the hard limit.
     rlimit rl{};
     if (::getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur < rl.rlim_max) {
         rl.rlim_cur = rl.rlim_max;
@@ -217,7 +223,7 @@ void Server::receive_all() {
         // daemon's own user (ipc in a 0700 folder, plain-text loopback TCP). libzmq attaches
         // the connection's metadata to the frames it received, not to the routing-id frame
         // the ROUTER makes up: it is read from the first frame of the message.
-        std::string user = cfg_.user;
+        std::string user = cfg_.user, key;
         bool have_user = false;
         protocol::Frames frames;
         bool more = id.more();
@@ -231,20 +237,36 @@ void Server::receive_all() {
                     if (const char* u = part.gets("User-Id"); u && *u) user = u;
                 } catch (const zmq::error_t&) {
                 }
+                if (zap_) {
+                    try {
+                        if (const char* k = part.gets(ZapHandler::kKeyProperty); k) key = k;
+                    } catch (const zmq::error_t&) {
+                    }
+                }
             }
             // Keep at most kMaxFrames + 1 frames: enough to refuse the message as too long.
             if (frames.size() <= protocol::kMaxFrames) frames.push_back(part.to_string());
         }
-        handle_frames(id.to_string(), user, frames);
+        handle_frames(id.to_string(), user, key, frames);
     }
 }
 
-void Server::handle_frames(const std::string& routing, const std::string& user, protocol::Frames& frames) {
+void Server::handle_frames(const std::string& routing, const std::string& user, const std::string& key,
+                           protocol::Frames& frames) {
     std::optional<std::uint64_t> req;
     if (frames.size() >= 3 && frames[2].size() <= protocol::kMaxHeaderBytes) {
         req = protocol::request_id_of(json::parse(frames[2], nullptr, false));
     }
+    ledger_.bind(routing, user, unix_ms());
     try {
+        // CURVE: the key must still be authorised, as the same user, at every request (a key
+        // removed from authorized_clients loses its open connections too).
+        if (zap_ && !zap_->still_authorised(key, user)) {
+            throw ProtocolError(Code::Unauthorized,
+                                "client key " + (key.empty() ? std::string("(unknown)") : key) + " of user " + user +
+                                    " is no longer in " + (cfg_.state_dir / "authorized_clients").string() +
+                                    ": ask the daemon's administrator (`dlsmd authorize`)");
+        }
         protocol::Message m = protocol::decode(frames);
         if (!protocol::is_request(m.type)) {
             throw ProtocolError(Code::UnknownType,
@@ -266,11 +288,32 @@ void Server::handle_frames(const std::string& routing, const std::string& user, 
 // ---------------------------------------------------------------------------------------------
 // Sending: everything goes through the outbox, sent by flush() after the journals are synced.
 
+void Server::admit(const std::string& routing, const std::string& user, std::int64_t reply_bytes) {
+    const std::int64_t conn = ledger_.connection_bytes(routing);
+    if (conn + reply_bytes > cfg_.max_unread_connection_bytes) {
+        throw ProtocolError(Code::Busy, "this connection has " + std::to_string(conn) +
+                                            " bytes of replies it has not read; with this one (up to " +
+                                            std::to_string(reply_bytes) +
+                                            ") they would exceed --max-unread-per-connection (" +
+                                            std::to_string(cfg_.max_unread_connection_bytes) +
+                                            " bytes): read the replies before asking for more");
+    }
+    const std::int64_t all = ledger_.user_bytes(user);
+    if (all + reply_bytes > cfg_.max_unread_user_bytes) {
+        throw ProtocolError(Code::Busy, "the connections of " + user + " have " + std::to_string(all) +
+                                            " bytes of replies they have not read; with this one (up to " +
+                                            std::to_string(reply_bytes) +
+                                            ") they would exceed --max-unread-per-user (" +
+                                            std::to_string(cfg_.max_unread_user_bytes) +
+                                            " bytes): read the replies before asking for more");
+    }
+}
+
 void Server::send(const std::string& routing, const protocol::Message& message) {
     Outgoing out;
     out.frames.emplace_back(routing.data(), routing.size());
     for (const auto& f : protocol::encode(message)) {
-        out.frames.emplace_back(f.data(), f.size());
+        out.frames.push_back(ledger_.frame(routing, f));
         outbox_bytes_ += f.size();
     }
     outbox_.push_back(std::move(out));
@@ -288,12 +331,15 @@ void Server::send_error(const std::string& routing, const ProtocolError& error,
 
 void Server::send_chunk(const std::string& routing, const json& header, const std::string& job,
                         const std::string& path, std::int64_t offset, std::int64_t length) {
-    zmq::message_t payload{std::size_t(length)};
+    char* buf = nullptr;
+    zmq::message_t payload = ledger_.frame(routing, std::size_t(length), &buf);
     const UniqueFd dir = open_dir(store_.results_dir(job));
-    read_result_chunk(dir.get(), path, offset, length, static_cast<char*>(payload.data()));
+    read_result_chunk(dir.get(), path, offset, length, buf);
     Outgoing out;
     out.frames.emplace_back(routing.data(), routing.size());
-    for (const auto& f : protocol::encode(protocol::Message(Type::Chunk, header))) out.frames.emplace_back(f.data(), f.size());
+    for (const auto& f : protocol::encode(protocol::Message(Type::Chunk, header))) {
+        out.frames.push_back(ledger_.frame(routing, f));
+    }
     out.frames.push_back(std::move(payload));
     outbox_bytes_ += std::size_t(length);
     outbox_.push_back(std::move(out));
@@ -302,13 +348,15 @@ void Server::send_chunk(const std::string& routing, const json& header, const st
 
 void Server::flush() {
     for (auto& [id, e] : jobs_) {
-        if (e.journal && e.journal->dirty()) {
+        if (!e.journal) continue;
+        if (e.journal->dirty()) {
             try {
                 e.journal->sync();
             } catch (const Error& err) {
                 spdlog::error("{}", err.what());
             }
         }
+        e.journal->release(); // an idle job holds no descriptor (journal.hpp)
     }
     for (auto& out : outbox_) {
         try {
@@ -396,6 +444,7 @@ void Server::recover() {
                 ++e.log_events;
             }
         });
+        e.journal->release(); // one job's journal open at a time while recovering
         e.progress_offset = std::max(e.progress_offset, e.job.current().progress_start);
         if (!e.job.client.empty()) submit_keys_[{e.job.owner, e.job.client, e.job.key}] = id;
         if (last_state != protocol::to_string(e.job.state()) || last_state_attempt != attempt) {

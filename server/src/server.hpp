@@ -19,6 +19,16 @@ struct ServerConfig {
     int max_cores = 0;                    // Σ ranks × threads of running jobs (0: this machine's)
     std::int64_t retention_s = 7 * 24 * 3600; // finished jobs are deleted this long after the end
     std::int64_t quota_bytes = 0;         // per user, uploaded models (0: no quota)
+    // Per user: jobs held in any state (until closed or deleted by retention), and jobs waiting
+    // (uploading or queued). Beyond them `submit` (and `restart`) get quota_exceeded.
+    int max_user_jobs = 1000;
+    int max_user_queued = 100;
+    // Replies the daemon holds that their client has not read (bytes): per connection and per
+    // user. Beyond them requests for large replies (chunk_get, log_read, list, manifest, events,
+    // status) get `busy`. The per-connection default is above the largest window an honest
+    // client may use (kMaxWindow × kMaxChunkBytes = 64 MiB) with 8 MiB to spare.
+    std::int64_t max_unread_connection_bytes = 72ll << 20;
+    std::int64_t max_unread_user_bytes = 256ll << 20;
     std::int64_t min_free_bytes = 256ll << 20; // free space an upload must leave
     double cancel_grace_s = 20;           // SIGTERM → SIGKILL of the whole session
     std::int64_t upload_timeout_s = 3600; // an upload idle this long is abandoned

@@ -29,6 +29,7 @@
 #include "auth.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
+#include "reply_ledger.hpp"
 #include "server.hpp"
 #include "transfer.hpp"
 #include "validator.hpp"
@@ -84,7 +85,13 @@ private:
     void open_socket();
     void recover();
     void receive_all();
-    void handle_frames(const std::string& routing, const std::string& user, protocol::Frames& frames);
+    // `key`: the connection's CURVE public key (Z85; "" on ipc and plain-text endpoints).
+    void handle_frames(const std::string& routing, const std::string& user, const std::string& key,
+                       protocol::Frames& frames);
+    // Refuses (ProtocolError(Busy), naming the limit and its value) a request whose reply of up
+    // to `reply_bytes` would take the unread replies of its connection above
+    // cfg_.max_unread_connection_bytes or of its user above cfg_.max_unread_user_bytes.
+    void admit(const std::string& routing, const std::string& user, std::int64_t reply_bytes);
     void send(const std::string& routing, const protocol::Message& message);
     void send_error(const std::string& routing, const protocol::ProtocolError& error,
                     std::optional<std::uint64_t> req, const nlohmann::json& extra = {});
@@ -139,6 +146,9 @@ private:
     void reply_events(const Parked& p, JobEntry& e);
     nlohmann::json summary(const JobEntry& e, bool detailed) const;
     std::int64_t used_quota(const std::string& user) const;
+    // Refuses (ProtocolError(QuotaExceeded), naming the limit and its value) one more job of
+    // `user` (`waiting`: one more job uploading or queued; a restart adds only a waiting one).
+    void check_job_limits(const std::string& user, bool new_job) const;
     std::int64_t reserved_upload_bytes() const;
 
     ServerConfig cfg_;
@@ -161,6 +171,7 @@ private:
         std::vector<zmq::message_t> frames; // [routing id, protocol frames…]
     };
     std::vector<Outgoing> outbox_;
+    ReplyLedger ledger_; // every frame sent is made by it (unread replies per connection, user)
     std::size_t outbox_bytes_ = 0;
     bool stop_ = false;
     std::int64_t next_housekeeping_ms_ = 0;

@@ -444,6 +444,7 @@ void Server::housekeeping() {
         remove_job(id);
     }
     store_.purge_keys(std::max<std::int64_t>(cfg_.retention_s, 24 * 3600) * 1000);
+    ledger_.forget_idle(now, 10 * 60 * 1000);
 }
 
 void Server::remove_job(const std::string& id) {
@@ -558,6 +559,29 @@ std::int64_t Server::used_quota(const std::string& user) const {
         if (e.job.owner == user && e.job.state() != JobState::Rejected) n += e.job.input_bytes();
     }
     return n;
+}
+
+void Server::check_job_limits(const std::string& user, bool new_job) const {
+    int total = 0, waiting = 0;
+    for (const auto& [id, e] : jobs_) {
+        if (e.job.owner != user) continue;
+        ++total;
+        if (e.job.state() == JobState::Uploading || e.job.state() == JobState::Queued) ++waiting;
+    }
+    if (new_job && total >= cfg_.max_user_jobs) {
+        throw ProtocolError(Code::QuotaExceeded, user + " has " + std::to_string(total) +
+                                                     " jobs; the daemon keeps at most " +
+                                                     std::to_string(cfg_.max_user_jobs) +
+                                                     " per user (--max-user-jobs): close finished jobs "
+                                                     "(`dlsm close JOB`) first");
+    }
+    if (waiting >= cfg_.max_user_queued) {
+        throw ProtocolError(Code::QuotaExceeded, user + " has " + std::to_string(waiting) +
+                                                     " jobs waiting (uploading or queued); at most " +
+                                                     std::to_string(cfg_.max_user_queued) +
+                                                     " may wait per user (--max-user-queued): let them start "
+                                                     "or cancel some first");
+    }
 }
 
 std::int64_t Server::reserved_upload_bytes() const {

@@ -31,6 +31,10 @@ using protocol::Type;
 namespace {
 
 constexpr std::size_t kListBytes = 48 * 1024; // a reply's list stops growing here ("more": true)
+// What admit() reserves for a reply: a page of a list (kListBytes and one entry more) or a job's
+// status, at most one header; a chunk or log_data: its payload and a header.
+constexpr std::int64_t kPageReplyBytes = std::int64_t(protocol::kMaxHeaderBytes);
+constexpr std::int64_t kPayloadHeaderBytes = 4096;
 
 std::uint64_t req_of(const HeaderReader& r) {
     return std::uint64_t(r.integer("req", 0, std::int64_t(1) << 53));
@@ -131,6 +135,7 @@ void Server::on_submit(const std::string& routing, const std::string& user, cons
                                 " (dlsmd --max-cores)",
                             "header.spec");
     }
+    check_job_limits(user, true);
     std::int64_t total = 0;
     for (const auto& f : q.files) total += f.size;
     if (cfg_.quota_bytes > 0 && used_quota(user) + total > cfg_.quota_bytes) {
@@ -228,6 +233,7 @@ void Server::on_list(const std::string& routing, const std::string& user, const 
     const std::string after = r.opt_string("after", 0, 64).value_or("");
     r.finish();
     no_payload(m);
+    admit(routing, user, kPageReplyBytes);
     json jobs = json::array();
     std::size_t bytes = 0;
     bool more = false;
@@ -250,6 +256,7 @@ void Server::on_status(const std::string& routing, const std::string& user, cons
     JobEntry& e = owned_job(user, r);
     r.finish();
     no_payload(m);
+    admit(routing, user, kPageReplyBytes);
     send(routing, protocol::Message(Type::JobStatus, {{"req", req}, {"job", summary(e, true)}, {"epoch", epoch_}}));
 }
 
@@ -265,6 +272,7 @@ void Server::on_events(const std::string& routing, const std::string& user, cons
     const std::int64_t wait = r.opt_integer("wait_ms", 0, protocol::kMaxWaitMs).value_or(0);
     r.finish();
     no_payload(m);
+    admit(routing, user, kPageReplyBytes);
     p.deadline_ms = unix_ms() + wait;
     if (e.journal->last() > p.after || wait == 0) {
         reply_events(p, e);
@@ -339,6 +347,7 @@ json Server::mutate(JobEntry& e, Type op) {
             throw ProtocolError(Code::InvalidState,
                                 "job " + id + " is " + state + ": only a failed or cancelled job can be restarted");
         }
+        check_job_limits(e.job.owner, false); // the restarted job waits in the queue
         Attempt next;
         next.n = a.n + 1;
         next.state = JobState::Queued;
@@ -385,6 +394,7 @@ void Server::on_manifest(const std::string& routing, const std::string& user, co
     const std::string after = r.opt_string("after", 0, protocol::kMaxNameBytes).value_or("");
     r.finish();
     no_payload(m);
+    admit(routing, user, kPageReplyBytes);
     json files = json::array();
     std::size_t bytes = 0;
     bool more = false;
@@ -421,6 +431,8 @@ void Server::on_chunk_get(const std::string& routing, const std::string& user, c
     const std::string sha = r.string("sha256", 64, 64);
     r.finish();
     no_payload(m);
+    // Before the file is read: the window of a client that does not read is enforced here.
+    admit(routing, user, length + kPayloadHeaderBytes);
     const ResultFile* f = e.results.find(path);
     if (!f || !f->complete) {
         throw ProtocolError(Code::NoSuchFile,
@@ -460,11 +472,12 @@ void Server::on_log_read(const std::string& routing, const std::string& user, co
         throw ProtocolError(Code::InvalidField, "header.stream: must be \"stdout\" or \"stderr\"", "header.stream");
     }
     const int attempt = int(r.opt_integer("attempt", 1, e.job.current().n).value_or(e.job.current().n));
-    const std::int64_t offset = r.integer("offset", 0, INT64_MAX);
+    const std::int64_t offset = r.integer("offset", 0, protocol::kMaxFileBytes);
     const std::int64_t max = r.opt_integer("max", 1, std::int64_t(protocol::kMaxChunkBytes))
                                  .value_or(std::int64_t(protocol::kMaxChunkBytes));
     r.finish();
     no_payload(m);
+    admit(routing, user, max + kPayloadHeaderBytes);
     const fs::path file = store_.log_file(e.job.id, attempt, stream);
     std::string data;
     std::int64_t size = 0;

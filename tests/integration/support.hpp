@@ -251,8 +251,11 @@ private:
 // A raw protocol client: frames in, frames out (for bad input).
 class RawClient {
 public:
-    explicit RawClient(const std::string& endpoint) : sock_(ctx_, zmq::socket_type::dealer) {
+    // `setup` sets socket options before the connect (CURVE keys, buffer sizes).
+    explicit RawClient(const std::string& endpoint, const std::function<void(zmq::socket_t&)>& setup = {})
+        : sock_(ctx_, zmq::socket_type::dealer) {
         sock_.set(zmq::sockopt::linger, 0);
+        if (setup) setup(sock_);
         sock_.connect(endpoint);
     }
     void send_frames(const std::vector<std::string>& frames) {

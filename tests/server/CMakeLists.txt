@@ -22,3 +22,16 @@ add_dependencies(test_bad_input dlsm dlsmd dlsm-solve)
 add_test(NAME test_bad_input COMMAND test_bad_input)
 set_tests_properties(test_bad_input PROPERTIES LABELS "integration;server" PROCESSORS 2 TIMEOUT 300
                      ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
+
+# Limits that protect the daemon (unread replies, jobs per user, descriptors, revoked keys):
+# one ctest test per tag, each with its own daemon.
+add_executable(test_limits test_limits.cpp)
+target_link_libraries(test_limits PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+target_include_directories(test_limits PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
+target_compile_definitions(test_limits PRIVATE ${DLSM_ITEST_DEFS})
+add_dependencies(test_limits dlsm dlsmd dlsm-solve)
+foreach(tag reply-window job-limits fd revoke)
+  add_test(NAME limits.${tag} COMMAND test_limits "[${tag}]")
+  set_tests_properties(limits.${tag} PROPERTIES
+    LABELS "integration;server" PROCESSORS 2 TIMEOUT 120 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
+endforeach()
