@@ -13,6 +13,9 @@ endif()
 option(DLSM_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(DLSM_BUILD_TESTS "Build the test suite" ON)
 option(DLSM_NATIVE "Optimise for this machine's CPU (benchmarks only; results stay deterministic per binary)" OFF)
+# The libFuzzer build (tests/fuzz, docs/FUZZING.md, preset "fuzz"): clang++ only, dlsm_common
+# and the fuzz targets alone, every object built with ASan + UBSan and fuzzer coverage.
+option(DLSM_FUZZ "Build only dlsm_common and the libFuzzer targets of tests/fuzz (clang++)" OFF)
 
 # Warnings everywhere; floating-point contraction off so that a kernel gives the same bits
 # whatever the compiler decides to fuse (the determinism contract of docs/ARCHITECTURE.md).
@@ -30,6 +33,23 @@ if(DLSM_SANITIZE)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+
+if(DLSM_FUZZ)
+  # The parsers under fuzz live in common/; the solver, daemon and client (MPI, OpenMP, the
+  # main g++ build) are not part of this build.
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "DLSM_FUZZ needs clang++ (libFuzzer): cmake --preset fuzz")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+  find_package(HDF5 REQUIRED COMPONENTS C)
+  find_package(nlohmann_json 3.10 REQUIRED)
+  find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+  add_subdirectory(common)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(MPI REQUIRED COMPONENTS CXX)

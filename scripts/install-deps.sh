@@ -23,6 +23,7 @@ TEST_PACKAGES=(
   paraview python3-paraview                  # pvpython opens the merged XDMF in a test
   python3-h5py python3-numpy                 # result checks
   procps                                     # ps/pgrep for process-group checks
+  clang libclang-rt-14-dev                   # scripts/fuzz.sh: libFuzzer + ASan/UBSan (preset "fuzz")
 )
 
 mode=${1:-build}
