@@ -3,6 +3,7 @@
 find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (+ libzmq3-dev)
 add_library(dlsm_common STATIC
   src/error.cpp
+  src/untrusted_text.cpp
   src/model_config.cpp
   src/config_reader.cpp
   src/model_data.cpp

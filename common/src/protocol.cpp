@@ -6,6 +6,8 @@
 #include <limits>
 #include <utility>
 
+#include "untrusted_text.hpp"
+
 namespace dlsm::protocol {
 
 namespace {
@@ -237,7 +239,8 @@ Message decode(const std::vector<std::string_view>& frames, bool copy_payload) {
             },
             true);
     } catch (const json::exception& e) {
-        throw ProtocolError(Code::Malformed, std::string("the header is not valid JSON: ") + e.what());
+        throw ProtocolError(Code::Malformed,
+                            "the header is not valid JSON: " + text::json_error_text(e.what()));
     }
     if (too_deep) {
         throw ProtocolError(Code::Malformed, "the header nests deeper than " +
@@ -405,8 +408,9 @@ void HeaderReader::finish() const {
     if (allow_unknown_) return;
     for (const auto& [key, value] : object_.items()) {
         if (std::find(seen_.begin(), seen_.end(), key) == seen_.end()) {
-            throw ProtocolError(Code::InvalidField, path_ + "." + key + ": unknown field",
-                                path_ + "." + key);
+            // The key is the peer's: shown shortened, or the error reply would not fit.
+            const std::string at = path_ + "." + text::shortened(key, text::kShownKeyBytes);
+            throw ProtocolError(Code::InvalidField, at + ": unknown field", at);
         }
     }
 }

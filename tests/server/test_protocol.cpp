@@ -289,3 +289,53 @@ TEST_CASE("the solver command is an argv vector with the job's ranks, threads an
                                         "--threads", "2", "--decomp", "2x2x1", "--restart", "-q"};
     CHECK(argv == want);
 }
+
+// Found by tests/fuzz (fuzz_protocol, fuzz_header): a refusal quoting an untrusted key or
+// token in full made an error reply larger than kMaxHeaderBytes, which encode() refuses, so
+// the daemon sent no answer at all. Untrusted text in messages is shortened.
+namespace {
+
+// The refusal of `f`, which must be a ProtocolError whose error reply encodes.
+ProtocolError refusal_of(const std::function<void()>& f) {
+    try {
+        f();
+    } catch (const ProtocolError& e) {
+        CHECK_NOTHROW(encode(Message(Type::Error, error_header(e, 7))));
+        return e;
+    }
+    FAIL("no ProtocolError");
+    return ProtocolError(Code::Internal, "");
+}
+
+} // namespace
+
+TEST_CASE("an unknown field with a huge name is refused with a short message that encodes",
+          "[protocol][fuzz]") {
+    const std::string key(40000, 'k');
+    const json h{{"req", 1}, {key, 1}};
+    const ProtocolError e = refusal_of([&] {
+        HeaderReader r(h);
+        r.integer("req", 0, 10);
+        r.finish();
+    });
+    CHECK(e.code() == Code::InvalidField);
+    CHECK(std::string(e.what()).size() < 300);
+    CHECK(e.field().size() < 300);
+    CHECK(e.field().rfind("header.kkkk", 0) == 0);
+    CHECK_THAT(e.what(), Catch::Matchers::Contains("unknown field"));
+    // Short names are still shown in full.
+    const ProtocolError small = refusal_of([&] { HeaderReader(json{{"extra", 1}}).finish(); });
+    CHECK(small.field() == "header.extra");
+    CHECK(std::string(small.what()) == "header.extra: unknown field");
+}
+
+TEST_CASE("a header that is not JSON is refused with a short message even when a token is long",
+          "[protocol][fuzz]") {
+    // An unterminated string token of 65,000 bytes: nlohmann quotes the whole token.
+    const std::string header = "{\"" + std::string(65000, 'k') + "\x01\"}";
+    REQUIRE(header.size() <= kMaxHeaderBytes);
+    const ProtocolError e = refusal_of([&] { decode(frames("DLSM/1", "ping", header)); });
+    CHECK(e.code() == Code::Malformed);
+    CHECK(std::string(e.what()).size() < 1000);
+    CHECK_THAT(e.what(), Catch::Matchers::Contains("the header is not valid JSON"));
+}
