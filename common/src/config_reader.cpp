@@ -5,6 +5,8 @@
 #include <limits>
 #include <unordered_set>
 
+#include "untrusted_text.hpp"
+
 namespace dlsm::config {
 
 using nlohmann::json;
@@ -31,7 +33,9 @@ bool listed(const std::vector<std::string_view>& names, std::string_view name) {
 } // namespace
 
 std::string join(const std::string& path, std::string_view key) {
-    return path.empty() ? std::string(key) : path + "." + std::string(key);
+    // Keys come from the model.json: a long one is shown shortened (messages stay short).
+    const std::string shown = text::shortened(key, text::kShownKeyBytes);
+    return path.empty() ? shown : path + "." + shown;
 }
 
 std::string index(const std::string& path, std::size_t i) {
@@ -369,7 +373,7 @@ json parse_json_text(const std::string& text) {
         return json::parse(text, callback);
     } catch (const json::parse_error& e) {
         // what() is "[json.exception.parse_error.101] parse error at line 2, column 5: ...".
-        fail("", "malformed JSON: " + without_prefix(e.what()) + " (byte " +
+        fail("", "malformed JSON: " + text::json_error_text(without_prefix(e.what())) + " (byte " +
                      std::to_string(e.byte) + ")");
     } catch (const json::out_of_range& e) {
         // nlohmann refuses numbers beyond the double range while reading them (id 406:
@@ -379,7 +383,8 @@ json parse_json_text(const std::string& text) {
         const std::size_t open = message.find('\'');
         const std::size_t close = message.rfind('\'');
         const std::string literal =
-            open < close ? message.substr(open + 1, close - open - 1) : std::string("the number");
+            open < close ? text::shortened(message.substr(open + 1, close - open - 1), 40)
+                         : std::string("the number");
         fail(guard.current_path(), literal + " is not a finite number (too large for a double)");
     }
 }

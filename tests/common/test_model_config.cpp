@@ -1007,3 +1007,37 @@ TEST_CASE("total_steps", "[model_config]") {
     CHECK_THROWS_AS(dlsm::total_steps(s, 1e-12), dlsm::ConfigError);
     CHECK_THROWS_AS(dlsm::total_steps(s, 0.0), dlsm::Error);
 }
+
+// Found by tests/fuzz (fuzz_model_json, fuzz_config_json): an error quoted an untrusted key or
+// JSON token in full, so a model.json with a 1 MB key gave a 1 MB message, which the daemon
+// then carries in the job's state (events, status replies). Messages quote untrusted text
+// shortened; short keys keep their exact path.
+TEST_CASE("errors about huge keys and tokens are short", "[model_config][errors][fuzz]") {
+    const std::string huge(100000, 'k');
+    const auto short_error = [](const std::string& text) {
+        try {
+            (void)dlsm::parse_model_config_text(text);
+        } catch (const dlsm::ConfigError& e) {
+            INFO("error: " << std::string(e.what()).substr(0, 300));
+            CHECK(std::string(e.what()).size() < 1000);
+            CHECK(e.path().size() < 200);
+            return std::string(e.what());
+        }
+        FAIL("no ConfigError");
+        return std::string();
+    };
+    SECTION("an unknown key") {
+        const std::string m = short_error(with(minimal_model(), "/solver/" + huge, 1).dump());
+        CHECK_THAT(m, Contains("solver.kkkk"));
+        CHECK_THAT(m, Contains("unknown key"));
+        require_error(with(minimal_model(), "/solver/extra", 1), "solver.extra", {"unknown key"});
+    }
+    SECTION("a duplicate key") {
+        const std::string m = short_error("{\"" + huge + "\": 1, \"" + huge + "\": 2}");
+        CHECK_THAT(m, Contains("duplicate key"));
+    }
+    SECTION("a malformed token") {
+        const std::string m = short_error("{\"" + huge + "\x01\": 1}");
+        CHECK_THAT(m, Contains("malformed JSON"));
+    }
+}
