@@ -467,6 +467,14 @@ DatasetReader::DatasetReader(const Group& group, const std::string& name, Elemen
             group.fail(what + " has class " + class_name(cls) + ", expected " +
                        class_name(info.cls) + " (" + info.name + ")");
         }
+        // The element size is the file's: HDF5 sizes its conversion buffers by it (a corrupt
+        // type of gigabytes per element exhausts memory in H5Dread). We read numbers of at most
+        // 8 bytes.
+        const std::size_t bytes = H5Tget_size(type.get());
+        if (bytes == 0 || bytes > 8) {
+            group.fail(what + " has elements of " + std::to_string(bytes) + " bytes, expected " +
+                       info.name + " (at most 8 bytes)");
+        }
     }
 
     DataspaceHandle space(H5Dget_space(dataset_.get()));

@@ -435,3 +435,23 @@ TEST_CASE("particles.h5 reader: a group where a dataset should be", "[particles_
     CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
                Contains("/particles/volume is not a dataset"));
 }
+
+// Found by tests/fuzz (fuzz_particles_h5): a file whose integer type claimed 4 GiB per element
+// made HDF5 allocate conversion buffers of that size (out of memory) before any check. The
+// reader refuses elements wider than 8 bytes before reading.
+TEST_CASE("particles.h5 reader: elements wider than 8 bytes are refused before reading",
+          "[particles_h5][fuzz]") {
+    TempDir dir("particles");
+    const fs::path path = dir.path / "particles.h5";
+    dlsm::write_particles_h5(path, chain(3));
+    {
+        RawFile f(path);
+        f.remove("/particles/id");
+        const hid_t wide = H5Tcopy(H5T_STD_I64LE);
+        REQUIRE(H5Tset_size(wide, std::size_t(1) << 20) >= 0);
+        f.dataset("/particles/id", wide, {3});
+        H5Tclose(wide);
+    }
+    CHECK_THAT(error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel),
+               Contains("dataset /particles/id has elements of 1048576 bytes, expected int64"));
+}
