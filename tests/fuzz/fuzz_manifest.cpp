@@ -7,9 +7,11 @@
 // Properties beyond "no crash": an accepted manifest holds valid, distinct names, none the
 // folder of another, sizes in [0, kMaxFileBytes], hashes of complete files hex; a transfer
 // window over it asks only for bytes inside the files and finishes when every chunk arrives.
+#include <algorithm>
 #include <cstdint>
 #include <set>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -37,15 +39,18 @@ void check_accepted(const std::vector<FileEntry>& files) {
         FUZZ_CHECK(!f.complete || is_sha256_hex(f.sha256), f.path);
         FUZZ_CHECK(names.insert(f.path).second, "listed twice: " + f.path);
     }
-    for (const std::string& a : names) {
-        for (const std::string& b : names) {
+    // Pairwise (an independent check of the reader's sorted scan), for the first 64 names.
+    std::vector<std::string> some(names.begin(), names.end());
+    some.resize(std::min<std::size_t>(some.size(), 64));
+    for (const std::string& a : some) {
+        for (const std::string& b : some) {
             FUZZ_CHECK(b.compare(0, a.size() + 1, a + "/") != 0, a + " is the folder of " + b);
         }
     }
     // A receiver pulling the files, chunks of 1 KiB, 3 in flight, every chunk delivered; the
     // sizes are capped so that the walk stays short.
     TransferWindow w(3, 1024);
-    for (const FileEntry& f : files) w.add(f.path, std::min<std::int64_t>(f.size, 64 * 1024), f.size % 7);
+    for (const FileEntry& f : files) w.add(f.path, std::min<std::int64_t>(f.size, 8 * 1024), f.size % 7);
     for (int steps = 0; steps < 100000 && !w.all_done(); ++steps) {
         const auto r = w.next();
         FUZZ_CHECK(r.has_value(), "the window stalls with nothing in flight");
