@@ -15,3 +15,17 @@ foreach(tag flow fetch-running daemon-restart fetch-resume cancel queue)
   set_tests_properties(integration.${tag} PROPERTIES
     LABELS "integration" PROCESSORS 2 TIMEOUT 300 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
 endforeach()
+
+# Random and damaged frames against a live dlsmd over CURVE (test_frames.cpp): the daemon
+# stays up and serves a normal client afterwards. A few thousand messages, bounded to seconds.
+add_executable(test_frames test_frames.cpp)
+target_link_libraries(test_frames PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+target_include_directories(test_frames PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+add_dependencies(test_frames dlsm dlsmd dlsm-solve)
+target_compile_definitions(test_frames PRIVATE
+  DLSM_CLIENT_EXE="$<TARGET_FILE:dlsm>"
+  DLSM_DAEMON_EXE="$<TARGET_FILE:dlsmd>"
+  DLSM_SOLVER_EXE="$<TARGET_FILE:dlsm-solve>")
+add_test(NAME integration.frames COMMAND test_frames "[frames]")
+set_tests_properties(integration.frames PROPERTIES
+  LABELS "integration" PROCESSORS 2 TIMEOUT 120 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
