@@ -112,6 +112,11 @@ for t in "${targets[@]}"; do
           -artifact_prefix="$artifacts/" -max_len="$(max_len "$t")")
     d=$(dict "$t")
     [[ -n $d ]] && opts+=(-dict="$d")
+    # libhdf5 1.10.8 itself can loop on a damaged file (docs/FUZZING.md, "Findings"): not ours
+    # to fix, and contained in the daemon by the validator's deadline. The particles.h5 target
+    # runs its inputs in a child (fork mode) whose timeouts are recorded in the artifacts but
+    # not counted as findings; crashes, sanitizer reports, leaks and out-of-memory still are.
+    [[ $t == particles_h5 ]] && opts+=(-fork=1 -ignore_timeouts=1 -ignore_ooms=0 -ignore_crashes=0)
     dirs=("$corpus" "$seeds")
     [[ -d $regressions ]] && dirs+=("$regressions")
     echo "== fuzz_$t: $seconds s (log $log)"

@@ -2,7 +2,8 @@
 # The whole test suite from scratch: installs what it needs, configures and builds in a fresh
 # build folder, then runs every test through ctest (unit, MPI at 1/2/4 ranks, integration).
 #   ./scripts/test.sh            (root, or a user with sudo, on Debian 12)
-# Environment: DLSM_BUILD_DIR (default build/test), DLSM_JOBS (default: nproc).
+# Environment: DLSM_BUILD_DIR (default build/test), DLSM_JOBS (default: nproc),
+# DLSM_FUZZ_SECONDS (seconds per fuzz target, default 20; 0 skips fuzzing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/install-deps.sh test
@@ -11,5 +12,13 @@ jobs=${DLSM_JOBS:-$(nproc)}
 rm -rf "$build"
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo
 cmake --build "$build" -j "$jobs"
+# The fuzz targets (clang, ASan + UBSan; docs/FUZZING.md): a short run each, from their seeds and
+# regression inputs; any finding fails. DLSM_FUZZ_SECONDS=0 skips them.
+fuzz_seconds=${DLSM_FUZZ_SECONDS:-20}
+if ((fuzz_seconds > 0)); then
+  ./scripts/fuzz.sh --jobs "$jobs" --regress
+  ./scripts/fuzz.sh --no-build --seconds "$fuzz_seconds"
+fi
+# Last, so that its summary closes the output.
 cd "$build"
 ctest --output-on-failure -j "$jobs" --timeout 900

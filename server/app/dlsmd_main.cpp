@@ -249,7 +249,7 @@ int main(int argc, char** argv) {
     ServerConfig cfg;
     bool foreground = false;
     std::string state_dir, solver, mpirun, log_level = "info";
-    double retention = 7 * 86400, grace = 20, upload_timeout = 3600;
+    double retention = 7 * 86400, grace = 20, upload_timeout = 3600, validate_timeout = 30;
     long long quota = 0, min_free = 256ll << 20;
     long long unread_conn = cfg.max_unread_connection_bytes, unread_user = cfg.max_unread_user_bytes;
     app.add_flag("--foreground", foreground, "stay in the foreground, log to stderr (tests, systemd)");
@@ -285,6 +285,9 @@ int main(int argc, char** argv) {
     app.add_option("--min-free", min_free, "free disk space an upload must leave (e.g. 1G)")->transform(size_validator());
     app.add_option("--cancel-grace", grace, "time between SIGTERM and SIGKILL of a cancelled job")->transform(duration_validator());
     app.add_option("--upload-timeout", upload_timeout, "an upload without data this long is abandoned")
+        ->transform(duration_validator());
+    app.add_option("--validate-timeout", validate_timeout,
+                   "time the check of an uploaded model may take, plus 0.25 s per MiB of it (at most 1 h)")
         ->transform(duration_validator());
     app.add_option("--solver", solver, "dlsm-solve (default: next to dlsmd, ../solver/dlsm-solve, PATH)");
     app.add_option("--mpirun", mpirun, "mpirun (default: PATH)");
@@ -339,6 +342,7 @@ int main(int argc, char** argv) {
         cfg.retention_s = std::int64_t(retention);
         cfg.cancel_grace_s = grace;
         cfg.upload_timeout_s = std::int64_t(upload_timeout);
+        cfg.validate_timeout_ms = std::max<std::int64_t>(std::int64_t(validate_timeout * 1000), 1);
         cfg.quota_bytes = quota;
         cfg.min_free_bytes = min_free;
         cfg.max_unread_connection_bytes = unread_conn;

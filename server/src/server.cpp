@@ -56,7 +56,8 @@ Server::Server(ServerConfig config)
       backend_(make_local_backend(cfg_.shepherd.empty() ? std::vector<std::string>{cfg_.self_exe.string(), "shepherd"}
                                                         : cfg_.shepherd)),
       validator_(std::make_unique<Validator>(
-          std::vector<std::string>{cfg_.self_exe.string(), "validate-model", "--serve"})),
+          std::vector<std::string>{cfg_.self_exe.string(), "validate-model", "--serve"},
+          Validator::Deadline{cfg_.validate_timeout_ms, 250, std::max<std::int64_t>(cfg_.validate_timeout_ms, 3600000)})),
       ctx_(1), sock_(ctx_, zmq::socket_type::router) {}
 
 Server::~Server() = default;

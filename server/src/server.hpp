@@ -32,6 +32,8 @@ struct ServerConfig {
     std::int64_t min_free_bytes = 256ll << 20; // free space an upload must leave
     double cancel_grace_s = 20;           // SIGTERM → SIGKILL of the whole session
     std::int64_t upload_timeout_s = 3600; // an upload idle this long is abandoned
+    // The check of an upload may take this, plus 0.25 s per MiB of the model (Validator::Deadline).
+    std::int64_t validate_timeout_ms = 30000;
     std::filesystem::path solver;         // dlsm-solve
     std::filesystem::path mpirun;         // mpirun
     std::vector<std::string> mpirun_args; // extra mpirun arguments (admin's; users give none)

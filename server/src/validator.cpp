@@ -22,8 +22,33 @@ namespace dlsm::server {
 
 namespace fs = std::filesystem;
 
-Validator::Validator(std::vector<std::string> command, std::int64_t timeout_ms)
-    : command_(std::move(command)), timeout_ms_(timeout_ms) {}
+Validator::Validator(std::vector<std::string> command, Deadline deadline)
+    : command_(std::move(command)), deadline_(deadline) {}
+
+std::int64_t Validator::Deadline::for_bytes(std::uintmax_t bytes) const {
+    const std::uintmax_t mib = (bytes + (1u << 20) - 1) >> 20;
+    const std::uintmax_t room = std::uintmax_t(std::max<std::int64_t>(max_ms - base_ms, 0));
+    const std::uintmax_t extra = ms_per_mib > 0 ? std::min(mib, room / std::uintmax_t(ms_per_mib)) *
+                                                      std::uintmax_t(ms_per_mib)
+                                                : 0;
+    return std::min<std::int64_t>(base_ms + std::int64_t(extra), max_ms);
+}
+
+namespace {
+// Bytes of the regular files under `dir` (links not followed); what is unreadable counts 0.
+std::uintmax_t folder_bytes(const fs::path& dir) {
+    std::uintmax_t total = 0;
+    std::error_code ec;
+    for (fs::recursive_directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+        std::error_code size_ec;
+        if (it->is_regular_file(size_ec) && !it->is_symlink(size_ec)) {
+            const auto n = it->file_size(size_ec);
+            if (!size_ec) total += n;
+        }
+    }
+    return total;
+}
+} // namespace
 
 Validator::~Validator() { stop_helper(); }
 
@@ -98,6 +123,7 @@ void Validator::send_next() {
         }
     }
     busy_ = true;
+    timeout_ms_ = deadline_.for_bytes(folder_bytes(queue_.front().dir));
     started_ms_ = unix_ms();
 }
 
@@ -162,7 +188,9 @@ std::vector<Validator::Result> Validator::poll() {
             reaped = ::waitpid(pid_, &st, 0) == pid_;
         }
         reaped_status_ = -1;
-        std::string why = timed_out ? "the model validator took more than " + std::to_string(timeout_ms_ / 1000) + " s"
+        std::string why = timed_out ? "the model validator took more than " + std::to_string(timeout_ms_ / 1000) +
+                                                " s (the limit for a model of this size; a damaged HDF5 file can make "
+                                                "libhdf5 loop)"
                                     : "the model validator crashed on this model";
         if (!timed_out && reaped && WIFSIGNALED(st)) why += " (" + std::string(strsignal(WTERMSIG(st))) + ")";
         pid_ = -1;

@@ -26,8 +26,18 @@ public:
         std::string message; // why not (names the file and the field)
     };
 
+    // How long one validation may take: `base_ms` plus `ms_per_mib` per MiB of the model's
+    // files, at most `max_ms`. A hostile file can make libhdf5 itself spin (tests/fuzz found
+    // one); a small file must not hold the helper, which checks one upload at a time, for long.
+    struct Deadline {
+        std::int64_t base_ms = 30000;
+        std::int64_t ms_per_mib = 250; // 4 MiB/s: far below what load_model reads
+        std::int64_t max_ms = 3600000;
+        std::int64_t for_bytes(std::uintmax_t bytes) const;
+    };
+
     // `command`: the helper's argv, e.g. {".../dlsmd", "validate-model", "--serve"}.
-    explicit Validator(std::vector<std::string> command, std::int64_t timeout_ms = 600000);
+    explicit Validator(std::vector<std::string> command, Deadline deadline = {});
     ~Validator();
 
     // Queues `dir` of `job` (started at once when nothing else is being checked).
@@ -45,6 +55,8 @@ public:
     void reaped(pid_t pid, int status);
     // Unix ms at which poll() must look at the timeout (0: nothing running).
     std::int64_t deadline_ms() const { return busy_ ? started_ms_ + timeout_ms_ : 0; }
+    // The time allowed to the validation now running (or last run), ms.
+    std::int64_t timeout_ms() const { return timeout_ms_; }
 
 private:
     struct Item {
@@ -56,7 +68,8 @@ private:
     void send_next();
 
     std::vector<std::string> command_;
-    std::int64_t timeout_ms_;
+    Deadline deadline_;
+    std::int64_t timeout_ms_ = 0; // of the validation running
     pid_t pid_ = -1;
     int reaped_status_ = -1; // wait status when the reaper got the helper first
     UniqueFd in_, out_;

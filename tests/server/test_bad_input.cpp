@@ -4,6 +4,10 @@
 // events and result files are unchanged, and no job appeared).
 #include <catch2/catch.hpp>
 
+#include <fstream>
+#include <iterator>
+#include <map>
+
 #include <limits>
 
 #include "dlsm/common/hash.hpp"
@@ -100,6 +104,29 @@ json submit_header(json files, const std::string& key, int ranks = 1) {
 
 const std::string ok_header = R"({"req":1})";
 
+// Serves the daemon's chunk requests for `job` from `files` (path → bytes) until it sends
+// something else: the verdict on the upload.
+std::optional<Message> serve_upload(RawClient& c, const std::string& job, const std::map<std::string, std::string>& files,
+                                    milliseconds wait = seconds(10)) {
+    for (int i = 0; i < 1000; ++i) {
+        auto m = c.pushes.empty() ? c.receive(wait) : std::optional<Message>(c.pushes.front());
+        if (!c.pushes.empty()) c.pushes.erase(c.pushes.begin());
+        if (!m) return std::nullopt;
+        if (m->type != Type::UploadGet) return m;
+        const std::string path = m->header["path"];
+        const std::string& src = files.at(path);
+        const std::int64_t off = m->header["offset"], len = m->header["length"];
+        c.send_frames(dlsm::protocol::encode(Message(Type::UploadChunk, {{"job", job}, {"path", path}, {"offset", off}},
+                                                     {src.substr(std::size_t(off), std::size_t(len))})));
+    }
+    return std::nullopt;
+}
+
+std::string file_bytes(const fs::path& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
 } // namespace
 
 TEST_CASE("malformed frames or JSON: malformed, and the daemon keeps serving", "[bad]") {
@@ -181,23 +208,7 @@ TEST_CASE("invalid model: invalid_model after the upload, the job rejected; the 
     const auto r = c.call(Type::Submit, submit_header(model_files(dlsm::sha256_hex(model), std::int64_t(model.size())), "bad-model"));
     REQUIRE(r.type == Type::Submitted);
     const std::string job = r.header["job"];
-    // Serve the daemon's chunk requests until it answers with the verdict.
-    std::optional<Message> verdict;
-    for (int i = 0; i < 100 && !verdict; ++i) {
-        auto m = c.pushes.empty() ? c.receive(seconds(10)) : std::optional<Message>(c.pushes.front());
-        if (!c.pushes.empty()) c.pushes.erase(c.pushes.begin());
-        REQUIRE(m);
-        if (m->type == Type::UploadGet) {
-            const std::string path = m->header["path"];
-            const std::string& src = path == "model.json" ? model : std::string("junk");
-            const std::int64_t off = m->header["offset"], len = m->header["length"];
-            c.send_frames(dlsm::protocol::encode(
-                Message(Type::UploadChunk, {{"job", job}, {"path", path}, {"offset", off}},
-                        {src.substr(std::size_t(off), std::size_t(len))})));
-        } else {
-            verdict = m;
-        }
-    }
+    const auto verdict = serve_upload(c, job, {{"model.json", model}, {"particles.h5", "junk"}});
     REQUIRE(verdict);
     CHECK(verdict->type == Type::Error);
     CHECK(verdict->header["code"] == "invalid_model");
@@ -351,4 +362,40 @@ TEST_CASE("events: an `after` beyond the journal is named, and no request stalls
     call_error(c, Type::Events, {{"job", fx().job}, {"after", last + 1}}, "invalid_field");
     check_serving(c);
     CHECK(snapshot() == before);
+}
+
+// A particles.h5 found by tests/fuzz on which libhdf5 1.10.8 itself spins (reading the
+// `format` attribute): the validator's deadline, scaled to the model's size, ends it; the job
+// is rejected saying so, and the next upload is checked as usual.
+TEST_CASE("a model that hangs libhdf5: rejected at the validator's deadline, the next model checked", "[bad]") {
+    TempDir tmp{"hang"};
+    make_bar(tmp.path / "model", 100, 1, 1.0);
+    Daemon d(tmp.path / "state", {"--validate-timeout", "1s"});
+    RawClient c(d.endpoint());
+    const std::string model = file_bytes(tmp.path / "model" / "model.json");
+    const std::string good = file_bytes(tmp.path / "model" / "particles.h5");
+    const std::string hang = file_bytes(fs::path(DLSM_TEST_DATA) / "hangs-libhdf5.h5");
+    REQUIRE(hang.size() > 1000);
+    const auto submit = [&](const std::string& particles, const std::string& key) {
+        json files = json::array({{{"path", "model.json"}, {"size", model.size()}, {"sha256", dlsm::sha256_hex(model)}},
+                                  {{"path", "particles.h5"}, {"size", particles.size()}, {"sha256", dlsm::sha256_hex(particles)}}});
+        const auto r = c.call(Type::Submit, submit_header(files, key));
+        REQUIRE(r.type == Type::Submitted);
+        return r.header["job"].get<std::string>();
+    };
+    const std::string bad = submit(hang, "hang");
+    const auto verdict = serve_upload(c, bad, {{"model.json", model}, {"particles.h5", hang}}, seconds(20));
+    REQUIRE(verdict);
+    CHECK(verdict->header.value("code", std::string()) == "invalid_model");
+    const auto st = c.call(Type::Status, {{"job", bad}});
+    CHECK(st.header["job"]["state"] == "rejected");
+    CHECK(st.header["job"]["message"].get<std::string>().find("took more than 1 s") != std::string::npos);
+    // The helper was replaced: a good model is accepted.
+    const std::string ok = submit(good, "good");
+    const auto next = serve_upload(c, ok, {{"model.json", model}, {"particles.h5", good}}, seconds(20));
+    REQUIRE(next);
+    CHECK(next->type == Type::UploadDone);
+    const auto st2 = c.call(Type::Status, {{"job", ok}});
+    CHECK(st2.header["job"]["state"] != "rejected");
+    REQUIRE(d.alive());
 }
