@@ -30,7 +30,8 @@ target_link_libraries(dlsm_server
 target_compile_definitions(dlsm_server PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
 
 add_executable(dlsmd app/dlsmd_main.cpp)
-target_link_libraries(dlsmd PRIVATE dlsm_server CLI11::CLI11)
+# dlsm_physics: `dlsmd validate-model` runs the solver's set-up checks (physics::preflight)
+target_link_libraries(dlsmd PRIVATE dlsm_server dlsm_physics CLI11::CLI11)
 add_dependencies(dlsmd dlsm-shepherd) # dlsmd runs the dlsm-shepherd next to it
 target_compile_definitions(dlsmd PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
 

@@ -7,6 +7,7 @@ add_library(dlsm_physics STATIC
   physics/src/halo.cpp
   physics/src/local_model.cpp
   physics/src/micro_params.cpp
+  physics/src/preflight.cpp
   physics/src/reduce.cpp
   physics/src/simulation.cpp
   physics/src/structured.cpp

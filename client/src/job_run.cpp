@@ -15,6 +15,7 @@
 #include "dlsm/common/collector.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/common/protocol_job.hpp"
+#include "dlsm/common/result_files.hpp"
 #include "dlsm/common/solver_exit.hpp"
 #include "job_connection.hpp"
 #include "job_process.hpp"
@@ -84,9 +85,18 @@ void run_local(RunArgs a) {
     const int status = child.wait();
     view.finish();
     if (status != kSolveCompleted) {
+        std::string why;
+        if (status == kSolveDiverged) {
+            // (run.json, written just before that exit, says at which step and why)
+            try {
+                const RunManifest m = read_run_manifest(a.out);
+                if (m.message) why = ": " + *m.message;
+            } catch (const Error&) {
+            }
+        }
         throw Error(status == kSolveBadInput ? ErrorCode::InvalidModel : ErrorCode::Io,
-                    fmt::format("the run failed: {} exited with status {} (results in {})", argv[0], status,
-                                a.out.string()));
+                    fmt::format("the run failed: {} exited with status {} (results in {}){}", argv[0], status,
+                                a.out.string(), why));
     }
     json done{{"event", "done"}, {"state", "completed"}, {"results", a.out.string()}};
     if (!a.no_merge) {

@@ -1,6 +1,8 @@
-// `dlsm validate MODEL_DIR [--json]`: loads and validates a model folder (load_model) and
-// prints a summary, or the error. Exit code 0 when valid, 2 when the model is invalid, 1 when
-// it cannot be read for another reason (exit_code() in cli_support.hpp).
+// `dlsm validate MODEL_DIR [--json]`: loads and validates a model folder (load_model), runs the
+// solver's set-up checks on it (physics::preflight: micro parameters, boundaries, the stable
+// time step against solver.dt, the number of steps) and prints a summary, or the error. Exit
+// code 0 when valid, 2 when the model is invalid (or dlsm-solve would refuse it), 1 when it
+// cannot be read for another reason (exit_code() in cli_support.hpp).
 #include <iostream>
 #include <memory>
 
@@ -11,6 +13,7 @@
 #include "cli_support.hpp"
 #include "commands.hpp"
 #include "dlsm/common/model_data.hpp"
+#include "dlsm/physics/preflight.hpp"
 
 namespace dlsm::client {
 
@@ -21,7 +24,7 @@ struct ValidateOptions {
     bool json = false;
 };
 
-nlohmann::json summary_json(const Model& model) {
+nlohmann::json summary_json(const Model& model, const physics::PreflightReport& run) {
     const ModelConfig& c = model.config;
     nlohmann::json j;
     j["valid"] = true;
@@ -57,10 +60,14 @@ nlohmann::json summary_json(const Model& model) {
     // SC-18 closed form; for other lattices an estimate (the solver measures the limit).
     j["dt_critical_estimate"] = builders::critical_dt_estimate(c);
     j["steps_estimate"] = builders::steps_estimate(c);
+    // What dlsm-solve will use (its set-up, run serially).
+    j["dt_critical"] = run.time_step.critical;
+    j["dt_used"] = run.time_step.dt;
+    j["steps_total"] = run.steps;
     return j;
 }
 
-void print_summary(const Model& model) {
+void print_summary(const Model& model, const physics::PreflightReport& checked) {
     const ModelConfig& c = model.config;
     std::string materials;
     for (const MaterialConfig& m : c.materials) {
@@ -89,14 +96,17 @@ void print_summary(const Model& model) {
               << fmt::format("  materials:   {}\n", materials)
               << fmt::format("  boundaries:  {}\n", boundaries.empty() ? "none" : boundaries)
               << fmt::format("  probes:      {}\n", probes.empty() ? "none" : probes)
-              << fmt::format("  run:         {} (about {} steps at dt {:g} s)\n", run,
-                             builders::steps_estimate(c), builders::dt_estimate(c));
+              << fmt::format("  run:         {} ({} steps at dt {:g} s; dt_crit {:g} s, {})\n", run,
+                             checked.steps, checked.time_step.dt, checked.time_step.critical,
+                             checked.time_step.source);
 }
 
 void run_validate(const ValidateOptions& o) {
     Model model;
+    physics::PreflightReport checked;
     try {
         model = load_model(o.dir);
+        checked = physics::preflight(model.config, model.data);
     } catch (const Error& e) {
         const std::string what = e.what();
         const std::string message =
@@ -111,9 +121,9 @@ void run_validate(const ValidateOptions& o) {
         throw CommandExit(exit_code(e.code()));
     }
     if (o.json) {
-        std::cout << summary_json(model).dump(2) << "\n";
+        std::cout << summary_json(model, checked).dump(2) << "\n";
     } else {
-        print_summary(model);
+        print_summary(model, checked);
     }
 }
 

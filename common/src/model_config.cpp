@@ -214,15 +214,19 @@ void check_poisson_ratio(const ObjectReader& r, const MaterialConfig& m) {
                written + " is not supported for a material whose bonds can break (" + breakable +
                    "): allowed -1 < nu <= " + breakable_max + ". " + negative_shear +
                    ", and a lattice with broken bonds or irregular surfaces is then unstable " +
-                   reference + ". Use an elastic law for " + breakable_max +
-                   " < nu <= " + elastic_max + ".");
+                   reference + "." +
+                   (kMaxPoissonElastic > kMaxPoissonBreakable
+                        ? " Use an elastic law for " + breakable_max + " < nu <= " + elastic_max + "."
+                        : std::string()));
     }
+    // (kMaxPoissonElastic: model_config.hpp says why it is 1/4 too)
     if (breakable.empty() && m.poisson_ratio > kMaxPoissonElastic) {
         r.fail("poisson_ratio",
                written + " is not supported for an elastic material: allowed -1 < nu <= " +
                    elastic_max + ". " + negative_shear +
-                   "; an intact lattice of unbreakable bonds stays stable only up to nu = " +
-                   elastic_max + " " + reference + ".");
+                   ", and then a particle with an incomplete bond shell (a free surface, a hole) "
+                   "can move against it: a block with 10 % of its particles removed diverges at "
+                   "nu = 0.26 " + reference + ".");
     }
 }
 

@@ -35,6 +35,7 @@
 #include "dlsm/common/curve_keys.hpp"
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/model_data.hpp"
+#include "dlsm/physics/preflight.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 #include "server.hpp"
@@ -113,10 +114,14 @@ fs::path find_solver(const fs::path& self) {
                       "cannot find dlsm-solve (next to dlsmd, in ../solver/ or in PATH): give --solver PATH");
 }
 
-// One JSON line {valid, code?, message?} for the model folder `dir`; the status 0, 2 or 1.
+// One JSON line {valid, code?, message?} for the model folder `dir`; the status 0, 2 or 1. The
+// checks of `dlsm validate`: load_model, then the solver's set-up (physics::preflight: the
+// stable time step against solver.dt, the number of steps, ...), so that a job accepted here
+// is not refused by dlsm-solve after mpirun has started.
 int validate_one(const fs::path& dir) {
     try {
-        dlsm::load_model(dir);
+        const dlsm::Model model = dlsm::load_model(dir);
+        dlsm::physics::preflight(model.config, model.data);
         std::cout << nlohmann::json{{"valid", true}}.dump() << std::endl;
         return 0;
     } catch (const dlsm::Error& e) {

@@ -15,6 +15,7 @@
 
 #include "dlsm/common/error.hpp"
 #include "dlsm/common/protocol_names.hpp"
+#include "dlsm/common/result_files.hpp"
 #include "dlsm/common/solver_exit.hpp"
 #include "server_impl.hpp"
 #include "spawn.hpp"
@@ -52,6 +53,7 @@ std::string exit_description(const ExitInfo& x) {
         switch (*x.exit_code) {
         case kSolveFailed: s = "the solver failed (exit 1): see `dlsm logs`"; break;
         case kSolveBadInput: s = "the solver refused the model or its options (exit 2): see `dlsm logs`"; break;
+        case kSolveDiverged: s = "the run diverged (exit 4): the model is unstable"; break;
         case kSolveInterrupted:
             s = "the solver was interrupted by a signal and wrote a checkpoint (exit 3): `dlsm restart` "
                 "continues it";
@@ -63,6 +65,19 @@ std::string exit_description(const ExitInfo& x) {
     }
     if (!x.message.empty()) s += "; " + x.message;
     return s;
+}
+
+// The message run.json of a failed run gives (why it failed: the step and the reason of a
+// diverged run), at most kMaxLogLine bytes; "" when there is none or it cannot be read.
+std::string run_failure(const fs::path& results) {
+    try {
+        if (!fs::exists(results / "run.json")) return {};
+        const RunManifest m = read_run_manifest(results);
+        if (m.status != RunStatus::Failed || !m.message) return {};
+        return m.message->substr(0, kMaxLogLine);
+    } catch (const std::exception&) {
+        return {};
+    }
 }
 
 } // namespace
@@ -352,7 +367,12 @@ void Server::check_attempt(JobEntry& e) {
         } else if (cancelling) {
             end_attempt(e, JobState::Cancelled, "cancelled by " + e.job.owner);
         } else {
-            end_attempt(e, JobState::Failed, exit_description(ob.exit));
+            std::string why = exit_description(ob.exit);
+            // (a diverged run wrote run.json just before it exited: its message is this run's)
+            if (ob.exit.exit_code && *ob.exit.exit_code == kSolveDiverged) {
+                if (const std::string m = run_failure(store_.results_dir(e.job.id)); !m.empty()) why += ": " + m;
+            }
+            end_attempt(e, JobState::Failed, why);
         }
         return;
     }

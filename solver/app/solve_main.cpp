@@ -86,5 +86,16 @@ int main(int argc, char** argv) {
     // mpirun closes the ranks' stdout while it forwards a signal: a progress line written then
     // must not kill the rank before it has written its checkpoint.
     std::signal(SIGPIPE, SIG_IGN);
-    return dlsm::driver::solve(opt, comm);
+    // solve() reports its own errors collectively and returns a kSolve* status; what still
+    // escapes it (a bug: an error thrown outside its handlers) must not abort the rank (exit
+    // 134, no message): its status and message, on this rank's stderr.
+    try {
+        return dlsm::driver::solve(opt, comm);
+    } catch (const dlsm::Error& e) {
+        std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
+        return dlsm::driver::exit_status(e);
+    } catch (const std::exception& e) {
+        std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
+        return dlsm::kSolveFailed;
+    }
 }

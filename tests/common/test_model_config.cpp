@@ -678,8 +678,7 @@ TEST_CASE("Poisson's ratio limits depend on whether bonds can break", "[model_co
                       {"0.3 is not supported for a material whose bonds can break (law "
                        "\"brittle\"): allowed -1 < nu <= 0.25.",
                        "k_s = 3E(1-4nu)/(alpha(1+nu)(1-2nu)) is negative",
-                       "docs/PHYSICS.md, \"Supported Poisson's ratios\"",
-                       "Use an elastic law for 0.25 < nu <= 0.35."});
+                       "docs/PHYSICS.md, \"Supported Poisson's ratios\""});
     }
     SECTION("the full message") {
         try {
@@ -691,8 +690,7 @@ TEST_CASE("Poisson's ratio limits depend on whether bonds can break", "[model_co
                   "can break (law \"brittle\"): allowed -1 < nu <= 0.25. Above 1/4 the shear "
                   "spring stiffness k_s = 3E(1-4nu)/(alpha(1+nu)(1-2nu)) is negative, and a "
                   "lattice with broken bonds or irregular surfaces is then unstable "
-                  "(docs/PHYSICS.md, \"Supported Poisson's ratios\"). Use an elastic law for "
-                  "0.25 < nu <= 0.35.");
+                  "(docs/PHYSICS.md, \"Supported Poisson's ratios\").");
         }
     }
     SECTION("0.3 with an elastic law and a breakable shear law") {
@@ -701,16 +699,17 @@ TEST_CASE("Poisson's ratio limits depend on whether bonds can break", "[model_co
         require_error(model, "materials[0].poisson_ratio",
                       {"0.3 is not supported", "(shear_law \"brittle\")", "nu <= 0.25"});
     }
-    SECTION("0.36 elastic") {
-        require_error(with(minimal_model(), "/materials/0/poisson_ratio", 0.36),
+    SECTION("0.26 elastic: a holed block diverges there (test_stability)") {
+        require_error(with(minimal_model(), "/materials/0/poisson_ratio", 0.26),
                       "materials[0].poisson_ratio",
-                      {"0.36 is not supported for an elastic material: allowed -1 < nu <= 0.35",
-                       "is negative", "docs/PHYSICS.md"});
+                      {"0.26 is not supported for an elastic material: allowed -1 < nu <= 0.25",
+                       "is negative", "10 % of its particles removed diverges at nu = 0.26",
+                       "docs/PHYSICS.md"});
     }
     SECTION("the limits themselves are accepted") {
         CHECK_NOTHROW(dlsm::parse_model_config(with(brittle, "/materials/0/poisson_ratio", 0.25)));
         CHECK_NOTHROW(
-            dlsm::parse_model_config(with(minimal_model(), "/materials/0/poisson_ratio", 0.35)));
+            dlsm::parse_model_config(with(minimal_model(), "/materials/0/poisson_ratio", 0.25)));
         CHECK_NOTHROW(
             dlsm::parse_model_config(with(minimal_model(), "/materials/0/poisson_ratio", -0.99)));
     }

@@ -3,7 +3,9 @@
 // perturbed dynamic runs that show which configurations grow without bound.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 
 #include "dlsm/common/error.hpp"
@@ -96,6 +98,69 @@ void remove_bonds(ModelData& data, double fraction, std::uint64_t seed) {
         kept.material.push_back(data.bonds.material[k]);
     }
     data.bonds = kept;
+}
+
+// Removes each particle with probability `fraction` (and its bonds): a block with holes, its
+// outline irregular inside and out.
+void remove_particles(ModelData& data, double fraction, std::uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> u(0, 1);
+    ParticleSet kept;
+    std::vector<std::int64_t> gone;
+    const ParticleSet& p = data.particles;
+    for (std::size_t i = 0; i < p.size(); ++i) {
+        if (u(rng) < fraction) {
+            gone.push_back(p.id[i]);
+            continue;
+        }
+        kept.id.push_back(p.id[i]);
+        kept.position.push_back(p.position[i]);
+        kept.volume.push_back(p.volume[i]);
+        kept.radius.push_back(p.radius[i]);
+        kept.material.push_back(p.material[i]);
+    }
+    std::sort(gone.begin(), gone.end());
+    const auto removed = [&](std::int64_t id) { return std::binary_search(gone.begin(), gone.end(), id); };
+    BondSet bonds;
+    for (std::size_t k = 0; k < data.bonds.size(); ++k) {
+        const auto& pair = data.bonds.pairs[k];
+        if (removed(pair[0]) || removed(pair[1])) continue;
+        bonds.pairs.push_back(pair);
+        bonds.material.push_back(data.bonds.material[k]);
+    }
+    data.particles = std::move(kept);
+    data.bonds = std::move(bonds);
+}
+
+// An elastic block of n³ sites with 10 % of its particles removed at random, perturbed at rest
+// (1e-6 m), no damping: the energy at the end over the energy at the start, and the first
+// divergence() the run reports on its rows (recorded every `every` steps).
+struct HoledRun {
+    double ratio = 1;
+    std::string divergence;
+    std::int64_t steps_run = 0;
+};
+
+HoledRun holed_run(double nu, int n, std::uint64_t seed, std::int64_t steps, std::int64_t every) {
+    auto c = test::elastic_config(1.0, nu, 1.0, 1.0);
+    auto data = test::block(c, {n, n, n});
+    remove_particles(data, 0.1, seed);
+    SerialRun run(c, data);
+    perturb(run->particles(), 1e-6, seed + 1);
+    HoledRun out;
+    double e0 = 0;
+    for (std::int64_t s = 0; s < steps; ++s) {
+        const bool rec = s % every == 0 || s + 1 == steps;
+        run->step(rec);
+        out.steps_run = s + 1;
+        if (!rec) continue;
+        const auto row = run->history_row();
+        if (s == 0) e0 = row.values[2];
+        out.ratio = row.values[2] / e0;
+        out.divergence = run->divergence(row);
+        if (!out.divergence.empty()) break;
+    }
+    return out;
 }
 
 ModelConfig unit_config(double nu, ShearForm form) {
@@ -231,6 +296,42 @@ TEST_CASE("time step: bounded at 0.9 and 0.98 dt_crit, refused above it", "[phys
     }
 }
 
+TEST_CASE("supported Poisson's ratios: an elastic block with holes diverges just above 1/4, "
+          "and the run says so", "[physics][nu-range][holed]") {
+    // 10 % of the particles of a 6^3 block removed (seed 1: a particle is left with 2 bonds):
+    // bounded at nu = 1/4 (k_s = 0, the energy is a sum of non-negative terms), divergent at
+    // 0.26 and at the 0.34 the elastic limit used to allow. divergence() reports the first
+    // history row whose energy passes the runaway bound, naming the step.
+    const HoledRun at_limit = holed_run(kMaxPoissonElastic, 6, 1, 20000, 500);
+    INFO("nu 0.25: ratio " << at_limit.ratio << ", " << at_limit.divergence);
+    CHECK(at_limit.divergence.empty());
+    CHECK(at_limit.ratio < 1.2);
+    for (double nu : {0.26, 0.34}) {
+        const HoledRun r = holed_run(nu, 6, 1, 20000, 500);
+        INFO("nu " << nu << ": " << r.divergence);
+        CHECK(r.steps_run < 20000); // stopped at the row that showed it
+        const std::string at = "the run diverged at step " + std::to_string(r.steps_run - 1);
+        CHECK(r.divergence.find(at) != std::string::npos);
+        CHECK(r.divergence.find("exceed the runaway bound") != std::string::npos);
+    }
+}
+
+TEST_CASE("divergence(): a non-finite history value, or energy past the runaway bound", "[physics][diverged]") {
+    auto c = unit_config(0.2, ShearForm::Energy);
+    const auto data = test::block(c, {4, 4, 4});
+    SerialRun run(c, data);
+    // Σ E V = 1 Pa × 64 m^3 (unit cells), nothing moving: the bound is 10^4 × 64 J.
+    CHECK(run->runaway_energy() == Approx(Simulation::kRunawayFactor * 64.0));
+    run->step(true);
+    HistoryRow row = run->history_row();
+    CHECK(run->divergence(row).empty());
+    row.values[1] = -0.6 * run->runaway_energy();
+    row.values[0] = 0.5 * run->runaway_energy();
+    CHECK(run->divergence(row).find("the run diverged at step 0") != std::string::npos);
+    row.values = {0, 0, 0, std::numeric_limits<double>::quiet_NaN()};
+    CHECK(run->divergence(row).find("broken_bonds is nan") != std::string::npos);
+}
+
 TEST_CASE("supported Poisson's ratios: perturbed dynamic runs", "[physics][nu-range]") {
     // A damaged lattice (30 % of bonds removed at random) and intact shapes, perturbed at rest,
     // no damping: a stable configuration keeps its energy, an unstable one grows exponentially.
@@ -252,7 +353,8 @@ TEST_CASE("supported Poisson's ratios: perturbed dynamic runs", "[physics][nu-ra
         INFO("nu 0.3 (k_s < 0) with broken bonds: energy ratio " << r);
         CHECK(!(r < 1e3)); // grows by orders of magnitude (or overflows): refused for breakable
     }
-    SECTION("energy form, intact lattices: bounded up to nu = 0.35 (elastic materials)") {
+    SECTION("energy form, intact lattices: bounded up to nu = 0.35 (not a supported range: "
+            "holes break it, below)") {
         for (double nu : {0.3, 0.35}) {
             auto c = unit_config(nu, ShearForm::Energy);
             // A block and a disc (irregular surface bond sets).
@@ -289,3 +391,25 @@ TEST_CASE("supported Poisson's ratios: perturbed dynamic runs", "[physics][nu-ra
         CHECK(!(r_intact < 1e3));
     }
 }
+
+// The sweep behind kMaxPoissonElastic (docs/PHYSICS.md, "Supported Poisson's ratios"): elastic
+// blocks with 10 % of their particles removed at random, several sizes and seeds, over ν.
+// Hidden (minutes): ./test_stability "[nu-sweep]"
+TEST_CASE("nu sweep: elastic blocks with 10 % of the particles removed", "[.][nu-sweep]") {
+    int unbounded_at_limit = 0;
+    for (double nu : {0.30, 0.31, 0.32, 0.33, 0.34, 0.35}) {
+        for (int n : {6, 8}) {
+            for (std::uint64_t seed : {1, 2, 3}) {
+                const HoledRun r = holed_run(nu, n, seed, 20000, 500);
+                const bool bounded = r.divergence.empty() && r.ratio < 1.2;
+                std::printf("nu %.2f n %2d seed %llu: %s ratio %.6g%s\n", nu, n, (unsigned long long)seed,
+                            bounded ? "bounded " : "DIVERGES", r.ratio,
+                            r.divergence.empty() ? "" : (" (" + r.divergence + ")").c_str());
+                std::fflush(stdout);
+                if (nu <= kMaxPoissonElastic && !bounded) ++unbounded_at_limit;
+            }
+        }
+    }
+    CHECK(unbounded_at_limit == 0);
+}
+

@@ -1,10 +1,11 @@
 find_program(DLSM_H5DIFF h5diff REQUIRED)
 add_executable(test_solve_cli test_solve_cli.cpp)
 target_link_libraries(test_solve_cli PRIVATE dlsm_common dlsm_test_main Catch2::Catch2)
-add_dependencies(test_solve_cli dlsm-solve dlsm)
+add_dependencies(test_solve_cli dlsm-solve dlsm dlsmd)
 target_compile_definitions(test_solve_cli PRIVATE
   DLSM_SOLVE_EXE="$<TARGET_FILE:dlsm-solve>"
   DLSM_CLI_EXE="$<TARGET_FILE:dlsm>"
+  DLSM_DLSMD_EXE="$<TARGET_FILE:dlsmd>"
   DLSM_MPIRUN="${MPIEXEC_EXECUTABLE}"
   DLSM_H5DIFF="${DLSM_H5DIFF}"
   DLSM_EXAMPLES="${PROJECT_SOURCE_DIR}/examples")

@@ -345,3 +345,114 @@ TEST_CASE("bad input: a clear error naming the problem, exit status 2, nothing r
         CHECK(slurp(tmp.path / "r.err").find("3x1x1") != std::string::npos);
     }
 }
+
+namespace {
+
+nlohmann::json read_json(const fs::path& file) {
+    std::ifstream in(file);
+    return nlohmann::json::parse(in);
+}
+
+void write_json(const fs::path& file, const nlohmann::json& j) { std::ofstream(file) << j.dump(2); }
+
+// `dlsm validate MODEL` and the daemon's `dlsmd validate-model MODEL`: both exit statuses, and
+// the messages (dlsm's stderr; dlsmd's JSON line on stdout).
+struct Validation {
+    int dlsm = -1, dlsmd = -1;
+    std::string dlsm_message, dlsmd_message;
+};
+
+Validation validate(const fs::path& model, const fs::path& log) {
+    Validation v;
+    v.dlsm = dlsm::test::run({kCli, "validate", model.string()}, log.string() + "-dlsm");
+    v.dlsm_message = slurp(log.string() + "-dlsm.err");
+    v.dlsmd = dlsm::test::run({DLSM_DLSMD_EXE, "validate-model", model.string()}, log.string() + "-dlsmd");
+    const auto j = nlohmann::json::parse(slurp(log.string() + "-dlsmd.out"), nullptr, false);
+    if (j.is_object()) v.dlsmd_message = j.value("message", std::string());
+    return v;
+}
+
+} // namespace
+
+TEST_CASE("dlsm validate runs the solver's set-up checks; dlsm-solve never aborts", "[cli][validate]") {
+    TempDir tmp("validate");
+    const fs::path model = make_bar(tmp.path, "bar", nlohmann::json::object(), 50);
+    {
+        const Validation ok = validate(model, tmp.path / "ok");
+        REQUIRE(ok.dlsm == 0);
+        REQUIRE(ok.dlsmd == 0);
+    }
+    SECTION("particle volumes so small that the run takes 2^63 steps") {
+        nlohmann::json j = read_json(model / "model.json");
+        j["solver"].erase("steps");
+        j["solver"]["duration"] = 1e-3;
+        write_json(model / "model.json", j);
+        dlsm::Model m = dlsm::load_model(model);
+        for (double& v : m.data.particles.volume) v = 1e-52;
+        dlsm::save_model(model, m.config, m.data);
+        const Validation v = validate(model, tmp.path / "v");
+        CHECK(v.dlsm == 2);
+        CHECK(v.dlsmd == 2);
+        for (const std::string& msg : {v.dlsm_message, v.dlsmd_message}) {
+            INFO(msg);
+            CHECK(msg.find("solver.duration: 0.001 s at dt = ") != std::string::npos);
+            CHECK(msg.find("2^63 steps") != std::string::npos);
+            CHECK(msg.find("/particles/volume") != std::string::npos);
+        }
+        const int rc = solve(1, model, tmp.path / "r", tmp.path / "r");
+        CHECK(rc == dlsm::kSolveBadInput); // not 134 (an uncaught exception)
+        const std::string err = slurp(tmp.path / "r.err");
+        CHECK(err.find("dlsm-solve: error: solver.duration") != std::string::npos);
+        CHECK(err.find("terminate called") == std::string::npos);
+    }
+    SECTION("a solver.dt 38 times the stable limit") {
+        REQUIRE(dlsm::test::run({kCli, "validate", "--json", model.string()}, tmp.path / "json") == 0);
+        const auto summary = nlohmann::json::parse(slurp(tmp.path / "json.out"));
+        const double limit = summary.at("dt_critical_estimate").get<double>();
+        nlohmann::json j = read_json(model / "model.json");
+        j["solver"]["dt"] = 38 * limit;
+        write_json(model / "model.json", j);
+        const Validation v = validate(model, tmp.path / "v");
+        CHECK(v.dlsm == 2);
+        CHECK(v.dlsmd == 2);
+        std::ostringstream dt;
+        dt.precision(6);
+        dt << 38 * limit;
+        for (const std::string& msg : {v.dlsm_message, v.dlsmd_message}) {
+            INFO(msg);
+            CHECK(msg.find("solver.dt: " + dt.str() + " s is above the stable limit dt_crit = ") !=
+                  std::string::npos);
+            const auto at = msg.find("dt_crit = ");
+            REQUIRE(at != std::string::npos);
+            CHECK(std::stod(msg.substr(at + 10)) == Approx(limit).epsilon(1e-5));
+        }
+        CHECK(solve(1, model, tmp.path / "r", tmp.path / "r") == dlsm::kSolveBadInput);
+    }
+}
+
+TEST_CASE("a run that diverges ends failed, naming the step and why, on any rank count",
+          "[cli][diverged]") {
+    TempDir tmp("diverged");
+    const fs::path model = make_bar(tmp.path, "bar", {{"history_interval", 5}}, 40);
+    // A start so fast that its kinetic energy overflows (valid: no bound on initial velocities).
+    nlohmann::json j = read_json(model / "model.json");
+    j["initial"] = nlohmann::json::array({{{"region", {{"shape", "all"}}}, {"velocity", {1e160, 0, 0}}}});
+    write_json(model / "model.json", j);
+    std::string message;
+    for (int np : {1, 2}) {
+        INFO(np << " ranks");
+        const fs::path res = tmp.path / ("r" + std::to_string(np));
+        const int rc = solve(np, model, res, res);
+        // (mpirun passes a single rank's status on; with several it may report its own)
+        if (np == 1) CHECK(rc == dlsm::kSolveDiverged);
+        CHECK(rc != dlsm::kSolveCompleted);
+        const auto m = dlsm::read_run_manifest(res);
+        CHECK(m.status == dlsm::RunStatus::Failed);
+        REQUIRE(m.message);
+        CHECK(m.message->find("the run diverged at step 0") != std::string::npos);
+        CHECK(m.message->find("kinetic_energy is inf") != std::string::npos);
+        CHECK(slurp(res.string() + ".err").find("diverged at step 0") != std::string::npos);
+        if (np == 1) message = *m.message;
+        CHECK(*m.message == message); // the same step and reason on every rank count
+    }
+}

@@ -124,9 +124,8 @@ MaterialConfig make_material(const MaterialSpec& spec, double u_ult) {
                (breakable ? std::string("breakable bonds (law ") + to_string(spec.law) + ")"
                           : std::string("elastic bonds")) +
                " needs -1 < nu <= " + num(nu_max) +
-               (breakable ? ": above 1/4 the shear spring is negative and a lattice with broken "
-                            "bonds is unstable (use --law elastic for up to 0.35)"
-                          : ""));
+               ": above 1/4 the shear spring is negative and a lattice with broken bonds, "
+               "holes or free surfaces can be unstable");
     }
     if (!(std::isfinite(spec.friction) && spec.friction >= 0))
         refuse("--friction " + num(spec.friction) + ": must be >= 0");

@@ -28,6 +28,7 @@
 #include "dlsm/common/result_files.hpp"
 #include "dlsm/common/solver_exit.hpp"
 #include "dlsm/physics/local_model.hpp"
+#include "dlsm/physics/preflight.hpp"
 #include "dlsm/physics/simulation.hpp"
 
 namespace dlsm::driver {
@@ -384,11 +385,12 @@ int Run::setup() {
             physics::SetupOptions options;
             options.keep_reference_positions = false;
             sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_, options);
+            // (Δt has the same bits on every rank: all ranks refuse or accept alike)
+            steps_ = physics::run_steps(config_, sim_->time_step());
         });
         o.code) {
         return o.code;
     }
-    steps_ = total_steps(config_.solver, sim_->dt());
     return 0;
 }
 
@@ -823,7 +825,19 @@ int Run::execute() {
             sim_->step(record);
             step_seconds_ +=
                 std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
-            if (record) append_history(sim_->history_row());
+            if (record) {
+                const physics::HistoryRow row = sim_->history_row();
+                append_history(row);
+                // (the row's values are global exact sums: every rank stops at the same step)
+                if (std::string why = sim_->divergence(row); !why.empty()) {
+                    why += "; frames and history.csv hold the run up to that step. The model "
+                           "is unstable: see docs/PHYSICS.md (\"Supported Poisson's ratios\"), "
+                           "or give a smaller solver.dt or solver.dt_safety";
+                    if (comm_.rank() == 0) std::cerr << "dlsm-solve: error: " << why << std::endl;
+                    finish(RunStatus::Failed, why);
+                    return kSolveDiverged;
+                }
+            }
             if ((n + 1) % out.progress_interval == 0 || n + 1 == steps_) progress(n + 1);
             if (out.checkpoint_interval > 0 && (n + 1) % out.checkpoint_interval == 0 &&
                 n + 1 < steps_) {
@@ -831,7 +845,7 @@ int Run::execute() {
             }
         }
         write_frame(frame_at.at(steps_));
-    } catch (const Error& e) {
+    } catch (const std::exception& e) {
         if (comm_.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
         finish(RunStatus::Failed, e.what());
         return kSolveFailed;
@@ -869,6 +883,8 @@ int Run::execute() {
 } // namespace
 
 void request_stop() { g_stop = 1; }
+
+int exit_status(const Error& error) { return exit_code_of(error); }
 
 std::array<int, 3> parse_decomposition(const std::string& text) {
     std::array<int, 3> d{};

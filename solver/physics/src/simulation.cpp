@@ -275,6 +275,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
         hold_skew_all();
     }
     choose_time_step();
+    runaway_energy_ = compute_runaway_energy();
 }
 
 void Simulation::update_lsq(std::size_t i) {
@@ -578,6 +579,53 @@ void Simulation::choose_time_step() {
     } else {
         dt_info_.dt = config_.solver.dt_safety * crit;
     }
+}
+
+double Simulation::compute_runaway_energy() {
+    // v_max: the largest speed the model starts with or prescribes, and gravity's over the run.
+    double v_max = 0;
+    for (const InitialCondition& ic : config_.initial) v_max = std::max(v_max, norm(ic.velocity));
+    for (const BoundaryConfig& b : config_.boundaries) {
+        if (b.type == BoundaryType::Velocity) v_max = std::max(v_max, norm(b.velocity));
+    }
+    const double g = norm(config_.solver.gravity);
+    if (g > 0) {
+        const double duration = config_.solver.steps ? double(*config_.solver.steps) * dt_info_.dt
+                                                     : config_.solver.duration.value_or(0.0);
+        v_max = std::max(v_max, g * duration);
+    }
+    // Σ E_i V_i and Σ m_i, exact (the same bits on every rank count).
+    const std::size_t n = p_.n_owned;
+    const auto s = reproducible_sums_of(comm_, 2, n, [&](std::size_t c, std::size_t i) {
+        return c == 0 ? config_.materials[std::size_t(p_.material[i])].youngs_modulus * p_.volume[i]
+                      : p_.mass[i];
+    });
+    return kRunawayFactor * (s[0] + s[1] * v_max * v_max);
+}
+
+std::string Simulation::divergence(const HistoryRow& row) const {
+    for (std::size_t c = 0; c < row.values.size(); ++c) {
+        if (std::isfinite(row.values[c])) continue;
+        const auto columns = history_columns();
+        std::ostringstream msg;
+        msg << "the run diverged at step " << row.step << " (t = " << row.time << " s): "
+            << (c < columns.size() ? columns[c] : "history column " + std::to_string(c)) << " is "
+            << row.values[c];
+        return msg.str();
+    }
+    if (row.values.size() >= 2) {
+        const double ke = row.values[0], se = row.values[1];
+        if (std::fabs(ke) + std::fabs(se) > runaway_energy_) {
+            std::ostringstream msg;
+            msg.precision(6);
+            msg << "the run diverged at step " << row.step << " (t = " << row.time
+                << " s): kinetic energy " << ke << " J and strain energy " << se
+                << " J exceed the runaway bound " << runaway_energy_ << " J (" << kRunawayFactor
+                << " x (sum of E V + total mass x v_max^2))";
+            return msg.str();
+        }
+    }
+    return {};
 }
 
 // -------------------------------------------------------------------------------------------

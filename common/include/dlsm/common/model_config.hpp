@@ -212,10 +212,16 @@ struct ModelConfig {
     OutputConfig output;
 };
 
-// Largest Poisson's ratio accepted for a material whose bonds can break / cannot break. Above
-// 1/4 the shear spring is negative; docs/PHYSICS.md gives the stability analysis.
+// Largest Poisson's ratio accepted for a material whose bonds can break / cannot break
+// (docs/PHYSICS.md, "Supported Poisson's ratios"). Up to 1/4 both springs are non-negative
+// (k_s = 3E(1-4nu)/(alpha(1+nu)(1-2nu)) >= 0), so the lattice energy is a sum of non-negative
+// terms and stable for every outline and bond set. Above 1/4 k_s < 0 and stability depends on
+// the outline: intact blocks and discs stay bounded up to 0.35, but a block with 10 % of its
+// particles removed at random diverges at nu = 0.26 (tests/solver/test_stability, "holed"): a
+// particle with an incomplete bond shell moves against a negative shear spring. So elastic
+// materials have the same limit as breakable ones.
 inline constexpr double kMaxPoissonBreakable = 0.25;
-inline constexpr double kMaxPoissonElastic = 0.35;
+inline constexpr double kMaxPoissonElastic = 0.25;
 
 // Limits that protect the parser from hostile input.
 inline constexpr std::size_t kMaxConfigBytes = 4u << 20; // model.json size cap

@@ -7,7 +7,10 @@
 //   1. every 10 steps: stop requested on any rank? → checkpoint at n, exit kSolveInterrupted
 //   2. frame due at n → least-squares strain of u^n, each rank writes its frame file
 //   3. the DLSM step n → n+1 (physics::Simulation::step), recording a history row when due
-//   4. history row → rank 0 appends history.csv; progress due → rank 0 appends progress.jsonl
+//   4. history row → rank 0 appends history.csv; the row shows a diverged run
+//      (Simulation::divergence: a non-finite value, or energy above the runaway bound) →
+//      run.json "failed" naming the step and why, exit kSolveDiverged (every rank alike);
+//      progress due → rank 0 appends progress.jsonl
 //   5. checkpoint due at n+1 → every rank writes its file, rank 0 the index
 // then the final frame at N and run.json "completed".
 
@@ -16,6 +19,7 @@
 #include <optional>
 #include <string>
 
+#include "dlsm/common/error.hpp"
 #include "dlsm/physics/comm.hpp"
 
 namespace dlsm::driver {
@@ -31,8 +35,14 @@ struct SolveOptions {
 };
 
 // Collective. Runs the model; returns a kSolve* exit status. Errors are reported once (by the
-// lowest rank that saw them) on stderr and recorded in run.json when the results folder exists.
+// lowest rank that saw them) on stderr, and recorded in run.json ("failed" with the message)
+// once the run has started (run.json written); a model or options refused at set-up exit
+// kSolveBadInput with no run.json (nothing ran).
 int solve(const SolveOptions& options, physics::Comm& comm);
+
+// The kSolve* status of an error: kSolveBadInput for InvalidConfig, InvalidModel and Unstable
+// (the model or options refused), kSolveFailed otherwise.
+int exit_status(const Error& error);
 
 // Collective (rank 0 works). The domain cutter: writes MODEL_DIR/partition/<AxBxC>/ for
 // `nranks` ranks; refuses to replace an existing partition of another model unless `force`.

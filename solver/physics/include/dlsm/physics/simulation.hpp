@@ -163,6 +163,19 @@ public:
     // no damage change, no contacts, no loads. Used by the stability estimate and tests.
     void apply_stiffness(const std::vector<Vec3>& x, std::vector<Vec3>& out);
 
+    // Blow-up detection (the driver's, on every history row). runaway_energy(): J,
+    // kRunawayFactor × (Σ E_i V_i + Σ m_i · v_max²), E_i the Young's modulus of particle i's
+    // material, v_max the largest speed the model starts with or prescribes (initial conditions,
+    // Velocity boundaries; gravity: |g| × the run's duration). A linear lattice holds that
+    // much energy only at mean strains or speeds ~100× beyond these: a run that reaches it has
+    // diverged. divergence(row): why the row shows a diverged run, "" if it does not: a
+    // non-finite value in any column, or |kinetic| + |strain energy| > runaway_energy(). O(the
+    // row's columns), no communication; the row's values are global exact reductions, the same
+    // bits on every rank and rank count, so every rank decides alike at the same step.
+    static constexpr double kRunawayFactor = 1e4;
+    double runaway_energy() const { return runaway_energy_; }
+    std::string divergence(const HistoryRow& row) const;
+
     const TimeStepInfo& time_step() const { return dt_info_; }
     double dt() const { return dt_info_.dt; }
     std::int64_t step_index() const { return step_; }
@@ -212,6 +225,7 @@ private:
     void compile_boundaries(const LocalModel& model);
     void apply_initial_conditions(const LocalModel& model);
     void choose_time_step();
+    double compute_runaway_energy(); // collective (after choose_time_step)
     double power_iteration_lambda(int iterations);
     void update_lsq(std::size_t i);
     // W's skew parts (ShearWField): whether owned i's A⁻¹ is anisotropic (then K_i may be
@@ -310,6 +324,7 @@ private:
     bool sc_regular_ = false;                // b_.lattice.off was found (then rows at the
                                              // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
+    double runaway_energy_ = 0; // J (runaway_energy())
     std::int64_t step_ = 0;
     std::int64_t broken_local_ = 0; // broken bond copies owned here (each bond twice globally)
 
