@@ -49,7 +49,7 @@ json maximal_model() {
              "shear_law": {"type": "trilinear", "u_ult": 2e-5, "delta1": 0.2, "delta2": 0.7,
                            "k_red": 0.25},
              "friction": 0.6},
-            {"name": "steel", "youngs_modulus": 2.1e11, "poisson_ratio": 0.3, "density": 7850,
+            {"name": "steel", "youngs_modulus": 2.1e11, "poisson_ratio": 0.25, "density": 7850,
              "law": {"type": "elastic"}},
             {"name": "glass", "youngs_modulus": 7e10, "poisson_ratio": 0.22, "density": 2500,
              "law": {"type": "brittle", "u_ult": 1e-6},
@@ -229,7 +229,7 @@ TEST_CASE("a maximal model reads every key", "[model_config]") {
     CHECK(c.materials[0].shear->type == dlsm::LawType::Trilinear);
     CHECK(c.materials[0].shear->k_red == 0.25);
     CHECK(c.materials[0].friction == 0.6);
-    CHECK(c.materials[1].poisson_ratio == 0.3);
+    CHECK(c.materials[1].poisson_ratio == 0.25);
     const dlsm::DamageLaw& brittle = c.materials[2].normal;
     CHECK(brittle.type == dlsm::LawType::Brittle);
     CHECK(brittle.u_ult == 1e-6);

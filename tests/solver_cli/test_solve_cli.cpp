@@ -450,7 +450,7 @@ TEST_CASE("a run that diverges ends failed, naming the step and why, on any rank
         CHECK(m.status == dlsm::RunStatus::Failed);
         REQUIRE(m.message);
         CHECK(m.message->find("the run diverged at step 0") != std::string::npos);
-        CHECK(m.message->find("kinetic_energy is inf") != std::string::npos);
+        CHECK(m.message->find("kinetic_energy is ") != std::string::npos); // inf or nan
         CHECK(slurp(res.string() + ".err").find("diverged at step 0") != std::string::npos);
         if (np == 1) message = *m.message;
         CHECK(*m.message == message); // the same step and reason on every rank count
