@@ -397,7 +397,7 @@ TEST_CASE("supported Poisson's ratios: perturbed dynamic runs", "[physics][nu-ra
 // Hidden (minutes): ./test_stability "[nu-sweep]"
 TEST_CASE("nu sweep: elastic blocks with 10 % of the particles removed", "[.][nu-sweep]") {
     int unbounded_at_limit = 0;
-    for (double nu : {0.30, 0.31, 0.32, 0.33, 0.34, 0.35}) {
+    for (double nu : {0.25, 0.26, 0.28, 0.30, 0.32, 0.34}) {
         for (int n : {6, 8}) {
             for (std::uint64_t seed : {1, 2, 3}) {
                 const HoledRun r = holed_run(nu, n, seed, 20000, 500);
