@@ -25,7 +25,7 @@ namespace fs = std::filesystem;
 Validator::Validator(std::vector<std::string> command, Deadline deadline)
     : command_(std::move(command)), deadline_(deadline) {}
 
-std::int64_t Validator::Deadline::for_bytes(std::uintmax_t bytes) const {
+std::int64_t ValidationDeadline::for_bytes(std::uintmax_t bytes) const {
     const std::uintmax_t mib = (bytes + (1u << 20) - 1) >> 20;
     const std::uintmax_t room = std::uintmax_t(std::max<std::int64_t>(max_ms - base_ms, 0));
     const std::uintmax_t extra = ms_per_mib > 0 ? std::min(mib, room / std::uintmax_t(ms_per_mib)) *

@@ -18,6 +18,16 @@
 
 namespace dlsm::server {
 
+// How long one validation may take: `base_ms` plus `ms_per_mib` per MiB of the model's files,
+// at most `max_ms`. A hostile file can make libhdf5 itself spin (tests/fuzz found one); a small
+// file must not hold the helper, which checks one upload at a time, for long.
+struct ValidationDeadline {
+    std::int64_t base_ms = 30000;
+    std::int64_t ms_per_mib = 250; // 4 MiB/s: far below what load_model reads
+    std::int64_t max_ms = 3600000;
+    std::int64_t for_bytes(std::uintmax_t bytes) const;
+};
+
 class Validator {
 public:
     struct Result {
@@ -26,15 +36,7 @@ public:
         std::string message; // why not (names the file and the field)
     };
 
-    // How long one validation may take: `base_ms` plus `ms_per_mib` per MiB of the model's
-    // files, at most `max_ms`. A hostile file can make libhdf5 itself spin (tests/fuzz found
-    // one); a small file must not hold the helper, which checks one upload at a time, for long.
-    struct Deadline {
-        std::int64_t base_ms = 30000;
-        std::int64_t ms_per_mib = 250; // 4 MiB/s: far below what load_model reads
-        std::int64_t max_ms = 3600000;
-        std::int64_t for_bytes(std::uintmax_t bytes) const;
-    };
+    using Deadline = ValidationDeadline;
 
     // `command`: the helper's argv, e.g. {".../dlsmd", "validate-model", "--serve"}.
     explicit Validator(std::vector<std::string> command, Deadline deadline = {});
