@@ -17,7 +17,10 @@ cmake --build "$build" -j "$jobs"
 fuzz_seconds=${DLSM_FUZZ_SECONDS:-20}
 if ((fuzz_seconds > 0)); then
   ./scripts/fuzz.sh --jobs "$jobs" --regress
-  ./scripts/fuzz.sh --no-build --seconds "$fuzz_seconds"
+  # Not particles_h5: fuzzing it finds defects of libhdf5 1.10.8 itself within seconds (docs/
+  # FUZZING.md, "libhdf5"), which the daemon contains in its validator process; its seeds and
+  # regressions are replayed above, and longer runs are made by hand.
+  ./scripts/fuzz.sh --no-build --seconds "$fuzz_seconds" protocol header manifest config_json model_json
 fi
 # Last, so that its summary closes the output.
 cd "$build"

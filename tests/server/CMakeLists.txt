@@ -18,7 +18,7 @@ add_executable(test_bad_input test_bad_input.cpp)
 target_link_libraries(test_bad_input PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
 target_include_directories(test_bad_input PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
 target_compile_definitions(test_bad_input PRIVATE ${DLSM_ITEST_DEFS}
-                           DLSM_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+                           DLSM_LIBHDF5_DEFECTS="${PROJECT_SOURCE_DIR}/tests/fuzz/libhdf5-defects")
 add_dependencies(test_bad_input dlsm dlsmd dlsm-solve)
 add_test(NAME test_bad_input COMMAND test_bad_input)
 set_tests_properties(test_bad_input PROPERTIES LABELS "integration;server" PROCESSORS 2 TIMEOUT 300

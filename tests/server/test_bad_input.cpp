@@ -364,7 +364,7 @@ TEST_CASE("events: an `after` beyond the journal is named, and no request stalls
     CHECK(snapshot() == before);
 }
 
-// A particles.h5 found by tests/fuzz on which libhdf5 1.10.8 itself spins (reading the
+// A particles.h5 found by tests/fuzz on which libhdf5 1.10.8 itself spins (docs/FUZZING.md) (reading the
 // `format` attribute): the validator's deadline, scaled to the model's size, ends it; the job
 // is rejected saying so, and the next upload is checked as usual.
 TEST_CASE("a model that hangs libhdf5: rejected at the validator's deadline, the next model checked", "[bad]") {
@@ -374,7 +374,7 @@ TEST_CASE("a model that hangs libhdf5: rejected at the validator's deadline, the
     RawClient c(d.endpoint());
     const std::string model = file_bytes(tmp.path / "model" / "model.json");
     const std::string good = file_bytes(tmp.path / "model" / "particles.h5");
-    const std::string hang = file_bytes(fs::path(DLSM_TEST_DATA) / "hangs-libhdf5.h5");
+    const std::string hang = file_bytes(fs::path(DLSM_LIBHDF5_DEFECTS) / "h5hg-read-loop.h5");
     REQUIRE(hang.size() > 1000);
     const auto submit = [&](const std::string& particles, const std::string& key) {
         json files = json::array({{{"path", "model.json"}, {"size", model.size()}, {"sha256", dlsm::sha256_hex(model)}},
