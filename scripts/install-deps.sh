@@ -24,6 +24,7 @@ TEST_PACKAGES=(
   python3-h5py python3-numpy                 # result checks
   procps                                     # ps/pgrep for process-group checks
   clang libclang-rt-14-dev                   # scripts/fuzz.sh: libFuzzer + ASan/UBSan (preset "fuzz")
+  clang-format                               # scripts/check-format.sh (.clang-format; run by test.sh)
 )
 
 mode=${1:-build}

@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The whole test suite from scratch: installs what it needs, configures and builds in a fresh
 # build folder, then runs every test through ctest (unit, MPI at 1/2/4 ranks, integration).
+# Before building: the formatting check (scripts/check-format.sh).
 #   ./scripts/test.sh            (root, or a user with sudo, on Debian 12)
 # Environment: DLSM_BUILD_DIR (default build/test), DLSM_JOBS (default: nproc),
 # DLSM_FUZZ_SECONDS (seconds per fuzz target, default 20; 0 skips fuzzing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/install-deps.sh test
+./scripts/check-format.sh
 build=${DLSM_BUILD_DIR:-build/test}
 jobs=${DLSM_JOBS:-$(nproc)}
 rm -rf "$build"
