@@ -45,16 +45,21 @@ int main(int argc, char** argv) {
     const std::string want = argc > 2 ? argv[2] : "best";
     const int rounds = argc > 3 ? std::atoi(argv[3]) : 5;
     if (cells < 4 || rounds < 1) {
-        std::fprintf(stderr, "usage: dlsm-kernel-bench [CELLS >= 4] [avx512|avx2|base|best] [ROUNDS >= 1]\n");
+        std::fprintf(
+            stderr,
+            "usage: dlsm-kernel-bench [CELLS >= 4] [avx512|avx2|base|best] [ROUNDS >= 1]\n");
         return 2;
     }
     const SimdKernels* k = nullptr;
     for (const SimdKernels* s : {simd_avx512(), simd_avx2(), simd_base()}) {
-        if (s == nullptr) continue;
+        if (s == nullptr)
+            continue;
 #if defined(__x86_64__) && defined(__GNUC__)
         const std::string name = s->name;
-        if (name == "avx512" && !__builtin_cpu_supports("avx512f")) continue;
-        if (name == "avx2" && !__builtin_cpu_supports("avx2")) continue;
+        if (name == "avx512" && !__builtin_cpu_supports("avx512f"))
+            continue;
+        if (name == "avx2" && !__builtin_cpu_supports("avx2"))
+            continue;
 #endif
         if (want == "best" || want == s->name) {
             k = s;
@@ -62,15 +67,18 @@ int main(int argc, char** argv) {
         }
     }
     if (k == nullptr) {
-        std::fprintf(stderr, "dlsm-kernel-bench: kernel set \"%s\" not compiled in or not run by this CPU\n",
-                     want.c_str());
+        std::fprintf(
+            stderr, "dlsm-kernel-bench: kernel set \"%s\" not compiled in or not run by this CPU\n",
+            want.c_str());
         return 2;
     }
     const std::size_t n = std::size_t(cells) * std::size_t(cells) * std::size_t(cells);
     const double a = 1e-3;
     std::vector<double> u(3 * n), strain(6 * n), f(3 * n), w(6 * n);
-    for (std::size_t i = 0; i < u.size(); ++i) u[i] = 1e-9 * std::sin(double(i));
-    for (std::size_t i = 0; i < strain.size(); ++i) strain[i] = 1e-6 * std::cos(double(i));
+    for (std::size_t i = 0; i < u.size(); ++i)
+        u[i] = 1e-9 * std::sin(double(i));
+    for (std::size_t i = 0; i < strain.size(); ++i)
+        strain[i] = 1e-6 * std::cos(double(i));
     std::array<double, 54> d{}, nrm{};
     std::array<std::int64_t, 18> off{};
     for (int b = 0; b < 18; ++b) {
@@ -80,10 +88,12 @@ int main(int argc, char** argv) {
             d[std::size_t(3 * b + c)] = a * kDirs[b][c];
             nrm[std::size_t(3 * b + c)] = kDirs[b][c] / len;
         }
-        off[std::size_t(b)] = kDirs[b][0] + std::int64_t(cells) * (kDirs[b][1] + std::int64_t(cells) * kDirs[b][2]);
+        off[std::size_t(b)] =
+            kDirs[b][0] + std::int64_t(cells) * (kDirs[b][1] + std::int64_t(cells) * kDirs[b][2]);
     }
     std::vector<std::uint32_t> mask(n, (1u << 18) - 1), lsq(n, 0), brk(n + 8);
-    const std::array<double, 6> a_inv{1 / (10 * a * a), 1 / (10 * a * a), 1 / (10 * a * a), 0, 0, 0};
+    const std::array<double, 6> a_inv{
+        1 / (10 * a * a), 1 / (10 * a * a), 1 / (10 * a * a), 0, 0, 0};
     SimdView v;
     v.u = u.data();
     v.strain = strain.data();
@@ -105,24 +115,29 @@ int main(int argc, char** argv) {
     c.can_break = true;
     const int lanes = k->lanes;
     const unsigned all = (1u << lanes) - 1u;
-    const std::size_t lo = std::size_t(cells) * std::size_t(cells) + std::size_t(cells) + 1, hi = n - lo;
+    const std::size_t lo = std::size_t(cells) * std::size_t(cells) + std::size_t(cells) + 1,
+                      hi = n - lo;
     const std::size_t blocks = (hi - lo) / std::size_t(lanes);
     double energy[kMaxLanes], skew[3 * kMaxLanes];
     struct Kernel {
         const char* name;
         std::vector<double> s;
     };
-    std::vector<Kernel> rows = {{"strain", {}},        {"bond, regular form", {}}, {"shear", {}},
-                                {"bond, normal only", {}}, {"strain, masked", {}},  {"bond, per-bond masked", {}},
+    std::vector<Kernel> rows = {{"strain", {}},         {"bond, regular form", {}},
+                                {"shear", {}},          {"bond, normal only", {}},
+                                {"strain, masked", {}}, {"bond, per-bond masked", {}},
                                 {"shear, masked", {}}};
     for (int r = 0; r < rounds; ++r) {
         auto time = [&](std::size_t row, auto&& body) {
             const auto t0 = std::chrono::steady_clock::now();
-            for (std::size_t b = 0; b < blocks; ++b) body(lo + b * std::size_t(lanes));
+            for (std::size_t b = 0; b < blocks; ++b)
+                body(lo + b * std::size_t(lanes));
             rows[row].s.push_back(seconds_since(t0));
         };
         time(0, [&](std::size_t i) { k->strain(v, a_inv.data(), i, all, false); });
-        time(1, [&](std::size_t i) { k->bond_regular(v, c, a_inv.data(), i, all, brk.data() + i - lo, energy); });
+        time(1, [&](std::size_t i) {
+            k->bond_regular(v, c, a_inv.data(), i, all, brk.data() + i - lo, energy);
+        });
         time(2, [&](std::size_t i) { k->shear(v, i, all, false); });
         time(3, [&](std::size_t i) {
             k->bond_normal(v, c, a_inv.data(), i, all, brk.data() + i - lo, energy, nullptr, false);
@@ -133,14 +148,14 @@ int main(int argc, char** argv) {
         });
         time(6, [&](std::size_t i) { k->shear(v, i, all, true); });
     }
-    std::printf("%s kernels (%d lanes), %d^3 = %zu particles, %zu blocks, median of %d rounds\n", k->name, lanes,
-                cells, n, blocks, rounds);
+    std::printf("%s kernels (%d lanes), %d^3 = %zu particles, %zu blocks, median of %d rounds\n",
+                k->name, lanes, cells, n, blocks, rounds);
     std::printf("%-24s %10s %14s %12s\n", "kernel", "ms/sweep", "ns/particle", "ns/block");
     for (Kernel& row : rows) {
         std::sort(row.s.begin(), row.s.end());
         const double s = row.s[row.s.size() / 2];
-        std::printf("%-24s %10.2f %14.2f %12.1f\n", row.name, 1e3 * s, 1e9 * s / double(blocks * std::size_t(lanes)),
-                    1e9 * s / double(blocks));
+        std::printf("%-24s %10.2f %14.2f %12.1f\n", row.name, 1e3 * s,
+                    1e9 * s / double(blocks * std::size_t(lanes)), 1e9 * s / double(blocks));
     }
     return 0;
 }

@@ -15,10 +15,11 @@ int main(int argc, char** argv) {
     const long nx = std::atol(argv[1]), ny = std::atol(argv[2]), nz = std::atol(argv[3]);
     const double a = std::atof(argv[4]);
     std::FILE* f = std::fopen(argv[5], "w");
-    if (!f || nx < 2 || ny < 2 || nz < 2 || !(a > 0)) return 2;
+    if (!f || nx < 2 || ny < 2 || nz < 2 || !(a > 0))
+        return 2;
     auto id = [&](long i, long j, long k) { return 1 + i + nx * (j + ny * k); };
     // Half of the 18 neighbours: 3 face + 6 edge-diagonal offsets, each bond once.
-    const int off[9][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1},  {1, 1, 0}, {1, -1, 0},
+    const int off[9][3] = {{1, 0, 0}, {0, 1, 0},  {0, 0, 1}, {1, 1, 0}, {1, -1, 0},
                            {1, 0, 1}, {1, 0, -1}, {0, 1, 1}, {0, 1, -1}};
     long nbonds = 0;
     for (long k = 0; k < nz; ++k)
@@ -26,13 +27,14 @@ int main(int argc, char** argv) {
             for (long i = 0; i < nx; ++i)
                 for (const auto& o : off) {
                     const long p = i + o[0], q = j + o[1], r = k + o[2];
-                    if (p >= 0 && p < nx && q >= 0 && q < ny && r >= 0 && r < nz) ++nbonds;
+                    if (p >= 0 && p < nx && q >= 0 && q < ny && r >= 0 && r < nz)
+                        ++nbonds;
                 }
     const double m = 2700.0 * a * a * a; // kg: ρ a³
     std::fprintf(f, "DLSM bench SC-18 lattice %ldx%ldx%ld spacing %g m\n\n", nx, ny, nz, a);
     std::fprintf(f, "%ld atoms\n%ld bonds\n1 atom types\n2 bond types\n\n", nx * ny * nz, nbonds);
-    std::fprintf(f, "%.9g %.9g xlo xhi\n%.9g %.9g ylo yhi\n%.9g %.9g zlo zhi\n\n", -a, nx * a,
-                 -a, ny * a, -a, nz * a);
+    std::fprintf(f, "%.9g %.9g xlo xhi\n%.9g %.9g ylo yhi\n%.9g %.9g zlo zhi\n\n", -a, nx * a, -a,
+                 ny * a, -a, nz * a);
     std::fprintf(f, "Masses\n\n1 %.9g\n\nAtoms # bond\n\n", m);
     for (long k = 0; k < nz; ++k)
         for (long j = 0; j < ny; ++j)

@@ -50,8 +50,8 @@ protocol::JobSpec spec_of(int ranks, int threads, const std::string& decomp) {
         std::array<int, 3> d{};
         char x1 = 0, x2 = 0;
         std::istringstream in(decomp);
-        if (!(in >> d[0] >> x1 >> d[1] >> x2 >> d[2]) || x1 != 'x' || x2 != 'x' || !in.eof() || d[0] < 1 ||
-            d[1] < 1 || d[2] < 1) {
+        if (!(in >> d[0] >> x1 >> d[1] >> x2 >> d[2]) || x1 != 'x' || x2 != 'x' || !in.eof() ||
+            d[0] < 1 || d[1] < 1 || d[2] < 1) {
             throw UsageError("--decomp \"" + decomp + "\" is not a process grid like 2x2x1");
         }
         if (d[0] * d[1] * d[2] != ranks) {
@@ -70,7 +70,8 @@ void run_submit(const SubmitArgs& a) {
         model = load_model(a.model);
     } catch (const Error& e) {
         const std::string what = e.what();
-        throw Error(e.code(), what.starts_with(a.model.string()) ? what : a.model.string() + ": " + what);
+        throw Error(e.code(),
+                    what.starts_with(a.model.string()) ? what : a.model.string() + ": " + what);
     }
     protocol::SubmitRequest q;
     q.name = a.name.empty() ? model.config.name : a.name;
@@ -86,7 +87,8 @@ void run_submit(const SubmitArgs& a) {
         local[f] = p;
     }
     std::int64_t total = 0;
-    for (const auto& f : q.files) total += f.size;
+    for (const auto& f : q.files)
+        total += f.size;
 
     // 2. Submit (the job exists on the daemon from its reply on), then serve its chunk requests.
     Connection conn(a.server);
@@ -100,21 +102,27 @@ void run_submit(const SubmitArgs& a) {
     bool done = false;
     std::int64_t sent = 0;
     auto handle = [&](protocol::Message& m) {
-        if (m.header.value("job", std::string()) != job && !job.empty()) return;
+        if (m.header.value("job", std::string()) != job && !job.empty())
+            return;
         if (m.type == Type::UploadGet) {
             const std::string path = m.header.value("path", std::string());
             const std::int64_t offset = m.header.value("offset", std::int64_t(0));
             const std::int64_t length = m.header.value("length", std::int64_t(0));
             std::string bytes;
-            if (!files.read(path, offset, length, bytes)) return; // not a file we announced
-            conn.send(Type::UploadChunk, {{"job", job}, {"path", path}, {"offset", offset}}, {std::move(bytes)});
+            if (!files.read(path, offset, length, bytes))
+                return; // not a file we announced
+            conn.send(Type::UploadChunk, {{"job", job}, {"path", path}, {"offset", offset}},
+                      {std::move(bytes)});
             sent += length;
-            if (tty) std::fprintf(stderr, "\ruploading %s / %s", human_bytes(sent).c_str(), human_bytes(total).c_str());
+            if (tty)
+                std::fprintf(stderr, "\ruploading %s / %s", human_bytes(sent).c_str(),
+                             human_bytes(total).c_str());
         } else if (m.type == Type::UploadDone) {
             state = m.header.value("state", std::string("queued"));
             done = true;
         } else if (m.type == Type::Error) {
-            if (tty) std::fprintf(stderr, "\n");
+            if (tty)
+                std::fprintf(stderr, "\n");
             throw_remote(m);
         }
     };
@@ -126,19 +134,25 @@ void run_submit(const SubmitArgs& a) {
             job = reply.header.value("job", std::string());
             state = reply.header.value("state", std::string());
             if (state == "rejected" || state == "cancelled") {
-                throw UsageError("job " + job + " was " + state + ": " + reply.header.value("message", std::string()));
+                throw UsageError("job " + job + " was " + state + ": " +
+                                 reply.header.value("message", std::string()));
             }
-            if (state != "uploading") break; // a retried submit of a job past its upload
+            if (state != "uploading")
+                break; // a retried submit of a job past its upload
             // Serve chunk requests until the daemon says the upload is complete and valid.
             while (!done) {
                 auto m = conn.receive(Ms(20000));
-                if (!m) throw Unreachable("the upload stalled");
+                if (!m)
+                    throw Unreachable("the upload stalled");
                 handle(*m);
             }
         } catch (const Unreachable& e) {
-            if (attempt >= 8) throw;
-            if (tty) std::fprintf(stderr, "\n");
-            std::fprintf(stderr, "dlsm: %s; retrying the submit (same key: no second job)\n", e.what());
+            if (attempt >= 8)
+                throw;
+            if (tty)
+                std::fprintf(stderr, "\n");
+            std::fprintf(stderr, "dlsm: %s; retrying the submit (same key: no second job)\n",
+                         e.what());
             backoff.wait();
             try {
                 conn.reconnect();
@@ -146,15 +160,21 @@ void run_submit(const SubmitArgs& a) {
             }
         }
     }
-    if (tty) std::fprintf(stderr, "\n");
+    if (tty)
+        std::fprintf(stderr, "\n");
     if (a.json) {
-        std::cout << json{{"job", job}, {"state", state}, {"name", q.name}, {"endpoint", conn.endpoint()}}.dump(2)
+        std::cout << json{{"job", job},
+                          {"state", state},
+                          {"name", q.name},
+                          {"endpoint", conn.endpoint()}}
+                         .dump(2)
                   << std::endl;
         return;
     }
     std::cout << job << std::endl;
-    std::cerr << fmt::format("dlsm: job {} ({}) {}: {} ranks x {} threads; follow it with `dlsm watch {}`\n", job,
-                             q.name, state, q.spec.ranks, q.spec.threads, job);
+    std::cerr << fmt::format(
+        "dlsm: job {} ({}) {}: {} ranks x {} threads; follow it with `dlsm watch {}`\n", job,
+        q.name, state, q.spec.ranks, q.spec.threads, job);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -173,8 +193,10 @@ void run_list(const ReadArgs& a) {
     std::string after;
     while (true) {
         const auto r = conn.call(Type::List, {{"after", after}});
-        for (const auto& j : r.header.value("jobs", json::array())) jobs.push_back(j);
-        if (!r.header.value("more", false) || jobs.empty()) break;
+        for (const auto& j : r.header.value("jobs", json::array()))
+            jobs.push_back(j);
+        if (!r.header.value("more", false) || jobs.empty())
+            break;
         after = jobs.back().value("id", std::string());
     }
     std::vector<json> sorted(jobs.begin(), jobs.end());
@@ -189,16 +211,18 @@ void run_list(const ReadArgs& a) {
         std::cout << "no jobs\n";
         return;
     }
-    std::cout << fmt::format("{:<12}  {:<20}  {:<10}  {:>3}  {:>6}  {:>7}  {}\n", "JOB", "NAME", "STATE", "ATT",
-                             "DONE", "CORES", "CREATED");
+    std::cout << fmt::format("{:<12}  {:<20}  {:<10}  {:>3}  {:>6}  {:>7}  {}\n", "JOB", "NAME",
+                             "STATE", "ATT", "DONE", "CORES", "CREATED");
     for (const auto& j : sorted) {
         const auto& p = j["progress"];
-        const std::string done =
-            p.is_object() && p.contains("fraction") ? fmt::format("{:.1f}%", 100 * p["fraction"].get<double>()) : "-";
-        std::cout << fmt::format("{:<12}  {:<20}  {:<10}  {:>3}  {:>6}  {:>7}  {}\n", j.value("id", ""),
-                                 j.value("name", "").substr(0, 20), j.value("state", ""), j.value("attempt", 0), done,
-                                 fmt::format("{}x{}", j["spec"].value("ranks", 0), j["spec"].value("threads", 0)),
-                                 j.value("created", ""));
+        const std::string done = p.is_object() && p.contains("fraction")
+                                     ? fmt::format("{:.1f}%", 100 * p["fraction"].get<double>())
+                                     : "-";
+        std::cout << fmt::format(
+            "{:<12}  {:<20}  {:<10}  {:>3}  {:>6}  {:>7}  {}\n", j.value("id", ""),
+            j.value("name", "").substr(0, 20), j.value("state", ""), j.value("attempt", 0), done,
+            fmt::format("{}x{}", j["spec"].value("ranks", 0), j["spec"].value("threads", 0)),
+            j.value("created", ""));
     }
 }
 
@@ -211,23 +235,29 @@ void run_status(const ReadArgs& a) {
         std::cout << j.dump(2) << std::endl;
         return;
     }
-    std::cout << fmt::format("job {} ({})\n  state:    {} (attempt {})\n", j.value("id", ""), j.value("name", ""),
-                             j.value("state", ""), j.value("attempt", 0));
-    if (!j.value("message", std::string()).empty()) std::cout << "  message:  " << j.value("message", "") << "\n";
+    std::cout << fmt::format("job {} ({})\n  state:    {} (attempt {})\n", j.value("id", ""),
+                             j.value("name", ""), j.value("state", ""), j.value("attempt", 0));
+    if (!j.value("message", std::string()).empty())
+        std::cout << "  message:  " << j.value("message", "") << "\n";
     std::cout << fmt::format("  owner:    {}\n  spec:     {} ranks x {} threads\n  created:  {}\n",
-                             j.value("owner", ""), j["spec"].value("ranks", 0), j["spec"].value("threads", 0),
-                             j.value("created", ""));
-    if (!j.value("finished", std::string()).empty()) std::cout << "  finished: " << j.value("finished", "") << "\n";
-    if (j["progress"].is_object()) std::cout << "  progress: " << ProgressView::format(j["progress"], false) << "\n";
+                             j.value("owner", ""), j["spec"].value("ranks", 0),
+                             j["spec"].value("threads", 0), j.value("created", ""));
+    if (!j.value("finished", std::string()).empty())
+        std::cout << "  finished: " << j.value("finished", "") << "\n";
+    if (j["progress"].is_object())
+        std::cout << "  progress: " << ProgressView::format(j["progress"], false) << "\n";
     std::cout << fmt::format("  results:  {} files, {}\n", j["results"].value("files", 0),
                              human_bytes(j["results"].value("bytes", std::int64_t(0))));
     for (const auto& t : j.value("attempts", json::array())) {
         std::string end;
-        if (t["exit_code"].is_number()) end = fmt::format(", exit {}", t["exit_code"].get<int>());
-        if (t["signal"].is_number()) end = fmt::format(", signal {}", t["signal"].get<int>());
-        std::cout << fmt::format("  attempt {}: {}{}{}{}\n", t.value("n", 0), t.value("state", ""),
-                                 t.value("restart", false) ? " (restart)" : "", end,
-                                 t.value("started", std::string()).empty() ? "" : ", started " + t.value("started", ""));
+        if (t["exit_code"].is_number())
+            end = fmt::format(", exit {}", t["exit_code"].get<int>());
+        if (t["signal"].is_number())
+            end = fmt::format(", signal {}", t["signal"].get<int>());
+        std::cout << fmt::format(
+            "  attempt {}: {}{}{}{}\n", t.value("n", 0), t.value("state", ""),
+            t.value("restart", false) ? " (restart)" : "", end,
+            t.value("started", std::string()).empty() ? "" : ", started " + t.value("started", ""));
     }
 }
 
@@ -248,10 +278,12 @@ void run_mutation(const MutateArgs& a, Type op) {
     json reply;
     for (int attempt = 0;; ++attempt) {
         try {
-            reply = conn.call(op, {{"client", conn.client_id()}, {"key", key}, {"job", a.job}}).header;
+            reply =
+                conn.call(op, {{"client", conn.client_id()}, {"key", key}, {"job", a.job}}).header;
             break;
         } catch (const Unreachable&) {
-            if (attempt >= 6) throw;
+            if (attempt >= 6)
+                throw;
             backoff.wait();
             try {
                 conn.reconnect();
@@ -265,7 +297,8 @@ void run_mutation(const MutateArgs& a, Type op) {
         return;
     }
     if (op == Type::Restart) {
-        std::cout << fmt::format("job {}: attempt {} queued, from step {}\n", a.job, reply.value("attempt", 0),
+        std::cout << fmt::format("job {}: attempt {} queued, from step {}\n", a.job,
+                                 reply.value("attempt", 0),
                                  reply.value("from_step", std::int64_t(0)));
     } else {
         std::cout << fmt::format("job {}: {}\n", a.job, reply.value("state", ""));
@@ -288,8 +321,10 @@ void run_logs(const LogsArgs& a) {
     Connection conn(a.server);
     conn.connect();
     std::vector<std::string> streams;
-    if (a.stream != "stderr") streams.push_back("stdout");
-    if (a.stream != "stdout") streams.push_back("stderr");
+    if (a.stream != "stderr")
+        streams.push_back("stdout");
+    if (a.stream != "stdout")
+        streams.push_back("stderr");
     std::map<std::string, std::int64_t> offset;
     std::map<std::string, std::string> text;
     std::int64_t after = 0;
@@ -302,13 +337,15 @@ void run_logs(const LogsArgs& a) {
             for (const auto& s : streams) {
                 while (true) {
                     json h{{"job", a.job}, {"stream", s}, {"offset", offset[s]}};
-                    if (attempt > 0) h["attempt"] = attempt;
+                    if (attempt > 0)
+                        h["attempt"] = attempt;
                     const auto r = conn.call(Type::LogRead, h);
                     attempt = r.header.value("attempt", attempt);
                     running = r.header.value("running", false);
                     state = r.header.value("state", std::string());
                     const std::string& data = r.payload.empty() ? std::string() : r.payload[0];
-                    if (data.empty()) break;
+                    if (data.empty())
+                        break;
                     offset[s] += std::int64_t(data.size());
                     if (a.json && !a.follow) {
                         text[s] += data;
@@ -322,14 +359,16 @@ void run_logs(const LogsArgs& a) {
             if (!a.follow || !running) {
                 if (a.json && !a.follow) {
                     json out{{"job", a.job}, {"attempt", attempt}, {"state", state}};
-                    for (const auto& s : streams) out[s] = text[s];
+                    for (const auto& s : streams)
+                        out[s] = text[s];
                     std::cout << out.dump(2) << std::endl;
                 }
                 return;
             }
             // Wait for something to happen to the job (a log line, a state change).
-            const auto r = conn.call(Type::Events, {{"job", a.job}, {"after", after}, {"max", 1000}, {"wait_ms", 10000}},
-                                     Ms(20000));
+            const auto r = conn.call(
+                Type::Events, {{"job", a.job}, {"after", after}, {"max", 1000}, {"wait_ms", 10000}},
+                Ms(20000));
             after = r.header.value("last", after);
             backoff.reset();
         } catch (const Unreachable&) {
@@ -343,7 +382,8 @@ void run_logs(const LogsArgs& a) {
 }
 
 void add_read_options(CLI::App* cmd, ReadArgs& a, bool job) {
-    if (job) cmd->add_option("JOB", a.job, "job id")->required();
+    if (job)
+        cmd->add_option("JOB", a.job, "job id")->required();
     cmd->add_flag("--json", a.json, "print JSON");
     add_server_options(*cmd, a.server);
 }
@@ -353,11 +393,18 @@ void add_read_options(CLI::App* cmd, ReadArgs& a, bool job) {
 void add_job_commands(CLI::App& app) {
     {
         auto a = std::make_shared<SubmitArgs>();
-        auto* cmd = app.add_subcommand("submit", "validate a model locally, upload it to dlsmd and queue it; prints the job id");
-        cmd->add_option("MODEL_DIR", a->model, "model folder (model.json + particles.h5)")->required()->check(CLI::ExistingDirectory);
-        cmd->add_option("--ranks", a->ranks, "MPI ranks")->check(CLI::Range(1, protocol::kMaxRanks));
-        cmd->add_option("--threads", a->threads, "OpenMP threads per rank")->check(CLI::Range(1, protocol::kMaxThreads));
-        cmd->add_option("--decomp", a->decomp, "process grid AxBxC (product = ranks; default: the solver's choice)");
+        auto* cmd = app.add_subcommand(
+            "submit",
+            "validate a model locally, upload it to dlsmd and queue it; prints the job id");
+        cmd->add_option("MODEL_DIR", a->model, "model folder (model.json + particles.h5)")
+            ->required()
+            ->check(CLI::ExistingDirectory);
+        cmd->add_option("--ranks", a->ranks, "MPI ranks")
+            ->check(CLI::Range(1, protocol::kMaxRanks));
+        cmd->add_option("--threads", a->threads, "OpenMP threads per rank")
+            ->check(CLI::Range(1, protocol::kMaxThreads));
+        cmd->add_option("--decomp", a->decomp,
+                        "process grid AxBxC (product = ranks; default: the solver's choice)");
         cmd->add_option("--name", a->name, "job name (default: the model's name)");
         cmd->add_flag("--json", a->json, "print {job, state, name, endpoint} as JSON");
         add_server_options(*cmd, a->server);
@@ -377,18 +424,24 @@ void add_job_commands(CLI::App& app) {
     }
     {
         auto a = std::make_shared<LogsArgs>();
-        auto* cmd = app.add_subcommand("logs", "print a job's solver output (mpirun stdout and stderr)");
+        auto* cmd =
+            app.add_subcommand("logs", "print a job's solver output (mpirun stdout and stderr)");
         cmd->add_option("JOB", a->job, "job id")->required();
         cmd->add_flag("-f,--follow", a->follow, "keep printing until the attempt ends");
-        cmd->add_option("--stream", a->stream, "stdout, stderr or both")->check(CLI::IsMember({"stdout", "stderr", "both"}));
-        cmd->add_option("--attempt", a->attempt, "attempt number (default: the current one)")->check(CLI::Range(1, 1 << 20));
-        cmd->add_flag("--json", a->json, "print JSON ({stdout, stderr}; with -f one object per piece)");
+        cmd->add_option("--stream", a->stream, "stdout, stderr or both")
+            ->check(CLI::IsMember({"stdout", "stderr", "both"}));
+        cmd->add_option("--attempt", a->attempt, "attempt number (default: the current one)")
+            ->check(CLI::Range(1, 1 << 20));
+        cmd->add_flag("--json", a->json,
+                      "print JSON ({stdout, stderr}; with -f one object per piece)");
         add_server_options(*cmd, a->server);
         cmd->callback([a] { run_logs(*a); });
     }
     const std::pair<const char*, const char*> mutations[] = {
-        {"cancel", "stop a job: SIGTERM to mpirun and every rank (checkpoint), SIGKILL after the grace time"},
-        {"restart", "run a failed or cancelled job again as a new attempt, from its last checkpoint"},
+        {"cancel",
+         "stop a job: SIGTERM to mpirun and every rank (checkpoint), SIGKILL after the grace time"},
+        {"restart",
+         "run a failed or cancelled job again as a new attempt, from its last checkpoint"},
         {"close", "delete a finished job and all its files on the daemon"},
     };
     for (const auto& [name, help] : mutations) {
@@ -397,7 +450,9 @@ void add_job_commands(CLI::App& app) {
         cmd->add_option("JOB", a->job, "job id")->required();
         cmd->add_flag("--json", a->json, "print the reply as JSON");
         add_server_options(*cmd, a->server);
-        const Type op = std::string(name) == "cancel" ? Type::Cancel : std::string(name) == "restart" ? Type::Restart : Type::Close;
+        const Type op = std::string(name) == "cancel"    ? Type::Cancel
+                        : std::string(name) == "restart" ? Type::Restart
+                                                         : Type::Close;
         cmd->callback([a, op] { run_mutation(*a, op); });
     }
 }

@@ -31,7 +31,8 @@ using protocol::Type;
 namespace {
 
 std::string local_user() {
-    if (const char* u = std::getenv("USER"); u && *u) return u;
+    if (const char* u = std::getenv("USER"); u && *u)
+        return u;
     return "uid" + std::to_string(::getuid());
 }
 
@@ -44,9 +45,11 @@ std::string hostname() {
 // A key-safe rendering ([A-Za-z0-9._:@-]) of user@host.
 std::string key_safe(std::string s) {
     for (char& c : s) {
-        const bool ok = (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') ||
-                        c == '.' || c == '_' || c == ':' || c == '@' || c == '-';
-        if (!ok) c = '_';
+        const bool ok = (c >= '0' && c <= '9') || (c >= 'a' && c <= 'z') ||
+                        (c >= 'A' && c <= 'Z') || c == '.' || c == '_' || c == ':' || c == '@' ||
+                        c == '-';
+        if (!ok)
+            c = '_';
     }
     return s.substr(0, 128);
 }
@@ -58,68 +61,93 @@ fs::path exe_dir() {
 
 fs::path find_program(const char* env, const char* name, const char* build_dir) {
     if (env) {
-        if (const char* e = std::getenv(env); e && *e) return e;
+        if (const char* e = std::getenv(env); e && *e)
+            return e;
     }
     const fs::path dir = exe_dir();
     for (const fs::path& p : {dir / name, dir / ".." / build_dir / name}) {
-        if (::access(p.c_str(), X_OK) == 0) return fs::weakly_canonical(p);
+        if (::access(p.c_str(), X_OK) == 0)
+            return fs::weakly_canonical(p);
     }
-    if (auto p = find_in_path(name)) return *p;
-    throw Error(ErrorCode::Io, std::string("cannot find ") + name + " (next to dlsm, in ../" + build_dir +
-                                   "/ or in PATH)" + (env ? std::string("; set ") + env : std::string()));
+    if (auto p = find_in_path(name))
+        return *p;
+    throw Error(ErrorCode::Io, std::string("cannot find ") + name + " (next to dlsm, in ../" +
+                                   build_dir + "/ or in PATH)" +
+                                   (env ? std::string("; set ") + env : std::string()));
 }
 
 } // namespace
 
 void add_server_options(CLI::App& cmd, ServerOptions& o) {
-    cmd.add_option("--server", o.server,
-                   "daemon: tcp://HOST:PORT, ipc://PATH, ssh://[user@]host[:port][/STATE_DIR] or a profile "
-                   "name (servers.json); default: the local dlsmd, started on demand");
+    cmd.add_option(
+        "--server", o.server,
+        "daemon: tcp://HOST:PORT, ipc://PATH, ssh://[user@]host[:port][/STATE_DIR] or a profile "
+        "name (servers.json); default: the local dlsmd, started on demand");
     cmd.add_flag("--no-start", o.no_start, "never start a local daemon (also DLSM_NO_AUTOSTART=1)");
     cmd.add_flag("--accept-new-host-key", o.ssh.accept_new_host_key,
-                 "ssh://: trust and record the head node's host key if known_hosts has none (never a changed one)");
-    cmd.add_option("--ssh-key", o.ssh.identity, "ssh://: private key file (default: the agent, then ~/.ssh/id_*)");
+                 "ssh://: trust and record the head node's host key if known_hosts has none (never "
+                 "a changed one)");
+    cmd.add_option("--ssh-key", o.ssh.identity,
+                   "ssh://: private key file (default: the agent, then ~/.ssh/id_*)");
     cmd.add_option("--ssh-key-passphrase-file", o.ssh.passphrase_file,
-                   "ssh://: file whose first line is the --ssh-key file's passphrase (readable by its owner only; "
+                   "ssh://: file whose first line is the --ssh-key file's passphrase (readable by "
+                   "its owner only; "
                    "default: asked on the terminal)");
-    cmd.add_option("--known-hosts", o.ssh.known_hosts, "ssh://: known_hosts file (default ~/.ssh/known_hosts)");
-    cmd.add_option("--remote-dlsmd", o.ssh.remote_dlsmd, "ssh://: the dlsmd program on the head node (default dlsmd)");
-    cmd.add_option("--server-key", o.server_key, "tcp://: the daemon's CURVE public key (Z85; else the pinned one)");
-    cmd.add_flag("--plaintext", o.plaintext, "tcp://: no CURVE (only for a daemon on loopback started with --allow-plaintext)");
+    cmd.add_option("--known-hosts", o.ssh.known_hosts,
+                   "ssh://: known_hosts file (default ~/.ssh/known_hosts)");
+    cmd.add_option("--remote-dlsmd", o.ssh.remote_dlsmd,
+                   "ssh://: the dlsmd program on the head node (default dlsmd)");
+    cmd.add_option("--server-key", o.server_key,
+                   "tcp://: the daemon's CURVE public key (Z85; else the pinned one)");
+    cmd.add_flag("--plaintext", o.plaintext,
+                 "tcp://: no CURVE (only for a daemon on loopback started with --allow-plaintext)");
 }
 
 fs::path default_state_dir() {
-    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d) return d;
-    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x) return fs::path(x) / "dlsm";
+    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d)
+        return d;
+    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x)
+        return fs::path(x) / "dlsm";
     const char* home = std::getenv("HOME");
     return fs::path(home && *home ? home : "/tmp") / ".local" / "state" / "dlsm";
 }
 
-fs::path find_daemon_program() { return find_program("DLSM_DAEMON", "dlsmd", "server"); }
-fs::path find_solver_program() { return find_program("DLSM_SOLVER", "dlsm-solve", "solver"); }
+fs::path find_daemon_program() {
+    return find_program("DLSM_DAEMON", "dlsmd", "server");
+}
+fs::path find_solver_program() {
+    return find_program("DLSM_SOLVER", "dlsm-solve", "solver");
+}
 
 [[noreturn]] void throw_remote(const protocol::Message& m) {
     const std::string code_name = m.header.value("code", std::string("internal"));
     const auto code = protocol::code_from_string(code_name).value_or(protocol::Code::Internal);
     const std::string message = m.header.value("message", std::string("(no message)"));
-    if (code == protocol::Code::Internal) throw Error(ErrorCode::Io, "dlsmd failed: " + message);
+    if (code == protocol::Code::Internal)
+        throw Error(ErrorCode::Io, "dlsmd failed: " + message);
     throw RemoteError(code, message + " [" + code_name + "]", m.header);
 }
 
 int exit_code_of_state(const std::string& state) {
-    if (state == "completed") return 0;
-    if (state == "rejected") return 2;
-    if (state == "cancelled") return 3;
+    if (state == "completed")
+        return 0;
+    if (state == "rejected")
+        return 2;
+    if (state == "cancelled")
+        return 3;
     return 1;
 }
 
 // ---------------------------------------------------------------------------------------------
 
 Connection::Connection(ServerOptions options) : options_(std::move(options)) {
-    if (options_.state_dir.empty()) options_.state_dir = default_state_dir();
+    if (options_.state_dir.empty())
+        options_.state_dir = default_state_dir();
     apply_profile(options_);
-    if (options_.ssh.remote_dlsmd.empty()) options_.ssh.remote_dlsmd = "dlsmd";
-    if (const char* e = std::getenv("DLSM_NO_AUTOSTART"); e && std::string(e) == "1") options_.no_start = true;
+    if (options_.ssh.remote_dlsmd.empty())
+        options_.ssh.remote_dlsmd = "dlsmd";
+    if (const char* e = std::getenv("DLSM_NO_AUTOSTART"); e && std::string(e) == "1")
+        options_.no_start = true;
     client_id_ = key_safe(local_user() + "@" + hostname());
     ctx_ = std::make_unique<zmq::context_t>(1);
 }
@@ -149,7 +177,8 @@ std::string Connection::local_daemon_key() const {
     std::ifstream in(options_.state_dir / "endpoint");
     std::string line;
     while (std::getline(in, line)) {
-        if (line.rfind("curve ", 0) == 0) return line.substr(6);
+        if (line.rfind("curve ", 0) == 0)
+            return line.substr(6);
     }
     return {};
 }
@@ -161,17 +190,20 @@ bool Connection::is_loopback(const std::string& ep) {
 }
 
 std::optional<std::string> Connection::resolve_endpoint() const {
-    if (!options_.server.empty()) return options_.server;
+    if (!options_.server.empty())
+        return options_.server;
     std::ifstream in(options_.state_dir / "endpoint");
     std::string ep;
-    if (in && std::getline(in, ep) && !ep.empty()) return ep;
+    if (in && std::getline(in, ep) && !ep.empty())
+        return ep;
     return std::nullopt;
 }
 
 bool Connection::local_daemon_running() const {
     const fs::path lock = options_.state_dir / "dlsmd.lock";
     const int fd = ::open(lock.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return false;
+    if (fd < 0)
+        return false;
     const bool free = ::flock(fd, LOCK_SH | LOCK_NB) == 0;
     ::close(fd);
     return !free;
@@ -180,10 +212,12 @@ bool Connection::local_daemon_running() const {
 void Connection::start_local_daemon() {
     const fs::path dlsmd = find_daemon_program();
     // dlsmd detaches by itself (own session) and exits once it listens.
-    const ProcessResult r = run_and_capture({dlsmd.string(), "--state-dir", options_.state_dir.string()});
+    const ProcessResult r =
+        run_and_capture({dlsmd.string(), "--state-dir", options_.state_dir.string()});
     if (r.status != 0 && r.status != 3) {
-        throw Unreachable("could not start the local daemon (" + dlsmd.string() + "): " +
-                          (r.output.empty() ? "exit status " + std::to_string(r.status) : r.output));
+        throw Unreachable(
+            "could not start the local daemon (" + dlsmd.string() +
+            "): " + (r.output.empty() ? "exit status " + std::to_string(r.status) : r.output));
     }
 }
 
@@ -209,7 +243,8 @@ void Connection::open_socket() {
     const std::string addr = "inproc://dlsm-monitor-" + std::to_string(monitors++);
     if (zmq_socket_monitor(sock_->handle(), addr.c_str(),
                            ZMQ_EVENT_DISCONNECTED | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
-                               ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL | ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) != 0) {
+                               ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                               ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) != 0) {
         throw Error(ErrorCode::Internal, "zmq_socket_monitor failed");
     }
     monitor_ = std::make_unique<zmq::socket_t>(*ctx_, zmq::socket_type::pair);
@@ -218,13 +253,15 @@ void Connection::open_socket() {
     try {
         sock_->connect(socket_endpoint_.empty() ? endpoint_ : socket_endpoint_);
     } catch (const zmq::error_t& e) {
-        throw UsageError("--server " + endpoint_ + ": " + e.what() + " (expected tcp://HOST:PORT or ipc://PATH)");
+        throw UsageError("--server " + endpoint_ + ": " + e.what() +
+                         " (expected tcp://HOST:PORT or ipc://PATH)");
     }
 }
 
 void Connection::setup_curve(const std::string& server_key) {
     if (!is_z85_key(server_key)) {
-        throw UsageError("--server-key " + server_key + ": not a CURVE public key (40 Z85 characters)");
+        throw UsageError("--server-key " + server_key +
+                         ": not a CURVE public key (40 Z85 characters)");
     }
     curve_server_key_ = server_key;
 }
@@ -241,29 +278,34 @@ json Connection::connect_ssh() {
             const std::string where = session->what() + " (state folder " +
                                       info.value("state_dir", std::string("(default)")) + ")";
             if (!options_.start_remote) {
-                throw Unreachable("no dlsmd is running on " + where + "; start one with `dlsm server start --server " +
+                throw Unreachable("no dlsmd is running on " + where +
+                                  "; start one with `dlsm server start --server " +
                                   options_.server + "`");
             }
             session->start_daemon(options_.ssh, target);
             info = session->daemon_info(options_.ssh, target);
-            if (!info.value("running", false)) throw Unreachable("the dlsmd started on " + where + " is not running");
+            if (!info.value("running", false))
+                throw Unreachable("the dlsmd started on " + where + " is not running");
         }
         const std::string remote = info.value("endpoint", std::string());
         if (remote.rfind("tcp://", 0) == 0 && !options_.plaintext) {
             // CURVE: the key learned over the authenticated SSH session, pinned on first use.
             const std::string key = info.value("public_key", std::string());
             if (key.empty()) {
-                throw UsageError(options_.server + ": the daemon listens on " + remote +
-                                 " but has no CURVE key (started with --allow-plaintext?); pass --plaintext");
+                throw UsageError(
+                    options_.server + ": the daemon listens on " + remote +
+                    " but has no CURVE key (started with --allow-plaintext?); pass --plaintext");
             }
             const bool first_use = !pinned_daemon_key(options_.server);
             pin_daemon_key(options_.server, key);
             setup_curve(key);
             // The SSH user is authenticated: on first use (and by `server start`) the client's
             // key is authorised as that user, if the SSH user may (it owns the daemon).
-            if ((first_use || options_.start_remote) && !info.value("user", std::string()).empty()) {
-                authorize_error_ = session->authorize_key(options_.ssh, target, info.value("user", std::string()),
-                                                          client_key_pair().public_key);
+            if ((first_use || options_.start_remote) &&
+                !info.value("user", std::string()).empty()) {
+                authorize_error_ =
+                    session->authorize_key(options_.ssh, target, info.value("user", std::string()),
+                                           client_key_pair().public_key);
             }
         }
         tunnel_ = std::make_unique<SshTunnel>(std::move(session), target, options_.ssh, info);
@@ -278,7 +320,8 @@ json Connection::connect_ssh() {
 }
 
 json Connection::connect() {
-    if (is_ssh_url(options_.server)) return connect_ssh();
+    if (is_ssh_url(options_.server))
+        return connect_ssh();
     const bool local = options_.server.empty();
     if (local && !local_daemon_running()) {
         if (options_.no_start) {
@@ -300,8 +343,10 @@ json Connection::connect() {
         // the key it published in STATE_DIR/endpoint. A loopback daemon with no known key is
         // spoken to in plain text (it must have been started with --allow-plaintext).
         std::string key = options_.server_key;
-        if (key.empty() && local) key = local_daemon_key();
-        if (key.empty()) key = pinned_daemon_key(endpoint_).value_or("");
+        if (key.empty() && local)
+            key = local_daemon_key();
+        if (key.empty())
+            key = pinned_daemon_key(endpoint_).value_or("");
         if (!key.empty()) {
             setup_curve(key);
             if (!options_.server_key.empty()) {
@@ -311,8 +356,10 @@ json Connection::connect() {
                 unverified_key_ = !pinned_daemon_key(endpoint_);
             }
         } else if (!is_loopback(endpoint_)) {
-            throw UsageError("--server " + endpoint_ + ": the daemon's CURVE public key is unknown: give --server-key KEY "
-                             "(`dlsmd info` on its machine prints it) or reach it with ssh://, which learns it");
+            throw UsageError(
+                "--server " + endpoint_ +
+                ": the daemon's CURVE public key is unknown: give --server-key KEY "
+                "(`dlsmd info` on its machine prints it) or reach it with ssh://, which learns it");
         }
     }
     json pong = open_and_greet([&] {
@@ -320,11 +367,13 @@ json Connection::connect() {
             // A CURVE server whose key is not the one given drops the handshake without a
             // word (ZeroMQ reports only that the connection closed): the likeliest cause.
             return "no answer from dlsmd at " + endpoint_ +
-                   (handshake_drops_ > 0 ? " (it closed the connection during the CURVE handshake " +
-                                               std::to_string(handshake_drops_) + " times)"
-                                         : " within " + std::to_string(kFirstPingMs / 1000) + " s") +
+                   (handshake_drops_ > 0
+                        ? " (it closed the connection during the CURVE handshake " +
+                              std::to_string(handshake_drops_) + " times)"
+                        : " within " + std::to_string(kFirstPingMs / 1000) + " s") +
                    ": wrong server key? --server-key " + curve_server_key_ +
-                   " is not pinned for this address and may not be this daemon's public key (`dlsmd info` on "
+                   " is not pinned for this address and may not be this daemon's public key "
+                   "(`dlsmd info` on "
                    "its machine prints it); nothing was pinned";
         }
         return "no answer from dlsmd at " + endpoint_ +
@@ -332,8 +381,10 @@ json Connection::connect() {
                 : curve_server_key_.empty()
                     ? " (is it running? is the address right? a CURVE daemon needs --server-key)"
                 : handshake_drops_ > 0
-                    ? " (it closed the connection during the CURVE handshake " + std::to_string(handshake_drops_) +
-                          " times: has the daemon's key changed? `dlsmd info` on its machine prints it)"
+                    ? " (it closed the connection during the CURVE handshake " +
+                          std::to_string(handshake_drops_) +
+                          " times: has the daemon's key changed? `dlsmd info` on its machine "
+                          "prints it)"
                     : " (is it running? is the address right? is this client's key, `dlsm keys "
                       "show`, in the daemon's authorized_clients?)");
     });
@@ -381,10 +432,12 @@ json Connection::reconnect() {
 }
 
 std::uint64_t Connection::send(Type type, json header, std::vector<std::string> payload) {
-    if (!sock_) throw Unreachable("not connected");
+    if (!sock_)
+        throw Unreachable("not connected");
     const std::uint64_t req = next_req_++;
     header["req"] = req;
-    const auto frames = protocol::encode(protocol::Message(type, std::move(header), std::move(payload)));
+    const auto frames =
+        protocol::encode(protocol::Message(type, std::move(header), std::move(payload)));
     for (std::size_t i = 0; i < frames.size(); ++i) {
         const auto flags = i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none;
         sock_->send(zmq::buffer(frames[i]), flags);
@@ -394,25 +447,32 @@ std::uint64_t Connection::send(Type type, json header, std::vector<std::string> 
 
 std::optional<protocol::Message> Connection::receive(Ms timeout) {
     auto in = receive_incoming(timeout);
-    if (!in) return std::nullopt;
-    for (std::size_t i = 0; i < in->payloads(); ++i) in->message.payload.emplace_back(in->payload(i));
+    if (!in)
+        return std::nullopt;
+    for (std::size_t i = 0; i < in->payloads(); ++i)
+        in->message.payload.emplace_back(in->payload(i));
     return std::move(in->message);
 }
 
 std::optional<Incoming> Connection::receive_incoming(Ms timeout) {
-    if (!sock_) throw Unreachable("not connected");
+    if (!sock_)
+        throw Unreachable("not connected");
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (true) {
-        const auto left = std::chrono::duration_cast<Ms>(deadline - std::chrono::steady_clock::now());
-        zmq::pollitem_t items[2] = {{sock_->handle(), 0, ZMQ_POLLIN, 0}, {monitor_->handle(), 0, ZMQ_POLLIN, 0}};
+        const auto left =
+            std::chrono::duration_cast<Ms>(deadline - std::chrono::steady_clock::now());
+        zmq::pollitem_t items[2] = {{sock_->handle(), 0, ZMQ_POLLIN, 0},
+                                    {monitor_->handle(), 0, ZMQ_POLLIN, 0}};
         zmq::poll(items, 2, std::max(left, Ms(0)));
         if (items[1].revents & ZMQ_POLLIN) {
             std::vector<zmq::message_t> event;
-            if (zmq::recv_multipart(*monitor_, std::back_inserter(event), zmq::recv_flags::dontwait) &&
+            if (zmq::recv_multipart(*monitor_, std::back_inserter(event),
+                                    zmq::recv_flags::dontwait) &&
                 !event.empty() && event[0].size() >= 2) {
                 std::uint16_t id = 0;
                 std::memcpy(&id, event[0].data(), sizeof id);
-                if (id == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL && first_ping_ && !curve_server_key_.empty()) {
+                if (id == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL && first_ping_ &&
+                    !curve_server_key_.empty()) {
                     // The peer closed the connection before the CURVE handshake completed:
                     // what a CURVE server does with a HELLO for another server key (libzmq
                     // 4.3 sends the client no ERROR then). Twice in a row with a key not
@@ -425,53 +485,67 @@ std::optional<Incoming> Connection::receive_incoming(Ms timeout) {
                     throw Unreachable("the connection to dlsmd at " + endpoint_ + " was lost");
                 }
                 if (id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
-                    throw UsageError("dlsmd at " + endpoint_ + " refused this client: its CURVE key " +
-                                     client_key_pair().public_key +
-                                     " is not in the daemon's authorized_clients (" +
-                                     (authorize_error_.empty()
-                                          ? std::string("ask its administrator: `dlsmd authorize -- USER KEY`")
-                                          : "authorising it over SSH failed: " + authorize_error_) +
-                                     ")");
+                    throw UsageError(
+                        "dlsmd at " + endpoint_ + " refused this client: its CURVE key " +
+                        client_key_pair().public_key +
+                        " is not in the daemon's authorized_clients (" +
+                        (authorize_error_.empty()
+                             ? std::string("ask its administrator: `dlsmd authorize -- USER KEY`")
+                             : "authorising it over SSH failed: " + authorize_error_) +
+                        ")");
                 }
                 if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) {
-                    throw UsageError("dlsmd at " + endpoint_ + " refused the connection: " +
-                                     (curve_server_key_.empty()
-                                          ? std::string("it requires CURVE (give --server-key KEY, or use ssh://)")
-                                          : std::string("security handshake failed (wrong --server-key? a plain-text "
-                                                        "daemon?)")));
+                    throw UsageError(
+                        "dlsmd at " + endpoint_ + " refused the connection: " +
+                        (curve_server_key_.empty()
+                             ? std::string(
+                                   "it requires CURVE (give --server-key KEY, or use ssh://)")
+                             : std::string(
+                                   "security handshake failed (wrong --server-key? a plain-text "
+                                   "daemon?)")));
                 }
             }
             continue;
         }
-        if (!(items[0].revents & ZMQ_POLLIN)) return std::nullopt;
+        if (!(items[0].revents & ZMQ_POLLIN))
+            return std::nullopt;
         Incoming in;
-        if (!zmq::recv_multipart(*sock_, std::back_inserter(in.frames), zmq::recv_flags::dontwait)) continue;
+        if (!zmq::recv_multipart(*sock_, std::back_inserter(in.frames), zmq::recv_flags::dontwait))
+            continue;
         std::vector<std::string_view> views;
-        for (const auto& f : in.frames) views.emplace_back(static_cast<const char*>(f.data()), f.size());
+        for (const auto& f : in.frames)
+            views.emplace_back(static_cast<const char*>(f.data()), f.size());
         try {
             in.message = protocol::decode(views, false);
             return in;
         } catch (const protocol::ProtocolError&) {
             // Not a message of this protocol version: ignored.
         }
-        if (std::chrono::steady_clock::now() >= deadline) return std::nullopt;
+        if (std::chrono::steady_clock::now() >= deadline)
+            return std::nullopt;
     }
 }
 
-protocol::Message Connection::call(Type type, json header, Ms timeout, std::vector<std::string> payload) {
+protocol::Message Connection::call(Type type, json header, Ms timeout,
+                                   std::vector<std::string> payload) {
     const std::uint64_t req = send(type, std::move(header), std::move(payload));
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (true) {
-        const auto left = std::chrono::duration_cast<Ms>(deadline - std::chrono::steady_clock::now());
-        if (left <= Ms(0)) break;
+        const auto left =
+            std::chrono::duration_cast<Ms>(deadline - std::chrono::steady_clock::now());
+        if (left <= Ms(0))
+            break;
         auto m = receive(left);
-        if (!m) break;
+        if (!m)
+            break;
         const auto r = protocol::request_id_of(m->header);
         if (r && *r == req) {
-            if (m->type == Type::Error) throw_remote(*m);
+            if (m->type == Type::Error)
+                throw_remote(*m);
             return std::move(*m);
         }
-        if (on_push) on_push(*m);
+        if (on_push)
+            on_push(*m);
     }
     throw Unreachable("no reply from dlsmd at " + endpoint_ + " within " +
                       std::to_string(timeout.count() / 1000) + " s");

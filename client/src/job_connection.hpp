@@ -55,12 +55,12 @@ struct ServerOptions {
     // --server ENDPOINT: tcp://HOST:PORT, ipc://PATH, ssh://[user@]host[:port][/STATE_DIR], or
     // the name of a profile in CONFIG_DIR/servers.json; "" = the local daemon
     std::string server;
-    bool no_start = false; // --no-start or DLSM_NO_AUTOSTART=1: never start a daemon
+    bool no_start = false;           // --no-start or DLSM_NO_AUTOSTART=1: never start a daemon
     std::filesystem::path state_dir; // the local daemon's state folder (default_state_dir())
     SshOptions ssh;                  // ssh:// servers
-    bool start_remote = false;       // `dlsm server start`: start a dlsmd on the head node if none runs
-    std::string server_key;          // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
-    bool plaintext = false;          // --plaintext: no CURVE on a loopback tcp:// server
+    bool start_remote = false; // `dlsm server start`: start a dlsmd on the head node if none runs
+    std::string server_key;    // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
+    bool plaintext = false;    // --plaintext: no CURVE on a loopback tcp:// server
 };
 // Adds --server and --no-start to a subcommand.
 void add_server_options(CLI::App& cmd, ServerOptions& options);
@@ -108,7 +108,8 @@ public:
     // Low level: send without waiting; receive the next message (nullopt on timeout). Throws
     // Unreachable when the connection drops (a reply in flight would be lost: the caller asks
     // again, with the same idempotency key).
-    std::uint64_t send(protocol::Type type, nlohmann::json header, std::vector<std::string> payload = {});
+    std::uint64_t send(protocol::Type type, nlohmann::json header,
+                       std::vector<std::string> payload = {});
     std::optional<protocol::Message> receive(Ms timeout);
     std::optional<Incoming> receive_incoming(Ms timeout);
     // Closes the socket and connects again (re-reading the local daemon's endpoint; starting it
@@ -141,14 +142,14 @@ private:
     std::unique_ptr<zmq::socket_t> sock_;
     std::unique_ptr<zmq::socket_t> monitor_; // the socket's disconnect events
     std::string endpoint_, epoch_, client_id_;
-    std::string socket_endpoint_; // where the DEALER connects (the tunnel's local side for ssh://)
+    std::string socket_endpoint_;  // where the DEALER connects (the tunnel's local side for ssh://)
     std::string curve_server_key_; // "" = plain text
     // curve_server_key_ came from --server-key (or a profile) and is not pinned yet: pinned
     // once the daemon answers over CURVE with it, never before (a wrong key would lock the
     // user out with "key CHANGED").
     bool unverified_key_ = false;
-    int handshake_drops_ = 0; // CURVE handshakes the peer dropped during the first ping
-    std::string authorize_error_;  // why `dlsmd authorize` over SSH failed, if it did
+    int handshake_drops_ = 0;     // CURVE handshakes the peer dropped during the first ping
+    std::string authorize_error_; // why `dlsmd authorize` over SSH failed, if it did
     std::uint64_t next_req_ = 1;
     bool first_ping_ = false;
     std::unique_ptr<SshTunnel> tunnel_; // ssh:// servers

@@ -78,13 +78,15 @@ Manifest get_manifest(Connection& conn, const std::string& job) {
     std::string after;
     while (true) {
         const auto r = conn.call(Type::Manifest, {{"job", job}, {"after", after}});
-        auto page = protocol::parse_manifest(r.header.value("files", json::array()), "file_list.files",
-                                             1 << 20, false);
+        auto page = protocol::parse_manifest(r.header.value("files", json::array()),
+                                             "file_list.files", 1 << 20, false);
         m.state = r.header.value("state", std::string());
         m.final = r.header.value("final", false);
         m.events = r.header.value("events", std::int64_t(0));
-        for (auto& f : page) m.files.push_back(std::move(f));
-        if (!r.header.value("more", false) || page.empty()) break;
+        for (auto& f : page)
+            m.files.push_back(std::move(f));
+        if (!r.header.value("more", false) || page.empty())
+            break;
         after = m.files.back().path;
     }
     return m;
@@ -101,8 +103,10 @@ Manifest get_manifest(Connection& conn, const std::string& job) {
 class Hasher {
 public:
     Hasher(int lanes, std::size_t max_queued) : max_queued_(max_queued) {
-        for (int i = 0; i < std::max(lanes, 1); ++i) lanes_.push_back(std::make_unique<Lane>());
-        for (auto& lane : lanes_) lane->thread = std::thread([this, l = lane.get()] { run(*l); });
+        for (int i = 0; i < std::max(lanes, 1); ++i)
+            lanes_.push_back(std::make_unique<Lane>());
+        for (auto& lane : lanes_)
+            lane->thread = std::thread([this, l = lane.get()] { run(*l); });
     }
     ~Hasher() {
         for (auto& lane : lanes_) {
@@ -112,7 +116,8 @@ public:
             }
             lane->wake.notify_all();
         }
-        for (auto& lane : lanes_) lane->thread.join();
+        for (auto& lane : lanes_)
+            lane->thread.join();
     }
     Hasher(const Hasher&) = delete;
     Hasher& operator=(const Hasher&) = delete;
@@ -171,7 +176,8 @@ private:
         std::unique_lock lock(lane.mutex);
         while (true) {
             lane.wake.wait(lock, [&] { return lane.stop || !lane.work.empty(); });
-            if (lane.stop) return;
+            if (lane.stop)
+                return;
             Item item = std::move(lane.work.front());
             lane.work.pop_front();
             lock.unlock();
@@ -180,7 +186,8 @@ private:
                 hex = item.hash->hex();
                 std::lock_guard done_lock(done_mutex_);
                 done_.emplace_back(item.file, std::move(hex));
-                if (--pending_files_ == 0) all_done_.notify_all();
+                if (--pending_files_ == 0)
+                    all_done_.notify_all();
             } else {
                 item.hash->update(item.chunk.data(), item.chunk.size());
             }
@@ -209,11 +216,15 @@ constexpr std::size_t kHashQueueChunks = 2;
 // is then the slowest step; two files are hashed at once). On a 2-core machine the daemon, the
 // ZeroMQ I/O thread and the writes already share the cores, and a second lane only adds
 // switching.
-int hash_lanes() { return std::thread::hardware_concurrency() >= 4 ? 2 : 1; }
+int hash_lanes() {
+    return std::thread::hardware_concurrency() >= 4 ? 2 : 1;
+}
 
 class Fetcher {
 public:
-    Fetcher(Connection& conn, const FetchArgs& a) : conn_(conn), a_(a), dir_(a.out) { load_state(); }
+    Fetcher(Connection& conn, const FetchArgs& a) : conn_(conn), a_(a), dir_(a.out) {
+        load_state();
+    }
 
     // Fetches every complete file of `m` not held yet. Returns the number of files that could
     // not be fetched this round (refused as changed or missing: asked again next round).
@@ -247,22 +258,28 @@ private:
     std::int64_t requested_bytes_ = 0;
     bool unsaved_ = false; // state_ has verified files the state file does not list yet
     std::chrono::steady_clock::time_point saved_at_ = std::chrono::steady_clock::now();
-    fs::path made_dir_;    // the folder prepare() made last (most files share one)
+    fs::path made_dir_; // the folder prepare() made last (most files share one)
 };
 
 void Fetcher::load_state() {
     fs::create_directories(dir_);
     std::ifstream in(dir_ / kFetchState);
-    if (in) state_ = json::parse(in, nullptr, false);
-    if (!state_.is_object()) state_ = json::object();
+    if (in)
+        state_ = json::parse(in, nullptr, false);
+    if (!state_.is_object())
+        state_ = json::object();
     if (state_.contains("job") && state_["job"] != a_.job && !a_.force) {
-        throw UsageError(dir_.string() + " holds results of job " + state_["job"].get<std::string>() +
+        throw UsageError(dir_.string() + " holds results of job " +
+                         state_["job"].get<std::string>() +
                          "; choose another -o folder or pass --force");
     }
-    if (state_.value("job", std::string()) != a_.job) state_ = json::object();
+    if (state_.value("job", std::string()) != a_.job)
+        state_ = json::object();
     state_["job"] = a_.job;
-    if (!state_.contains("files")) state_["files"] = json::object();
-    if (!state_.contains("parts")) state_["parts"] = json::object();
+    if (!state_.contains("files"))
+        state_["files"] = json::object();
+    if (!state_.contains("parts"))
+        state_["parts"] = json::object();
 }
 
 // Replaced atomically (temp name + rename), not fsynced: it must survive a killed fetch, and
@@ -272,7 +289,8 @@ void Fetcher::save_state() {
     {
         std::ofstream out(tmp, std::ios::trunc);
         out << state_.dump();
-        if (!out) throw Error(ErrorCode::Io, tmp.string() + ": cannot write");
+        if (!out)
+            throw Error(ErrorCode::Io, tmp.string() + ": cannot write");
     }
     fs::rename(tmp, dir_ / kFetchState);
     unsaved_ = false;
@@ -280,11 +298,13 @@ void Fetcher::save_state() {
 }
 
 void Fetcher::save_state_now_and_then() {
-    if (unsaved_ && std::chrono::steady_clock::now() - saved_at_ >= std::chrono::seconds(1)) save_state();
+    if (unsaved_ && std::chrono::steady_clock::now() - saved_at_ >= std::chrono::seconds(1))
+        save_state();
 }
 
 void Fetcher::report(const json& line) {
-    if (a_.json) std::cout << line.dump() << std::endl;
+    if (a_.json)
+        std::cout << line.dump() << std::endl;
 }
 
 // A final file we verified earlier (or that hashes right now) is not fetched again.
@@ -292,9 +312,11 @@ bool Fetcher::held(const FileEntry& e) {
     const fs::path p = dir_ / e.path;
     std::error_code ec;
     const auto size = fs::file_size(p, ec);
-    if (ec || std::int64_t(size) != e.size) return false;
+    if (ec || std::int64_t(size) != e.size)
+        return false;
     const auto& rec = state_["files"];
-    if (rec.contains(e.path) && rec[e.path].value("sha256", std::string()) == e.sha256) return true;
+    if (rec.contains(e.path) && rec[e.path].value("sha256", std::string()) == e.sha256)
+        return true;
     if (sha256_file(p) == e.sha256) {
         state_["files"][e.path] = {{"sha256", e.sha256}, {"size", e.size}};
         state_["parts"].erase(e.path);
@@ -314,17 +336,20 @@ std::int64_t Fetcher::prepare(Active& act) {
         made_dir_ = part.parent_path();
     }
     act.fd = ::open(part.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-    if (act.fd < 0) throw Error(ErrorCode::Io, part.string() + ": cannot open: " + std::strerror(errno));
+    if (act.fd < 0)
+        throw Error(ErrorCode::Io, part.string() + ": cannot open: " + std::strerror(errno));
     act.hash = std::make_unique<Sha256>();
     std::int64_t have = 0;
     auto& parts = state_["parts"];
     struct stat st {};
-    if (::fstat(act.fd, &st) != 0) throw Error(ErrorCode::Io, part.string() + ": cannot stat: " + std::strerror(errno));
+    if (::fstat(act.fd, &st) != 0)
+        throw Error(ErrorCode::Io, part.string() + ": cannot stat: " + std::strerror(errno));
     if (parts.value(act.entry.path, std::string()) == act.entry.sha256) {
         have = std::min<std::int64_t>(st.st_size, act.entry.size);
         std::string buf(1 << 20, '\0');
         for (std::int64_t at = 0; at < have;) {
-            const ssize_t n = ::pread(act.fd, buf.data(), std::size_t(std::min<std::int64_t>(have - at, 1 << 20)), at);
+            const ssize_t n = ::pread(act.fd, buf.data(),
+                                      std::size_t(std::min<std::int64_t>(have - at, 1 << 20)), at);
             if (n <= 0) {
                 have = at;
                 break;
@@ -355,8 +380,9 @@ void Fetcher::complete(Active& act, const std::string& got, const std::string& j
         fs::remove(part);
         state_["parts"].erase(act.entry.path);
         save_state();
-        throw Error(ErrorCode::InvalidResult, act.entry.path + ": the bytes received do not have the SHA-256 of "
-                                                               "the manifest; fetch again");
+        throw Error(ErrorCode::InvalidResult, act.entry.path +
+                                                  ": the bytes received do not have the SHA-256 of "
+                                                  "the manifest; fetch again");
     }
     if (state_["files"].contains(act.entry.path)) {
         // An older version is replaced: the state file must stop vouching for it first.
@@ -369,11 +395,18 @@ void Fetcher::complete(Active& act, const std::string& got, const std::string& j
     unsaved_ = true;
     save_state_now_and_then();
     ++files_;
-    report({{"event", "fetched"}, {"path", act.entry.path}, {"size", act.entry.size}, {"sha256", act.entry.sha256},
-            {"resumed_from", act.resumed_from}, {"job_state", job_state}, {"time_ms", std::chrono::duration_cast<Ms>(
-                std::chrono::system_clock::now().time_since_epoch()).count()}});
+    report({{"event", "fetched"},
+            {"path", act.entry.path},
+            {"size", act.entry.size},
+            {"sha256", act.entry.sha256},
+            {"resumed_from", act.resumed_from},
+            {"job_state", job_state},
+            {"time_ms",
+             std::chrono::duration_cast<Ms>(std::chrono::system_clock::now().time_since_epoch())
+                 .count()}});
     if (!a_.json && !isatty(STDERR_FILENO)) {
-        std::cerr << "fetched " << act.entry.path << " (" << human_bytes(act.entry.size) << ")" << std::endl;
+        std::cerr << "fetched " << act.entry.path << " (" << human_bytes(act.entry.size) << ")"
+                  << std::endl;
     }
 }
 
@@ -382,7 +415,8 @@ int Fetcher::round(const Manifest& m) {
     protocol::TransferWindow window(a_.window, a_.chunk);
     try {
         for (const auto& e : m.files) {
-            if (!e.complete || held(e)) continue;
+            if (!e.complete || held(e))
+                continue;
             Active act;
             act.entry = e;
             active.push_back(std::move(act));
@@ -390,10 +424,12 @@ int Fetcher::round(const Manifest& m) {
             window.add(e.path, e.size, have);
         }
         // One save for every .part of the round, before any byte is written to them.
-        if (!active.empty() || unsaved_) save_state();
+        if (!active.empty() || unsaved_)
+            save_state();
     } catch (...) {
         for (auto& act : active) {
-            if (act.fd >= 0) ::close(act.fd);
+            if (act.fd >= 0)
+                ::close(act.fd);
         }
         throw;
     }
@@ -404,26 +440,35 @@ int Fetcher::round(const Manifest& m) {
     // Declared after `active`: joined before the hashes it uses go.
     Hasher hasher(hash_lanes(), std::size_t(a_.chunk) * kHashQueueChunks);
     const auto complete_hashed = [&](std::vector<std::pair<std::size_t, std::string>> done) {
-        for (const auto& [f, sha] : done) complete(active[f], sha, m.state);
+        for (const auto& [f, sha] : done)
+            complete(active[f], sha, m.state);
     };
     try {
         // Files already whole (empty, or a .part complete before a kill) finish at once.
         for (std::size_t i = 0; i < active.size(); ++i) {
-            if (window.file_done(i)) hasher.finish(i, active[i].hash.get());
+            if (window.file_done(i))
+                hasher.finish(i, active[i].hash.get());
         }
         while (!window.all_done()) {
             complete_hashed(hasher.take_done());
             // Ask for chunks while the window (and the rate limit) allows.
             while (true) {
                 if (a_.limit_rate > 0) {
-                    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-                    if (double(requested_bytes_) > a_.limit_rate * elapsed) break;
+                    const double elapsed =
+                        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_)
+                            .count();
+                    if (double(requested_bytes_) > a_.limit_rate * elapsed)
+                        break;
                 }
                 const auto r = window.next();
-                if (!r) break;
+                if (!r)
+                    break;
                 const auto& e = active[r->file].entry;
-                const auto id = conn_.send(Type::ChunkGet, {{"job", a_.job}, {"path", e.path}, {"offset", r->offset},
-                                                            {"length", r->length}, {"sha256", e.sha256}});
+                const auto id = conn_.send(Type::ChunkGet, {{"job", a_.job},
+                                                            {"path", e.path},
+                                                            {"offset", r->offset},
+                                                            {"length", r->length},
+                                                            {"sha256", e.sha256}});
                 req_file[id] = r->file;
                 requested_bytes_ += r->length;
             }
@@ -431,48 +476,62 @@ int Fetcher::round(const Manifest& m) {
             auto in = conn_.receive_incoming(wait);
             const protocol::Message* msg = in ? &in->message : nullptr;
             if (!msg) {
-                if (window.in_flight() == 0) continue; // rate limit: time to ask again
+                if (window.in_flight() == 0)
+                    continue; // rate limit: time to ask again
                 throw Unreachable("no chunk from dlsmd within 20 s");
             }
             const auto req = protocol::request_id_of(msg->header);
             const auto it = req ? req_file.find(*req) : req_file.end();
-            if (it == req_file.end()) continue; // a late reply of an earlier round
+            if (it == req_file.end())
+                continue; // a late reply of an earlier round
             const std::size_t f = it->second;
             req_file.erase(it);
             if (msg->type == Type::Error) {
                 const std::string code = msg->header.value("code", std::string());
                 if (code == "file_changed" || code == "no_such_file") {
-                    ++refused; // the file changed or vanished: the next manifest says what it is now
+                    ++refused; // the file changed or vanished: the next manifest says what it is
+                               // now
                     window.abandon(f);
                     continue;
                 }
                 throw_remote(*msg);
             }
-            if (msg->type != Type::Chunk || in->payloads() != 1) continue;
+            if (msg->type != Type::Chunk || in->payloads() != 1)
+                continue;
             const std::int64_t offset = msg->header.value("offset", std::int64_t(-1));
             const std::string_view data = in->payload(0); // straight from ZeroMQ's frame
-            if (window.accept(f, offset, std::int64_t(data.size())) != protocol::TransferWindow::Accept::Ok) continue;
+            if (window.accept(f, offset, std::int64_t(data.size())) !=
+                protocol::TransferWindow::Accept::Ok)
+                continue;
             Active& act = active[f];
             std::size_t done = 0;
             while (done < data.size()) {
-                const ssize_t n = ::pwrite(act.fd, data.data() + done, data.size() - done, off_t(offset) + off_t(done));
-                if (n < 0 && errno == EINTR) continue;
-                if (n < 0) throw Error(ErrorCode::Io, act.entry.path + ".part: cannot write: " + std::strerror(errno));
+                const ssize_t n = ::pwrite(act.fd, data.data() + done, data.size() - done,
+                                           off_t(offset) + off_t(done));
+                if (n < 0 && errno == EINTR)
+                    continue;
+                if (n < 0)
+                    throw Error(ErrorCode::Io,
+                                act.entry.path + ".part: cannot write: " + std::strerror(errno));
                 done += std::size_t(n);
             }
             bytes_ += std::int64_t(data.size());
             hasher.add(f, act.hash.get(), std::move(in->frames.at(3))); // `data` views this frame
             if (tty) {
-                std::fprintf(stderr, "\r\033[Kfetching %s / %s", human_bytes(window.bytes_received()).c_str(),
+                std::fprintf(stderr, "\r\033[Kfetching %s / %s",
+                             human_bytes(window.bytes_received()).c_str(),
                              human_bytes(total).c_str());
             }
-            if (window.file_done(f)) hasher.finish(f, act.hash.get());
+            if (window.file_done(f))
+                hasher.finish(f, act.hash.get());
         }
         complete_hashed(hasher.drain());
-        if (unsaved_) save_state();
+        if (unsaved_)
+            save_state();
     } catch (...) {
         for (auto& act : active) {
-            if (act.fd >= 0) ::close(act.fd);
+            if (act.fd >= 0)
+                ::close(act.fd);
         }
         if (unsaved_) {
             try {
@@ -480,13 +539,16 @@ int Fetcher::round(const Manifest& m) {
             } catch (const std::exception&) {
             }
         }
-        if (tty) std::fprintf(stderr, "\n");
+        if (tty)
+            std::fprintf(stderr, "\n");
         throw;
     }
     for (auto& act : active) {
-        if (act.fd >= 0) ::close(act.fd);
+        if (act.fd >= 0)
+            ::close(act.fd);
     }
-    if (tty && total > 0) std::fprintf(stderr, "\n");
+    if (tty && total > 0)
+        std::fprintf(stderr, "\n");
     return refused;
 }
 
@@ -496,7 +558,8 @@ void run_fetch(FetchArgs a) {
     // page faults per chunk.
     ::mallopt(M_MMAP_THRESHOLD, 4 << 20);
     ::mallopt(M_TRIM_THRESHOLD, 64 << 20);
-    if (a.out.empty()) a.out = a.job;
+    if (a.out.empty())
+        a.out = a.job;
     Connection conn(a.server);
     conn.connect();
     Fetcher fetcher(conn, a);
@@ -508,23 +571,30 @@ void run_fetch(FetchArgs a) {
             m = get_manifest(conn, a.job);
             const int refused = fetcher.round(m);
             backoff.reset();
-            if (m.final && refused == 0) break;
+            if (m.final && refused == 0)
+                break;
             if (!a.follow) {
-                if (refused > 0 && ++quiet_rounds < 5) continue; // a file changed under us: look again
+                if (refused > 0 && ++quiet_rounds < 5)
+                    continue; // a file changed under us: look again
                 break;
             }
             // Wait for a new result file or a state change (events after the manifest's).
             std::int64_t after = m.events;
             while (true) {
-                const auto r = conn.call(Type::Events, {{"job", a.job}, {"after", after}, {"wait_ms", 10000}}, Ms(20000));
+                const auto r =
+                    conn.call(Type::Events, {{"job", a.job}, {"after", after}, {"wait_ms", 10000}},
+                              Ms(20000));
                 bool relevant = false;
                 for (const auto& ev : r.header.value("events", json::array())) {
                     const std::string t = ev.value("type", std::string());
-                    relevant = relevant || t == protocol::kEventResult || t == protocol::kEventState;
+                    relevant =
+                        relevant || t == protocol::kEventResult || t == protocol::kEventState;
                 }
                 after = r.header.value("last", after);
-                const auto js = protocol::job_state_from_string(r.header.value("state", std::string()));
-                if (relevant || (js && protocol::is_terminal(*js))) break;
+                const auto js =
+                    protocol::job_state_from_string(r.header.value("state", std::string()));
+                if (relevant || (js && protocol::is_terminal(*js)))
+                    break;
             }
         } catch (const Unreachable& e) {
             std::cerr << "dlsm: " << e.what() << "; reconnecting" << std::endl;
@@ -535,7 +605,8 @@ void run_fetch(FetchArgs a) {
             }
         }
     }
-    json done{{"event", "done"}, {"job", a.job}, {"state", m.state}, {"files", fetcher.files()},
+    json done{{"event", "done"},          {"job", a.job},
+              {"state", m.state},         {"files", fetcher.files()},
               {"bytes", fetcher.bytes()}, {"dir", a.out.string()}};
     if (!a.json) {
         std::cout << fmt::format("fetched {} file(s), {} into {} (job {})\n", fetcher.files(),
@@ -548,14 +619,16 @@ void run_fetch(FetchArgs a) {
         done["merged"] = r.h5_path.string();
         done["merged_frames"] = r.merged_frames.size();
         if (!a.json) {
-            std::cout << "merged " << r.merged_frames.size() << " frame(s): " << r.xdmf_path.string()
-                      << "  (open in ParaView)\n";
+            std::cout << "merged " << r.merged_frames.size()
+                      << " frame(s): " << r.xdmf_path.string() << "  (open in ParaView)\n";
         }
     }
-    if (a.json) std::cout << done.dump() << std::endl;
+    if (a.json)
+        std::cout << done.dump() << std::endl;
     if (a.follow && over) {
         const int code = exit_code_of_state(m.state);
-        if (code != 0) throw CommandExit(code);
+        if (code != 0)
+            throw CommandExit(code);
     }
 }
 
@@ -563,16 +636,19 @@ void run_fetch(FetchArgs a) {
 
 void add_fetch_command(CLI::App& app) {
     auto a = std::make_shared<FetchArgs>();
-    auto* cmd = app.add_subcommand("fetch", "download a job's result files (verified, resumable), also while it runs");
+    auto* cmd = app.add_subcommand(
+        "fetch", "download a job's result files (verified, resumable), also while it runs");
     cmd->add_option("JOB", a->job, "job id")->required();
     cmd->add_option("-o,--output", a->out, "folder for the results (default ./JOB)");
     cmd->add_flag("--follow", a->follow, "keep fetching new files until the job ends, then merge");
     cmd->add_flag("--no-merge", a->no_merge, "with --follow: do not merge at the end");
     cmd->add_flag("--force", a->force, "use an output folder that holds another job's results");
-    cmd->add_option("--window", a->window, "chunk requests in flight")->check(CLI::Range(1, protocol::kMaxWindow));
+    cmd->add_option("--window", a->window, "chunk requests in flight")
+        ->check(CLI::Range(1, protocol::kMaxWindow));
     cmd->add_option("--chunk-size", a->chunk, "bytes per chunk request")
         ->check(CLI::Range(std::int64_t(4096), std::int64_t(protocol::kMaxChunkBytes)));
-    cmd->add_option("--limit-rate", a->limit_rate, "at most this many bytes per second (0: no limit)")
+    cmd->add_option("--limit-rate", a->limit_rate,
+                    "at most this many bytes per second (0: no limit)")
         ->check(CLI::Range(0.0, 1e12));
     cmd->add_flag("--json", a->json, "print one JSON line per file fetched and a final summary");
     add_server_options(*cmd, a->server);

@@ -94,11 +94,12 @@ void apply_profile(ServerOptions& o) {
         return p.at(field).get<std::string>();
     };
     for (const auto& [k, v] : p.items()) {
-        if (k != "server" && k != "ssh_key" && k != "ssh_key_passphrase_file" && k != "known_hosts" &&
-            k != "remote_dlsmd" && k != "server_key") {
-            throw UsageError(where + "." + k +
-                             ": unknown field (server, ssh_key, ssh_key_passphrase_file, known_hosts, "
-                             "remote_dlsmd, server_key)");
+        if (k != "server" && k != "ssh_key" && k != "ssh_key_passphrase_file" &&
+            k != "known_hosts" && k != "remote_dlsmd" && k != "server_key") {
+            throw UsageError(
+                where + "." + k +
+                ": unknown field (server, ssh_key, ssh_key_passphrase_file, known_hosts, "
+                "remote_dlsmd, server_key)");
         }
     }
     const auto server = text("server");

@@ -11,9 +11,11 @@ namespace dlsm::client {
 namespace {
 
 std::string duration(double s) {
-    if (!std::isfinite(s) || s < 0) return "?";
+    if (!std::isfinite(s) || s < 0)
+        return "?";
     const long long t = (long long)std::llround(s);
-    if (t >= 3600) return fmt::format("{}:{:02}:{:02}", t / 3600, (t / 60) % 60, t % 60);
+    if (t >= 3600)
+        return fmt::format("{}:{:02}:{:02}", t / 3600, (t / 60) % 60, t % 60);
     return fmt::format("{}:{:02}", t / 60, t % 60);
 }
 
@@ -32,13 +34,14 @@ std::string ProgressView::format(const nlohmann::json& p, bool with_bar) {
     if (with_bar) {
         const int width = 24;
         const int filled = int(f * width);
-        bar = "[" + std::string(std::size_t(filled), '#') + std::string(std::size_t(width - filled), '.') + "] ";
+        bar = "[" + std::string(std::size_t(filled), '#') +
+              std::string(std::size_t(width - filled), '.') + "] ";
     }
-    return fmt::format("{}{:5.1f}%  step {}/{}  ETA {}  {:.3g} particle-steps/s  broken {}  KE {:.4g} J", bar,
-                       100 * f, (long long)num(p, "step"), (long long)num(p, "steps"),
-                       f >= 1 ? std::string("0:00") : duration(num(p, "eta")),
-                       num(p, "particle_steps_per_s"), (long long)num(p, "broken_bonds"),
-                       num(p, "kinetic_energy"));
+    return fmt::format(
+        "{}{:5.1f}%  step {}/{}  ETA {}  {:.3g} particle-steps/s  broken {}  KE {:.4g} J", bar,
+        100 * f, (long long)num(p, "step"), (long long)num(p, "steps"),
+        f >= 1 ? std::string("0:00") : duration(num(p, "eta")), num(p, "particle_steps_per_s"),
+        (long long)num(p, "broken_bonds"), num(p, "kinetic_energy"));
 }
 
 void ProgressView::progress(const nlohmann::json& p) {
@@ -59,14 +62,17 @@ void ProgressView::progress(const nlohmann::json& p) {
 }
 
 void ProgressView::message(const std::string& line) {
-    if (tty_ && drawn_) std::fprintf(out_, "\r\033[K");
+    if (tty_ && drawn_)
+        std::fprintf(out_, "\r\033[K");
     std::fprintf(out_, "%s\n", line.c_str());
-    if (tty_ && drawn_ && last_.is_object()) std::fprintf(out_, "%s", format(last_, true).c_str());
+    if (tty_ && drawn_ && last_.is_object())
+        std::fprintf(out_, "%s", format(last_, true).c_str());
     std::fflush(out_);
 }
 
 void ProgressView::finish() {
-    if (tty_ && drawn_) std::fprintf(out_, "\n");
+    if (tty_ && drawn_)
+        std::fprintf(out_, "\n");
     drawn_ = false;
     std::fflush(out_);
 }

@@ -14,7 +14,8 @@ namespace dlsm::client {
 class ProgressView {
 public:
     // `tty`: redraw one line on `out`; else print lines.
-    ProgressView(std::FILE* out, bool tty, std::chrono::milliseconds plain_interval = std::chrono::seconds(2));
+    ProgressView(std::FILE* out, bool tty,
+                 std::chrono::milliseconds plain_interval = std::chrono::seconds(2));
     // A progress record (progress.jsonl line or progress event: step, steps, fraction, eta,
     // particle_steps_per_s, broken_bonds, kinetic_energy, time).
     void progress(const nlohmann::json& p);

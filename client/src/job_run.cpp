@@ -45,33 +45,41 @@ void run_local(RunArgs a) {
         load_model(a.model);
     } catch (const Error& e) {
         const std::string what = e.what();
-        throw Error(e.code(), what.starts_with(a.model.string()) ? what : a.model.string() + ": " + what);
+        throw Error(e.code(),
+                    what.starts_with(a.model.string()) ? what : a.model.string() + ": " + what);
     }
-    if (a.out.empty()) a.out = a.model.string() + "-results";
+    if (a.out.empty())
+        a.out = a.model.string() + "-results";
     protocol::JobSpec spec;
     spec.ranks = a.ranks;
     spec.threads = a.threads;
     if (!a.decomp.empty()) {
         std::array<int, 3> d{};
-        if (std::sscanf(a.decomp.c_str(), "%dx%dx%d", &d[0], &d[1], &d[2]) != 3 || d[0] * d[1] * d[2] != a.ranks) {
-            throw UsageError("--decomp \"" + a.decomp + "\" is not a process grid AxBxC with A·B·C = --ranks");
+        if (std::sscanf(a.decomp.c_str(), "%dx%dx%d", &d[0], &d[1], &d[2]) != 3 ||
+            d[0] * d[1] * d[2] != a.ranks) {
+            throw UsageError("--decomp \"" + a.decomp +
+                             "\" is not a process grid AxBxC with A·B·C = --ranks");
         }
         spec.decomposition = d;
     }
     protocol::SolverCommand cmd;
     const auto mpirun = find_in_path(a.mpirun.empty() ? "mpirun" : a.mpirun);
-    if (!mpirun) throw Error(ErrorCode::Io, "cannot find mpirun in PATH (Debian: apt-get install openmpi-bin)");
+    if (!mpirun)
+        throw Error(ErrorCode::Io,
+                    "cannot find mpirun in PATH (Debian: apt-get install openmpi-bin)");
     cmd.mpirun = mpirun->string();
     cmd.solver = a.solver.empty() ? find_solver_program().string() : a.solver;
     auto argv = protocol::solver_argv(cmd, spec, a.model, a.out, false, false);
-    if (a.force) argv.push_back("--force");
+    if (a.force)
+        argv.push_back("--force");
     ::setenv("OMP_NUM_THREADS", std::to_string(a.threads).c_str(), 1);
 
     const bool tty = !a.json && isatty(STDOUT_FILENO);
     ProgressView view(stdout, tty);
     PipedChild child(argv);
     while (auto line = child.next_line()) {
-        const auto j = line->empty() || (*line)[0] != '{' ? json() : json::parse(*line, nullptr, false);
+        const auto j =
+            line->empty() || (*line)[0] != '{' ? json() : json::parse(*line, nullptr, false);
         if (j.is_object() && j.contains("step")) {
             if (a.json) {
                 std::cout << j.dump() << std::endl;
@@ -90,34 +98,42 @@ void run_local(RunArgs a) {
             // (run.json, written just before that exit, says at which step and why)
             try {
                 const RunManifest m = read_run_manifest(a.out);
-                if (m.message) why = ": " + *m.message;
+                if (m.message)
+                    why = ": " + *m.message;
             } catch (const Error&) {
             }
         }
         throw Error(status == kSolveBadInput ? ErrorCode::InvalidModel : ErrorCode::Io,
-                    fmt::format("the run failed: {} exited with status {} (results in {}){}", argv[0], status,
-                                a.out.string(), why));
+                    fmt::format("the run failed: {} exited with status {} (results in {}){}",
+                                argv[0], status, a.out.string(), why));
     }
     json done{{"event", "done"}, {"state", "completed"}, {"results", a.out.string()}};
     if (!a.no_merge) {
         const MergeReport r = merge_results(a.out, MergeOptions{});
         done["merged"] = r.h5_path.string();
         if (!a.json) {
-            std::cout << "merged " << r.merged_frames.size() << " frame(s): " << r.xdmf_path.string()
-                      << "  (open in ParaView)\n";
+            std::cout << "merged " << r.merged_frames.size()
+                      << " frame(s): " << r.xdmf_path.string() << "  (open in ParaView)\n";
         }
     }
-    if (a.json) std::cout << done.dump() << std::endl;
+    if (a.json)
+        std::cout << done.dump() << std::endl;
 }
 
 } // namespace
 
 void add_run_command(CLI::App& app) {
     auto a = std::make_shared<RunArgs>();
-    auto* cmd = app.add_subcommand("run", "run a model on this machine (mpirun, no daemon), then merge the results");
-    cmd->add_option("MODEL_DIR", a->model, "model folder")->required()->check(CLI::ExistingDirectory);
-    cmd->add_option("--ranks", a->ranks, "MPI ranks")->required()->check(CLI::Range(1, protocol::kMaxRanks));
-    cmd->add_option("--threads", a->threads, "OpenMP threads per rank")->check(CLI::Range(1, protocol::kMaxThreads));
+    auto* cmd = app.add_subcommand(
+        "run", "run a model on this machine (mpirun, no daemon), then merge the results");
+    cmd->add_option("MODEL_DIR", a->model, "model folder")
+        ->required()
+        ->check(CLI::ExistingDirectory);
+    cmd->add_option("--ranks", a->ranks, "MPI ranks")
+        ->required()
+        ->check(CLI::Range(1, protocol::kMaxRanks));
+    cmd->add_option("--threads", a->threads, "OpenMP threads per rank")
+        ->check(CLI::Range(1, protocol::kMaxThreads));
     cmd->add_option("--decomp", a->decomp, "process grid AxBxC");
     cmd->add_option("-o,--output", a->out, "results folder (default MODEL_DIR-results)");
     cmd->add_flag("--force", a->force, "replace a previous run in the results folder");

@@ -37,11 +37,12 @@ void print_pong(const json& p, bool as_json) {
         std::cout << out.dump(2) << std::endl;
         return;
     }
-    std::cout << fmt::format("dlsmd {} running: pid {}, endpoint {}, user {}, since {} (epoch {}); at most {} jobs, "
-                             "{} cores\n",
-                             p.value("version", ""), p.value("pid", 0), p.value("endpoint", ""), p.value("user", ""),
-                             p.value("started", ""), p.value("epoch", ""), p.value("max_jobs", 0),
-                             p.value("max_cores", 0));
+    std::cout << fmt::format(
+        "dlsmd {} running: pid {}, endpoint {}, user {}, since {} (epoch {}); at most {} jobs, "
+        "{} cores\n",
+        p.value("version", ""), p.value("pid", 0), p.value("endpoint", ""), p.value("user", ""),
+        p.value("started", ""), p.value("epoch", ""), p.value("max_jobs", 0),
+        p.value("max_cores", 0));
 }
 
 void run_start(const ServerArgs& a) {
@@ -81,7 +82,8 @@ void run_stop(const ServerArgs& a) {
     conn.call(Type::Shutdown, json::object());
     // For the local daemon, wait until it has let go of its state folder.
     if (o.server.empty()) {
-        const fs::path lock = (o.state_dir.empty() ? default_state_dir() : o.state_dir) / "dlsmd.lock";
+        const fs::path lock =
+            (o.state_dir.empty() ? default_state_dir() : o.state_dir) / "dlsmd.lock";
         const int fd = ::open(lock.c_str(), O_RDONLY | O_CLOEXEC);
         if (fd >= 0) {
             ::flock(fd, LOCK_SH); // blocks until the daemon has exited
@@ -94,11 +96,13 @@ void run_stop(const ServerArgs& a) {
 } // namespace
 
 void add_server_commands(CLI::App& app) {
-    auto* group = app.add_subcommand("server", "the daemon (local, or on a head node with --server ssh://…): start, "
-                                               "stop, status");
+    auto* group = app.add_subcommand(
+        "server", "the daemon (local, or on a head node with --server ssh://…): start, "
+                  "stop, status");
     group->require_subcommand(1);
     const std::pair<const char*, const char*> subs[] = {
-        {"start", "start dlsmd unless it runs (locally, or over SSH on the head node); print its endpoint"},
+        {"start",
+         "start dlsmd unless it runs (locally, or over SSH on the head node); print its endpoint"},
         {"stop", "stop the daemon (jobs keep running and are re-adopted at its next start)"},
         {"status", "is the daemon running? (exit 1 if not)"},
     };
@@ -109,9 +113,12 @@ void add_server_commands(CLI::App& app) {
         add_server_options(*cmd, a->server);
         const std::string n = name;
         cmd->callback([a, n] {
-            if (n == "start") run_start(*a);
-            if (n == "stop") run_stop(*a);
-            if (n == "status") run_status(*a);
+            if (n == "start")
+                run_start(*a);
+            if (n == "stop")
+                run_stop(*a);
+            if (n == "status")
+                run_status(*a);
         });
     }
 }

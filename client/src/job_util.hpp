@@ -28,7 +28,8 @@ std::string human_bytes(std::int64_t bytes);
 // The files a submit announced: only they are served, only within their announced sizes.
 class LocalFiles {
 public:
-    explicit LocalFiles(std::map<std::string, std::filesystem::path> files) : files_(std::move(files)) {}
+    explicit LocalFiles(std::map<std::string, std::filesystem::path> files)
+        : files_(std::move(files)) {}
     ~LocalFiles();
     // Reads [offset, offset + length) of announced file `name` into `out`; false if `name` was
     // not announced or the range is not in the file. Throws Error(Io) when it cannot be read.

@@ -52,15 +52,21 @@ void run_watch(const WatchArgs& a) {
             if (!connected) {
                 conn.reconnect();
                 connected = true;
-                if (lost) say("reconnected to dlsmd at " + conn.endpoint() + "; continuing after event " + std::to_string(last));
+                if (lost)
+                    say("reconnected to dlsmd at " + conn.endpoint() + "; continuing after event " +
+                        std::to_string(last));
                 lost = false;
                 backoff.reset();
             }
             const auto r = conn.call(Type::Events,
-                                     {{"job", a.job}, {"after", last}, {"max", protocol::kMaxEventsPerReply}, {"wait_ms", 10000}},
+                                     {{"job", a.job},
+                                      {"after", last},
+                                      {"max", protocol::kMaxEventsPerReply},
+                                      {"wait_ms", 10000}},
                                      Ms(20000));
             const std::string ep = r.header.value("epoch", std::string());
-            if (!epoch.empty() && ep != epoch) say("dlsmd restarted (epoch " + ep + "); the job's events continue");
+            if (!epoch.empty() && ep != epoch)
+                say("dlsmd restarted (epoch " + ep + "); the job's events continue");
             epoch = ep;
             for (const auto& ev : r.header.value("events", json::array())) {
                 last = std::max(last, ev.value("seq", last));
@@ -72,8 +78,10 @@ void run_watch(const WatchArgs& a) {
                 if (type == protocol::kEventProgress) {
                     view.progress(ev);
                 } else if (type == protocol::kEventState) {
-                    std::string line = fmt::format("job {}: {} (attempt {})", a.job, ev.value("state", ""), ev.value("attempt", 0));
-                    if (!ev.value("message", std::string()).empty()) line += ": " + ev.value("message", "");
+                    std::string line = fmt::format("job {}: {} (attempt {})", a.job,
+                                                   ev.value("state", ""), ev.value("attempt", 0));
+                    if (!ev.value("message", std::string()).empty())
+                        line += ": " + ev.value("message", "");
                     say(line);
                 } else if (type == protocol::kEventNote) {
                     say("note: " + ev.value("message", ""));
@@ -83,10 +91,12 @@ void run_watch(const WatchArgs& a) {
             }
             const std::string state = r.header.value("state", std::string());
             const auto js = protocol::job_state_from_string(state);
-            if (js && protocol::is_terminal(*js) && !r.header.value("more", false) && last >= r.header.value("last", last)) {
+            if (js && protocol::is_terminal(*js) && !r.header.value("more", false) &&
+                last >= r.header.value("last", last)) {
                 view.finish();
                 const int code = exit_code_of_state(state);
-                if (code != 0) throw CommandExit(code);
+                if (code != 0)
+                    throw CommandExit(code);
                 return;
             }
         } catch (const Unreachable& e) {
@@ -96,8 +106,8 @@ void run_watch(const WatchArgs& a) {
                 lost_since = std::chrono::steady_clock::now();
             }
             connected = false;
-            if (a.give_up_s > 0 &&
-                std::chrono::steady_clock::now() - lost_since > std::chrono::duration<double>(a.give_up_s)) {
+            if (a.give_up_s > 0 && std::chrono::steady_clock::now() - lost_since >
+                                       std::chrono::duration<double>(a.give_up_s)) {
                 view.finish();
                 throw;
             }
@@ -110,12 +120,13 @@ void run_watch(const WatchArgs& a) {
 
 void add_watch_command(CLI::App& app) {
     auto a = std::make_shared<WatchArgs>();
-    auto* cmd = app.add_subcommand(
-        "watch", "follow a job's progress until it ends (exit 0 completed, 1 failed, 2 rejected, 3 cancelled)");
+    auto* cmd = app.add_subcommand("watch", "follow a job's progress until it ends (exit 0 "
+                                            "completed, 1 failed, 2 rejected, 3 cancelled)");
     cmd->add_option("JOB", a->job, "job id")->required();
     cmd->add_flag("--json", a->json, "print every event as one JSON line");
     cmd->add_flag("--logs", a->logs, "also show the solver's output lines");
-    cmd->add_option("--give-up", a->give_up_s, "stop after this many seconds without a daemon (default: never)")
+    cmd->add_option("--give-up", a->give_up_s,
+                    "stop after this many seconds without a daemon (default: never)")
         ->check(CLI::Range(0.0, 1e9));
     add_server_options(*cmd, a->server);
     cmd->callback([a] { run_watch(*a); });

@@ -33,7 +33,8 @@ void run_merge(const MergeArgs& a) {
             const int filled = total ? int(width * done / total) : width;
             std::fprintf(stderr, "\rmerging [%-*s] %zu/%zu frames", width,
                          std::string(std::size_t(filled), '#').c_str(), done, total);
-            if (done == total) std::fprintf(stderr, "\n");
+            if (done == total)
+                std::fprintf(stderr, "\n");
         };
     }
     const MergeReport r = merge_results(a.results, opt);
@@ -58,14 +59,18 @@ void run_merge(const MergeArgs& a) {
               << " particles (run " << to_string(r.run_status) << ")\n";
     if (!r.missing_frames.empty()) {
         std::cout << "not merged (incomplete): frames";
-        for (const auto& m : r.missing_frames) std::cout << ' ' << m.frame;
+        for (const auto& m : r.missing_frames)
+            std::cout << ' ' << m.frame;
         std::cout << "\n";
     }
     std::cout << "  " << r.h5_path.string() << "\n  " << r.xdmf_path.string()
               << "  (open in ParaView)\n";
-    if (!r.history_path.empty()) std::cout << "  " << r.history_path.string() << "\n";
-    for (const auto& p : r.plot_images) std::cout << "  " << p.string() << "\n";
-    if (!r.plots_message.empty()) std::cout << "plots: " << r.plots_message << "\n";
+    if (!r.history_path.empty())
+        std::cout << "  " << r.history_path.string() << "\n";
+    for (const auto& p : r.plot_images)
+        std::cout << "  " << p.string() << "\n";
+    if (!r.plots_message.empty())
+        std::cout << "plots: " << r.plots_message << "\n";
 }
 
 } // namespace
@@ -73,7 +78,8 @@ void run_merge(const MergeArgs& a) {
 void add_merge_command(CLI::App& app) {
     auto args = std::make_shared<MergeArgs>();
     auto* cmd = app.add_subcommand(
-        "merge", "merge a results folder's per-rank files into one HDF5 + XDMF file, CSV and plots");
+        "merge",
+        "merge a results folder's per-rank files into one HDF5 + XDMF file, CSV and plots");
     cmd->add_option("results", args->results, "results folder (run.json, frames/)")
         ->required()
         ->check(CLI::ExistingDirectory);

@@ -135,8 +135,7 @@ void add_material_options(CLI::App* sub, MaterialSpec& m, const std::string& u_u
     sub->add_option("-E,--youngs-modulus", m.youngs_modulus, "Young's modulus (Pa)")
         ->check(above(0))
         ->capture_default_str();
-    sub->add_option("--nu,--poisson-ratio", m.poisson_ratio,
-                    "Poisson's ratio (<= 0.25)")
+    sub->add_option("--nu,--poisson-ratio", m.poisson_ratio, "Poisson's ratio (<= 0.25)")
         ->check(in_range(-0.999999, 0.499999))
         ->capture_default_str();
     sub->add_option("--rho,--density", m.density, "density (kg/m^3)")

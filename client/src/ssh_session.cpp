@@ -247,9 +247,11 @@ std::string read_passphrase(const fs::path& file) {
     std::ifstream in(file);
     std::string line;
     if (!in || !std::getline(in, line)) {
-        throw UsageError("--ssh-key-passphrase-file " + file.string() + ": cannot read a first line");
+        throw UsageError("--ssh-key-passphrase-file " + file.string() +
+                         ": cannot read a first line");
     }
-    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (!line.empty() && line.back() == '\r')
+        line.pop_back();
     return line;
 }
 
@@ -270,21 +272,26 @@ ssh_key_struct* SshSession::load_identity(const SshOptions& o) {
     ssh_key key = nullptr;
     if (!o.passphrase_file.empty()) {
         const std::string pass = read_passphrase(o.passphrase_file);
-        if (ssh_pki_import_privkey_file(o.identity.c_str(), pass.c_str(), nullptr, nullptr, &key) != SSH_OK) {
+        if (ssh_pki_import_privkey_file(o.identity.c_str(), pass.c_str(), nullptr, nullptr, &key) !=
+            SSH_OK) {
             throw UsageError(name + ": cannot read the private key with the passphrase of " +
-                             o.passphrase_file.string() + " (wrong passphrase, or not a private key)");
+                             o.passphrase_file.string() +
+                             " (wrong passphrase, or not a private key)");
         }
         return key;
     }
-    if (ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, nullptr, nullptr, &key) == SSH_OK) return key;
+    if (ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, nullptr, nullptr, &key) == SSH_OK)
+        return key;
     if (::isatty(STDIN_FILENO) &&
-        ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, ask_passphrase, nullptr, &key) == SSH_OK) {
+        ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, ask_passphrase, nullptr, &key) ==
+            SSH_OK) {
         return key;
     }
-    throw UsageError(name +
-                     ": cannot read the private key (not a private key, or protected by a passphrase: then "
-                     "give it with --ssh-key-passphrase-file FILE, type it on a terminal, or add the key to "
-                     "the agent with ssh-add and leave out --ssh-key)");
+    throw UsageError(
+        name +
+        ": cannot read the private key (not a private key, or protected by a passphrase: then "
+        "give it with --ssh-key-passphrase-file FILE, type it on a terminal, or add the key to "
+        "the agent with ssh-add and leave out --ssh-key)");
 }
 
 void SshSession::authenticate(const SshOptions& o, const std::string& user) {

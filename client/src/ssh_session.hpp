@@ -33,12 +33,12 @@ bool is_ssh_url(const std::string& url);
 
 // How to reach the head node (command-line options, a saved profile).
 struct SshOptions {
-    bool accept_new_host_key = false;  // an unknown host key is refused unless this is set
-    std::filesystem::path known_hosts; // "" = ~/.ssh/known_hosts
-    std::filesystem::path identity;    // a private key file; "" = the agent, then ~/.ssh/id_*
+    bool accept_new_host_key = false;      // an unknown host key is refused unless this is set
+    std::filesystem::path known_hosts;     // "" = ~/.ssh/known_hosts
+    std::filesystem::path identity;        // a private key file; "" = the agent, then ~/.ssh/id_*
     std::filesystem::path passphrase_file; // the identity's passphrase (first line; owner-only
                                            // file); "" = asked on the terminal, if there is one
-    std::string remote_dlsmd;          // the daemon's program on the head node ("" = dlsmd)
+    std::string remote_dlsmd;              // the daemon's program on the head node ("" = dlsmd)
     int connect_timeout_s = 10;
 };
 

@@ -48,16 +48,18 @@ CheckpointView view_of(const CheckpointData& c) {
     return v;
 }
 
-void write_checkpoint_h5(const fs::path& path, const CheckpointData& c, const CheckpointBondSources* bonds) {
+void write_checkpoint_h5(const fs::path& path, const CheckpointData& c,
+                         const CheckpointBondSources* bonds) {
     write_checkpoint_h5(path, view_of(c), bonds);
 }
 
-void write_checkpoint_h5(const fs::path& path, const CheckpointView& c, const CheckpointBondSources* bonds) {
+void write_checkpoint_h5(const fs::path& path, const CheckpointView& c,
+                         const CheckpointBondSources* bonds) {
     const std::size_t n = c.id.size();
     const bool columns_ok = bonds != nullptr
-                                ? c.bond_partner.empty() && c.bond_state.empty() && c.damage_n.empty() &&
-                                      c.damage_s.empty() && bonds->partner && bonds->state &&
-                                      bonds->damage_n && bonds->damage_s
+                                ? c.bond_partner.empty() && c.bond_state.empty() &&
+                                      c.damage_n.empty() && c.damage_s.empty() && bonds->partner &&
+                                      bonds->state && bonds->damage_n && bonds->damage_s
                                 : c.bond_state.size() == c.bond_partner.size() &&
                                       c.damage_n.size() == c.bond_partner.size() &&
                                       c.damage_s.size() == c.bond_partner.size();
@@ -164,7 +166,8 @@ void write_checkpoint_index(const fs::path& results_dir, const CheckpointIndex& 
 CheckpointIndex read_checkpoint_index(const fs::path& results_dir) {
     const fs::path path = results_dir / kCheckpointIndex;
     std::ifstream in(path);
-    if (!in) throw Error(ErrorCode::Io, path.string() + ": no checkpoint to restart from");
+    if (!in)
+        throw Error(ErrorCode::Io, path.string() + ": no checkpoint to restart from");
     std::stringstream text;
     text << in.rdbuf();
     CheckpointIndex index;
@@ -179,17 +182,18 @@ CheckpointIndex read_checkpoint_index(const fs::path& results_dir) {
         index.dt = j.at("dt").get<double>();
         index.model_fingerprint = j.at("model_fingerprint").get<std::string>();
         for (const auto& f : j.at("files")) {
-            index.files.push_back({f.at("name").get<std::string>(), f.at("size").get<std::int64_t>(),
+            index.files.push_back({f.at("name").get<std::string>(),
+                                   f.at("size").get<std::int64_t>(),
                                    f.at("sha256").get<std::string>()});
         }
     } catch (const nlohmann::json::exception& e) {
-        throw Error(ErrorCode::InvalidResult, path.string() + ": invalid checkpoint index: " + e.what());
+        throw Error(ErrorCode::InvalidResult,
+                    path.string() + ": invalid checkpoint index: " + e.what());
     }
     if (index.files.size() != std::size_t(index.nranks)) {
-        throw Error(ErrorCode::InvalidResult, path.string() + ": lists " +
-                                                  std::to_string(index.files.size()) +
-                                                  " files for " + std::to_string(index.nranks) +
-                                                  " ranks");
+        throw Error(ErrorCode::InvalidResult,
+                    path.string() + ": lists " + std::to_string(index.files.size()) +
+                        " files for " + std::to_string(index.nranks) + " ranks");
     }
     for (const auto& f : index.files) {
         const fs::path p = results_dir / f.name;
@@ -201,7 +205,8 @@ CheckpointIndex read_checkpoint_index(const fs::path& results_dir) {
         if (std::int64_t(size) != f.size) {
             throw Error(ErrorCode::InvalidResult,
                         p.string() + ": checkpoint file is truncated or altered (" +
-                            std::to_string(size) + " bytes, expected " + std::to_string(f.size) + ")");
+                            std::to_string(size) + " bytes, expected " + std::to_string(f.size) +
+                            ")");
         }
         if (sha256_file(p) != f.sha256) {
             throw Error(ErrorCode::InvalidResult,

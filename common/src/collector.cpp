@@ -492,7 +492,8 @@ std::string xdmf_attribute(const std::string& name, const char* type, const std:
 std::string make_xdmf(const RunManifest& run, std::size_t n, const std::vector<RunFrame>& frames) {
     std::ostringstream x;
     x << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-      << "<!-- dlsm merged results (docs/FORMATS.md, Merged results); strain is Tensor6 in the order"
+      << "<!-- dlsm merged results (docs/FORMATS.md, Merged results); strain is Tensor6 in the "
+         "order"
       << " xx, xy, xz, yy, yz, zz. -->\n"
       << "<Xdmf Version=\"3.0\">\n"
       << "  <Domain>\n"

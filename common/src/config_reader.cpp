@@ -25,7 +25,8 @@ std::string bound_text(double value, const std::string& name) {
 
 bool listed(const std::vector<std::string_view>& names, std::string_view name) {
     for (std::string_view n : names) {
-        if (n == name) return true;
+        if (n == name)
+            return true;
     }
     return false;
 }
@@ -44,7 +45,8 @@ std::string index(const std::string& path, std::size_t i) {
 
 std::string show(const json& value) {
     std::string text = value.dump(-1, ' ', false, json::error_handler_t::replace);
-    if (text.size() > kShowChars) text = text.substr(0, kShowChars - 3) + "...";
+    if (text.size() > kShowChars)
+        text = text.substr(0, kShowChars - 3) + "...";
     return text;
 }
 
@@ -57,7 +59,8 @@ std::string show(double value) {
 std::string quoted_list(std::span<const std::string_view> names) {
     std::string text;
     for (std::string_view name : names) {
-        if (!text.empty()) text += ", ";
+        if (!text.empty())
+            text += ", ";
         text += "\"" + std::string(name) + "\"";
     }
     return text;
@@ -82,9 +85,11 @@ std::string Range::describe() const {
                (hi_closed ? "]" : ")");
     }
     std::string text;
-    if (has_lo) text = (lo_closed ? ">= " : "> ") + bound_text(lo, lo_name);
+    if (has_lo)
+        text = (lo_closed ? ">= " : "> ") + bound_text(lo, lo_name);
     if (has_hi) {
-        if (!text.empty()) text += " and ";
+        if (!text.empty())
+            text += " and ";
         text += (hi_closed ? "<= " : "< ") + bound_text(hi, hi_name);
     }
     return text.empty() ? "a finite number" : text;
@@ -93,9 +98,11 @@ std::string Range::describe() const {
 // ---------------------------------------------------------------------------------------------
 double read_number(const json& v, const std::string& path, const Range& range,
                    std::string_view unit) {
-    if (!v.is_number()) fail(path, show(v) + " must be a number" + unit_suffix(unit));
+    if (!v.is_number())
+        fail(path, show(v) + " must be a number" + unit_suffix(unit));
     const double x = v.get<double>();
-    if (!std::isfinite(x)) fail(path, "is not a finite number (inf or NaN)");
+    if (!std::isfinite(x))
+        fail(path, "is not a finite number (inf or NaN)");
     if (!range.contains(x)) {
         fail(path, show(v) + " is not allowed: must be " + range.describe() + unit_suffix(unit));
     }
@@ -103,22 +110,26 @@ double read_number(const json& v, const std::string& path, const Range& range,
 }
 
 std::int64_t read_integer(const json& v, const std::string& path, std::int64_t min) {
-    if (!v.is_number_integer()) fail(path, show(v) + " must be an integer");
+    if (!v.is_number_integer())
+        fail(path, show(v) + " must be an integer");
     if (v.is_number_unsigned() && v.get<std::uint64_t>() > static_cast<std::uint64_t>(INT64_MAX)) {
         fail(path, show(v) + " is not allowed: must be < 2^63");
     }
     const auto n = v.get<std::int64_t>();
-    if (n < min) fail(path, show(v) + " is not allowed: must be >= " + std::to_string(min));
+    if (n < min)
+        fail(path, show(v) + " is not allowed: must be >= " + std::to_string(min));
     return n;
 }
 
 std::string read_string(const json& v, const std::string& path) {
-    if (!v.is_string()) fail(path, show(v) + " must be a string");
+    if (!v.is_string())
+        fail(path, show(v) + " must be a string");
     return v.get<std::string>();
 }
 
 bool read_bool(const json& v, const std::string& path) {
-    if (!v.is_boolean()) fail(path, show(v) + " must be true or false");
+    if (!v.is_boolean())
+        fail(path, show(v) + " must be true or false");
     return v.get<bool>();
 }
 
@@ -126,12 +137,14 @@ std::vector<double> read_numbers(const json& v, const std::string& path, std::si
                                  std::string_view unit) {
     const std::string what =
         "must be an array of " + (count ? std::to_string(count) + " " : "") + "numbers";
-    if (!v.is_array()) fail(path, show(v) + " " + what + unit_suffix(unit));
+    if (!v.is_array())
+        fail(path, show(v) + " " + what + unit_suffix(unit));
     if (count != 0 && v.size() != count) {
         fail(path, show(v) + " has " + std::to_string(v.size()) + " entries: " + what +
                        unit_suffix(unit));
     }
-    if (v.empty()) fail(path, "[] is not allowed: must have at least 1 entry");
+    if (v.empty())
+        fail(path, "[] is not allowed: must have at least 1 entry");
     std::vector<double> values;
     values.reserve(v.size());
     for (std::size_t i = 0; i < v.size(); ++i) {
@@ -142,21 +155,25 @@ std::vector<double> read_numbers(const json& v, const std::string& path, std::si
 
 std::vector<bool> read_bools(const json& v, const std::string& path, std::size_t count) {
     const std::string what = "must be an array of " + std::to_string(count) + " booleans";
-    if (!v.is_array()) fail(path, show(v) + " " + what);
+    if (!v.is_array())
+        fail(path, show(v) + " " + what);
     if (v.size() != count) {
         fail(path, show(v) + " has " + std::to_string(v.size()) + " entries: " + what);
     }
     std::vector<bool> values;
-    for (std::size_t i = 0; i < v.size(); ++i) values.push_back(read_bool(v[i], index(path, i)));
+    for (std::size_t i = 0; i < v.size(); ++i)
+        values.push_back(read_bool(v[i], index(path, i)));
     return values;
 }
 
 std::size_t read_choice_index(const json& v, const std::string& path,
                               std::span<const std::string_view> names) {
-    if (!v.is_string()) fail(path, show(v) + " must be a string, one of " + quoted_list(names));
+    if (!v.is_string())
+        fail(path, show(v) + " must be a string, one of " + quoted_list(names));
     const auto& text = v.get_ref<const std::string&>();
     for (std::size_t i = 0; i < names.size(); ++i) {
-        if (names[i] == text) return i;
+        if (names[i] == text)
+            return i;
     }
     fail(path, show(v) + " is not one of " + quoted_list(names));
 }
@@ -166,7 +183,8 @@ std::vector<std::size_t> read_choice_list_index(const json& v, const std::string
     if (!v.is_array()) {
         fail(path, show(v) + " must be an array of distinct names from " + quoted_list(names));
     }
-    if (v.empty()) fail(path, "[] is not allowed: must name at least one of " + quoted_list(names));
+    if (v.empty())
+        fail(path, "[] is not allowed: must name at least one of " + quoted_list(names));
     std::vector<std::size_t> chosen;
     for (std::size_t i = 0; i < v.size(); ++i) {
         const std::size_t k = read_choice_index(v[i], index(path, i), names);
@@ -184,7 +202,8 @@ std::vector<std::size_t> read_choice_list_index(const json& v, const std::string
 // ---------------------------------------------------------------------------------------------
 ObjectReader::ObjectReader(const json& object, std::string path)
     : json_(object), path_(std::move(path)) {
-    if (!json_.is_object()) config::fail(path_, show(json_) + " must be an object");
+    if (!json_.is_object())
+        config::fail(path_, show(json_) + " must be an object");
 }
 
 bool ObjectReader::has(std::string_view key) const {
@@ -199,7 +218,8 @@ void ObjectReader::allow(const std::vector<std::string_view>& allowed,
                          const std::vector<std::string_view>& all_keys,
                          std::string_view variant) const {
     for (const auto& [key, value] : json_.items()) {
-        if (listed(allowed, key)) continue;
+        if (listed(allowed, key))
+            continue;
         const std::string allowed_text = "allowed keys: " + quoted_list(allowed);
         if (listed(all_keys, key)) {
             fail(key, "not a parameter of " + std::string(variant) + " (" + allowed_text + ")");
@@ -214,7 +234,8 @@ void ObjectReader::fail(std::string_view key, const std::string& message) const 
 
 const json& ObjectReader::required(std::string_view key) const {
     const json* v = optional(key);
-    if (v == nullptr) fail(key, "is required");
+    if (v == nullptr)
+        fail(key, "is required");
     return *v;
 }
 
@@ -230,7 +251,8 @@ double ObjectReader::number(std::string_view key, const Range& range, std::strin
 std::optional<double> ObjectReader::optional_number(std::string_view key, const Range& range,
                                                     std::string_view unit) const {
     const json* v = optional(key);
-    if (v == nullptr) return std::nullopt;
+    if (v == nullptr)
+        return std::nullopt;
     return read_number(*v, path_of(key), range, unit);
 }
 
@@ -269,7 +291,8 @@ Vec3 ObjectReader::vec3(std::string_view key, std::string_view unit) const {
 }
 
 std::optional<Vec3> ObjectReader::optional_vec3(std::string_view key, std::string_view unit) const {
-    if (!has(key)) return std::nullopt;
+    if (!has(key))
+        return std::nullopt;
     return vec3(key, unit);
 }
 
@@ -283,13 +306,15 @@ ObjectReader ObjectReader::object(std::string_view key) const {
 }
 
 std::optional<ObjectReader> ObjectReader::optional_object(std::string_view key) const {
-    if (!has(key)) return std::nullopt;
+    if (!has(key))
+        return std::nullopt;
     return object(key);
 }
 
 const json& ObjectReader::array(std::string_view key) const {
     const json& v = required(key);
-    if (!v.is_array()) fail(key, show(v) + " must be an array");
+    if (!v.is_array())
+        fail(key, show(v) + " must be an array");
     return v;
 }
 
@@ -332,7 +357,9 @@ public:
             frames_.pop_back();
             end_element();
             break;
-        case json::parse_event_t::value: end_element(); break;
+        case json::parse_event_t::value:
+            end_element();
+            break;
         }
         return true;
     }
@@ -355,7 +382,8 @@ private:
     };
 
     void end_element() {
-        if (!frames_.empty() && !frames_.back().is_object) ++frames_.back().element;
+        if (!frames_.empty() && !frames_.back().is_object)
+            ++frames_.back().element;
     }
 
     std::vector<Frame> frames_;
@@ -378,7 +406,8 @@ json parse_json_text(const std::string& text) {
     } catch (const json::out_of_range& e) {
         // nlohmann refuses numbers beyond the double range while reading them (id 406:
         // "number overflow parsing '1e400'"); the guard still points at that value.
-        if (e.id != 406) throw;
+        if (e.id != 406)
+            throw;
         const std::string message = e.what();
         const std::size_t open = message.find('\'');
         const std::size_t close = message.rfind('\'');

@@ -88,7 +88,8 @@ std::vector<std::size_t> read_choice_list_index(const nlohmann::json& v, const s
 template <class E, std::size_t N>
 std::array<std::string_view, N> names_of(const std::array<Choice<E>, N>& choices) {
     std::array<std::string_view, N> names;
-    for (std::size_t i = 0; i < N; ++i) names[i] = choices[i].name;
+    for (std::size_t i = 0; i < N; ++i)
+        names[i] = choices[i].name;
     return names;
 }
 
@@ -112,7 +113,8 @@ std::vector<E> read_choice_list(const nlohmann::json& v, const std::string& path
 template <class E, std::size_t N>
 std::string name_of(const std::array<Choice<E>, N>& choices, E value) {
     for (const Choice<E>& c : choices) {
-        if (c.value == value) return std::string(c.name);
+        if (c.value == value)
+            return std::string(c.name);
     }
     throw Error(ErrorCode::Internal, "model_config: enumeration value without a name");
 }

@@ -175,7 +175,8 @@ void sync_path(const fs::path& path, bool directory) {
 
 // Refuses to traverse any external link: whatever the path, no object of another file is
 // opened through a file we read (an external link reached through a soft link included).
-herr_t refuse_external_link(const char*, const char*, const char*, const char*, unsigned*, hid_t, void*) {
+herr_t refuse_external_link(const char*, const char*, const char*, const char*, unsigned*, hid_t,
+                            void*) {
     return -1;
 }
 
@@ -192,8 +193,10 @@ hid_t no_external_links(hid_t cls) {
     static const hid_t link = make(H5P_LINK_ACCESS);
     static const hid_t group = make(H5P_GROUP_ACCESS);
     static const hid_t dataset = make(H5P_DATASET_ACCESS);
-    if (cls == H5P_GROUP_ACCESS) return group;
-    if (cls == H5P_DATASET_ACCESS) return dataset;
+    if (cls == H5P_GROUP_ACCESS)
+        return group;
+    if (cls == H5P_DATASET_ACCESS)
+        return dataset;
     return link;
 }
 
@@ -232,8 +235,8 @@ void check_storage(const Group& group, hid_t dataset, const std::string& what) {
         unsigned flags = 0;
         std::size_t n_values = 0;
         unsigned config = 0;
-        const H5Z_filter_t id =
-            H5Pget_filter2(dcpl.get(), unsigned(k), &flags, &n_values, nullptr, 0, nullptr, &config);
+        const H5Z_filter_t id = H5Pget_filter2(dcpl.get(), unsigned(k), &flags, &n_values, nullptr,
+                                               0, nullptr, &config);
         if (id < 0)
             group.fail("cannot read the filters of " + what + ": " + last_error());
         if (!is_builtin_filter(id)) {
@@ -436,13 +439,15 @@ namespace {
 struct RowSelection {
     DataspaceHandle file, memory;
     bool selected = false;
-    RowSelection(const DatasetHandle& dataset, std::size_t first, std::size_t count, std::size_t cols)
+    RowSelection(const DatasetHandle& dataset, std::size_t first, std::size_t count,
+                 std::size_t cols)
         : file(H5Dget_space(dataset.get())) {
         const hsize_t start[2] = {hsize_t(first), 0};
         const hsize_t size[2] = {hsize_t(count), hsize_t(cols)};
         memory = DataspaceHandle(H5Screate_simple(cols == 0 ? 1 : 2, size, nullptr));
-        selected = file.valid() && memory.valid() &&
-                   H5Sselect_hyperslab(file.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) >= 0;
+        selected =
+            file.valid() && memory.valid() &&
+            H5Sselect_hyperslab(file.get(), H5S_SELECT_SET, start, nullptr, size, nullptr) >= 0;
     }
     bool valid() const { return selected; }
 };
@@ -476,8 +481,8 @@ DatasetWriter::DatasetWriter(const Group& group, const std::string& name, Elemen
             group.fail_io("cannot set the chunking and compression of dataset " + path_);
         }
     }
-    dataset_ = DatasetHandle(H5Dcreate2(group.id(), name.c_str(), info.file, space.get(), H5P_DEFAULT,
-                                        dcpl.get(), H5P_DEFAULT));
+    dataset_ = DatasetHandle(H5Dcreate2(group.id(), name.c_str(), info.file, space.get(),
+                                        H5P_DEFAULT, dcpl.get(), H5P_DEFAULT));
     if (!dataset_.valid())
         group.fail_io("cannot create dataset " + path_);
 }
@@ -487,7 +492,8 @@ void DatasetWriter::write_rows(const void* data, std::size_t first, std::size_t 
         group_.fail_io("cannot write rows " + std::to_string(first) + "+" + std::to_string(count) +
                        " of dataset " + path_ + " (" + std::to_string(rows_) + " rows)");
     }
-    if (count == 0) return;
+    if (count == 0)
+        return;
     const ElementInfo info = info_of(element_);
     if (first == 0 && count == rows_) {
         if (H5Dwrite(dataset_.get(), info.memory, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
@@ -495,8 +501,8 @@ void DatasetWriter::write_rows(const void* data, std::size_t first, std::size_t 
         return;
     }
     const RowSelection rows(dataset_, first, count, cols_);
-    if (!rows.valid() ||
-        H5Dwrite(dataset_.get(), info.memory, rows.memory.get(), rows.file.get(), H5P_DEFAULT, data) < 0) {
+    if (!rows.valid() || H5Dwrite(dataset_.get(), info.memory, rows.memory.get(), rows.file.get(),
+                                  H5P_DEFAULT, data) < 0) {
         group_.fail_io("cannot write rows of dataset " + path_);
     }
 }
@@ -535,7 +541,8 @@ DatasetReader::DatasetReader(const Group& group, const std::string& name, Elemen
         if (H5Iget_type(object.get()) != H5I_DATASET)
             group.fail(path_ + " is not a dataset");
     }
-    dataset_ = DatasetHandle(H5Dopen2(group.id(), name.c_str(), no_external_links(H5P_DATASET_ACCESS)));
+    dataset_ =
+        DatasetHandle(H5Dopen2(group.id(), name.c_str(), no_external_links(H5P_DATASET_ACCESS)));
     if (!dataset_.valid())
         group.fail("cannot open " + what + ": " + last_error());
     check_storage(group, dataset_.get(), what);
@@ -631,8 +638,10 @@ void DatasetReader::read_rows(void* out, std::size_t first, std::size_t count) c
         group_.fail_io("cannot read " + what);
     }
     const RowSelection rows(dataset_, first, count, cols_);
-    if (!rows.valid()) group_.fail("cannot select rows of " + what + ": " + last_error());
-    if (H5Dread(dataset_.get(), info.memory, rows.memory.get(), rows.file.get(), dxpl.get(), out) < 0) {
+    if (!rows.valid())
+        group_.fail("cannot select rows of " + what + ": " + last_error());
+    if (H5Dread(dataset_.get(), info.memory, rows.memory.get(), rows.file.get(), dxpl.get(), out) <
+        0) {
         if (state.out_of_range) {
             group_.fail(what + " holds values outside the range of " + info.name);
         }

@@ -28,8 +28,8 @@
 #include <optional>
 #include <span>
 #include <string>
-#include <utility>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "dlsm/common/error.hpp"
@@ -256,8 +256,9 @@ void read_whole_or_chunked(const DatasetReader& reader, std::vector<T>& whole, c
         reader.read(whole.data());
         return;
     }
-    read_chunked<T>(reader, chunk_rows,
-                    [&](std::size_t first, std::span<const T> chunk) { sink(context, first, chunk); });
+    read_chunked<T>(reader, chunk_rows, [&](std::size_t first, std::span<const T> chunk) {
+        sink(context, first, chunk);
+    });
 }
 
 template <class T>
@@ -270,7 +271,8 @@ void write_column(const Group& group, const std::string& name, const std::vector
 }
 
 template <class T, std::size_t K>
-void write_rows(const Group& group, const std::string& name, std::span<const std::array<T, K>> rows) {
+void write_rows(const Group& group, const std::string& name,
+                std::span<const std::array<T, K>> rows) {
     static_assert(sizeof(std::array<T, K>) == K * sizeof(T), "rows must be packed");
     write_dataset_raw(group, name, ElementOf<T>::value, rows.data(), rows.size(), K);
 }

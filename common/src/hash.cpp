@@ -16,7 +16,9 @@ Sha256::Sha256() : ctx_(EVP_MD_CTX_new()) {
     }
 }
 
-Sha256::~Sha256() { EVP_MD_CTX_free(static_cast<EVP_MD_CTX*>(ctx_)); }
+Sha256::~Sha256() {
+    EVP_MD_CTX_free(static_cast<EVP_MD_CTX*>(ctx_));
+}
 
 void Sha256::update(const void* data, std::size_t size) {
     EVP_DigestUpdate(static_cast<EVP_MD_CTX*>(ctx_), data, size);
@@ -44,14 +46,16 @@ std::string sha256_hex(std::string_view bytes) {
 
 std::string sha256_file(const std::filesystem::path& path) {
     std::ifstream in(path, std::ios::binary);
-    if (!in) throw Error(ErrorCode::Io, path.string() + ": cannot be read");
+    if (!in)
+        throw Error(ErrorCode::Io, path.string() + ": cannot be read");
     Sha256 h;
     std::vector<char> buf(1 << 20);
     while (in) {
         in.read(buf.data(), std::streamsize(buf.size()));
         h.update(buf.data(), std::size_t(in.gcount()));
     }
-    if (in.bad()) throw Error(ErrorCode::Io, path.string() + ": read error");
+    if (in.bad())
+        throw Error(ErrorCode::Io, path.string() + ": read error");
     return h.hex();
 }
 

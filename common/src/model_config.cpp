@@ -93,7 +93,8 @@ std::string read_identifier(const ObjectReader& r, std::string_view key, std::si
     };
     if (s.empty() || s.size() > max_chars || !std::all_of(s.begin(), s.end(), allowed)) {
         std::string chars = "A-Z a-z 0-9";
-        for (char c : punctuation) chars += std::string(" ") + c;
+        for (char c : punctuation)
+            chars += std::string(" ") + c;
         r.fail(key, show(r.required(key)) + " is not allowed: must be 1 to " +
                         std::to_string(max_chars) + " characters from " + chars);
     }
@@ -119,7 +120,8 @@ LatticeConfig parse_lattice(const ObjectReader& r) {
     r.allow(random ? kKeys : std::vector<std::string_view>{"type", "spacing"}, kKeys,
             "a lattice of type \"" + std::string(to_string(lattice.type)) + "\"");
     lattice.spacing = r.number("spacing", Range::above(0), "m");
-    if (random) lattice.cutoff = r.number("cutoff", Range::above(lattice.spacing, "spacing"), "m");
+    if (random)
+        lattice.cutoff = r.number("cutoff", Range::above(lattice.spacing, "spacing"), "m");
     return lattice;
 }
 
@@ -135,10 +137,12 @@ DomainConfig parse_domain(const ObjectReader& r) {
     domain.box_max = r.optional_vec3("box_max", "m");
     if (any_periodic) {
         for (std::string_view key : {"box_min", "box_max"}) {
-            if (!r.has(key)) r.fail(key, "is required when a direction is periodic");
+            if (!r.has(key))
+                r.fail(key, "is required when a direction is periodic");
         }
         for (std::size_t k = 0; k < 3; ++k) {
-            if (!domain.periodic[k]) continue;
+            if (!domain.periodic[k])
+                continue;
             const std::string lower = "box_min[" + std::to_string(k) + "]";
             config::read_number(r.required("box_max")[k], config::index(r.path_of("box_max"), k),
                                 Range::above((*domain.box_min)[k], lower), "m");
@@ -178,13 +182,15 @@ DamageLaw parse_law(const ObjectReader& r, bool shear) {
     const std::size_t key_count = kKeyCount[static_cast<std::size_t>(law.type)];
     r.allow({kKeys.begin(), kKeys.begin() + static_cast<std::ptrdiff_t>(key_count)}, kKeys,
             with_article(to_string(law.type)) + " law");
-    if (law.type == LawType::Elastic) return law;
+    if (law.type == LawType::Elastic)
+        return law;
 
     law.u_ult = r.number("u_ult", Range::above(0), "m");
     law.delta1 = 1; // brittle: linear to u*, then broken
     law.delta2 = 1;
     law.k_red = 0;
-    if (law.type >= LawType::Bilinear) law.delta1 = r.number("delta1", Range::open(0, 1), "");
+    if (law.type >= LawType::Bilinear)
+        law.delta1 = r.number("delta1", Range::open(0, 1), "");
     if (law.type >= LawType::Trilinear) {
         law.delta2 = r.number("delta2", Range::open(law.delta1, 1, "delta1"), "");
         law.k_red = r.number("k_red", Range::closed(0, 1), "");
@@ -210,14 +216,15 @@ void check_poisson_ratio(const ObjectReader& r, const MaterialConfig& m) {
     const std::string breakable_max = show(kMaxPoissonBreakable);
     const std::string elastic_max = show(kMaxPoissonElastic);
     if (!breakable.empty() && m.poisson_ratio > kMaxPoissonBreakable) {
-        r.fail("poisson_ratio",
-               written + " is not supported for a material whose bonds can break (" + breakable +
-                   "): allowed -1 < nu <= " + breakable_max + ". " + negative_shear +
-                   ", and a lattice with broken bonds or irregular surfaces is then unstable " +
-                   reference + "." +
-                   (kMaxPoissonElastic > kMaxPoissonBreakable
-                        ? " Use an elastic law for " + breakable_max + " < nu <= " + elastic_max + "."
-                        : std::string()));
+        r.fail(
+            "poisson_ratio",
+            written + " is not supported for a material whose bonds can break (" + breakable +
+                "): allowed -1 < nu <= " + breakable_max + ". " + negative_shear +
+                ", and a lattice with broken bonds or irregular surfaces is then unstable " +
+                reference + "." +
+                (kMaxPoissonElastic > kMaxPoissonBreakable
+                     ? " Use an elastic law for " + breakable_max + " < nu <= " + elastic_max + "."
+                     : std::string()));
     }
     // (kMaxPoissonElastic: model_config.hpp says why it is 1/4 too)
     if (breakable.empty() && m.poisson_ratio > kMaxPoissonElastic) {
@@ -226,7 +233,8 @@ void check_poisson_ratio(const ObjectReader& r, const MaterialConfig& m) {
                    elastic_max + ". " + negative_shear +
                    ", and then a particle with an incomplete bond shell (a free surface, a hole) "
                    "can move against it: a block with 10 % of its particles removed diverges at "
-                   "nu = 0.26 " + reference + ".");
+                   "nu = 0.26 " +
+                   reference + ".");
     }
 }
 
@@ -234,13 +242,16 @@ MaterialConfig parse_material(const ObjectReader& r, NameRegistry& names) {
     r.allow({"name", "youngs_modulus", "poisson_ratio", "density", "law", "shear_law", "friction"});
     MaterialConfig m;
     m.name = r.string("name");
-    if (m.name.empty()) r.fail("name", "\"\" is not allowed: must be a non-empty string");
+    if (m.name.empty())
+        r.fail("name", "\"\" is not allowed: must be a non-empty string");
     names.claim(r, m.name);
     m.youngs_modulus = r.number("youngs_modulus", Range::above(0), "Pa");
     m.poisson_ratio = r.number("poisson_ratio", Range::open(-1, 0.5), "");
     m.density = r.number("density", Range::above(0), "kg/m^3");
-    if (const auto law = r.optional_object("law")) m.normal = parse_law(*law, false);
-    if (const auto law = r.optional_object("shear_law")) m.shear = parse_law(*law, true);
+    if (const auto law = r.optional_object("law"))
+        m.normal = parse_law(*law, false);
+    if (const auto law = r.optional_object("shear_law"))
+        m.shear = parse_law(*law, true);
     check_poisson_ratio(r, m);
     m.friction = r.number_or("friction", 0, Range::at_least(0), "");
     return m;
@@ -254,7 +265,9 @@ Region parse_region(const ObjectReader& r) {
     g.shape = r.choice("shape", kShapes);
     const std::string variant = "a region of shape \"" + std::string(to_string(g.shape)) + "\"";
     switch (g.shape) {
-    case RegionShape::All: r.allow({"shape"}, kKeys, variant); break;
+    case RegionShape::All:
+        r.allow({"shape"}, kKeys, variant);
+        break;
     case RegionShape::Box:
         r.allow({"shape", "min", "max"}, kKeys, variant);
         g.min = r.vec3("min", "m");
@@ -335,7 +348,8 @@ TimeHistory parse_history(const ObjectReader& r) {
 
 std::array<bool, 3> parse_components(const ObjectReader& r) {
     const json* v = r.optional("components");
-    if (v == nullptr) return {true, true, true};
+    if (v == nullptr)
+        return {true, true, true};
     std::array<bool, 3> components{false, false, false};
     for (int axis : config::read_choice_list(*v, r.path_of("components"), kAxes)) {
         components[static_cast<std::size_t>(axis)] = true;
@@ -352,20 +366,23 @@ Vec3 parse_normal(const ObjectReader& r) {
         r.fail("normal", show(r.required("normal")) + " is not allowed: must be non-zero");
     }
     if (std::abs(length - 1) > 1e-14) {
-        for (double& x : n) x /= length;
+        for (double& x : n)
+            x /= length;
     }
     return n;
 }
 
 std::vector<std::string_view> boundary_keys(BoundaryType type) {
     switch (type) {
-    case BoundaryType::Fixed: return {"name", "type", "region", "components"};
+    case BoundaryType::Fixed:
+        return {"name", "type", "region", "components"};
     case BoundaryType::Velocity:
         return {"name",  "type", "region", "velocity", "components",
                 "start", "end",  "after",  "area",     "gauge_length"};
     case BoundaryType::Pressure:
         return {"name", "type", "region", "normal", "history", "area_per_particle"};
-    case BoundaryType::Viscous: return {"name", "type", "region", "normal", "area_per_particle"};
+    case BoundaryType::Viscous:
+        return {"name", "type", "region", "normal", "area_per_particle"};
     }
     return {};
 }
@@ -375,7 +392,8 @@ std::vector<std::string_view> all_boundary_keys() {
     std::vector<std::string_view> keys;
     for (const Choice<BoundaryType>& type : kBoundaryTypes) {
         for (std::string_view key : boundary_keys(type.value)) {
-            if (std::find(keys.begin(), keys.end(), key) == keys.end()) keys.push_back(key);
+            if (std::find(keys.begin(), keys.end(), key) == keys.end())
+                keys.push_back(key);
         }
     }
     return keys;
@@ -390,7 +408,9 @@ BoundaryConfig parse_boundary(const ObjectReader& r, NameRegistry& labels) {
     r.allow(boundary_keys(b.type), kKeys, with_article(to_string(b.type)) + " boundary");
     b.region = parse_region(r.object("region"));
     switch (b.type) {
-    case BoundaryType::Fixed: b.components = parse_components(r); break;
+    case BoundaryType::Fixed:
+        b.components = parse_components(r);
+        break;
     case BoundaryType::Velocity:
         b.velocity = r.vec3("velocity", "m/s");
         b.components = parse_components(r);
@@ -428,7 +448,9 @@ void parse_damping(const ObjectReader& r, SolverConfig& s) {
     s.damping = r.choice_or("type", DampingType::None, kDampingTypes);
     const std::string variant = "damping of type \"" + std::string(to_string(s.damping)) + "\"";
     switch (s.damping) {
-    case DampingType::None: r.allow({"type"}, kKeys, variant); break;
+    case DampingType::None:
+        r.allow({"type"}, kKeys, variant);
+        break;
     case DampingType::Local:
         r.allow({"type", "alpha"}, kKeys, variant);
         s.damping_alpha = r.number_or("alpha", s.damping_alpha, Range::closed_open(0, 1), "");
@@ -457,7 +479,8 @@ SolverConfig parse_solver(const ObjectReader& r) {
         s.duration = r.number("duration", Range::above(0), "s");
     }
     s.shear = r.choice_or("shear_formulation", s.shear, kShearForms);
-    if (const auto damping = r.optional_object("damping")) parse_damping(*damping, s);
+    if (const auto damping = r.optional_object("damping"))
+        parse_damping(*damping, s);
     s.contacts = r.boolean_or("contacts", s.contacts);
     s.new_contacts = r.boolean_or("new_contacts", s.new_contacts);
     s.contact_interval = r.integer_or("contact_interval", s.contact_interval, 1);
@@ -497,14 +520,17 @@ OutputConfig parse_output(const ObjectReader& r, NameRegistry& labels) {
 json law_json(const DamageLaw& law) {
     json j = json::object();
     j["type"] = to_string(law.type);
-    if (law.type == LawType::Elastic) return j;
+    if (law.type == LawType::Elastic)
+        return j;
     j["u_ult"] = law.u_ult;
-    if (law.type >= LawType::Bilinear) j["delta1"] = law.delta1;
+    if (law.type >= LawType::Bilinear)
+        j["delta1"] = law.delta1;
     if (law.type >= LawType::Trilinear) {
         j["delta2"] = law.delta2;
         j["k_red"] = law.k_red;
     }
-    if (law.type == LawType::Nonlinear) j["beta"] = law.beta;
+    if (law.type == LawType::Nonlinear)
+        j["beta"] = law.beta;
     return j;
 }
 
@@ -512,7 +538,8 @@ json region_json(const Region& g) {
     json j = json::object();
     j["shape"] = to_string(g.shape);
     switch (g.shape) {
-    case RegionShape::All: break;
+    case RegionShape::All:
+        break;
     case RegionShape::Box:
         j["min"] = g.min;
         j["max"] = g.max;
@@ -521,8 +548,10 @@ json region_json(const Region& g) {
         j["center"] = g.center;
         j["axis"] = config::name_of(kAxes, g.axis);
         j["radius"] = g.radius;
-        if (std::isfinite(g.axis_min)) j["min"] = g.axis_min;
-        if (std::isfinite(g.axis_max)) j["max"] = g.axis_max;
+        if (std::isfinite(g.axis_min))
+            j["min"] = g.axis_min;
+        if (std::isfinite(g.axis_max))
+            j["max"] = g.axis_max;
         break;
     case RegionShape::Sphere:
         j["center"] = g.center;
@@ -530,7 +559,8 @@ json region_json(const Region& g) {
         break;
     case RegionShape::Face:
         j["face"] = config::name_of(kFaces, 2 * g.axis + (g.side > 0 ? 1 : 0));
-        if (g.depth) j["depth"] = *g.depth;
+        if (g.depth)
+            j["depth"] = *g.depth;
         break;
     }
     return j;
@@ -539,7 +569,8 @@ json region_json(const Region& g) {
 json components_json(const std::array<bool, 3>& components) {
     json j = json::array();
     for (std::size_t k = 0; k < 3; ++k) {
-        if (components[k]) j.push_back(config::name_of(kAxes, static_cast<int>(k)));
+        if (components[k])
+            j.push_back(config::name_of(kAxes, static_cast<int>(k)));
     }
     return j;
 }
@@ -550,24 +581,31 @@ json boundary_json(const BoundaryConfig& b) {
     j["type"] = to_string(b.type);
     j["region"] = region_json(b.region);
     switch (b.type) {
-    case BoundaryType::Fixed: j["components"] = components_json(b.components); break;
+    case BoundaryType::Fixed:
+        j["components"] = components_json(b.components);
+        break;
     case BoundaryType::Velocity:
         j["velocity"] = b.velocity;
         j["components"] = components_json(b.components);
         j["start"] = b.start;
-        if (std::isfinite(b.end)) j["end"] = b.end;
+        if (std::isfinite(b.end))
+            j["end"] = b.end;
         j["after"] = config::name_of(kAfterEnd, b.after);
-        if (b.area) j["area"] = *b.area;
-        if (b.gauge_length) j["gauge_length"] = *b.gauge_length;
+        if (b.area)
+            j["area"] = *b.area;
+        if (b.gauge_length)
+            j["gauge_length"] = *b.gauge_length;
         break;
     case BoundaryType::Pressure:
         j["normal"] = b.normal;
         j["history"] = {{"type", "table"}, {"t", b.pressure.t}, {"value", b.pressure.value}};
-        if (b.area_per_particle) j["area_per_particle"] = *b.area_per_particle;
+        if (b.area_per_particle)
+            j["area_per_particle"] = *b.area_per_particle;
         break;
     case BoundaryType::Viscous:
         j["normal"] = b.normal;
-        if (b.area_per_particle) j["area_per_particle"] = *b.area_per_particle;
+        if (b.area_per_particle)
+            j["area_per_particle"] = *b.area_per_particle;
         break;
     }
     return j;
@@ -575,15 +613,20 @@ json boundary_json(const BoundaryConfig& b) {
 
 json solver_json(const SolverConfig& s) {
     json j = json::object();
-    if (s.dt) j["dt"] = *s.dt;
+    if (s.dt)
+        j["dt"] = *s.dt;
     j["dt_safety"] = s.dt_safety;
-    if (s.steps) j["steps"] = *s.steps;
-    if (s.duration) j["duration"] = *s.duration;
+    if (s.steps)
+        j["steps"] = *s.steps;
+    if (s.duration)
+        j["duration"] = *s.duration;
     j["shear_formulation"] = to_string(s.shear);
     json damping = json::object();
     damping["type"] = to_string(s.damping);
-    if (s.damping == DampingType::Local) damping["alpha"] = s.damping_alpha;
-    if (s.damping == DampingType::Viscous) damping["c"] = s.damping_c;
+    if (s.damping == DampingType::Local)
+        damping["alpha"] = s.damping_alpha;
+    if (s.damping == DampingType::Viscous)
+        damping["c"] = s.damping_c;
     j["damping"] = damping;
     j["contacts"] = s.contacts;
     j["new_contacts"] = s.new_contacts;
@@ -596,7 +639,8 @@ json output_json(const OutputConfig& o) {
     json j = json::object();
     j["frame_interval"] = o.frame_interval;
     json fields = json::array();
-    for (Field f : o.fields) fields.push_back(to_string(f));
+    for (Field f : o.fields)
+        fields.push_back(to_string(f));
     j["fields"] = fields;
     j["history_interval"] = o.history_interval;
     j["progress_interval"] = o.progress_interval;
@@ -634,7 +678,8 @@ ModelConfig parse_model_config(const json& root) {
     c.name = read_identifier(r, "name", kMaxModelNameChars, "._-");
     c.description = r.string_or("description", "");
     c.lattice = parse_lattice(r.object("lattice"));
-    if (const auto domain = r.optional_object("domain")) c.domain = parse_domain(*domain);
+    if (const auto domain = r.optional_object("domain"))
+        c.domain = parse_domain(*domain);
 
     const json& materials = r.array("materials");
     if (materials.empty()) {
@@ -656,7 +701,8 @@ ModelConfig parse_model_config(const json& root) {
         c.initial = parse_list<InitialCondition>(*initial, r.path_of("initial"), parse_initial);
     }
     c.solver = parse_solver(r.object("solver"));
-    if (const auto output = r.optional_object("output")) c.output = parse_output(*output, labels);
+    if (const auto output = r.optional_object("output"))
+        c.output = parse_output(*output, labels);
     return c;
 }
 
@@ -682,7 +728,8 @@ ModelConfig load_model_config(const std::filesystem::path& model_json) {
     // One byte more than the limit, so that parse_model_config_text sees an oversize file.
     std::string text(kMaxConfigBytes + 1, '\0');
     in.read(text.data(), static_cast<std::streamsize>(text.size()));
-    if (in.bad()) throw Error(ErrorCode::Io, "cannot read model file " + name);
+    if (in.bad())
+        throw Error(ErrorCode::Io, "cannot read model file " + name);
     text.resize(static_cast<std::size_t>(in.gcount()));
     return parse_model_config_text(text);
 }
@@ -697,15 +744,19 @@ json to_json(const ModelConfig& c) {
     json lattice = json::object();
     lattice["type"] = to_string(c.lattice.type);
     lattice["spacing"] = c.lattice.spacing;
-    if (c.lattice.type == LatticeType::Random) lattice["cutoff"] = c.lattice.cutoff;
+    if (c.lattice.type == LatticeType::Random)
+        lattice["cutoff"] = c.lattice.cutoff;
     j["lattice"] = lattice;
 
     const DomainConfig& d = c.domain;
     json domain = json::object();
     domain["periodic"] = d.periodic;
-    if (d.box_min) domain["box_min"] = *d.box_min;
-    if (d.box_max) domain["box_max"] = *d.box_max;
-    if (d.periodic[0] || d.periodic[1] || d.periodic[2]) domain["macro_strain"] = d.macro_strain;
+    if (d.box_min)
+        domain["box_min"] = *d.box_min;
+    if (d.box_max)
+        domain["box_max"] = *d.box_max;
+    if (d.periodic[0] || d.periodic[1] || d.periodic[2])
+        domain["macro_strain"] = d.macro_strain;
     j["domain"] = domain;
 
     json materials = json::array();
@@ -716,14 +767,16 @@ json to_json(const ModelConfig& c) {
         material["poisson_ratio"] = m.poisson_ratio;
         material["density"] = m.density;
         material["law"] = law_json(m.normal);
-        if (m.shear) material["shear_law"] = law_json(*m.shear);
+        if (m.shear)
+            material["shear_law"] = law_json(*m.shear);
         material["friction"] = m.friction;
         materials.push_back(material);
     }
     j["materials"] = materials;
 
     json boundaries = json::array();
-    for (const BoundaryConfig& b : c.boundaries) boundaries.push_back(boundary_json(b));
+    for (const BoundaryConfig& b : c.boundaries)
+        boundaries.push_back(boundary_json(b));
     j["boundaries"] = boundaries;
 
     json initial = json::array();
@@ -742,7 +795,8 @@ json to_json(const ModelConfig& c) {
 }
 
 std::int64_t total_steps(const SolverConfig& solver, double dt) {
-    if (solver.steps) return *solver.steps;
+    if (solver.steps)
+        return *solver.steps;
     if (!solver.duration || !(dt > 0) || !std::isfinite(dt)) {
         throw Error(ErrorCode::Internal,
                     "total_steps: needs solver.steps, or solver.duration and a time step > 0");
@@ -759,62 +813,88 @@ std::int64_t total_steps(const SolverConfig& solver, double dt) {
 // ---------------------------------------------------------------------------------------------
 const char* to_string(LatticeType type) {
     switch (type) {
-    case LatticeType::SC18: return "sc18";
-    case LatticeType::FCC12: return "fcc12";
-    case LatticeType::Random: return "random";
+    case LatticeType::SC18:
+        return "sc18";
+    case LatticeType::FCC12:
+        return "fcc12";
+    case LatticeType::Random:
+        return "random";
     }
     return "?";
 }
 const char* to_string(LawType type) {
     switch (type) {
-    case LawType::Elastic: return "elastic";
-    case LawType::Brittle: return "brittle";
-    case LawType::Bilinear: return "bilinear";
-    case LawType::Trilinear: return "trilinear";
-    case LawType::Nonlinear: return "nonlinear";
+    case LawType::Elastic:
+        return "elastic";
+    case LawType::Brittle:
+        return "brittle";
+    case LawType::Bilinear:
+        return "bilinear";
+    case LawType::Trilinear:
+        return "trilinear";
+    case LawType::Nonlinear:
+        return "nonlinear";
     }
     return "?";
 }
 const char* to_string(RegionShape shape) {
     switch (shape) {
-    case RegionShape::All: return "all";
-    case RegionShape::Box: return "box";
-    case RegionShape::Cylinder: return "cylinder";
-    case RegionShape::Sphere: return "sphere";
-    case RegionShape::Face: return "face";
+    case RegionShape::All:
+        return "all";
+    case RegionShape::Box:
+        return "box";
+    case RegionShape::Cylinder:
+        return "cylinder";
+    case RegionShape::Sphere:
+        return "sphere";
+    case RegionShape::Face:
+        return "face";
     }
     return "?";
 }
 const char* to_string(BoundaryType type) {
     switch (type) {
-    case BoundaryType::Fixed: return "fixed";
-    case BoundaryType::Velocity: return "velocity";
-    case BoundaryType::Pressure: return "pressure";
-    case BoundaryType::Viscous: return "viscous";
+    case BoundaryType::Fixed:
+        return "fixed";
+    case BoundaryType::Velocity:
+        return "velocity";
+    case BoundaryType::Pressure:
+        return "pressure";
+    case BoundaryType::Viscous:
+        return "viscous";
     }
     return "?";
 }
 const char* to_string(ShearForm form) {
     switch (form) {
-    case ShearForm::Energy: return "energy";
-    case ShearForm::Pairwise: return "pairwise";
+    case ShearForm::Energy:
+        return "energy";
+    case ShearForm::Pairwise:
+        return "pairwise";
     }
     return "?";
 }
 const char* to_string(DampingType type) {
     switch (type) {
-    case DampingType::None: return "none";
-    case DampingType::Local: return "local";
-    case DampingType::Viscous: return "viscous";
+    case DampingType::None:
+        return "none";
+    case DampingType::Local:
+        return "local";
+    case DampingType::Viscous:
+        return "viscous";
     }
     return "?";
 }
 const char* to_string(Field field) {
     switch (field) {
-    case Field::Displacement: return "displacement";
-    case Field::Velocity: return "velocity";
-    case Field::Strain: return "strain";
-    case Field::Damage: return "damage";
+    case Field::Displacement:
+        return "displacement";
+    case Field::Velocity:
+        return "velocity";
+    case Field::Strain:
+        return "strain";
+    case Field::Damage:
+        return "damage";
     }
     return "?";
 }

@@ -129,7 +129,7 @@ public:
             sorted_[k] = by_id[k].first;
             order_[k] = by_id[k].second;
         }
-        decltype(by_id)().swap(by_id); // (`= {}` would keep the capacity)
+        decltype(by_id)().swap(by_id);                     // (`= {}` would keep the capacity)
         lo_ = static_cast<std::uint64_t>(sorted_.front()); // n > 0: n == 0 is dense
         const std::uint64_t span = static_cast<std::uint64_t>(sorted_.back()) - lo_;
         width_ = span / n + 1;

@@ -48,14 +48,12 @@ void check_lengths(const ModelData& data, const std::string& name) {
     check(data.bonds.material.size(), "/bonds/material", data.bonds.size(), "/bonds/pairs");
 }
 
-
 // Error(InvalidModel) when `dataset` declares more rows than `limit`.
-void check_count(const h5::Group& root, const char* dataset, std::size_t rows,
-                 std::uint64_t limit, const char* what, const char* field) {
+void check_count(const h5::Group& root, const char* dataset, std::size_t rows, std::uint64_t limit,
+                 const char* what, const char* field) {
     if (rows > limit) {
         root.fail("dataset " + std::string(dataset) + " declares " + std::to_string(rows) + " " +
-                  what + ", more than the limit of " + std::to_string(limit) + " (" + field +
-                  ")");
+                  what + ", more than the limit of " + std::to_string(limit) + " (" + field + ")");
     }
 }
 
@@ -122,8 +120,7 @@ void check_expansion(const h5::Group& root, const ModelLimits& limits, std::uint
     if (declared <= allowed || largest == nullptr)
         return;
     const std::string shape = "[" + std::to_string(largest->rows) +
-                              (largest->cols > 1 ? ", " + std::to_string(largest->cols) : "") +
-                              "]";
+                              (largest->cols > 1 ? ", " + std::to_string(largest->cols) : "") + "]";
     char ratio[32];
     std::snprintf(ratio, sizeof ratio, "%g", limits.max_expansion);
     root.fail("the datasets declare " + bytes_string(static_cast<double>(declared)) +

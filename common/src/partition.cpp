@@ -30,11 +30,13 @@ fs::path partition_file_name(int rank) {
 namespace {
 
 void write_vec3_attr(const h5::Group& g, const std::string& name, const Vec3& v) {
-    for (int k = 0; k < 3; ++k) h5::write_attribute_f64(g, name + "_" + char('x' + k), v[k]);
+    for (int k = 0; k < 3; ++k)
+        h5::write_attribute_f64(g, name + "_" + char('x' + k), v[k]);
 }
 Vec3 read_vec3_attr(const h5::Group& g, const std::string& name) {
     Vec3 v;
-    for (int k = 0; k < 3; ++k) v[k] = h5::read_attribute_float(g, name + "_" + char('x' + k));
+    for (int k = 0; k < 3; ++k)
+        v[k] = h5::read_attribute_float(g, name + "_" + char('x' + k));
     return v;
 }
 
@@ -42,8 +44,9 @@ Vec3 read_vec3_attr(const h5::Group& g, const std::string& name) {
 
 void write_partition_h5(const fs::path& path, const PartitionData& p, const BondSources& sources) {
     const auto n = p.id.size();
-    const std::size_t m = sources.partner ? (p.bond_offset.empty() ? 0 : std::size_t(p.bond_offset.back()))
-                                          : p.bond_partner.size();
+    const std::size_t m = sources.partner
+                              ? (p.bond_offset.empty() ? 0 : std::size_t(p.bond_offset.back()))
+                              : p.bond_partner.size();
     if (p.position.size() != n || p.volume.size() != n || p.radius.size() != n ||
         p.material.size() != n || p.bond_offset.size() != n + 1 ||
         (sources.partner && !p.bond_partner.empty()) ||
@@ -77,17 +80,20 @@ void write_partition_h5(const fs::path& path, const PartitionData& p, const Bond
         h5::write_column(root, "bond_offset", p.bond_offset);
         // A column from its source, chunk by chunk, or whole.
         if (sources.partner) {
-            h5::write_chunked<std::int64_t>(root, "bond_partner", m, sources.chunk_rows, sources.partner);
+            h5::write_chunked<std::int64_t>(root, "bond_partner", m, sources.chunk_rows,
+                                            sources.partner);
         } else {
             h5::write_column(root, "bond_partner", p.bond_partner);
         }
         if (sources.vector) {
-            h5::write_chunked<double, 3>(root, "bond_vector", m, sources.chunk_rows, sources.vector);
+            h5::write_chunked<double, 3>(root, "bond_vector", m, sources.chunk_rows,
+                                         sources.vector);
         } else {
             h5::write_rows(root, "bond_vector", p.bond_vector);
         }
         if (sources.material) {
-            h5::write_chunked<std::int32_t>(root, "bond_material", m, sources.chunk_rows, sources.material);
+            h5::write_chunked<std::int32_t>(root, "bond_material", m, sources.chunk_rows,
+                                            sources.material);
         } else {
             h5::write_column(root, "bond_material", p.bond_material);
         }
@@ -133,10 +139,12 @@ PartitionData read_partition_h5(const fs::path& path, const BondSinks& sinks) {
         }
         const std::size_t step = sinks.chunk_rows;
         h5::read_whole_or_chunked(partners, p.bond_partner, sinks.partner, p, step);
-        h5::read_whole_or_chunked(h5::DatasetReader(root, "bond_vector", h5::Element::Float64, 3, m),
-                                  p.bond_vector, sinks.vector, p, step);
-        h5::read_whole_or_chunked(h5::DatasetReader(root, "bond_material", h5::Element::Int32, 0, m),
-                                  p.bond_material, sinks.material, p, step);
+        h5::read_whole_or_chunked(
+            h5::DatasetReader(root, "bond_vector", h5::Element::Float64, 3, m), p.bond_vector,
+            sinks.vector, p, step);
+        h5::read_whole_or_chunked(
+            h5::DatasetReader(root, "bond_material", h5::Element::Int32, 0, m), p.bond_material,
+            sinks.material, p, step);
         p.ghost_needs = h5::read_rows<std::int64_t, 2>(root, "ghost_needs");
     }
     file.close();
@@ -155,7 +163,8 @@ void write_partition_index(const fs::path& dir, const PartitionIndex& index) {
 PartitionIndex read_partition_index(const fs::path& dir) {
     const fs::path path = dir / "partition.json";
     std::ifstream in(path);
-    if (!in) throw Error(ErrorCode::Io, path.string() + ": no partition here");
+    if (!in)
+        throw Error(ErrorCode::Io, path.string() + ": no partition here");
     std::stringstream text;
     text << in.rdbuf();
     try {

@@ -72,8 +72,10 @@ constexpr std::array<TypeName, 25> kTypes{{
 }};
 
 bool is_type_token(std::string_view s) {
-    if (s.empty() || s.size() > 32) return false;
-    return std::all_of(s.begin(), s.end(), [](char c) { return (c >= 'a' && c <= 'z') || c == '_'; });
+    if (s.empty() || s.size() > 32)
+        return false;
+    return std::all_of(s.begin(), s.end(),
+                       [](char c) { return (c >= 'a' && c <= 'z') || c == '_'; });
 }
 
 // Printable rendering of untrusted bytes for an error message (at most 40 bytes shown).
@@ -90,19 +92,27 @@ std::string show_bytes(std::string_view s) {
             out += hex[c & 15];
         }
     }
-    if (s.size() > 40) out += "…";
+    if (s.size() > 40)
+        out += "…";
     return out + "\"";
 }
 
 const char* kind_of(const json& v) {
     switch (v.type()) {
-    case json::value_t::null: return "null";
-    case json::value_t::boolean: return "a boolean";
-    case json::value_t::string: return "a string";
-    case json::value_t::array: return "an array";
-    case json::value_t::object: return "an object";
-    case json::value_t::number_float: return "a non-integer number";
-    default: return "a number";
+    case json::value_t::null:
+        return "null";
+    case json::value_t::boolean:
+        return "a boolean";
+    case json::value_t::string:
+        return "a string";
+    case json::value_t::array:
+        return "an array";
+    case json::value_t::object:
+        return "an object";
+    case json::value_t::number_float:
+        return "a non-integer number";
+    default:
+        return "a number";
     }
 }
 
@@ -110,35 +120,40 @@ const char* kind_of(const json& v) {
 
 const char* to_string(Code code) {
     for (const auto& [c, name] : kCodes) {
-        if (c == code) return name;
+        if (c == code)
+            return name;
     }
     return "internal";
 }
 
 std::optional<Code> code_from_string(std::string_view text) {
     for (const auto& [c, name] : kCodes) {
-        if (text == name) return c;
+        if (text == name)
+            return c;
     }
     return std::nullopt;
 }
 
 const char* to_string(Type type) {
     for (const auto& t : kTypes) {
-        if (t.type == type) return t.name;
+        if (t.type == type)
+            return t.name;
     }
     return "error";
 }
 
 std::optional<Type> type_from_string(std::string_view text) {
     for (const auto& t : kTypes) {
-        if (text == t.name) return t.type;
+        if (text == t.name)
+            return t.type;
     }
     return std::nullopt;
 }
 
 bool is_request(Type type) {
     for (const auto& t : kTypes) {
-        if (t.type == type) return t.request;
+        if (t.type == type)
+            return t.request;
     }
     return false;
 }
@@ -153,8 +168,9 @@ Frames encode(const Message& message) {
     }
     frames.push_back(message.header.dump(-1, ' ', false, json::error_handler_t::replace));
     if (frames.back().size() > kMaxHeaderBytes) {
-        throw ProtocolError(Code::Internal, "encode: header of " + std::to_string(frames.back().size()) +
-                                                " bytes exceeds " + std::to_string(kMaxHeaderBytes));
+        throw ProtocolError(Code::Internal,
+                            "encode: header of " + std::to_string(frames.back().size()) +
+                                " bytes exceeds " + std::to_string(kMaxHeaderBytes));
     }
     for (const auto& p : message.payload) {
         if (p.size() > kMaxFrameBytes) {
@@ -165,7 +181,8 @@ Frames encode(const Message& message) {
         frames.push_back(p);
     }
     if (frames.size() > kMaxFrames) {
-        throw ProtocolError(Code::Internal, "encode: more than " + std::to_string(kMaxFrames) + " frames");
+        throw ProtocolError(Code::Internal,
+                            "encode: more than " + std::to_string(kMaxFrames) + " frames");
     }
     return frames;
 }
@@ -177,16 +194,16 @@ Message decode(const Frames& frames) {
 
 Message decode(const std::vector<std::string_view>& frames, bool copy_payload) {
     if (frames.size() < 3) {
-        throw ProtocolError(Code::Malformed,
-                            "a message has at least 3 frames (protocol tag, type, JSON header); got " +
-                                std::to_string(frames.size()));
+        throw ProtocolError(
+            Code::Malformed,
+            "a message has at least 3 frames (protocol tag, type, JSON header); got " +
+                std::to_string(frames.size()));
     }
     if (frames.size() > kMaxFrames) {
-        throw ProtocolError(Code::TooManyFrames, "a message has at most " +
-                                                     std::to_string(kMaxFrames) + " frames; got " +
-                                                     (frames.size() > kMaxFrames + 1
-                                                          ? "more"
-                                                          : std::to_string(frames.size())));
+        throw ProtocolError(
+            Code::TooManyFrames,
+            "a message has at most " + std::to_string(kMaxFrames) + " frames; got " +
+                (frames.size() > kMaxFrames + 1 ? "more" : std::to_string(frames.size())));
     }
     // Frame 0: "DLSM/" version, version = "0" / %x31-39 0*8DIGIT (no leading zeros: exactly
     // one spelling per version, so "DLSM/01" is not version 1).
@@ -215,20 +232,21 @@ Message decode(const std::vector<std::string_view>& frames, bool copy_payload) {
     }
     const auto type = type_from_string(frames[1]);
     if (!type) {
-        throw ProtocolError(Code::UnknownType, "unknown message type \"" + std::string(frames[1]) + "\"");
+        throw ProtocolError(Code::UnknownType,
+                            "unknown message type \"" + std::string(frames[1]) + "\"");
     }
     // Sizes before parsing anything large.
     if (frames[2].size() > kMaxHeaderBytes) {
-        throw ProtocolError(Code::HeaderTooLarge, "the header has " + std::to_string(frames[2].size()) +
-                                                      " bytes; the limit is " +
-                                                      std::to_string(kMaxHeaderBytes));
+        throw ProtocolError(Code::HeaderTooLarge,
+                            "the header has " + std::to_string(frames[2].size()) +
+                                " bytes; the limit is " + std::to_string(kMaxHeaderBytes));
     }
     for (std::size_t i = 3; i < frames.size(); ++i) {
         if (frames[i].size() > kMaxFrameBytes) {
-            throw ProtocolError(Code::FrameTooLarge,
-                                "frame " + std::to_string(i) + " has " +
-                                    std::to_string(frames[i].size()) + " bytes; the limit is " +
-                                    std::to_string(kMaxFrameBytes));
+            throw ProtocolError(Code::FrameTooLarge, "frame " + std::to_string(i) + " has " +
+                                                         std::to_string(frames[i].size()) +
+                                                         " bytes; the limit is " +
+                                                         std::to_string(kMaxFrameBytes));
         }
     }
     // Frame 2: one JSON object, nesting bounded.
@@ -238,7 +256,8 @@ Message decode(const std::vector<std::string_view>& frames, bool copy_payload) {
         header = json::parse(
             frames[2],
             [&too_deep](int depth, json::parse_event_t, json&) {
-                if (depth > kMaxJsonDepth) too_deep = true;
+                if (depth > kMaxJsonDepth)
+                    too_deep = true;
                 return !too_deep;
             },
             true);
@@ -258,30 +277,38 @@ Message decode(const std::vector<std::string_view>& frames, bool copy_payload) {
     m.type = *type;
     m.header = std::move(header);
     if (copy_payload) {
-        for (std::size_t i = 3; i < frames.size(); ++i) m.payload.emplace_back(frames[i]);
+        for (std::size_t i = 3; i < frames.size(); ++i)
+            m.payload.emplace_back(frames[i]);
     }
     return m;
 }
 
 nlohmann::json error_header(const ProtocolError& error, std::optional<std::uint64_t> req) {
     json h{{"code", to_string(error.code())}, {"message", error.what()}};
-    if (req) h["req"] = *req;
-    if (!error.field().empty()) h["field"] = error.field();
-    if (error.code() == Code::UnsupportedVersion) h["supported"] = json::array({kVersion});
+    if (req)
+        h["req"] = *req;
+    if (!error.field().empty())
+        h["field"] = error.field();
+    if (error.code() == Code::UnsupportedVersion)
+        h["supported"] = json::array({kVersion});
     return h;
 }
 
 std::optional<std::uint64_t> request_id_of(const nlohmann::json& header) {
-    if (!header.is_object()) return std::nullopt;
+    if (!header.is_object())
+        return std::nullopt;
     const auto it = header.find("req");
-    if (it == header.end() || !it->is_number_integer()) return std::nullopt;
+    if (it == header.end() || !it->is_number_integer())
+        return std::nullopt;
     if (it->is_number_unsigned()) {
         const auto v = it->get<std::uint64_t>();
-        if (v <= (std::uint64_t(1) << 53)) return v;
+        if (v <= (std::uint64_t(1) << 53))
+            return v;
         return std::nullopt;
     }
     const auto v = it->get<std::int64_t>();
-    if (v < 0 || v > (std::int64_t(1) << 53)) return std::nullopt;
+    if (v < 0 || v > (std::int64_t(1) << 53))
+        return std::nullopt;
     return std::uint64_t(v);
 }
 
@@ -291,8 +318,8 @@ std::optional<std::uint64_t> request_id_of(const nlohmann::json& header) {
 HeaderReader::HeaderReader(const json& object, std::string path, bool allow_unknown)
     : object_(object), path_(std::move(path)), allow_unknown_(allow_unknown) {
     if (!object_.is_object()) {
-        throw ProtocolError(Code::InvalidField, path_ + ": must be an object; got " + kind_of(object_),
-                            path_);
+        throw ProtocolError(Code::InvalidField,
+                            path_ + ": must be an object; got " + kind_of(object_), path_);
     }
 }
 
@@ -326,14 +353,16 @@ std::int64_t HeaderReader::integer(const char* key, std::int64_t lo, std::int64_
     }
     const auto x = v.get<std::int64_t>();
     if (x < lo || x > hi) {
-        throw ProtocolError(Code::InvalidField, range() + "; got " + std::to_string(x), path_of(key));
+        throw ProtocolError(Code::InvalidField, range() + "; got " + std::to_string(x),
+                            path_of(key));
     }
     return x;
 }
 
 std::optional<std::int64_t> HeaderReader::opt_integer(const char* key, std::int64_t lo,
                                                       std::int64_t hi) const {
-    if (!has(key)) return std::nullopt;
+    if (!has(key))
+        return std::nullopt;
     return integer(key, lo, hi);
 }
 
@@ -350,17 +379,20 @@ bool HeaderReader::boolean(const char* key) const {
     const json& v = get(key);
     if (!v.is_boolean()) {
         throw ProtocolError(Code::InvalidField,
-                            path_of(key) + ": must be true or false; got " + kind_of(v), path_of(key));
+                            path_of(key) + ": must be true or false; got " + kind_of(v),
+                            path_of(key));
     }
     return v.get<bool>();
 }
 
 std::optional<bool> HeaderReader::opt_boolean(const char* key) const {
-    if (!has(key)) return std::nullopt;
+    if (!has(key))
+        return std::nullopt;
     return boolean(key);
 }
 
-std::string HeaderReader::string(const char* key, std::size_t min_bytes, std::size_t max_bytes) const {
+std::string HeaderReader::string(const char* key, std::size_t min_bytes,
+                                 std::size_t max_bytes) const {
     const json& v = get(key);
     if (!v.is_string()) {
         throw ProtocolError(Code::InvalidField,
@@ -370,7 +402,8 @@ std::string HeaderReader::string(const char* key, std::size_t min_bytes, std::si
     if (s.size() < min_bytes || s.size() > max_bytes) {
         throw ProtocolError(Code::InvalidField,
                             path_of(key) + ": must have " + std::to_string(min_bytes) + " to " +
-                                std::to_string(max_bytes) + " bytes; got " + std::to_string(s.size()),
+                                std::to_string(max_bytes) + " bytes; got " +
+                                std::to_string(s.size()),
                             path_of(key));
     }
     return s;
@@ -378,7 +411,8 @@ std::string HeaderReader::string(const char* key, std::size_t min_bytes, std::si
 
 std::optional<std::string> HeaderReader::opt_string(const char* key, std::size_t min_bytes,
                                                     std::size_t max_bytes) const {
-    if (!has(key)) return std::nullopt;
+    if (!has(key))
+        return std::nullopt;
     return string(key, min_bytes, max_bytes);
 }
 
@@ -406,10 +440,13 @@ const json& HeaderReader::object(const char* key) const {
     return v;
 }
 
-const json& HeaderReader::any(const char* key) const { return get(key); }
+const json& HeaderReader::any(const char* key) const {
+    return get(key);
+}
 
 void HeaderReader::finish() const {
-    if (allow_unknown_) return;
+    if (allow_unknown_)
+        return;
     for (const auto& [key, value] : object_.items()) {
         if (std::find(seen_.begin(), seen_.end(), key) == seen_.end()) {
             // The key is the peer's: shown shortened, or the error reply would not fit.

@@ -28,14 +28,16 @@ constexpr std::array<std::pair<JobState, const char*>, 9> kStates{{
 
 const char* to_string(JobState state) {
     for (const auto& [s, name] : kStates) {
-        if (s == state) return name;
+        if (s == state)
+            return name;
     }
     return "failed";
 }
 
 std::optional<JobState> job_state_from_string(std::string_view text) {
     for (const auto& [s, name] : kStates) {
-        if (text == name) return s;
+        if (text == name)
+            return s;
     }
     return std::nullopt;
 }
@@ -48,21 +50,28 @@ bool is_terminal(JobState s) {
 bool can_transition(JobState from, JobState to) {
     using S = JobState;
     switch (from) {
-    case S::Uploading: return to == S::Queued || to == S::Rejected || to == S::Cancelled;
-    case S::Queued: return to == S::Starting || to == S::Cancelled;
+    case S::Uploading:
+        return to == S::Queued || to == S::Rejected || to == S::Cancelled;
+    case S::Queued:
+        return to == S::Starting || to == S::Cancelled;
     case S::Starting:
         return to == S::Running || to == S::Completed || to == S::Failed || to == S::Cancelling;
-    case S::Running: return to == S::Completed || to == S::Failed || to == S::Cancelling;
-    case S::Cancelling: return to == S::Cancelled || to == S::Completed;
+    case S::Running:
+        return to == S::Completed || to == S::Failed || to == S::Cancelling;
+    case S::Cancelling:
+        return to == S::Cancelled || to == S::Completed;
     case S::Completed:
     case S::Failed:
     case S::Cancelled:
-    case S::Rejected: return false;
+    case S::Rejected:
+        return false;
     }
     return false;
 }
 
-bool can_restart(JobState s) { return s == JobState::Failed || s == JobState::Cancelled; }
+bool can_restart(JobState s) {
+    return s == JobState::Failed || s == JobState::Cancelled;
+}
 
 bool holds_cores(JobState s) {
     return s == JobState::Starting || s == JobState::Running || s == JobState::Cancelling;
@@ -70,7 +79,8 @@ bool holds_cores(JobState s) {
 
 nlohmann::json to_json(const JobSpec& spec) {
     nlohmann::json j{{"ranks", spec.ranks}, {"threads", spec.threads}};
-    if (spec.decomposition) j["decomp"] = *spec.decomposition;
+    if (spec.decomposition)
+        j["decomp"] = *spec.decomposition;
     return j;
 }
 
@@ -82,12 +92,14 @@ JobSpec job_spec_from_json(const nlohmann::json& object, const std::string& path
     if (r.has("decomp")) {
         const auto& d = r.array("decomp", 3);
         if (d.size() != 3) {
-            throw ProtocolError(Code::InvalidField, r.path_of("decomp") + ": must be [npx, npy, npz]",
+            throw ProtocolError(Code::InvalidField,
+                                r.path_of("decomp") + ": must be [npx, npy, npz]",
                                 r.path_of("decomp"));
         }
         std::array<int, 3> grid{};
         for (int k = 0; k < 3; ++k) {
-            if (!d[std::size_t(k)].is_number_integer() || d[std::size_t(k)].get<std::int64_t>() < 1 ||
+            if (!d[std::size_t(k)].is_number_integer() ||
+                d[std::size_t(k)].get<std::int64_t>() < 1 ||
                 d[std::size_t(k)].get<std::int64_t>() > kMaxRanks) {
                 throw ProtocolError(Code::InvalidField,
                                     r.path_of("decomp") + ": entries must be integers in [1, " +
@@ -100,7 +112,8 @@ JobSpec job_spec_from_json(const nlohmann::json& object, const std::string& path
             throw ProtocolError(Code::InvalidField,
                                 r.path_of("decomp") + ": " + std::to_string(grid[0]) + "x" +
                                     std::to_string(grid[1]) + "x" + std::to_string(grid[2]) +
-                                    " does not have ranks = " + std::to_string(s.ranks) + " subdomains",
+                                    " does not have ranks = " + std::to_string(s.ranks) +
+                                    " subdomains",
                                 r.path_of("decomp"));
         }
         s.decomposition = grid;
@@ -111,9 +124,13 @@ JobSpec job_spec_from_json(const nlohmann::json& object, const std::string& path
 
 nlohmann::json to_json(const SubmitRequest& q) {
     nlohmann::json files = nlohmann::json::array();
-    for (const auto& f : q.files) files.push_back({{"path", f.path}, {"size", f.size}, {"sha256", f.sha256}});
-    return {{"client", q.client}, {"key", q.key}, {"name", q.name},
-            {"spec", to_json(q.spec)}, {"files", files}};
+    for (const auto& f : q.files)
+        files.push_back({{"path", f.path}, {"size", f.size}, {"sha256", f.sha256}});
+    return {{"client", q.client},
+            {"key", q.key},
+            {"name", q.name},
+            {"spec", to_json(q.spec)},
+            {"files", files}};
 }
 
 SubmitRequest parse_submit(const nlohmann::json& header) {
@@ -131,7 +148,8 @@ SubmitRequest parse_submit(const nlohmann::json& header) {
                              kMaxManifestFiles, true);
     for (const char* required : {"model.json", "particles.h5"}) {
         bool found = false;
-        for (const auto& f : q.files) found = found || f.path == required;
+        for (const auto& f : q.files)
+            found = found || f.path == required;
         if (!found) {
             throw ProtocolError(Code::InvalidField,
                                 r.path_of("files") + ": the model's " + required + " is missing",
@@ -160,18 +178,21 @@ std::vector<std::string> solver_argv(const SolverCommand& c, const JobSpec& spec
                                      const std::filesystem::path& model_dir,
                                      const std::filesystem::path& results_dir, bool restart,
                                      bool quiet) {
-    std::vector<std::string> argv{c.mpirun, "-np", std::to_string(spec.ranks), "--oversubscribe",
-                                  "--bind-to", "none"};
+    std::vector<std::string> argv{c.mpirun,          "-np",       std::to_string(spec.ranks),
+                                  "--oversubscribe", "--bind-to", "none"};
     argv.insert(argv.end(), c.mpirun_args.begin(), c.mpirun_args.end());
-    argv.insert(argv.end(), {c.solver, model_dir.string(), "-o", results_dir.string(),
-                             "--threads", std::to_string(spec.threads)});
+    argv.insert(argv.end(), {c.solver, model_dir.string(), "-o", results_dir.string(), "--threads",
+                             std::to_string(spec.threads)});
     if (spec.decomposition) {
         const auto& d = *spec.decomposition;
         argv.push_back("--decomp");
-        argv.push_back(std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]));
+        argv.push_back(std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" +
+                       std::to_string(d[2]));
     }
-    if (restart) argv.push_back("--restart");
-    if (quiet) argv.push_back("-q");
+    if (restart)
+        argv.push_back("--restart");
+    if (quiet)
+        argv.push_back("-q");
     return argv;
 }
 

@@ -59,9 +59,9 @@ std::vector<FileEntry> parse_manifest(const nlohmann::json& array, const std::st
     for (const auto& name : names) {
         const auto it = names.lower_bound(name + "/");
         if (it != names.end() && it->compare(0, name.size() + 1, name + "/") == 0) {
-            throw ProtocolError(Code::InvalidName,
-                                path + ": \"" + name + "\" is a file and the folder of \"" + *it + "\"",
-                                path);
+            throw ProtocolError(
+                Code::InvalidName,
+                path + ": \"" + name + "\" is a file and the folder of \"" + *it + "\"", path);
         }
     }
     return files;
@@ -86,12 +86,14 @@ std::size_t TransferWindow::add(std::string path, std::int64_t size, std::int64_
 }
 
 std::optional<TransferWindow::Request> TransferWindow::next() {
-    if (int(in_flight_.size()) >= window_) return std::nullopt;
+    if (int(in_flight_.size()) >= window_)
+        return std::nullopt;
     while (cursor_ < files_.size() &&
            (files_[cursor_].abandoned || files_[cursor_].requested >= files_[cursor_].size)) {
         ++cursor_;
     }
-    if (cursor_ >= files_.size()) return std::nullopt;
+    if (cursor_ >= files_.size())
+        return std::nullopt;
     File& f = files_[cursor_];
     Request r{cursor_, f.requested, std::min(chunk_, f.size - f.requested)};
     f.requested += r.length;
@@ -104,7 +106,8 @@ TransferWindow::Accept TransferWindow::accept(std::size_t file, std::int64_t off
     const auto it = std::find_if(in_flight_.begin(), in_flight_.end(), [&](const Request& r) {
         return r.file == file && r.offset == offset;
     });
-    if (it == in_flight_.end() || it->length != length) return Accept::Unexpected;
+    if (it == in_flight_.end() || it->length != length)
+        return Accept::Unexpected;
     in_flight_.erase(it);
     File& f = files_.at(file);
     if (offset == f.received) {
@@ -123,7 +126,8 @@ TransferWindow::Accept TransferWindow::accept(std::size_t file, std::int64_t off
 
 void TransferWindow::reset_in_flight() {
     in_flight_.clear();
-    for (auto& f : files_) f.requested = f.abandoned ? f.requested : f.received;
+    for (auto& f : files_)
+        f.requested = f.abandoned ? f.requested : f.received;
     cursor_ = 0;
 }
 
@@ -155,13 +159,15 @@ bool TransferWindow::all_done() const {
 
 std::int64_t TransferWindow::bytes_received() const {
     std::int64_t n = 0;
-    for (const auto& f : files_) n += f.received;
+    for (const auto& f : files_)
+        n += f.received;
     return n;
 }
 
 std::int64_t TransferWindow::bytes_total() const {
     std::int64_t n = 0;
-    for (const auto& f : files_) n += f.size;
+    for (const auto& f : files_)
+        n += f.size;
     return n;
 }
 

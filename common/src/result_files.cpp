@@ -93,7 +93,8 @@ void check_damage(float damage, std::int32_t broken, std::size_t k, const Fail& 
         fail("damage[" + std::to_string(k) + "] = " + std::to_string(damage) + " is not in [0, 1]");
     }
     if (broken < 0) {
-        fail("broken_bonds[" + std::to_string(k) + "] = " + std::to_string(broken) + " is negative");
+        fail("broken_bonds[" + std::to_string(k) + "] = " + std::to_string(broken) +
+             " is negative");
     }
 }
 
@@ -148,7 +149,9 @@ void check_frame(const FrameView& f, const std::string& name) {
                  "] = " + std::to_string(f.id[k]));
         }
     }
-    for (std::size_t k = 0; k < f.damage.size(); ++k) check_damage(f.damage[k], f.broken_bonds[k], k, fail);}
+    for (std::size_t k = 0; k < f.damage.size(); ++k)
+        check_damage(f.damage[k], f.broken_bonds[k], k, fail);
+}
 
 int int32_attribute(const h5::Group& root, const char* name) {
     const std::int64_t value = h5::read_attribute_int(root, name);
@@ -161,8 +164,7 @@ int int32_attribute(const h5::Group& root, const char* name) {
 }
 
 // A cell volume must be finite and > 0 (row k of the geometry).
-template <class Fail>
-void check_volume(double v, std::size_t k, const Fail& fail) {
+template <class Fail> void check_volume(double v, std::size_t k, const Fail& fail) {
     if (!(std::isfinite(v) && v > 0))
         fail("volume[" + std::to_string(k) + "] = " + std::to_string(v) + " is not finite and > 0");
 }
@@ -503,7 +505,9 @@ FrameView view_of(const FrameData& f) {
     return v;
 }
 
-void write_frame_h5(const fs::path& path, const FrameData& f) { write_frame_h5(path, view_of(f)); }
+void write_frame_h5(const fs::path& path, const FrameData& f) {
+    write_frame_h5(path, view_of(f));
+}
 
 void write_frame_h5(const fs::path& path, const FrameView& f) {
     check_frame(f, path.string());
@@ -538,16 +542,19 @@ void write_frame_h5(const fs::path& path, const FrameView& f) {
                 damage.resize(count);
                 broken.resize(count);
                 f.damage_rows(first, damage, broken);
-                for (std::size_t k = 0; k < count; ++k) check_damage(damage[k], broken[k], first + k, fail);
+                for (std::size_t k = 0; k < count; ++k)
+                    check_damage(damage[k], broken[k], first + k, fail);
             };
-            h5::write_chunked<float>(root, "damage", n, kChunkRows, [&](std::size_t first, std::span<float> out) {
-                rows(first, out.size());
-                std::copy(damage.begin(), damage.end(), out.begin());
-            });
+            h5::write_chunked<float>(root, "damage", n, kChunkRows,
+                                     [&](std::size_t first, std::span<float> out) {
+                                         rows(first, out.size());
+                                         std::copy(damage.begin(), damage.end(), out.begin());
+                                     });
             h5::write_chunked<std::int32_t>(root, "broken_bonds", n, kChunkRows,
                                             [&](std::size_t first, std::span<std::int32_t> out) {
                                                 rows(first, out.size());
-                                                std::copy(broken.begin(), broken.end(), out.begin());
+                                                std::copy(broken.begin(), broken.end(),
+                                                          out.begin());
                                             });
         }
     });

@@ -23,9 +23,9 @@
 #include <sys/file.h>
 
 #include <cctype>
-#include <sstream>
 #include <cstdio>
 #include <iostream>
+#include <sstream>
 #include <thread>
 
 #include <CLI/CLI.hpp>
@@ -54,7 +54,8 @@ constexpr int kExitAlreadyRunning = 3;
 CLI::Validator duration_validator() {
     return CLI::Validator(
         [](std::string& in) -> std::string {
-            if (in.empty()) return "empty duration";
+            if (in.empty())
+                return "empty duration";
             std::size_t used = 0;
             double v = 0;
             try {
@@ -63,8 +64,13 @@ CLI::Validator duration_validator() {
                 return "\"" + in + "\" is not a duration like 90s, 15m, 12h, 7d";
             }
             const std::string unit = in.substr(used);
-            const double scale = unit.empty() || unit == "s" ? 1 : unit == "m" ? 60 : unit == "h" ? 3600 : unit == "d" ? 86400 : -1;
-            if (scale < 0 || v < 0) return "\"" + in + "\" is not a duration like 90s, 15m, 12h, 7d";
+            const double scale = unit.empty() || unit == "s" ? 1
+                                 : unit == "m"               ? 60
+                                 : unit == "h"               ? 3600
+                                 : unit == "d"               ? 86400
+                                                             : -1;
+            if (scale < 0 || v < 0)
+                return "\"" + in + "\" is not a duration like 90s, 15m, 12h, 7d";
             in = std::to_string(v * scale);
             return {};
         },
@@ -83,10 +89,18 @@ CLI::Validator size_validator() {
                 return "\"" + in + "\" is not a size like 512M or 50G";
             }
             std::string unit = in.substr(used);
-            for (auto& c : unit) c = char(std::toupper(static_cast<unsigned char>(c)));
-            if (!unit.empty() && unit.back() == 'B') unit.pop_back();
-            const double scale = unit.empty() ? 1 : unit == "K" ? 1024.0 : unit == "M" ? 1048576.0 : unit == "G" ? 1073741824.0 : unit == "T" ? 1099511627776.0 : -1;
-            if (scale < 0 || v < 0) return "\"" + in + "\" is not a size like 512M or 50G";
+            for (auto& c : unit)
+                c = char(std::toupper(static_cast<unsigned char>(c)));
+            if (!unit.empty() && unit.back() == 'B')
+                unit.pop_back();
+            const double scale = unit.empty()  ? 1
+                                 : unit == "K" ? 1024.0
+                                 : unit == "M" ? 1048576.0
+                                 : unit == "G" ? 1073741824.0
+                                 : unit == "T" ? 1099511627776.0
+                                               : -1;
+            if (scale < 0 || v < 0)
+                return "\"" + in + "\" is not a size like 512M or 50G";
             in = std::to_string(static_cast<long long>(v * scale));
             return {};
         },
@@ -94,13 +108,15 @@ CLI::Validator size_validator() {
 }
 
 std::string local_user() {
-    if (const passwd* pw = ::getpwuid(::geteuid()); pw && pw->pw_name) return pw->pw_name;
+    if (const passwd* pw = ::getpwuid(::geteuid()); pw && pw->pw_name)
+        return pw->pw_name;
     return "uid" + std::to_string(::geteuid());
 }
 
 int this_machines_cores() {
     cpu_set_t set;
-    if (::sched_getaffinity(0, sizeof set, &set) == 0) return CPU_COUNT(&set);
+    if (::sched_getaffinity(0, sizeof set, &set) == 0)
+        return CPU_COUNT(&set);
     return int(std::max(1u, std::thread::hardware_concurrency()));
 }
 
@@ -109,11 +125,14 @@ int this_machines_cores() {
 fs::path find_solver(const fs::path& self) {
     const fs::path dir = self.parent_path();
     for (const fs::path& p : {dir / "dlsm-solve", dir / ".." / "solver" / "dlsm-solve"}) {
-        if (::access(p.c_str(), X_OK) == 0) return fs::weakly_canonical(p);
+        if (::access(p.c_str(), X_OK) == 0)
+            return fs::weakly_canonical(p);
     }
-    if (auto p = find_in_path("dlsm-solve")) return *p;
-    throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
-                      "cannot find dlsm-solve (next to dlsmd, in ../solver/ or in PATH): give --solver PATH");
+    if (auto p = find_in_path("dlsm-solve"))
+        return *p;
+    throw dlsm::Error(
+        dlsm::ErrorCode::InvalidConfig,
+        "cannot find dlsm-solve (next to dlsmd, in ../solver/ or in PATH): give --solver PATH");
 }
 
 // One JSON line {valid, code?, message?} for the model folder `dir`; the status 0, 2 or 1. The
@@ -130,21 +149,29 @@ int validate_one(const fs::path& dir) {
         std::string what = e.what();
         // The message names files relative to the model, not the daemon's folders.
         const std::string prefix = dir.string() + "/";
-        for (std::size_t at; (at = what.find(prefix)) != std::string::npos;) what.erase(at, prefix.size());
-        std::cout << nlohmann::json{{"valid", false}, {"code", dlsm::to_string(e.code())}, {"message", what}}.dump()
+        for (std::size_t at; (at = what.find(prefix)) != std::string::npos;)
+            what.erase(at, prefix.size());
+        std::cout << nlohmann::json{{"valid", false},
+                                    {"code", dlsm::to_string(e.code())},
+                                    {"message", what}}
+                         .dump()
                   << std::endl;
         return 2;
     } catch (const std::exception& e) {
-        std::cout << nlohmann::json{{"valid", false}, {"code", "internal"}, {"message", e.what()}}.dump() << std::endl;
+        std::cout
+            << nlohmann::json{{"valid", false}, {"code", "internal"}, {"message", e.what()}}.dump()
+            << std::endl;
         return 1;
     }
 }
 
 // `validate-model DIR`, or `validate-model --serve`: one folder per stdin line (validator.hpp).
 int validate_model_main(const std::string& dir, bool serve) {
-    if (!serve) return validate_one(dir);
+    if (!serve)
+        return validate_one(dir);
     std::string line;
-    while (std::getline(std::cin, line)) validate_one(line);
+    while (std::getline(std::cin, line))
+        validate_one(line);
     return 0;
 }
 
@@ -166,7 +193,8 @@ int detach(int& report_fd, const fs::path& log_file) {
         std::string msg;
         char buf[4096];
         ssize_t n;
-        while ((n = ::read(fds[0], buf, sizeof buf)) > 0) msg.append(buf, std::size_t(n));
+        while ((n = ::read(fds[0], buf, sizeof buf)) > 0)
+            msg.append(buf, std::size_t(n));
         if (msg.rfind("ready ", 0) == 0) {
             std::cout << "dlsmd: listening on " << msg.substr(6) << std::endl;
             return 0;
@@ -175,7 +203,9 @@ int detach(int& report_fd, const fs::path& log_file) {
             std::cerr << "dlsmd: " << msg.substr(8) << std::endl;
             return kExitAlreadyRunning;
         }
-        std::cerr << "dlsmd: " << (msg.empty() ? "the daemon exited during start-up; see " + log_file.string() : msg.substr(msg.find(' ') + 1))
+        std::cerr << "dlsmd: "
+                  << (msg.empty() ? "the daemon exited during start-up; see " + log_file.string()
+                                  : msg.substr(msg.find(' ') + 1))
                   << std::endl;
         return 1;
     }
@@ -201,14 +231,17 @@ int info_main(const fs::path& dir) {
         ::close(fd);
         const auto text = read_file_if_exists(lock).value_or("");
         const auto j = nlohmann::json::parse(text, nullptr, false);
-        if (out["running"] == true && j.is_object()) out["pid"] = j.value("pid", 0);
+        if (out["running"] == true && j.is_object())
+            out["pid"] = j.value("pid", 0);
     }
     if (out["running"] == true) {
         std::istringstream in(read_file_if_exists(dir / "endpoint").value_or(""));
         std::string line;
-        if (std::getline(in, line)) out["endpoint"] = line;
+        if (std::getline(in, line))
+            out["endpoint"] = line;
         while (std::getline(in, line)) {
-            if (line.rfind("curve ", 0) == 0) out["public_key"] = line.substr(6);
+            if (line.rfind("curve ", 0) == 0)
+                out["public_key"] = line.substr(6);
         }
     }
     std::cout << out.dump() << std::endl;
@@ -217,30 +250,36 @@ int info_main(const fs::path& dir) {
 
 int authorize_main(const fs::path& dir, const std::string& user, const std::string& key) {
     if (!is_user_name(user)) {
-        std::cerr << "dlsmd: error: user \"" << user << "\": must be 1 … 64 of A-Z a-z 0-9 . _ @ -" << std::endl;
+        std::cerr << "dlsmd: error: user \"" << user << "\": must be 1 … 64 of A-Z a-z 0-9 . _ @ -"
+                  << std::endl;
         return 2;
     }
     if (!dlsm::is_z85_key(key)) {
-        std::cerr << "dlsmd: error: key \"" << key << "\": not a CURVE public key (40 Z85 characters)" << std::endl;
+        std::cerr << "dlsmd: error: key \"" << key
+                  << "\": not a CURVE public key (40 Z85 characters)" << std::endl;
         return 2;
     }
     make_private_dir(dir);
     for (const auto& e : dlsm::load_key_list(dir / "authorized_clients")) {
-        if (e.key != key) continue;
+        if (e.key != key)
+            continue;
         if (e.name == user) {
             std::cout << "dlsmd: " << key << " already acts as " << user << std::endl;
             return 0;
         }
-        std::cerr << "dlsmd: error: key " << key << " already acts as " << e.name << ", not " << user << std::endl;
+        std::cerr << "dlsmd: error: key " << key << " already acts as " << e.name << ", not "
+                  << user << std::endl;
         return 2;
     }
     dlsm::append_key_list(dir / "authorized_clients", {key, user});
-    std::cout << "dlsmd: " << (dir / "authorized_clients").string() << ": " << key << " acts as " << user << std::endl;
+    std::cout << "dlsmd: " << (dir / "authorized_clients").string() << ": " << key << " acts as "
+              << user << std::endl;
     return 0;
 }
 
 void report(int fd, const std::string& msg) {
-    if (fd < 0) return;
+    if (fd < 0)
+        return;
     [[maybe_unused]] ssize_t n = ::write(fd, msg.data(), msg.size());
     ::close(fd);
 }
@@ -248,26 +287,38 @@ void report(int fd, const std::string& msg) {
 } // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"dlsmd: the dlsm job daemon (accepts jobs over ZeroMQ, runs dlsm-solve under mpirun, "
-                 "streams results back)"};
+    CLI::App app{
+        "dlsmd: the dlsm job daemon (accepts jobs over ZeroMQ, runs dlsm-solve under mpirun, "
+        "streams results back)"};
     app.set_version_flag("--version", DLSM_VERSION);
     ServerConfig cfg;
     bool foreground = false;
     std::string state_dir, solver, mpirun, log_level = "info";
     double retention = 7 * 86400, grace = 20, upload_timeout = 3600, validate_timeout = 30;
     long long quota = 0, min_free = 256ll << 20;
-    long long unread_conn = cfg.max_unread_connection_bytes, unread_user = cfg.max_unread_user_bytes;
-    app.add_flag("--foreground", foreground, "stay in the foreground, log to stderr (tests, systemd)");
-    app.add_option("--state-dir", state_dir, "state folder (default $DLSM_STATE_DIR, $XDG_STATE_HOME/dlsm or ~/.local/state/dlsm)");
-    app.add_option("--endpoint", cfg.endpoint, "ZeroMQ endpoint (default ipc://STATE_DIR/dlsmd.sock; tcp://127.0.0.1:* picks a port)");
-    app.add_option("--max-jobs", cfg.max_jobs, "jobs running at once")->check(CLI::Range(1, 100000));
-    app.add_option("--max-cores", cfg.max_cores, "cores (ranks x threads) of all running jobs (default: this machine's)")
+    long long unread_conn = cfg.max_unread_connection_bytes,
+              unread_user = cfg.max_unread_user_bytes;
+    app.add_flag("--foreground", foreground,
+                 "stay in the foreground, log to stderr (tests, systemd)");
+    app.add_option(
+        "--state-dir", state_dir,
+        "state folder (default $DLSM_STATE_DIR, $XDG_STATE_HOME/dlsm or ~/.local/state/dlsm)");
+    app.add_option(
+        "--endpoint", cfg.endpoint,
+        "ZeroMQ endpoint (default ipc://STATE_DIR/dlsmd.sock; tcp://127.0.0.1:* picks a port)");
+    app.add_option("--max-jobs", cfg.max_jobs, "jobs running at once")
+        ->check(CLI::Range(1, 100000));
+    app.add_option("--max-cores", cfg.max_cores,
+                   "cores (ranks x threads) of all running jobs (default: this machine's)")
         ->check(CLI::Range(1, 1 << 24));
-    app.add_option("--retention", retention, "finished jobs are deleted this long after they end (e.g. 7d)")
+    app.add_option("--retention", retention,
+                   "finished jobs are deleted this long after they end (e.g. 7d)")
         ->transform(duration_validator());
-    app.add_option("--quota", quota, "upload quota per user (e.g. 50G; 0: none)")->transform(size_validator());
+    app.add_option("--quota", quota, "upload quota per user (e.g. 50G; 0: none)")
+        ->transform(size_validator());
     app.add_option("--max-user-jobs", cfg.max_user_jobs,
-                   "jobs a user may hold in any state, until closed or deleted by --retention (default 1000)")
+                   "jobs a user may hold in any state, until closed or deleted by --retention "
+                   "(default 1000)")
         ->check(CLI::Range(1, 1000000));
     app.add_option("--max-user-queued", cfg.max_user_queued,
                    "jobs of a user that may wait, uploading or queued (default 100)")
@@ -276,36 +327,47 @@ int main(int argc, char** argv) {
     // may be refused.
     const auto at_least_a_chunk = CLI::Validator(
         [](std::string& in) -> std::string {
-            return std::stoll(in) >= (1ll << 20) + 4096 ? std::string() : "must be at least 1M + 4K (one chunk)";
+            return std::stoll(in) >= (1ll << 20) + 4096 ? std::string()
+                                                        : "must be at least 1M + 4K (one chunk)";
         },
         "");
     app.add_option("--max-unread-per-connection", unread_conn,
-                   "replies a connection has not read that the daemon holds for it (default 72M; more: busy)")
+                   "replies a connection has not read that the daemon holds for it (default 72M; "
+                   "more: busy)")
         ->transform(size_validator())
         ->check(at_least_a_chunk);
     app.add_option("--max-unread-per-user", unread_user,
                    "replies all connections of a user have not read (default 256M; more: busy)")
         ->transform(size_validator())
         ->check(at_least_a_chunk);
-    app.add_option("--min-free", min_free, "free disk space an upload must leave (e.g. 1G)")->transform(size_validator());
-    app.add_option("--cancel-grace", grace, "time between SIGTERM and SIGKILL of a cancelled job")->transform(duration_validator());
-    app.add_option("--upload-timeout", upload_timeout, "an upload without data this long is abandoned")
+    app.add_option("--min-free", min_free, "free disk space an upload must leave (e.g. 1G)")
+        ->transform(size_validator());
+    app.add_option("--cancel-grace", grace, "time between SIGTERM and SIGKILL of a cancelled job")
         ->transform(duration_validator());
-    app.add_option("--validate-timeout", validate_timeout,
-                   "time the check of an uploaded model may take, plus 0.25 s per MiB of it (at most 1 h)")
+    app.add_option("--upload-timeout", upload_timeout,
+                   "an upload without data this long is abandoned")
         ->transform(duration_validator());
-    app.add_option("--solver", solver, "dlsm-solve (default: next to dlsmd, ../solver/dlsm-solve, PATH)");
+    app.add_option(
+           "--validate-timeout", validate_timeout,
+           "time the check of an uploaded model may take, plus 0.25 s per MiB of it (at most 1 h)")
+        ->transform(duration_validator());
+    app.add_option("--solver", solver,
+                   "dlsm-solve (default: next to dlsmd, ../solver/dlsm-solve, PATH)");
     app.add_option("--mpirun", mpirun, "mpirun (default: PATH)");
-    app.add_option("--mpirun-arg", cfg.mpirun_args, "extra mpirun argument (repeatable; the administrator's, never a user's)");
+    app.add_option("--mpirun-arg", cfg.mpirun_args,
+                   "extra mpirun argument (repeatable; the administrator's, never a user's)");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
 
     app.add_flag("--allow-plaintext", cfg.allow_plaintext,
-                 "no CURVE on a tcp:// endpoint (refused unless the address is loopback: every local user can connect)");
-    auto* info = app.add_subcommand("info", "print whether a dlsmd serves the state folder, its endpoint and CURVE key (JSON)");
+                 "no CURVE on a tcp:// endpoint (refused unless the address is loopback: every "
+                 "local user can connect)");
+    auto* info = app.add_subcommand(
+        "info", "print whether a dlsmd serves the state folder, its endpoint and CURVE key (JSON)");
     std::string info_dir;
     info->add_option("--state-dir", info_dir, "state folder (default as for the daemon)");
-    auto* auth = app.add_subcommand("authorize", "allow a client's CURVE public key, acting as USER");
+    auto* auth =
+        app.add_subcommand("authorize", "allow a client's CURVE public key, acting as USER");
     std::string auth_dir, auth_user, auth_key;
     auth->add_option("--state-dir", auth_dir, "state folder (default as for the daemon)");
     auth->add_option("user", auth_user, "the user the key acts as (owner of its jobs)")->required();
@@ -329,11 +391,18 @@ int main(int argc, char** argv) {
     } catch (const CLI::ParseError& e) {
         return app.exit(e) == 0 ? 0 : 2;
     }
-    if (*shep) return shepherd_main(attempt_dir, lock_fd, shep_argv);
-    if (*val) return validate_model_main(model_dir, serve);
+    if (*shep)
+        return shepherd_main(attempt_dir, lock_fd, shep_argv);
+    if (*val)
+        return validate_model_main(model_dir, serve);
     try {
-        if (*info) return info_main(fs::absolute(info_dir.empty() ? default_state_dir() : fs::path(info_dir)));
-        if (*auth) return authorize_main(fs::absolute(auth_dir.empty() ? default_state_dir() : fs::path(auth_dir)), auth_user, auth_key);
+        if (*info)
+            return info_main(
+                fs::absolute(info_dir.empty() ? default_state_dir() : fs::path(info_dir)));
+        if (*auth)
+            return authorize_main(
+                fs::absolute(auth_dir.empty() ? default_state_dir() : fs::path(auth_dir)),
+                auth_user, auth_key);
     } catch (const std::exception& e) {
         std::cerr << "dlsmd: error: " << e.what() << std::endl;
         return 1;
@@ -354,16 +423,20 @@ int main(int argc, char** argv) {
         cfg.max_unread_user_bytes = unread_user;
         cfg.self_exe = self_executable();
         // The small dlsm-shepherd next to dlsmd starts fastest; else `dlsmd shepherd`.
-        if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd"; ::access(s.c_str(), X_OK) == 0) {
+        if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd";
+            ::access(s.c_str(), X_OK) == 0) {
             cfg.shepherd = {s.string()};
         } else {
             cfg.shepherd = {cfg.self_exe.string(), "shepherd"};
         }
         cfg.user = local_user();
-        if (cfg.max_cores <= 0) cfg.max_cores = this_machines_cores();
+        if (cfg.max_cores <= 0)
+            cfg.max_cores = this_machines_cores();
         cfg.solver = solver.empty() ? find_solver(cfg.self_exe) : fs::absolute(solver);
         const auto mp = find_in_path(mpirun.empty() ? "mpirun" : mpirun);
-        if (!mp) throw dlsm::Error(dlsm::ErrorCode::InvalidConfig, "cannot find mpirun in PATH: give --mpirun PATH");
+        if (!mp)
+            throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
+                              "cannot find mpirun in PATH: give --mpirun PATH");
         cfg.mpirun = fs::absolute(*mp);
     } catch (const std::exception& e) {
         std::cerr << "dlsmd: error: " << e.what() << std::endl;
@@ -371,7 +444,8 @@ int main(int argc, char** argv) {
     }
     if (!foreground) {
         const int rc = detach(report_fd, cfg.state_dir / "dlsmd.log");
-        if (rc >= 0) return rc;
+        if (rc >= 0)
+            return rc;
     }
     spdlog::set_default_logger(spdlog::stderr_logger_mt("dlsmd"));
     spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%l] %v");
@@ -382,19 +456,22 @@ int main(int argc, char** argv) {
     ::mallopt(M_MMAP_THRESHOLD, 4 << 20);
     ::mallopt(M_TRIM_THRESHOLD, 16 << 20);
     cfg.on_ready = [&](const std::string& endpoint) {
-        if (foreground) std::cout << "dlsmd: listening on " << endpoint << std::endl;
+        if (foreground)
+            std::cout << "dlsmd: listening on " << endpoint << std::endl;
         report(report_fd, "ready " + endpoint);
         report_fd = -1;
     };
     try {
         return run_server(cfg);
     } catch (const AlreadyRunning& e) {
-        if (foreground) std::cerr << "dlsmd: " << e.message << std::endl;
+        if (foreground)
+            std::cerr << "dlsmd: " << e.message << std::endl;
         report(report_fd, "running " + e.message);
         return kExitAlreadyRunning;
     } catch (const std::exception& e) {
         spdlog::critical("{}", e.what());
-        if (foreground) std::cerr << "dlsmd: error: " << e.what() << std::endl;
+        if (foreground)
+            std::cerr << "dlsmd: error: " << e.what() << std::endl;
         report(report_fd, std::string("error ") + e.what());
         return 1;
     }

@@ -29,7 +29,8 @@ int main(int argc, char** argv) {
         }
     }
     if (dir.empty() || command.empty()) {
-        std::fprintf(stderr, "usage: dlsm-shepherd --attempt-dir DIR --lock-fd N -- PROGRAM ARGS...\n");
+        std::fprintf(stderr,
+                     "usage: dlsm-shepherd --attempt-dir DIR --lock-fd N -- PROGRAM ARGS...\n");
         return 2;
     }
     return dlsm::server::shepherd_main(dir, lock_fd, command);

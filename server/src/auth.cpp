@@ -88,7 +88,8 @@ void ZapHandler::handle_all() {
                     const std::string name = kKeyProperty, value = z85;
                     metadata.push_back(char(name.size()));
                     metadata += name;
-                    for (int shift : {24, 16, 8, 0}) metadata.push_back(char((value.size() >> shift) & 0xff));
+                    for (int shift : {24, 16, 8, 0})
+                        metadata.push_back(char((value.size() >> shift) & 0xff));
                     metadata += value;
                 } else {
                     text = "client key not authorised";

@@ -50,7 +50,8 @@ Attempt attempt_from_json(const json& j) {
     Attempt a;
     a.n = int(r.integer("n", 1, 1 << 20));
     const auto state = protocol::job_state_from_string(r.string("state", 1, 32));
-    if (!state) bad_record("unknown state " + j.value("state", std::string()));
+    if (!state)
+        bad_record("unknown state " + j.value("state", std::string()));
     a.state = *state;
     a.restart = r.boolean("restart");
     a.from_step = r.opt_integer("from_step", 0, INT64_MAX);
@@ -59,8 +60,10 @@ Attempt attempt_from_json(const json& j) {
     a.ended = r.string("ended", 0, 64);
     a.cancel_requested = r.string("cancel_requested", 0, 64);
     a.message = r.string("message", 0, 1 << 20);
-    if (auto c = r.opt_integer("exit_code", -1000, 1000)) a.exit_code = int(*c);
-    if (auto s = r.opt_integer("signal", 0, 1000)) a.signal = int(*s);
+    if (auto c = r.opt_integer("exit_code", -1000, 1000))
+        a.exit_code = int(*c);
+    if (auto s = r.opt_integer("signal", 0, 1000))
+        a.signal = int(*s);
     a.shepherd_pid = pid_t(r.integer("shepherd_pid", 0, INT32_MAX));
     a.shepherd_start = std::uint64_t(r.integer("shepherd_start", 0, INT64_MAX));
     a.sid = pid_t(r.integer("sid", 0, INT32_MAX));
@@ -73,7 +76,8 @@ Attempt attempt_from_json(const json& j) {
 
 std::int64_t Job::input_bytes() const {
     std::int64_t n = 0;
-    for (const auto& f : files) n += f.size;
+    for (const auto& f : files)
+        n += f.size;
     return n;
 }
 
@@ -83,24 +87,37 @@ std::string Job::finished() const {
 
 json to_json(const Job& job) {
     json files = json::array();
-    for (const auto& f : job.files) files.push_back(protocol::to_json(f));
+    for (const auto& f : job.files)
+        files.push_back(protocol::to_json(f));
     json attempts = json::array();
-    for (const auto& a : job.attempts) attempts.push_back(to_json(a));
-    return {{"format", kJobFormat}, {"version", kJobVersion}, {"id", job.id},
-            {"owner", job.owner},   {"name", job.name},       {"client", job.client},
-            {"key", job.key},       {"fingerprint", job.fingerprint},
-            {"created", job.created}, {"updated", job.updated},
-            {"spec", protocol::to_json(job.spec)}, {"files", files}, {"attempts", attempts}};
+    for (const auto& a : job.attempts)
+        attempts.push_back(to_json(a));
+    return {{"format", kJobFormat},
+            {"version", kJobVersion},
+            {"id", job.id},
+            {"owner", job.owner},
+            {"name", job.name},
+            {"client", job.client},
+            {"key", job.key},
+            {"fingerprint", job.fingerprint},
+            {"created", job.created},
+            {"updated", job.updated},
+            {"spec", protocol::to_json(job.spec)},
+            {"files", files},
+            {"attempts", attempts}};
 }
 
 Job job_from_json(const json& j) {
     try {
         protocol::HeaderReader r(j, "job", true);
-        if (r.string("format", 0, 64) != kJobFormat) bad_record("not a dlsm job record");
-        if (r.integer("version", 1, 1000) > kJobVersion) bad_record("written by a newer dlsmd");
+        if (r.string("format", 0, 64) != kJobFormat)
+            bad_record("not a dlsm job record");
+        if (r.integer("version", 1, 1000) > kJobVersion)
+            bad_record("written by a newer dlsmd");
         Job job;
         job.id = r.string("id", 0, 64);
-        if (!protocol::is_job_id(job.id)) bad_record("bad id");
+        if (!protocol::is_job_id(job.id))
+            bad_record("bad id");
         job.owner = r.string("owner", 1, 256);
         job.name = r.string("name", 0, 1024);
         job.client = r.string("client", 0, 256);
@@ -109,10 +126,12 @@ Job job_from_json(const json& j) {
         job.created = r.string("created", 0, 64);
         job.updated = r.string("updated", 0, 64);
         job.spec = protocol::job_spec_from_json(r.object("spec"), "job.spec", false);
-        job.files = protocol::parse_manifest(r.array("files", protocol::kMaxManifestFiles), "job.files",
-                                             protocol::kMaxManifestFiles, false);
-        for (const auto& a : r.array("attempts", 1 << 20)) job.attempts.push_back(attempt_from_json(a));
-        if (job.attempts.empty()) bad_record("no attempts");
+        job.files = protocol::parse_manifest(r.array("files", protocol::kMaxManifestFiles),
+                                             "job.files", protocol::kMaxManifestFiles, false);
+        for (const auto& a : r.array("attempts", 1 << 20))
+            job.attempts.push_back(attempt_from_json(a));
+        if (job.attempts.empty())
+            bad_record("no attempts");
         return job;
     } catch (const protocol::ProtocolError& e) {
         bad_record(e.what());
@@ -130,7 +149,8 @@ JobStore::JobStore(fs::path state_dir) : root_(std::move(state_dir)) {
 std::string JobStore::new_id() const {
     while (true) {
         std::string id = random_hex(protocol::kJobIdLength / 2);
-        if (!fs::exists(job_dir(id))) return id;
+        if (!fs::exists(job_dir(id)))
+            return id;
     }
 }
 
@@ -146,7 +166,9 @@ void JobStore::create(const Job& job) {
     write_file_durable(tmp / "job.json", to_json(job).dump(1));
     // The folder appears under its id only when it is complete.
     fs::rename(tmp, dir, ec);
-    if (ec) throw Error(ErrorCode::Io, dir.string() + ": cannot create the job folder: " + ec.message());
+    if (ec)
+        throw Error(ErrorCode::Io,
+                    dir.string() + ": cannot create the job folder: " + ec.message());
     fsync_dir(jobs_dir());
 }
 
@@ -165,14 +187,18 @@ std::vector<Job> JobStore::load_all(std::vector<std::string>& problems) const {
             fs::remove_all(entry.path(), ec);
             continue;
         }
-        if (!protocol::is_job_id(name)) continue;
+        if (!protocol::is_job_id(name))
+            continue;
         try {
             const auto text = read_file_if_exists(entry.path() / "job.json");
-            if (!text) throw Error(ErrorCode::InvalidResult, "job.json is missing");
+            if (!text)
+                throw Error(ErrorCode::InvalidResult, "job.json is missing");
             const auto j = json::parse(*text, nullptr, false);
-            if (j.is_discarded()) throw Error(ErrorCode::InvalidResult, "job.json is not JSON");
+            if (j.is_discarded())
+                throw Error(ErrorCode::InvalidResult, "job.json is not JSON");
             Job job = job_from_json(j);
-            if (job.id != name) throw Error(ErrorCode::InvalidResult, "job.json names job " + job.id);
+            if (job.id != name)
+                throw Error(ErrorCode::InvalidResult, "job.json names job " + job.id);
             jobs.push_back(std::move(job));
         } catch (const Error& e) {
             problems.push_back(entry.path().string() + ": " + e.what());
@@ -182,13 +208,15 @@ std::vector<Job> JobStore::load_all(std::vector<std::string>& problems) const {
 }
 
 void JobStore::remove(const std::string& id) {
-    if (!protocol::is_job_id(id)) throw Error(ErrorCode::Internal, "remove: bad job id");
+    if (!protocol::is_job_id(id))
+        throw Error(ErrorCode::Internal, "remove: bad job id");
     const fs::path dir = job_dir(id);
     const fs::path doomed = jobs_dir() / (".new-" + id + "-closed");
     std::error_code ec;
     // Rename first: the job disappears at once even if deleting its files takes a while.
     fs::rename(dir, doomed, ec);
-    if (ec) throw Error(ErrorCode::Io, dir.string() + ": cannot remove: " + ec.message());
+    if (ec)
+        throw Error(ErrorCode::Io, dir.string() + ": cannot remove: " + ec.message());
     fsync_dir(jobs_dir());
     fs::remove_all(doomed, ec);
 }
@@ -201,9 +229,11 @@ fs::path JobStore::key_file(const std::string& owner, const std::string& client,
 std::optional<json> JobStore::find_key(const std::string& owner, const std::string& client,
                                        const std::string& key) const {
     const auto text = read_file_if_exists(key_file(owner, client, key));
-    if (!text) return std::nullopt;
+    if (!text)
+        return std::nullopt;
     auto j = json::parse(*text, nullptr, false);
-    if (j.is_discarded() || !j.is_object()) return std::nullopt;
+    if (j.is_discarded() || !j.is_object())
+        return std::nullopt;
     return j;
 }
 
@@ -222,10 +252,12 @@ void JobStore::purge_keys(std::int64_t max_age_ms) {
     std::error_code ec;
     for (const auto& entry : fs::directory_iterator(root_ / "keys", ec)) {
         const auto text = read_file_if_exists(entry.path());
-        if (!text) continue;
+        if (!text)
+            continue;
         const auto j = json::parse(*text, nullptr, false);
         const std::int64_t t = j.is_object() ? j.value("time_ms", std::int64_t(0)) : 0;
-        if (now - t > max_age_ms) fs::remove(entry.path(), ec);
+        if (now - t > max_age_ms)
+            fs::remove(entry.path(), ec);
     }
 }
 

@@ -5,9 +5,9 @@
 //     job.json                      the job record (format "dlsm-job"), replaced durably
 //     events.jsonl                  the events journal (journal.hpp)
 //     input/                        the uploaded model (the solver adds partition/ to it)
-//     results/                      the solver's results folder (docs/FORMATS.md, "The results folder")
-//     logs/attempt-N.stdout|stderr  mpirun's output of attempt N
-//     attempts/N/                   the shepherd's files of attempt N (launcher.hpp)
+//     results/                      the solver's results folder (docs/FORMATS.md, "The results
+//     folder") logs/attempt-N.stdout|stderr  mpirun's output of attempt N attempts/N/ the
+//     shepherd's files of attempt N (launcher.hpp)
 //   STATE_DIR/keys/<hash>.json      remembered replies of cancel/restart/close (idempotency)
 //
 // Contract: every change of a job's state is written here (save()) before it is acted upon or
@@ -32,24 +32,24 @@ using protocol::JobState;
 struct Attempt {
     int n = 1;
     JobState state = JobState::Uploading;
-    bool restart = false;                   // run with --restart (from a checkpoint)
-    std::optional<std::int64_t> from_step;  // the checkpoint's step when restart
-    std::string queued, started, ended;     // UTC ISO-8601 ("" until then)
-    std::string cancel_requested;           // UTC when cancel was persisted ("" if never)
-    std::optional<int> exit_code;           // mpirun's exit status
-    std::optional<int> signal;              // the signal that ended mpirun
-    std::string message;                    // why it failed / was rejected
-    std::int64_t progress_start = 0;        // bytes of progress.jsonl from earlier attempts
+    bool restart = false;                  // run with --restart (from a checkpoint)
+    std::optional<std::int64_t> from_step; // the checkpoint's step when restart
+    std::string queued, started, ended;    // UTC ISO-8601 ("" until then)
+    std::string cancel_requested;          // UTC when cancel was persisted ("" if never)
+    std::optional<int> exit_code;          // mpirun's exit status
+    std::optional<int> signal;             // the signal that ended mpirun
+    std::string message;                   // why it failed / was rejected
+    std::int64_t progress_start = 0;       // bytes of progress.jsonl from earlier attempts
     // The shepherd and the process session of the job (0 until known).
     pid_t shepherd_pid = 0;
-    std::uint64_t shepherd_start = 0;       // /proc start ticks of the shepherd
-    pid_t sid = 0;                          // session id of every process of the attempt
+    std::uint64_t shepherd_start = 0; // /proc start ticks of the shepherd
+    pid_t sid = 0;                    // session id of every process of the attempt
     pid_t mpirun_pid = 0;
 };
 
 struct Job {
-    std::string id;     // protocol::is_job_id
-    std::string owner;  // the user who submitted it: every request is checked against it
+    std::string id;    // protocol::is_job_id
+    std::string owner; // the user who submitted it: every request is checked against it
     std::string name;
     std::string client, key, fingerprint; // the submit's idempotency record
     std::string created, updated;         // UTC ISO-8601
@@ -77,7 +77,9 @@ public:
     std::filesystem::path jobs_dir() const { return root_ / "jobs"; }
     std::filesystem::path job_dir(const std::string& id) const { return jobs_dir() / id; }
     std::filesystem::path input_dir(const std::string& id) const { return job_dir(id) / "input"; }
-    std::filesystem::path results_dir(const std::string& id) const { return job_dir(id) / "results"; }
+    std::filesystem::path results_dir(const std::string& id) const {
+        return job_dir(id) / "results";
+    }
     std::filesystem::path logs_dir(const std::string& id) const { return job_dir(id) / "logs"; }
     std::filesystem::path attempt_dir(const std::string& id, int n) const {
         return job_dir(id) / "attempts" / std::to_string(n);
@@ -85,7 +87,9 @@ public:
     std::filesystem::path log_file(const std::string& id, int n, const std::string& stream) const {
         return logs_dir(id) / ("attempt-" + std::to_string(n) + "." + stream);
     }
-    std::filesystem::path journal_file(const std::string& id) const { return job_dir(id) / "events.jsonl"; }
+    std::filesystem::path journal_file(const std::string& id) const {
+        return job_dir(id) / "events.jsonl";
+    }
 
     // A fresh unused id.
     std::string new_id() const;

@@ -17,14 +17,17 @@ namespace fs = std::filesystem;
 
 int Journal::fd() const {
     if (!fd_) {
-        fd_.reset(::open(file_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0600));
-        if (!fd_) throw Error(ErrorCode::Io, file_.string() + ": cannot open: " + std::strerror(errno));
+        fd_.reset(
+            ::open(file_.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0600));
+        if (!fd_)
+            throw Error(ErrorCode::Io, file_.string() + ": cannot open: " + std::strerror(errno));
     }
     return fd_.get();
 }
 
 void Journal::release() {
-    if (!dirty_) fd_.reset();
+    if (!dirty_)
+        fd_.reset();
 }
 
 Journal::Journal(fs::path file) : file_(std::move(file)) {
@@ -34,10 +37,13 @@ Journal::Journal(fs::path file) : file_(std::move(file)) {
     std::int64_t pos = 0;
     char buf[65536];
     while (true) {
-        const std::size_t n = pread_full(fd_.get(), buf, sizeof buf, pos, file_.string() + ": cannot read");
-        if (n == 0) break;
+        const std::size_t n =
+            pread_full(fd_.get(), buf, sizeof buf, pos, file_.string() + ": cannot read");
+        if (n == 0)
+            break;
         for (std::size_t i = 0; i < n; ++i) {
-            if (buf[i] == '\n') offsets_.push_back(pos + std::int64_t(i) + 1);
+            if (buf[i] == '\n')
+                offsets_.push_back(pos + std::int64_t(i) + 1);
         }
         pos += std::int64_t(n);
     }
@@ -54,8 +60,10 @@ Journal::Journal(fs::path file) : file_(std::move(file)) {
 std::int64_t Journal::append(nlohmann::json event) {
     const std::int64_t seq = last() + 1;
     nlohmann::json line{{"seq", seq}, {"time", utc_now()}};
-    for (auto& [k, v] : event.items()) line[k] = std::move(v);
-    const std::string text = line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
+    for (auto& [k, v] : event.items())
+        line[k] = std::move(v);
+    const std::string text =
+        line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
     write_all(fd(), text.data(), text.size(), file_.string() + ": cannot append");
     offsets_.push_back(offsets_.back() + std::int64_t(text.size()));
     dirty_ = true;
@@ -63,7 +71,8 @@ std::int64_t Journal::append(nlohmann::json event) {
 }
 
 void Journal::sync() {
-    if (!dirty_) return;
+    if (!dirty_)
+        return;
     if (::fdatasync(fd_.get()) != 0) {
         throw Error(ErrorCode::Io, file_.string() + ": cannot fsync: " + std::strerror(errno));
     }
@@ -77,7 +86,9 @@ nlohmann::json Journal::read_line(std::int64_t seq) const {
     pread_full(fd(), text.data(), text.size(), begin, file_.string() + ": cannot read");
     auto j = nlohmann::json::parse(text, nullptr, false);
     if (j.is_discarded() || !j.is_object()) {
-        return {{"seq", seq}, {"type", "note"}, {"message", "event " + std::to_string(seq) + " is unreadable"}};
+        return {{"seq", seq},
+                {"type", "note"},
+                {"message", "event " + std::to_string(seq) + " is unreadable"}};
     }
     j["seq"] = seq;
     return j;
@@ -94,7 +105,8 @@ std::vector<nlohmann::json> Journal::read(std::int64_t after, std::size_t max) c
 }
 
 void Journal::for_each(const std::function<void(const nlohmann::json&)>& fn) const {
-    for (std::int64_t s = 1; s <= last(); ++s) fn(read_line(s));
+    for (std::int64_t s = 1; s <= last(); ++s)
+        fn(read_line(s));
 }
 
 } // namespace dlsm::server

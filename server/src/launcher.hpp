@@ -29,10 +29,10 @@ namespace dlsm::server {
 struct LaunchSpec {
     std::string job_id;
     int attempt = 1;
-    std::vector<std::string> argv;          // the solver command (protocol::solver_argv)
-    std::vector<std::string> env;           // "NAME=value" added to the daemon's environment
-    std::filesystem::path attempt_dir;      // created by the caller
-    std::filesystem::path work_dir;         // the current folder of mpirun
+    std::vector<std::string> argv;     // the solver command (protocol::solver_argv)
+    std::vector<std::string> env;      // "NAME=value" added to the daemon's environment
+    std::filesystem::path attempt_dir; // created by the caller
+    std::filesystem::path work_dir;    // the current folder of mpirun
     std::filesystem::path stdout_path, stderr_path;
 };
 
@@ -41,7 +41,7 @@ struct ShepherdInfo {
     std::uint64_t start_ticks = 0;
     pid_t sid = 0;
     std::string boot_id;
-    pid_t mpirun_pid = 0;  // 0 while mpirun is not started yet
+    pid_t mpirun_pid = 0; // 0 while mpirun is not started yet
     pid_t mpirun_pgid = 0;
 };
 

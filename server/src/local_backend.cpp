@@ -22,9 +22,11 @@ using nlohmann::json;
 std::optional<ShepherdInfo> read_shepherd_info(const fs::path& dir) {
     try {
         const auto text = read_file_if_exists(dir / "shepherd.json");
-        if (!text) return std::nullopt;
+        if (!text)
+            return std::nullopt;
         const auto j = json::parse(*text, nullptr, false);
-        if (!j.is_object()) return std::nullopt;
+        if (!j.is_object())
+            return std::nullopt;
         ShepherdInfo s;
         s.pid = j.value("pid", 0);
         s.start_ticks = j.value("start_ticks", std::uint64_t(0));
@@ -41,12 +43,16 @@ std::optional<ShepherdInfo> read_shepherd_info(const fs::path& dir) {
 std::optional<ExitInfo> read_exit_info(const fs::path& dir) {
     try {
         const auto text = read_file_if_exists(dir / "exit.json");
-        if (!text) return std::nullopt;
+        if (!text)
+            return std::nullopt;
         const auto j = json::parse(*text, nullptr, false);
-        if (!j.is_object()) return std::nullopt;
+        if (!j.is_object())
+            return std::nullopt;
         ExitInfo e;
-        if (j.contains("exit_code") && j["exit_code"].is_number_integer()) e.exit_code = j["exit_code"].get<int>();
-        if (j.contains("signal") && j["signal"].is_number_integer()) e.signal = j["signal"].get<int>();
+        if (j.contains("exit_code") && j["exit_code"].is_number_integer())
+            e.exit_code = j["exit_code"].get<int>();
+        if (j.contains("signal") && j["signal"].is_number_integer())
+            e.signal = j["signal"].get<int>();
         e.finished = j.value("finished", std::string());
         e.message = j.value("message", std::string());
         e.leftovers_killed = j.value("leftovers_killed", 0);
@@ -60,23 +66,29 @@ namespace {
 
 class LocalMpirunBackend final : public Backend {
 public:
-    explicit LocalMpirunBackend(std::vector<std::string> shepherd) : shepherd_(std::move(shepherd)), boot_(boot_id()) {}
+    explicit LocalMpirunBackend(std::vector<std::string> shepherd)
+        : shepherd_(std::move(shepherd)), boot_(boot_id()) {}
 
     const char* name() const override { return "local-mpirun"; }
 
     void launch(const LaunchSpec& spec) override {
         const fs::path lock_path = spec.attempt_dir / "shepherd.lock";
         UniqueFd lock(::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0600));
-        if (!lock) throw Error(ErrorCode::Io, lock_path.string() + ": " + std::strerror(errno));
+        if (!lock)
+            throw Error(ErrorCode::Io, lock_path.string() + ": " + std::strerror(errno));
         if (!try_lock(lock.get())) {
-            throw Error(ErrorCode::Internal, lock_path.string() + ": a shepherd already holds this attempt");
+            throw Error(ErrorCode::Internal,
+                        lock_path.string() + ": a shepherd already holds this attempt");
         }
-        if (fs::exists(spec.attempt_dir / "shepherd.json") || fs::exists(spec.attempt_dir / "exit.json")) {
-            throw Error(ErrorCode::Internal, spec.attempt_dir.string() + ": this attempt was already launched");
+        if (fs::exists(spec.attempt_dir / "shepherd.json") ||
+            fs::exists(spec.attempt_dir / "exit.json")) {
+            throw Error(ErrorCode::Internal,
+                        spec.attempt_dir.string() + ": this attempt was already launched");
         }
         SpawnOptions o;
         o.argv = shepherd_;
-        o.argv.insert(o.argv.end(), {"--attempt-dir", spec.attempt_dir.string(), "--lock-fd", "3", "--"});
+        o.argv.insert(o.argv.end(),
+                      {"--attempt-dir", spec.attempt_dir.string(), "--lock-fd", "3", "--"});
         o.argv.insert(o.argv.end(), spec.argv.begin(), spec.argv.end());
         o.env_add = spec.env;
         o.stdout_path = spec.stdout_path;
@@ -93,7 +105,8 @@ public:
         if (auto e = read_exit_info(dir)) {
             ob.kind = Observation::Kind::Exited;
             ob.exit = *e;
-            if (auto s = read_shepherd_info(dir)) ob.info = *s;
+            if (auto s = read_shepherd_info(dir))
+                ob.info = *s;
             return ob;
         }
         if (auto s = read_shepherd_info(dir)) {
@@ -101,7 +114,8 @@ public:
             const bool alive = (s->boot_id.empty() || s->boot_id == boot_) &&
                                process_matches(s->pid, s->start_ticks);
             if (alive) {
-                ob.kind = s->mpirun_pid > 0 ? Observation::Kind::Running : Observation::Kind::Starting;
+                ob.kind =
+                    s->mpirun_pid > 0 ? Observation::Kind::Running : Observation::Kind::Starting;
                 return ob;
             }
             // It may have written exit.json and exited between the two reads.
@@ -124,7 +138,8 @@ public:
         if (try_lock(lock.get())) {
             ::flock(lock.get(), LOCK_UN);
             // Re-check: a shepherd that wrote its file and died in between is "lost", not new.
-            if (fs::exists(dir / "shepherd.json")) return observe(dir);
+            if (fs::exists(dir / "shepherd.json"))
+                return observe(dir);
             ob.kind = Observation::Kind::NotStarted;
             return ob;
         }
@@ -140,24 +155,28 @@ public:
     // mpirun, the shepherd, which then never starts it) gets the SIGTERM.
     void terminate(const fs::path& dir) override {
         const auto s = read_shepherd_info(dir);
-        if (!s || !process_matches(s->pid, s->start_ticks)) return;
+        if (!s || !process_matches(s->pid, s->start_ticks))
+            return;
         if (s->mpirun_pid <= 0) {
             ::kill(s->pid, SIGTERM);
             return;
         }
         int ranks = 0;
         for (pid_t pid : processes(dir)) {
-            if (pid == s->mpirun_pid) continue;
+            if (pid == s->mpirun_pid)
+                continue;
             ::kill(pid, SIGTERM);
             ++ranks;
         }
-        if (ranks == 0) ::kill(-s->mpirun_pgid, SIGTERM);
+        if (ranks == 0)
+            ::kill(-s->mpirun_pgid, SIGTERM);
     }
 
     int kill_all(const fs::path& dir) override {
         int n = 0;
         for (pid_t pid : processes(dir)) {
-            if (::kill(pid, SIGKILL) == 0) ++n;
+            if (::kill(pid, SIGKILL) == 0)
+                ++n;
         }
         return n;
     }
@@ -166,9 +185,11 @@ public:
         std::vector<pid_t> out;
         const auto s = read_shepherd_info(dir);
         // Only a session led by the recorded shepherd, and never our own session.
-        if (!s || s->sid <= 1 || s->sid != s->pid || s->sid == ::getsid(0)) return out;
+        if (!s || s->sid <= 1 || s->sid != s->pid || s->sid == ::getsid(0))
+            return out;
         for (const auto& p : processes_in_session(s->sid)) {
-            if (p.pid != s->pid && p.pid != ::getpid() && p.pid > 1) out.push_back(p.pid);
+            if (p.pid != s->pid && p.pid != ::getpid() && p.pid > 1)
+                out.push_back(p.pid);
         }
         return out;
     }

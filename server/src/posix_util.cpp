@@ -33,14 +33,18 @@ namespace {
 } // namespace
 
 UniqueFd& UniqueFd::operator=(UniqueFd&& o) noexcept {
-    if (this != &o) reset(o.release());
+    if (this != &o)
+        reset(o.release());
     return *this;
 }
 
-UniqueFd::~UniqueFd() { reset(); }
+UniqueFd::~UniqueFd() {
+    reset();
+}
 
 void UniqueFd::reset(int fd) {
-    if (fd_ >= 0) ::close(fd_);
+    if (fd_ >= 0)
+        ::close(fd_);
     fd_ = fd;
 }
 
@@ -60,22 +64,28 @@ std::string utc_iso(std::int64_t ms) {
     return buf;
 }
 
-std::string utc_now() { return utc_iso(unix_ms()); }
+std::string utc_now() {
+    return utc_iso(unix_ms());
+}
 
 void make_private_dir(const fs::path& dir) {
     std::error_code ec;
     fs::create_directories(dir, ec);
-    if (ec) throw Error(ErrorCode::Io, dir.string() + ": cannot create the folder: " + ec.message());
-    if (::chmod(dir.c_str(), 0700) != 0) io_error(dir.string() + ": cannot make it private (0700)", errno);
+    if (ec)
+        throw Error(ErrorCode::Io, dir.string() + ": cannot create the folder: " + ec.message());
+    if (::chmod(dir.c_str(), 0700) != 0)
+        io_error(dir.string() + ": cannot make it private (0700)", errno);
 }
 
 void fsync_dir(const fs::path& dir) {
     const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-    if (fd < 0) io_error(dir.string() + ": cannot open the folder", errno);
+    if (fd < 0)
+        io_error(dir.string() + ": cannot open the folder", errno);
     const int rc = ::fsync(fd);
     const int err = errno;
     ::close(fd);
-    if (rc != 0) io_error(dir.string() + ": cannot fsync the folder", err);
+    if (rc != 0)
+        io_error(dir.string() + ": cannot fsync the folder", err);
 }
 
 void write_all(int fd, const void* data, std::size_t size, const std::string& what) {
@@ -83,7 +93,8 @@ void write_all(int fd, const void* data, std::size_t size, const std::string& wh
     while (size > 0) {
         const ssize_t n = ::write(fd, p, size);
         if (n < 0) {
-            if (errno == EINTR) continue;
+            if (errno == EINTR)
+                continue;
             io_error(what, errno);
         }
         p += n;
@@ -97,7 +108,8 @@ void pwrite_all(int fd, const void* data, std::size_t size, std::int64_t offset,
     while (size > 0) {
         const ssize_t n = ::pwrite(fd, p, size, off_t(offset));
         if (n < 0) {
-            if (errno == EINTR) continue;
+            if (errno == EINTR)
+                continue;
             io_error(what, errno);
         }
         p += n;
@@ -113,10 +125,12 @@ std::size_t pread_full(int fd, void* data, std::size_t size, std::int64_t offset
     while (got < size) {
         const ssize_t n = ::pread(fd, p + got, size - got, off_t(offset) + off_t(got));
         if (n < 0) {
-            if (errno == EINTR) continue;
+            if (errno == EINTR)
+                continue;
             io_error(what, errno);
         }
-        if (n == 0) break;
+        if (n == 0)
+            break;
         got += std::size_t(n);
     }
     return got;
@@ -125,10 +139,12 @@ std::size_t pread_full(int fd, void* data, std::size_t size, std::int64_t offset
 void write_file_durable(const fs::path& path, std::string_view contents, mode_t mode, bool sync) {
     const fs::path tmp = path.string() + ".tmp";
     UniqueFd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, mode));
-    if (!fd) io_error(tmp.string() + ": cannot create", errno);
+    if (!fd)
+        io_error(tmp.string() + ": cannot create", errno);
     try {
         write_all(fd.get(), contents.data(), contents.size(), tmp.string() + ": cannot write");
-        if (sync && ::fsync(fd.get()) != 0) io_error(tmp.string() + ": cannot fsync", errno);
+        if (sync && ::fsync(fd.get()) != 0)
+            io_error(tmp.string() + ": cannot fsync", errno);
     } catch (...) {
         ::unlink(tmp.c_str());
         throw;
@@ -139,13 +155,15 @@ void write_file_durable(const fs::path& path, std::string_view contents, mode_t 
         ::unlink(tmp.c_str());
         io_error(path.string() + ": cannot rename " + tmp.string() + " into place", err);
     }
-    if (sync) fsync_dir(path.parent_path().empty() ? fs::path(".") : path.parent_path());
+    if (sync)
+        fsync_dir(path.parent_path().empty() ? fs::path(".") : path.parent_path());
 }
 
 std::optional<std::string> read_file_if_exists(const fs::path& path) {
     UniqueFd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
     if (!fd) {
-        if (errno == ENOENT) return std::nullopt;
+        if (errno == ENOENT)
+            return std::nullopt;
         io_error(path.string() + ": cannot open", errno);
     }
     std::string out;
@@ -153,10 +171,12 @@ std::optional<std::string> read_file_if_exists(const fs::path& path) {
     while (true) {
         const ssize_t n = ::read(fd.get(), buf, sizeof buf);
         if (n < 0) {
-            if (errno == EINTR) continue;
+            if (errno == EINTR)
+                continue;
             io_error(path.string() + ": cannot read", errno);
         }
-        if (n == 0) break;
+        if (n == 0)
+            break;
         out.append(buf, std::size_t(n));
     }
     return out;
@@ -168,33 +188,38 @@ int open_beneath(int dir_fd, const std::string& relative, int flags, mode_t mode
     how.mode = (flags & O_CREAT) ? mode : 0;
     how.resolve = RESOLVE_BENEATH | RESOLVE_NO_SYMLINKS | RESOLVE_NO_MAGICLINKS;
     const long fd = ::syscall(SYS_openat2, dir_fd, relative.c_str(), &how, sizeof how);
-    if (fd >= 0 || errno != ENOSYS) return int(fd);
+    if (fd >= 0 || errno != ENOSYS)
+        return int(fd);
     // Fallback: walk the components, refusing links at every step.
     if (relative.empty() || relative.front() == '/') {
         errno = EXDEV;
         return -1;
     }
     int cur = ::dup(dir_fd);
-    if (cur < 0) return -1;
+    if (cur < 0)
+        return -1;
     std::size_t start = 0;
     while (true) {
         const std::size_t end = relative.find('/', start);
-        const std::string part = relative.substr(start, end == std::string::npos ? std::string::npos : end - start);
+        const std::string part =
+            relative.substr(start, end == std::string::npos ? std::string::npos : end - start);
         if (part.empty() || part == "." || part == "..") {
             ::close(cur);
             errno = EXDEV;
             return -1;
         }
         const bool last = end == std::string::npos;
-        const int next = last ? ::openat(cur, part.c_str(), flags | O_CLOEXEC | O_NOFOLLOW, mode)
-                              : ::openat(cur, part.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC | O_NOFOLLOW);
+        const int next =
+            last ? ::openat(cur, part.c_str(), flags | O_CLOEXEC | O_NOFOLLOW, mode)
+                 : ::openat(cur, part.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC | O_NOFOLLOW);
         const int err = errno;
         ::close(cur);
         if (next < 0) {
             errno = err;
             return -1;
         }
-        if (last) return next;
+        if (last)
+            return next;
         cur = next;
         start = end + 1;
     }
@@ -202,7 +227,8 @@ int open_beneath(int dir_fd, const std::string& relative, int flags, mode_t mode
 
 UniqueFd make_dirs_beneath(int dir_fd, const std::string& relative_dir) {
     UniqueFd cur(::dup(dir_fd));
-    if (!cur) io_error("dup", errno);
+    if (!cur)
+        io_error("dup", errno);
     std::size_t start = 0;
     while (start < relative_dir.size()) {
         const std::size_t end = relative_dir.find('/', start);
@@ -214,10 +240,13 @@ UniqueFd make_dirs_beneath(int dir_fd, const std::string& relative_dir) {
         if (::mkdirat(cur.get(), part.c_str(), 0700) != 0 && errno != EEXIST) {
             io_error(relative_dir + ": cannot create folder " + part, errno);
         }
-        UniqueFd next(::openat(cur.get(), part.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC | O_NOFOLLOW));
-        if (!next) io_error(relative_dir + ": cannot open folder " + part, errno);
+        UniqueFd next(
+            ::openat(cur.get(), part.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC | O_NOFOLLOW));
+        if (!next)
+            io_error(relative_dir + ": cannot open folder " + part, errno);
         cur = std::move(next);
-        if (end == std::string::npos) break;
+        if (end == std::string::npos)
+            break;
         start = end + 1;
     }
     return cur;
@@ -225,29 +254,35 @@ UniqueFd make_dirs_beneath(int dir_fd, const std::string& relative_dir) {
 
 UniqueFd open_dir(const fs::path& dir) {
     UniqueFd fd(::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC));
-    if (!fd) io_error(dir.string() + ": cannot open the folder", errno);
+    if (!fd)
+        io_error(dir.string() + ": cannot open the folder", errno);
     return fd;
 }
 
 std::optional<ProcStat> read_proc_stat(pid_t pid) {
-    if (pid <= 0) return std::nullopt;
+    if (pid <= 0)
+        return std::nullopt;
     std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
-    if (!in) return std::nullopt;
+    if (!in)
+        return std::nullopt;
     std::string line;
     std::getline(in, line);
     // "pid (comm) state ppid pgrp session ..." – comm may hold spaces and parentheses: the
     // fields after it start after the last ')'.
     const std::size_t close = line.rfind(')');
-    if (close == std::string::npos) return std::nullopt;
+    if (close == std::string::npos)
+        return std::nullopt;
     std::istringstream rest(line.substr(close + 1));
     ProcStat s;
     s.pid = pid;
     long long field = 0;
     rest >> s.state >> s.ppid >> s.pgid >> s.sid;
     // Fields 7 … 21, then 22 = starttime.
-    for (int k = 7; k <= 21; ++k) rest >> field;
+    for (int k = 7; k <= 21; ++k)
+        rest >> field;
     rest >> s.start_ticks;
-    if (!rest) return std::nullopt;
+    if (!rest)
+        return std::nullopt;
     return s;
 }
 
@@ -258,15 +293,19 @@ bool process_matches(pid_t pid, std::uint64_t start_ticks) {
 
 std::vector<ProcStat> processes_in_session(pid_t sid) {
     std::vector<ProcStat> out;
-    if (sid <= 0) return out;
+    if (sid <= 0)
+        return out;
     DIR* d = ::opendir("/proc");
-    if (!d) return out;
+    if (!d)
+        return out;
     while (const dirent* e = ::readdir(d)) {
         char* end = nullptr;
         const long pid = std::strtol(e->d_name, &end, 10);
-        if (*end != '\0' || pid <= 0) continue;
+        if (*end != '\0' || pid <= 0)
+            continue;
         const auto s = read_proc_stat(pid_t(pid));
-        if (s && s->sid == sid && s->state != 'Z' && s->state != 'X') out.push_back(*s);
+        if (s && s->sid == sid && s->state != 'Z' && s->state != 'X')
+            out.push_back(*s);
     }
     ::closedir(d);
     return out;
@@ -285,7 +324,8 @@ std::string random_hex(std::size_t n_bytes) {
     while (got < n_bytes) {
         const ssize_t n = ::getrandom(bytes.data() + got, n_bytes - got, 0);
         if (n < 0) {
-            if (errno == EINTR) continue;
+            if (errno == EINTR)
+                continue;
             io_error("getrandom", errno);
         }
         got += std::size_t(n);
@@ -299,11 +339,14 @@ std::string random_hex(std::size_t n_bytes) {
     return out;
 }
 
-bool try_lock(int fd) { return ::flock(fd, LOCK_EX | LOCK_NB) == 0; }
+bool try_lock(int fd) {
+    return ::flock(fd, LOCK_EX | LOCK_NB) == 0;
+}
 
 std::int64_t free_bytes(const fs::path& path) {
     struct statvfs st {};
-    if (::statvfs(path.c_str(), &st) != 0) io_error(path.string() + ": statvfs", errno);
+    if (::statvfs(path.c_str(), &st) != 0)
+        io_error(path.string() + ": statvfs", errno);
     return std::int64_t(st.f_bavail) * std::int64_t(st.f_frsize);
 }
 

@@ -75,7 +75,7 @@ UniqueFd open_dir(const std::filesystem::path& dir);
 // Facts of a live process from /proc/PID/stat; nullopt if there is no such process.
 struct ProcStat {
     pid_t pid = 0;
-    char state = '?';             // R, S, D, Z, …
+    char state = '?'; // R, S, D, Z, …
     pid_t ppid = 0, pgid = 0, sid = 0;
     std::uint64_t start_ticks = 0; // field 22: start time after boot, in clock ticks
 };

@@ -17,7 +17,8 @@ struct Held {
 void release(void*, void* hint) {
     auto* h = static_cast<Held*>(hint);
     h->conn->bytes.fetch_sub(std::int64_t(h->size), std::memory_order_relaxed);
-    if (h->user) h->user->bytes.fetch_sub(std::int64_t(h->size), std::memory_order_relaxed);
+    if (h->user)
+        h->user->bytes.fetch_sub(std::int64_t(h->size), std::memory_order_relaxed);
     delete h;
 }
 
@@ -34,7 +35,8 @@ ReplyLedger::Conn& ReplyLedger::conn(const std::string& routing) {
 
 void ReplyLedger::bind(const std::string& routing, const std::string& user, std::int64_t now_ms) {
     auto& u = users_[user];
-    if (!u) u = std::make_shared<Counter>();
+    if (!u)
+        u = std::make_shared<Counter>();
     Conn& c = conns_[routing];
     if (c.user != u) {
         // Bytes already charged stay with the counter they were charged to.
@@ -43,15 +45,16 @@ void ReplyLedger::bind(const std::string& routing, const std::string& user, std:
     c.last_ms = now_ms;
 }
 
-zmq::message_t ReplyLedger::make(const std::string& routing, std::string text, std::unique_ptr<char[]> raw,
-                                 std::size_t size, char** out) {
+zmq::message_t ReplyLedger::make(const std::string& routing, std::string text,
+                                 std::unique_ptr<char[]> raw, std::size_t size, char** out) {
     Conn& c = conn(routing);
     auto* h = new Held{c.bytes, c.user, std::move(text), std::move(raw), size};
     // Never a null buffer: libzmq would make an empty message and never call release().
     char* data = h->raw ? h->raw.get() : h->text.data();
     c.bytes->bytes.fetch_add(std::int64_t(size), std::memory_order_relaxed);
     c.user->bytes.fetch_add(std::int64_t(size), std::memory_order_relaxed);
-    if (out) *out = data;
+    if (out)
+        *out = data;
     try {
         return zmq::message_t(data, size, &release, h);
     } catch (...) {

@@ -33,8 +33,10 @@ using protocol::ProtocolError;
 using protocol::Type;
 
 fs::path default_state_dir() {
-    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d) return d;
-    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x) return fs::path(x) / "dlsm";
+    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d)
+        return d;
+    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x)
+        return fs::path(x) / "dlsm";
     const char* home = std::getenv("HOME");
     return fs::path(home && *home ? home : "/tmp") / ".local" / "state" / "dlsm";
 }
@@ -44,7 +46,8 @@ std::string default_endpoint(const fs::path& state_dir) {
 }
 
 bool is_loopback_endpoint(const std::string& ep) {
-    if (ep.rfind("tcp://", 0) != 0) return false;
+    if (ep.rfind("tcp://", 0) != 0)
+        return false;
     const std::string hp = ep.substr(6);
     const std::string host = hp.substr(0, hp.rfind(':'));
     return host.rfind("127.", 0) == 0 || host == "[::1]" || host == "localhost";
@@ -53,11 +56,13 @@ bool is_loopback_endpoint(const std::string& ep) {
 Server::Server(ServerConfig config)
     : cfg_(std::move(config)), epoch_(std::to_string(unix_ms()) + "-" + random_hex(4)),
       started_ms_(unix_ms()), store_(cfg_.state_dir),
-      backend_(make_local_backend(cfg_.shepherd.empty() ? std::vector<std::string>{cfg_.self_exe.string(), "shepherd"}
-                                                        : cfg_.shepherd)),
+      backend_(make_local_backend(cfg_.shepherd.empty()
+                                      ? std::vector<std::string>{cfg_.self_exe.string(), "shepherd"}
+                                      : cfg_.shepherd)),
       validator_(std::make_unique<Validator>(
           std::vector<std::string>{cfg_.self_exe.string(), "validate-model", "--serve"},
-          Validator::Deadline{cfg_.validate_timeout_ms, 250, std::max<std::int64_t>(cfg_.validate_timeout_ms, 3600000)})),
+          Validator::Deadline{cfg_.validate_timeout_ms, 250,
+                              std::max<std::int64_t>(cfg_.validate_timeout_ms, 3600000)})),
       ctx_(1), sock_(ctx_, zmq::socket_type::router) {}
 
 Server::~Server() = default;
@@ -65,7 +70,8 @@ Server::~Server() = default;
 void Server::lock_state_dir() {
     const fs::path path = cfg_.state_dir / "dlsmd.lock";
     lock_fd_.reset(::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0600));
-    if (!lock_fd_) throw Error(ErrorCode::Io, path.string() + ": " + std::strerror(errno));
+    if (!lock_fd_)
+        throw Error(ErrorCode::Io, path.string() + ": " + std::strerror(errno));
     if (!try_lock(lock_fd_.get())) {
         const auto text = read_file_if_exists(path).value_or("");
         throw AlreadyRunning{"another dlsmd serves " + cfg_.state_dir.string() +
@@ -89,11 +95,15 @@ void Server::open_socket() {
     if (ep.rfind("tcp://", 0) == 0) {
         if (cfg_.allow_plaintext) {
             if (!is_loopback_endpoint(ep)) {
-                throw Error(ErrorCode::InvalidConfig,
-                            "--endpoint " + ep + ": plain-text TCP (--allow-plaintext) is allowed only on a loopback "
-                            "address (127.0.0.1, [::1]); drop --allow-plaintext to use CURVE");
+                throw Error(
+                    ErrorCode::InvalidConfig,
+                    "--endpoint " + ep +
+                        ": plain-text TCP (--allow-plaintext) is allowed only on a loopback "
+                        "address (127.0.0.1, [::1]); drop --allow-plaintext to use CURVE");
             }
-            spdlog::warn("{}: plain-text TCP (--allow-plaintext): every local user can connect as {}", ep, cfg_.user);
+            spdlog::warn(
+                "{}: plain-text TCP (--allow-plaintext): every local user can connect as {}", ep,
+                cfg_.user);
         } else {
             // CURVE: the daemon's key pair (made on first start) and the ZAP handler that
             // accepts only authorised client keys (auth.hpp).
@@ -124,12 +134,16 @@ void Server::open_socket() {
         throw Error(ErrorCode::Io, "cannot listen on " + ep + ": " + e.what());
     }
     endpoint_ = sock_.get(zmq::sockopt::last_endpoint);
-    if (endpoint_.rfind("ipc://", 0) == 0) ::chmod(endpoint_.substr(6).c_str(), 0600);
+    if (endpoint_.rfind("ipc://", 0) == 0)
+        ::chmod(endpoint_.substr(6).c_str(), 0600);
     // Line 2, with CURVE: the daemon's public key (`dlsmd info`, local clients).
     write_file_durable(cfg_.state_dir / "endpoint",
-                       endpoint_ + "\n" + (curve_public.empty() ? std::string() : "curve " + curve_public + "\n"));
-    const std::string info = json{{"pid", ::getpid()}, {"endpoint", endpoint_}, {"epoch", epoch_}}.dump();
-    if (::ftruncate(lock_fd_.get(), 0) == 0) pwrite_all(lock_fd_.get(), info.data(), info.size(), 0, "dlsmd.lock");
+                       endpoint_ + "\n" +
+                           (curve_public.empty() ? std::string() : "curve " + curve_public + "\n"));
+    const std::string info =
+        json{{"pid", ::getpid()}, {"endpoint", endpoint_}, {"epoch", epoch_}}.dump();
+    if (::ftruncate(lock_fd_.get(), 0) == 0)
+        pwrite_all(lock_fd_.get(), info.data(), info.size(), 0, "dlsmd.lock");
 }
 
 int Server::run() {
@@ -142,44 +156,58 @@ int Server::run() {
         ::setrlimit(RLIMIT_NOFILE, &rl);
     }
     inotify_.reset(::inotify_init1(IN_NONBLOCK | IN_CLOEXEC));
-    if (!inotify_) throw Error(ErrorCode::Io, std::string("inotify_init1: ") + std::strerror(errno));
+    if (!inotify_)
+        throw Error(ErrorCode::Io, std::string("inotify_init1: ") + std::strerror(errno));
     sigset_t set;
     sigemptyset(&set);
-    for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD}) sigaddset(&set, sig);
+    for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD})
+        sigaddset(&set, sig);
     signal_fd_.reset(::signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC));
-    if (!signal_fd_) throw Error(ErrorCode::Io, std::string("signalfd: ") + std::strerror(errno));
+    if (!signal_fd_)
+        throw Error(ErrorCode::Io, std::string("signalfd: ") + std::strerror(errno));
 
     recover();
     open_socket();
     spdlog::info("dlsmd {} listening on {} (state {}, max {} jobs, {} cores, backend {})", epoch_,
-                 endpoint_, cfg_.state_dir.string(), cfg_.max_jobs, cfg_.max_cores, backend_->name());
-    if (cfg_.on_ready) cfg_.on_ready(endpoint_);
+                 endpoint_, cfg_.state_dir.string(), cfg_.max_jobs, cfg_.max_cores,
+                 backend_->name());
+    if (cfg_.on_ready)
+        cfg_.on_ready(endpoint_);
 
     while (!stop_) {
         // The ROUTER, inotify, signals, then the ZAP handler and the validator when present.
         std::vector<zmq::pollitem_t> items{{sock_.handle(), 0, ZMQ_POLLIN, 0},
                                            {nullptr, inotify_.get(), ZMQ_POLLIN, 0},
                                            {nullptr, signal_fd_.get(), ZMQ_POLLIN, 0}};
-        if (zap_) items.push_back({zap_->socket().handle(), 0, ZMQ_POLLIN, 0});
-        if (validator_->fd() >= 0) items.push_back({nullptr, validator_->fd(), ZMQ_POLLIN, 0});
+        if (zap_)
+            items.push_back({zap_->socket().handle(), 0, ZMQ_POLLIN, 0});
+        if (validator_->fd() >= 0)
+            items.push_back({nullptr, validator_->fd(), ZMQ_POLLIN, 0});
         try {
             zmq::poll(items, std::chrono::milliseconds(next_timeout_ms()));
         } catch (const zmq::error_t& e) {
-            if (e.num() != EINTR) throw;
+            if (e.num() != EINTR)
+                throw;
         }
         try {
-            if (zap_) zap_->handle_all();
-            if (items[2].revents) handle_signals();
-            if (items[1].revents) handle_inotify();
+            if (zap_)
+                zap_->handle_all();
+            if (items[2].revents)
+                handle_signals();
+            if (items[1].revents)
+                handle_inotify();
             for (const auto& v : validator_->poll()) {
-                if (auto j = jobs_.find(v.job); j != jobs_.end()) validation_done(j->second, v.valid, v.message);
+                if (auto j = jobs_.find(v.job); j != jobs_.end())
+                    validation_done(j->second, v.valid, v.message);
             }
             receive_all();
             const std::int64_t now = unix_ms();
             const bool scan = now >= next_scan_ms_;
-            if (scan) next_scan_ms_ = now + 1000;
+            if (scan)
+                next_scan_ms_ = now + 1000;
             for (auto& [id, e] : jobs_) {
-                if (e.following && (e.dirty || scan)) check_attempt(e);
+                if (e.following && (e.dirty || scan))
+                    check_attempt(e);
                 e.dirty = false;
             }
             schedule();
@@ -204,11 +232,15 @@ int Server::run() {
 std::int64_t Server::next_timeout_ms() const {
     const std::int64_t now = unix_ms();
     std::int64_t next = std::min(next_housekeeping_ms_, next_scan_ms_);
-    for (const auto& p : parked_) next = std::min(next, p.deadline_ms);
-    if (validator_->deadline_ms()) next = std::min(next, validator_->deadline_ms());
+    for (const auto& p : parked_)
+        next = std::min(next, p.deadline_ms);
+    if (validator_->deadline_ms())
+        next = std::min(next, validator_->deadline_ms());
     for (const auto& [id, e] : jobs_) {
-        if (e.pending_progress) next = std::min(next, e.last_progress_ms + 500);
-        if (e.upload && e.upload->in_flight() > 0) next = std::min(next, e.upload->last_request_ms + 30000);
+        if (e.pending_progress)
+            next = std::min(next, e.last_progress_ms + 500);
+        if (e.upload && e.upload->in_flight() > 0)
+            next = std::min(next, e.upload->last_request_ms + 30000);
     }
     return std::clamp<std::int64_t>(next - now, 0, 1000);
 }
@@ -219,7 +251,8 @@ std::int64_t Server::next_timeout_ms() const {
 void Server::receive_all() {
     for (int n = 0; n < 256; ++n) {
         zmq::message_t id;
-        if (!sock_.recv(id, zmq::recv_flags::dontwait)) return;
+        if (!sock_.recv(id, zmq::recv_flags::dontwait))
+            return;
         // The user of the connection: the ZAP handler's User-Id (CURVE, auth.hpp), else the
         // daemon's own user (ipc in a 0700 folder, plain-text loopback TCP). libzmq attaches
         // the connection's metadata to the frames it received, not to the routing-id frame
@@ -230,30 +263,34 @@ void Server::receive_all() {
         bool more = id.more();
         while (more) {
             zmq::message_t part;
-            if (!sock_.recv(part, zmq::recv_flags::dontwait)) break;
+            if (!sock_.recv(part, zmq::recv_flags::dontwait))
+                break;
             more = part.more();
             if (!have_user) {
                 have_user = true;
                 try {
-                    if (const char* u = part.gets("User-Id"); u && *u) user = u;
+                    if (const char* u = part.gets("User-Id"); u && *u)
+                        user = u;
                 } catch (const zmq::error_t&) {
                 }
                 if (zap_) {
                     try {
-                        if (const char* k = part.gets(ZapHandler::kKeyProperty); k) key = k;
+                        if (const char* k = part.gets(ZapHandler::kKeyProperty); k)
+                            key = k;
                     } catch (const zmq::error_t&) {
                     }
                 }
             }
             // Keep at most kMaxFrames + 1 frames: enough to refuse the message as too long.
-            if (frames.size() <= protocol::kMaxFrames) frames.push_back(part.to_string());
+            if (frames.size() <= protocol::kMaxFrames)
+                frames.push_back(part.to_string());
         }
         handle_frames(id.to_string(), user, key, frames);
     }
 }
 
-void Server::handle_frames(const std::string& routing, const std::string& user, const std::string& key,
-                           protocol::Frames& frames) {
+void Server::handle_frames(const std::string& routing, const std::string& user,
+                           const std::string& key, protocol::Frames& frames) {
     std::optional<std::uint64_t> req;
     if (frames.size() >= 3 && frames[2].size() <= protocol::kMaxHeaderBytes) {
         req = protocol::request_id_of(json::parse(frames[2], nullptr, false));
@@ -264,14 +301,15 @@ void Server::handle_frames(const std::string& routing, const std::string& user, 
         // removed from authorized_clients loses its open connections too).
         if (zap_ && !zap_->still_authorised(key, user)) {
             throw ProtocolError(Code::Unauthorized,
-                                "client key " + (key.empty() ? std::string("(unknown)") : key) + " of user " + user +
-                                    " is no longer in " + (cfg_.state_dir / "authorized_clients").string() +
+                                "client key " + (key.empty() ? std::string("(unknown)") : key) +
+                                    " of user " + user + " is no longer in " +
+                                    (cfg_.state_dir / "authorized_clients").string() +
                                     ": ask the daemon's administrator (`dlsmd authorize`)");
         }
         protocol::Message m = protocol::decode(frames);
         if (!protocol::is_request(m.type)) {
-            throw ProtocolError(Code::UnknownType,
-                                std::string("\"") + protocol::to_string(m.type) + "\" is not a request");
+            throw ProtocolError(Code::UnknownType, std::string("\"") + protocol::to_string(m.type) +
+                                                       "\" is not a request");
         }
         dispatch(routing, user, m);
     } catch (const ProtocolError& e) {
@@ -292,21 +330,23 @@ void Server::handle_frames(const std::string& routing, const std::string& user, 
 void Server::admit(const std::string& routing, const std::string& user, std::int64_t reply_bytes) {
     const std::int64_t conn = ledger_.connection_bytes(routing);
     if (conn + reply_bytes > cfg_.max_unread_connection_bytes) {
-        throw ProtocolError(Code::Busy, "this connection has " + std::to_string(conn) +
-                                            " bytes of replies it has not read; with this one (up to " +
-                                            std::to_string(reply_bytes) +
-                                            ") they would exceed --max-unread-per-connection (" +
-                                            std::to_string(cfg_.max_unread_connection_bytes) +
-                                            " bytes): read the replies before asking for more");
+        throw ProtocolError(Code::Busy,
+                            "this connection has " + std::to_string(conn) +
+                                " bytes of replies it has not read; with this one (up to " +
+                                std::to_string(reply_bytes) +
+                                ") they would exceed --max-unread-per-connection (" +
+                                std::to_string(cfg_.max_unread_connection_bytes) +
+                                " bytes): read the replies before asking for more");
     }
     const std::int64_t all = ledger_.user_bytes(user);
     if (all + reply_bytes > cfg_.max_unread_user_bytes) {
-        throw ProtocolError(Code::Busy, "the connections of " + user + " have " + std::to_string(all) +
-                                            " bytes of replies they have not read; with this one (up to " +
-                                            std::to_string(reply_bytes) +
-                                            ") they would exceed --max-unread-per-user (" +
-                                            std::to_string(cfg_.max_unread_user_bytes) +
-                                            " bytes): read the replies before asking for more");
+        throw ProtocolError(Code::Busy,
+                            "the connections of " + user + " have " + std::to_string(all) +
+                                " bytes of replies they have not read; with this one (up to " +
+                                std::to_string(reply_bytes) +
+                                ") they would exceed --max-unread-per-user (" +
+                                std::to_string(cfg_.max_unread_user_bytes) +
+                                " bytes): read the replies before asking for more");
     }
 }
 
@@ -318,14 +358,16 @@ void Server::send(const std::string& routing, const protocol::Message& message) 
         outbox_bytes_ += f.size();
     }
     outbox_.push_back(std::move(out));
-    if (outbox_bytes_ > (32u << 20)) flush();
+    if (outbox_bytes_ > (32u << 20))
+        flush();
 }
 
 void Server::send_error(const std::string& routing, const ProtocolError& error,
                         std::optional<std::uint64_t> req, const json& extra) {
     json h = protocol::error_header(error, req);
     if (extra.is_object()) {
-        for (const auto& [k, v] : extra.items()) h[k] = v;
+        for (const auto& [k, v] : extra.items())
+            h[k] = v;
     }
     send(routing, protocol::Message(Type::Error, h));
 }
@@ -344,12 +386,14 @@ void Server::send_chunk(const std::string& routing, const json& header, const st
     out.frames.push_back(std::move(payload));
     outbox_bytes_ += std::size_t(length);
     outbox_.push_back(std::move(out));
-    if (outbox_bytes_ > (32u << 20)) flush();
+    if (outbox_bytes_ > (32u << 20))
+        flush();
 }
 
 void Server::flush() {
     for (auto& [id, e] : jobs_) {
-        if (!e.journal) continue;
+        if (!e.journal)
+            continue;
         if (e.journal->dirty()) {
             try {
                 e.journal->sync();
@@ -398,7 +442,8 @@ void Server::reap_children() {
     while (true) {
         int st = 0;
         const pid_t pid = ::waitpid(-1, &st, WNOHANG);
-        if (pid <= 0) return;
+        if (pid <= 0)
+            return;
         // Shepherds are observed through their files; reaping them is all we do for them.
         validator_->reaped(pid, st);
     }
@@ -410,7 +455,8 @@ void Server::reap_children() {
 void Server::recover() {
     std::vector<std::string> problems;
     auto loaded = store_.load_all(problems);
-    for (const auto& p : problems) spdlog::error("job store: {} (left as it is)", p);
+    for (const auto& p : problems)
+        spdlog::error("job store: {} (left as it is)", p);
     for (auto& job : loaded) {
         const std::string id = job.id;
         JobEntry& e = jobs_[id];
@@ -429,14 +475,17 @@ void Server::recover() {
         const int attempt = e.job.current().n;
         e.journal->for_each([&](const json& ev) {
             const std::string type = ev.value("type", std::string());
-            if (type == protocol::kEventResult) e.results.remember(ev);
+            if (type == protocol::kEventResult)
+                e.results.remember(ev);
             if (type == protocol::kEventState) {
                 last_state = ev.value("state", std::string());
                 last_state_attempt = ev.value("attempt", 0);
             }
-            if (ev.value("attempt", 0) != attempt) return;
+            if (ev.value("attempt", 0) != attempt)
+                return;
             if (type == protocol::kEventProgress) {
-                e.progress_offset = std::max(e.progress_offset, ev.value("offset", std::int64_t(0)));
+                e.progress_offset =
+                    std::max(e.progress_offset, ev.value("offset", std::int64_t(0)));
                 e.last_progress = ev;
             }
             if (type == protocol::kEventLog) {
@@ -447,7 +496,8 @@ void Server::recover() {
         });
         e.journal->release(); // one job's journal open at a time while recovering
         e.progress_offset = std::max(e.progress_offset, e.job.current().progress_start);
-        if (!e.job.client.empty()) submit_keys_[{e.job.owner, e.job.client, e.job.key}] = id;
+        if (!e.job.client.empty())
+            submit_keys_[{e.job.owner, e.job.client, e.job.key}] = id;
         if (last_state != protocol::to_string(e.job.state()) || last_state_attempt != attempt) {
             append_event(e, {{"type", protocol::kEventState},
                              {"state", protocol::to_string(e.job.state())},
@@ -462,14 +512,16 @@ void Server::recover() {
             case JobState::Uploading:
                 e.upload = std::make_unique<Upload>(store_.input_dir(id), e.job.files);
                 e.upload->last_activity_ms = unix_ms();
-                if (e.upload->done()) start_validation(e);
+                if (e.upload->done())
+                    start_validation(e);
                 break;
             case JobState::Starting:
             case JobState::Running:
             case JobState::Cancelling: {
                 const fs::path dir = store_.attempt_dir(id, e.job.current().n);
                 const Observation ob = backend_->observe(dir);
-                if (ob.kind == Observation::Kind::NotStarted && e.job.state() == JobState::Starting) {
+                if (ob.kind == Observation::Kind::NotStarted &&
+                    e.job.state() == JobState::Starting) {
                     // The launch intent was saved but no shepherd ever ran: launch it now.
                     append_event(e, {{"type", protocol::kEventNote},
                                      {"message", "dlsmd restarted: launching attempt " +
@@ -478,12 +530,14 @@ void Server::recover() {
                     launch(e);
                     break;
                 }
-                if (ob.kind == Observation::Kind::Running || ob.kind == Observation::Kind::Starting) {
-                    append_event(e, {{"type", protocol::kEventNote},
-                                     {"message", "dlsmd restarted (epoch " + epoch_ +
-                                                     "): re-adopted attempt " +
-                                                     std::to_string(e.job.current().n) +
-                                                     " (shepherd pid " + std::to_string(ob.info.pid) + ")"}});
+                if (ob.kind == Observation::Kind::Running ||
+                    ob.kind == Observation::Kind::Starting) {
+                    append_event(
+                        e,
+                        {{"type", protocol::kEventNote},
+                         {"message", "dlsmd restarted (epoch " + epoch_ + "): re-adopted attempt " +
+                                         std::to_string(e.job.current().n) + " (shepherd pid " +
+                                         std::to_string(ob.info.pid) + ")"}});
                     spdlog::info("job {}: re-adopted attempt {} (shepherd pid {})", id,
                                  e.job.current().n, ob.info.pid);
                 }
@@ -512,7 +566,8 @@ int run_server(const ServerConfig& config) {
     // which inherit the mask.
     sigset_t set;
     sigemptyset(&set);
-    for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD}) sigaddset(&set, sig);
+    for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD})
+        sigaddset(&set, sig);
     ::pthread_sigmask(SIG_BLOCK, &set, nullptr);
     ::signal(SIGPIPE, SIG_IGN);
     Server server(config);

@@ -13,12 +13,12 @@
 namespace dlsm::server {
 
 struct ServerConfig {
-    std::filesystem::path state_dir;      // created 0700 when missing
-    std::string endpoint;                 // "" = ipc://<state_dir>/dlsmd.sock
-    int max_jobs = 4;                     // jobs running at once
-    int max_cores = 0;                    // Σ ranks × threads of running jobs (0: this machine's)
+    std::filesystem::path state_dir; // created 0700 when missing
+    std::string endpoint;            // "" = ipc://<state_dir>/dlsmd.sock
+    int max_jobs = 4;                // jobs running at once
+    int max_cores = 0;               // Σ ranks × threads of running jobs (0: this machine's)
     std::int64_t retention_s = 7 * 24 * 3600; // finished jobs are deleted this long after the end
-    std::int64_t quota_bytes = 0;         // per user, uploaded models (0: no quota)
+    std::int64_t quota_bytes = 0;             // per user, uploaded models (0: no quota)
     // Per user: jobs held in any state (until closed or deleted by retention), and jobs waiting
     // (uploading or queued). Beyond them `submit` (and `restart`) get quota_exceeded.
     int max_user_jobs = 1000;
@@ -30,8 +30,8 @@ struct ServerConfig {
     std::int64_t max_unread_connection_bytes = 72ll << 20;
     std::int64_t max_unread_user_bytes = 256ll << 20;
     std::int64_t min_free_bytes = 256ll << 20; // free space an upload must leave
-    double cancel_grace_s = 20;           // SIGTERM → SIGKILL of the whole session
-    std::int64_t upload_timeout_s = 3600; // an upload idle this long is abandoned
+    double cancel_grace_s = 20;                // SIGTERM → SIGKILL of the whole session
+    std::int64_t upload_timeout_s = 3600;      // an upload idle this long is abandoned
     // The check of an upload may take this, plus 0.25 s per MiB of the model (Validator::Deadline).
     std::int64_t validate_timeout_ms = 30000;
     std::filesystem::path solver;         // dlsm-solve
@@ -39,7 +39,7 @@ struct ServerConfig {
     std::vector<std::string> mpirun_args; // extra mpirun arguments (admin's; users give none)
     std::filesystem::path self_exe;       // this dlsmd (for `dlsmd validate-model`)
     std::vector<std::string> shepherd;    // the shepherd's command (launcher.hpp)
-    std::string user;                     // the daemon's user (ipc and plain-text clients act as it)
+    std::string user; // the daemon's user (ipc and plain-text clients act as it)
     // tcp:// endpoints use CURVE (key pair STATE_DIR/server.key, made on first start; clients
     // listed in STATE_DIR/authorized_clients, auth.hpp) unless this is set, which is allowed
     // only for a loopback address.

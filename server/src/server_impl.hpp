@@ -23,10 +23,10 @@
 #include <nlohmann/json.hpp>
 #include <zmq.hpp>
 
+#include "auth.hpp"
 #include "dlsm/common/protocol.hpp"
 #include "job_store.hpp"
 #include "journal.hpp"
-#include "auth.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 #include "reply_ledger.hpp"
@@ -44,16 +44,16 @@ struct JobEntry {
 
     // Following the current attempt (while it is starting, running or cancelling).
     bool following = false;
-    std::int64_t progress_offset = 0; // bytes of progress.jsonl already read
-    std::string progress_partial;     // an incomplete last line
+    std::int64_t progress_offset = 0;    // bytes of progress.jsonl already read
+    std::string progress_partial;        // an incomplete last line
     std::int64_t log_offset[2] = {0, 0}; // stdout, stderr of the current attempt
     std::string log_partial[2];
-    int log_events = 0;               // log events of the current attempt
+    int log_events = 0;                             // log events of the current attempt
     std::optional<nlohmann::json> pending_progress; // throttled, journaled later
     std::int64_t last_progress_ms = 0;
-    nlohmann::json last_progress;     // the latest progress event (for status)
-    std::vector<int> watches;         // inotify watch descriptors
-    bool dirty = false;               // a file event arrived: look again
+    nlohmann::json last_progress; // the latest progress event (for status)
+    std::vector<int> watches;     // inotify watch descriptors
+    bool dirty = false;           // a file event arrived: look again
 
     // Uploading.
     std::unique_ptr<Upload> upload;
@@ -96,8 +96,9 @@ private:
     void send_error(const std::string& routing, const protocol::ProtocolError& error,
                     std::optional<std::uint64_t> req, const nlohmann::json& extra = {});
     // A chunk reply whose payload is read straight into the ZeroMQ message.
-    void send_chunk(const std::string& routing, const nlohmann::json& header, const std::string& job,
-                    const std::string& path, std::int64_t offset, std::int64_t length);
+    void send_chunk(const std::string& routing, const nlohmann::json& header,
+                    const std::string& job, const std::string& path, std::int64_t offset,
+                    std::int64_t length);
     void flush();
     void handle_signals();
     void reap_children();
@@ -107,15 +108,21 @@ private:
     void dispatch(const std::string& routing, const std::string& user, protocol::Message& m);
     void on_ping(const std::string& routing, const std::string& user, const protocol::Message& m);
     void on_submit(const std::string& routing, const std::string& user, const protocol::Message& m);
-    void on_upload_chunk(const std::string& routing, const std::string& user, const protocol::Message& m);
+    void on_upload_chunk(const std::string& routing, const std::string& user,
+                         const protocol::Message& m);
     void on_list(const std::string& routing, const std::string& user, const protocol::Message& m);
     void on_status(const std::string& routing, const std::string& user, const protocol::Message& m);
     void on_events(const std::string& routing, const std::string& user, const protocol::Message& m);
-    void on_mutation(const std::string& routing, const std::string& user, const protocol::Message& m);
-    void on_manifest(const std::string& routing, const std::string& user, const protocol::Message& m);
-    void on_chunk_get(const std::string& routing, const std::string& user, const protocol::Message& m);
-    void on_log_read(const std::string& routing, const std::string& user, const protocol::Message& m);
-    void on_shutdown(const std::string& routing, const std::string& user, const protocol::Message& m);
+    void on_mutation(const std::string& routing, const std::string& user,
+                     const protocol::Message& m);
+    void on_manifest(const std::string& routing, const std::string& user,
+                     const protocol::Message& m);
+    void on_chunk_get(const std::string& routing, const std::string& user,
+                      const protocol::Message& m);
+    void on_log_read(const std::string& routing, const std::string& user,
+                     const protocol::Message& m);
+    void on_shutdown(const std::string& routing, const std::string& user,
+                     const protocol::Message& m);
     // The job named by header field `job`, if it exists and `user` owns it; else
     // ProtocolError(UnknownJob) (another user's job is reported as unknown, never as
     // forbidden: its existence is not revealed).

@@ -30,15 +30,16 @@ using protocol::Type;
 
 namespace {
 
-constexpr int kMaxLogEvents = 500;           // log events per attempt (the files keep all)
-constexpr std::size_t kMaxLogLine = 1000;    // bytes of one log event's line
+constexpr int kMaxLogEvents = 500;             // log events per attempt (the files keep all)
+constexpr std::size_t kMaxLogLine = 1000;      // bytes of one log event's line
 constexpr std::int64_t kProgressEveryMs = 500; // at most two progress events per second
-constexpr std::size_t kReadStep = 1 << 20;   // bytes read from a growing file per look
+constexpr std::size_t kReadStep = 1 << 20;     // bytes read from a growing file per look
 
 // The new bytes of a growing file from `offset`, at most kReadStep.
 std::string read_from(const fs::path& path, std::int64_t offset) {
     UniqueFd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW));
-    if (!fd) return {};
+    if (!fd)
+        return {};
     std::string buf(kReadStep, '\0');
     const std::size_t n = pread_full(fd.get(), buf.data(), buf.size(), offset, path.string());
     buf.resize(n);
@@ -48,22 +49,32 @@ std::string read_from(const fs::path& path, std::int64_t offset) {
 std::string exit_description(const ExitInfo& x) {
     std::string s;
     if (x.signal) {
-        s = "mpirun was killed by signal " + std::to_string(*x.signal) + " (" + strsignal(*x.signal) + ")";
+        s = "mpirun was killed by signal " + std::to_string(*x.signal) + " (" +
+            strsignal(*x.signal) + ")";
     } else if (x.exit_code) {
         switch (*x.exit_code) {
-        case kSolveFailed: s = "the solver failed (exit 1): see `dlsm logs`"; break;
-        case kSolveBadInput: s = "the solver refused the model or its options (exit 2): see `dlsm logs`"; break;
-        case kSolveDiverged: s = "the run diverged (exit 4): the model is unstable"; break;
+        case kSolveFailed:
+            s = "the solver failed (exit 1): see `dlsm logs`";
+            break;
+        case kSolveBadInput:
+            s = "the solver refused the model or its options (exit 2): see `dlsm logs`";
+            break;
+        case kSolveDiverged:
+            s = "the run diverged (exit 4): the model is unstable";
+            break;
         case kSolveInterrupted:
-            s = "the solver was interrupted by a signal and wrote a checkpoint (exit 3): `dlsm restart` "
+            s = "the solver was interrupted by a signal and wrote a checkpoint (exit 3): `dlsm "
+                "restart` "
                 "continues it";
             break;
-        default: s = "mpirun exited with status " + std::to_string(*x.exit_code) + ": see `dlsm logs`";
+        default:
+            s = "mpirun exited with status " + std::to_string(*x.exit_code) + ": see `dlsm logs`";
         }
     } else {
         s = "mpirun's end is unknown";
     }
-    if (!x.message.empty()) s += "; " + x.message;
+    if (!x.message.empty())
+        s += "; " + x.message;
     return s;
 }
 
@@ -71,9 +82,11 @@ std::string exit_description(const ExitInfo& x) {
 // diverged run), at most kMaxLogLine bytes; "" when there is none or it cannot be read.
 std::string run_failure(const fs::path& results) {
     try {
-        if (!fs::exists(results / "run.json")) return {};
+        if (!fs::exists(results / "run.json"))
+            return {};
         const RunManifest m = read_run_manifest(results);
-        if (m.status != RunStatus::Failed || !m.message) return {};
+        if (m.status != RunStatus::Failed || !m.message)
+            return {};
         return m.message->substr(0, kMaxLogLine);
     } catch (const std::exception&) {
         return {};
@@ -82,26 +95,36 @@ std::string run_failure(const fs::path& results) {
 
 } // namespace
 
-std::int64_t Server::append_event(JobEntry& e, json event) { return e.journal->append(std::move(event)); }
+std::int64_t Server::append_event(JobEntry& e, json event) {
+    return e.journal->append(std::move(event));
+}
 
 void Server::transition(JobEntry& e, JobState to, const std::string& message) {
     Attempt& a = e.job.current();
     if (!protocol::can_transition(a.state, to)) {
-        throw Error(ErrorCode::Internal, "job " + e.job.id + ": transition " + protocol::to_string(a.state) +
-                                             " → " + protocol::to_string(to) + " is not in the table");
+        throw Error(ErrorCode::Internal, "job " + e.job.id + ": transition " +
+                                             protocol::to_string(a.state) + " → " +
+                                             protocol::to_string(to) + " is not in the table");
     }
     const std::string now = utc_now();
     a.state = to;
-    if (!message.empty()) a.message = message;
-    if (to == JobState::Queued && a.queued.empty()) a.queued = now;
-    if (to == JobState::Running && a.started.empty()) a.started = now;
-    if (protocol::is_terminal(to)) a.ended = now;
+    if (!message.empty())
+        a.message = message;
+    if (to == JobState::Queued && a.queued.empty())
+        a.queued = now;
+    if (to == JobState::Running && a.started.empty())
+        a.started = now;
+    if (protocol::is_terminal(to))
+        a.ended = now;
     // Saved before anyone hears of it (fsynced, except the launch states: see JobStore::save).
     store_.save(e.job, to != JobState::Starting && to != JobState::Running);
     json ev{{"type", protocol::kEventState}, {"state", protocol::to_string(to)}, {"attempt", a.n}};
-    if (!message.empty()) ev["message"] = message;
-    if (a.exit_code) ev["exit_code"] = *a.exit_code;
-    if (a.signal) ev["signal"] = *a.signal;
+    if (!message.empty())
+        ev["message"] = message;
+    if (a.exit_code)
+        ev["exit_code"] = *a.exit_code;
+    if (a.signal)
+        ev["signal"] = *a.signal;
     append_event(e, ev);
     spdlog::info("job {}: {} (attempt {}){}{}", e.job.id, protocol::to_string(to), a.n,
                  message.empty() ? "" : ": ", message);
@@ -123,11 +146,13 @@ void Server::schedule() {
         }
     }
     std::sort(queued.begin(), queued.end(), [](const JobEntry* a, const JobEntry* b) {
-        return std::tie(a->job.current().queued, a->job.id) < std::tie(b->job.current().queued, b->job.id);
+        return std::tie(a->job.current().queued, a->job.id) <
+               std::tie(b->job.current().queued, b->job.id);
     });
     for (JobEntry* e : queued) {
         const int need = e->job.spec.cores();
-        if (running >= cfg_.max_jobs || cores + need > cfg_.max_cores) break;
+        if (running >= cfg_.max_jobs || cores + need > cfg_.max_cores)
+            break;
         launch(*e);
         ++running;
         cores += need;
@@ -160,7 +185,8 @@ void Server::launch(JobEntry& e) {
         spec.job_id = id;
         spec.attempt = a.n;
         protocol::SolverCommand cmd{cfg_.mpirun.string(), cfg_.solver.string(), cfg_.mpirun_args};
-        spec.argv = protocol::solver_argv(cmd, e.job.spec, store_.input_dir(id), results, a.restart, true);
+        spec.argv =
+            protocol::solver_argv(cmd, e.job.spec, store_.input_dir(id), results, a.restart, true);
         spec.env = {"OMP_NUM_THREADS=" + std::to_string(e.job.spec.threads)};
         spec.attempt_dir = dir;
         spec.work_dir = store_.job_dir(id);
@@ -179,7 +205,8 @@ void Server::launch(JobEntry& e) {
 // Following an attempt
 
 void Server::start_following(JobEntry& e) {
-    if (e.following) return;
+    if (e.following)
+        return;
     const std::string& id = e.job.id;
     const int n = e.job.current().n;
     struct W {
@@ -198,7 +225,8 @@ void Server::start_following(JobEntry& e) {
             e.watches.push_back(wd);
             watch_job_[wd] = id;
         } else {
-            spdlog::warn("job {}: cannot watch {}: {} (polling it)", id, w.path.string(), std::strerror(errno));
+            spdlog::warn("job {}: cannot watch {}: {} (polling it)", id, w.path.string(),
+                         std::strerror(errno));
         }
     }
     e.following = true;
@@ -217,24 +245,29 @@ void Server::handle_inotify() {
     alignas(inotify_event) char buf[16384];
     while (true) {
         const ssize_t n = ::read(inotify_.get(), buf, sizeof buf);
-        if (n <= 0) break;
+        if (n <= 0)
+            break;
         for (char* p = buf; p < buf + n;) {
             const auto* ev = reinterpret_cast<const inotify_event*>(p);
             p += sizeof(inotify_event) + ev->len;
             if (ev->mask & IN_Q_OVERFLOW) {
-                for (auto& [id, e] : jobs_) e.dirty = e.following;
+                for (auto& [id, e] : jobs_)
+                    e.dirty = e.following;
                 continue;
             }
             const auto it = watch_job_.find(ev->wd);
-            if (it == watch_job_.end()) continue;
+            if (it == watch_job_.end())
+                continue;
             if (ev->mask & IN_IGNORED) {
                 watch_job_.erase(it);
                 continue;
             }
             const std::string name = ev->len ? ev->name : "";
             // history.csv and run.json change often and matter only at the end.
-            if (name == "history.csv" || name == "run.json" || name.ends_with(".tmp")) continue;
-            if (auto j = jobs_.find(it->second); j != jobs_.end()) j->second.dirty = true;
+            if (name == "history.csv" || name == "run.json" || name.ends_with(".tmp"))
+                continue;
+            if (auto j = jobs_.find(it->second); j != jobs_.end())
+                j->second.dirty = true;
         }
     }
 }
@@ -245,17 +278,20 @@ void Server::read_progress(JobEntry& e, bool flush_all) {
     std::size_t used = 0;
     while (true) {
         const std::size_t nl = data.find('\n', used);
-        if (nl == std::string::npos) break;
+        if (nl == std::string::npos)
+            break;
         const std::string line = data.substr(used, nl - used);
         used = nl + 1;
         const auto j = json::parse(line, nullptr, false);
-        if (!j.is_object() || !j.contains("step")) continue;
+        if (!j.is_object() || !j.contains("step"))
+            continue;
         json ev{{"type", protocol::kEventProgress},
                 {"attempt", e.job.current().n},
                 {"offset", e.progress_offset + std::int64_t(used)}};
-        for (const char* k : {"step", "steps", "time", "fraction", "wall", "particle_steps_per_s", "eta",
-                              "kinetic_energy", "broken_bonds"}) {
-            if (j.contains(k) && j[k].is_number()) ev[k] = j[k];
+        for (const char* k : {"step", "steps", "time", "fraction", "wall", "particle_steps_per_s",
+                              "eta", "kinetic_energy", "broken_bonds"}) {
+            if (j.contains(k) && j[k].is_number())
+                ev[k] = j[k];
         }
         e.pending_progress = ev;
     }
@@ -277,19 +313,27 @@ void Server::read_logs(JobEntry& e, bool flush_all) {
         std::size_t used = 0;
         auto emit = [&](std::string line) {
             if (e.log_events < kMaxLogEvents) {
-                if (line.size() > kMaxLogLine) line = line.substr(0, kMaxLogLine) + "…";
-                append_event(e, {{"type", protocol::kEventLog}, {"attempt", n}, {"stream", stream},
-                                 {"line", line}, {"offset", e.log_offset[s] + std::int64_t(used)}});
-            } else if (e.log_events == kMaxLogEvents) {
-                append_event(e, {{"type", protocol::kEventLog}, {"attempt", n}, {"stream", stream},
-                                 {"line", "[more output only in the log file: dlsm logs " + e.job.id + "]"},
+                if (line.size() > kMaxLogLine)
+                    line = line.substr(0, kMaxLogLine) + "…";
+                append_event(e, {{"type", protocol::kEventLog},
+                                 {"attempt", n},
+                                 {"stream", stream},
+                                 {"line", line},
                                  {"offset", e.log_offset[s] + std::int64_t(used)}});
+            } else if (e.log_events == kMaxLogEvents) {
+                append_event(
+                    e, {{"type", protocol::kEventLog},
+                        {"attempt", n},
+                        {"stream", stream},
+                        {"line", "[more output only in the log file: dlsm logs " + e.job.id + "]"},
+                        {"offset", e.log_offset[s] + std::int64_t(used)}});
             }
             ++e.log_events;
         };
         while (true) {
             const std::size_t nl = data.find('\n', used);
-            if (nl == std::string::npos) break;
+            if (nl == std::string::npos)
+                break;
             std::string line = e.log_partial[s] + data.substr(used, nl - used);
             e.log_partial[s].clear();
             used = nl + 1;
@@ -315,7 +359,8 @@ void Server::scan_results(JobEntry& e, bool attempt_over) {
 }
 
 void Server::check_attempt(JobEntry& e) {
-    if (!e.following) return;
+    if (!e.following)
+        return;
     Attempt& a = e.job.current();
     read_logs(e, false);
     read_progress(e, false);
@@ -334,7 +379,8 @@ void Server::check_attempt(JobEntry& e) {
     const std::int64_t now = unix_ms();
     switch (ob.kind) {
     case Observation::Kind::NotStarted:
-        end_attempt(e, e.job.state() == JobState::Cancelling ? JobState::Cancelled : JobState::Failed,
+        end_attempt(e,
+                    e.job.state() == JobState::Cancelling ? JobState::Cancelled : JobState::Failed,
                     "the shepherd did not start (see the job's logs)");
         return;
     case Observation::Kind::Starting:
@@ -348,7 +394,8 @@ void Server::check_attempt(JobEntry& e) {
         if (a.state == JobState::Cancelling) {
             if (e.kill_after_ms && now >= e.kill_after_ms) {
                 const int n = backend_->kill_all(store_.attempt_dir(e.job.id, a.n));
-                if (n > 0) spdlog::warn("job {}: grace period over: SIGKILL to {} processes", e.job.id, n);
+                if (n > 0)
+                    spdlog::warn("job {}: grace period over: SIGKILL to {} processes", e.job.id, n);
             } else {
                 // Again on every look: ranks that started after the first signal get it too.
                 backend_->terminate(store_.attempt_dir(e.job.id, a.n));
@@ -361,7 +408,8 @@ void Server::check_attempt(JobEntry& e) {
         a.exit_code = ob.exit.exit_code;
         a.signal = ob.exit.signal;
         const bool cancelling = a.state == JobState::Cancelling;
-        const bool ok = ob.exit.exit_code && *ob.exit.exit_code == kSolveCompleted && ob.exit.message.empty();
+        const bool ok =
+            ob.exit.exit_code && *ob.exit.exit_code == kSolveCompleted && ob.exit.message.empty();
         if (ok) {
             end_attempt(e, JobState::Completed, "");
         } else if (cancelling) {
@@ -370,7 +418,8 @@ void Server::check_attempt(JobEntry& e) {
             std::string why = exit_description(ob.exit);
             // (a diverged run wrote run.json just before it exited: its message is this run's)
             if (ob.exit.exit_code && *ob.exit.exit_code == kSolveDiverged) {
-                if (const std::string m = run_failure(store_.results_dir(e.job.id)); !m.empty()) why += ": " + m;
+                if (const std::string m = run_failure(store_.results_dir(e.job.id)); !m.empty())
+                    why += ": " + m;
             }
             end_attempt(e, JobState::Failed, why);
         }
@@ -380,7 +429,8 @@ void Server::check_attempt(JobEntry& e) {
         record();
         // Whatever is left of the session must not run on unobserved.
         backend_->kill_all(store_.attempt_dir(e.job.id, a.n));
-        end_attempt(e, a.state == JobState::Cancelling ? JobState::Cancelled : JobState::Failed, ob.message);
+        end_attempt(e, a.state == JobState::Cancelling ? JobState::Cancelled : JobState::Failed,
+                    ob.message);
         return;
     }
     }
@@ -399,29 +449,35 @@ void Server::end_attempt(JobEntry& e, JobState to, const std::string& message) {
 // Uploads
 
 void Server::pump_upload(JobEntry& e) {
-    if (!e.upload || e.upload->peer.empty() || e.validating) return;
+    if (!e.upload || e.upload->peer.empty() || e.validating)
+        return;
     const auto requests = e.upload->next_requests();
     for (auto h : requests) {
         h["job"] = e.job.id;
         send(e.upload->peer, protocol::Message(Type::UploadGet, h));
     }
-    if (!requests.empty()) e.upload->last_request_ms = unix_ms();
+    if (!requests.empty())
+        e.upload->last_request_ms = unix_ms();
 }
 
 void Server::start_validation(JobEntry& e) {
-    if (e.validating) return;
+    if (e.validating)
+        return;
     e.validating = true;
     validator_->submit(e.job.id, store_.input_dir(e.job.id));
 }
 
 void Server::validation_done(JobEntry& e, bool valid, const std::string& message) {
     e.validating = false;
-    if (e.job.state() != JobState::Uploading) return;
+    if (e.job.state() != JobState::Uploading)
+        return;
     const std::string peer = e.upload ? e.upload->peer : std::string();
     if (valid) {
         transition(e, JobState::Queued);
         e.upload.reset();
-        if (!peer.empty()) send(peer, protocol::Message(Type::UploadDone, {{"job", e.job.id}, {"state", "queued"}}));
+        if (!peer.empty())
+            send(peer,
+                 protocol::Message(Type::UploadDone, {{"job", e.job.id}, {"state", "queued"}}));
         return;
     }
     e.upload.reset();
@@ -430,8 +486,8 @@ void Server::validation_done(JobEntry& e, bool valid, const std::string& message
     make_private_dir(store_.input_dir(e.job.id));
     transition(e, JobState::Rejected, "invalid model: " + message);
     if (!peer.empty()) {
-        send_error(peer, ProtocolError(Code::InvalidModel, "invalid model: " + message), std::nullopt,
-                   {{"job", e.job.id}});
+        send_error(peer, ProtocolError(Code::InvalidModel, "invalid model: " + message),
+                   std::nullopt, {{"job", e.job.id}});
     }
 }
 
@@ -443,20 +499,23 @@ void Server::housekeeping() {
     std::vector<std::string> expired;
     for (auto& [id, e] : jobs_) {
         if (e.job.state() == JobState::Uploading && e.upload) {
-            if (e.upload->in_flight() > 0 && now - e.upload->last_request_ms > 30000) e.upload->reset_in_flight();
+            if (e.upload->in_flight() > 0 && now - e.upload->last_request_ms > 30000)
+                e.upload->reset_in_flight();
             if (!e.validating && now - e.upload->last_activity_ms > cfg_.upload_timeout_s * 1000) {
                 e.upload.reset();
                 std::error_code ec;
                 fs::remove_all(store_.input_dir(id), ec);
                 make_private_dir(store_.input_dir(id));
                 transition(e, JobState::Rejected,
-                           "upload abandoned: no data for " + std::to_string(cfg_.upload_timeout_s) + " s");
+                           "upload abandoned: no data for " +
+                               std::to_string(cfg_.upload_timeout_s) + " s");
             }
         }
         const std::string finished = e.job.finished();
         if (!finished.empty()) {
             // ISO-8601 UTC strings of one format order like the times they name.
-            if (utc_iso(now - cfg_.retention_s * 1000) > finished) expired.push_back(id);
+            if (utc_iso(now - cfg_.retention_s * 1000) > finished)
+                expired.push_back(id);
         }
     }
     for (const auto& id : expired) {
@@ -469,13 +528,15 @@ void Server::housekeeping() {
 
 void Server::remove_job(const std::string& id) {
     auto it = jobs_.find(id);
-    if (it == jobs_.end()) return;
+    if (it == jobs_.end())
+        return;
     JobEntry& e = it->second;
     stop_following(e);
     validator_->forget(id);
     for (auto p = parked_.begin(); p != parked_.end();) {
         if (p->job == id) {
-            send_error(p->routing, ProtocolError(Code::UnknownJob, "job " + id + " was closed"), p->req);
+            send_error(p->routing, ProtocolError(Code::UnknownJob, "job " + id + " was closed"),
+                       p->req);
             p = parked_.erase(p);
         } else {
             ++p;
@@ -497,7 +558,8 @@ void Server::serve_parked(bool expire_only) {
     for (auto p = parked_.begin(); p != parked_.end();) {
         auto j = jobs_.find(p->job);
         if (j == jobs_.end()) {
-            send_error(p->routing, ProtocolError(Code::UnknownJob, "job " + p->job + " was closed"), p->req);
+            send_error(p->routing, ProtocolError(Code::UnknownJob, "job " + p->job + " was closed"),
+                       p->req);
             p = parked_.erase(p);
             continue;
         }
@@ -513,7 +575,8 @@ void Server::serve_parked(bool expire_only) {
         } catch (const std::exception& ex) {
             done = true;
             spdlog::error("job {}: events request {} failed: {}", p->job, p->req, ex.what());
-            send_error(p->routing, ProtocolError(Code::Internal, "reading the events failed"), p->req);
+            send_error(p->routing, ProtocolError(Code::Internal, "reading the events failed"),
+                       p->req);
         }
         p = done ? parked_.erase(p) : std::next(p);
     }
@@ -532,15 +595,17 @@ void Server::reply_events(const Parked& p, JobEntry& e) {
         events.push_back(std::move(ev));
     }
     const std::int64_t last = e.journal->last();
-    if (!more && !events.empty()) more = events.back()["seq"].get<std::int64_t>() < last;
-    send(p.routing, protocol::Message(Type::EventList, {{"req", p.req},
-                                                        {"job", e.job.id},
-                                                        {"events", events},
-                                                        {"last", last},
-                                                        {"more", more},
-                                                        {"state", protocol::to_string(e.job.state())},
-                                                        {"attempt", e.job.current().n},
-                                                        {"epoch", epoch_}}));
+    if (!more && !events.empty())
+        more = events.back()["seq"].get<std::int64_t>() < last;
+    send(p.routing,
+         protocol::Message(Type::EventList, {{"req", p.req},
+                                             {"job", e.job.id},
+                                             {"events", events},
+                                             {"last", last},
+                                             {"more", more},
+                                             {"state", protocol::to_string(e.job.state())},
+                                             {"attempt", e.job.current().n},
+                                             {"epoch", epoch_}}));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -560,17 +625,26 @@ json Server::summary(const JobEntry& e, bool detailed) const {
            {"cores", job.spec.cores()},
            {"message", a.message},
            {"events", e.journal ? e.journal->last() : 0},
-           {"results", {{"files", e.results.complete_files()}, {"bytes", e.results.complete_bytes()}}}};
+           {"results",
+            {{"files", e.results.complete_files()}, {"bytes", e.results.complete_bytes()}}}};
     json progress = e.pending_progress ? *e.pending_progress : e.last_progress;
     j["progress"] = progress.is_object() ? progress : json();
-    if (e.upload) j["upload"] = {{"received", e.upload->received()}, {"total", e.upload->total()}};
-    if (!detailed) return j;
+    if (e.upload)
+        j["upload"] = {{"received", e.upload->received()}, {"total", e.upload->total()}};
+    if (!detailed)
+        return j;
     j["input_bytes"] = job.input_bytes();
     json attempts = json::array();
     for (const auto& x : job.attempts) {
-        json t{{"n", x.n},          {"state", protocol::to_string(x.state)}, {"restart", x.restart},
-               {"queued", x.queued}, {"started", x.started},                 {"ended", x.ended},
-               {"message", x.message}, {"shepherd_pid", x.shepherd_pid},     {"sid", x.sid},
+        json t{{"n", x.n},
+               {"state", protocol::to_string(x.state)},
+               {"restart", x.restart},
+               {"queued", x.queued},
+               {"started", x.started},
+               {"ended", x.ended},
+               {"message", x.message},
+               {"shepherd_pid", x.shepherd_pid},
+               {"sid", x.sid},
                {"mpirun_pid", x.mpirun_pid}};
         t["from_step"] = x.from_step ? json(*x.from_step) : json();
         t["exit_code"] = x.exit_code ? json(*x.exit_code) : json();
@@ -584,7 +658,8 @@ json Server::summary(const JobEntry& e, bool detailed) const {
 std::int64_t Server::used_quota(const std::string& user) const {
     std::int64_t n = 0;
     for (const auto& [id, e] : jobs_) {
-        if (e.job.owner == user && e.job.state() != JobState::Rejected) n += e.job.input_bytes();
+        if (e.job.owner == user && e.job.state() != JobState::Rejected)
+            n += e.job.input_bytes();
     }
     return n;
 }
@@ -592,30 +667,35 @@ std::int64_t Server::used_quota(const std::string& user) const {
 void Server::check_job_limits(const std::string& user, bool new_job) const {
     int total = 0, waiting = 0;
     for (const auto& [id, e] : jobs_) {
-        if (e.job.owner != user) continue;
+        if (e.job.owner != user)
+            continue;
         ++total;
-        if (e.job.state() == JobState::Uploading || e.job.state() == JobState::Queued) ++waiting;
+        if (e.job.state() == JobState::Uploading || e.job.state() == JobState::Queued)
+            ++waiting;
     }
     if (new_job && total >= cfg_.max_user_jobs) {
-        throw ProtocolError(Code::QuotaExceeded, user + " has " + std::to_string(total) +
-                                                     " jobs; the daemon keeps at most " +
-                                                     std::to_string(cfg_.max_user_jobs) +
-                                                     " per user (--max-user-jobs): close finished jobs "
-                                                     "(`dlsm close JOB`) first");
+        throw ProtocolError(Code::QuotaExceeded,
+                            user + " has " + std::to_string(total) +
+                                " jobs; the daemon keeps at most " +
+                                std::to_string(cfg_.max_user_jobs) +
+                                " per user (--max-user-jobs): close finished jobs "
+                                "(`dlsm close JOB`) first");
     }
     if (waiting >= cfg_.max_user_queued) {
-        throw ProtocolError(Code::QuotaExceeded, user + " has " + std::to_string(waiting) +
-                                                     " jobs waiting (uploading or queued); at most " +
-                                                     std::to_string(cfg_.max_user_queued) +
-                                                     " may wait per user (--max-user-queued): let them start "
-                                                     "or cancel some first");
+        throw ProtocolError(Code::QuotaExceeded,
+                            user + " has " + std::to_string(waiting) +
+                                " jobs waiting (uploading or queued); at most " +
+                                std::to_string(cfg_.max_user_queued) +
+                                " may wait per user (--max-user-queued): let them start "
+                                "or cancel some first");
     }
 }
 
 std::int64_t Server::reserved_upload_bytes() const {
     std::int64_t n = 0;
     for (const auto& [id, e] : jobs_) {
-        if (e.upload) n += e.upload->total() - e.upload->received();
+        if (e.upload)
+            n += e.upload->total() - e.upload->received();
     }
     return n;
 }

@@ -42,7 +42,8 @@ std::uint64_t req_of(const HeaderReader& r) {
 
 void no_payload(const protocol::Message& m) {
     if (!m.payload.empty()) {
-        throw ProtocolError(Code::Malformed, std::string(protocol::to_string(m.type)) + " takes no payload frame");
+        throw ProtocolError(Code::Malformed,
+                            std::string(protocol::to_string(m.type)) + " takes no payload frame");
     }
 }
 
@@ -50,21 +51,33 @@ void no_payload(const protocol::Message& m) {
 
 void Server::dispatch(const std::string& routing, const std::string& user, protocol::Message& m) {
     switch (m.type) {
-    case Type::Ping: return on_ping(routing, user, m);
-    case Type::Submit: return on_submit(routing, user, m);
-    case Type::UploadChunk: return on_upload_chunk(routing, user, m);
-    case Type::List: return on_list(routing, user, m);
-    case Type::Status: return on_status(routing, user, m);
-    case Type::Events: return on_events(routing, user, m);
+    case Type::Ping:
+        return on_ping(routing, user, m);
+    case Type::Submit:
+        return on_submit(routing, user, m);
+    case Type::UploadChunk:
+        return on_upload_chunk(routing, user, m);
+    case Type::List:
+        return on_list(routing, user, m);
+    case Type::Status:
+        return on_status(routing, user, m);
+    case Type::Events:
+        return on_events(routing, user, m);
     case Type::Cancel:
     case Type::Restart:
-    case Type::Close: return on_mutation(routing, user, m);
-    case Type::Manifest: return on_manifest(routing, user, m);
-    case Type::ChunkGet: return on_chunk_get(routing, user, m);
-    case Type::LogRead: return on_log_read(routing, user, m);
-    case Type::Shutdown: return on_shutdown(routing, user, m);
+    case Type::Close:
+        return on_mutation(routing, user, m);
+    case Type::Manifest:
+        return on_manifest(routing, user, m);
+    case Type::ChunkGet:
+        return on_chunk_get(routing, user, m);
+    case Type::LogRead:
+        return on_log_read(routing, user, m);
+    case Type::Shutdown:
+        return on_shutdown(routing, user, m);
     default:
-        throw ProtocolError(Code::UnknownType, std::string("\"") + protocol::to_string(m.type) + "\" is not a request");
+        throw ProtocolError(Code::UnknownType, std::string("\"") + protocol::to_string(m.type) +
+                                                   "\" is not a request");
     }
 }
 
@@ -73,30 +86,41 @@ JobEntry& Server::owned_job(const std::string& user, const HeaderReader& r) {
     protocol::check_job_id(id, r.path_of("job"));
     const auto it = jobs_.find(id);
     if (it == jobs_.end() || it->second.job.owner != user) {
-        throw ProtocolError(Code::UnknownJob, "no job " + id + " (see `dlsm list`)", r.path_of("job"));
+        throw ProtocolError(Code::UnknownJob, "no job " + id + " (see `dlsm list`)",
+                            r.path_of("job"));
     }
     return it->second;
 }
 
-void Server::on_ping(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_ping(const std::string& routing, const std::string& user,
+                     const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = r.opt_integer("req", 0, std::int64_t(1) << 53);
     r.finish();
     no_payload(m);
-    json h{{"epoch", epoch_},       {"pid", ::getpid()},          {"version", DLSM_VERSION},
-           {"protocol", protocol::kVersion}, {"user", user},       {"started", utc_iso(started_ms_)},
-           {"endpoint", endpoint_}, {"backend", backend_->name()}, {"max_jobs", cfg_.max_jobs},
+    json h{{"epoch", epoch_},
+           {"pid", ::getpid()},
+           {"version", DLSM_VERSION},
+           {"protocol", protocol::kVersion},
+           {"user", user},
+           {"started", utc_iso(started_ms_)},
+           {"endpoint", endpoint_},
+           {"backend", backend_->name()},
+           {"max_jobs", cfg_.max_jobs},
            {"max_cores", cfg_.max_cores}};
-    if (req) h["req"] = *req;
+    if (req)
+        h["req"] = *req;
     send(routing, protocol::Message(Type::Pong, h));
 }
 
 // submit: the job exists on disk (state uploading) before the reply; then the daemon pulls the
 // files with upload_get requests. A retried submit (same client and key) resumes the upload or
 // reports the job's state; with another request behind the same key it is refused.
-void Server::on_submit(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_submit(const std::string& routing, const std::string& user,
+                       const protocol::Message& m) {
     const auto req = protocol::request_id_of(m.header);
-    if (!req) HeaderReader(m.header).integer("req", 0, std::int64_t(1) << 53); // throws naming req
+    if (!req)
+        HeaderReader(m.header).integer("req", 0, std::int64_t(1) << 53); // throws naming req
     no_payload(m);
     const protocol::SubmitRequest q = protocol::parse_submit(m.header);
     const std::string fp = protocol::fingerprint(q);
@@ -105,12 +129,16 @@ void Server::on_submit(const std::string& routing, const std::string& user, cons
     if (const auto k = submit_keys_.find(key); k != submit_keys_.end()) {
         JobEntry& e = jobs_.at(k->second);
         if (e.job.fingerprint != fp) {
-            throw ProtocolError(Code::KeyConflict, "idempotency key " + q.key + " was used for job " +
-                                                       e.job.id + " with another model or options",
+            throw ProtocolError(Code::KeyConflict,
+                                "idempotency key " + q.key + " was used for job " + e.job.id +
+                                    " with another model or options",
                                 "header.key");
         }
-        json h{{"req", *req}, {"job", e.job.id}, {"state", protocol::to_string(e.job.state())},
-               {"duplicate", true}, {"message", e.job.current().message}};
+        json h{{"req", *req},
+               {"job", e.job.id},
+               {"state", protocol::to_string(e.job.state())},
+               {"duplicate", true},
+               {"message", e.job.current().message}};
         if (e.upload) {
             e.upload->peer = routing;
             e.upload->reset_in_flight();
@@ -130,27 +158,30 @@ void Server::on_submit(const std::string& routing, const std::string& user, cons
     if (q.spec.cores() > cfg_.max_cores) {
         throw ProtocolError(Code::ExceedsLimits,
                             "the job needs " + std::to_string(q.spec.cores()) + " cores (" +
-                                std::to_string(q.spec.ranks) + " ranks x " + std::to_string(q.spec.threads) +
-                                " threads); this daemon runs at most " + std::to_string(cfg_.max_cores) +
-                                " (dlsmd --max-cores)",
+                                std::to_string(q.spec.ranks) + " ranks x " +
+                                std::to_string(q.spec.threads) +
+                                " threads); this daemon runs at most " +
+                                std::to_string(cfg_.max_cores) + " (dlsmd --max-cores)",
                             "header.spec");
     }
     check_job_limits(user, true);
     std::int64_t total = 0;
-    for (const auto& f : q.files) total += f.size;
+    for (const auto& f : q.files)
+        total += f.size;
     if (cfg_.quota_bytes > 0 && used_quota(user) + total > cfg_.quota_bytes) {
         throw ProtocolError(Code::QuotaExceeded,
-                            "the model has " + std::to_string(total) + " bytes; " + user + " already uses " +
-                                std::to_string(used_quota(user)) + " of a quota of " +
-                                std::to_string(cfg_.quota_bytes) +
+                            "the model has " + std::to_string(total) + " bytes; " + user +
+                                " already uses " + std::to_string(used_quota(user)) +
+                                " of a quota of " + std::to_string(cfg_.quota_bytes) +
                                 " bytes: close finished jobs (`dlsm close JOB`) to free it");
     }
     const std::int64_t free = free_bytes(cfg_.state_dir) - reserved_upload_bytes();
     if (total > free - cfg_.min_free_bytes) {
         throw ProtocolError(Code::NoSpace, "the model has " + std::to_string(total) +
-                                               " bytes; the daemon's disk has " + std::to_string(std::max<std::int64_t>(free, 0)) +
-                                               " bytes free and keeps " + std::to_string(cfg_.min_free_bytes) +
-                                               " in reserve");
+                                               " bytes; the daemon's disk has " +
+                                               std::to_string(std::max<std::int64_t>(free, 0)) +
+                                               " bytes free and keeps " +
+                                               std::to_string(cfg_.min_free_bytes) + " in reserve");
     }
 
     Job job;
@@ -189,7 +220,8 @@ void Server::on_submit(const std::string& routing, const std::string& user, cons
     }
 }
 
-void Server::on_upload_chunk(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_upload_chunk(const std::string& routing, const std::string& user,
+                             const protocol::Message& m) {
     HeaderReader r(m.header);
     r.opt_integer("req", 0, std::int64_t(1) << 53);
     JobEntry& e = owned_job(user, r);
@@ -201,11 +233,13 @@ void Server::on_upload_chunk(const std::string& routing, const std::string& user
         throw ProtocolError(Code::Malformed, "upload_chunk carries exactly one payload frame");
     }
     if (!e.upload || e.validating) {
-        throw ProtocolError(Code::InvalidState,
-                            "job " + e.job.id + " is " + protocol::to_string(e.job.state()) + ": it takes no upload");
+        throw ProtocolError(Code::InvalidState, "job " + e.job.id + " is " +
+                                                    protocol::to_string(e.job.state()) +
+                                                    ": it takes no upload");
     }
     const auto result = e.upload->accept(path, offset, m.payload[0]);
-    if (result == Upload::Result::Ignored) return; // a late or repeated chunk
+    if (result == Upload::Result::Ignored)
+        return; // a late or repeated chunk
     e.upload->peer = routing;
     e.upload->last_activity_ms = unix_ms();
     if (result == Upload::Result::Mismatch) {
@@ -214,10 +248,12 @@ void Server::on_upload_chunk(const std::string& routing, const std::string& user
         std::error_code ec;
         fs::remove_all(store_.input_dir(e.job.id), ec);
         make_private_dir(store_.input_dir(e.job.id));
-        const std::string message = bad + ": the bytes received do not have the SHA-256 announced in the "
-                                          "manifest (did the file change during the upload?)";
+        const std::string message = bad +
+                                    ": the bytes received do not have the SHA-256 announced in the "
+                                    "manifest (did the file change during the upload?)";
         transition(e, JobState::Rejected, message);
-        send_error(routing, ProtocolError(Code::ChecksumMismatch, message), std::nullopt, {{"job", e.job.id}});
+        send_error(routing, ProtocolError(Code::ChecksumMismatch, message), std::nullopt,
+                   {{"job", e.job.id}});
         return;
     }
     if (e.upload->done()) {
@@ -227,7 +263,8 @@ void Server::on_upload_chunk(const std::string& routing, const std::string& user
     }
 }
 
-void Server::on_list(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_list(const std::string& routing, const std::string& user,
+                     const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     const std::string after = r.opt_string("after", 0, 64).value_or("");
@@ -238,7 +275,8 @@ void Server::on_list(const std::string& routing, const std::string& user, const 
     std::size_t bytes = 0;
     bool more = false;
     for (auto it = jobs_.upper_bound(after); it != jobs_.end(); ++it) {
-        if (it->second.job.owner != user) continue;
+        if (it->second.job.owner != user)
+            continue;
         json s = summary(it->second, false);
         bytes += s.dump().size();
         if (bytes > kListBytes && !jobs.empty()) {
@@ -250,17 +288,20 @@ void Server::on_list(const std::string& routing, const std::string& user, const 
     send(routing, protocol::Message(Type::JobList, {{"req", req}, {"jobs", jobs}, {"more", more}}));
 }
 
-void Server::on_status(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_status(const std::string& routing, const std::string& user,
+                       const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     JobEntry& e = owned_job(user, r);
     r.finish();
     no_payload(m);
     admit(routing, user, kPageReplyBytes);
-    send(routing, protocol::Message(Type::JobStatus, {{"req", req}, {"job", summary(e, true)}, {"epoch", epoch_}}));
+    send(routing, protocol::Message(Type::JobStatus,
+                                    {{"req", req}, {"job", summary(e, true)}, {"epoch", epoch_}}));
 }
 
-void Server::on_events(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_events(const std::string& routing, const std::string& user,
+                       const protocol::Message& m) {
     HeaderReader r(m.header);
     Parked p;
     p.routing = routing;
@@ -270,7 +311,8 @@ void Server::on_events(const std::string& routing, const std::string& user, cons
     // `after` is a seq the client has seen: never beyond the journal's last event (the journal
     // only grows), so a larger value is a client's error, named, not a wait that never ends.
     p.after = r.integer("after", 0, std::max<std::int64_t>(e.journal->last(), 0));
-    p.max = std::size_t(r.opt_integer("max", 1, protocol::kMaxEventsPerReply).value_or(protocol::kMaxEventsPerReply));
+    p.max = std::size_t(r.opt_integer("max", 1, protocol::kMaxEventsPerReply)
+                            .value_or(protocol::kMaxEventsPerReply));
     const std::int64_t wait = r.opt_integer("wait_ms", 0, protocol::kMaxWaitMs).value_or(0);
     r.finish();
     no_payload(m);
@@ -285,7 +327,8 @@ void Server::on_events(const std::string& routing, const std::string& user, cons
 
 // cancel, restart, close: idempotent by (client, key); the reply is remembered on disk before
 // it is sent, so a retried request gets the same answer and acts once.
-void Server::on_mutation(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_mutation(const std::string& routing, const std::string& user,
+                         const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     const std::string client = r.string("client", 1, protocol::kMaxKeyBytes);
@@ -300,7 +343,8 @@ void Server::on_mutation(const std::string& routing, const std::string& user, co
     if (const auto rec = store_.find_key(user, client, key)) {
         if (rec->value("op", std::string()) != op || rec->value("job", std::string()) != job_id) {
             throw ProtocolError(Code::KeyConflict,
-                                "idempotency key " + key + " was used for another request", "header.key");
+                                "idempotency key " + key + " was used for another request",
+                                "header.key");
         }
         json h = rec->value("reply", json::object());
         h["req"] = req;
@@ -311,7 +355,8 @@ void Server::on_mutation(const std::string& routing, const std::string& user, co
     JobEntry& e = owned_job(user, r);
     json h = mutate(e, m.type);
     store_.save_key(user, client, key, {{"op", op}, {"job", job_id}, {"reply", h}});
-    if (m.type == Type::Close) remove_job(job_id);
+    if (m.type == Type::Close)
+        remove_job(job_id);
     h["req"] = req;
     h["duplicate"] = false;
     send(routing, protocol::Message(Type::Done, h));
@@ -329,25 +374,33 @@ json Server::mutate(JobEntry& e, Type op) {
             e.validating = false;
             transition(e, JobState::Cancelled, "cancelled during the upload");
             break;
-        case JobState::Queued: transition(e, JobState::Cancelled, "cancelled while queued"); break;
+        case JobState::Queued:
+            transition(e, JobState::Cancelled, "cancelled while queued");
+            break;
         case JobState::Starting:
         case JobState::Running:
             a.cancel_requested = utc_now();
-            transition(e, JobState::Cancelling, "cancel requested by " + e.job.owner); // intent first
+            transition(e, JobState::Cancelling,
+                       "cancel requested by " + e.job.owner); // intent first
             e.kill_after_ms = unix_ms() + std::int64_t(cfg_.cancel_grace_s * 1000);
             backend_->terminate(store_.attempt_dir(id, a.n));
             e.dirty = true;
             break;
-        case JobState::Cancelling: break;
+        case JobState::Cancelling:
+            break;
         default:
-            throw ProtocolError(Code::InvalidState, "job " + id + " is already " + state + ": nothing to cancel");
+            throw ProtocolError(Code::InvalidState,
+                                "job " + id + " is already " + state + ": nothing to cancel");
         }
-        return {{"job", id}, {"state", protocol::to_string(e.job.state())}, {"attempt", e.job.current().n}};
+        return {{"job", id},
+                {"state", protocol::to_string(e.job.state())},
+                {"attempt", e.job.current().n}};
     }
     if (op == Type::Restart) {
         if (!protocol::can_restart(a.state)) {
             throw ProtocolError(Code::InvalidState,
-                                "job " + id + " is " + state + ": only a failed or cancelled job can be restarted");
+                                "job " + id + " is " + state +
+                                    ": only a failed or cancelled job can be restarted");
         }
         check_job_limits(e.job.owner, false); // the restarted job waits in the queue
         Attempt next;
@@ -367,15 +420,19 @@ json Server::mutate(JobEntry& e, Type op) {
             for (const char* name : {"run.json", "history.csv", "progress.jsonl", "checkpoint"}) {
                 fs::remove_all(results / name, ec);
             }
-            for (const auto& f : fs::directory_iterator(results / "frames", ec)) fs::remove(f.path(), ec);
+            for (const auto& f : fs::directory_iterator(results / "frames", ec))
+                fs::remove(f.path(), ec);
             e.results.clear();
         }
         e.job.attempts.push_back(next);
         store_.save(e.job);
-        append_event(e, {{"type", protocol::kEventState}, {"state", "queued"}, {"attempt", next.n},
-                         {"message", next.restart ? "restart from the checkpoint at step " +
-                                                        std::to_string(*next.from_step)
-                                                  : std::string("restart from step 0 (no checkpoint)")}});
+        append_event(
+            e, {{"type", protocol::kEventState},
+                {"state", "queued"},
+                {"attempt", next.n},
+                {"message", next.restart ? "restart from the checkpoint at step " +
+                                               std::to_string(*next.from_step)
+                                         : std::string("restart from step 0 (no checkpoint)")}});
         spdlog::info("job {}: restart as attempt {}", id, next.n);
         json h{{"job", id}, {"state", "queued"}, {"attempt", next.n}};
         h["from_step"] = next.from_step ? json(*next.from_step) : json(0);
@@ -383,13 +440,15 @@ json Server::mutate(JobEntry& e, Type op) {
     }
     // Close
     if (!protocol::is_terminal(a.state)) {
-        throw ProtocolError(Code::InvalidState, "job " + id + " is " + state + ": cancel it first (dlsm cancel " + id + ")");
+        throw ProtocolError(Code::InvalidState, "job " + id + " is " + state +
+                                                    ": cancel it first (dlsm cancel " + id + ")");
     }
     spdlog::info("job {}: closed: deleting its files", id);
     return {{"job", id}, {"state", "closed"}};
 }
 
-void Server::on_manifest(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_manifest(const std::string& routing, const std::string& user,
+                         const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     JobEntry& e = owned_job(user, r);
@@ -401,7 +460,8 @@ void Server::on_manifest(const std::string& routing, const std::string& user, co
     std::size_t bytes = 0;
     bool more = false;
     for (const auto& f : e.results.manifest(store_.results_dir(e.job.id))) {
-        if (!after.empty() && f.path <= after) continue;
+        if (!after.empty() && f.path <= after)
+            continue;
         json j = protocol::to_json(f);
         bytes += j.dump().size();
         if (bytes > kListBytes && !files.empty()) {
@@ -422,7 +482,8 @@ void Server::on_manifest(const std::string& routing, const std::string& user, co
 }
 
 // chunk_get: stateless. The file must be a complete result whose hash is the one asked for.
-void Server::on_chunk_get(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_chunk_get(const std::string& routing, const std::string& user,
+                          const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     JobEntry& e = owned_job(user, r);
@@ -444,36 +505,47 @@ void Server::on_chunk_get(const std::string& routing, const std::string& user, c
     }
     if (f->sha256 != sha) {
         throw ProtocolError(Code::FileChanged,
-                            path + " has changed since that manifest (its SHA-256 is now " + f->sha256 + ")",
+                            path + " has changed since that manifest (its SHA-256 is now " +
+                                f->sha256 + ")",
                             "header.sha256");
     }
     if (offset + length > f->size) {
         throw ProtocolError(Code::InvalidField,
-                            "header.offset + length: " + std::to_string(offset + length) + " is beyond the end of " +
-                                path + " (" + std::to_string(f->size) + " bytes)",
+                            "header.offset + length: " + std::to_string(offset + length) +
+                                " is beyond the end of " + path + " (" + std::to_string(f->size) +
+                                " bytes)",
                             "header.length");
     }
     struct stat st {};
     const fs::path full = store_.results_dir(e.job.id) / path;
-    if (::lstat(full.c_str(), &st) != 0 || std::int64_t(st.st_size) != f->size || std::uint64_t(st.st_ino) != f->ino) {
+    if (::lstat(full.c_str(), &st) != 0 || std::int64_t(st.st_size) != f->size ||
+        std::uint64_t(st.st_ino) != f->ino) {
         e.dirty = true;
-        throw ProtocolError(Code::FileChanged, path + " has changed on the daemon; ask for the manifest again");
+        throw ProtocolError(Code::FileChanged,
+                            path + " has changed on the daemon; ask for the manifest again");
     }
     send_chunk(routing,
-               {{"req", req}, {"job", e.job.id}, {"path", path}, {"offset", offset}, {"length", length},
+               {{"req", req},
+                {"job", e.job.id},
+                {"path", path},
+                {"offset", offset},
+                {"length", length},
                 {"sha256", sha}},
                e.job.id, path, offset, length);
 }
 
-void Server::on_log_read(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_log_read(const std::string& routing, const std::string& user,
+                         const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     JobEntry& e = owned_job(user, r);
     const std::string stream = r.string("stream", 1, 16);
     if (stream != "stdout" && stream != "stderr") {
-        throw ProtocolError(Code::InvalidField, "header.stream: must be \"stdout\" or \"stderr\"", "header.stream");
+        throw ProtocolError(Code::InvalidField, "header.stream: must be \"stdout\" or \"stderr\"",
+                            "header.stream");
     }
-    const int attempt = int(r.opt_integer("attempt", 1, e.job.current().n).value_or(e.job.current().n));
+    const int attempt =
+        int(r.opt_integer("attempt", 1, e.job.current().n).value_or(e.job.current().n));
     const std::int64_t offset = r.integer("offset", 0, protocol::kMaxFileBytes);
     const std::int64_t max = r.opt_integer("max", 1, std::int64_t(protocol::kMaxChunkBytes))
                                  .value_or(std::int64_t(protocol::kMaxChunkBytes));
@@ -494,19 +566,26 @@ void Server::on_log_read(const std::string& routing, const std::string& user, co
         }
     }
     send(routing, protocol::Message(Type::LogData,
-                                    {{"req", req}, {"job", e.job.id}, {"attempt", attempt}, {"stream", stream},
-                                     {"offset", offset}, {"length", data.size()}, {"size", size},
+                                    {{"req", req},
+                                     {"job", e.job.id},
+                                     {"attempt", attempt},
+                                     {"stream", stream},
+                                     {"offset", offset},
+                                     {"length", data.size()},
+                                     {"size", size},
                                      {"state", protocol::to_string(e.job.state())},
                                      {"running", e.following && e.job.current().n == attempt}},
                                     {data}));
 }
 
-void Server::on_shutdown(const std::string& routing, const std::string& user, const protocol::Message& m) {
+void Server::on_shutdown(const std::string& routing, const std::string& user,
+                         const protocol::Message& m) {
     HeaderReader r(m.header);
     const auto req = req_of(r);
     r.finish();
     no_payload(m);
-    if (user != cfg_.user) throw ProtocolError(Code::UnknownType, "shutdown is for the daemon's own user");
+    if (user != cfg_.user)
+        throw ProtocolError(Code::UnknownType, "shutdown is for the daemon's own user");
     send(routing, protocol::Message(Type::Done, {{"req", req}, {"state", "stopping"}}));
     stop_ = true;
 }

@@ -52,13 +52,19 @@ void write_json(const fs::path& path, const nlohmann::json& j, bool sync) {
 }
 
 nlohmann::json shepherd_json(const ShepherdInfo& s, const char* state) {
-    return {{"pid", s.pid},           {"start_ticks", s.start_ticks}, {"sid", s.sid},
-            {"boot_id", s.boot_id},   {"mpirun_pid", s.mpirun_pid},   {"mpirun_pgid", s.mpirun_pgid},
-            {"state", state},         {"time", utc_now()}};
+    return {{"pid", s.pid},
+            {"start_ticks", s.start_ticks},
+            {"sid", s.sid},
+            {"boot_id", s.boot_id},
+            {"mpirun_pid", s.mpirun_pid},
+            {"mpirun_pgid", s.mpirun_pgid},
+            {"state", state},
+            {"time", utc_now()}};
 }
 
 void write_exit(const fs::path& dir, const ExitInfo& e) {
-    nlohmann::json j{{"finished", utc_now()}, {"message", e.message}, {"leftovers_killed", e.leftovers_killed}};
+    nlohmann::json j{
+        {"finished", utc_now()}, {"message", e.message}, {"leftovers_killed", e.leftovers_killed}};
     j["exit_code"] = e.exit_code ? nlohmann::json(*e.exit_code) : nlohmann::json();
     j["signal"] = e.signal ? nlohmann::json(*e.signal) : nlohmann::json();
     write_json(dir / "exit.json", j, true);
@@ -80,13 +86,16 @@ int sweep_session(pid_t self) {
         const auto procs = processes_in_session(::getsid(0));
         int others = 0;
         for (const auto& p : procs) {
-            if (p.pid == self) continue;
+            if (p.pid == self)
+                continue;
             ++others;
             ::kill(p.pid, SIGKILL);
         }
-        if (first) killed = others;
+        if (first)
+            killed = others;
         first = false;
-        if (others == 0) break;
+        if (others == 0)
+            break;
         // Killed processes become zombies of their parents (or of us): give them a moment.
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
@@ -108,23 +117,27 @@ int shepherd_main(const fs::path& dir, int lock_fd, const std::vector<std::strin
         return 1;
     }
     ::prctl(PR_SET_CHILD_SUBREAPER, 1);
-    if (lock_fd >= 0) ::fcntl(lock_fd, F_SETFD, FD_CLOEXEC);
+    if (lock_fd >= 0)
+        ::fcntl(lock_fd, F_SETFD, FD_CLOEXEC);
     struct sigaction sa {};
     sa.sa_handler = forward_signal;
     sigemptyset(&sa.sa_mask);
-    for (int sig : {SIGTERM, SIGINT, SIGHUP}) ::sigaction(sig, &sa, nullptr);
+    for (int sig : {SIGTERM, SIGINT, SIGHUP})
+        ::sigaction(sig, &sa, nullptr);
     ::signal(SIGPIPE, SIG_IGN);
 
     ShepherdInfo info;
     info.pid = ::getpid();
     info.sid = ::getsid(0);
     info.boot_id = boot_id();
-    if (const auto st = read_proc_stat(info.pid)) info.start_ticks = st->start_ticks;
+    if (const auto st = read_proc_stat(info.pid))
+        info.start_ticks = st->start_ticks;
     ExitInfo exit;
     try {
         // 2.
         write_json(dir / "shepherd.json", shepherd_json(info, "launching"), false);
-        if (argv.empty()) throw std::runtime_error("no command to run");
+        if (argv.empty())
+            throw std::runtime_error("no command to run");
         if (g_pending_signal) {
             exit.signal = int(g_pending_signal);
             exit.message = "stopped before mpirun was started";
@@ -133,17 +146,21 @@ int shepherd_main(const fs::path& dir, int lock_fd, const std::vector<std::strin
         }
         // 3. exec errors come back through a close-on-exec pipe.
         int pipe_fds[2];
-        if (::pipe2(pipe_fds, O_CLOEXEC) != 0) throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
+        if (::pipe2(pipe_fds, O_CLOEXEC) != 0)
+            throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
         std::vector<char*> args;
-        for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+        for (const auto& a : argv)
+            args.push_back(const_cast<char*>(a.c_str()));
         args.push_back(nullptr);
         const pid_t child = ::fork();
-        if (child < 0) throw std::runtime_error(std::string("fork: ") + std::strerror(errno));
+        if (child < 0)
+            throw std::runtime_error(std::string("fork: ") + std::strerror(errno));
         if (child == 0) {
             ::setpgid(0, 0);
             struct sigaction dfl {};
             dfl.sa_handler = SIG_DFL;
-            for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGPIPE}) ::sigaction(sig, &dfl, nullptr);
+            for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGPIPE})
+                ::sigaction(sig, &dfl, nullptr);
             sigset_t none;
             sigemptyset(&none);
             ::sigprocmask(SIG_SETMASK, &none, nullptr);
@@ -167,19 +184,23 @@ int shepherd_main(const fs::path& dir, int lock_fd, const std::vector<std::strin
         } else {
             g_mpirun_pgid = child;
             write_json(dir / "shepherd.json", shepherd_json(info, "running"), false);
-            if (g_pending_signal) ::kill(-child, int(g_pending_signal));
+            if (g_pending_signal)
+                ::kill(-child, int(g_pending_signal));
         }
         // 4.
         while (true) {
             int st = 0;
             const pid_t p = ::waitpid(-1, &st, 0);
             if (p < 0) {
-                if (errno == EINTR) continue;
+                if (errno == EINTR)
+                    continue;
                 break; // ECHILD: nothing left
             }
             if (p == child) {
-                if (WIFEXITED(st)) exit.exit_code = WEXITSTATUS(st);
-                if (WIFSIGNALED(st)) exit.signal = WTERMSIG(st);
+                if (WIFEXITED(st))
+                    exit.exit_code = WEXITSTATUS(st);
+                if (WIFSIGNALED(st))
+                    exit.signal = WTERMSIG(st);
                 break;
             }
         }

@@ -13,14 +13,14 @@
 namespace dlsm::server {
 
 struct SpawnOptions {
-    std::vector<std::string> argv;        // argv[0] is the program: a path, or a name in PATH
-    std::vector<std::string> env_add;     // "NAME=value", replacing the inherited NAME
+    std::vector<std::string> argv;    // argv[0] is the program: a path, or a name in PATH
+    std::vector<std::string> env_add; // "NAME=value", replacing the inherited NAME
     std::filesystem::path stdin_path = "/dev/null";
     std::filesystem::path stdout_path = "/dev/null"; // opened O_APPEND | O_CREAT, 0600
     std::filesystem::path stderr_path = "/dev/null";
-    std::filesystem::path work_dir;       // empty: the caller's
-    bool new_session = false;             // setsid(): own session and process group
-    int pass_fd = -1;                     // handed to the child as fd 3 (e.g. a held lock)
+    std::filesystem::path work_dir; // empty: the caller's
+    bool new_session = false;       // setsid(): own session and process group
+    int pass_fd = -1;               // handed to the child as fd 3 (e.g. a held lock)
 };
 
 // Starts the program; every other descriptor is closed in the child, signal mask and

@@ -22,7 +22,8 @@ using protocol::ProtocolError;
 namespace {
 
 bool ends_with(const std::string& s, const std::string& suffix) {
-    return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+    return s.size() >= suffix.size() &&
+           s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 struct Stat {
@@ -33,21 +34,24 @@ struct Stat {
 // A regular file (never a link) beneath the results folder.
 std::optional<Stat> stat_regular(const fs::path& path) {
     struct stat st {};
-    if (::lstat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return std::nullopt;
-    return Stat{std::int64_t(st.st_size), std::int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec,
+    if (::lstat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode))
+        return std::nullopt;
+    return Stat{std::int64_t(st.st_size),
+                std::int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec,
                 std::uint64_t(st.st_ino)};
 }
 
 } // namespace
 
 json to_event(const ResultFile& f) {
-    return {{"type", "result"},        {"path", f.path},     {"size", f.size},
-            {"sha256", f.sha256},      {"complete", f.complete}, {"mtime_ns", f.mtime_ns},
+    return {{"type", "result"},   {"path", f.path},         {"size", f.size},
+            {"sha256", f.sha256}, {"complete", f.complete}, {"mtime_ns", f.mtime_ns},
             {"ino", f.ino}};
 }
 
 bool is_frame_result(const std::string& rel) {
-    if (rel.rfind("frames/", 0) != 0) return false;
+    if (rel.rfind("frames/", 0) != 0)
+        return false;
     const std::string name = rel.substr(7);
     return !name.empty() && name.find('/') == std::string::npos && name.front() != '.' &&
            ends_with(name, ".h5");
@@ -63,7 +67,8 @@ bool is_growing_result(const std::string& rel) {
 void ResultTable::remember(const json& e) {
     ResultFile f;
     f.path = e.value("path", std::string());
-    if (!is_frame_result(f.path) && !is_growing_result(f.path)) return;
+    if (!is_frame_result(f.path) && !is_growing_result(f.path))
+        return;
     f.size = e.value("size", std::int64_t(0));
     f.sha256 = e.value("sha256", std::string());
     f.complete = e.value("complete", false) && protocol::is_sha256_hex(f.sha256);
@@ -77,9 +82,11 @@ std::vector<ResultFile> ResultTable::scan(const fs::path& dir, bool attempt_over
     std::error_code ec;
     for (const auto& e : fs::directory_iterator(dir / "frames", ec)) {
         const std::string rel = "frames/" + e.path().filename().string();
-        if (is_frame_result(rel)) names.push_back(rel);
+        if (is_frame_result(rel))
+            names.push_back(rel);
     }
-    for (const char* g : {"run.json", "history.csv", "progress.jsonl"}) names.emplace_back(g);
+    for (const char* g : {"run.json", "history.csv", "progress.jsonl"})
+        names.emplace_back(g);
 
     std::vector<ResultFile> changed;
     for (const auto& rel : names) {
@@ -109,7 +116,9 @@ std::vector<ResultFile> ResultTable::scan(const fs::path& dir, bool attempt_over
             }
             // The file may have changed while it was hashed: keep the entry only if not.
             const auto again = stat_regular(dir / rel);
-            if (!again || again->size != f.size || again->mtime_ns != f.mtime_ns || again->ino != f.ino) continue;
+            if (!again || again->size != f.size || again->mtime_ns != f.mtime_ns ||
+                again->ino != f.ino)
+                continue;
         }
         if (!final_now && it != files_.end() && !it->second.complete) {
             // A growing file that grew: not worth an event each time.
@@ -131,7 +140,8 @@ std::vector<protocol::FileEntry> ResultTable::manifest(const fs::path& dir) cons
         e.sha256 = f.complete ? f.sha256 : "";
         e.size = f.size;
         if (!f.complete) {
-            if (const auto st = stat_regular(dir / path)) e.size = st->size;
+            if (const auto st = stat_regular(dir / path))
+                e.size = st->size;
         }
         out.push_back(std::move(e));
     }
@@ -145,25 +155,29 @@ const ResultFile* ResultTable::find(const std::string& path) const {
 
 std::int64_t ResultTable::complete_bytes() const {
     std::int64_t n = 0;
-    for (const auto& [p, f] : files_) n += f.complete ? f.size : 0;
+    for (const auto& [p, f] : files_)
+        n += f.complete ? f.size : 0;
     return n;
 }
 
 std::size_t ResultTable::complete_files() const {
     std::size_t n = 0;
-    for (const auto& [p, f] : files_) n += f.complete;
+    for (const auto& [p, f] : files_)
+        n += f.complete;
     return n;
 }
 
-void read_result_chunk(int results_fd, const std::string& rel, std::int64_t offset, std::int64_t length,
-                       char* out) {
+void read_result_chunk(int results_fd, const std::string& rel, std::int64_t offset,
+                       std::int64_t length, char* out) {
     UniqueFd fd(open_beneath(results_fd, rel, O_RDONLY));
     if (!fd) {
-        throw ProtocolError(Code::NoSuchFile, rel + ": cannot be opened: " + std::strerror(errno), "path");
+        throw ProtocolError(Code::NoSuchFile, rel + ": cannot be opened: " + std::strerror(errno),
+                            "path");
     }
     const std::size_t got = pread_full(fd.get(), out, std::size_t(length), offset, rel);
     if (std::int64_t(got) != length) {
-        throw ProtocolError(Code::FileChanged, rel + ": the file is shorter than the manifest says");
+        throw ProtocolError(Code::FileChanged,
+                            rel + ": the file is shorter than the manifest says");
     }
 }
 
@@ -185,12 +199,15 @@ Upload::Upload(const fs::path& input_dir, const std::vector<protocol::FileEntry>
             have = std::min(part->size, e.size);
             // Re-hash the prefix held (a resumed upload).
             f.fd.reset(open_beneath(input_fd_.get(), e.path + ".part", O_RDWR));
-            if (!f.fd) throw Error(ErrorCode::Io, e.path + ".part: cannot reopen: " + std::strerror(errno));
+            if (!f.fd)
+                throw Error(ErrorCode::Io,
+                            e.path + ".part: cannot reopen: " + std::strerror(errno));
             std::string buf(1 << 20, '\0');
             for (std::int64_t at = 0; at < have;) {
-                const std::size_t n = pread_full(f.fd.get(), buf.data(),
-                                                 std::size_t(std::min<std::int64_t>(have - at, std::int64_t(buf.size()))),
-                                                 at, e.path + ".part");
+                const std::size_t n = pread_full(
+                    f.fd.get(), buf.data(),
+                    std::size_t(std::min<std::int64_t>(have - at, std::int64_t(buf.size()))), at,
+                    e.path + ".part");
                 if (n == 0) {
                     have = at;
                     break;
@@ -199,7 +216,8 @@ Upload::Upload(const fs::path& input_dir, const std::vector<protocol::FileEntry>
                 at += std::int64_t(n);
             }
             if (::ftruncate(f.fd.get(), off_t(have)) != 0) {
-                throw Error(ErrorCode::Io, e.path + ".part: cannot truncate: " + std::strerror(errno));
+                throw Error(ErrorCode::Io,
+                            e.path + ".part: cannot truncate: " + std::strerror(errno));
             }
         }
         index_[e.path] = files_.size();
@@ -209,7 +227,8 @@ Upload::Upload(const fs::path& input_dir, const std::vector<protocol::FileEntry>
     // Files whose bytes are all here (empty ones, or a .part complete before a crash) are
     // verified and finished now.
     for (std::size_t i = 0; i < files_.size(); ++i) {
-        if (window_.file_done(i) && !fs::exists(input_dir / files_[i].entry.path)) verify_and_finish(i);
+        if (window_.file_done(i) && !fs::exists(input_dir / files_[i].entry.path))
+            verify_and_finish(i);
     }
 }
 
@@ -217,28 +236,35 @@ std::vector<json> Upload::next_requests() {
     std::vector<json> out;
     while (auto r = window_.next()) {
         const auto& e = files_[r->file].entry;
-        out.push_back({{"path", e.path}, {"offset", r->offset}, {"length", r->length}, {"sha256", e.sha256}});
+        out.push_back(
+            {{"path", e.path}, {"offset", r->offset}, {"length", r->length}, {"sha256", e.sha256}});
     }
     return out;
 }
 
-Upload::Result Upload::accept(const std::string& path, std::int64_t offset, const std::string& data) {
+Upload::Result Upload::accept(const std::string& path, std::int64_t offset,
+                              const std::string& data) {
     const auto it = index_.find(path);
-    if (it == index_.end()) return Result::Ignored;
+    if (it == index_.end())
+        return Result::Ignored;
     const std::size_t i = it->second;
     const auto verdict = window_.accept(i, offset, std::int64_t(data.size()));
-    if (verdict != protocol::TransferWindow::Accept::Ok) return Result::Ignored;
+    if (verdict != protocol::TransferWindow::Accept::Ok)
+        return Result::Ignored;
     File& f = files_[i];
     if (!f.fd) {
         const std::string& name = f.entry.path;
         const auto slash = name.rfind('/');
-        if (slash != std::string::npos) make_dirs_beneath(input_fd_.get(), name.substr(0, slash));
+        if (slash != std::string::npos)
+            make_dirs_beneath(input_fd_.get(), name.substr(0, slash));
         f.fd.reset(open_beneath(input_fd_.get(), name + ".part", O_RDWR | O_CREAT));
-        if (!f.fd) throw Error(ErrorCode::Io, name + ".part: cannot create: " + std::strerror(errno));
+        if (!f.fd)
+            throw Error(ErrorCode::Io, name + ".part: cannot create: " + std::strerror(errno));
     }
     pwrite_all(f.fd.get(), data.data(), data.size(), offset, f.entry.path + ".part: cannot write");
     f.hash->update(data.data(), data.size());
-    if (window_.file_done(i) && !verify_and_finish(i)) return Result::Mismatch;
+    if (window_.file_done(i) && !verify_and_finish(i))
+        return Result::Mismatch;
     return Result::Accepted;
 }
 
@@ -251,8 +277,9 @@ bool Upload::verify_and_finish(std::size_t i) {
     f.fd.reset();
     const std::string& name = f.entry.path;
     const auto slash = name.rfind('/');
-    UniqueFd parent = slash == std::string::npos ? UniqueFd(::dup(input_fd_.get()))
-                                                 : make_dirs_beneath(input_fd_.get(), name.substr(0, slash));
+    UniqueFd parent = slash == std::string::npos
+                          ? UniqueFd(::dup(input_fd_.get()))
+                          : make_dirs_beneath(input_fd_.get(), name.substr(0, slash));
     const std::string base = slash == std::string::npos ? name : name.substr(slash + 1);
     ::unlinkat(parent.get(), (base + ".part").c_str(), 0);
     window_.restart_file(i);
@@ -261,25 +288,29 @@ bool Upload::verify_and_finish(std::size_t i) {
     return false;
 }
 
-// The file's bytes are verified: fsync, then rename "<name>.part" → "<name>" inside its folder (no path resolution beyond the
-// folder's descriptor), then fsync the folder.
+// The file's bytes are verified: fsync, then rename "<name>.part" → "<name>" inside its folder (no
+// path resolution beyond the folder's descriptor), then fsync the folder.
 void Upload::finish_file(std::size_t i) {
     File& f = files_[i];
     const std::string& name = f.entry.path;
     const auto slash = name.rfind('/');
-    UniqueFd parent = slash == std::string::npos ? UniqueFd(::dup(input_fd_.get()))
-                                                 : make_dirs_beneath(input_fd_.get(), name.substr(0, slash));
+    UniqueFd parent = slash == std::string::npos
+                          ? UniqueFd(::dup(input_fd_.get()))
+                          : make_dirs_beneath(input_fd_.get(), name.substr(0, slash));
     const std::string base = slash == std::string::npos ? name : name.substr(slash + 1);
     if (!f.fd) {
         // Empty file (never written): create its .part now.
         f.fd.reset(::openat(parent.get(), (base + ".part").c_str(),
                             O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0600));
-        if (!f.fd) throw Error(ErrorCode::Io, name + ".part: cannot create: " + std::strerror(errno));
+        if (!f.fd)
+            throw Error(ErrorCode::Io, name + ".part: cannot create: " + std::strerror(errno));
     }
-    if (::fsync(f.fd.get()) != 0) throw Error(ErrorCode::Io, name + ".part: cannot fsync: " + std::strerror(errno));
+    if (::fsync(f.fd.get()) != 0)
+        throw Error(ErrorCode::Io, name + ".part: cannot fsync: " + std::strerror(errno));
     f.fd.reset();
     if (::renameat(parent.get(), (base + ".part").c_str(), parent.get(), base.c_str()) != 0) {
-        throw Error(ErrorCode::Io, name + ": cannot rename the .part into place: " + std::strerror(errno));
+        throw Error(ErrorCode::Io,
+                    name + ": cannot rename the .part into place: " + std::strerror(errno));
     }
     ::fsync(parent.get());
 }

@@ -89,7 +89,7 @@ public:
     std::int64_t total() const { return window_.bytes_total(); }
     const std::string& mismatch_path() const { return mismatch_; }
 
-    std::string peer;              // routing id of the client that sends the bytes
+    std::string peer; // routing id of the client that sends the bytes
     std::int64_t last_activity_ms = 0;
     std::int64_t last_request_ms = 0;
 

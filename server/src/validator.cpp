@@ -43,14 +43,17 @@ std::uintmax_t folder_bytes(const fs::path& dir) {
         std::error_code size_ec;
         if (it->is_regular_file(size_ec) && !it->is_symlink(size_ec)) {
             const auto n = it->file_size(size_ec);
-            if (!size_ec) total += n;
+            if (!size_ec)
+                total += n;
         }
     }
     return total;
 }
 } // namespace
 
-Validator::~Validator() { stop_helper(); }
+Validator::~Validator() {
+    stop_helper();
+}
 
 void Validator::start_helper() {
     int in[2], out[2];
@@ -72,7 +75,8 @@ void Validator::start_helper() {
     posix_spawnattr_setsigdefault(&attr, &defaults);
     posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
     std::vector<char*> argv;
-    for (auto& a : command_) argv.push_back(a.data());
+    for (auto& a : command_)
+        argv.push_back(a.data());
     argv.push_back(nullptr);
     const int rc = ::posix_spawn(&pid_, argv[0], &fa, &attr, argv.data(), environ);
     posix_spawn_file_actions_destroy(&fa);
@@ -84,7 +88,8 @@ void Validator::start_helper() {
         ::close(in[1]);
         ::close(out[0]);
         pid_ = -1;
-        throw Error(ErrorCode::Io, "cannot start the model validator " + command_[0] + ": " + std::strerror(rc));
+        throw Error(ErrorCode::Io,
+                    "cannot start the model validator " + command_[0] + ": " + std::strerror(rc));
     }
     in_.reset(in[1]);
     out_.reset(out[0]);
@@ -93,7 +98,8 @@ void Validator::start_helper() {
 }
 
 void Validator::reaped(pid_t pid, int status) {
-    if (pid != pid_ || pid <= 0) return;
+    if (pid != pid_ || pid <= 0)
+        return;
     pid_ = -1;
     reaped_status_ = status;
 }
@@ -110,10 +116,13 @@ void Validator::stop_helper() {
 }
 
 void Validator::send_next() {
-    if (busy_ || queue_.empty()) return;
-    if (!in_) start_helper();
+    if (busy_ || queue_.empty())
+        return;
+    if (!in_)
+        start_helper();
     const std::string line = queue_.front().dir.string() + "\n";
-    if (line.find('\n') != line.size() - 1) throw Error(ErrorCode::Internal, "validator: bad folder name");
+    if (line.find('\n') != line.size() - 1)
+        throw Error(ErrorCode::Internal, "validator: bad folder name");
     if (::write(in_.get(), line.data(), line.size()) != ssize_t(line.size())) {
         // The helper is gone: start it again once.
         stop_helper();
@@ -128,7 +137,8 @@ void Validator::send_next() {
 }
 
 void Validator::submit(const std::string& job, const fs::path& dir) {
-    if (pending(job)) return;
+    if (pending(job))
+        return;
     forgotten_.erase(std::remove(forgotten_.begin(), forgotten_.end(), job), forgotten_.end());
     queue_.push_back({job, dir});
     send_next();
@@ -136,7 +146,8 @@ void Validator::submit(const std::string& job, const fs::path& dir) {
 
 void Validator::forget(const std::string& job) {
     if (!busy_ || queue_.empty() || queue_.front().job != job) {
-        queue_.erase(std::remove_if(queue_.begin(), queue_.end(), [&](const Item& i) { return i.job == job; }),
+        queue_.erase(std::remove_if(queue_.begin(), queue_.end(),
+                                    [&](const Item& i) { return i.job == job; }),
                      queue_.end());
         return;
     }
@@ -169,15 +180,18 @@ std::vector<Validator::Result> Validator::poll() {
                 buffer_.append(buf, std::size_t(n));
                 continue;
             }
-            if (n == 0) dead = true;
+            if (n == 0)
+                dead = true;
             break; // EAGAIN: all read
         }
     }
     for (std::size_t nl; busy_ && (nl = buffer_.find('\n')) != std::string::npos;) {
         const auto j = nlohmann::json::parse(buffer_.substr(0, nl), nullptr, false);
         buffer_.erase(0, nl + 1);
-        if (!j.is_object()) continue;
-        finish(j.value("valid", false), j.value("message", std::string("the validator's answer is unreadable")));
+        if (!j.is_object())
+            continue;
+        finish(j.value("valid", false),
+               j.value("message", std::string("the validator's answer is unreadable")));
     }
     const bool timed_out = busy_ && unix_ms() - started_ms_ > timeout_ms_;
     if (dead || timed_out) {
@@ -188,11 +202,13 @@ std::vector<Validator::Result> Validator::poll() {
             reaped = ::waitpid(pid_, &st, 0) == pid_;
         }
         reaped_status_ = -1;
-        std::string why = timed_out ? "the model validator took more than " + std::to_string(timeout_ms_ / 1000) +
-                                                " s (the limit for a model of this size; a damaged HDF5 file can make "
-                                                "libhdf5 loop)"
-                                    : "the model validator crashed on this model";
-        if (!timed_out && reaped && WIFSIGNALED(st)) why += " (" + std::string(strsignal(WTERMSIG(st))) + ")";
+        std::string why =
+            timed_out ? "the model validator took more than " + std::to_string(timeout_ms_ / 1000) +
+                            " s (the limit for a model of this size; a damaged HDF5 file can make "
+                            "libhdf5 loop)"
+                      : "the model validator crashed on this model";
+        if (!timed_out && reaped && WIFSIGNALED(st))
+            why += " (" + std::string(strsignal(WTERMSIG(st))) + ")";
         pid_ = -1;
         in_.reset();
         out_.reset();

@@ -17,7 +17,9 @@
 #include "dlsm/physics/simulation.hpp"
 
 namespace {
-extern "C" void on_signal(int) { dlsm::driver::request_stop(); }
+extern "C" void on_signal(int) {
+    dlsm::driver::request_stop();
+}
 } // namespace
 
 int main(int argc, char** argv) {
@@ -46,7 +48,9 @@ int main(int argc, char** argv) {
     std::string cut_decomp;
     bool cut_force = false;
     cut->add_option("model", cut_model, "model folder")->required()->check(CLI::ExistingDirectory);
-    cut->add_option("--ranks", cut_ranks, "number of ranks")->required()->check(CLI::Range(1, 1 << 20));
+    cut->add_option("--ranks", cut_ranks, "number of ranks")
+        ->required()
+        ->check(CLI::Range(1, 1 << 20));
     cut->add_option("--decomp", cut_decomp, "process grid AxBxC");
     cut->add_flag("--force", cut_force, "replace an existing partition");
 
@@ -59,7 +63,8 @@ int main(int argc, char** argv) {
     try {
         std::optional<std::array<int, 3>> grid;
         if (*cut) {
-            if (!cut_decomp.empty()) grid = dlsm::driver::parse_decomposition(cut_decomp);
+            if (!cut_decomp.empty())
+                grid = dlsm::driver::parse_decomposition(cut_decomp);
             return dlsm::driver::cut(cut_model, cut_ranks, grid, cut_force, comm);
         }
         if (opt.model_dir.empty() || opt.results_dir.empty()) {
@@ -68,14 +73,17 @@ int main(int argc, char** argv) {
             }
             return dlsm::kSolveBadInput;
         }
-        if (!decomp.empty()) opt.decomposition = dlsm::driver::parse_decomposition(decomp);
+        if (!decomp.empty())
+            opt.decomposition = dlsm::driver::parse_decomposition(decomp);
         try {
             dlsm::physics::structured_simd(); // DLSM_SIMD, if set, must name a set this CPU runs
         } catch (const std::invalid_argument& e) {
-            throw dlsm::Error(dlsm::ErrorCode::InvalidConfig, std::string("environment DLSM_SIMD: ") + e.what());
+            throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
+                              std::string("environment DLSM_SIMD: ") + e.what());
         }
     } catch (const dlsm::Error& e) {
-        if (comm.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << "\n";
+        if (comm.rank() == 0)
+            std::cerr << "dlsm-solve: error: " << e.what() << "\n";
         return dlsm::kSolveBadInput;
     }
     // SIGTERM/SIGINT sent to the ranks, or SIGUSR1 sent to mpirun (which forwards SIGUSR1 to

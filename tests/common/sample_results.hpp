@@ -1,6 +1,6 @@
 #pragma once
-// Synthetic results folders (docs/FORMATS.md, "The results folder") for the Collector's tests and for
-// make_sample_results: run.json, one geometry file per rank, frame files and history.csv,
+// Synthetic results folders (docs/FORMATS.md, "The results folder") for the Collector's tests and
+// for make_sample_results: run.json, one geometry file per rank, frame files and history.csv,
 // written with the result_files API as dlsm-solve would.
 //
 // Particles sit on an nx × ny × nz lattice (spacing 1 mm); their global ids are a fixed

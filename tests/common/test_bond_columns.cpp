@@ -41,7 +41,8 @@ TEST_CASE("partition bond columns round-trip through sources and sinks in chunks
     TempDir tmp("partition");
     const dlsm::PartitionData whole = sample();
     REQUIRE(whole.bond_partner.size() > 20);
-    for (std::size_t chunk : {std::size_t(1), std::size_t(3), std::size_t(7), std::size_t(1) << 20}) {
+    for (std::size_t chunk :
+         {std::size_t(1), std::size_t(3), std::size_t(7), std::size_t(1) << 20}) {
         INFO("chunk rows " << chunk);
         // Written from sources (the partners, vectors and materials left out of the data).
         dlsm::PartitionData cut = whole;
@@ -52,14 +53,17 @@ TEST_CASE("partition bond columns round-trip through sources and sinks in chunks
         sources.chunk_rows = chunk;
         sources.partner = [&](std::size_t first, std::span<std::int64_t> out) {
             REQUIRE(out.size() <= chunk);
-            for (std::size_t c = 0; c < out.size(); ++c) out[c] = whole.bond_partner[first + c];
+            for (std::size_t c = 0; c < out.size(); ++c)
+                out[c] = whole.bond_partner[first + c];
         };
         sources.vector = [&](std::size_t first, std::span<dlsm::Vec3> out) {
             REQUIRE(out.size() <= chunk);
-            for (std::size_t c = 0; c < out.size(); ++c) out[c] = whole.bond_vector[first + c];
+            for (std::size_t c = 0; c < out.size(); ++c)
+                out[c] = whole.bond_vector[first + c];
         };
         sources.material = [&](std::size_t first, std::span<std::int32_t> out) {
-            for (std::size_t c = 0; c < out.size(); ++c) out[c] = whole.bond_material[first + c];
+            for (std::size_t c = 0; c < out.size(); ++c)
+                out[c] = whole.bond_material[first + c];
         };
         const auto file = tmp.path / ("p" + std::to_string(chunk) + ".h5");
         dlsm::write_partition_h5(file, cut, sources);
@@ -78,13 +82,14 @@ TEST_CASE("partition bond columns round-trip through sources and sinks in chunks
         std::vector<dlsm::Vec3> vectors;
         std::vector<std::int32_t> materials;
         auto append = [&](auto& to) {
-            return [&to, &whole, chunk](const dlsm::PartitionData& p, std::size_t first, auto rows) {
-                CHECK(p.id == whole.id);
-                CHECK(p.bond_offset == whole.bond_offset);
-                CHECK(first == to.size());
-                CHECK(rows.size() <= chunk);
-                to.insert(to.end(), rows.begin(), rows.end());
-            };
+            return
+                [&to, &whole, chunk](const dlsm::PartitionData& p, std::size_t first, auto rows) {
+                    CHECK(p.id == whole.id);
+                    CHECK(p.bond_offset == whole.bond_offset);
+                    CHECK(first == to.size());
+                    CHECK(rows.size() <= chunk);
+                    to.insert(to.end(), rows.begin(), rows.end());
+                };
         };
         sinks.partner = append(partners);
         sinks.vector = append(vectors);
@@ -99,7 +104,8 @@ TEST_CASE("partition bond columns round-trip through sources and sinks in chunks
     }
 }
 
-TEST_CASE("checkpoint bond columns round-trip through sources and sinks in chunks", "[checkpoint]") {
+TEST_CASE("checkpoint bond columns round-trip through sources and sinks in chunks",
+          "[checkpoint]") {
     TempDir tmp("checkpoint");
     dlsm::CheckpointData whole;
     whole.model_fingerprint = "fp";
@@ -127,7 +133,8 @@ TEST_CASE("checkpoint bond columns round-trip through sources and sinks in chunk
         auto from = [chunk](const auto& column) {
             return [&column, chunk](std::size_t first, auto out) {
                 REQUIRE(out.size() <= chunk);
-                for (std::size_t c = 0; c < out.size(); ++c) out[c] = column[first + c];
+                for (std::size_t c = 0; c < out.size(); ++c)
+                    out[c] = column[first + c];
             };
         };
         sources.partner = from(whole.bond_partner);
@@ -151,12 +158,13 @@ TEST_CASE("checkpoint bond columns round-trip through sources and sinks in chunk
         std::vector<std::int32_t> states;
         std::vector<double> dn, ds;
         auto into = [&whole, chunk](auto& to) {
-            return [&to, &whole, chunk](const dlsm::CheckpointData& c, std::size_t first, auto rows) {
-                CHECK(c.id == whole.id); // the particle columns come first
-                CHECK(first == to.size());
-                CHECK(rows.size() <= chunk);
-                to.insert(to.end(), rows.begin(), rows.end());
-            };
+            return
+                [&to, &whole, chunk](const dlsm::CheckpointData& c, std::size_t first, auto rows) {
+                    CHECK(c.id == whole.id); // the particle columns come first
+                    CHECK(first == to.size());
+                    CHECK(rows.size() <= chunk);
+                    to.insert(to.end(), rows.begin(), rows.end());
+                };
         };
         sinks.partner = into(partners);
         sinks.state = into(states);

@@ -229,7 +229,8 @@ TEST_CASE("geometry round trip is bit-exact and checked", "[collector][result_fi
         Contains("frame.h5") && Contains("not a dlsm geometry file"));
 }
 
-TEST_CASE("geometry with volumes computed row by row: the same file, the same checks", "[collector][result_files]") {
+TEST_CASE("geometry with volumes computed row by row: the same file, the same checks",
+          "[collector][result_files]") {
     TempDir tmp("collector");
     sample::Spec spec;
     spec.nranks = 2;
@@ -252,13 +253,15 @@ TEST_CASE("geometry with volumes computed row by row: the same file, the same ch
     CHECK(back.volume == g.volume);
 
     volume[2] = -1;
-    CHECK_THAT(error_of([&] { dlsm::write_geometry_h5(tmp.path / "bad.h5", v); }, ErrorCode::Internal),
-               Contains("volume[2]") && Contains("not finite and > 0"));
+    CHECK_THAT(
+        error_of([&] { dlsm::write_geometry_h5(tmp.path / "bad.h5", v); }, ErrorCode::Internal),
+        Contains("volume[2]") && Contains("not finite and > 0"));
     CHECK_FALSE(fs::exists(tmp.path / "bad.h5"));
     CHECK_FALSE(fs::exists(tmp.path / "bad.h5.tmp"));
     v.volume = g.volume;
-    CHECK_THAT(error_of([&] { dlsm::write_geometry_h5(tmp.path / "bad.h5", v); }, ErrorCode::Internal),
-               Contains("volume is given both"));
+    CHECK_THAT(
+        error_of([&] { dlsm::write_geometry_h5(tmp.path / "bad.h5", v); }, ErrorCode::Internal),
+        Contains("volume is given both"));
 }
 
 TEST_CASE("run.json round trip", "[collector][result_files]") {

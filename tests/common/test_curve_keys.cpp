@@ -5,9 +5,9 @@
 
 #include <catch2/catch.hpp>
 
+#include "../support/temp_dir.hpp"
 #include "dlsm/common/curve_keys.hpp"
 #include "dlsm/common/error.hpp"
-#include "../support/temp_dir.hpp"
 
 using dlsm::KeyEntry;
 
@@ -26,9 +26,7 @@ TEST_CASE("key lists: entries whose key begins with '-' are kept; comments skipp
     TempDir tmp("keys");
     const auto file = tmp.path / "authorized_clients";
     const std::string plain_key = key_starting('a'), dash_key = key_starting('-');
-    {
-        std::ofstream(file) << "# a comment\n   # an indented comment\n\n#\n";
-    }
+    { std::ofstream(file) << "# a comment\n   # an indented comment\n\n#\n"; }
     dlsm::append_key_list(file, {plain_key, "alice"});
     dlsm::append_key_list(file, {dash_key, "bob"});
     const auto list = dlsm::load_key_list(file);
@@ -43,9 +41,7 @@ TEST_CASE("key lists: a malformed line is refused naming the file, the line and 
           "[keys]") {
     TempDir tmp("keys");
     const auto file = tmp.path / "authorized_clients";
-    {
-        std::ofstream(file) << "# fine\nnot-a-key alice\n";
-    }
+    { std::ofstream(file) << "# fine\nnot-a-key alice\n"; }
     try {
         dlsm::load_key_list(file);
         FAIL("a malformed line was accepted");
@@ -54,12 +50,8 @@ TEST_CASE("key lists: a malformed line is refused naming the file, the line and 
         CHECK(what.find(file.string() + ":2") != std::string::npos);
         CHECK(what.find("\"not-a-key\"") != std::string::npos);
     }
-    {
-        std::ofstream(file) << key_starting('a') << " two names\n";
-    }
+    { std::ofstream(file) << key_starting('a') << " two names\n"; }
     CHECK_THROWS_WITH(dlsm::load_key_list(file), Catch::Contains("one name, no spaces"));
-    {
-        std::ofstream(file) << key_starting('a') << "\n";
-    }
+    { std::ofstream(file) << key_starting('a') << "\n"; }
     CHECK_THROWS_WITH(dlsm::load_key_list(file), Catch::Contains("expected `KEY NAME`"));
 }

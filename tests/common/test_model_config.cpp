@@ -113,7 +113,8 @@ void require_thrown(Parse&& parse, const std::string& path,
         INFO("error: " << e.what());
         CHECK(e.code() == dlsm::ErrorCode::InvalidConfig);
         CHECK(e.path() == path);
-        for (const std::string& fragment : fragments) CHECK_THAT(e.what(), Contains(fragment));
+        for (const std::string& fragment : fragments)
+            CHECK_THAT(e.what(), Contains(fragment));
         return;
     }
     FAIL("no ConfigError; expected one at \"" << path << "\"");

@@ -446,7 +446,8 @@ namespace {
 fs::path secret_file(const fs::path& dir) {
     const fs::path path = dir / "secret.bin";
     const double values[3] = {4242.4242, 4343.4343, 4444.4444};
-    std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(values), sizeof values);
+    std::ofstream(path, std::ios::binary)
+        .write(reinterpret_cast<const char*>(values), sizeof values);
     return path;
 }
 
@@ -456,14 +457,16 @@ void replace_volume(const fs::path& path, hid_t dcpl) {
     f.remove("/particles/volume");
     const hsize_t dims[1] = {3};
     const hid_t space = H5Screate_simple(1, dims, nullptr);
-    const hid_t ds = H5Dcreate2(f.id, "/particles/volume", H5T_IEEE_F64LE, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+    const hid_t ds = H5Dcreate2(f.id, "/particles/volume", H5T_IEEE_F64LE, space, H5P_DEFAULT, dcpl,
+                                H5P_DEFAULT);
     REQUIRE(ds >= 0);
     H5Dclose(ds);
     H5Sclose(space);
 }
 
 // A filter HDF5 does not implement (id 32000, as a plugin would register): passes data through.
-std::size_t pass_through(unsigned, std::size_t, const unsigned[], std::size_t nbytes, std::size_t*, void**) {
+std::size_t pass_through(unsigned, std::size_t, const unsigned[], std::size_t nbytes, std::size_t*,
+                         void**) {
     return nbytes;
 }
 
@@ -489,7 +492,8 @@ TEST_CASE("particles.h5 reader: data in an external raw file is refused, its byt
         H5Dclose(ds);
         H5Fclose(f);
     }
-    const std::string message = error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel);
+    const std::string message =
+        error_of([&] { dlsm::read_particles_h5(path); }, ErrorCode::InvalidModel);
     CHECK_THAT(message, Contains("/particles/volume") && Contains("external file"));
     CHECK_THAT(message, !Contains("4242") && !Contains(secret.string()));
 }
@@ -511,12 +515,14 @@ TEST_CASE("particles.h5 reader: a virtual dataset (VDS) is refused", "[particles
                Contains("/particles/volume is a virtual dataset"));
 }
 
-TEST_CASE("particles.h5 reader: a filter HDF5 does not implement is refused", "[particles_h5][security]") {
+TEST_CASE("particles.h5 reader: a filter HDF5 does not implement is refused",
+          "[particles_h5][security]") {
     TempDir dir("particles");
     const fs::path path = dir.path / "particles.h5";
     dlsm::write_particles_h5(path, chain(3));
     const H5Z_filter_t id = 32000;
-    const H5Z_class2_t filter{H5Z_CLASS_T_VERS, id, 1, 1, "pass-through", nullptr, nullptr, pass_through};
+    const H5Z_class2_t filter{H5Z_CLASS_T_VERS, id,      1,       1,
+                              "pass-through",   nullptr, nullptr, pass_through};
     REQUIRE(H5Zregister(&filter) >= 0);
     const hsize_t chunk[1] = {3};
     const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
@@ -539,25 +545,28 @@ TEST_CASE("particles.h5 reader: external links are refused, also behind a soft l
     SECTION("a dataset that is an external link") {
         RawFile f(path);
         f.remove("/particles/volume");
-        REQUIRE(H5Lcreate_external(other.c_str(), "/particles/volume", f.id, "/particles/volume", H5P_DEFAULT,
-                                   H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_external(other.c_str(), "/particles/volume", f.id, "/particles/volume",
+                                   H5P_DEFAULT, H5P_DEFAULT) >= 0);
     }
     SECTION("a group that is an external link") {
         RawFile f(path);
         f.remove("/bonds");
-        REQUIRE(H5Lcreate_external(other.c_str(), "/bonds", f.id, "/bonds", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_external(other.c_str(), "/bonds", f.id, "/bonds", H5P_DEFAULT,
+                                   H5P_DEFAULT) >= 0);
     }
     SECTION("a soft link to an external link") {
         RawFile f(path);
         f.remove("/particles/volume");
-        REQUIRE(H5Lcreate_external(other.c_str(), "/particles/volume", f.id, "/outside", H5P_DEFAULT,
-                                   H5P_DEFAULT) >= 0);
-        REQUIRE(H5Lcreate_soft("/outside", f.id, "/particles/volume", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_external(other.c_str(), "/particles/volume", f.id, "/outside",
+                                   H5P_DEFAULT, H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_soft("/outside", f.id, "/particles/volume", H5P_DEFAULT, H5P_DEFAULT) >=
+                0);
     }
     SECTION("a soft link to a group behind an external link") {
         RawFile f(path);
         f.remove("/bonds");
-        REQUIRE(H5Lcreate_external(other.c_str(), "/bonds", f.id, "/outside", H5P_DEFAULT, H5P_DEFAULT) >= 0);
+        REQUIRE(H5Lcreate_external(other.c_str(), "/bonds", f.id, "/outside", H5P_DEFAULT,
+                                   H5P_DEFAULT) >= 0);
         REQUIRE(H5Lcreate_soft("/outside", f.id, "/bonds", H5P_DEFAULT, H5P_DEFAULT) >= 0);
     }
     CHECK_THROWS_AS(dlsm::read_particles_h5(path), Error);
@@ -688,7 +697,8 @@ TEST_CASE("particles.h5 reader: a bomb in one column with short others fails on 
     dlsm::write_particles_h5(path, chain(3));
     {
         RawFile f(path);
-        zero_dataset(f, "/particles/id", H5T_STD_I64LE, hsize_t{1} << 27, 0, hsize_t{1} << 20, true);
+        zero_dataset(f, "/particles/id", H5T_STD_I64LE, hsize_t{1} << 27, 0, hsize_t{1} << 20,
+                     true);
     }
     reset_peak_rss();
     const std::int64_t rss_before = peak_rss_bytes();

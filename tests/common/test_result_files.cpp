@@ -11,9 +11,9 @@
 #include <fstream>
 #include <limits>
 #include <span>
-#include <utility>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -277,7 +277,8 @@ TEST_CASE("damage computed row by row is written chunk by chunk, the same file",
     v.damage = {};
     v.broken_bonds = {};
     std::vector<std::pair<std::size_t, std::size_t>> calls; // (first, count)
-    v.damage_rows = [&](std::size_t first, std::span<float> damage, std::span<std::int32_t> broken) {
+    v.damage_rows = [&](std::size_t first, std::span<float> damage,
+                        std::span<std::int32_t> broken) {
         REQUIRE(damage.size() == broken.size());
         calls.emplace_back(first, damage.size());
         std::copy_n(f.damage.begin() + std::ptrdiff_t(first), damage.size(), damage.begin());
@@ -312,13 +313,17 @@ TEST_CASE("damage computed row by row is written chunk by chunk, the same file",
     }
     SECTION("rows outside [0, 1] or negative counts are refused, and nothing is left") {
         const bool bad_damage = GENERATE(true, false);
-        v.damage_rows = [&](std::size_t first, std::span<float> damage, std::span<std::int32_t> broken) {
+        v.damage_rows = [&](std::size_t first, std::span<float> damage,
+                            std::span<std::int32_t> broken) {
             for (std::size_t k = 0; k < damage.size(); ++k) {
                 damage[k] = 0.5f;
                 broken[k] = 1;
-                if (first + k != 140000) continue;
-                if (bad_damage) damage[k] = 1.5f;
-                else broken[k] = -2;
+                if (first + k != 140000)
+                    continue;
+                if (bad_damage)
+                    damage[k] = 1.5f;
+                else
+                    broken[k] = -2;
             }
         };
         const fs::path other = dir.path / "h.h5";

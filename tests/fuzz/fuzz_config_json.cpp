@@ -24,7 +24,8 @@ namespace config = dlsm::config;
 
 void check_refusal(const dlsm::ConfigError& e) {
     const std::size_t n = std::string_view(e.what()).size();
-    FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes, "ConfigError of " + std::to_string(n) + " bytes");
+    FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes,
+               "ConfigError of " + std::to_string(n) + " bytes");
 }
 
 template <class F> void refused_or_ok(F&& f) {
@@ -38,18 +39,23 @@ template <class F> void refused_or_ok(F&& f) {
 constexpr std::array<std::string_view, 3> kNames{"a", "b", "cd"};
 
 void read_members(const json& value) {
-    if (!value.is_object()) return;
+    if (!value.is_object())
+        return;
     refused_or_ok([&] {
         const config::ObjectReader r(value, "");
         refused_or_ok([&] { r.allow({"a", "b", "format"}); });
         int n = 0;
         for (const auto& item : value.items()) {
-            if (++n > 16) break;
+            if (++n > 16)
+                break;
             const std::string& key = item.key();
             const json& member = item.value();
             const std::string path = r.path_of(key);
-            refused_or_ok([&] { (void)config::read_number(member, path, config::Range::above(0), "m"); });
-            refused_or_ok([&] { (void)config::read_number(member, path, config::Range::closed_open(0, 1), ""); });
+            refused_or_ok(
+                [&] { (void)config::read_number(member, path, config::Range::above(0), "m"); });
+            refused_or_ok([&] {
+                (void)config::read_number(member, path, config::Range::closed_open(0, 1), "");
+            });
             refused_or_ok([&] { (void)config::read_integer(member, path, 1); });
             refused_or_ok([&] { (void)config::read_string(member, path); });
             refused_or_ok([&] { (void)config::read_bool(member, path); });
@@ -68,7 +74,8 @@ void read_members(const json& value) {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    if (size > dlsm::kMaxConfigBytes) return 0;
+    if (size > dlsm::kMaxConfigBytes)
+        return 0;
     const std::string text(dlsm::fuzz::as_text(data, size));
     json value;
     try {

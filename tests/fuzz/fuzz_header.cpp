@@ -53,7 +53,8 @@ void read_all(const json& header, bool allow_unknown) {
         HeaderReader r(header, "header", allow_unknown);
         std::vector<std::string> keys;
         for (const auto& [key, value] : header.items()) {
-            if (keys.size() == 16) break;
+            if (keys.size() == 16)
+                break;
             keys.push_back(key);
         }
         for (const std::string& key : keys) {
@@ -100,17 +101,20 @@ void read_all(const json& header, bool allow_unknown) {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    if (size > kMaxHeaderBytes) return 0;
+    if (size > kMaxHeaderBytes)
+        return 0;
     // Parsed as decode() parses frame 2: nesting bounded by kMaxJsonDepth.
     bool too_deep = false;
     const json header = json::parse(
         dlsm::fuzz::as_text(data, size),
         [&too_deep](int depth, json::parse_event_t, json&) {
-            if (depth > kMaxJsonDepth) too_deep = true;
+            if (depth > kMaxJsonDepth)
+                too_deep = true;
             return !too_deep;
         },
         false);
-    if (too_deep || header.is_discarded()) return 0;
+    if (too_deep || header.is_discarded())
+        return 0;
     (void)request_id_of(header);
     read_all(header, false);
     read_all(header, true);

@@ -50,7 +50,8 @@ void check_accepted(const std::vector<FileEntry>& files) {
     // A receiver pulling the files, chunks of 1 KiB, 3 in flight, every chunk delivered; the
     // sizes are capped so that the walk stays short.
     TransferWindow w(3, 1024);
-    for (const FileEntry& f : files) w.add(f.path, std::min<std::int64_t>(f.size, 8 * 1024), f.size % 7);
+    for (const FileEntry& f : files)
+        w.add(f.path, std::min<std::int64_t>(f.size, 8 * 1024), f.size % 7);
     for (int steps = 0; steps < 100000 && !w.all_done(); ++steps) {
         const auto r = w.next();
         FUZZ_CHECK(r.has_value(), "the window stalls with nothing in flight");
@@ -64,23 +65,27 @@ void check_accepted(const std::vector<FileEntry>& files) {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    if (size > kMaxHeaderBytes) return 0;
+    if (size > kMaxHeaderBytes)
+        return 0;
     bool too_deep = false;
     const json manifest = json::parse(
         dlsm::fuzz::as_text(data, size),
         [&too_deep](int depth, json::parse_event_t, json&) {
-            if (depth > kMaxJsonDepth) too_deep = true;
+            if (depth > kMaxJsonDepth)
+                too_deep = true;
             return !too_deep;
         },
         false);
-    if (too_deep || manifest.is_discarded()) return 0;
+    if (too_deep || manifest.is_discarded())
+        return 0;
     for (const bool strict : {true, false}) {
         try {
             check_accepted(parse_manifest(manifest, "header.files", kMaxManifestFiles, strict));
         } catch (const ProtocolError& e) {
             const std::size_t n = std::string_view(e.what()).size();
-            FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes,
-                       std::string(to_string(e.code())) + " message of " + std::to_string(n) + " bytes");
+            FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes, std::string(to_string(e.code())) +
+                                                                   " message of " +
+                                                                   std::to_string(n) + " bytes");
             try {
                 (void)encode(Message(Type::Error, error_header(e, 1)));
             } catch (const ProtocolError& bad) {

@@ -22,7 +22,8 @@ namespace {
 
 void check_refusal(const dlsm::Error& e) {
     const std::size_t n = std::string_view(e.what()).size();
-    FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes, "error message of " + std::to_string(n) + " bytes");
+    FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes,
+               "error message of " + std::to_string(n) + " bytes");
 }
 
 const dlsm::ModelData& seed_particles() {
@@ -33,7 +34,8 @@ const dlsm::ModelData& seed_particles() {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    if (size > dlsm::kMaxConfigBytes + 1) return 0;
+    if (size > dlsm::kMaxConfigBytes + 1)
+        return 0;
     const dlsm::ModelData& particles = seed_particles();
     dlsm::ModelConfig config;
     try {
@@ -55,7 +57,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     try {
         dlsm::validate_model(config, particles);
     } catch (const dlsm::Error& e) {
-        FUZZ_CHECK(e.code() == dlsm::ErrorCode::InvalidModel || e.code() == dlsm::ErrorCode::InvalidConfig,
+        FUZZ_CHECK(e.code() == dlsm::ErrorCode::InvalidModel ||
+                       e.code() == dlsm::ErrorCode::InvalidConfig,
                    e.what());
         check_refusal(e);
     }

@@ -67,9 +67,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         const dlsm::ModelData model = dlsm::read_particles_h5(scratch_file());
         dlsm::validate_model(seed_config(), model);
     } catch (const dlsm::Error& e) {
-        FUZZ_CHECK(e.code() == dlsm::ErrorCode::InvalidModel || e.code() == dlsm::ErrorCode::Io, e.what());
+        FUZZ_CHECK(e.code() == dlsm::ErrorCode::InvalidModel || e.code() == dlsm::ErrorCode::Io,
+                   e.what());
         const std::size_t n = std::string_view(e.what()).size();
-        FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes, "error message of " + std::to_string(n) + " bytes");
+        FUZZ_CHECK(n <= dlsm::fuzz::kMaxErrorMessageBytes,
+                   "error message of " + std::to_string(n) + " bytes");
     }
     return 0;
 }

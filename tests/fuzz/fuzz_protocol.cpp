@@ -38,7 +38,9 @@ void read_request(const Message& m) {
         check_job_id(id, r.path_of("job"));
     };
     switch (m.type) {
-    case Type::Ping: r.opt_integer("req", 0, kMaxReq); break;
+    case Type::Ping:
+        r.opt_integer("req", 0, kMaxReq);
+        break;
     case Type::Submit: {
         HeaderReader(m.header).integer("req", 0, kMaxReq);
         const SubmitRequest q = parse_submit(m.header);
@@ -104,8 +106,12 @@ void read_request(const Message& m) {
         r.opt_integer("max", 1, std::int64_t(kMaxChunkBytes));
         break;
     }
-    case Type::Shutdown: r.integer("req", 0, kMaxReq); break;
-    default: throw ProtocolError(Code::UnknownType, std::string("\"") + to_string(m.type) + "\" is not a request");
+    case Type::Shutdown:
+        r.integer("req", 0, kMaxReq);
+        break;
+    default:
+        throw ProtocolError(Code::UnknownType,
+                            std::string("\"") + to_string(m.type) + "\" is not a request");
     }
     r.finish();
 }
@@ -117,8 +123,9 @@ void reply_error(const ProtocolError& e, std::optional<std::uint64_t> req) {
     } catch (const ProtocolError& bad) {
         FUZZ_CHECK(false, std::string("the error reply does not encode: ") + bad.what() +
                               " (refusal: " + to_string(e.code()) + ", " +
-                              std::to_string(std::string_view(e.what()).size()) + " bytes of message, " +
-                              std::to_string(e.field().size()) + " bytes of field)");
+                              std::to_string(std::string_view(e.what()).size()) +
+                              " bytes of message, " + std::to_string(e.field().size()) +
+                              " bytes of field)");
     }
 }
 

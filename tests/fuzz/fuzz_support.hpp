@@ -24,7 +24,8 @@ inline std::vector<std::string> split_frames(std::string_view input, std::size_t
     while (frames.size() < max_frames) {
         const std::size_t end = input.find(kFrameSeparator, start);
         frames.emplace_back(input.substr(start, end == std::string_view::npos ? end : end - start));
-        if (end == std::string_view::npos) break;
+        if (end == std::string_view::npos)
+            break;
         start = end + kFrameSeparator.size();
     }
     return frames;
@@ -35,13 +36,13 @@ inline std::string_view as_text(const std::uint8_t* data, std::size_t size) {
 }
 
 // A property of the code under test that does not hold: reported like a crash.
-#define FUZZ_CHECK(cond, what)                                                                 \
-    do {                                                                                       \
-        if (!(cond)) {                                                                         \
-            std::fprintf(stderr, "FUZZ_CHECK failed at %s:%d: %s: %s\n", __FILE__, __LINE__,   \
-                         #cond, std::string(what).c_str());                                    \
-            std::abort();                                                                      \
-        }                                                                                      \
+#define FUZZ_CHECK(cond, what)                                                                     \
+    do {                                                                                           \
+        if (!(cond)) {                                                                             \
+            std::fprintf(stderr, "FUZZ_CHECK failed at %s:%d: %s: %s\n", __FILE__, __LINE__,       \
+                         #cond, std::string(what).c_str());                                        \
+            std::abort();                                                                          \
+        }                                                                                          \
     } while (false)
 
 // Longest error message a reader may produce (bytes): errors quote untrusted values shortened

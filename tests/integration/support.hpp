@@ -31,12 +31,12 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
+#include "../support/temp_dir.hpp"
 #include "builders/box.hpp"
 #include "dlsm/common/hash.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/common/protocol.hpp"
 #include "dlsm/common/protocol_names.hpp"
-#include "../support/temp_dir.hpp"
 
 extern char** environ;
 
@@ -54,8 +54,12 @@ inline const std::string kSolver = DLSM_SOLVER_EXE;
 
 // The environment mpirun needs as root in tests (DLSM_MPI_TEST_ENV of cmake/DlsmTesting.cmake).
 inline std::vector<std::string> mpi_env() {
-    return {"OMPI_ALLOW_RUN_AS_ROOT=1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1", "OMPI_MCA_rmaps_base_oversubscribe=1",
-            "OMPI_MCA_mpi_yield_when_idle=1", "OMP_WAIT_POLICY=passive", "OMPI_MCA_btl=self,vader,tcp",
+    return {"OMPI_ALLOW_RUN_AS_ROOT=1",
+            "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1",
+            "OMPI_MCA_rmaps_base_oversubscribe=1",
+            "OMPI_MCA_mpi_yield_when_idle=1",
+            "OMP_WAIT_POLICY=passive",
+            "OMPI_MCA_btl=self,vader,tcp",
             "OMPI_MCA_btl_vader_single_copy_mechanism=none"};
 }
 
@@ -63,7 +67,8 @@ inline std::vector<std::string> mpi_env() {
 inline bool wait_until(const std::function<bool()>& condition, milliseconds timeout) {
     const auto end = Clock::now() + timeout;
     while (Clock::now() < end) {
-        if (condition()) return true;
+        if (condition())
+            return true;
         std::this_thread::sleep_for(milliseconds(10));
     }
     return condition();
@@ -72,31 +77,39 @@ inline bool wait_until(const std::function<bool()>& condition, milliseconds time
 // A child process: stdout through a pipe (read line by line), stderr to a file.
 class Proc {
 public:
-    Proc(const std::vector<std::string>& argv, const fs::path& err_file, const std::vector<std::string>& env = {}) {
+    Proc(const std::vector<std::string>& argv, const fs::path& err_file,
+         const std::vector<std::string>& env = {}) {
         int fds[2];
-        if (::pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error("pipe");
+        if (::pipe2(fds, O_CLOEXEC) != 0)
+            throw std::runtime_error("pipe");
         posix_spawn_file_actions_t fa;
         posix_spawn_file_actions_init(&fa);
         posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
         posix_spawn_file_actions_adddup2(&fa, fds[1], 1);
-        posix_spawn_file_actions_addopen(&fa, 2, err_file.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+        posix_spawn_file_actions_addopen(&fa, 2, err_file.c_str(), O_WRONLY | O_CREAT | O_APPEND,
+                                         0644);
         std::map<std::string, std::string> envmap;
         for (char** e = environ; *e; ++e) {
             const std::string kv = *e;
             envmap[kv.substr(0, kv.find('='))] = kv;
         }
-        for (const auto& kv : env) envmap[kv.substr(0, kv.find('='))] = kv;
+        for (const auto& kv : env)
+            envmap[kv.substr(0, kv.find('='))] = kv;
         std::vector<std::string> envs;
-        for (auto& [k, v] : envmap) envs.push_back(v);
+        for (auto& [k, v] : envmap)
+            envs.push_back(v);
         std::vector<char*> a, e;
-        for (const auto& s : argv) a.push_back(const_cast<char*>(s.c_str()));
+        for (const auto& s : argv)
+            a.push_back(const_cast<char*>(s.c_str()));
         a.push_back(nullptr);
-        for (const auto& s : envs) e.push_back(const_cast<char*>(s.c_str()));
+        for (const auto& s : envs)
+            e.push_back(const_cast<char*>(s.c_str()));
         e.push_back(nullptr);
         const int rc = ::posix_spawn(&pid_, a[0], &fa, nullptr, a.data(), e.data());
         posix_spawn_file_actions_destroy(&fa);
         ::close(fds[1]);
-        if (rc != 0) throw std::runtime_error("cannot start " + argv[0] + ": " + std::strerror(rc));
+        if (rc != 0)
+            throw std::runtime_error("cannot start " + argv[0] + ": " + std::strerror(rc));
         fd_ = fds[0];
         err_ = err_file;
     }
@@ -105,7 +118,8 @@ public:
             ::kill(pid_, SIGKILL);
             wait_exit(seconds(10));
         }
-        if (fd_ >= 0) ::close(fd_);
+        if (fd_ >= 0)
+            ::close(fd_);
     }
     Proc(const Proc&) = delete;
     Proc& operator=(const Proc&) = delete;
@@ -122,11 +136,14 @@ public:
                 out_ += l + "\n";
                 return l;
             }
-            if (eof_) return std::nullopt;
+            if (eof_)
+                return std::nullopt;
             const auto left = std::chrono::duration_cast<milliseconds>(end - Clock::now()).count();
-            if (left <= 0) return std::nullopt;
+            if (left <= 0)
+                return std::nullopt;
             pollfd p{fd_, POLLIN, 0};
-            if (::poll(&p, 1, int(left)) <= 0) continue;
+            if (::poll(&p, 1, int(left)) <= 0)
+                continue;
             char b[65536];
             const ssize_t n = ::read(fd_, b, sizeof b);
             if (n <= 0) {
@@ -137,12 +154,15 @@ public:
         }
     }
     // Reads lines until one satisfies `pred` (returned) or the deadline passes.
-    std::optional<std::string> line_where(const std::function<bool(const std::string&)>& pred, milliseconds timeout) {
+    std::optional<std::string> line_where(const std::function<bool(const std::string&)>& pred,
+                                          milliseconds timeout) {
         const auto end = Clock::now() + timeout;
         while (Clock::now() < end) {
             auto l = line(std::chrono::duration_cast<milliseconds>(end - Clock::now()));
-            if (!l) return std::nullopt;
-            if (pred(*l)) return l;
+            if (!l)
+                return std::nullopt;
+            if (pred(*l))
+                return l;
         }
         return std::nullopt;
     }
@@ -158,7 +178,8 @@ public:
                 status_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
                 break;
             }
-            if (Clock::now() >= end) return std::nullopt;
+            if (Clock::now() >= end)
+                return std::nullopt;
             std::this_thread::sleep_for(milliseconds(5));
         }
         return status_;
@@ -189,7 +210,8 @@ struct Result {
 
 // Runs `dlsm ARGS…` to its end.
 inline Result run_client(const std::vector<std::string>& args, const fs::path& scratch,
-                         const std::vector<std::string>& env = {}, milliseconds timeout = seconds(120)) {
+                         const std::vector<std::string>& env = {},
+                         milliseconds timeout = seconds(120)) {
     static std::atomic<int> n{0};
     const fs::path err = scratch / ("client-" + std::to_string(n++) + ".err");
     std::vector<std::string> argv{kClient};
@@ -210,18 +232,26 @@ inline Result run_client(const std::vector<std::string>& args, const fs::path& s
 // --allow-plaintext) unless `curve` (tests/remote).
 class Daemon {
 public:
-    Daemon(const fs::path& state_dir, std::vector<std::string> args = {}, bool curve = false) : state_(state_dir) {
-        std::vector<std::string> argv{kDaemon, "--foreground", "--state-dir", state_dir.string(), "--endpoint",
-                                      "tcp://127.0.0.1:*", "--solver", kSolver, "--log-level", "debug"};
-        if (!curve) argv.emplace_back("--allow-plaintext");
+    Daemon(const fs::path& state_dir, std::vector<std::string> args = {}, bool curve = false)
+        : state_(state_dir) {
+        std::vector<std::string> argv{kDaemon,       "--foreground",
+                                      "--state-dir", state_dir.string(),
+                                      "--endpoint",  "tcp://127.0.0.1:*",
+                                      "--solver",    kSolver,
+                                      "--log-level", "debug"};
+        if (!curve)
+            argv.emplace_back("--allow-plaintext");
         argv.insert(argv.end(), args.begin(), args.end());
         fs::create_directories(state_dir);
         proc_ = std::make_unique<Proc>(argv, state_dir.string() + ".dlsmd.err", mpi_env());
-        const auto l = proc_->line_where([](const std::string& s) { return s.rfind("dlsmd: listening on ", 0) == 0; },
-                                         seconds(30));
-        if (!l) throw std::runtime_error("dlsmd did not start: " + proc_->err());
+        const auto l = proc_->line_where(
+            [](const std::string& s) { return s.rfind("dlsmd: listening on ", 0) == 0; },
+            seconds(30));
+        if (!l)
+            throw std::runtime_error("dlsmd did not start: " + proc_->err());
         endpoint_ = l->substr(std::string("dlsmd: listening on ").size());
-        if (endpoint_.rfind("tcp://127.0.0.1:", 0) != 0) throw std::runtime_error("unexpected endpoint " + endpoint_);
+        if (endpoint_.rfind("tcp://127.0.0.1:", 0) != 0)
+            throw std::runtime_error("unexpected endpoint " + endpoint_);
     }
     ~Daemon() { stop(); }
     const std::string& endpoint() const { return endpoint_; }
@@ -233,14 +263,13 @@ public:
         proc_.reset();
     }
     void stop() {
-        if (!proc_) return;
+        if (!proc_)
+            return;
         proc_->signal(SIGTERM);
         proc_->wait_exit(seconds(20));
         proc_.reset();
     }
-    bool alive() {
-        return proc_ && ::waitpid(proc_->pid(), nullptr, WNOHANG) == 0;
-    }
+    bool alive() { return proc_ && ::waitpid(proc_->pid(), nullptr, WNOHANG) == 0; }
 
 private:
     fs::path state_;
@@ -252,25 +281,31 @@ private:
 class RawClient {
 public:
     // `setup` sets socket options before the connect (CURVE keys, buffer sizes).
-    explicit RawClient(const std::string& endpoint, const std::function<void(zmq::socket_t&)>& setup = {})
+    explicit RawClient(const std::string& endpoint,
+                       const std::function<void(zmq::socket_t&)>& setup = {})
         : sock_(ctx_, zmq::socket_type::dealer) {
         sock_.set(zmq::sockopt::linger, 0);
-        if (setup) setup(sock_);
+        if (setup)
+            setup(sock_);
         sock_.connect(endpoint);
     }
     void send_frames(const std::vector<std::string>& frames) {
         for (std::size_t i = 0; i < frames.size(); ++i) {
-            sock_.send(zmq::buffer(frames[i]), i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+            sock_.send(zmq::buffer(frames[i]),
+                       i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
         }
     }
     std::optional<protocol::Message> receive(milliseconds timeout) {
         zmq::pollitem_t item{sock_.handle(), 0, ZMQ_POLLIN, 0};
         zmq::poll(&item, 1, timeout);
-        if (!(item.revents & ZMQ_POLLIN)) return std::nullopt;
+        if (!(item.revents & ZMQ_POLLIN))
+            return std::nullopt;
         std::vector<zmq::message_t> parts;
-        if (!zmq::recv_multipart(sock_, std::back_inserter(parts))) return std::nullopt;
+        if (!zmq::recv_multipart(sock_, std::back_inserter(parts)))
+            return std::nullopt;
         protocol::Frames f;
-        for (auto& p : parts) f.push_back(p.to_string());
+        for (auto& p : parts)
+            f.push_back(p.to_string());
         return protocol::decode(f);
     }
     // Sends a request and returns the message answering `req` (others are kept in `pushes`).
@@ -285,9 +320,11 @@ public:
         const auto end = Clock::now() + timeout;
         while (Clock::now() < end) {
             auto m = receive(std::chrono::duration_cast<milliseconds>(end - Clock::now()));
-            if (!m) break;
+            if (!m)
+                break;
             const auto r = protocol::request_id_of(m->header);
-            if (r && *r == req) return *m;
+            if (r && *r == req)
+                return *m;
             pushes.push_back(*m);
         }
         throw std::runtime_error("no reply to request " + std::to_string(req));
@@ -313,8 +350,8 @@ inline constexpr std::int64_t kSanitizerStepDivisor = 1;
 // A small brittle bar in tension (the box builder): `cells` planes, `steps` steps (divided by
 // kSanitizerStepDivisor), `frames` frames. 6x6x12 = 432 particles: a 2-rank run of 1,000 steps
 // takes well under a second.
-inline void make_bar(const fs::path& dir, std::int64_t steps, std::int64_t frames, double strain_rate = 4.0,
-                     std::array<std::int64_t, 3> cells = {6, 6, 12}) {
+inline void make_bar(const fs::path& dir, std::int64_t steps, std::int64_t frames,
+                     double strain_rate = 4.0, std::array<std::int64_t, 3> cells = {6, 6, 12}) {
     builders::BoxOptions o;
     o.cells = cells;
     o.strain_rate = strain_rate * double(kSanitizerStepDivisor); // the same final strain
@@ -328,14 +365,16 @@ inline void make_bar(const fs::path& dir, std::int64_t steps, std::int64_t frame
 inline std::map<std::string, std::string> h5_datasets(const fs::path& file) {
     std::map<std::string, std::string> out;
     const hid_t f = H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (f < 0) throw std::runtime_error("cannot open " + file.string());
+    if (f < 0)
+        throw std::runtime_error("cannot open " + file.string());
     struct Ctx {
         std::map<std::string, std::string>* out;
     } ctx{&out};
     H5Ovisit(
         f, H5_INDEX_NAME, H5_ITER_INC,
         [](hid_t obj, const char* name, const H5O_info_t* info, void* data) -> herr_t {
-            if (info->type != H5O_TYPE_DATASET) return 0;
+            if (info->type != H5O_TYPE_DATASET)
+                return 0;
             auto* c = static_cast<Ctx*>(data);
             const hid_t d = H5Dopen2(obj, name, H5P_DEFAULT);
             const hid_t t = H5Dget_type(d);
@@ -343,7 +382,8 @@ inline std::map<std::string, std::string> h5_datasets(const fs::path& file) {
             const hssize_t n = H5Sget_simple_extent_npoints(s);
             const std::size_t sz = H5Tget_size(t);
             std::string bytes(std::size_t(n) * sz, '\0');
-            if (n > 0) H5Dread(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, bytes.data());
+            if (n > 0)
+                H5Dread(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, bytes.data());
             (*c->out)[name] = std::to_string(sz) + ":" + bytes;
             H5Sclose(s);
             H5Tclose(t);
@@ -361,7 +401,8 @@ inline std::vector<json> json_lines(const std::string& text) {
     std::string line;
     while (std::getline(in, line)) {
         auto j = json::parse(line, nullptr, false);
-        if (j.is_object()) out.push_back(j);
+        if (j.is_object())
+            out.push_back(j);
     }
     return out;
 }
@@ -371,17 +412,21 @@ inline std::vector<pid_t> session_members(pid_t sid) {
     std::vector<pid_t> out;
     for (const auto& e : fs::directory_iterator("/proc")) {
         const std::string name = e.path().filename().string();
-        if (name.find_first_not_of("0123456789") != std::string::npos) continue;
+        if (name.find_first_not_of("0123456789") != std::string::npos)
+            continue;
         std::ifstream in(e.path() / "stat");
         std::string line;
-        if (!std::getline(in, line)) continue;
+        if (!std::getline(in, line))
+            continue;
         const auto close = line.rfind(')');
-        if (close == std::string::npos) continue;
+        if (close == std::string::npos)
+            continue;
         std::istringstream rest(line.substr(close + 1));
         char state = 0;
         long ppid = 0, pgid = 0, s = 0;
         rest >> state >> ppid >> pgid >> s;
-        if (s == sid && state != 'Z' && state != 'X') out.push_back(pid_t(std::stol(name)));
+        if (s == sid && state != 'Z' && state != 'X')
+            out.push_back(pid_t(std::stol(name)));
     }
     return out;
 }

@@ -16,8 +16,10 @@ namespace {
 
 constexpr auto kLong = seconds(180);
 
-std::string submit(const Daemon& d, const fs::path& model, const fs::path& scratch, std::vector<std::string> extra = {}) {
-    std::vector<std::string> args{"submit", model.string(), "--ranks", "2", "--server", d.endpoint()};
+std::string submit(const Daemon& d, const fs::path& model, const fs::path& scratch,
+                   std::vector<std::string> extra = {}) {
+    std::vector<std::string> args{"submit", model.string(), "--ranks",
+                                  "2",      "--server",     d.endpoint()};
     args.insert(args.end(), extra.begin(), extra.end());
     const auto r = run_client(args, scratch);
     INFO(r.err);
@@ -35,8 +37,8 @@ json status(const Daemon& d, const std::string& job, const fs::path& scratch) {
 }
 
 // A `dlsm watch --json` child; its lines are the job's events.
-std::unique_ptr<Proc> watch(const std::vector<std::string>& server_args, const std::string& job, const fs::path& scratch,
-                            const std::vector<std::string>& env = {}) {
+std::unique_ptr<Proc> watch(const std::vector<std::string>& server_args, const std::string& job,
+                            const fs::path& scratch, const std::vector<std::string>& env = {}) {
     std::vector<std::string> argv{kClient, "watch", job, "--json"};
     argv.insert(argv.end(), server_args.begin(), server_args.end());
     auto e = mpi_env();
@@ -52,24 +54,28 @@ bool is_event(const std::string& line, const char* type) {
 std::int64_t iso_ms(const std::string& iso) {
     std::tm tm{};
     int ms = 0;
-    std::sscanf(iso.c_str(), "%d-%d-%dT%d:%d:%d.%dZ", &tm.tm_year, &tm.tm_mon, &tm.tm_mday, &tm.tm_hour, &tm.tm_min,
-                &tm.tm_sec, &ms);
+    std::sscanf(iso.c_str(), "%d-%d-%dT%d:%d:%d.%dZ", &tm.tm_year, &tm.tm_mon, &tm.tm_mday,
+                &tm.tm_hour, &tm.tm_min, &tm.tm_sec, &ms);
     tm.tm_year -= 1900;
     tm.tm_mon -= 1;
     return std::int64_t(timegm(&tm)) * 1000 + ms;
 }
 
-std::vector<json> events_of(const std::string& out) { return json_lines(out); }
+std::vector<json> events_of(const std::string& out) {
+    return json_lines(out);
+}
 
 } // namespace
 
-TEST_CASE("submit, watch, fetch --follow and merge give the same bits as a local dlsm run", "[flow]") {
+TEST_CASE("submit, watch, fetch --follow and merge give the same bits as a local dlsm run",
+          "[flow]") {
     TempDir tmp("flow");
     // A bar pulled fast enough to break within the run: a fracture model.
     make_bar(tmp.path / "model", 1500, 6, 12.0);
     Daemon d(tmp.path / "state");
     const std::string job = submit(d, tmp.path / "model", tmp.path);
-    Proc fetch({kClient, "fetch", job, "--follow", "--json", "-o", (tmp.path / "fetched").string(), "--server", d.endpoint()},
+    Proc fetch({kClient, "fetch", job, "--follow", "--json", "-o", (tmp.path / "fetched").string(),
+                "--server", d.endpoint()},
                tmp.path / "fetch.err", mpi_env());
     auto w = watch({"--server", d.endpoint()}, job, tmp.path);
     const auto wrc = w->wait_exit(kLong);
@@ -84,8 +90,9 @@ TEST_CASE("submit, watch, fetch --follow and merge give the same bits as a local
     REQUIRE(done.value("merged_frames", 0) == 7);
 
     // The same job on this machine, no daemon.
-    const auto local = run_client({"run", (tmp.path / "model").string(), "--ranks", "2", "-o",
-                                   (tmp.path / "local").string()}, tmp.path);
+    const auto local = run_client(
+        {"run", (tmp.path / "model").string(), "--ranks", "2", "-o", (tmp.path / "local").string()},
+        tmp.path);
     INFO(local.err);
     REQUIRE(local.status == 0);
 
@@ -98,7 +105,8 @@ TEST_CASE("submit, watch, fetch --follow and merge give the same bits as a local
         REQUIRE(b.count(name) == 1);
         CHECK(bytes == b.at(name)); // bit for bit
     }
-    CHECK(dlsm::sha256_file(tmp.path / "fetched" / "history.csv") == dlsm::sha256_file(tmp.path / "local" / "history.csv"));
+    CHECK(dlsm::sha256_file(tmp.path / "fetched" / "history.csv") ==
+          dlsm::sha256_file(tmp.path / "local" / "history.csv"));
     // It is a fracture run: bonds broke.
     const auto st = status(d, job, tmp.path);
     CHECK(st["progress"].value("broken_bonds", 0) > 0);
@@ -109,8 +117,8 @@ TEST_CASE("result files are fetched while the job still runs", "[fetch-running]"
     make_bar(tmp.path / "model", 40000, 10, 1.0);
     Daemon d(tmp.path / "state");
     const std::string job = submit(d, tmp.path / "model", tmp.path);
-    Proc fetch({kClient, "fetch", job, "--follow", "--json", "--no-merge", "-o", (tmp.path / "out").string(), "--server",
-                d.endpoint()},
+    Proc fetch({kClient, "fetch", job, "--follow", "--json", "--no-merge", "-o",
+                (tmp.path / "out").string(), "--server", d.endpoint()},
                tmp.path / "fetch.err", mpi_env());
     // The first file fetched while the daemon's manifest said "running".
     const auto first = fetch.line_where(
@@ -129,10 +137,12 @@ TEST_CASE("result files are fetched while the job still runs", "[fetch-running]"
     // The file was complete on this machine before the job ended.
     CHECK(fetched_at < iso_ms(st["finished"].get<std::string>()));
     const std::string path = json::parse(*first)["path"];
-    CHECK(dlsm::sha256_file(tmp.path / "out" / path) == json::parse(*first)["sha256"].get<std::string>());
+    CHECK(dlsm::sha256_file(tmp.path / "out" / path) ==
+          json::parse(*first)["sha256"].get<std::string>());
 }
 
-TEST_CASE("kill -9 of the daemon while a job runs: the job completes once, results intact, watch continues",
+TEST_CASE("kill -9 of the daemon while a job runs: the job completes once, results intact, watch "
+          "continues",
           "[daemon-restart]") {
     TempDir tmp("kill9");
     make_bar(tmp.path / "model", 20000, 8, 1.0);
@@ -141,7 +151,8 @@ TEST_CASE("kill -9 of the daemon while a job runs: the job completes once, resul
     const std::string job = submit(*d1, tmp.path / "model", tmp.path);
     // watch finds the daemon through STATE_DIR/endpoint (the port changes with the restart).
     auto w = watch({}, job, tmp.path, {"DLSM_STATE_DIR=" + state.string(), "DLSM_NO_AUTOSTART=1"});
-    const auto progress = w->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong);
+    const auto progress =
+        w->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong);
     REQUIRE(progress);
     const std::int64_t seen_before = json::parse(*progress)["seq"];
     const json before = status(*d1, job, tmp.path);
@@ -166,32 +177,42 @@ TEST_CASE("kill -9 of the daemon while a job runs: the job completes once, resul
     int running = 0, completed = 0;
     bool adopted = false, progress_after = false;
     for (const auto& e : evs) {
-        if (e.value("type", std::string()) == "state" && e.value("state", std::string()) == "running") ++running;
-        if (e.value("type", std::string()) == "state" && e.value("state", std::string()) == "completed") ++completed;
-        if (e.value("type", std::string()) == "note" && e.value("message", std::string()).find("re-adopted") != std::string::npos) adopted = true;
-        if (e.value("type", std::string()) == "progress" && e.value("seq", 0) > seen_before) progress_after = true;
+        if (e.value("type", std::string()) == "state" &&
+            e.value("state", std::string()) == "running")
+            ++running;
+        if (e.value("type", std::string()) == "state" &&
+            e.value("state", std::string()) == "completed")
+            ++completed;
+        if (e.value("type", std::string()) == "note" &&
+            e.value("message", std::string()).find("re-adopted") != std::string::npos)
+            adopted = true;
+        if (e.value("type", std::string()) == "progress" && e.value("seq", 0) > seen_before)
+            progress_after = true;
     }
-    CHECK(running == 1);    // launched once
+    CHECK(running == 1); // launched once
     CHECK(completed == 1);
-    CHECK(adopted);         // the new daemon took the running attempt over
-    CHECK(progress_after);  // watch went on after the restart
+    CHECK(adopted);        // the new daemon took the running attempt over
+    CHECK(progress_after); // watch went on after the restart
     // No event number twice, none skipped.
-    for (std::size_t i = 1; i < evs.size(); ++i) CHECK(evs[i].value("seq", 0) == evs[i - 1].value("seq", 0) + 1);
+    for (std::size_t i = 1; i < evs.size(); ++i)
+        CHECK(evs[i].value("seq", 0) == evs[i - 1].value("seq", 0) + 1);
 
     const json after = status(d2, job, tmp.path);
     CHECK(after["state"] == "completed");
     CHECK(after["attempts"].size() == 1);
     CHECK(after["attempts"][0]["shepherd_pid"] == shepherd);
     // Results intact: every file fetched and verified, every frame merged.
-    const auto f = run_client({"fetch", job, "--follow", "--json", "-o", (tmp.path / "out").string(), "--server",
-                               d2.endpoint()}, tmp.path);
+    const auto f = run_client({"fetch", job, "--follow", "--json", "-o",
+                               (tmp.path / "out").string(), "--server", d2.endpoint()},
+                              tmp.path);
     INFO(f.err);
     REQUIRE(f.status == 0);
     const auto done = events_of(f.out).back();
     CHECK(done.value("merged_frames", 0) == 9);
 }
 
-TEST_CASE("a fetch killed in the middle of a file resumes and the file's hash matches", "[fetch-resume]") {
+TEST_CASE("a fetch killed in the middle of a file resumes and the file's hash matches",
+          "[fetch-resume]") {
     TempDir tmp("resume");
     make_bar(tmp.path / "model", 600, 2, 1.0);
     Daemon d(tmp.path / "state");
@@ -199,8 +220,8 @@ TEST_CASE("a fetch killed in the middle of a file resumes and the file's hash ma
     REQUIRE(watch({"--server", d.endpoint()}, job, tmp.path)->wait_exit(kLong) == 0);
     const fs::path out = tmp.path / "out";
     // 4 KiB chunks, one in flight, 8 KiB/s: a 33 kB frame file takes seconds.
-    Proc slow({kClient, "fetch", job, "-o", out.string(), "--json", "--chunk-size", "4096", "--window", "1",
-               "--limit-rate", "8192", "--server", d.endpoint()},
+    Proc slow({kClient, "fetch", job, "-o", out.string(), "--json", "--chunk-size", "4096",
+               "--window", "1", "--limit-rate", "8192", "--server", d.endpoint()},
               tmp.path / "slow.err", mpi_env());
     fs::path part;
     std::int64_t part_size = 0;
@@ -223,17 +244,20 @@ TEST_CASE("a fetch killed in the middle of a file resumes and the file's hash ma
     part_size = std::int64_t(fs::file_size(part));
     const std::string rel = fs::relative(part, out).string();
     const std::string name = rel.substr(0, rel.size() - 5);
-    const auto full_size = std::int64_t(fs::file_size(tmp.path / "state" / "jobs" / job / "results" / name));
+    const auto full_size =
+        std::int64_t(fs::file_size(tmp.path / "state" / "jobs" / job / "results" / name));
     REQUIRE(part_size > 0);
     REQUIRE(part_size < full_size); // killed mid-file
     REQUIRE(!fs::exists(out / name));
 
-    const auto again = run_client({"fetch", job, "-o", out.string(), "--json", "--server", d.endpoint()}, tmp.path);
+    const auto again = run_client(
+        {"fetch", job, "-o", out.string(), "--json", "--server", d.endpoint()}, tmp.path);
     INFO(again.err);
     REQUIRE(again.status == 0);
     bool found = false;
     for (const auto& e : events_of(again.out)) {
-        if (e.value("path", std::string()) != name) continue;
+        if (e.value("path", std::string()) != name)
+            continue;
         found = true;
         CHECK(e["resumed_from"].get<std::int64_t>() == part_size); // continued, not restarted
         CHECK(e["sha256"].get<std::string>() == dlsm::sha256_file(out / name));
@@ -273,7 +297,8 @@ TEST_CASE("cancel stops mpirun and every rank, and the state says cancelled", "[
     CHECK(after["attempts"][0]["state"] == "cancelled");
     // Nothing of the job is left: no process in its session, none of the ones seen alive.
     CHECK(session_members(sid).empty());
-    for (pid_t p : members) CHECK((::kill(p, 0) != 0 && errno == ESRCH));
+    for (pid_t p : members)
+        CHECK((::kill(p, 0) != 0 && errno == ESRCH));
     // The solver checkpointed on the way out: the job can be restarted from there.
     CHECK(fs::exists(tmp.path / "state" / "jobs" / job / "results" / "checkpoint" / "latest.json"));
 }
@@ -293,10 +318,14 @@ TEST_CASE("with a limit of one job at a time a second job waits, then runs", "[q
     REQUIRE(wa->wait_exit(kLong) == 0);
     std::string a_done, b_start;
     for (const auto& e : events_of(wa->out())) {
-        if (e.value("type", std::string()) == "state" && e.value("state", std::string()) == "completed") a_done = e["time"];
+        if (e.value("type", std::string()) == "state" &&
+            e.value("state", std::string()) == "completed")
+            a_done = e["time"];
     }
     for (const auto& e : events_of(wb->out())) {
-        if (e.value("type", std::string()) == "state" && e.value("state", std::string()) == "starting") b_start = e["time"];
+        if (e.value("type", std::string()) == "state" &&
+            e.value("state", std::string()) == "starting")
+            b_start = e["time"];
     }
     REQUIRE(!a_done.empty());
     REQUIRE(!b_start.empty());
@@ -325,7 +354,8 @@ TEST_CASE("a wrong --server-key is refused naming the key and is not pinned; the
     {
         std::ifstream in(state / "server.key");
         for (std::string line; std::getline(in, line);) {
-            if (line.rfind("public ", 0) == 0) daemon_key = line.substr(7);
+            if (line.rfind("public ", 0) == 0)
+                daemon_key = line.substr(7);
         }
     }
     REQUIRE(dlsm::is_z85_key(daemon_key));
@@ -335,7 +365,8 @@ TEST_CASE("a wrong --server-key is refused naming the key and is not pinned; the
 
     // Wrong key: refused, quickly, saying the key may be wrong; nothing pinned.
     const auto t0 = Clock::now();
-    const auto w = run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
+    const auto w =
+        run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
     const auto took = std::chrono::duration_cast<milliseconds>(Clock::now() - t0);
     INFO(w.err);
     CHECK(w.status != 0);
@@ -346,7 +377,8 @@ TEST_CASE("a wrong --server-key is refused naming the key and is not pinned; the
     CHECK_FALSE(fs::exists(known));
 
     // Right key: served (not "CHANGED"), and now pinned.
-    const auto r = run_client({"list", "--server", d.endpoint(), "--server-key", daemon_key}, tmp.path, env);
+    const auto r =
+        run_client({"list", "--server", d.endpoint(), "--server-key", daemon_key}, tmp.path, env);
     INFO(r.err);
     CHECK(r.status == 0);
     CHECK(r.err.find("CHANGED") == std::string::npos);
@@ -357,7 +389,8 @@ TEST_CASE("a wrong --server-key is refused naming the key and is not pinned; the
 
     // Pinned: the key may be left out; a different key is now refused as a changed key.
     CHECK(run_client({"list", "--server", d.endpoint()}, tmp.path, env).status == 0);
-    const auto c = run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
+    const auto c =
+        run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
     CHECK(c.status == 2);
     CHECK(c.err.find("CHANGED") != std::string::npos);
 }

@@ -31,7 +31,8 @@ struct Problem {
 // boundary (or, next to a cut along z, in the vector kernel with the partners across the cut
 // at the ghost plane's offsets: classes 5 and 6): which one depends on the layout, the bits
 // must not.
-Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false}, double friction = 0.5) {
+Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false},
+                         double friction = 0.5) {
     Problem pr;
     auto& c = pr.config;
     c = test::elastic_config(36e9, 0.2, 2450, 1e-3);
@@ -41,7 +42,8 @@ Problem fracture_problem(std::array<bool, 3> periodic = {false, false, false}, d
     c.solver.new_contacts = true;
     c.solver.contact_interval = 7;
     const std::array<int, 3> n{friction > 0 ? 7 : 12, 6, 10};
-    if (periodic[0] || periodic[1] || periodic[2]) test::make_periodic(c, n, periodic);
+    if (periodic[0] || periodic[1] || periodic[2])
+        test::make_periodic(c, n, periodic);
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5e-3), {true, true, true}));
     BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5e-3), {0.05, 0, 0.4});
     top.end = 4e-5;
@@ -64,7 +66,8 @@ std::map<std::int64_t, State> owned_state(const Simulation& sim) {
     const auto& b = sim.bonds();
     for (std::size_t i = 0; i < p.n_owned; ++i) {
         State s{p.u[i], p.v[i], p.strain[i], {}};
-        for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) s.bonds.push_back(b.state[k]);
+        for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k)
+            s.bonds.push_back(b.state[k]);
         out.emplace(p.gid[i], s);
     }
     return out;
@@ -87,8 +90,10 @@ RunResult run(const Problem& pr, Comm& comm, const std::array<int, 3>& dims, int
                                     comm.rank() / (dims[0] * dims[1])};
     Simulation sim(pr.config, make_local_model(pr.config, pr.data, dims, coords), comm);
     RunResult r;
-    r.alt_at_start = comm.sum_of(std::int64_t(sim.structured_particles(5) + sim.structured_particles(6)));
-    for (int s = 0; s < steps; ++s) sim.step(s + 1 == steps);
+    r.alt_at_start =
+        comm.sum_of(std::int64_t(sim.structured_particles(5) + sim.structured_particles(6)));
+    for (int s = 0; s < steps; ++s)
+        sim.step(s + 1 == steps);
     r.history = sim.history_row().values;
     sim.update_strain();
     r.state = owned_state(sim);
@@ -97,7 +102,9 @@ RunResult run(const Problem& pr, Comm& comm, const std::array<int, 3>& dims, int
 }
 
 // Every rank agrees (reduce before REQUIRE so all ranks take the same branch).
-bool all_ranks(Comm& comm, bool ok) { return !comm.any(!ok); }
+bool all_ranks(Comm& comm, bool ok) {
+    return !comm.any(!ok);
+}
 
 } // namespace
 
@@ -110,8 +117,9 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
         std::array<bool, 3> periodic;
         double friction;
     };
-    for (const Variant& var : {Variant{{false, false, false}, 0.5}, Variant{{true, false, false}, 0.5},
-                               Variant{{false, false, false}, 0.0}}) {
+    for (const Variant& var :
+         {Variant{{false, false, false}, 0.5}, Variant{{true, false, false}, 0.5},
+          Variant{{false, false, false}, 0.0}}) {
         const Problem pr = fracture_problem(var.periodic, var.friction);
         SelfComm self;
         omp_set_num_threads(1);
@@ -121,10 +129,14 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
         REQUIRE(serial.broken > 20); // the problem fractures
 
         std::vector<std::array<int, 3>> grids;
-        if (np == 1) grids = {{1, 1, 1}};
-        if (np == 2) grids = {{2, 1, 1}, {1, 1, 2}};
-        if (np == 4) grids = {{2, 2, 1}, {4, 1, 1}, {1, 1, 4}};
-        if (np == 8) grids = {{2, 2, 2}};
+        if (np == 1)
+            grids = {{1, 1, 1}};
+        if (np == 2)
+            grids = {{2, 1, 1}, {1, 1, 2}};
+        if (np == 4)
+            grids = {{2, 2, 1}, {4, 1, 1}, {1, 1, 4}};
+        if (np == 8)
+            grids = {{2, 2, 2}};
         for (const auto& dims : grids) {
             for (int threads : {1, 2}) {
                 omp_set_num_threads(threads);
@@ -135,7 +147,8 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
                 std::int64_t mismatched = 0;
                 for (const auto& [gid, st] : par.state) {
                     const auto it = serial.state.find(gid);
-                    if (it == serial.state.end() || !same_bits(st, it->second)) ++mismatched;
+                    if (it == serial.state.end() || !same_bits(st, it->second))
+                        ++mismatched;
                 }
                 ok = mismatched == 0;
                 CHECK(all_ranks(comm, ok));
@@ -146,7 +159,8 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
                 const auto owned = comm.sum_of(std::int64_t(par.state.size()));
                 CHECK(owned == std::int64_t(pr.data.particles.size()));
                 // the planes next to a cut along z run as vectors (frictionless: structured)
-                if (var.friction == 0 && !var.periodic[0] && dims[2] > 1) CHECK(par.alt_at_start > 0);
+                if (var.friction == 0 && !var.periodic[0] && dims[2] > 1)
+                    CHECK(par.alt_at_start > 0);
             }
         }
     }
@@ -168,8 +182,10 @@ TEST_CASE("halo: every ghost holds its owner's value after each exchange", "[Par
     spec.holes.push_back(cut); // the upper x half above z = 2.5 is empty
     const ModelData data = build_lattice(spec);
     std::vector<std::array<int, 3>> grids{{np, 1, 1}, {1, np, 1}, {1, 1, np}};
-    if (np == 4) grids.push_back({2, 1, 2});
-    if (np == 8) grids.push_back({2, 2, 2});
+    if (np == 4)
+        grids.push_back({2, 1, 2});
+    if (np == 8)
+        grids.push_back({2, 2, 2});
     for (const auto& dims : grids) {
         const std::array<int, 3> coords{comm.rank() % dims[0], (comm.rank() / dims[0]) % dims[1],
                                         comm.rank() / (dims[0] * dims[1])};
@@ -177,12 +193,14 @@ TEST_CASE("halo: every ghost holds its owner's value after each exchange", "[Par
         auto& p = sim.particles();
         auto value = [](std::int64_t gid, int k) { return double(gid) * 10.0 + k + 0.25; };
         for (std::size_t i = 0; i < p.n_owned; ++i) {
-            for (int k = 0; k < 3; ++k) p.u[i][k] = value(p.gid[i], k);
+            for (int k = 0; k < 3; ++k)
+                p.u[i][k] = value(p.gid[i], k);
         }
         sim.halo().forward_displacement(p, comm, false);
         bool ok = true;
         for (std::size_t i = p.n_owned; i < p.size(); ++i) {
-            for (int k = 0; k < 3; ++k) ok = ok && p.u[i][k] == value(p.gid[i], k);
+            for (int k = 0; k < 3; ++k)
+                ok = ok && p.u[i][k] == value(p.gid[i], k);
         }
         // Strain (6 values) and W of the energy shear form: its symmetric part (6, stored
         // component-major) and its skew part (3, held by the owner only where A⁻¹ is
@@ -195,22 +213,27 @@ TEST_CASE("halo: every ghost holds its owner's value after each exchange", "[Par
         std::int64_t n_held = 0;
         for (std::size_t i = 0; i < p.n_owned; ++i) {
             Sym6 e, s;
-            for (int k = 0; k < 6; ++k) e[std::size_t(k)] = value(p.gid[i], 10 + k);
-            for (int k = 0; k < 6; ++k) s[std::size_t(k)] = value(p.gid[i], 20 + k);
+            for (int k = 0; k < 6; ++k)
+                e[std::size_t(k)] = value(p.gid[i], 10 + k);
+            for (int k = 0; k < 6; ++k)
+                s[std::size_t(k)] = value(p.gid[i], 20 + k);
             p.strain[i] = e;
             held[std::size_t(p.gid[i])] = p.shear_w.is_held(i) ? 1 : 0;
             n_held += held[std::size_t(p.gid[i])];
             p.shear_w.set(i, s, skew(p.gid[i], true));
         }
-        comm.max(held.data(), int(held.size())); // every rank learns which particles their owners hold
+        comm.max(held.data(),
+                 int(held.size())); // every rank learns which particles their owners hold
         sim.halo().forward_strain(p, comm);
         sim.halo().forward_shear_state(p, comm);
         for (std::size_t i = p.n_owned; i < p.size(); ++i) {
             const Sym6 e = p.strain[i];
             const Sym6 s = p.shear_w.sym_of(i);
             const Vec3 k = p.shear_w.skew_value(i);
-            for (int c = 0; c < 6; ++c) ok = ok && e[std::size_t(c)] == value(p.gid[i], 10 + c);
-            for (int c = 0; c < 6; ++c) ok = ok && s[std::size_t(c)] == value(p.gid[i], 20 + c);
+            for (int c = 0; c < 6; ++c)
+                ok = ok && e[std::size_t(c)] == value(p.gid[i], 10 + c);
+            for (int c = 0; c < 6; ++c)
+                ok = ok && s[std::size_t(c)] == value(p.gid[i], 20 + c);
             ok = ok && k == skew(p.gid[i], held[std::size_t(p.gid[i])] != 0);
         }
         // (the block's surface particles have an anisotropic A⁻¹)
@@ -228,7 +251,8 @@ TEST_CASE("the automatic process grid has the least ghost volume", "[Parallel][g
     DomainConfig open;
     Bounds slab{{0, 0, 0}, {400e-3, 5e-3, 200e-3}}; // the TBM slab
     CHECK(choose_grid(8, slab, open, 1.5e-3) == std::array<int, 3>{4, 1, 2});
-    CHECK(choose_grid(2, slab, open, 1.5e-3) == std::array<int, 3>{2, 1, 1}); // half the area of 1x1x2
+    CHECK(choose_grid(2, slab, open, 1.5e-3) ==
+          std::array<int, 3>{2, 1, 1}); // half the area of 1x1x2
     // Equal areas (4x1x1 and 2x1x2: three x cross-sections or one of each): the one that cuts
     // fewer lattice rows, i.e. the most cuts along z, then y.
     CHECK(choose_grid(4, slab, open, 1.5e-3) == std::array<int, 3>{2, 1, 2});

@@ -43,7 +43,8 @@ struct Remote {
     }
     // `dlsm COMMAND… SERVER_ARGS…` started in the background (stderr to scratch/ERR_NAME).
     Proc start(std::vector<std::string> command, const std::vector<std::string>& server_args,
-               const std::string& err_name, std::vector<std::string> env = {"SSH_AUTH_SOCK="}) const {
+               const std::string& err_name,
+               std::vector<std::string> env = {"SSH_AUTH_SOCK="}) const {
         std::vector<std::string> argv{kClient};
         argv.insert(argv.end(), command.begin(), command.end());
         argv.insert(argv.end(), server_args.begin(), server_args.end());
@@ -105,8 +106,9 @@ TEST_CASE(
 
     const std::string job = job_of(
         r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args, {agent.env()}));
-    Proc fetch = r.start({"fetch", job, "--follow", "--json", "-o", (r.tmp.path / "fetched").string()},
-                         args, "fetch.err", {agent.env()});
+    Proc fetch =
+        r.start({"fetch", job, "--follow", "--json", "-o", (r.tmp.path / "fetched").string()}, args,
+                "fetch.err", {agent.env()});
     Proc watch = r.start({"watch", job, "--json"}, args, "watch.err", {agent.env()});
     const auto wrc = watch.wait_exit(kLong);
     INFO(watch.err());
@@ -216,14 +218,17 @@ TEST_CASE("a wrong SSH key or no agent: a clear authentication error", "[ssh-aut
                      ": cannot read the private key") != std::string::npos);
 }
 
-TEST_CASE("a key file with a passphrase: read with --ssh-key-passphrase-file, refused clearly without it",
-          "[ssh-passphrase]") {
+TEST_CASE(
+    "a key file with a passphrase: read with --ssh-key-passphrase-file, refused clearly without it",
+    "[ssh-passphrase]") {
     Remote r("spass");
     const fs::path state = r.tmp.path / "state";
     const fs::path key = r.tmp.path / "locked_key";
-    must_run({"/usr/bin/ssh-keygen", "-q", "-t", "ed25519", "-N", "open sesame", "-C", "locked", "-f", key.string()},
+    must_run({"/usr/bin/ssh-keygen", "-q", "-t", "ed25519", "-N", "open sesame", "-C", "locked",
+              "-f", key.string()},
              r.tmp.path);
-    std::ofstream(r.tmp.path / "ssh" / "authorized_keys", std::ios::app) << slurp(key.string() + ".pub");
+    std::ofstream(r.tmp.path / "ssh" / "authorized_keys", std::ios::app)
+        << slurp(key.string() + ".pub");
     auto args = r.ssh_args(state, false);
     args.insert(args.end(), {"--ssh-key", key.string()});
     auto with_file = [&](const fs::path& file) {
@@ -242,7 +247,8 @@ TEST_CASE("a key file with a passphrase: read with --ssh-key-passphrase-file, re
     // No passphrase and no terminal: the key cannot be read, and the message says what to do.
     const auto none = r.dlsm({"server", "status"}, args);
     CHECK(none.status == 2);
-    CHECK(none.err.find("--ssh-key " + key.string() + ": cannot read the private key") != std::string::npos);
+    CHECK(none.err.find("--ssh-key " + key.string() + ": cannot read the private key") !=
+          std::string::npos);
     CHECK(none.err.find("--ssh-key-passphrase-file") != std::string::npos);
 
     // The right passphrase (the first line, without its newline): the session works (no daemon
@@ -256,15 +262,16 @@ TEST_CASE("a key file with a passphrase: read with --ssh-key-passphrase-file, re
     const fs::path wrong = pass_file("wrong", "open sesame!\n", owner_only);
     const auto bad = with_file(wrong);
     CHECK(bad.status == 2);
-    CHECK(bad.err.find("--ssh-key " + key.string() + ": cannot read the private key with the passphrase of " +
-                       wrong.string()) != std::string::npos);
+    CHECK(bad.err.find("--ssh-key " + key.string() +
+                       ": cannot read the private key with the passphrase of " + wrong.string()) !=
+          std::string::npos);
 
     // A passphrase file others may read is not used.
     const fs::path open = pass_file("open", "open sesame\n", owner_only | fs::perms::group_read);
     const auto shared = with_file(open);
     CHECK(shared.status == 2);
-    CHECK(shared.err.find("--ssh-key-passphrase-file " + open.string() + ": mode 0640 lets others read") !=
-          std::string::npos);
+    CHECK(shared.err.find("--ssh-key-passphrase-file " + open.string() +
+                          ": mode 0640 lets others read") != std::string::npos);
 
     // A missing passphrase file.
     const auto missing = with_file(r.tmp.path / "nowhere");
@@ -356,8 +363,9 @@ TEST_CASE("a client key beginning with '-': authorised over SSH on first use and
     // By the administrator's command, then straight to the CURVE endpoint.
     const ClientConfig second(r.tmp.path / "second", '-');
     authorize(state, "root", second.public_key, r.tmp.path);
-    const auto s = run_client({"list", "--server", d.endpoint(), "--server-key", public_key_of_daemon(state)},
-                              r.tmp.path, second.env(), kLong);
+    const auto s =
+        run_client({"list", "--server", d.endpoint(), "--server-key", public_key_of_daemon(state)},
+                   r.tmp.path, second.env(), kLong);
     INFO(s.err);
     CHECK(s.status == 0);
     const std::string listed = slurp(state / "authorized_clients");

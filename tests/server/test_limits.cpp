@@ -29,8 +29,10 @@ json submit_header(const std::string& key) {
             {"key", key},
             {"name", "t"},
             {"spec", {{"ranks", 1}, {"threads", 1}}},
-            {"files", json::array({{{"path", "model.json"}, {"size", 2}, {"sha256", dlsm::sha256_hex(model)}},
-                                   {{"path", "particles.h5"}, {"size", 4}, {"sha256", dlsm::sha256_hex("junk")}}})}};
+            {"files",
+             json::array(
+                 {{{"path", "model.json"}, {"size", 2}, {"sha256", dlsm::sha256_hex(model)}},
+                  {{"path", "particles.h5"}, {"size", 4}, {"sha256", dlsm::sha256_hex("junk")}}})}};
 }
 
 json keyed(const std::string& key, const std::string& job) {
@@ -42,14 +44,17 @@ std::int64_t rss_of(pid_t pid) {
     std::ifstream in("/proc/" + std::to_string(pid) + "/status");
     std::string line;
     while (std::getline(in, line)) {
-        if (line.rfind("VmRSS:", 0) == 0) return std::stoll(line.substr(6)) * 1024;
+        if (line.rfind("VmRSS:", 0) == 0)
+            return std::stoll(line.substr(6)) * 1024;
     }
     return -1;
 }
 
 std::size_t open_fds(pid_t pid) {
     std::size_t n = 0;
-    for ([[maybe_unused]] const auto& e : fs::directory_iterator("/proc/" + std::to_string(pid) + "/fd")) ++n;
+    for ([[maybe_unused]] const auto& e :
+         fs::directory_iterator("/proc/" + std::to_string(pid) + "/fd"))
+        ++n;
     return n;
 }
 
@@ -74,7 +79,8 @@ Drained drain(RawClient& c, std::uint64_t last_req) {
     while (true) {
         const auto m = c.receive(seconds(20));
         REQUIRE(m);
-        if (m->type == Type::Chunk) ++d.chunks;
+        if (m->type == Type::Chunk)
+            ++d.chunks;
         if (m->type == Type::Error) {
             INFO(m->header.dump());
             REQUIRE(m->header.value("code", std::string()) == "busy");
@@ -102,8 +108,11 @@ std::uint64_t flood(RawClient& c, RawClient& b, const json& get, int count, cons
     const std::uint64_t last = c.next_req();
     cancel["req"] = last;
     c.send_frames(dlsm::protocol::encode(Message(Type::Cancel, cancel)));
-    REQUIRE(wait_until([&] { return b.call(Type::Status, {{"job", job}}).header["job"]["state"] == "cancelled"; },
-                       seconds(60)));
+    REQUIRE(wait_until(
+        [&] {
+            return b.call(Type::Status, {{"job", job}}).header["job"]["state"] == "cancelled";
+        },
+        seconds(60)));
     return last;
 }
 
@@ -114,10 +123,12 @@ TEST_CASE("unread chunk replies are bounded per connection and per user; normal 
     make_bar(tmp.path / "model", 200, 2, 1.0, {16, 16, 32});
     const fs::path state = tmp.path / "state";
     constexpr std::int64_t kConnLimit = 6 << 20, kUserLimit = 8 << 20;
-    auto d = std::make_unique<Daemon>(state, std::vector<std::string>{"--max-unread-per-connection", std::to_string(kConnLimit),
-                                                                      "--max-unread-per-user", std::to_string(kUserLimit)});
-    const auto s = run_client({"submit", (tmp.path / "model").string(), "--ranks", "1", "--server", d->endpoint()},
-                              tmp.path);
+    auto d = std::make_unique<Daemon>(
+        state, std::vector<std::string>{"--max-unread-per-connection", std::to_string(kConnLimit),
+                                        "--max-unread-per-user", std::to_string(kUserLimit)});
+    const auto s = run_client(
+        {"submit", (tmp.path / "model").string(), "--ranks", "1", "--server", d->endpoint()},
+        tmp.path);
     REQUIRE(s.status == 0);
     const std::string job = s.out.substr(0, s.out.find('\n'));
     REQUIRE(run_client({"watch", job, "--server", d->endpoint()}, tmp.path).status == 0);
@@ -127,7 +138,8 @@ TEST_CASE("unread chunk replies are bounded per connection and per user; normal 
     const auto man = b->call(Type::Manifest, {{"job", job}});
     json file;
     for (const auto& f : man.header["files"]) {
-        if (f["complete"] == true && (file.is_null() || f["size"] > file["size"])) file = f;
+        if (f["complete"] == true && (file.is_null() || f["size"] > file["size"]))
+            file = f;
     }
     REQUIRE(!file.is_null());
     const std::int64_t size = std::min(file["size"].get<std::int64_t>(), std::int64_t(1) << 20);
@@ -135,7 +147,11 @@ TEST_CASE("unread chunk replies are bounded per connection and per user; normal 
     // than the daemon's send high-water mark (so that no refusal is dropped).
     const int n = int((std::int64_t(128) << 20) / size);
     REQUIRE(n <= 600);
-    const json get{{"job", job}, {"path", file["path"]}, {"offset", 0}, {"length", size}, {"sha256", file["sha256"]}};
+    const json get{{"job", job},
+                   {"path", file["path"]},
+                   {"offset", 0},
+                   {"length", size},
+                   {"sha256", file["sha256"]}};
     INFO("file " << file["path"] << ", " << size << " bytes per chunk, " << n << " requests");
     // Jobs to cancel (flood()'s marker).
     const std::string j1 = b->call(Type::Submit, submit_header("w1")).header["job"];
@@ -161,7 +177,8 @@ TEST_CASE("unread chunk replies are bounded per connection and per user; normal 
     // Served again once read; a normal fetch is never refused.
     CHECK(a.call(Type::ChunkGet, get).type == Type::Chunk);
     CHECK(b->call(Type::ChunkGet, get).type == Type::Chunk);
-    const auto f = run_client({"fetch", job, "-o", (tmp.path / "out").string(), "--server", d->endpoint()}, tmp.path);
+    const auto f = run_client(
+        {"fetch", job, "-o", (tmp.path / "out").string(), "--server", d->endpoint()}, tmp.path);
     INFO(f.err);
     CHECK(f.status == 0);
     CHECK(dlsm::sha256_file(tmp.path / "out" / file["path"].get<std::string>()) == file["sha256"]);
@@ -171,8 +188,9 @@ TEST_CASE("unread chunk replies are bounded per connection and per user; normal 
     constexpr std::int64_t kLowUser = 2 << 20;
     b.reset();
     d.reset();
-    d = std::make_unique<Daemon>(state, std::vector<std::string>{"--max-unread-per-connection", std::to_string(kConnLimit),
-                                                                 "--max-unread-per-user", std::to_string(kLowUser)});
+    d = std::make_unique<Daemon>(
+        state, std::vector<std::string>{"--max-unread-per-connection", std::to_string(kConnLimit),
+                                        "--max-unread-per-user", std::to_string(kLowUser)});
     b = std::make_unique<RawClient>(d->endpoint());
     const std::string j2 = b->call(Type::Submit, submit_header("w2")).header["job"];
     RawClient c = non_reader(d->endpoint());
@@ -188,7 +206,8 @@ TEST_CASE("unread chunk replies are bounded per connection and per user; normal 
     CHECK(d->alive());
 }
 
-TEST_CASE("jobs per user are limited in total and waiting: quota_exceeded naming the limit, earlier jobs intact",
+TEST_CASE("jobs per user are limited in total and waiting: quota_exceeded naming the limit, "
+          "earlier jobs intact",
           "[job-limits]") {
     TempDir tmp("joblimit");
     Daemon d(tmp.path / "state", {"--max-user-jobs", "3", "--max-user-queued", "2"});
@@ -227,7 +246,8 @@ TEST_CASE("jobs per user are limited in total and waiting: quota_exceeded naming
     // Nothing was lost.
     const auto l = c.call(Type::List, json::object());
     CHECK(l.header["jobs"].size() == 3);
-    for (const auto& j : jobs) CHECK(c.call(Type::Status, {{"job", j}}).type == Type::JobStatus);
+    for (const auto& j : jobs)
+        CHECK(c.call(Type::Status, {{"job", j}}).type == Type::JobStatus);
     // One closed and one cancelled: a job fits again (2 jobs in total, 1 waiting).
     REQUIRE(c.call(Type::Close, keyed("x1", jobs[0])).type == Type::Done);
     REQUIRE(c.call(Type::Cancel, keyed("c2", jobs[1])).type == Type::Done);
@@ -236,7 +256,8 @@ TEST_CASE("jobs per user are limited in total and waiting: quota_exceeded naming
     CHECK(d.alive());
 }
 
-TEST_CASE("idle jobs hold no descriptor: more jobs than RLIMIT_NOFILE are created and listed", "[fd]") {
+TEST_CASE("idle jobs hold no descriptor: more jobs than RLIMIT_NOFILE are created and listed",
+          "[fd]") {
     TempDir tmp("fds");
     Daemon d(tmp.path / "state");
     RawClient c(d.endpoint());
@@ -260,13 +281,16 @@ TEST_CASE("idle jobs hold no descriptor: more jobs than RLIMIT_NOFILE are create
     while (true) {
         const auto l = c.call(Type::List, {{"after", after}});
         REQUIRE(l.type == Type::JobList);
-        for (const auto& j : l.header["jobs"]) listed.insert(j["id"].get<std::string>());
-        if (!l.header["more"].get<bool>()) break;
+        for (const auto& j : l.header["jobs"])
+            listed.insert(j["id"].get<std::string>());
+        if (!l.header["more"].get<bool>())
+            break;
         after = l.header["jobs"].back()["id"];
     }
     CHECK(listed == made);
     const std::size_t fds1 = open_fds(d.pid());
-    INFO("open descriptors: " << fds0 << " before, " << fds1 << " with " << kJobs << " idle jobs more");
+    INFO("open descriptors: " << fds0 << " before, " << fds1 << " with " << kJobs
+                              << " idle jobs more");
     CHECK(fds1 <= fds0 + 4);
     // A fresh connection is accepted and served.
     RawClient other(d.endpoint());
@@ -285,7 +309,8 @@ TEST_CASE("a key removed from authorized_clients is refused on its open connecti
     std::ifstream in(state / "endpoint");
     std::string line, server_key;
     while (std::getline(in, line)) {
-        if (line.rfind("curve ", 0) == 0) server_key = line.substr(6);
+        if (line.rfind("curve ", 0) == 0)
+            server_key = line.substr(6);
     }
     REQUIRE(dlsm::is_z85_key(server_key));
     const auto curve = [&](const dlsm::CurveKeyPair& k) {
@@ -309,8 +334,10 @@ TEST_CASE("a key removed from authorized_clients is refused on its open connecti
     dlsm::append_key_list(tmpfile, {bob.public_key, "bob"});
     fs::rename(tmpfile, state / "authorized_clients");
 
-    for (const auto& [type, header] : std::vector<std::pair<Type, json>>{
-             {Type::Ping, json::object()}, {Type::Status, {{"job", job}}}, {Type::List, json::object()}}) {
+    for (const auto& [type, header] :
+         std::vector<std::pair<Type, json>>{{Type::Ping, json::object()},
+                                            {Type::Status, {{"job", job}}},
+                                            {Type::List, json::object()}}) {
         const auto r = a.call(type, header);
         INFO(r.header.dump());
         REQUIRE(r.type == Type::Error);

@@ -23,9 +23,11 @@ Code code_of(const std::function<void()>& f) {
     return Code::Internal;
 }
 
-Frames frames(std::string tag, std::string type, std::string header, std::vector<std::string> payload = {}) {
+Frames frames(std::string tag, std::string type, std::string header,
+              std::vector<std::string> payload = {}) {
     Frames f{std::move(tag), std::move(type), std::move(header)};
-    for (auto& p : payload) f.push_back(std::move(p));
+    for (auto& p : payload)
+        f.push_back(std::move(p));
     return f;
 }
 
@@ -66,20 +68,25 @@ TEST_CASE("decode refuses what breaks the grammar, with the documented codes", "
     CHECK(code_of([&] { decode(frames("DLSM/1", "frobnicate", ok)); }) == Code::UnknownType);
     CHECK(code_of([&] { decode(frames("DLSM/1", "ping", "{not json")); }) == Code::Malformed);
     CHECK(code_of([&] { decode(frames("DLSM/1", "ping", "[1,2]")); }) == Code::Malformed);
-    CHECK(code_of([&] { decode(frames("DLSM/1", "ping", "{\"a\":\"\xff\xfe\"}")); }) == Code::Malformed);
-    CHECK(code_of([&] { decode(frames("DLSM/1", "ping", std::string(kMaxHeaderBytes + 1, ' '))); }) ==
-          Code::HeaderTooLarge);
-    CHECK(code_of([&] { decode(frames("DLSM/1", "ping", ok, {std::string(kMaxFrameBytes + 1, 'x')})); }) ==
-          Code::FrameTooLarge);
-    CHECK(code_of([&] { decode(frames("DLSM/1", "ping", ok, std::vector<std::string>(6, "x"))); }) ==
-          Code::TooManyFrames);
+    CHECK(code_of([&] { decode(frames("DLSM/1", "ping", "{\"a\":\"\xff\xfe\"}")); }) ==
+          Code::Malformed);
+    CHECK(code_of([&] {
+              decode(frames("DLSM/1", "ping", std::string(kMaxHeaderBytes + 1, ' ')));
+          }) == Code::HeaderTooLarge);
+    CHECK(code_of([&] {
+              decode(frames("DLSM/1", "ping", ok, {std::string(kMaxFrameBytes + 1, 'x')}));
+          }) == Code::FrameTooLarge);
+    CHECK(code_of([&] {
+              decode(frames("DLSM/1", "ping", ok, std::vector<std::string>(6, "x")));
+          }) == Code::TooManyFrames);
     CHECK_NOTHROW(decode(frames("DLSM/1", "ping", ok, std::vector<std::string>(5, "x"))));
     // Nesting beyond the limit.
     std::string deep = "{\"a\":" + std::string(20, '[') + std::string(20, ']') + "}";
     CHECK(code_of([&] { decode(frames("DLSM/1", "ping", deep)); }) == Code::Malformed);
     // The order is the documented one: frame count before the version.
-    CHECK(code_of([&] { decode(frames("DLSM/2", "ping", ok, std::vector<std::string>(9, "x"))); }) ==
-          Code::TooManyFrames);
+    CHECK(code_of([&] {
+              decode(frames("DLSM/2", "ping", ok, std::vector<std::string>(9, "x")));
+          }) == Code::TooManyFrames);
     // The error header names the supported versions.
     try {
         decode(frames("DLSM/2", "ping", ok));
@@ -92,16 +99,22 @@ TEST_CASE("decode refuses what breaks the grammar, with the documented codes", "
 }
 
 TEST_CASE("encode refuses to build a message beyond the limits", "[protocol]") {
-    CHECK(code_of([] { encode(Message(Type::Ping, {{"x", std::string(kMaxHeaderBytes, 'a')}})); }) == Code::Internal);
-    CHECK(code_of([] { encode(Message(Type::Chunk, json::object(), {std::string(kMaxFrameBytes + 1, 'a')})); }) ==
-          Code::Internal);
+    CHECK(code_of([] {
+              encode(Message(Type::Ping, {{"x", std::string(kMaxHeaderBytes, 'a')}}));
+          }) == Code::Internal);
+    CHECK(code_of([] {
+              encode(Message(Type::Chunk, json::object(), {std::string(kMaxFrameBytes + 1, 'a')}));
+          }) == Code::Internal);
 }
 
 TEST_CASE("every code and type has a stable name", "[protocol]") {
-    for (const char* c : {"malformed", "unsupported_version", "unknown_type", "header_too_large", "frame_too_large",
-                          "too_many_frames", "invalid_field", "invalid_name", "invalid_model", "checksum_mismatch",
-                          "quota_exceeded", "no_space", "exceeds_limits", "unknown_job", "invalid_state",
-                          "key_conflict", "no_such_file", "file_changed", "busy", "unauthorized", "internal"}) {
+    for (const char* c :
+         {"malformed",       "unsupported_version", "unknown_type",   "header_too_large",
+          "frame_too_large", "too_many_frames",     "invalid_field",  "invalid_name",
+          "invalid_model",   "checksum_mismatch",   "quota_exceeded", "no_space",
+          "exceeds_limits",  "unknown_job",         "invalid_state",  "key_conflict",
+          "no_such_file",    "file_changed",        "busy",           "unauthorized",
+          "internal"}) {
         const auto code = code_from_string(c);
         REQUIRE(code);
         CHECK(std::string(to_string(*code)) == c);
@@ -132,14 +145,32 @@ TEST_CASE("HeaderReader checks presence, types, ranges and unknown fields", "[pr
 }
 
 TEST_CASE("upload names: relative UTF-8 paths without tricks", "[protocol][names]") {
-    for (const char* good : {"model.json", "particles.h5", "sub/dir/file.txt", "ünïcode/файл", "a..b", ".hidden"}) {
+    for (const char* good :
+         {"model.json", "particles.h5", "sub/dir/file.txt", "ünïcode/файл", "a..b", ".hidden"}) {
         INFO(good);
         CHECK_NOTHROW(check_upload_name(good, "f"));
     }
     const std::vector<std::string> bad{
-        "",           "/etc/passwd",   "../x",          "a/../b",       "a/./b", ".", "..", "a//b", "a/",
-        "a\\b",       "a\x01" "b",     std::string("a\0b", 3), "bad\x7f", "\xc3\x28", "\xed\xa0\x80",
-        "x.part",     "d/y.part",      std::string(1025, 'a'), std::string(256, 'b'),
+        "",
+        "/etc/passwd",
+        "../x",
+        "a/../b",
+        "a/./b",
+        ".",
+        "..",
+        "a//b",
+        "a/",
+        "a\\b",
+        "a\x01"
+        "b",
+        std::string("a\0b", 3),
+        "bad\x7f",
+        "\xc3\x28",
+        "\xed\xa0\x80",
+        "x.part",
+        "d/y.part",
+        std::string(1025, 'a'),
+        std::string(256, 'b'),
         "\xc2\x85next-line",
     };
     for (const auto& b : bad) {
@@ -147,7 +178,8 @@ TEST_CASE("upload names: relative UTF-8 paths without tricks", "[protocol][names
         CHECK(code_of([&] { check_upload_name(b, "files[0].path"); }) == Code::InvalidName);
     }
     std::string deep;
-    for (int i = 0; i < 33; ++i) deep += "d/";
+    for (int i = 0; i < 33; ++i)
+        deep += "d/";
     deep += "f";
     CHECK(code_of([&] { check_upload_name(deep, "f"); }) == Code::InvalidName);
     CHECK(is_job_id("0123456789ab"));
@@ -158,24 +190,34 @@ TEST_CASE("upload names: relative UTF-8 paths without tricks", "[protocol][names
     CHECK(code_of([] { check_job_name("tab\there", "name"); }) == Code::InvalidField);
 }
 
-TEST_CASE("manifests: names checked, duplicates and file/folder clashes refused", "[protocol][transfer]") {
+TEST_CASE("manifests: names checked, duplicates and file/folder clashes refused",
+          "[protocol][transfer]") {
     const std::string h(64, 'c');
-    const json ok = json::array({{{"path", "a/b"}, {"size", 3}, {"sha256", h}}, {{"path", "c"}, {"size", 0}, {"sha256", h}}});
+    const json ok = json::array({{{"path", "a/b"}, {"size", 3}, {"sha256", h}},
+                                 {{"path", "c"}, {"size", 0}, {"sha256", h}}});
     CHECK(parse_manifest(ok, "files", 10, true).size() == 2);
-    CHECK(code_of([&] { parse_manifest(json::array({{{"path", "../a"}, {"size", 1}, {"sha256", h}}}), "files", 10, true); }) ==
-          Code::InvalidName);
     CHECK(code_of([&] {
-              parse_manifest(json::array({{{"path", "a"}, {"size", 1}, {"sha256", h}}, {{"path", "a"}, {"size", 1}, {"sha256", h}}}),
+              parse_manifest(json::array({{{"path", "../a"}, {"size", 1}, {"sha256", h}}}), "files",
+                             10, true);
+          }) == Code::InvalidName);
+    CHECK(code_of([&] {
+              parse_manifest(json::array({{{"path", "a"}, {"size", 1}, {"sha256", h}},
+                                          {{"path", "a"}, {"size", 1}, {"sha256", h}}}),
                              "files", 10, true);
           }) == Code::InvalidName);
     CHECK(code_of([&] {
-              parse_manifest(json::array({{{"path", "a"}, {"size", 1}, {"sha256", h}}, {{"path", "a/b"}, {"size", 1}, {"sha256", h}}}),
+              parse_manifest(json::array({{{"path", "a"}, {"size", 1}, {"sha256", h}},
+                                          {{"path", "a/b"}, {"size", 1}, {"sha256", h}}}),
                              "files", 10, true);
           }) == Code::InvalidName);
-    CHECK(code_of([&] { parse_manifest(json::array({{{"path", "a"}, {"size", -1}, {"sha256", h}}}), "files", 10, true); }) ==
-          Code::InvalidField);
-    CHECK(code_of([&] { parse_manifest(json::array({{{"path", "a"}, {"size", 1}, {"sha256", "xyz"}}}), "files", 10, true); }) ==
-          Code::InvalidField);
+    CHECK(code_of([&] {
+              parse_manifest(json::array({{{"path", "a"}, {"size", -1}, {"sha256", h}}}), "files",
+                             10, true);
+          }) == Code::InvalidField);
+    CHECK(code_of([&] {
+              parse_manifest(json::array({{{"path", "a"}, {"size", 1}, {"sha256", "xyz"}}}),
+                             "files", 10, true);
+          }) == Code::InvalidField);
     CHECK(code_of([&] { parse_manifest(ok, "files", 1, true); }) == Code::InvalidField);
 }
 
@@ -184,7 +226,8 @@ TEST_CASE("the receiver's window: bounded, in order, resumable, gap-safe", "[pro
     const auto f0 = w.add("a", 25, 0);
     const auto f1 = w.add("b", 12, 5); // resumed: 5 bytes held
     std::vector<TransferWindow::Request> sent;
-    while (auto r = w.next()) sent.push_back(*r);
+    while (auto r = w.next())
+        sent.push_back(*r);
     REQUIRE(sent.size() == 3); // the window is full
     CHECK(sent[0].offset == 0);
     CHECK(sent[1].offset == 10);
@@ -230,12 +273,13 @@ TEST_CASE("the receiver's window: bounded, in order, resumable, gap-safe", "[pro
 
 TEST_CASE("job states: the transition table, terminal states final", "[protocol][jobs]") {
     using S = JobState;
-    const S all[] = {S::Uploading, S::Queued, S::Starting, S::Running, S::Cancelling,
+    const S all[] = {S::Uploading, S::Queued, S::Starting,  S::Running, S::Cancelling,
                      S::Completed, S::Failed, S::Cancelled, S::Rejected};
     for (S from : all) {
         REQUIRE(job_state_from_string(to_string(from)) == from);
         for (S to : all) {
-            if (is_terminal(from)) CHECK_FALSE(can_transition(from, to));
+            if (is_terminal(from))
+                CHECK_FALSE(can_transition(from, to));
         }
     }
     CHECK(can_transition(S::Uploading, S::Queued));
@@ -251,7 +295,8 @@ TEST_CASE("job states: the transition table, terminal states final", "[protocol]
     CHECK_FALSE(holds_cores(S::Queued));
 }
 
-TEST_CASE("submit requests are read strictly and fingerprinted without the key", "[protocol][jobs]") {
+TEST_CASE("submit requests are read strictly and fingerprinted without the key",
+          "[protocol][jobs]") {
     const SubmitRequest q = parse_submit(submit_header());
     CHECK(q.spec.ranks == 2);
     CHECK(q.files.size() == 2);
@@ -277,16 +322,33 @@ TEST_CASE("submit requests are read strictly and fingerprinted without the key",
     CHECK(code_of([&] { parse_submit(h); }) == Code::InvalidField);
 }
 
-TEST_CASE("the solver command is an argv vector with the job's ranks, threads and grid", "[protocol][jobs]") {
+TEST_CASE("the solver command is an argv vector with the job's ranks, threads and grid",
+          "[protocol][jobs]") {
     SolverCommand c{"/usr/bin/mpirun", "/opt/dlsm-solve", {"--mca", "btl", "self,vader"}};
     JobSpec s;
     s.ranks = 4;
     s.threads = 2;
     s.decomposition = std::array<int, 3>{2, 2, 1};
     const auto argv = solver_argv(c, s, "/in dir", "/out", true, true);
-    const std::vector<std::string> want{"/usr/bin/mpirun", "-np", "4", "--oversubscribe", "--bind-to", "none",
-                                        "--mca", "btl", "self,vader", "/opt/dlsm-solve", "/in dir", "-o", "/out",
-                                        "--threads", "2", "--decomp", "2x2x1", "--restart", "-q"};
+    const std::vector<std::string> want{"/usr/bin/mpirun",
+                                        "-np",
+                                        "4",
+                                        "--oversubscribe",
+                                        "--bind-to",
+                                        "none",
+                                        "--mca",
+                                        "btl",
+                                        "self,vader",
+                                        "/opt/dlsm-solve",
+                                        "/in dir",
+                                        "-o",
+                                        "/out",
+                                        "--threads",
+                                        "2",
+                                        "--decomp",
+                                        "2x2x1",
+                                        "--restart",
+                                        "-q"};
     CHECK(argv == want);
 }
 

@@ -80,7 +80,8 @@ TEST_CASE("job records: created whole, saved durably, unreadable ones left alone
     job.files.push_back({"model.json", 3, std::string(64, 'a'), true});
     job.attempts.push_back(Attempt{});
     store.create(job);
-    CHECK((fs::status(store.job_dir(job.id)).permissions() & fs::perms::all) == fs::perms::owner_all);
+    CHECK((fs::status(store.job_dir(job.id)).permissions() & fs::perms::all) ==
+          fs::perms::owner_all);
     job.current().state = JobState::Queued;
     store.save(job);
     // A foreign folder and a broken record do not stop the others from loading.
@@ -119,13 +120,14 @@ TEST_CASE("open_beneath refuses '..', absolute paths and symbolic links", "[stor
     }
 }
 
-TEST_CASE("an upload is received in chunks, verified, renamed, and resumed from its .part", "[store][transfer]") {
+TEST_CASE("an upload is received in chunks, verified, renamed, and resumed from its .part",
+          "[store][transfer]") {
     TempDir tmp("upload");
     const fs::path input = tmp.path / "input";
     fs::create_directories(input);
     const std::string a(5000, 'a'), b = "hello";
-    const std::vector<dlsm::protocol::FileEntry> files{{"sub/a.bin", 5000, dlsm::sha256_hex(a), true},
-                                                       {"b.txt", 5, dlsm::sha256_hex(b), true}};
+    const std::vector<dlsm::protocol::FileEntry> files{
+        {"sub/a.bin", 5000, dlsm::sha256_hex(a), true}, {"b.txt", 5, dlsm::sha256_hex(b), true}};
     {
         Upload up(input, files, 2, 1024);
         auto reqs = up.next_requests();
@@ -134,7 +136,8 @@ TEST_CASE("an upload is received in chunks, verified, renamed, and resumed from 
         CHECK(reqs[1]["offset"] == 1024);
         CHECK(up.accept("sub/a.bin", 0, a.substr(0, 1024)) == Upload::Result::Accepted);
         CHECK(up.accept("sub/a.bin", 1024, a.substr(1024, 1024)) == Upload::Result::Accepted);
-        CHECK(up.accept("sub/a.bin", 1024, a.substr(1024, 1024)) == Upload::Result::Ignored); // repeated
+        CHECK(up.accept("sub/a.bin", 1024, a.substr(1024, 1024)) ==
+              Upload::Result::Ignored); // repeated
         CHECK(up.accept("nope", 0, "x") == Upload::Result::Ignored);
         // The client goes away here.
     }
@@ -149,7 +152,8 @@ TEST_CASE("an upload is received in chunks, verified, renamed, and resumed from 
             const std::string path = r["path"];
             const std::int64_t off = r["offset"], len = r["length"];
             const std::string& src = path == "b.txt" ? b : a;
-            REQUIRE(up.accept(path, off, src.substr(std::size_t(off), std::size_t(len))) == Upload::Result::Accepted);
+            REQUIRE(up.accept(path, off, src.substr(std::size_t(off), std::size_t(len))) ==
+                    Upload::Result::Accepted);
         }
         reqs = up.next_requests();
     }
@@ -168,7 +172,8 @@ TEST_CASE("an upload is received in chunks, verified, renamed, and resumed from 
     CHECK(!fs::exists(input2 / "c.txt.part"));
 }
 
-TEST_CASE("result files: frames are complete at once, growing files at the end, hashed once", "[store][transfer]") {
+TEST_CASE("result files: frames are complete at once, growing files at the end, hashed once",
+          "[store][transfer]") {
     TempDir tmp("results");
     const fs::path r = tmp.path;
     write(r / "frames" / "frame_000000.rank_0000.h5", "frame");
@@ -181,11 +186,13 @@ TEST_CASE("result files: frames are complete at once, growing files at the end, 
     REQUIRE(changed.size() == 3); // first seen: the frame (complete), two growing files (not)
     for (const auto& f : changed) {
         CHECK(f.complete == (f.path == "frames/frame_000000.rank_0000.h5"));
-        if (f.complete) CHECK(f.sha256 == dlsm::sha256_hex("frame"));
-        if (!f.complete) CHECK(f.sha256.empty());
+        if (f.complete)
+            CHECK(f.sha256 == dlsm::sha256_hex("frame"));
+        if (!f.complete)
+            CHECK(f.sha256.empty());
     }
     write(r / "history.csv", "step,time\n1,2\n"); // grows: no event for that
-    CHECK(t.scan(r, false).empty()); // nothing new: not hashed again
+    CHECK(t.scan(r, false).empty());              // nothing new: not hashed again
     auto m = t.manifest(r);
     CHECK(m.size() == 3);
     for (const auto& f : m) {
@@ -199,12 +206,14 @@ TEST_CASE("result files: frames are complete at once, growing files at the end, 
     CHECK(t.find("run.json")->sha256 == dlsm::sha256_hex("{}"));
     // Rebuilt from the journal's events: the same table without re-hashing.
     ResultTable u;
-    for (const auto& f : changed) u.remember(to_event(f));
+    for (const auto& f : changed)
+        u.remember(to_event(f));
     u.remember(to_event(*t.find("frames/frame_000000.rank_0000.h5")));
     CHECK(u.scan(r, true).empty());
 }
 
-TEST_CASE("the shepherd: attempt files, a session of its own, nothing left behind", "[store][launcher]") {
+TEST_CASE("the shepherd: attempt files, a session of its own, nothing left behind",
+          "[store][launcher]") {
     TempDir tmp("shepherd");
     auto backend = make_local_backend({dlsm::itest::kDaemon, "shepherd"});
     const fs::path dir = tmp.path / "attempt";
@@ -220,13 +229,15 @@ TEST_CASE("the shepherd: attempt files, a session of its own, nothing left behin
     spec.stderr_path = tmp.path / "err.log";
     backend->launch(spec);
     CHECK_THROWS(backend->launch(spec)); // the attempt holds its lock: never launched twice
-    REQUIRE(wait_until([&] { return backend->observe(dir).kind == Observation::Kind::Exited; }, std::chrono::seconds(30)));
+    REQUIRE(wait_until([&] { return backend->observe(dir).kind == Observation::Kind::Exited; },
+                       std::chrono::seconds(30)));
     const Observation ob = backend->observe(dir);
     CHECK(ob.exit.exit_code == 0);
     CHECK(ob.exit.leftovers_killed == 1); // the orphaned sleep was swept
     CHECK(ob.info.sid == ob.info.pid);    // the shepherd leads its own session
     CHECK(ob.info.sid != ::getsid(0));
-    for (pid_t p : dlsm::itest::session_members(ob.info.sid)) CHECK(p == ob.info.pid); // the shepherd, exiting
+    for (pid_t p : dlsm::itest::session_members(ob.info.sid))
+        CHECK(p == ob.info.pid); // the shepherd, exiting
     CHECK(read(tmp.path / "out.log").find("started") != std::string::npos);
     CHECK_THROWS(backend->launch(spec)); // an attempt that ran is never launched again
 
@@ -236,22 +247,31 @@ TEST_CASE("the shepherd: attempt files, a session of its own, nothing left behin
     spec.attempt_dir = dir2;
     spec.argv = {"/bin/sh", "-c", "sleep 300 & sleep 300"};
     backend->launch(spec);
-    REQUIRE(wait_until([&] { return backend->observe(dir2).kind == Observation::Kind::Running; }, std::chrono::seconds(30)));
-    REQUIRE(wait_until([&] { return backend->processes(dir2).size() >= 2; }, std::chrono::seconds(30)));
+    REQUIRE(wait_until([&] { return backend->observe(dir2).kind == Observation::Kind::Running; },
+                       std::chrono::seconds(30)));
+    REQUIRE(
+        wait_until([&] { return backend->processes(dir2).size() >= 2; }, std::chrono::seconds(30)));
     CHECK(backend->kill_all(dir2) >= 2);
-    REQUIRE(wait_until([&] { return backend->observe(dir2).kind == Observation::Kind::Exited; }, std::chrono::seconds(30)));
+    REQUIRE(wait_until([&] { return backend->observe(dir2).kind == Observation::Kind::Exited; },
+                       std::chrono::seconds(30)));
     CHECK(backend->observe(dir2).exit.signal == SIGKILL);
     CHECK(backend->processes(dir2).empty());
 }
 
-TEST_CASE("an attempt whose shepherd vanished is lost; a held lock means starting", "[store][launcher]") {
+TEST_CASE("an attempt whose shepherd vanished is lost; a held lock means starting",
+          "[store][launcher]") {
     TempDir tmp("lost");
     auto backend = make_local_backend({dlsm::itest::kDaemon, "shepherd"});
     // A shepherd.json naming a process that is not the recorded one (pid 1 started at boot).
     const fs::path dir = tmp.path / "a";
     fs::create_directories(dir);
-    write(dir / "shepherd.json", json{{"pid", ::getpid()}, {"start_ticks", 1}, {"sid", ::getpid()}, {"boot_id", ""},
-                                      {"mpirun_pid", 0}, {"mpirun_pgid", 0}}.dump());
+    write(dir / "shepherd.json", json{{"pid", ::getpid()},
+                                      {"start_ticks", 1},
+                                      {"sid", ::getpid()},
+                                      {"boot_id", ""},
+                                      {"mpirun_pid", 0},
+                                      {"mpirun_pgid", 0}}
+                                     .dump());
     CHECK(backend->observe(dir).kind == Observation::Kind::Lost);
     // No shepherd.json but the lock held: a shepherd is starting (not "never started").
     const fs::path dir2 = tmp.path / "b";

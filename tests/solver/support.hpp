@@ -17,7 +17,8 @@ inline ModelConfig elastic_config(double e, double nu, double rho, double d,
     c.name = "test";
     c.lattice.type = lattice;
     c.lattice.spacing = d;
-    if (lattice == LatticeType::Random) c.lattice.cutoff = 1.5 * d;
+    if (lattice == LatticeType::Random)
+        c.lattice.cutoff = 1.5 * d;
     MaterialConfig m;
     m.name = "rock";
     m.youngs_modulus = e;
@@ -54,7 +55,8 @@ inline void make_periodic(ModelConfig& c, std::array<int, 3> n, std::array<bool,
     c.domain.periodic = periodic;
     c.domain.box_min = Vec3{0, 0, 0};
     Vec3 hi{};
-    for (int k = 0; k < 3; ++k) hi[k] = periodic[k] ? n[k] * a : (n[k] - 1) * a + a;
+    for (int k = 0; k < 3; ++k)
+        hi[k] = periodic[k] ? n[k] * a : (n[k] - 1) * a + a;
     c.domain.box_max = hi;
 }
 

@@ -1,14 +1,14 @@
 // The solver's memory-saving forms give exactly what the plain ones do: PackedColumn
-// (physics/packed_column.hpp, the model's bond columns; the cutter's partner differences) and ScalarField (physics/system.hpp,
-// per-particle mass, volume, radius) return the values given and hold one value when every entry
-// has it; reproducible_sums_of (physics/reduce.hpp) sums computed terms to the bits of the same
-// terms stored.
+// (physics/packed_column.hpp, the model's bond columns; the cutter's partner differences) and
+// ScalarField (physics/system.hpp, per-particle mass, volume, radius) return the values given and
+// hold one value when every entry has it; reproducible_sums_of (physics/reduce.hpp) sums computed
+// terms to the bits of the same terms stored.
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
-#include <cstdint>
 #include <map>
 #include <memory>
 #include <random>
@@ -29,8 +29,7 @@ using dlsm::physics::PackedColumn;
 
 namespace {
 
-template <class T>
-void check_holds(const PackedColumn<T>& c, const std::vector<T>& values) {
+template <class T> void check_holds(const PackedColumn<T>& c, const std::vector<T>& values) {
     REQUIRE(c.size() == values.size());
     for (std::size_t k = 0; k < values.size(); ++k) {
         INFO("entry " << k);
@@ -38,11 +37,11 @@ void check_holds(const PackedColumn<T>& c, const std::vector<T>& values) {
     }
 }
 
-template <class T>
-PackedColumn<T> column_of(const std::vector<T>& values) {
+template <class T> PackedColumn<T> column_of(const std::vector<T>& values) {
     PackedColumn<T> c;
     c.reserve(values.size());
-    for (T v : values) c.push_back(v);
+    for (T v : values)
+        c.push_back(v);
     return c;
 }
 
@@ -67,8 +66,9 @@ TEST_CASE("a packed column stores one value for all, 16 bits, or 32, and returns
     }
     SECTION("a value past 16 bits widens the column, in each earlier form") {
         for (const std::vector<std::int32_t>& v :
-             {std::vector<std::int32_t>{5, 5, 5, 40401}, std::vector<std::int32_t>{5, -6, 7, -32769, 3},
-              std::vector<std::int32_t>{70000}, std::vector<std::int32_t>{70000, 70000, 1}}) {
+             {std::vector<std::int32_t>{5, 5, 5, 40401},
+              std::vector<std::int32_t>{5, -6, 7, -32769, 3}, std::vector<std::int32_t>{70000},
+              std::vector<std::int32_t>{70000, 70000, 1}}) {
             const auto c = column_of(v);
             INFO("first " << v.front() << ", last " << v.back());
             CHECK(c.form() == (v.size() == 1 ? Form::Uniform : Form::Wide));
@@ -148,8 +148,8 @@ TEST_CASE("sums of computed terms have the bits of the stored terms' sums", "[ph
     }
     const std::vector<double> stored = dlsm::physics::reproducible_sums(comm, cols);
     std::size_t asked = 0;
-    const std::vector<double> computed =
-        dlsm::physics::reproducible_sums_of(comm, 3, cols[0].size(), [&](std::size_t c, std::size_t i) {
+    const std::vector<double> computed = dlsm::physics::reproducible_sums_of(
+        comm, 3, cols[0].size(), [&](std::size_t c, std::size_t i) {
             ++asked;
             return cols[c][i];
         });
@@ -159,15 +159,16 @@ TEST_CASE("sums of computed terms have the bits of the stored terms' sums", "[ph
     CHECK(asked == 2 * 2 * cols[0].size() + cols[0].size()); // twice per term, once for zeros
     // a NaN term makes its sum NaN, in both forms
     cols[1][7] = std::nan("");
-    const auto with_nan = dlsm::physics::reproducible_sums_of(comm, 2, cols[0].size(),
-                                                              [&](std::size_t c, std::size_t i) { return cols[c][i]; });
+    const auto with_nan = dlsm::physics::reproducible_sums_of(
+        comm, 2, cols[0].size(), [&](std::size_t c, std::size_t i) { return cols[c][i]; });
     CHECK(std::isnan(with_nan[1]));
     CHECK(std::isnan(dlsm::physics::reproducible_sums(comm, cols)[1]));
 }
 
 // The same column for the particles' periodic images and materials (one value each in a
 // one-material model without periodicity) and the bond rows' explicit-entry index.
-TEST_CASE("a uniform column of images or materials holds one value until an entry differs", "[physics][compact]") {
+TEST_CASE("a uniform column of images or materials holds one value until an entry differs",
+          "[physics][compact]") {
     using dlsm::physics::Image;
     dlsm::physics::UniformColumn<Image> image;
     CHECK(image.empty());
@@ -203,14 +204,17 @@ TEST_CASE("a set-up that does not keep the reference positions frees them and ru
     c.materials[0].normal.type = LawType::Brittle;
     c.materials[0].normal.u_ult = 1e-7;
     c.boundaries.push_back(test::fixed("bottom", test::face(2, -1, 0.5e-3), {true, true, true}));
-    c.boundaries.push_back(test::velocity("top", test::face(2, +1, 0.5e-3), {0.03, 0, 0.1}, {true, false, true}));
+    c.boundaries.push_back(
+        test::velocity("top", test::face(2, +1, 0.5e-3), {0.03, 0, 0.1}, {true, false, true}));
     const ModelData data = test::block(c, {6, 6, 8});
     physics::SelfComm comm;
     auto run = [&](bool keep, const ModelConfig& cfg) {
         physics::SetupOptions options;
         options.keep_reference_positions = keep;
-        auto sim = std::make_unique<physics::Simulation>(cfg, physics::make_serial_model(cfg, data), comm, options);
-        for (int s = 0; s < 300; ++s) sim->step(s % 50 == 0);
+        auto sim = std::make_unique<physics::Simulation>(cfg, physics::make_serial_model(cfg, data),
+                                                         comm, options);
+        for (int s = 0; s < 300; ++s)
+            sim->step(s % 50 == 0);
         return sim;
     };
     const auto kept = run(true, c);
@@ -220,8 +224,10 @@ TEST_CASE("a set-up that does not keep the reference positions frees them and ru
     REQUIRE(kept->broken_bonds() > 0);
     CHECK(freed->broken_bonds() == kept->broken_bonds());
     const std::size_t n = kept->particles().n_owned;
-    CHECK(std::memcmp(kept->particles().u.data(), freed->particles().u.data(), n * sizeof(Vec3)) == 0);
-    CHECK(std::memcmp(kept->particles().v.data(), freed->particles().v.data(), n * sizeof(Vec3)) == 0);
+    CHECK(std::memcmp(kept->particles().u.data(), freed->particles().u.data(), n * sizeof(Vec3)) ==
+          0);
+    CHECK(std::memcmp(kept->particles().v.data(), freed->particles().v.data(), n * sizeof(Vec3)) ==
+          0);
     CHECK(same_bits(kept->history_row().values, freed->history_row().values));
     // the contact search reads them: kept whatever the options say
     ModelConfig with_search = c;
@@ -231,11 +237,13 @@ TEST_CASE("a set-up that does not keep the reference positions frees them and ru
 
 // ExactSum (reduce.hpp): the record steps' energies are summed where the passes compute them,
 // by whichever thread runs a particle, so only an exact sum gives the same bits on any layout.
-TEST_CASE("an exact sum is exact, correctly rounded and independent of order and split", "[physics][compact]") {
+TEST_CASE("an exact sum is exact, correctly rounded and independent of order and split",
+          "[physics][compact]") {
     using dlsm::physics::ExactSum;
     auto sum = [](std::initializer_list<double> terms) {
         ExactSum s;
-        for (double x : terms) s.add(x);
+        for (double x : terms)
+            s.add(x);
         return s.value();
     };
     const double big = std::ldexp(1.0, 1000), tiny = std::ldexp(1.0, -1074);
@@ -261,14 +269,19 @@ TEST_CASE("an exact sum is exact, correctly rounded and independent of order and
     for (int i = 0; i < 20000; ++i) {
         const double x = std::sin(0.37 * i) * std::pow(10.0, (i % 61) * 10 - 300);
         terms.push_back(x);
-        if (i % 3 == 0) terms.push_back(-x * 0.999);
+        if (i % 3 == 0)
+            terms.push_back(-x * 0.999);
     }
     ExactSum forward, backward, merged;
-    for (double x : terms) forward.add(x);
-    for (auto it = terms.rbegin(); it != terms.rend(); ++it) backward.add(*it);
+    for (double x : terms)
+        forward.add(x);
+    for (auto it = terms.rbegin(); it != terms.rend(); ++it)
+        backward.add(*it);
     std::vector<ExactSum> pieces(7);
-    for (std::size_t i = 0; i < terms.size(); ++i) pieces[(i * 2654435761u) % 7].add(terms[i]);
-    for (int p : {3, 0, 6, 1, 5, 2, 4}) merged.merge(pieces[std::size_t(p)]);
+    for (std::size_t i = 0; i < terms.size(); ++i)
+        pieces[(i * 2654435761u) % 7].add(terms[i]);
+    for (int p : {3, 0, 6, 1, 5, 2, 4})
+        merged.merge(pieces[std::size_t(p)]);
     const double f = forward.value();
     CHECK(std::bit_cast<std::uint64_t>(f) == std::bit_cast<std::uint64_t>(backward.value()));
     CHECK(std::bit_cast<std::uint64_t>(f) == std::bit_cast<std::uint64_t>(merged.value()));
@@ -295,15 +308,19 @@ TEST_CASE("cut_model holds partners as differences, or as ids once one does not 
         INFO((far ? "ids 0 .. 17 and 3e9 + 18 .. 35" : "dense ids"));
         ModelData m = d;
         auto shift = [&](std::int64_t id) { return far && id >= 18 ? id + 3'000'000'000LL : id; };
-        for (auto& id : m.particles.id) id = shift(id);
-        for (auto& p : m.bonds.pairs) p = {shift(p[0]), shift(p[1])};
+        for (auto& id : m.particles.id)
+            id = shift(id);
+        for (auto& p : m.bonds.pairs)
+            p = {shift(p[0]), shift(p[1])};
         std::map<std::int64_t, std::vector<std::int64_t>> expected;
         for (const auto& p : m.bonds.pairs) {
             expected[p[0]].push_back(p[1]);
             expected[p[1]].push_back(p[0]);
         }
-        for (auto& [id, partners] : expected) std::sort(partners.begin(), partners.end());
-        for (const std::array<int, 3> dims : {std::array<int, 3>{1, 1, 1}, std::array<int, 3>{2, 1, 1}}) {
+        for (auto& [id, partners] : expected)
+            std::sort(partners.begin(), partners.end());
+        for (const std::array<int, 3> dims :
+             {std::array<int, 3>{1, 1, 1}, std::array<int, 3>{2, 1, 1}}) {
             INFO("ranks " << dims[0]);
             const physics::Decomposition cut = physics::cut_model(c, m, dims);
             std::size_t rows = 0;
@@ -314,7 +331,8 @@ TEST_CASE("cut_model holds partners as differences, or as ids once one does not 
                 for (std::size_t k = 0; k < lm.gid.size(); ++k, ++rows) {
                     std::vector<std::int64_t> got;
                     for (std::size_t e = lm.bond_offset[k]; e < lm.bond_offset[k + 1]; ++e) {
-                        got.push_back(ids ? lm.bond_partner[e] : lm.gid[k] + lm.bond_partner_delta[e]);
+                        got.push_back(ids ? lm.bond_partner[e]
+                                          : lm.gid[k] + lm.bond_partner_delta[e]);
                     }
                     INFO("particle " << lm.gid[k]);
                     CHECK(got == expected[lm.gid[k]]);
@@ -322,10 +340,12 @@ TEST_CASE("cut_model holds partners as differences, or as ids once one does not 
             }
             CHECK(rows == m.particles.size());
             if (!far) {
-                for (const physics::LocalModel& lm : cut.ranks) CHECK(lm.bond_partner.empty());
+                for (const physics::LocalModel& lm : cut.ranks)
+                    CHECK(lm.bond_partner.empty());
             } else {
-                CHECK(std::any_of(cut.ranks.begin(), cut.ranks.end(),
-                                  [](const physics::LocalModel& lm) { return !lm.bond_partner.empty(); }));
+                CHECK(std::any_of(
+                    cut.ranks.begin(), cut.ranks.end(),
+                    [](const physics::LocalModel& lm) { return !lm.bond_partner.empty(); }));
             }
         }
     }
@@ -342,7 +362,8 @@ TEST_CASE("the skew part of W is zero bit for bit where A⁻¹ is isotropic", "[
     const Sym6 aniso{0.1, 0.2, 0.3, 0.01, -0.02, 0.03};
     for (int trial = 0; trial < 1000; ++trial) {
         Sym6 tau;
-        for (double& x : tau) x = r(rng) * std::ldexp(1.0, int(r(rng) * 40));
+        for (double& x : tau)
+            x = r(rng) * std::ldexp(1.0, int(r(rng) * 40));
         const Mat3 w = product(tau, iso);
         CHECK(is_zero(skew_part(w)));
         CHECK(std::memcmp(from_parts(sym_part(w), skew_part(w)).data(), w.data(), sizeof w) == 0);
@@ -357,9 +378,12 @@ TEST_CASE("the skew part of W is zero bit for bit where A⁻¹ is isotropic", "[
         const Vec3 kma = mul(km, a);
         // (to round-off of the largest entry: S + K cancels where W_rc and W_cr differ in sign)
         double scale = 0;
-        for (double x : wa) scale = std::max(scale, std::fabs(x));
-        for (int c = 0; c < 9; ++c) CHECK(std::fabs(back[std::size_t(c)] - wa[std::size_t(c)]) <= 1e-15 * scale);
-        for (int c = 0; c < 3; ++c) CHECK(std::fabs(ka[std::size_t(c)] - kma[std::size_t(c)]) <= 1e-15 * scale);
+        for (double x : wa)
+            scale = std::max(scale, std::fabs(x));
+        for (int c = 0; c < 9; ++c)
+            CHECK(std::fabs(back[std::size_t(c)] - wa[std::size_t(c)]) <= 1e-15 * scale);
+        for (int c = 0; c < 3; ++c)
+            CHECK(std::fabs(ka[std::size_t(c)] - kma[std::size_t(c)]) <= 1e-15 * scale);
     }
 }
 
@@ -368,7 +392,8 @@ TEST_CASE("a shear-state field numbers the skew slots of its held particles, the
     using namespace dlsm::physics;
     ShearWField w;
     w.assign(203, 200); // 200 owned, 3 ghosts
-    for (std::size_t i : {3u, 64u, 65u, 130u, 199u}) w.hold(i);
+    for (std::size_t i : {3u, 64u, 65u, 130u, 199u})
+        w.hold(i);
     w.renumber();
     CHECK(w.n_held == 5);
     CHECK(w.skew.size() == 3 * (5 + 3));
@@ -376,10 +401,12 @@ TEST_CASE("a shear-state field numbers the skew slots of its held particles, the
     for (std::size_t i = 0; i < w.size(); ++i) {
         const bool has = w.skew_of(i) != nullptr;
         CHECK(has == (i >= 200 || w.is_held(i)));
-        if (has) slots.push_back(w.skew_of(i));
+        if (has)
+            slots.push_back(w.skew_of(i));
     }
     REQUIRE(slots.size() == 8);
-    for (std::size_t k = 0; k < slots.size(); ++k) CHECK(slots[k] == w.skew.data() + 3 * k);
+    for (std::size_t k = 0; k < slots.size(); ++k)
+        CHECK(slots[k] == w.skew.data() + 3 * k);
     const Mat3 m{1, 2, 3, 4, 5, 6, 7, 8, 9};
     w.set(64, m);
     w.set(200, m);
@@ -407,7 +434,8 @@ TEST_CASE("the energy form's force is the gradient of the strain energy with W h
         auto& p = sim.particles();
         const std::size_t n = p.n_owned;
         std::size_t held = 0;
-        for (std::size_t i = 0; i < n; ++i) held += p.shear_w.is_held(i) ? 1 : 0;
+        for (std::size_t i = 0; i < n; ++i)
+            held += p.shear_w.is_held(i) ? 1 : 0;
         CHECK(held > 0); // the surface
         if (structured) {
             CHECK(held < n); // not the interior
@@ -422,19 +450,23 @@ TEST_CASE("the energy form's force is the gradient of the strain energy with W h
         }
         std::vector<Vec3> f;
         auto energy = [&](double h, bool keep_force) {
-            for (std::size_t i = 0; i < n; ++i) p.u[i] = physics::operator+(u0[i], physics::operator*(h, e[i]));
+            for (std::size_t i = 0; i < n; ++i)
+                p.u[i] = physics::operator+(u0[i], physics::operator*(h, e[i]));
             sim.step(true);
-            if (keep_force) f.assign(p.f.begin(), p.f.begin() + std::ptrdiff_t(n));
+            if (keep_force)
+                f.assign(p.f.begin(), p.f.begin() + std::ptrdiff_t(n));
             return sim.history_row().values[1]; // strain_energy
         };
         energy(0, true);
         bool any_skew = false;
-        for (std::size_t i = 0; i < n; ++i) any_skew = any_skew || !physics::is_zero(p.shear_w.skew_value(i));
+        for (std::size_t i = 0; i < n; ++i)
+            any_skew = any_skew || !physics::is_zero(p.shear_w.skew_value(i));
         CHECK(any_skew);
         const double h = 1e-7;
         const double slope = (energy(h, false) - energy(-h, false)) / (2 * h);
         double fe = 0;
-        for (std::size_t i = 0; i < n; ++i) fe += physics::dot(f[i], e[i]);
+        for (std::size_t i = 0; i < n; ++i)
+            fe += physics::dot(f[i], e[i]);
         CHECK(std::fabs(slope + fe) <= 1e-9 * std::fabs(fe));
     }
 }

@@ -33,7 +33,8 @@ TEST_CASE("uniaxial compression of a 16x16x32 block recovers E and nu in the int
         const Vec3& x = p.x0[i];
         p.u[i] = {-nu * strain * (x[0] - cx), -nu * strain * (x[1] - cx), strain * x[2]};
     }
-    for (int s = 0; s < 6000; ++s) run->step();
+    for (int s = 0; s < 6000; ++s)
+        run->step();
 
     // Interior: particles at least 2 spacings from every face, in the middle half of the height.
     run->update_strain();
@@ -44,7 +45,8 @@ TEST_CASE("uniaxial compression of a 16x16x32 block recovers E and nu in the int
         const Vec3& x = p.x0[i];
         const bool inner = x[0] > 1.5 * d && x[0] < (nx - 2.5) * d && x[1] > 1.5 * d &&
                            x[1] < (nx - 2.5) * d && x[2] > 0.25 * height && x[2] < 0.75 * height;
-        if (!inner) continue;
+        if (!inner)
+            continue;
         szz += stress[i][2];
         ezz += p.strain[i][2];
         exx += p.strain[i][0];
@@ -100,8 +102,10 @@ double column_speed(double nu, int comp, ShearForm form, double safety) {
     for (std::size_t i = 0; i < p.n_owned; ++i) {
         const Vec3& x = p.x0[i];
         if (x[0] == d && x[1] == d) {
-            if (std::fabs(x[2] - 100 * d) < 1e-3 * d) i100 = std::int32_t(i);
-            if (std::fabs(x[2] - 300 * d) < 1e-3 * d) i300 = std::int32_t(i);
+            if (std::fabs(x[2] - 100 * d) < 1e-3 * d)
+                i100 = std::int32_t(i);
+            if (std::fabs(x[2] - 300 * d) < 1e-3 * d)
+                i300 = std::int32_t(i);
         }
     }
     REQUIRE(i100 >= 0);
@@ -199,8 +203,10 @@ TEST_CASE("viscous boundary absorbs a P pulse (reflection < 5 %)", "[physics][vi
             run->step();
             const double t = (double(s) + 0.5) * run->dt();
             const double vz = std::fabs(p.v[probe][2]);
-            if (t < 300 * d / cp) incident = std::max(incident, vz);
-            if (t > 350 * d / cp) reflected = std::max(reflected, vz);
+            if (t < 300 * d / cp)
+                incident = std::max(incident, vz);
+            if (t > 350 * d / cp)
+                reflected = std::max(reflected, vz);
         }
         const double r = reflected / incident;
         INFO((absorbing ? "absorbing" : "free") << " end: reflection " << r);

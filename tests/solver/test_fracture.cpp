@@ -17,9 +17,12 @@ namespace {
 // Seed eq. 10 (force form, printed correctly in the paper) for k0 = 1, u* = 1, written here
 // independently of the solver's evaluator.
 double eq10_force(double u, double d1, double d2, double kred) {
-    if (u <= d1) return u;
-    if (u <= d2) return d1 + (kred * d2 - d1) * (u - d1) / (d2 - d1);
-    if (u <= 1) return kred * d2 * (1 - u) / (1 - d2);
+    if (u <= d1)
+        return u;
+    if (u <= d2)
+        return d1 + (kred * d2 - d1) * (u - d1) / (d2 - d1);
+    if (u <= 1)
+        return kred * d2 * (1 - u) / (1 - d2);
     return 0;
 }
 
@@ -68,8 +71,9 @@ TEST_CASE("each damage law reproduces its force-deformation curve", "[physics][d
         LawType type;
         double d1, d2, k;
     };
-    for (Case cs : {Case{LawType::Brittle, 1, 1, 0}, Case{LawType::Bilinear, 0.6, 1, 0},
-                    Case{LawType::Trilinear, 0.4, 0.7, 0.8}, Case{LawType::Trilinear, 0.5, 0.8, 0.3}}) {
+    for (Case cs :
+         {Case{LawType::Brittle, 1, 1, 0}, Case{LawType::Bilinear, 0.6, 1, 0},
+          Case{LawType::Trilinear, 0.4, 0.7, 0.8}, Case{LawType::Trilinear, 0.5, 0.8, 0.3}}) {
         const DamageEvaluator ev(law(cs.type, u, cs.d1, cs.d2, cs.k));
         for (int k = 1; k <= 99; ++k) {
             const double a = k / 100.0;
@@ -172,12 +176,15 @@ TEST_CASE("brittle tension: first failure at u*, peak stress 0.85-1.02 E u*/d",
             Bonds::RowScratch scratch;
             const Bonds::Row r = b.row(i, scratch);
             for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
-                if (b.state[k] != kIntact) continue;
+                if (b.state[k] != kIntact)
+                    continue;
                 const std::uint32_t slot = k - b.offset[i];
                 const Vec3 dd = b.d.table[r.dir[slot]].d;
-                const double un = dot(p.u[std::size_t(r.partner[slot])] - p.u[i], (1.0 / norm(dd)) * dd);
+                const double un =
+                    dot(p.u[std::size_t(r.partner[slot])] - p.u[i], (1.0 / norm(dd)) * dd);
                 max_un = std::max(max_un, un);
-                if (un >= us) ++above;
+                if (un >= us)
+                    ++above;
             }
         }
         const auto broken_before = run->broken_bonds();
@@ -192,7 +199,8 @@ TEST_CASE("brittle tension: first failure at u*, peak stress 0.85-1.02 E u*/d",
             CHECK(broken_after == above / 2); // each bond counted from both ends
             first_checked = true;
         }
-        if (first_checked && broken_after > 50 && row.values[16] < 0.3 * peak) break;
+        if (first_checked && broken_after > 50 && row.values[16] < 0.3 * peak)
+            break;
     }
     REQUIRE(first_checked);
     const double ratio = peak / (e_mod * us / d);
@@ -218,7 +226,8 @@ TEST_CASE("history columns name what they hold", "[physics][history]") {
     CHECK(cols[16] == "top_stress");
     CHECK(cols[17] == "top_strain");
     CHECK(cols[21] == "mid_vx");
-    for (int s = 0; s < 20; ++s) run->step(s == 19);
+    for (int s = 0; s < 20; ++s)
+        run->step(s == 19);
     const auto row = run->history_row();
     REQUIRE(row.values.size() == cols.size());
     CHECK(row.step == 19);
@@ -238,8 +247,8 @@ TEST_CASE("pressure boundary applies P A per particle; velocity boundaries end a
     pr.pressure.t = {0, 1.0};
     pr.pressure.value = {2e6, 2e6};
     c.boundaries.push_back(pr);
-    BoundaryConfig v = test::velocity("push", test::face(0, +1, 0.5e-3), {-0.1, 0, 0},
-                                      {true, false, false});
+    BoundaryConfig v =
+        test::velocity("push", test::face(0, +1, 0.5e-3), {-0.1, 0, 0}, {true, false, false});
     v.after = AfterEnd::Hold;
     const auto data = test::block(c, {4, 4, 4});
     {
@@ -258,12 +267,14 @@ TEST_CASE("pressure boundary applies P A per particle; velocity boundaries end a
         const double end = 5.5 * run->dt();
         c.boundaries[0].end = end;
         SerialRun run2(c, data);
-        for (int s = 0; s < 10; ++s) run2->step();
+        for (int s = 0; s < 10; ++s)
+            run2->step();
         const auto& p = run2->particles();
         const auto i = run2->boundaries()[0].particles[0];
         if (after == AfterEnd::Hold) {
             CHECK(p.v[i][0] == 0.0);
-            CHECK(p.u[i][0] == Approx(-0.1 * 5 * run2->dt()).epsilon(1e-12)); // (s + ½)Δt < end: 5 steps
+            CHECK(p.u[i][0] ==
+                  Approx(-0.1 * 5 * run2->dt()).epsilon(1e-12)); // (s + ½)Δt < end: 5 steps
         } else {
             CHECK(p.v[i][0] != 0.0); // released: moves with the body
         }
@@ -310,12 +321,14 @@ TEST_CASE("contacts between never-bonded particles repel and conserve momentum",
         const auto& p = run->particles();
         // The gap (0.2 mm beyond contact) closes in 0.1 ms at 2 m/s; run 1 ms.
         const auto steps = std::int64_t(1e-3 / run->dt());
-        for (std::int64_t k = 0; k < steps; ++k) run->step();
+        for (std::int64_t k = 0; k < steps; ++k)
+            run->step();
         Vec3 momentum{};
         double left_vx = 0;
         for (std::size_t i = 0; i < p.n_owned; ++i) {
             momentum += p.mass[i] * p.v[i];
-            if (p.gid[i] < off) left_vx += p.v[i][0] / double(off);
+            if (p.gid[i] < off)
+                left_vx += p.v[i][0] / double(off);
         }
         INFO("contacts " << enabled << ": mean vx of the left block " << left_vx);
         CHECK(std::fabs(momentum[0]) < 1e-12 * p.mass[0]);

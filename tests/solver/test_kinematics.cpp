@@ -17,7 +17,8 @@ namespace {
 double max_abs(const std::vector<Vec3>& v, std::size_t n) {
     double m = 0;
     for (std::size_t i = 0; i < n; ++i) {
-        for (double c : v[i]) m = std::max(m, std::fabs(c));
+        for (double c : v[i])
+            m = std::max(m, std::fabs(c));
     }
     return m;
 }
@@ -28,7 +29,8 @@ Sym6 hooke(double e_mod, double nu, const Sym6& e) {
     const double mu = e_mod / (2 * (1 + nu));
     const double tr = e[0] + e[1] + e[2];
     Sym6 s;
-    for (int k = 0; k < 6; ++k) s[k] = 2 * mu * e[k] + (k < 3 ? lambda * tr : 0.0);
+    for (int k = 0; k < 6; ++k)
+        s[k] = 2 * mu * e[k] + (k < 3 ? lambda * tr : 0.0);
     return s;
 }
 
@@ -38,7 +40,8 @@ const Vec3 kRotation{0.7e-4, -0.25e-4, 0.4e-4}; // rotation vector θ: W x = θ 
 
 Vec3 linear_field(const Vec3& x) {
     const Vec3 ex = mul(kStrain, x);
-    const Vec3 wx{kRotation[1] * x[2] - kRotation[2] * x[1], kRotation[2] * x[0] - kRotation[0] * x[2],
+    const Vec3 wx{kRotation[1] * x[2] - kRotation[2] * x[1],
+                  kRotation[2] * x[0] - kRotation[0] * x[2],
                   kRotation[0] * x[1] - kRotation[1] * x[0]};
     return ex + wx;
 }
@@ -56,7 +59,8 @@ TEST_CASE("rigid translation and small rigid rotation give zero force", "[physic
         const double kn = run->bonds().params[0].kn;
 
         std::vector<Vec3> u(n), f;
-        for (std::size_t i = 0; i < n; ++i) u[i] = {3e-6, -2e-6, 1e-6};
+        for (std::size_t i = 0; i < n; ++i)
+            u[i] = {3e-6, -2e-6, 1e-6};
         run->apply_stiffness(u, f);
         CHECK(max_abs(f, n) == 0.0); // Δu = 0 exactly
 
@@ -104,7 +108,8 @@ PatchResult patch_test(ShearForm form, int layers) {
     const Vec3 centre{3.5 * d, 3.5 * d, 3.5 * d};
     std::vector<char> held(n, 0);
     for (const auto& cb : run->boundaries()) {
-        for (auto i : cb.particles) held[i] = 1;
+        for (auto i : cb.particles)
+            held[i] = 1;
     }
     double umax = 0;
     for (std::size_t i = 0; i < n; ++i) {
@@ -117,18 +122,23 @@ PatchResult patch_test(ShearForm form, int layers) {
         std::vector<Vec3> before(p.u.begin(), p.u.begin() + std::ptrdiff_t(n));
         run->step();
         double change = 0;
-        for (std::size_t i = 0; i < n; ++i) change = std::max(change, norm(p.u[i] - before[i]));
-        if (change < 1e-15 * umax && r.steps > 100) break;
+        for (std::size_t i = 0; i < n; ++i)
+            change = std::max(change, norm(p.u[i] - before[i]));
+        if (change < 1e-15 * umax && r.steps > 100)
+            break;
     }
     run->update_strain();
     double emax = 0;
-    for (double e : kStrain) emax = std::max(emax, std::fabs(e));
+    for (double e : kStrain)
+        emax = std::max(emax, std::fabs(e));
     for (std::size_t i = 0; i < n; ++i) {
-        if (held[i]) continue;
+        if (held[i])
+            continue;
         const Vec3 exact = linear_field(p.x0[i] - centre);
         r.u_error = std::max(r.u_error, norm(p.u[i] - exact) / umax);
         for (int k = 0; k < 6; ++k) {
-            r.strain_error = std::max(r.strain_error, std::fabs(p.strain[i][k] - kStrain[k]) / emax);
+            r.strain_error =
+                std::max(r.strain_error, std::fabs(p.strain[i][k] - kStrain[k]) / emax);
         }
     }
     return r;
@@ -139,7 +149,8 @@ PatchResult patch_test(ShearForm form, int layers) {
 TEST_CASE("patch test: a linear boundary field is reproduced exactly inside", "[physics][patch]") {
     SECTION("pairwise shear form, one held surface layer") {
         const auto r = patch_test(ShearForm::Pairwise, 1);
-        INFO("steps " << r.steps << ", u error " << r.u_error << ", strain error " << r.strain_error);
+        INFO("steps " << r.steps << ", u error " << r.u_error << ", strain error "
+                      << r.strain_error);
         CHECK(r.u_error < 1e-10);
         CHECK(r.strain_error < 1e-10);
     }
@@ -148,20 +159,24 @@ TEST_CASE("patch test: a linear boundary field is reproduced exactly inside", "[
         // force on their neighbours; with two held layers every free particle's neighbours have
         // complete shells and the linear field is exact (docs/PHYSICS.md, "Surface effect").
         const auto r = patch_test(ShearForm::Energy, 2);
-        INFO("steps " << r.steps << ", u error " << r.u_error << ", strain error " << r.strain_error);
+        INFO("steps " << r.steps << ", u error " << r.u_error << ", strain error "
+                      << r.strain_error);
         CHECK(r.u_error < 1e-10);
         CHECK(r.strain_error < 1e-10);
     }
     SECTION("energy shear form, one held layer: the documented surface effect") {
         const auto r = patch_test(ShearForm::Energy, 1);
-        INFO("steps " << r.steps << ", u error " << r.u_error << ", strain error " << r.strain_error);
-        CHECK(r.u_error > 1e-8); // the effect exists (so the two-layer result above means something)
+        INFO("steps " << r.steps << ", u error " << r.u_error << ", strain error "
+                      << r.strain_error);
+        CHECK(r.u_error >
+              1e-8); // the effect exists (so the two-layer result above means something)
         CHECK(r.u_error < 0.02);
         CHECK(r.strain_error < 0.1);
     }
 }
 
-TEST_CASE("uniform strain on a periodic block gives the isotropic Hooke stress", "[physics][hooke]") {
+TEST_CASE("uniform strain on a periodic block gives the isotropic Hooke stress",
+          "[physics][hooke]") {
     const double e_mod = 40e9;
     for (ShearForm form : {ShearForm::Energy, ShearForm::Pairwise}) {
         for (double nu : {-0.5, 0.0, 0.1, 0.2, 0.25, 0.3, 0.35}) {
@@ -174,7 +189,8 @@ TEST_CASE("uniform strain on a periodic block gives the isotropic Hooke stress",
             const auto data = test::block(c, n, per);
             SerialRun run(c, data);
             auto& p = run->particles();
-            for (std::size_t i = 0; i < p.n_owned; ++i) p.u[i] = mul(kStrain, p.x0[i]);
+            for (std::size_t i = 0; i < p.n_owned; ++i)
+                p.u[i] = mul(kStrain, p.x0[i]);
             const double volume = 64 * std::pow(c.lattice.spacing, 3);
             const Sym6 s = run->virial_stress(volume);
             const Sym6 h = hooke(e_mod, nu, kStrain);
@@ -200,7 +216,8 @@ std::array<std::array<double, 6>, 6> stiffness_matrix(LatticeType lattice, doubl
     test::make_periodic(c, n, per);
     const auto data = test::block(c, n, per);
     double volume = 0;
-    for (double v : data.particles.volume) volume += v;
+    for (double v : data.particles.volume)
+        volume += v;
     std::array<std::array<double, 6>, 6> cm{};
     for (int col = 0; col < 6; ++col) {
         Sym6 e{};
@@ -208,9 +225,11 @@ std::array<std::array<double, 6>, 6> stiffness_matrix(LatticeType lattice, doubl
         c.domain.macro_strain = e;
         SerialRun run(c, data);
         auto& p = run->particles();
-        for (std::size_t i = 0; i < p.n_owned; ++i) p.u[i] = mul(e, p.x0[i]);
+        for (std::size_t i = 0; i < p.n_owned; ++i)
+            p.u[i] = mul(e, p.x0[i]);
         const Sym6 s = run->virial_stress(volume);
-        for (int row = 0; row < 6; ++row) cm[row][col] = s[row] / 1e-4;
+        for (int row = 0; row < 6; ++row)
+            cm[row][col] = s[row] / 1e-4;
     }
     return cm;
 }

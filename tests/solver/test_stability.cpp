@@ -24,14 +24,17 @@ std::vector<double> symmetric_eigenvalues(std::vector<std::vector<double>> a) {
     for (int sweep = 0; sweep < 100; ++sweep) {
         double off = 0;
         for (std::size_t p = 0; p < n; ++p)
-            for (std::size_t q = p + 1; q < n; ++q) off += a[p][q] * a[p][q];
-        if (off < 1e-30) break;
+            for (std::size_t q = p + 1; q < n; ++q)
+                off += a[p][q] * a[p][q];
+        if (off < 1e-30)
+            break;
         for (std::size_t p = 0; p < n; ++p) {
             for (std::size_t q = p + 1; q < n; ++q) {
-                if (std::fabs(a[p][q]) < 1e-300) continue;
+                if (std::fabs(a[p][q]) < 1e-300)
+                    continue;
                 const double theta = 0.5 * (a[q][q] - a[p][p]) / a[p][q];
-                const double t = (theta >= 0 ? 1.0 : -1.0) /
-                                 (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+                const double t =
+                    (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
                 const double c = 1.0 / std::sqrt(t * t + 1.0), s = t * c;
                 for (std::size_t k = 0; k < n; ++k) {
                     const double akp = a[k][p], akq = a[k][q];
@@ -47,7 +50,8 @@ std::vector<double> symmetric_eigenvalues(std::vector<std::vector<double>> a) {
         }
     }
     std::vector<double> ev(n);
-    for (std::size_t k = 0; k < n; ++k) ev[k] = a[k][k];
+    for (std::size_t k = 0; k < n; ++k)
+        ev[k] = a[k][k];
     std::sort(ev.begin(), ev.end());
     return ev;
 }
@@ -65,9 +69,11 @@ EnergyTrace run_energy(SerialRun& run, std::int64_t steps, std::int64_t every) {
     for (std::int64_t s = 0; s < steps; ++s) {
         const bool rec = s % every == 0 || s + 1 == steps;
         run->step(rec);
-        if (!rec) continue;
+        if (!rec)
+            continue;
         const double e = run->history_row().values[2];
-        if (s == 0) e0 = e;
+        if (s == 0)
+            e0 = e;
         if (!std::isfinite(e)) {
             tr.final_ratio = std::numeric_limits<double>::infinity();
             tr.max_drift = tr.final_ratio;
@@ -93,7 +99,8 @@ void remove_bonds(ModelData& data, double fraction, std::uint64_t seed) {
     std::uniform_real_distribution<double> u(0, 1);
     BondSet kept;
     for (std::size_t k = 0; k < data.bonds.size(); ++k) {
-        if (u(rng) < fraction) continue;
+        if (u(rng) < fraction)
+            continue;
         kept.pairs.push_back(data.bonds.pairs[k]);
         kept.material.push_back(data.bonds.material[k]);
     }
@@ -120,11 +127,14 @@ void remove_particles(ModelData& data, double fraction, std::uint64_t seed) {
         kept.material.push_back(p.material[i]);
     }
     std::sort(gone.begin(), gone.end());
-    const auto removed = [&](std::int64_t id) { return std::binary_search(gone.begin(), gone.end(), id); };
+    const auto removed = [&](std::int64_t id) {
+        return std::binary_search(gone.begin(), gone.end(), id);
+    };
     BondSet bonds;
     for (std::size_t k = 0; k < data.bonds.size(); ++k) {
         const auto& pair = data.bonds.pairs[k];
-        if (removed(pair[0]) || removed(pair[1])) continue;
+        if (removed(pair[0]) || removed(pair[1]))
+            continue;
         bonds.pairs.push_back(pair);
         bonds.material.push_back(data.bonds.material[k]);
     }
@@ -153,12 +163,15 @@ HoledRun holed_run(double nu, int n, std::uint64_t seed, std::int64_t steps, std
         const bool rec = s % every == 0 || s + 1 == steps;
         run->step(rec);
         out.steps_run = s + 1;
-        if (!rec) continue;
+        if (!rec)
+            continue;
         const auto row = run->history_row();
-        if (s == 0) e0 = row.values[2];
+        if (s == 0)
+            e0 = row.values[2];
         out.ratio = row.values[2] / e0;
         out.divergence = run->divergence(row);
-        if (!out.divergence.empty()) break;
+        if (!out.divergence.empty())
+            break;
     }
     return out;
 }
@@ -184,12 +197,13 @@ TEST_CASE("no damping, no failure: energy drift below 0.1 % over 10,000 steps",
         const double length = 7e-3;
         for (std::size_t i = 0; i < p.n_owned; ++i) {
             const Vec3& x = p.x0[i];
-            p.u[i] = {1e-7 * std::sin(M_PI * x[2] / length), 0.5e-7 * std::cos(M_PI * x[0] / length),
+            p.u[i] = {1e-7 * std::sin(M_PI * x[2] / length),
+                      0.5e-7 * std::cos(M_PI * x[0] / length),
                       1e-7 * std::sin(M_PI * x[1] / length)};
         }
         const auto tr = run_energy(run, 10000, 50);
-        INFO("form " << to_string(form) << ": max drift " << tr.max_drift << " at dt = "
-                     << run->dt() / run->time_step().critical << " dt_crit");
+        INFO("form " << to_string(form) << ": max drift " << tr.max_drift
+                     << " at dt = " << run->dt() / run->time_step().critical << " dt_crit");
         CHECK(tr.max_drift < 1e-3);
     }
 }
@@ -212,7 +226,8 @@ TEST_CASE("Bloch analysis of SC-18 with the real force routine", "[physics][bloc
         for (int a = 0; a < 8; ++a) {
             for (int b = 0; b < 8; ++b) {
                 for (int g = 0; g < 8; ++g) {
-                    if (a + b + g == 0) continue;
+                    if (a + b + g == 0)
+                        continue;
                     const Vec3 k{2 * M_PI * a / 8, 2 * M_PI * b / 8, 2 * M_PI * g / 8};
                     std::vector<std::vector<double>> m(6, std::vector<double>(6, 0.0));
                     for (int comp = 0; comp < 3; ++comp) {
@@ -237,7 +252,8 @@ TEST_CASE("Bloch analysis of SC-18 with the real force routine", "[physics][bloc
                     }
                     double asym = 0;
                     for (int r = 0; r < 6; ++r)
-                        for (int s = 0; s < 6; ++s) asym = std::max(asym, std::fabs(m[r][s] - m[s][r]));
+                        for (int s = 0; s < 6; ++s)
+                            asym = std::max(asym, std::fabs(m[r][s] - m[s][r]));
                     CHECK(asym < 1e-9 * kn); // Hermitian: the energy form is conservative
                     const auto ev = symmetric_eigenvalues(m);
                     lmax = std::max(lmax, ev.back());
@@ -246,8 +262,8 @@ TEST_CASE("Bloch analysis of SC-18 with the real force routine", "[physics][bloc
                 }
             }
         }
-        INFO("nu " << nu << ": lambda_max/k_n = " << lmax / kn << ", min lambda/|k|^2 = "
-                   << lmin_ratio);
+        INFO("nu " << nu << ": lambda_max/k_n = " << lmax / kn
+                   << ", min lambda/|k|^2 = " << lmin_ratio);
         CHECK(lmin > 0); // no unstable or zero-energy mode at k ≠ 0, even for ν > 1/4
         if (nu >= 0) {
             // ω²_max = 12 k_n/m at k = (π, 0, 0) (m = 1): Δt_crit = √(m / (3 k_n)).
@@ -278,7 +294,8 @@ TEST_CASE("time step: bounded at 0.9 and 0.98 dt_crit, refused above it", "[phys
         perturb(run->particles(), 1e-6, 7);
         const auto tr = run_energy(run, 3000, 100);
         INFO("dt = " << f << " dt_crit: energy ratio " << tr.final_ratio);
-        CHECK(tr.max_drift < 1e-6); // bounded: conserved (a divergent run grows by orders of magnitude)
+        CHECK(tr.max_drift <
+              1e-6); // bounded: conserved (a divergent run grows by orders of magnitude)
     }
     c.solver.dt = 1.01 * crit;
     try {
@@ -297,7 +314,8 @@ TEST_CASE("time step: bounded at 0.9 and 0.98 dt_crit, refused above it", "[phys
 }
 
 TEST_CASE("supported Poisson's ratios: an elastic block with holes diverges just above 1/4, "
-          "and the run says so", "[physics][nu-range][holed]") {
+          "and the run says so",
+          "[physics][nu-range][holed]") {
     // 10 % of the particles of a 6^3 block removed (seed 1: a particle is left with 2 bonds):
     // bounded at nu = 1/4 (k_s = 0, the energy is a sum of non-negative terms), divergent at
     // 0.26 and at the 0.34 the elastic limit used to allow. divergence() reports the first
@@ -316,7 +334,8 @@ TEST_CASE("supported Poisson's ratios: an elastic block with holes diverges just
     }
 }
 
-TEST_CASE("divergence(): a non-finite history value, or energy past the runaway bound", "[physics][diverged]") {
+TEST_CASE("divergence(): a non-finite history value, or energy past the runaway bound",
+          "[physics][diverged]") {
     auto c = unit_config(0.2, ShearForm::Energy);
     const auto data = test::block(c, {4, 4, 4});
     SerialRun run(c, data);
@@ -402,14 +421,14 @@ TEST_CASE("nu sweep: elastic blocks with 10 % of the particles removed", "[.][nu
             for (std::uint64_t seed : {1, 2, 3}) {
                 const HoledRun r = holed_run(nu, n, seed, 20000, 500);
                 const bool bounded = r.divergence.empty() && r.ratio < 1.2;
-                std::printf("nu %.2f n %2d seed %llu: %s ratio %.6g%s\n", nu, n, (unsigned long long)seed,
-                            bounded ? "bounded " : "DIVERGES", r.ratio,
+                std::printf("nu %.2f n %2d seed %llu: %s ratio %.6g%s\n", nu, n,
+                            (unsigned long long)seed, bounded ? "bounded " : "DIVERGES", r.ratio,
                             r.divergence.empty() ? "" : (" (" + r.divergence + ")").c_str());
                 std::fflush(stdout);
-                if (nu <= kMaxPoissonElastic && !bounded) ++unbounded_at_limit;
+                if (nu <= kMaxPoissonElastic && !bounded)
+                    ++unbounded_at_limit;
             }
         }
     }
     CHECK(unbounded_at_limit == 0);
 }
-

@@ -2,10 +2,11 @@
 // loops: the same brittle fracture run with each must end in the same bits (displacement,
 // velocity, strain, energy-form W) and the same broken bonds, in the pairwise shear form and
 // with the shear spring off; in the energy form, where regular particles take the regular form
-// of τ, the same broken bonds and u to rounding. The run breaks bonds and lets broken bonds close again as contacts, so
-// the kernels' breaking, contact and broken-bond branches are all exercised. The interior's
-// vector kernels run once per instruction set this CPU has (AVX-512, AVX2, the default set)
-// and once replaced by the scalar structured kernels ("none"): every one must give those bits.
+// of τ, the same broken bonds and u to rounding. The run breaks bonds and lets broken bonds close
+// again as contacts, so the kernels' breaking, contact and broken-bond branches are all exercised.
+// The interior's vector kernels run once per instruction set this CPU has (AVX-512, AVX2, the
+// default set) and once replaced by the scalar structured kernels ("none"): every one must give
+// those bits.
 #include <algorithm>
 #include <cmath>
 #include <span>
@@ -28,11 +29,12 @@ namespace {
 struct Outcome {
     std::vector<Vec3> u, v;
     std::vector<Sym6> strain;
-    bool strain_stored = true;      // the step kept ε (not with normal springs only)
-    std::vector<Sym6> strain_rows;  // ε computed row by row (Simulation::strain_rows)
-    std::vector<double> w; // W = S + K of the owned particles, 9 values each
+    bool strain_stored = true;     // the step kept ε (not with normal springs only)
+    std::vector<Sym6> strain_rows; // ε computed row by row (Simulation::strain_rows)
+    std::vector<double> w;         // W = S + K of the owned particles, 9 values each
     std::vector<std::uint8_t> state;
-    std::vector<double> history; // every recorded step's row, one after the other: energies, reactions
+    std::vector<double>
+        history; // every recorded step's row, one after the other: energies, reactions
     std::vector<double> last_row; // the last step's
     std::int64_t broken = 0;
     std::size_t structured = 0;
@@ -40,14 +42,15 @@ struct Outcome {
     std::size_t surface_at_start = 0; // class 4: masked vector kernels
     std::size_t lattice_rows = 0;     // rows whose partners the lattice implies (Bonds)
     std::size_t stored_partners = 0;  // partners the explicit rows store
-    double dt = 0; // from the power iteration on the linearised operator
+    double dt = 0;                    // from the power iteration on the linearised operator
 };
 
 Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto",
                   bool brittle = true, int record_every = 3) {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
     auto c = test::elastic_config(e_mod, nu, 2450, d);
-    if (brittle) c.materials[0].normal.type = LawType::Brittle;
+    if (brittle)
+        c.materials[0].normal.type = LawType::Brittle;
     c.materials[0].normal.u_ult = us;
     c.solver.shear = form;
     c.solver.contacts = true;
@@ -56,8 +59,8 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     // Pulled (and sheared) fast for 300 steps, then released: bonds break near the ends,
     // the block rebounds and broken bonds come back into contact.
     // (strain rate ~10 /s: failure strain u*/d = 1e-4 after ~10 us, ~80 steps of ~0.13 us)
-    BoundaryConfig top = test::velocity("top", test::face(2, +1, 0.5 * d), {0.03, 0, 0.1},
-                                        {true, false, true});
+    BoundaryConfig top =
+        test::velocity("top", test::face(2, +1, 0.5 * d), {0.03, 0, 0.1}, {true, false, true});
     top.end = 4e-5;
     top.after = AfterEnd::Free;
     c.boundaries.push_back(top);
@@ -69,7 +72,8 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     const std::size_t regular_at_start = run->structured_particles(2);
     const std::size_t surface_at_start = run->structured_particles(4);
     std::size_t lattice_rows = 0;
-    for (std::size_t i = 0; i < run->particles().n_owned; ++i) lattice_rows += run->bonds().lattice_row(i);
+    for (std::size_t i = 0; i < run->particles().n_owned; ++i)
+        lattice_rows += run->bonds().lattice_row(i);
     // History on every third step (and the last): the recording steps' energies are summed by
     // whichever kernel serves a particle, also on the steps where bonds break (a regular lane
     // with a break is redone by the canonical kernel), so the rows must agree on each of them.
@@ -77,13 +81,15 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     for (int s = 0; s < 800; ++s) {
         const bool record = s % record_every == 0 || s == 799;
         run->step(record);
-        if (!record) continue;
+        if (!record)
+            continue;
         o.last_row = run->history_row().values;
         o.history.insert(o.history.end(), o.last_row.begin(), o.last_row.end());
     }
     const auto& p = run->particles();
     o.strain_stored = run->strain_stored();
-    if (!o.strain_stored) CHECK(p.strain.empty()); // normal springs only: ε is not held
+    if (!o.strain_stored)
+        CHECK(p.strain.empty()); // normal springs only: ε is not held
     // Row by row, in two uneven pieces (as a frame's writer asks for them), before
     // update_strain() so that nothing it stores can leak into them.
     run->prepare_strain_rows();
@@ -116,8 +122,7 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
 }
 
 // Largest |a − b| over every component, and (in `scale`) the largest |b|.
-template <class Rows>
-double max_diff(const Rows& a, const Rows& b, double& scale) {
+template <class Rows> double max_diff(const Rows& a, const Rows& b, double& scale) {
     double diff = 0;
     scale = 0;
     for (std::size_t i = 0; i < a.size(); ++i) {
@@ -140,7 +145,8 @@ void check_same_run(const Outcome& a, const Outcome& b, bool same_records = true
     CHECK(same_bits(a.strain_rows, b.strain));
     CHECK(same_bits(a.w, b.w));
     CHECK(same_bits(a.last_row, b.last_row));
-    if (same_records) CHECK(same_bits(a.history, b.history));
+    if (same_records)
+        CHECK(same_bits(a.history, b.history));
 }
 
 } // namespace
@@ -167,7 +173,8 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
             // τ (structured.cpp): every set must give the scalar regular kernels' bits, and
             // those must agree with the general loops to rounding (the same bonds break).
             const bool regular_form = k.form == ShearForm::Energy && k.nu < 0.25;
-            const Outcome reference = regular_form ? run_block(k.nu, k.form, true, "none") : general;
+            const Outcome reference =
+                regular_form ? run_block(k.nu, k.form, true, "none") : general;
             if (regular_form) {
                 CHECK(reference.broken == general.broken);
                 CHECK(same_bits(reference.state, general.state));
@@ -205,7 +212,8 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
     }
 }
 
-TEST_CASE("the regular form of tau agrees with the per-bond sum to rounding", "[physics][structured]") {
+TEST_CASE("the regular form of tau agrees with the per-bond sum to rounding",
+          "[physics][structured]") {
     // Elastic (nothing breaks, nothing amplifies): the two forms differ only by rounding.
     const Outcome general = run_block(0.2, ShearForm::Energy, false, "auto", false);
     const Outcome regular = run_block(0.2, ShearForm::Energy, true, "auto", false);
@@ -214,7 +222,8 @@ TEST_CASE("the regular form of tau agrees with the per-bond sum to rounding", "[
     double su = 0, se = 0;
     const double du = max_diff(regular.u, general.u, su);
     const double de = max_diff(regular.strain, general.strain, se);
-    INFO("max |u| " << su << ", max |du| " << du << "; max |strain| " << se << ", max |d strain| " << de);
+    INFO("max |u| " << su << ", max |du| " << du << "; max |strain| " << se << ", max |d strain| "
+                    << de);
     CHECK(su > 0);
     CHECK(du < 1e-11 * su);
     CHECK(de < 1e-11 * se);

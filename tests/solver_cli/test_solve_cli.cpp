@@ -31,9 +31,17 @@ const std::string kH5diff = DLSM_H5DIFF;
 
 int solve(int np, const fs::path& model, const fs::path& results, const fs::path& log,
           std::vector<std::string> extra = {}) {
-    std::vector<std::string> argv{kMpirun, "-np", std::to_string(np), "--oversubscribe",
-                                  kSolve, model.string(), "-o", results.string(), "-q",
-                                  "--threads", "1"};
+    std::vector<std::string> argv{kMpirun,
+                                  "-np",
+                                  std::to_string(np),
+                                  "--oversubscribe",
+                                  kSolve,
+                                  model.string(),
+                                  "-o",
+                                  results.string(),
+                                  "-q",
+                                  "--threads",
+                                  "1"};
     argv.insert(argv.end(), extra.begin(), extra.end());
     return dlsm::test::run(argv, log, dlsm::test::mpi_env());
 }
@@ -42,14 +50,27 @@ int solve(int np, const fs::path& model, const fs::path& results, const fs::path
 fs::path make_bar(const fs::path& dir, const std::string& name, const nlohmann::json& output,
                   std::int64_t steps, std::vector<std::string> extra = {}) {
     const fs::path model = dir / name;
-    std::vector<std::string> argv{kCli, "model", "box", "--cells", "6", "6", "12", "--spacing",
-                                  "1e-3", "--strain-rate", "20", "--steps", std::to_string(steps),
-                                  "-o", model.string()};
+    std::vector<std::string> argv{kCli,
+                                  "model",
+                                  "box",
+                                  "--cells",
+                                  "6",
+                                  "6",
+                                  "12",
+                                  "--spacing",
+                                  "1e-3",
+                                  "--strain-rate",
+                                  "20",
+                                  "--steps",
+                                  std::to_string(steps),
+                                  "-o",
+                                  model.string()};
     argv.insert(argv.end(), extra.begin(), extra.end());
     REQUIRE(dlsm::test::run(argv, dir / (name + "-build")) == 0);
     std::ifstream in(model / "model.json");
     nlohmann::json j = nlohmann::json::parse(in);
-    for (auto& [k, v] : output.items()) j["output"][k] = v;
+    for (auto& [k, v] : output.items())
+        j["output"][k] = v;
     std::ofstream(model / "model.json") << j.dump(2);
     return model;
 }
@@ -64,7 +85,8 @@ void require_same_frames(const fs::path& a, const fs::path& b) {
             for (int r = 0; r < nranks; ++r) {
                 const auto fr = dlsm::read_frame_h5(dir / dlsm::frame_file_name(f.frame, r));
                 for (std::size_t i = 0; i < fr.size(); ++i) {
-                    all[fr.id[i]] = {fr.displacement[i], fr.velocity[i], fr.strain[i], fr.damage[i]};
+                    all[fr.id[i]] = {fr.displacement[i], fr.velocity[i], fr.strain[i],
+                                     fr.damage[i]};
                 }
             }
             return all;
@@ -76,15 +98,17 @@ void require_same_frames(const fs::path& a, const fs::path& b) {
     }
 }
 
-std::string slurp(const fs::path& p) { return Process::slurp(p); }
+std::string slurp(const fs::path& p) {
+    return Process::slurp(p);
+}
 
 } // namespace
 
 TEST_CASE("restart from a checkpoint continues bit-identically", "[cli][restart]") {
     for (int np : {1, 4}) {
         TempDir tmp("restart");
-        const fs::path model = make_bar(tmp.path, "bar", {{"checkpoint_interval", 300},
-                                                          {"frame_interval", 200}}, 600);
+        const fs::path model =
+            make_bar(tmp.path, "bar", {{"checkpoint_interval", 300}, {"frame_interval", 200}}, 600);
         REQUIRE(solve(np, model, tmp.path / "a", tmp.path / "a") == dlsm::kSolveCompleted);
         // Run b: the same, then restarted from its checkpoint at step 300 (frames and history
         // rows after it are recomputed).
@@ -104,16 +128,18 @@ TEST_CASE("restart from a checkpoint continues bit-identically", "[cli][restart]
 TEST_CASE("a stop signal leaves a usable checkpoint; a truncated checkpoint is refused",
           "[cli][signal]") {
     TempDir tmp("signal");
-    const fs::path model = make_bar(tmp.path, "bar", {{"progress_interval", 20}, {"frame_interval", 0}},
-                                    40000);
+    const fs::path model =
+        make_bar(tmp.path, "bar", {{"progress_interval", 20}, {"frame_interval", 0}}, 40000);
     const fs::path res = tmp.path / "res";
     Process p = dlsm::test::spawn({kMpirun, "-np", "2", "--oversubscribe", kSolve, model.string(),
                                    "-o", res.string(), "--threads", "1"},
                                   tmp.path / "run", dlsm::test::mpi_env());
     // Wait for the step loop to be running (a progress line), then ask it to stop.
-    REQUIRE(dlsm::test::wait_for([&] { return fs::exists(res / "progress.jsonl") &&
-                                              fs::file_size(res / "progress.jsonl") > 0; },
-                                 std::chrono::seconds(120)));
+    REQUIRE(dlsm::test::wait_for(
+        [&] {
+            return fs::exists(res / "progress.jsonl") && fs::file_size(res / "progress.jsonl") > 0;
+        },
+        std::chrono::seconds(120)));
     // mpirun forwards SIGUSR1 to every rank (SIGTERM it would answer by killing them).
     kill(p.pid, SIGUSR1);
     const int status = p.wait();
@@ -144,17 +170,18 @@ TEST_CASE("a signalled dlsm-solve exits with the documented status", "[cli][sign
     // Without mpirun (an MPI singleton), the status is the solver's own.
     Process p = dlsm::test::spawn({kSolve, model.string(), "-o", res.string(), "--threads", "1"},
                                   tmp.path / "run", dlsm::test::mpi_env());
-    REQUIRE(dlsm::test::wait_for([&] { return fs::exists(res / "progress.jsonl") &&
-                                              fs::file_size(res / "progress.jsonl") > 0; },
-                                 std::chrono::seconds(120)));
+    REQUIRE(dlsm::test::wait_for(
+        [&] {
+            return fs::exists(res / "progress.jsonl") && fs::file_size(res / "progress.jsonl") > 0;
+        },
+        std::chrono::seconds(120)));
     kill(p.pid, SIGTERM);
     CHECK(p.wait() == dlsm::kSolveInterrupted);
     CHECK(dlsm::read_run_manifest(res).status == dlsm::RunStatus::Interrupted);
     CHECK(dlsm::read_checkpoint_index(res).step > 0);
 }
 
-TEST_CASE("the domain cutter writes per-rank partitions and refuses to overwrite",
-          "[cli][cut]") {
+TEST_CASE("the domain cutter writes per-rank partitions and refuses to overwrite", "[cli][cut]") {
     TempDir tmp("cut");
     const fs::path model = make_bar(tmp.path, "bar", nlohmann::json::object(), 50);
     const auto cut = [&](std::vector<std::string> extra) {
@@ -163,7 +190,8 @@ TEST_CASE("the domain cutter writes per-rank partitions and refuses to overwrite
         return dlsm::test::run(argv, tmp.path / "cut", dlsm::test::mpi_env());
     };
     REQUIRE(cut({"--decomp", "2x2x1"}) == 0);
-    for (int r = 0; r < 4; ++r) CHECK(fs::exists(model / "partition/2x2x1" / ("rank_000" + std::to_string(r) + ".h5")));
+    for (int r = 0; r < 4; ++r)
+        CHECK(fs::exists(model / "partition/2x2x1" / ("rank_000" + std::to_string(r) + ".h5")));
     CHECK(cut({"--decomp", "2x2x1"}) == dlsm::kSolveBadInput);
     CHECK(slurp(tmp.path / "cut.err").find("--force") != std::string::npos);
     CHECK(cut({"--decomp", "2x2x1", "--force"}) == 0);
@@ -188,7 +216,9 @@ TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals th
     std::vector<std::string> material;
     SECTION("full DLSM (nu = 0.2)") {}
     // normal springs only: the step keeps no strain, frames compute it row by row
-    SECTION("normal springs only (nu = 0.25)") { material = {"--nu", "0.25"}; }
+    SECTION("normal springs only (nu = 0.25)") {
+        material = {"--nu", "0.25"};
+    }
     const fs::path model = make_bar(tmp.path, "bar", {{"frame_interval", 150}}, 450, material);
     REQUIRE(solve(1, model, tmp.path / "serial", tmp.path / "serial") == 0);
     REQUIRE(solve(4, model, tmp.path / "par", tmp.path / "par", {"--decomp", "2x2x1"}) == 0);
@@ -207,15 +237,18 @@ TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals th
     {
         const dlsm::Model m = dlsm::load_model(model);
         std::map<std::int64_t, std::size_t> row_of;
-        for (std::size_t k = 0; k < m.data.particles.id.size(); ++k) row_of[m.data.particles.id[k]] = k;
+        for (std::size_t k = 0; k < m.data.particles.id.size(); ++k)
+            row_of[m.data.particles.id[k]] = k;
         std::size_t checked = 0, differing = 0;
         for (int r = 0; r < 4; ++r) {
             const auto g = dlsm::read_geometry_h5(tmp.path / "par" / dlsm::geometry_file_name(r));
             for (std::size_t k = 0; k < g.size(); ++k) {
                 const std::size_t at = row_of.at(g.id[k]);
-                differing += std::memcmp(&g.position[k], &m.data.particles.position[at], sizeof(dlsm::Vec3)) != 0 ||
-                             g.material[k] != m.data.particles.material[at] ||
-                             std::memcmp(&g.volume[k], &m.data.particles.volume[at], sizeof(double)) != 0;
+                differing +=
+                    std::memcmp(&g.position[k], &m.data.particles.position[at],
+                                sizeof(dlsm::Vec3)) != 0 ||
+                    g.material[k] != m.data.particles.material[at] ||
+                    std::memcmp(&g.volume[k], &m.data.particles.volume[at], sizeof(double)) != 0;
                 ++checked;
             }
         }
@@ -247,15 +280,17 @@ TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals th
     }
     CHECK(datasets >= 4 * 5 + 4); // 4 frames × 5 fields + the particle datasets
     CHECK(differing == 0);
-    CHECK(slurp(tmp.path / "serial/merged/history.csv") == slurp(tmp.path / "par/merged/history.csv"));
+    CHECK(slurp(tmp.path / "serial/merged/history.csv") ==
+          slurp(tmp.path / "par/merged/history.csv"));
 }
 
 TEST_CASE("every builder's small model validates and runs a few hundred steps", "[cli][builders]") {
     TempDir tmp("builders");
-    for (const char* builder : {"box", "brazilian-disc", "tbm-cutter", "uniaxial-image", "blast-tunnel"}) {
+    for (const char* builder :
+         {"box", "brazilian-disc", "tbm-cutter", "uniaxial-image", "blast-tunnel"}) {
         const fs::path model = tmp.path / builder;
-        std::vector<std::string> argv{kCli, "model", builder, "--small", "--steps", "200", "-o",
-                                      model.string()};
+        std::vector<std::string> argv{kCli,      "model", builder, "--small",
+                                      "--steps", "200",   "-o",    model.string()};
         if (std::string(builder) == "uniaxial-image") {
             argv.insert(argv.end(), {"--image", DLSM_EXAMPLES "/uniaxial-image/granite.pgm"});
         }
@@ -279,13 +314,16 @@ TEST_CASE("partner ids more than 2^31 apart give the bits of compact ids", "[cli
     const fs::path model = make_bar(tmp.path, "bar", {{"frame_interval", 100}}, 200);
     dlsm::Model m = dlsm::load_model(model);
     const std::int64_t scale = 3'000'000'000;
-    for (auto& id : m.data.particles.id) id *= scale;
-    for (auto& pair : m.data.bonds.pairs) pair = {pair[0] * scale, pair[1] * scale};
+    for (auto& id : m.data.particles.id)
+        id *= scale;
+    for (auto& pair : m.data.bonds.pairs)
+        pair = {pair[0] * scale, pair[1] * scale};
     const fs::path far = tmp.path / "far";
     dlsm::save_model(far, m.config, m.data);
     for (int np : {1, 2}) {
         INFO(np << " ranks");
-        const fs::path ra = tmp.path / ("r" + std::to_string(np)), rb = tmp.path / ("rf" + std::to_string(np));
+        const fs::path ra = tmp.path / ("r" + std::to_string(np)),
+                       rb = tmp.path / ("rf" + std::to_string(np));
         REQUIRE(solve(np, model, ra, ra) == 0);
         REQUIRE(solve(np, far, rb, rb) == 0);
         const auto ma = dlsm::read_run_manifest(ra), mb = dlsm::read_run_manifest(rb);
@@ -297,7 +335,8 @@ TEST_CASE("partner ids more than 2^31 apart give the bits of compact ids", "[cli
                 for (int r = 0; r < np; ++r) {
                     const auto fr = dlsm::read_frame_h5(dir / dlsm::frame_file_name(f.frame, r));
                     for (std::size_t i = 0; i < fr.size(); ++i) {
-                        all[fr.id[i] / divide] = {fr.displacement[i], fr.velocity[i], fr.strain[i], fr.damage[i]};
+                        all[fr.id[i] / divide] = {fr.displacement[i], fr.velocity[i], fr.strain[i],
+                                                  fr.damage[i]};
                     }
                 }
                 return all;
@@ -353,7 +392,9 @@ nlohmann::json read_json(const fs::path& file) {
     return nlohmann::json::parse(in);
 }
 
-void write_json(const fs::path& file, const nlohmann::json& j) { std::ofstream(file) << j.dump(2); }
+void write_json(const fs::path& file, const nlohmann::json& j) {
+    std::ofstream(file) << j.dump(2);
+}
 
 // `dlsm validate MODEL` and the daemon's `dlsmd validate-model MODEL`: both exit statuses, and
 // the messages (dlsm's stderr; dlsmd's JSON line on stdout).
@@ -366,15 +407,18 @@ Validation validate(const fs::path& model, const fs::path& log) {
     Validation v;
     v.dlsm = dlsm::test::run({kCli, "validate", model.string()}, log.string() + "-dlsm");
     v.dlsm_message = slurp(log.string() + "-dlsm.err");
-    v.dlsmd = dlsm::test::run({DLSM_DLSMD_EXE, "validate-model", model.string()}, log.string() + "-dlsmd");
+    v.dlsmd = dlsm::test::run({DLSM_DLSMD_EXE, "validate-model", model.string()},
+                              log.string() + "-dlsmd");
     const auto j = nlohmann::json::parse(slurp(log.string() + "-dlsmd.out"), nullptr, false);
-    if (j.is_object()) v.dlsmd_message = j.value("message", std::string());
+    if (j.is_object())
+        v.dlsmd_message = j.value("message", std::string());
     return v;
 }
 
 } // namespace
 
-TEST_CASE("dlsm validate runs the solver's set-up checks; dlsm-solve never aborts", "[cli][validate]") {
+TEST_CASE("dlsm validate runs the solver's set-up checks; dlsm-solve never aborts",
+          "[cli][validate]") {
     TempDir tmp("validate");
     const fs::path model = make_bar(tmp.path, "bar", nlohmann::json::object(), 50);
     {
@@ -388,7 +432,8 @@ TEST_CASE("dlsm validate runs the solver's set-up checks; dlsm-solve never abort
         j["solver"]["duration"] = 1e-3;
         write_json(model / "model.json", j);
         dlsm::Model m = dlsm::load_model(model);
-        for (double& v : m.data.particles.volume) v = 1e-52;
+        for (double& v : m.data.particles.volume)
+            v = 1e-52;
         dlsm::save_model(model, m.config, m.data);
         const Validation v = validate(model, tmp.path / "v");
         CHECK(v.dlsm == 2);
@@ -406,7 +451,8 @@ TEST_CASE("dlsm validate runs the solver's set-up checks; dlsm-solve never abort
         CHECK(err.find("terminate called") == std::string::npos);
     }
     SECTION("a solver.dt 38 times the stable limit") {
-        REQUIRE(dlsm::test::run({kCli, "validate", "--json", model.string()}, tmp.path / "json") == 0);
+        REQUIRE(dlsm::test::run({kCli, "validate", "--json", model.string()}, tmp.path / "json") ==
+                0);
         const auto summary = nlohmann::json::parse(slurp(tmp.path / "json.out"));
         const double limit = summary.at("dt_critical_estimate").get<double>();
         nlohmann::json j = read_json(model / "model.json");
@@ -436,7 +482,8 @@ TEST_CASE("a run that diverges ends failed, naming the step and why, on any rank
     const fs::path model = make_bar(tmp.path, "bar", {{"history_interval", 5}}, 40);
     // A start so fast that its kinetic energy overflows (valid: no bound on initial velocities).
     nlohmann::json j = read_json(model / "model.json");
-    j["initial"] = nlohmann::json::array({{{"region", {{"shape", "all"}}}, {"velocity", {1e160, 0, 0}}}});
+    j["initial"] =
+        nlohmann::json::array({{{"region", {{"shape", "all"}}}, {"velocity", {1e160, 0, 0}}}});
     write_json(model / "model.json", j);
     std::string message;
     for (int np : {1, 2}) {
@@ -444,7 +491,8 @@ TEST_CASE("a run that diverges ends failed, naming the step and why, on any rank
         const fs::path res = tmp.path / ("r" + std::to_string(np));
         const int rc = solve(np, model, res, res);
         // (mpirun passes a single rank's status on; with several it may report its own)
-        if (np == 1) CHECK(rc == dlsm::kSolveDiverged);
+        if (np == 1)
+            CHECK(rc == dlsm::kSolveDiverged);
         CHECK(rc != dlsm::kSolveCompleted);
         const auto m = dlsm::read_run_manifest(res);
         CHECK(m.status == dlsm::RunStatus::Failed);
@@ -452,7 +500,8 @@ TEST_CASE("a run that diverges ends failed, naming the step and why, on any rank
         CHECK(m.message->find("the run diverged at step 0") != std::string::npos);
         CHECK(m.message->find("kinetic_energy is ") != std::string::npos); // inf or nan
         CHECK(slurp(res.string() + ".err").find("diverged at step 0") != std::string::npos);
-        if (np == 1) message = *m.message;
+        if (np == 1)
+            message = *m.message;
         CHECK(*m.message == message); // the same step and reason on every rank count
     }
 }

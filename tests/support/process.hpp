@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "temp_dir.hpp"
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -16,7 +17,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-#include "temp_dir.hpp"
 
 extern char** environ;
 
@@ -30,11 +30,14 @@ struct Process {
     int wait() {
         int status = 0;
         while (waitpid(pid, &status, 0) < 0) {
-            if (errno != EINTR) throw std::runtime_error("waitpid failed");
+            if (errno != EINTR)
+                throw std::runtime_error("waitpid failed");
         }
         pid = -1;
-        if (WIFEXITED(status)) return WEXITSTATUS(status);
-        if (WIFSIGNALED(status)) return 128 + WTERMSIG(status);
+        if (WIFEXITED(status))
+            return WEXITSTATUS(status);
+        if (WIFSIGNALED(status))
+            return 128 + WTERMSIG(status);
         return -1;
     }
     std::string stdout_text() const { return slurp(out); }
@@ -58,12 +61,16 @@ inline Process spawn(const std::vector<std::string>& argv, const std::filesystem
     posix_spawn_file_actions_addopen(&fa, 1, p.out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     posix_spawn_file_actions_addopen(&fa, 2, p.err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     std::vector<std::string> envs;
-    for (char** e = environ; *e; ++e) envs.emplace_back(*e);
-    for (const auto& e : env) envs.push_back(e);
+    for (char** e = environ; *e; ++e)
+        envs.emplace_back(*e);
+    for (const auto& e : env)
+        envs.push_back(e);
     std::vector<char*> cargv, cenv;
-    for (const auto& a : argv) cargv.push_back(const_cast<char*>(a.c_str()));
+    for (const auto& a : argv)
+        cargv.push_back(const_cast<char*>(a.c_str()));
     cargv.push_back(nullptr);
-    for (const auto& e : envs) cenv.push_back(const_cast<char*>(e.c_str()));
+    for (const auto& e : envs)
+        cenv.push_back(const_cast<char*>(e.c_str()));
     cenv.push_back(nullptr);
     if (posix_spawn(&p.pid, argv[0].c_str(), &fa, nullptr, cargv.data(), cenv.data()) != 0) {
         throw std::runtime_error("cannot start " + argv[0]);
@@ -81,7 +88,8 @@ inline int run(const std::vector<std::string>& argv, const std::filesystem::path
 inline bool wait_for(const std::function<bool()>& condition, std::chrono::seconds timeout) {
     const auto end = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < end) {
-        if (condition()) return true;
+        if (condition())
+            return true;
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
     return condition();
@@ -89,9 +97,12 @@ inline bool wait_for(const std::function<bool()>& condition, std::chrono::second
 
 // The environment mpirun needs as root in tests.
 inline std::vector<std::string> mpi_env() {
-    return {"OMPI_ALLOW_RUN_AS_ROOT=1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1",
-            "OMPI_MCA_rmaps_base_oversubscribe=1", "OMPI_MCA_mpi_yield_when_idle=1",
-            "OMP_WAIT_POLICY=passive", "OMPI_MCA_btl=self,vader,tcp",
+    return {"OMPI_ALLOW_RUN_AS_ROOT=1",
+            "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1",
+            "OMPI_MCA_rmaps_base_oversubscribe=1",
+            "OMPI_MCA_mpi_yield_when_idle=1",
+            "OMP_WAIT_POLICY=passive",
+            "OMPI_MCA_btl=self,vader,tcp",
             "OMPI_MCA_btl_vader_single_copy_mechanism=none"};
 }
 

@@ -14,7 +14,8 @@ struct TempDir {
     std::filesystem::path path;
     explicit TempDir(const std::string& tag) {
         std::string tmpl = "/tmp/dlsm-" + tag + "-XXXXXX";
-        if (!::mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp failed for " + tmpl);
+        if (!::mkdtemp(tmpl.data()))
+            throw std::runtime_error("mkdtemp failed for " + tmpl);
         path = tmpl;
     }
     TempDir(const TempDir&) = delete;

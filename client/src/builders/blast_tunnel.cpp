@@ -18,7 +18,9 @@ void check_inside(double value, double lo, double hi, const char* option) {
 
 } // namespace
 
-std::array<GridAxis, 3> blast_tunnel_grid(const BlastTunnelOptions& o, double d) { return block_grid(o.size, d); }
+std::array<GridAxis, 3> blast_tunnel_grid(const BlastTunnelOptions& o, double d) {
+    return block_grid(o.size, d);
+}
 
 BuiltModel build_blast_tunnel(const BlastTunnelOptions& o) {
     const double r_tunnel = 0.5 * o.tunnel_diameter;

@@ -256,7 +256,8 @@ std::array<GridAxis, 3> block_grid(const std::array<double, 3>& size, double d) 
     std::array<GridAxis, 3> g;
     for (std::size_t k = 0; k < 3; ++k) {
         if (!(std::isfinite(size[k]) && size[k] > 0)) {
-            refuse(std::string("--size ") + "xyz"[k] + " = " + num(size[k]) + ": must be a length > 0 (m)");
+            refuse(std::string("--size ") + "xyz"[k] + " = " + num(size[k]) +
+                   ": must be a length > 0 (m)");
         }
         g[k] = centred_axis(0, size[k], d, 2);
     }

@@ -5,7 +5,9 @@
 
 namespace dlsm::builders {
 
-std::array<GridAxis, 3> tbm_cutter_grid(const TbmCutterOptions& o, double d) { return block_grid(o.size, d); }
+std::array<GridAxis, 3> tbm_cutter_grid(const TbmCutterOptions& o, double d) {
+    return block_grid(o.size, d);
+}
 
 BuiltModel build_tbm_cutter(const TbmCutterOptions& o) {
     const double d = resolve_spacing(o.resolution, kTbmSpacing, [&](double s) {

@@ -21,8 +21,8 @@
 #include <spdlog/spdlog.h>
 
 #include "dlsm/common/checkpoint.hpp"
-#include "dlsm/common/hash.hpp"
 #include "dlsm/common/error.hpp"
+#include "dlsm/common/hash.hpp"
 #include "dlsm/common/model_data.hpp"
 #include "dlsm/common/partition.hpp"
 #include "dlsm/common/result_files.hpp"
@@ -46,8 +46,10 @@ int exit_code_of(const Error& e) {
     switch (e.code()) {
     case ErrorCode::InvalidConfig:
     case ErrorCode::InvalidModel:
-    case ErrorCode::Unstable: return kSolveBadInput;
-    default: return kSolveFailed;
+    case ErrorCode::Unstable:
+        return kSolveBadInput;
+    default:
+        return kSolveFailed;
     }
 }
 
@@ -71,7 +73,8 @@ Outcome collective(Comm& comm, bool rank0_only, const std::function<void()>& fn)
     }
     std::int64_t code = mine.code;
     comm.max(&code, 1);
-    if (code == 0) return {};
+    if (code == 0)
+        return {};
     const double me = mine.code ? double(comm.rank()) : 1e18;
     const double reporter = comm.min_of(me);
     if (double(comm.rank()) == reporter) {
@@ -79,7 +82,6 @@ Outcome collective(Comm& comm, bool rank0_only, const std::function<void()>& fn)
     }
     return {int(code), mine.message};
 }
-
 
 std::string utc_now() {
     const std::time_t t = std::time(nullptr);
@@ -99,7 +101,8 @@ std::string format_number(double x) {
 // Moves the partition's columns into the LocalModel (no second copy at the set-up peak). The
 // bond columns were condensed while p was read (read_partition_h5 with sinks; p's left empty):
 // `bonds` holds them (partners, direction indices into `directions`, materials).
-physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config, physics::LocalModel&& bonds) {
+physics::LocalModel to_local_model(PartitionData&& p, const ModelConfig& config,
+                                   physics::LocalModel&& bonds) {
     physics::LocalModel m = std::move(bonds);
     m.gid = std::move(p.id);
     m.x0 = std::move(p.position);
@@ -124,23 +127,32 @@ BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalMode
     BondSinks s;
     s.partner = [&m, owner = std::size_t(0)](const PartitionData& p, std::size_t first,
                                              std::span<const std::int64_t> chunk) mutable {
-        if (first == 0) m.bond_partner_delta.reserve(std::size_t(p.bond_offset.back()));
+        if (first == 0)
+            m.bond_partner_delta.reserve(std::size_t(p.bond_offset.back()));
         for (std::size_t c = 0; c < chunk.size(); ++c) {
-            while (std::int64_t(first + c) >= p.bond_offset[owner + 1]) ++owner;
-            m.append_partner(p.id[owner], chunk[c], p.bond_offset, p.id, std::size_t(p.bond_offset.back()));
+            while (std::int64_t(first + c) >= p.bond_offset[owner + 1])
+                ++owner;
+            m.append_partner(p.id[owner], chunk[c], p.bond_offset, p.id,
+                             std::size_t(p.bond_offset.back()));
         }
     };
-    s.vector = [&m, &table](const PartitionData& p, std::size_t first, std::span<const Vec3> chunk) {
-        if (first == 0) m.bond_direction.reserve(std::size_t(p.bond_offset.back()));
-        for (const Vec3& d : chunk) m.bond_direction.push_back(table.index_of(d));
+    s.vector = [&m, &table](const PartitionData& p, std::size_t first,
+                            std::span<const Vec3> chunk) {
+        if (first == 0)
+            m.bond_direction.reserve(std::size_t(p.bond_offset.back()));
+        for (const Vec3& d : chunk)
+            m.bond_direction.push_back(table.index_of(d));
     };
-    s.material = [&m, file](const PartitionData& p, std::size_t first, std::span<const std::int32_t> chunk) {
-        if (first == 0) m.bond_material.reserve(std::size_t(p.bond_offset.back()));
+    s.material = [&m, file](const PartitionData& p, std::size_t first,
+                            std::span<const std::int32_t> chunk) {
+        if (first == 0)
+            m.bond_material.reserve(std::size_t(p.bond_offset.back()));
         for (std::size_t c = 0; c < chunk.size(); ++c) {
             if (chunk[c] < 0 || chunk[c] > 65535) {
-                throw Error(ErrorCode::InvalidModel, file.string() + ": /bond_material of bond copy " +
-                                                         std::to_string(first + c) + " is " +
-                                                         std::to_string(chunk[c]) + ", not in 0 .. 65535");
+                throw Error(ErrorCode::InvalidModel,
+                            file.string() + ": /bond_material of bond copy " +
+                                std::to_string(first + c) + " is " + std::to_string(chunk[c]) +
+                                ", not in 0 .. 65535");
             }
             m.bond_material.push_back(std::uint32_t(chunk[c]));
         }
@@ -180,8 +192,8 @@ PartitionData to_partition(physics::LocalModel&& m, int rank, int nranks,
 
 // Rank 0: cuts the model into `dims` and writes the partition folder (one rank's columns at a
 // time: each rank's part is released once written).
-void write_partition(const fs::path& model_dir, const Model& model,
-                     const std::array<int, 3>& dims, const std::string& fingerprint) {
+void write_partition(const fs::path& model_dir, const Model& model, const std::array<int, 3>& dims,
+                     const std::string& fingerprint) {
     const int nranks = dims[0] * dims[1] * dims[2];
     const fs::path dir = model_dir / partition_dir_name(dims);
     auto cut = physics::cut_model(model.config, model.data, dims);
@@ -196,19 +208,24 @@ void write_partition(const fs::path& model_dir, const Model& model,
             // the ids of copies [first, first + out.size()): owner id + difference
             sources.partner = [&m, &p](std::size_t first, std::span<std::int64_t> out) {
                 const auto at = std::int64_t(first);
-                std::size_t row = std::size_t(std::upper_bound(p.bond_offset.begin(), p.bond_offset.end(), at) -
-                                              p.bond_offset.begin()) - 1;
+                std::size_t row =
+                    std::size_t(std::upper_bound(p.bond_offset.begin(), p.bond_offset.end(), at) -
+                                p.bond_offset.begin()) -
+                    1;
                 for (std::size_t c = 0; c < out.size(); ++c) {
-                    while (at + std::int64_t(c) >= p.bond_offset[row + 1]) ++row;
+                    while (at + std::int64_t(c) >= p.bond_offset[row + 1])
+                        ++row;
                     out[c] = p.id[row] + m.bond_partner_delta[first + c];
                 }
             };
         }
         sources.vector = [&m](std::size_t first, std::span<Vec3> out) {
-            for (std::size_t c = 0; c < out.size(); ++c) out[c] = m.bond_vector(first + c);
+            for (std::size_t c = 0; c < out.size(); ++c)
+                out[c] = m.bond_vector(first + c);
         };
         sources.material = [&m](std::size_t first, std::span<std::int32_t> out) {
-            for (std::size_t c = 0; c < out.size(); ++c) out[c] = m.bond_material[first + c];
+            for (std::size_t c = 0; c < out.size(); ++c)
+                out[c] = m.bond_material[first + c];
         };
         write_partition_h5(dir / partition_file_name(r), p, sources);
         m = physics::LocalModel{};
@@ -219,7 +236,8 @@ void write_partition(const fs::path& model_dir, const Model& model,
 bool partition_matches(const fs::path& dir, const std::array<int, 3>& dims,
                        const std::string& fingerprint, bool& exists) {
     exists = fs::exists(dir / "partition.json");
-    if (!exists) return false;
+    if (!exists)
+        return false;
     const PartitionIndex idx = read_partition_index(dir);
     return idx.decomposition == dims && idx.model_fingerprint == fingerprint;
 }
@@ -231,10 +249,12 @@ bool partition_matches(const fs::path& dir, const std::array<int, 3>& dims,
 class PartnerIds {
 public:
     PartnerIds(const physics::Particles& p, const physics::Bonds& b) : p_(p), b_(b) {
-        if (p.n_owned > 0) row_ = b.row(0, scratch_);
+        if (p.n_owned > 0)
+            row_ = b.row(0, scratch_);
     }
     std::int64_t operator()(std::size_t k) {
-        while (k >= b_.offset[owner_ + 1]) row_ = b_.row(++owner_, scratch_);
+        while (k >= b_.offset[owner_ + 1])
+            row_ = b_.row(++owner_, scratch_);
         return p_.gid[std::size_t(row_.partner[k - b_.offset[owner_]])];
     }
 
@@ -280,64 +300,71 @@ private:
 int Run::setup() {
     const int nranks = comm_.size();
     // 1. The configuration on every rank; the particle data only where needed.
-    if (auto o = collective(comm_, false, [&] {
-            config_ = load_model_config(opt_.model_dir / kModelJson);
-            fingerprint_ = model_fingerprint(opt_.model_dir);
-        });
+    if (auto o = collective(comm_, false,
+                            [&] {
+                                config_ = load_model_config(opt_.model_dir / kModelJson);
+                                fingerprint_ = model_fingerprint(opt_.model_dir);
+                            });
         o.code) {
         return o.code;
     }
     // 2. The process grid and its partition (cut by rank 0 when missing).
     std::vector<std::int64_t> dims(3, 0);
-    if (auto o = collective(comm_, true, [&] {
-            std::array<int, 3> d{};
-            if (opt_.decomposition) {
-                d = *opt_.decomposition;
-                if (d[0] * d[1] * d[2] != nranks) {
-                    throw Error(ErrorCode::InvalidConfig,
-                                "--decomp " + std::to_string(d[0]) + "x" + std::to_string(d[1]) +
-                                    "x" + std::to_string(d[2]) + " has " +
-                                    std::to_string(d[0] * d[1] * d[2]) +
-                                    " subdomains but the run has " + std::to_string(nranks) +
-                                    " ranks");
+    if (auto o = collective(
+            comm_, true,
+            [&] {
+                std::array<int, 3> d{};
+                if (opt_.decomposition) {
+                    d = *opt_.decomposition;
+                    if (d[0] * d[1] * d[2] != nranks) {
+                        throw Error(ErrorCode::InvalidConfig,
+                                    "--decomp " + std::to_string(d[0]) + "x" +
+                                        std::to_string(d[1]) + "x" + std::to_string(d[2]) +
+                                        " has " + std::to_string(d[0] * d[1] * d[2]) +
+                                        " subdomains but the run has " + std::to_string(nranks) +
+                                        " ranks");
+                    }
                 }
-            }
-            bool exists = false;
-            if (!opt_.decomposition) {
-                // Auto: reuse a partition of this model for nranks if there is one.
-                const fs::path root = opt_.model_dir / "partition";
-                if (fs::is_directory(root)) {
-                    for (const auto& entry : fs::directory_iterator(root)) {
-                        if (!fs::exists(entry.path() / "partition.json")) continue;
-                        const auto idx = read_partition_index(entry.path());
-                        if (idx.nranks == nranks && idx.model_fingerprint == fingerprint_) {
-                            d = idx.decomposition;
-                            break;
+                bool exists = false;
+                if (!opt_.decomposition) {
+                    // Auto: reuse a partition of this model for nranks if there is one.
+                    const fs::path root = opt_.model_dir / "partition";
+                    if (fs::is_directory(root)) {
+                        for (const auto& entry : fs::directory_iterator(root)) {
+                            if (!fs::exists(entry.path() / "partition.json"))
+                                continue;
+                            const auto idx = read_partition_index(entry.path());
+                            if (idx.nranks == nranks && idx.model_fingerprint == fingerprint_) {
+                                d = idx.decomposition;
+                                break;
+                            }
                         }
                     }
                 }
-            }
-            if (d[0] == 0) {
-                const Model model = load_model(opt_.model_dir);
-                d = physics::choose_grid(nranks, bounds_of(model.data.particles),
-                                         model.config.domain, 1.5 * model.config.lattice.spacing);
-                write_partition(opt_.model_dir, model, d, fingerprint_);
-            } else {
-                const fs::path dir = opt_.model_dir / partition_dir_name(d);
-                if (!partition_matches(dir, d, fingerprint_, exists)) {
-                    if (exists) {
-                        throw Error(ErrorCode::InvalidModel,
-                                    dir.string() + " was cut from another version of the model; "
-                                                   "recut it with `dlsm-solve cut " +
-                                        opt_.model_dir.string() + " --ranks " +
-                                        std::to_string(nranks) + " --force`");
-                    }
+                if (d[0] == 0) {
                     const Model model = load_model(opt_.model_dir);
+                    d = physics::choose_grid(nranks, bounds_of(model.data.particles),
+                                             model.config.domain,
+                                             1.5 * model.config.lattice.spacing);
                     write_partition(opt_.model_dir, model, d, fingerprint_);
+                } else {
+                    const fs::path dir = opt_.model_dir / partition_dir_name(d);
+                    if (!partition_matches(dir, d, fingerprint_, exists)) {
+                        if (exists) {
+                            throw Error(ErrorCode::InvalidModel,
+                                        dir.string() +
+                                            " was cut from another version of the model; "
+                                            "recut it with `dlsm-solve cut " +
+                                            opt_.model_dir.string() + " --ranks " +
+                                            std::to_string(nranks) + " --force`");
+                        }
+                        const Model model = load_model(opt_.model_dir);
+                        write_partition(opt_.model_dir, model, d, fingerprint_);
+                    }
                 }
-            }
-            for (int k = 0; k < 3; ++k) dims[k] = d[k];
-        });
+                for (int k = 0; k < 3; ++k)
+                    dims[k] = d[k];
+            });
         o.code) {
         return o.code;
     }
@@ -345,49 +372,54 @@ int Run::setup() {
     dims_ = {int(dims[0]), int(dims[1]), int(dims[2])};
 
     // 3. The results folder checked and prepared (before anything is written into it).
-    if (auto o = collective(comm_, false, [&] { prepare_results(); }); o.code) return o.code;
+    if (auto o = collective(comm_, false, [&] { prepare_results(); }); o.code)
+        return o.code;
 
     // 4. Each rank reads its own partition, writes its reference geometry and builds its part of
     // the system (collective).
-    if (auto o = collective(comm_, false, [&] {
-            const fs::path file = opt_.model_dir / partition_dir_name(dims_) /
-                                  partition_file_name(comm_.rank());
-            // The partition's columns move into the LocalModel, which the Simulation consumes
-            // (it releases the bond columns once it has its own arrays): the set-up peak.
-            physics::LocalModel local;
-            {
-                // The bond columns are condensed chunk by chunk as they are read (never all
-                // held at once): partners as 32-bit differences, the 24-byte vectors as 4-byte
-                // indices into the distinct directions, materials as 16-bit indices.
-                physics::LocalModel bonds;
-                physics::DirectionTable table(bonds.directions);
-                PartitionData part = read_partition_h5(file, condensing_sinks(file, bonds, table));
-                if (part.rank != comm_.rank() || part.nranks != nranks ||
-                    part.model_fingerprint != fingerprint_) {
-                    throw Error(ErrorCode::InvalidModel,
-                                file.string() + " does not belong to this run");
+    if (auto o = collective(
+            comm_, false,
+            [&] {
+                const fs::path file =
+                    opt_.model_dir / partition_dir_name(dims_) / partition_file_name(comm_.rank());
+                // The partition's columns move into the LocalModel, which the Simulation consumes
+                // (it releases the bond columns once it has its own arrays): the set-up peak.
+                physics::LocalModel local;
+                {
+                    // The bond columns are condensed chunk by chunk as they are read (never all
+                    // held at once): partners as 32-bit differences, the 24-byte vectors as 4-byte
+                    // indices into the distinct directions, materials as 16-bit indices.
+                    physics::LocalModel bonds;
+                    physics::DirectionTable table(bonds.directions);
+                    PartitionData part =
+                        read_partition_h5(file, condensing_sinks(file, bonds, table));
+                    if (part.rank != comm_.rank() || part.nranks != nranks ||
+                        part.model_fingerprint != fingerprint_) {
+                        throw Error(ErrorCode::InvalidModel,
+                                    file.string() + " does not belong to this run");
+                    }
+                    global_particles_ = part.global_particles;
+                    global_bonds_ = part.global_bonds;
+                    local = to_local_model(std::move(part), config_, std::move(bonds));
                 }
-                global_particles_ = part.global_particles;
-                global_bonds_ = part.global_bonds;
-                local = to_local_model(std::move(part), config_, std::move(bonds));
-            }
-            // The reference geometry of the owned particles, from the model: the Simulation
-            // then need not keep the positions (the step does not read them, but for the
-            // contact search), which it would hold next to its state arrays.
-            GeometryView g;
-            g.rank = comm_.rank();
-            g.nranks = comm_.size();
-            g.id = local.gid;
-            g.position = local.x0;
-            g.material = local.material;
-            g.volume = local.volume;
-            write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
-            physics::SetupOptions options;
-            options.keep_reference_positions = false;
-            sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_, options);
-            // (Δt has the same bits on every rank: all ranks refuse or accept alike)
-            steps_ = physics::run_steps(config_, sim_->time_step());
-        });
+                // The reference geometry of the owned particles, from the model: the Simulation
+                // then need not keep the positions (the step does not read them, but for the
+                // contact search), which it would hold next to its state arrays.
+                GeometryView g;
+                g.rank = comm_.rank();
+                g.nranks = comm_.size();
+                g.id = local.gid;
+                g.position = local.x0;
+                g.material = local.material;
+                g.volume = local.volume;
+                write_geometry_h5(opt_.results_dir / geometry_file_name(comm_.rank()), g);
+                physics::SetupOptions options;
+                options.keep_reference_positions = false;
+                sim_ = std::make_unique<physics::Simulation>(config_, std::move(local), comm_,
+                                                             options);
+                // (Δt has the same bits on every rank: all ranks refuse or accept alike)
+                steps_ = physics::run_steps(config_, sim_->time_step());
+            });
         o.code) {
         return o.code;
     }
@@ -410,8 +442,8 @@ void Run::prepare_results() {
                         dir.string() + " holds no run to restart (no run.json)");
         }
         if (opt_.force && !opt_.restart) {
-            for (const char* name : {"frames", "checkpoint", "history.csv", "progress.jsonl",
-                                     "run.json"}) {
+            for (const char* name :
+                 {"frames", "checkpoint", "history.csv", "progress.jsonl", "run.json"}) {
                 fs::remove_all(dir / name);
             }
         }
@@ -435,8 +467,12 @@ FrameView Run::frame_view(int frame) const {
     f.id = std::span(p.gid).first(n);
     for (Field field : config_.output.fields) {
         switch (field) {
-        case Field::Displacement: f.displacement = std::span(p.u).first(n); break;
-        case Field::Velocity: f.velocity = std::span(p.v).first(n); break;
+        case Field::Displacement:
+            f.displacement = std::span(p.u).first(n);
+            break;
+        case Field::Velocity:
+            f.velocity = std::span(p.v).first(n);
+            break;
         case Field::Strain:
             if (sim_->strain_stored()) {
                 f.strain = std::span(p.strain).first(n);
@@ -448,15 +484,19 @@ FrameView Run::frame_view(int frame) const {
             break;
         case Field::Damage:
             // (row by row as the frame is written: no per-particle copy)
-            f.damage_rows = [&b](std::size_t first, std::span<float> damage, std::span<std::int32_t> broken) {
+            f.damage_rows = [&b](std::size_t first, std::span<float> damage,
+                                 std::span<std::int32_t> broken) {
                 for (std::size_t r = 0; r < damage.size(); ++r) {
                     const std::size_t i = first + r;
                     std::int32_t count = 0;
                     for (std::uint32_t k = b.offset[i]; k < b.offset[i + 1]; ++k) {
-                        if (b.state[k] != physics::kIntact) ++count;
+                        if (b.state[k] != physics::kIntact)
+                            ++count;
                     }
                     broken[r] = count;
-                    const auto initial = b.offset[i + 1] - b.offset[i]; // copies are never removed: the bonds at t = 0
+                    const auto initial =
+                        b.offset[i + 1] -
+                        b.offset[i]; // copies are never removed: the bonds at t = 0
                     damage[r] = initial > 0 ? float(double(count) / double(initial)) : 0.0f;
                 }
             };
@@ -474,9 +514,12 @@ void Run::write_frame(int frame) {
     } else {
         sim_->prepare_strain_rows();
     }
-    if (auto o = collective(comm_, false, [&] {
-            write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()), frame_view(frame));
-        });
+    if (auto o =
+            collective(comm_, false,
+                       [&] {
+                           write_frame_h5(opt_.results_dir / frame_file_name(frame, comm_.rank()),
+                                          frame_view(frame));
+                       });
         o.code) {
         throw Error(ErrorCode::Io, o.message);
     }
@@ -487,9 +530,11 @@ void Run::write_frame(int frame) {
 }
 
 void Run::append_history(const physics::HistoryRow& row) {
-    if (comm_.rank() != 0) return;
+    if (comm_.rank() != 0)
+        return;
     std::string line = std::to_string(row.step) + "," + format_number(row.time);
-    for (double v : row.values) line += "," + format_number(v);
+    for (double v : row.values)
+        line += "," + format_number(v);
     history_ << line << '\n';
     history_.flush();
 }
@@ -497,7 +542,8 @@ void Run::append_history(const physics::HistoryRow& row) {
 void Run::progress(std::int64_t step) {
     const double ke = sim_->kinetic_energy_half_step();
     const std::int64_t broken = sim_->broken_bonds();
-    if (comm_.rank() != 0) return;
+    if (comm_.rank() != 0)
+        return;
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - loop_start_).count();
     const double done = double(step - first_step_);
@@ -515,7 +561,8 @@ void Run::progress(std::int64_t step) {
     const std::string line = j.dump();
     progress_ << line << '\n';
     progress_.flush();
-    if (!opt_.quiet) std::cout << line << std::endl;
+    if (!opt_.quiet)
+        std::cout << line << std::endl;
 }
 
 void Run::checkpoint(std::int64_t step) {
@@ -531,7 +578,8 @@ void Run::checkpoint(std::int64_t step) {
     d.decomposition = dims_;
     d.model_fingerprint = fingerprint_;
     std::int64_t broken = 0;
-    for (auto s : b.state) broken += s != physics::kIntact;
+    for (auto s : b.state)
+        broken += s != physics::kIntact;
     d.broken_copies = broken;
     d.id = std::span(p.gid).first(n);
     d.u = std::span(p.u).first(n);
@@ -542,17 +590,21 @@ void Run::checkpoint(std::int64_t step) {
     bonds.rows = b.size();
     PartnerIds partner_id(p, b);
     bonds.partner = [&](std::size_t first, std::span<std::int64_t> out) {
-        for (std::size_t c = 0; c < out.size(); ++c) out[c] = partner_id(first + c);
+        for (std::size_t c = 0; c < out.size(); ++c)
+            out[c] = partner_id(first + c);
     };
     bonds.state = [&](std::size_t first, std::span<std::int32_t> out) {
-        for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.state[first + c];
+        for (std::size_t c = 0; c < out.size(); ++c)
+            out[c] = b.state[first + c];
     };
     // (D_n ≡ 0 and D_s ≡ 0 when not stored)
     bonds.damage_n = [&](std::size_t first, std::span<double> out) {
-        for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.damage_n.empty() ? 0.0 : b.damage_n[first + c];
+        for (std::size_t c = 0; c < out.size(); ++c)
+            out[c] = b.damage_n.empty() ? 0.0 : b.damage_n[first + c];
     };
     bonds.damage_s = [&](std::size_t first, std::span<double> out) {
-        for (std::size_t c = 0; c < out.size(); ++c) out[c] = b.damage_s.empty() ? 0.0 : b.damage_s[first + c];
+        for (std::size_t c = 0; c < out.size(); ++c)
+            out[c] = b.damage_s.empty() ? 0.0 : b.damage_s[first + c];
     };
     d.bond_slip = b.slip;
     d.contacts_built_step = c.built_step;
@@ -560,32 +612,39 @@ void Run::checkpoint(std::int64_t step) {
     const std::vector<std::int64_t> contact_offset(c.offset.begin(), c.offset.end());
     std::vector<std::array<std::int32_t, 3>> contact_image;
     contact_image.reserve(c.partner_image.size());
-    for (const auto& img : c.partner_image) contact_image.push_back({img[0], img[1], img[2]});
+    for (const auto& img : c.partner_image)
+        contact_image.push_back({img[0], img[1], img[2]});
     d.contact_offset = contact_offset;
     d.contact_partner = c.partner_gid;
     d.contact_image = contact_image;
     d.contact_slip = c.slip;
     d.contact_u_at_build = c.u_at_build;
     const fs::path name = checkpoint_file_name(step, comm_.rank());
-    if (auto o = collective(comm_, false, [&] { write_checkpoint_h5(opt_.results_dir / name, d, &bonds); });
+    if (auto o = collective(comm_, false,
+                            [&] { write_checkpoint_h5(opt_.results_dir / name, d, &bonds); });
         o.code) {
         throw Error(ErrorCode::Io, o.message);
     }
     // Every rank's file is complete: rank 0 commits the index, then removes older checkpoints.
-    if (auto o = collective(comm_, true, [&] {
-            CheckpointIndex idx{step, comm_.size(), dims_, sim_->dt(), fingerprint_, {}};
-            for (int r = 0; r < comm_.size(); ++r) {
-                const fs::path rel = checkpoint_file_name(step, r);
-                const fs::path abs = opt_.results_dir / rel;
-                idx.files.push_back({rel.string(), std::int64_t(fs::file_size(abs)), sha256_file(abs)});
-            }
-            write_checkpoint_index(opt_.results_dir, idx);
-            const std::string keep = checkpoint_file_name(step, 0).filename().string().substr(0, 17);
-            for (const auto& e : fs::directory_iterator(opt_.results_dir / "checkpoint")) {
-                const std::string fn = e.path().filename().string();
-                if (fn.rfind("ckpt_", 0) == 0 && fn.rfind(keep, 0) != 0) fs::remove(e.path());
-            }
-        });
+    if (auto o = collective(
+            comm_, true,
+            [&] {
+                CheckpointIndex idx{step, comm_.size(), dims_, sim_->dt(), fingerprint_, {}};
+                for (int r = 0; r < comm_.size(); ++r) {
+                    const fs::path rel = checkpoint_file_name(step, r);
+                    const fs::path abs = opt_.results_dir / rel;
+                    idx.files.push_back(
+                        {rel.string(), std::int64_t(fs::file_size(abs)), sha256_file(abs)});
+                }
+                write_checkpoint_index(opt_.results_dir, idx);
+                const std::string keep =
+                    checkpoint_file_name(step, 0).filename().string().substr(0, 17);
+                for (const auto& e : fs::directory_iterator(opt_.results_dir / "checkpoint")) {
+                    const std::string fn = e.path().filename().string();
+                    if (fn.rfind("ckpt_", 0) == 0 && fn.rfind(keep, 0) != 0)
+                        fs::remove(e.path());
+                }
+            });
         o.code) {
         throw Error(ErrorCode::Io, o.message);
     }
@@ -594,112 +653,135 @@ void Run::checkpoint(std::int64_t step) {
 
 void Run::restore() {
     CheckpointIndex idx;
-    if (auto o = collective(comm_, true, [&] {
-            idx = read_checkpoint_index(opt_.results_dir);
-            if (idx.model_fingerprint != fingerprint_) {
-                throw Error(ErrorCode::InvalidModel,
-                            "the checkpoint was made from another version of the model");
-            }
-            if (idx.nranks != comm_.size() || idx.decomposition != dims_) {
-                throw Error(ErrorCode::InvalidConfig,
-                            "the checkpoint was written by " + std::to_string(idx.nranks) +
-                                " ranks as " + std::to_string(idx.decomposition[0]) + "x" +
-                                std::to_string(idx.decomposition[1]) + "x" +
-                                std::to_string(idx.decomposition[2]) +
-                                "; restart with the same ranks and --decomp");
-            }
-            if (idx.dt != sim_->dt()) {
-                throw Error(ErrorCode::InvalidModel, "the checkpoint's time step differs");
-            }
-        });
+    if (auto o = collective(
+            comm_, true,
+            [&] {
+                idx = read_checkpoint_index(opt_.results_dir);
+                if (idx.model_fingerprint != fingerprint_) {
+                    throw Error(ErrorCode::InvalidModel,
+                                "the checkpoint was made from another version of the model");
+                }
+                if (idx.nranks != comm_.size() || idx.decomposition != dims_) {
+                    throw Error(ErrorCode::InvalidConfig,
+                                "the checkpoint was written by " + std::to_string(idx.nranks) +
+                                    " ranks as " + std::to_string(idx.decomposition[0]) + "x" +
+                                    std::to_string(idx.decomposition[1]) + "x" +
+                                    std::to_string(idx.decomposition[2]) +
+                                    "; restart with the same ranks and --decomp");
+                }
+                if (idx.dt != sim_->dt()) {
+                    throw Error(ErrorCode::InvalidModel, "the checkpoint's time step differs");
+                }
+            });
         o.code) {
         throw Error(o.code == kSolveBadInput ? ErrorCode::InvalidConfig : ErrorCode::InvalidResult,
                     o.message);
     }
     std::vector<std::int64_t> step(1, comm_.rank() == 0 ? idx.step : 0);
     comm_.max(step.data(), 1);
-    if (auto o = collective(comm_, false, [&] {
-            auto& p = sim_->particles();
-            auto& b = sim_->bonds();
-            const std::size_t n = p.n_owned;
-            // The per-copy columns arrive chunk by chunk, in file order: every partner is checked
-            // before any state is taken over (a checkpoint that does not match changes nothing
-            // that the failed restart would keep).
-            CheckpointBondSinks sinks;
-            std::size_t partners = 0;
-            PartnerIds partner_id(p, b);
-            auto mismatch = [] { throw Error(ErrorCode::InvalidResult, "the checkpoint does not match this rank's part"); };
-            sinks.partner = [&](const CheckpointData& d, std::size_t first, std::span<const std::int64_t> chunk) {
-                if (d.id.size() != n || first + chunk.size() > b.size()) mismatch();
-                for (std::size_t c = 0; c < chunk.size(); ++c) {
-                    if (chunk[c] != partner_id(first + c)) {
-                        throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
+    if (auto o = collective(
+            comm_, false,
+            [&] {
+                auto& p = sim_->particles();
+                auto& b = sim_->bonds();
+                const std::size_t n = p.n_owned;
+                // The per-copy columns arrive chunk by chunk, in file order: every partner is
+                // checked before any state is taken over (a checkpoint that does not match changes
+                // nothing that the failed restart would keep).
+                CheckpointBondSinks sinks;
+                std::size_t partners = 0;
+                PartnerIds partner_id(p, b);
+                auto mismatch = [] {
+                    throw Error(ErrorCode::InvalidResult,
+                                "the checkpoint does not match this rank's part");
+                };
+                sinks.partner = [&](const CheckpointData& d, std::size_t first,
+                                    std::span<const std::int64_t> chunk) {
+                    if (d.id.size() != n || first + chunk.size() > b.size())
+                        mismatch();
+                    for (std::size_t c = 0; c < chunk.size(); ++c) {
+                        if (chunk[c] != partner_id(first + c)) {
+                            throw Error(ErrorCode::InvalidResult, "checkpoint bond order differs");
+                        }
                     }
-                }
-                partners = first + chunk.size();
-            };
-            sinks.state = [&](const CheckpointData&, std::size_t first, std::span<const std::int32_t> chunk) {
-                if (partners != b.size()) mismatch();
-                for (std::size_t c = 0; c < chunk.size(); ++c) {
-                    if (chunk[c] < 0 || chunk[c] > physics::kBroken) {
-                        throw Error(ErrorCode::InvalidResult, "checkpoint bond state " + std::to_string(chunk[c]) +
-                                                                  " of bond copy " + std::to_string(first + c) +
-                                                                  " is not 0, 1 or 2");
+                    partners = first + chunk.size();
+                };
+                sinks.state = [&](const CheckpointData&, std::size_t first,
+                                  std::span<const std::int32_t> chunk) {
+                    if (partners != b.size())
+                        mismatch();
+                    for (std::size_t c = 0; c < chunk.size(); ++c) {
+                        if (chunk[c] < 0 || chunk[c] > physics::kBroken) {
+                            throw Error(ErrorCode::InvalidResult,
+                                        "checkpoint bond state " + std::to_string(chunk[c]) +
+                                            " of bond copy " + std::to_string(first + c) +
+                                            " is not 0, 1 or 2");
+                        }
+                        b.state[first + c] = static_cast<std::uint8_t>(chunk[c]);
                     }
-                    b.state[first + c] = static_cast<std::uint8_t>(chunk[c]);
-                }
-            };
-            sinks.damage_n = [&](const CheckpointData&, std::size_t first, std::span<const double> chunk) {
-                if (b.damage_n.empty()) return;
-                std::copy(chunk.begin(), chunk.end(), b.damage_n.begin() + std::ptrdiff_t(first));
-            };
-            sinks.damage_s = [&](const CheckpointData&, std::size_t first, std::span<const double> chunk) {
-                if (b.damage_s.empty()) return;
-                std::copy(chunk.begin(), chunk.end(), b.damage_s.begin() + std::ptrdiff_t(first));
-            };
-            const CheckpointData d =
-                read_checkpoint_h5(opt_.results_dir / checkpoint_file_name(step[0], comm_.rank()), sinks);
-            if (d.id.size() != n || partners != b.size() || d.step != step[0]) mismatch();
-            for (std::size_t i = 0; i < n; ++i) {
-                if (d.id[i] != p.gid[i]) {
-                    throw Error(ErrorCode::InvalidResult, "checkpoint particle order differs");
-                }
-                p.u[i] = d.u[i];
-                p.v[i] = d.v[i];
-            }
-            if (!b.slip.empty()) b.slip = d.bond_slip;
-            // Contacts: partner local copies from (global id, image).
-            auto& c = sim_->contacts();
-            c = physics::Contacts{};
-            c.built_step = d.contacts_built_step;
-            if (!d.contact_offset.empty()) {
-                std::unordered_multimap<std::int64_t, std::int32_t> where;
-                for (std::size_t i = 0; i < p.size(); ++i) where.emplace(p.gid[i], std::int32_t(i));
-                c.offset.assign(d.contact_offset.begin(), d.contact_offset.end());
-                for (std::size_t k = 0; k < d.contact_partner.size(); ++k) {
-                    const physics::Image img{std::int8_t(d.contact_image[k][0]),
-                                             std::int8_t(d.contact_image[k][1]),
-                                             std::int8_t(d.contact_image[k][2])};
-                    std::int32_t found = -1;
-                    auto [lo, hi] = where.equal_range(d.contact_partner[k]);
-                    for (auto it = lo; it != hi; ++it) {
-                        if (p.image[it->second] == img) found = it->second;
+                };
+                sinks.damage_n = [&](const CheckpointData&, std::size_t first,
+                                     std::span<const double> chunk) {
+                    if (b.damage_n.empty())
+                        return;
+                    std::copy(chunk.begin(), chunk.end(),
+                              b.damage_n.begin() + std::ptrdiff_t(first));
+                };
+                sinks.damage_s = [&](const CheckpointData&, std::size_t first,
+                                     std::span<const double> chunk) {
+                    if (b.damage_s.empty())
+                        return;
+                    std::copy(chunk.begin(), chunk.end(),
+                              b.damage_s.begin() + std::ptrdiff_t(first));
+                };
+                const CheckpointData d = read_checkpoint_h5(
+                    opt_.results_dir / checkpoint_file_name(step[0], comm_.rank()), sinks);
+                if (d.id.size() != n || partners != b.size() || d.step != step[0])
+                    mismatch();
+                for (std::size_t i = 0; i < n; ++i) {
+                    if (d.id[i] != p.gid[i]) {
+                        throw Error(ErrorCode::InvalidResult, "checkpoint particle order differs");
                     }
-                    if (found < 0) {
-                        throw Error(ErrorCode::InvalidResult, "checkpoint contact partner " +
-                                                                  std::to_string(d.contact_partner[k]) +
-                                                                  " is not on this rank");
-                    }
-                    c.partner.push_back(found);
-                    c.partner_gid.push_back(d.contact_partner[k]);
-                    c.partner_image.push_back(img);
+                    p.u[i] = d.u[i];
+                    p.v[i] = d.v[i];
                 }
-                c.slip = d.contact_slip;
-                c.u_at_build = d.contact_u_at_build;
-            }
-            sim_->set_step_index(step[0]);
-            sim_->rebuild_least_squares();
-        });
+                if (!b.slip.empty())
+                    b.slip = d.bond_slip;
+                // Contacts: partner local copies from (global id, image).
+                auto& c = sim_->contacts();
+                c = physics::Contacts{};
+                c.built_step = d.contacts_built_step;
+                if (!d.contact_offset.empty()) {
+                    std::unordered_multimap<std::int64_t, std::int32_t> where;
+                    for (std::size_t i = 0; i < p.size(); ++i)
+                        where.emplace(p.gid[i], std::int32_t(i));
+                    c.offset.assign(d.contact_offset.begin(), d.contact_offset.end());
+                    for (std::size_t k = 0; k < d.contact_partner.size(); ++k) {
+                        const physics::Image img{std::int8_t(d.contact_image[k][0]),
+                                                 std::int8_t(d.contact_image[k][1]),
+                                                 std::int8_t(d.contact_image[k][2])};
+                        std::int32_t found = -1;
+                        auto [lo, hi] = where.equal_range(d.contact_partner[k]);
+                        for (auto it = lo; it != hi; ++it) {
+                            if (p.image[it->second] == img)
+                                found = it->second;
+                        }
+                        if (found < 0) {
+                            throw Error(ErrorCode::InvalidResult,
+                                        "checkpoint contact partner " +
+                                            std::to_string(d.contact_partner[k]) +
+                                            " is not on this rank");
+                        }
+                        c.partner.push_back(found);
+                        c.partner_gid.push_back(d.contact_partner[k]);
+                        c.partner_image.push_back(img);
+                    }
+                    c.slip = d.contact_slip;
+                    c.u_at_build = d.contact_u_at_build;
+                }
+                sim_->set_step_index(step[0]);
+                sim_->rebuild_least_squares();
+            });
         o.code) {
         throw Error(ErrorCode::InvalidResult, o.message);
     }
@@ -708,15 +790,18 @@ void Run::restore() {
 }
 
 void Run::finish(RunStatus status, const std::string& message) {
-    if (comm_.rank() != 0) return;
+    if (comm_.rank() != 0)
+        return;
     manifest_.status = status;
     manifest_.finished = utc_now();
-    if (!message.empty()) manifest_.message = message;
+    if (!message.empty())
+        manifest_.message = message;
     write_run_manifest(opt_.results_dir, manifest_);
 }
 
 int Run::execute() {
-    if (int code = setup()) return code;
+    if (int code = setup())
+        return code;
     if (opt_.restart) {
         try {
             restore();
@@ -733,57 +818,66 @@ int Run::execute() {
     }
     frames.push_back({int(frames.size()), steps_, double(steps_) * sim_->dt()});
     std::unordered_map<std::int64_t, int> frame_at;
-    for (const auto& f : frames) frame_at[f.step] = f.frame;
+    for (const auto& f : frames)
+        frame_at[f.step] = f.frame;
 
-    if (auto o = collective(comm_, false, [&] {
-            if (comm_.rank() == 0) {
-                const bool keep = opt_.restart && fs::exists(opt_.results_dir / "run.json");
-                manifest_ = keep ? read_run_manifest(opt_.results_dir) : RunManifest{};
-                manifest_.model = config_.name;
-                manifest_.nranks = comm_.size();
-                manifest_.decomposition = dims_;
-                manifest_.threads = omp_get_max_threads();
-                manifest_.particles = global_particles_;
-                manifest_.bonds = global_bonds_;
-                manifest_.dt = sim_->dt();
-                manifest_.dt_critical = sim_->time_step().critical;
-                manifest_.steps = steps_;
-                manifest_.fields = config_.output.fields;
-                manifest_.frames = frames;
-                manifest_.history_columns = sim_->history_columns();
-                manifest_.status = RunStatus::Running;
-                manifest_.finished.reset();
-                manifest_.message.reset();
-                int written = 0;
-                for (const auto& f : frames) written += f.step < first_step_;
-                manifest_.frames_written = written;
-                if (!keep) manifest_.started = utc_now();
-                write_run_manifest(opt_.results_dir, manifest_);
-                // history.csv: a fresh header, or the rows before the restart step kept.
-                const fs::path hist = opt_.results_dir / "history.csv";
-                std::vector<std::string> kept;
-                if (opt_.restart) {
-                    std::ifstream in(hist);
-                    std::string line;
-                    std::getline(in, line); // header
-                    while (std::getline(in, line)) {
-                        if (std::stoll(line.substr(0, line.find(','))) < first_step_) kept.push_back(line);
+    if (auto o = collective(
+            comm_, false,
+            [&] {
+                if (comm_.rank() == 0) {
+                    const bool keep = opt_.restart && fs::exists(opt_.results_dir / "run.json");
+                    manifest_ = keep ? read_run_manifest(opt_.results_dir) : RunManifest{};
+                    manifest_.model = config_.name;
+                    manifest_.nranks = comm_.size();
+                    manifest_.decomposition = dims_;
+                    manifest_.threads = omp_get_max_threads();
+                    manifest_.particles = global_particles_;
+                    manifest_.bonds = global_bonds_;
+                    manifest_.dt = sim_->dt();
+                    manifest_.dt_critical = sim_->time_step().critical;
+                    manifest_.steps = steps_;
+                    manifest_.fields = config_.output.fields;
+                    manifest_.frames = frames;
+                    manifest_.history_columns = sim_->history_columns();
+                    manifest_.status = RunStatus::Running;
+                    manifest_.finished.reset();
+                    manifest_.message.reset();
+                    int written = 0;
+                    for (const auto& f : frames)
+                        written += f.step < first_step_;
+                    manifest_.frames_written = written;
+                    if (!keep)
+                        manifest_.started = utc_now();
+                    write_run_manifest(opt_.results_dir, manifest_);
+                    // history.csv: a fresh header, or the rows before the restart step kept.
+                    const fs::path hist = opt_.results_dir / "history.csv";
+                    std::vector<std::string> kept;
+                    if (opt_.restart) {
+                        std::ifstream in(hist);
+                        std::string line;
+                        std::getline(in, line); // header
+                        while (std::getline(in, line)) {
+                            if (std::stoll(line.substr(0, line.find(','))) < first_step_)
+                                kept.push_back(line);
+                        }
+                    }
+                    history_.open(hist, std::ios::trunc);
+                    history_ << "step,time";
+                    for (const auto& c : manifest_.history_columns)
+                        history_ << ',' << c;
+                    history_ << '\n';
+                    for (const auto& l : kept)
+                        history_ << l << '\n';
+                    history_.flush();
+                    progress_.open(opt_.results_dir / "progress.jsonl",
+                                   opt_.restart ? std::ios::app : std::ios::trunc);
+                    if (!history_ || !progress_) {
+                        throw Error(ErrorCode::Io,
+                                    "cannot write history.csv or progress.jsonl in " +
+                                        opt_.results_dir.string());
                     }
                 }
-                history_.open(hist, std::ios::trunc);
-                history_ << "step,time";
-                for (const auto& c : manifest_.history_columns) history_ << ',' << c;
-                history_ << '\n';
-                for (const auto& l : kept) history_ << l << '\n';
-                history_.flush();
-                progress_.open(opt_.results_dir / "progress.jsonl",
-                               opt_.restart ? std::ios::app : std::ios::trunc);
-                if (!history_ || !progress_) {
-                    throw Error(ErrorCode::Io, "cannot write history.csv or progress.jsonl in " +
-                                                   opt_.results_dir.string());
-                }
-            }
-        });
+            });
         o.code) {
         return o.code;
     }
@@ -795,14 +889,15 @@ int Run::execute() {
     if (comm_.rank() == 0) {
         spdlog::info("kernels: {} of {} particles in the {} vector kernels, {} more in the scalar "
                      "structured ones, the rest in the general loops",
-                     in_vector, global_particles_, physics::structured_simd(), in_structured - in_vector);
+                     in_vector, global_particles_, physics::structured_simd(),
+                     in_structured - in_vector);
         spdlog::info("model {}: {} particles, {} bonds; {} ranks as {}x{}x{}, {} threads each, "
                      "{} vector kernels; "
                      "dt = {:.6g} s ({:.3f} of dt_crit = {:.6g} s, {}); {} steps from step {}",
                      config_.name, global_particles_, global_bonds_, comm_.size(), dims_[0],
-                     dims_[1], dims_[2], omp_get_max_threads(), physics::structured_simd(), sim_->dt(),
-                     sim_->dt() / sim_->time_step().critical, sim_->time_step().critical,
-                     sim_->time_step().source, steps_, first_step_);
+                     dims_[1], dims_[2], omp_get_max_threads(), physics::structured_simd(),
+                     sim_->dt(), sim_->dt() / sim_->time_step().critical,
+                     sim_->time_step().critical, sim_->time_step().source, steps_, first_step_);
     }
 
     loop_start_ = std::chrono::steady_clock::now();
@@ -819,12 +914,14 @@ int Run::execute() {
                 }
                 return kSolveInterrupted;
             }
-            if (auto it = frame_at.find(n); it != frame_at.end()) write_frame(it->second);
+            if (auto it = frame_at.find(n); it != frame_at.end())
+                write_frame(it->second);
             const bool record = n % out.history_interval == 0 || n + 1 == steps_;
             const auto step_start = std::chrono::steady_clock::now();
             sim_->step(record);
             step_seconds_ +=
-                std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start)
+                    .count();
             if (record) {
                 const physics::HistoryRow row = sim_->history_row();
                 append_history(row);
@@ -833,12 +930,14 @@ int Run::execute() {
                     why += "; frames and history.csv hold the run up to that step. The model "
                            "is unstable: see docs/PHYSICS.md (\"Supported Poisson's ratios\"), "
                            "or give a smaller solver.dt or solver.dt_safety";
-                    if (comm_.rank() == 0) std::cerr << "dlsm-solve: error: " << why << std::endl;
+                    if (comm_.rank() == 0)
+                        std::cerr << "dlsm-solve: error: " << why << std::endl;
                     finish(RunStatus::Failed, why);
                     return kSolveDiverged;
                 }
             }
-            if ((n + 1) % out.progress_interval == 0 || n + 1 == steps_) progress(n + 1);
+            if ((n + 1) % out.progress_interval == 0 || n + 1 == steps_)
+                progress(n + 1);
             if (out.checkpoint_interval > 0 && (n + 1) % out.checkpoint_interval == 0 &&
                 n + 1 < steps_) {
                 checkpoint(n + 1);
@@ -846,7 +945,8 @@ int Run::execute() {
         }
         write_frame(frame_at.at(steps_));
     } catch (const std::exception& e) {
-        if (comm_.rank() == 0) std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
+        if (comm_.rank() == 0)
+            std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
         finish(RunStatus::Failed, e.what());
         return kSolveFailed;
     }
@@ -854,7 +954,8 @@ int Run::execute() {
     // Collective: each region's largest time over the ranks (a rank that waits in the halo for a
     // slower one shows it as halo time; the slowest rank's compute regions show why).
     const auto& t = sim_->timers();
-    double most[8] = {t.halo, t.strain, t.bonds, t.shear, t.contacts, t.external, t.integrate, t.breaks};
+    double most[8] = {t.halo,     t.strain,   t.bonds,     t.shear,
+                      t.contacts, t.external, t.integrate, t.breaks};
     comm_.max(most, 8);
     if (comm_.rank() == 0) {
         const double wall =
@@ -862,29 +963,34 @@ int Run::execute() {
         // "step loop": the time inside Simulation::step only (no frames, history rows,
         // progress lines or checkpoints): the throughput figure bench/solver/run.sh reads.
         const double ps = double(global_particles_) * double(steps_ - first_step_);
-        spdlog::info("completed {} steps in {:.3f} s ({:.4g} particle-steps/s); step loop "
-                     "{:.3f} s ({:.4g} particle-steps/s); rank 0 regions "
-                     "(s): halo {:.3f}, strain {:.3f}, bonds {:.3f}, shear {:.3f}, contacts {:.3f}, "
-                     "external {:.3f}, integrate {:.3f}, breaks {:.3f}{}",
-                     steps_ - first_step_, wall, wall > 0 ? ps / wall : 0.0, step_seconds_,
-                     step_seconds_ > 0 ? ps / step_seconds_ : 0.0, t.halo, t.strain, t.bonds,
-                     t.shear, t.contacts, t.external, t.integrate, t.breaks,
-                     comm_.size() == 1
-                         ? std::string()
-                         : fmt::format("; largest over ranks (s): halo {:.3f}, strain {:.3f}, bonds "
-                                       "{:.3f}, shear {:.3f}, contacts {:.3f}, external {:.3f}, "
-                                       "integrate {:.3f}, breaks {:.3f}",
-                                       most[0], most[1], most[2], most[3], most[4], most[5],
-                                       most[6], most[7]));
+        spdlog::info(
+            "completed {} steps in {:.3f} s ({:.4g} particle-steps/s); step loop "
+            "{:.3f} s ({:.4g} particle-steps/s); rank 0 regions "
+            "(s): halo {:.3f}, strain {:.3f}, bonds {:.3f}, shear {:.3f}, contacts {:.3f}, "
+            "external {:.3f}, integrate {:.3f}, breaks {:.3f}{}",
+            steps_ - first_step_, wall, wall > 0 ? ps / wall : 0.0, step_seconds_,
+            step_seconds_ > 0 ? ps / step_seconds_ : 0.0, t.halo, t.strain, t.bonds, t.shear,
+            t.contacts, t.external, t.integrate, t.breaks,
+            comm_.size() == 1
+                ? std::string()
+                : fmt::format("; largest over ranks (s): halo {:.3f}, strain {:.3f}, bonds "
+                              "{:.3f}, shear {:.3f}, contacts {:.3f}, external {:.3f}, "
+                              "integrate {:.3f}, breaks {:.3f}",
+                              most[0], most[1], most[2], most[3], most[4], most[5], most[6],
+                              most[7]));
     }
     return kSolveCompleted;
 }
 
 } // namespace
 
-void request_stop() { g_stop = 1; }
+void request_stop() {
+    g_stop = 1;
+}
 
-int exit_status(const Error& error) { return exit_code_of(error); }
+int exit_status(const Error& error) {
+    return exit_code_of(error);
+}
 
 std::array<int, 3> parse_decomposition(const std::string& text) {
     std::array<int, 3> d{};
@@ -893,14 +999,16 @@ std::array<int, 3> parse_decomposition(const std::string& text) {
     if (!(in >> d[0] >> x1 >> d[1] >> x2 >> d[2]) || x1 != 'x' || x2 != 'x' || !in.eof() ||
         d[0] < 1 || d[1] < 1 || d[2] < 1) {
         throw Error(ErrorCode::InvalidConfig,
-                    "--decomp \"" + text + "\" is not a process grid like 2x2x1 (three positive "
-                                           "integers joined by x)");
+                    "--decomp \"" + text +
+                        "\" is not a process grid like 2x2x1 (three positive "
+                        "integers joined by x)");
     }
     return d;
 }
 
 int solve(const SolveOptions& options, Comm& comm) {
-    if (options.threads > 0) omp_set_num_threads(options.threads);
+    if (options.threads > 0)
+        omp_set_num_threads(options.threads);
     Run run(options, comm);
     const int code = run.execute();
     // Every rank leaves together, after rank 0 has written run.json: mpirun terminates the
@@ -909,15 +1017,15 @@ int solve(const SolveOptions& options, Comm& comm) {
     return code;
 }
 
-int cut(const fs::path& model_dir, int nranks, const std::optional<std::array<int, 3>>& decomposition,
-        bool force, Comm& comm) {
+int cut(const fs::path& model_dir, int nranks,
+        const std::optional<std::array<int, 3>>& decomposition, bool force, Comm& comm) {
     const auto o = collective(comm, true, [&] {
         const Model model = load_model(model_dir);
         const std::array<int, 3> d =
-            decomposition ? *decomposition
-                          : physics::choose_grid(nranks, bounds_of(model.data.particles),
-                                                 model.config.domain,
-                                                 1.5 * model.config.lattice.spacing);
+            decomposition
+                ? *decomposition
+                : physics::choose_grid(nranks, bounds_of(model.data.particles), model.config.domain,
+                                       1.5 * model.config.lattice.spacing);
         if (d[0] * d[1] * d[2] != nranks) {
             throw Error(ErrorCode::InvalidConfig, "--decomp does not have --ranks subdomains");
         }
@@ -926,10 +1034,11 @@ int cut(const fs::path& model_dir, int nranks, const std::optional<std::array<in
         bool exists = false;
         const bool same = partition_matches(dir, d, fp, exists);
         if (exists && !force) {
-            throw Error(ErrorCode::InvalidConfig,
-                        dir.string() + " already exists" +
-                            (same ? " (cut from this model)" : " (cut from another version of the model)") +
-                            "; use --force to replace it");
+            throw Error(
+                ErrorCode::InvalidConfig,
+                dir.string() + " already exists" +
+                    (same ? " (cut from this model)" : " (cut from another version of the model)") +
+                    "; use --force to replace it");
         }
         write_partition(model_dir, model, d, fp);
         std::cout << "dlsm-solve: wrote " << dir.string() << " (" << nranks << " ranks as " << d[0]

@@ -35,8 +35,8 @@ void MpiComm::exchange(int dest, const std::vector<std::byte>& send, int src,
                        std::vector<std::byte>& recv, int tag) {
     check(MPI_Sendrecv(send.data(), dest < 0 ? 0 : count_of(send.size()), MPI_BYTE,
                        dest < 0 ? MPI_PROC_NULL : dest, tag, recv.data(),
-                       src < 0 ? 0 : count_of(recv.size()), MPI_BYTE,
-                       src < 0 ? MPI_PROC_NULL : src, tag, comm_, MPI_STATUS_IGNORE),
+                       src < 0 ? 0 : count_of(recv.size()), MPI_BYTE, src < 0 ? MPI_PROC_NULL : src,
+                       tag, comm_, MPI_STATUS_IGNORE),
           "MPI_Sendrecv");
 }
 
@@ -76,7 +76,9 @@ std::vector<std::vector<std::byte>> MpiComm::all_gather(const std::vector<std::b
     return out;
 }
 
-void MpiComm::barrier() { check(MPI_Barrier(comm_), "MPI_Barrier"); }
+void MpiComm::barrier() {
+    check(MPI_Barrier(comm_), "MPI_Barrier");
+}
 
 void MpiComm::abort(int code) {
     MPI_Abort(comm_, code);
@@ -88,6 +90,8 @@ MpiSession::MpiSession(int& argc, char**& argv) {
     MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided);
 }
 
-MpiSession::~MpiSession() { MPI_Finalize(); }
+MpiSession::~MpiSession() {
+    MPI_Finalize();
+}
 
 } // namespace dlsm::parallel

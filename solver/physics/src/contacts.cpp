@@ -3,9 +3,9 @@
 // half the search margin since the last search (a global, exact max: the same decision on every
 // rank and layout) or every contact_interval steps.
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <tuple>
-#include <chrono>
 #include <unordered_map>
 
 #include "dlsm/physics/simulation.hpp"
@@ -39,14 +39,17 @@ void Simulation::search_contacts() {
     const double reach = 2.0 * max_r + contact_skin_;
     const double cell = reach;
     std::vector<Vec3> x(total);
-    for (std::size_t i = 0; i < total; ++i) x[i] = p_.x0[i] + p_.u[i];
+    for (std::size_t i = 0; i < total; ++i)
+        x[i] = p_.x0[i] + p_.u[i];
     std::unordered_map<CellKey, std::vector<std::int32_t>, CellHash> grid;
     grid.reserve(total);
     auto key_of = [&](const Vec3& xi) {
-        return CellKey{std::int64_t(std::floor(xi[0] / cell)), std::int64_t(std::floor(xi[1] / cell)),
+        return CellKey{std::int64_t(std::floor(xi[0] / cell)),
+                       std::int64_t(std::floor(xi[1] / cell)),
                        std::int64_t(std::floor(xi[2] / cell))};
     };
-    for (std::size_t i = 0; i < total; ++i) grid[key_of(x[i])].push_back(std::int32_t(i));
+    for (std::size_t i = 0; i < total; ++i)
+        grid[key_of(x[i])].push_back(std::int32_t(i));
 
     Contacts next;
     next.offset.assign(n + 1, 0);
@@ -58,12 +61,15 @@ void Simulation::search_contacts() {
             for (std::int64_t dy = -1; dy <= 1; ++dy) {
                 for (std::int64_t dx = -1; dx <= 1; ++dx) {
                     const auto it = grid.find(CellKey{c.x + dx, c.y + dy, c.z + dz});
-                    if (it == grid.end()) continue;
+                    if (it == grid.end())
+                        continue;
                     for (std::int32_t j : it->second) {
-                        if (std::size_t(j) == i) continue;
+                        if (std::size_t(j) == i)
+                            continue;
                         const Vec3 dd = x[j] - x[i];
                         const double lim = p_.radius[i] + p_.radius[j] + contact_skin_;
-                        if (dot(dd, dd) >= lim * lim) continue;
+                        if (dot(dd, dd) >= lim * lim)
+                            continue;
                         bool bonded = false;
                         Bonds::RowScratch scratch;
                         const Bonds::Row r = b_.row(i, scratch);
@@ -73,7 +79,8 @@ void Simulation::search_contacts() {
                                 break;
                             }
                         }
-                        if (!bonded) found[i].push_back(j);
+                        if (!bonded)
+                            found[i].push_back(j);
                     }
                 }
             }
@@ -118,7 +125,8 @@ void Simulation::contact_pass(bool record) {
 
     const auto t0 = std::chrono::steady_clock::now();
     const std::size_t n = p_.n_owned;
-    if (contact_skin_ == 0) contact_skin_ = 0.25 * spacing_;
+    if (contact_skin_ == 0)
+        contact_skin_ = 0.25 * spacing_;
     // 6a. Rebuild decision, identical on every rank.
     double moved = 0;
     if (c_.built_step >= 0) {
@@ -129,7 +137,8 @@ void Simulation::contact_pass(bool record) {
     }
     moved = comm_.max_of(moved);
     const bool due = c_.built_step < 0 || step_ - c_.built_step >= config_.solver.contact_interval;
-    if (due || std::sqrt(moved) > 0.5 * contact_skin_) search_contacts();
+    if (due || std::sqrt(moved) > 0.5 * contact_skin_)
+        search_contacts();
 
     // 6b. Forces: compression-only normal spring on the overlap, optional Coulomb friction.
     const double dt = dt_info_.dt;
@@ -173,12 +182,15 @@ void Simulation::contact_pass(bool record) {
                 fk += ft;
             }
             force += fk;
-            if (record) energy += 0.5 * 0.5 * fn * overlap;
+            if (record)
+                energy += 0.5 * 0.5 * fn * overlap;
         }
         p_.f[i] += force;
-        if (record) thread_sums().strain.add(energy);
+        if (record)
+            thread_sums().strain.add(energy);
     }
-    timers_.contacts += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    timers_.contacts +=
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 } // namespace dlsm::physics

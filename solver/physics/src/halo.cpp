@@ -20,8 +20,7 @@ struct GhostInit {
     std::int8_t pad;
 };
 
-template <class T>
-void append_bytes(std::vector<std::byte>& buf, const T& value) {
+template <class T> void append_bytes(std::vector<std::byte>& buf, const T& value) {
     const auto at = buf.size();
     buf.resize(at + sizeof(T));
     std::memcpy(buf.data() + at, &value, sizeof(T));
@@ -49,10 +48,12 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
             throw Error(ErrorCode::InvalidModel,
                         "the ghost layer (" + std::to_string(width) +
                             " m: longest bond or contact reach) must be shorter than half the "
-                            "period along " + std::string(1, char('x' + d)) + " (" +
-                            std::to_string(sd.period[d]) + " m)");
+                            "period along " +
+                            std::string(1, char('x' + d)) + " (" + std::to_string(sd.period[d]) +
+                            " m)");
         }
-        if (sd.dims[d] == 1 && !sd.periodic[d]) continue;
+        if (sd.dims[d] == 1 && !sd.periodic[d])
+            continue;
 
         const auto c = sd.coords;
         const bool last = c[d] + 1 == sd.dims[d];
@@ -61,7 +62,8 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
             auto n = c;
             n[d] += offset;
             if (n[d] < 0 || n[d] >= sd.dims[d]) {
-                if (!sd.periodic[d]) return -1;
+                if (!sd.periodic[d])
+                    return -1;
                 n[d] = (n[d] + sd.dims[d]) % sd.dims[d];
             }
             return grid_rank(n, sd.dims);
@@ -72,9 +74,8 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
         // Rounds needed so that every rank receives everything within `width` of its faces even
         // when some subdomains are thinner than `width` (same on all ranks).
         const double my_width = sd.hi[d] - sd.lo[d];
-        const double min_width = comm.min_of(std::isfinite(my_width)
-                                                  ? my_width
-                                                  : std::numeric_limits<double>::max());
+        const double min_width =
+            comm.min_of(std::isfinite(my_width) ? my_width : std::numeric_limits<double>::max());
         const int rounds = std::max(1, int(std::ceil(width / min_width - 1e-12)));
 
         const auto before_dim = static_cast<std::int32_t>(p.size());
@@ -91,7 +92,8 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
                 for (std::int32_t i = cand_begin; i < cand_end; ++i) {
                     const double x = p.x0[i][d];
                     const bool near = side > 0 ? x >= sd.hi[d] - width : x < sd.lo[d] + width;
-                    if (near && dest >= 0) s.send.push_back(i);
+                    if (near && dest >= 0)
+                        s.send.push_back(i);
                 }
                 std::vector<std::byte> out;
                 out.reserve(s.send.size() * sizeof(GhostInit));
@@ -108,7 +110,8 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
                 append_bytes(count_out, static_cast<std::int64_t>(s.send.size()));
                 comm.exchange(dest, count_out, src, count_in, s.tag);
                 std::int64_t n_in = 0;
-                if (src >= 0) std::memcpy(&n_in, count_in.data(), sizeof(n_in));
+                if (src >= 0)
+                    std::memcpy(&n_in, count_in.data(), sizeof(n_in));
                 std::vector<std::byte> in(static_cast<std::size_t>(n_in) * sizeof(GhostInit));
                 comm.exchange(dest, out, src, in, s.tag);
 
@@ -133,8 +136,7 @@ void Halo::build(Particles& p, const Subdomain& sd, double width, Comm& comm) {
     }
 }
 
-template <class T>
-void Halo::forward(std::vector<T>& field, Comm& comm) const {
+template <class T> void Halo::forward(std::vector<T>& field, Comm& comm) const {
     std::vector<std::byte>& out = out_;
     std::vector<std::byte>& in = in_;
     for (const Swap& s : swaps_) {
@@ -152,10 +154,13 @@ void Halo::forward(std::vector<T>& field, Comm& comm) const {
 
 void Halo::forward_displacement(Particles& p, Comm& comm, bool with_velocity) const {
     forward(p.u, comm);
-    if (with_velocity) forward(p.v, comm);
+    if (with_velocity)
+        forward(p.v, comm);
 }
 
-void Halo::forward_strain(Particles& p, Comm& comm) const { forward(p.strain, comm); }
+void Halo::forward_strain(Particles& p, Comm& comm) const {
+    forward(p.strain, comm);
+}
 
 void Halo::forward_shear_state(Particles& p, Comm& comm) const {
     // W as its symmetric part S (6 values, component-major columns) and its skew part K (3:
@@ -171,8 +176,10 @@ void Halo::forward_shear_state(Particles& p, Comm& comm) const {
             double e[9];
             const Sym6 sym = w.sym_of(i);
             const Vec3 skew = w.skew_value(i);
-            for (std::size_t c = 0; c < 6; ++c) e[c] = sym[c];
-            for (std::size_t c = 0; c < 3; ++c) e[6 + c] = skew[c];
+            for (std::size_t c = 0; c < 6; ++c)
+                e[c] = sym[c];
+            for (std::size_t c = 0; c < 3; ++c)
+                e[6 + c] = skew[c];
             std::memcpy(out.data() + k * kEntry, e, kEntry);
         }
         in.resize(static_cast<std::size_t>(s.recv_count) * kEntry);
@@ -180,14 +187,16 @@ void Halo::forward_shear_state(Particles& p, Comm& comm) const {
         for (std::int32_t k = 0; k < s.recv_count; ++k) {
             double e[9];
             std::memcpy(e, in.data() + std::size_t(k) * kEntry, kEntry);
-            w.set(std::size_t(s.recv_first + k), Sym6{e[0], e[1], e[2], e[3], e[4], e[5]}, Vec3{e[6], e[7], e[8]});
+            w.set(std::size_t(s.recv_first + k), Sym6{e[0], e[1], e[2], e[3], e[4], e[5]},
+                  Vec3{e[6], e[7], e[8]});
         }
     }
 }
 
 std::size_t Halo::ghost_sends() const {
     std::size_t n = 0;
-    for (const Swap& s : swaps_) n += s.send.size();
+    for (const Swap& s : swaps_)
+        n += s.send.size();
     return n * sizeof(Vec3);
 }
 

@@ -13,7 +13,8 @@ namespace dlsm::physics {
 Vec3 bond_vector(const Vec3& xa, const Vec3& xb, const DomainConfig& domain) {
     Vec3 d{xb[0] - xa[0], xb[1] - xa[1], xb[2] - xa[2]};
     for (int k = 0; k < 3; ++k) {
-        if (!domain.periodic[k]) continue;
+        if (!domain.periodic[k])
+            continue;
         const double period = (*domain.box_max)[k] - (*domain.box_min)[k];
         d[k] -= period * std::nearbyint(d[k] / period);
     }
@@ -24,7 +25,8 @@ double measure_alpha(const ModelData& data, const DomainConfig& domain) {
     const auto n = data.particles.size();
     std::unordered_map<std::int64_t, std::size_t> index;
     index.reserve(n);
-    for (std::size_t i = 0; i < n; ++i) index.emplace(data.particles.id[i], i);
+    for (std::size_t i = 0; i < n; ++i)
+        index.emplace(data.particles.id[i], i);
     std::vector<int> count(n, 0);
     std::vector<double> sum_l2(n, 0.0);
     for (const auto& pr : data.bonds.pairs) {
@@ -74,8 +76,10 @@ Subdomain make_subdomain(const ModelConfig& config, const Bounds& bounds,
         double a = lo + w * coords[k];
         double b = coords[k] + 1 == dims[k] ? hi : lo + w * (coords[k] + 1);
         if (!sd.periodic[k]) {
-            if (coords[k] == 0) a = -kInfinity;
-            if (coords[k] + 1 == dims[k]) b = kInfinity;
+            if (coords[k] == 0)
+                a = -kInfinity;
+            if (coords[k] + 1 == dims[k])
+                b = kInfinity;
         }
         sd.lo[k] = a;
         sd.hi[k] = b;
@@ -137,28 +141,35 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
     }
     // Model index of a global id: a table when the ids are dense, else binary search.
     std::int64_t max_id = -1;
-    for (std::int64_t id : ps.id) max_id = std::max(max_id, id);
+    for (std::int64_t id : ps.id)
+        max_id = std::max(max_id, id);
     const bool dense = max_id >= 0 && std::uint64_t(max_id) < 2 * std::uint64_t(ps.size()) + 16;
     std::vector<std::int64_t> table;
     std::vector<std::pair<std::int64_t, std::size_t>> sorted;
     if (dense) {
         table.assign(std::size_t(max_id) + 1, -1);
-        for (std::size_t i = 0; i < ps.size(); ++i) table[std::size_t(ps.id[i])] = std::int64_t(i);
+        for (std::size_t i = 0; i < ps.size(); ++i)
+            table[std::size_t(ps.id[i])] = std::int64_t(i);
     } else {
         sorted.resize(ps.size());
-        for (std::size_t i = 0; i < ps.size(); ++i) sorted[i] = {ps.id[i], i};
+        for (std::size_t i = 0; i < ps.size(); ++i)
+            sorted[i] = {ps.id[i], i};
         std::sort(sorted.begin(), sorted.end());
     }
     auto model_index = [&](std::int64_t id, std::int64_t other) -> std::size_t {
         if (dense) {
-            if (id >= 0 && id <= max_id && table[std::size_t(id)] >= 0) return std::size_t(table[std::size_t(id)]);
+            if (id >= 0 && id <= max_id && table[std::size_t(id)] >= 0)
+                return std::size_t(table[std::size_t(id)]);
         } else {
-            const auto it = std::lower_bound(sorted.begin(), sorted.end(), std::pair<std::int64_t, std::size_t>{id, 0});
-            if (it != sorted.end() && it->first == id) return it->second;
+            const auto it = std::lower_bound(sorted.begin(), sorted.end(),
+                                             std::pair<std::int64_t, std::size_t>{id, 0});
+            if (it != sorted.end() && it->first == id)
+                return it->second;
         }
         throw Error(ErrorCode::InvalidModel, "bond (" + std::to_string(std::min(id, other)) + ", " +
-                                                 std::to_string(std::max(id, other)) + "): particle " +
-                                                 std::to_string(id) + " is not in the model");
+                                                 std::to_string(std::max(id, other)) +
+                                                 "): particle " + std::to_string(id) +
+                                                 " is not in the model");
     };
     for (int r = 0; r < nranks; ++r) {
         auto& list = owned[r];
@@ -184,7 +195,8 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         ++first[model_index(a, b) + 1];
         ++first[model_index(b, a) + 1];
     }
-    for (std::size_t i = 0; i < ps.size(); ++i) first[i + 1] += first[i];
+    for (std::size_t i = 0; i < ps.size(); ++i)
+        first[i + 1] += first[i];
     auto bonds_of_ranks = [&]<class C>(std::vector<C>& copies) {
         {
             std::vector<std::uint64_t> fill(first.begin(), first.end() - 1);
@@ -201,7 +213,8 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
             DirectionTable directions(m.directions);
             m.bond_offset.assign(owned[r].size() + 1, 0);
             std::size_t rank_copies = 0;
-            for (std::size_t i : owned[r]) rank_copies += std::size_t(first[i + 1] - first[i]);
+            for (std::size_t i : owned[r])
+                rank_copies += std::size_t(first[i + 1] - first[i]);
             m.bond_partner_delta.reserve(rank_copies);
             m.bond_direction.reserve(rank_copies);
             m.bond_material.reserve(rank_copies);
@@ -212,8 +225,8 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
                 for (std::uint64_t c = first[i]; c < first[i + 1]; ++c) {
                     const std::size_t bond = std::size_t(copies[c] / 2);
                     const auto [a, b] = data.bonds.pairs[bond];
-                    const Vec3 d = bond_vector(ps.position[model_index(a, b)], ps.position[model_index(b, a)],
-                                               config.domain);
+                    const Vec3 d = bond_vector(ps.position[model_index(a, b)],
+                                               ps.position[model_index(b, a)], config.domain);
                     const auto mat = data.bonds.material[bond];
                     if (copies[c] % 2 == 0) {
                         list.push_back({b, d, mat});
@@ -236,7 +249,8 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
                     }
                     m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
                     const int o = owner[model_index(lb.partner_gid, ps.id[i])];
-                    if (o != r) needs.push_back({lb.partner_gid, o});
+                    if (o != r)
+                        needs.push_back({lb.partner_gid, o});
                 }
             }
             std::sort(needs.begin(), needs.end());
@@ -262,7 +276,8 @@ LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
 
 std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainConfig& domain,
                                double ghost_width) {
-    if (nranks < 1) throw Error(ErrorCode::InvalidConfig, "the number of ranks must be >= 1");
+    if (nranks < 1)
+        throw Error(ErrorCode::InvalidConfig, "the number of ranks must be >= 1");
     Vec3 extent{};
     for (int k = 0; k < 3; ++k) {
         extent[k] = domain.periodic[k] ? (*domain.box_max)[k] - (*domain.box_min)[k]
@@ -277,9 +292,11 @@ std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainCon
     std::array<int, 3> best{1, 1, nranks};
     double best_cost = kInfinity;
     for (int nz = nranks; nz >= 1; --nz) {
-        if (nranks % nz) continue;
+        if (nranks % nz)
+            continue;
         for (int ny = nranks / nz; ny >= 1; --ny) {
-            if ((nranks / nz) % ny) continue;
+            if ((nranks / nz) % ny)
+                continue;
             const int nx = nranks / nz / ny;
             const std::array<int, 3> n{nx, ny, nz};
             // Total ghost volume ∝ the total area of the cuts: (n_k − 1) cross-sections along

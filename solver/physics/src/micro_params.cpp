@@ -29,7 +29,8 @@ namespace {
 // The secant f̃(α)/α must not increase with α, or damage D = max(D, D(α)) would leave the law's
 // curve on monotonic loading. Checked on a fine grid.
 void check_monotone(const DamageLaw& law, const std::string& where) {
-    if (law.type == LawType::Elastic) return;
+    if (law.type == LawType::Elastic)
+        return;
     const DamageEvaluator ev(law);
     double prev = 0;
     for (int k = 1; k < 2000; ++k) {
@@ -39,8 +40,8 @@ void check_monotone(const DamageLaw& law, const std::string& where) {
             std::ostringstream msg;
             msg << "the " << to_string(law.type) << " law with delta1 = " << law.delta1
                 << ", delta2 = " << law.delta2 << ", k_red = " << law.k_red
-                << ", beta = " << law.beta << " has a damage that decreases at u/u_ult = "
-                << double(k) / 2000.0
+                << ", beta = " << law.beta
+                << " has a damage that decreases at u/u_ult = " << double(k) / 2000.0
                 << " (its secant stiffness rises): damage must never decrease; lower k_red "
                    "or beta, or widen delta2 - delta1";
             throw ConfigError(where, msg.str());
@@ -57,14 +58,16 @@ std::vector<BondParams> derive_bond_params(const ModelConfig& config, double alp
         const auto& mat = config.materials[m];
         const std::string path = "materials[" + std::to_string(m) + "]";
         check_monotone(mat.normal, path + ".law");
-        if (mat.shear) check_monotone(*mat.shear, path + ".shear_law");
+        if (mat.shear)
+            check_monotone(*mat.shear, path + ".shear_law");
         BondParams p;
         const auto k = spring_stiffness(mat.youngs_modulus, mat.poisson_ratio, alpha);
         p.kn = k.kn;
         p.ks = k.ks;
         p.normal = DamageEvaluator(mat.normal);
         p.has_shear_law = mat.shear.has_value();
-        if (mat.shear) p.shear = DamageEvaluator(*mat.shear);
+        if (mat.shear)
+            p.shear = DamageEvaluator(*mat.shear);
         p.friction = mat.friction;
         out.push_back(p);
     }

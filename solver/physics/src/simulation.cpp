@@ -47,9 +47,12 @@ double unit_hash(std::int64_t gid, int k) {
 }
 
 double interpolate(const TimeHistory& h, double t) {
-    if (h.t.empty()) return 0.0;
-    if (t <= h.t.front()) return h.value.front();
-    if (t >= h.t.back()) return h.value.back();
+    if (h.t.empty())
+        return 0.0;
+    if (t <= h.t.front())
+        return h.value.front();
+    if (t >= h.t.back())
+        return h.value.back();
     const auto it = std::upper_bound(h.t.begin(), h.t.end(), t);
     const auto k = static_cast<std::size_t>(it - h.t.begin());
     const double t0 = h.t[k - 1], t1 = h.t[k];
@@ -63,13 +66,18 @@ namespace {
 std::size_t g_min_threaded = 2048;
 } // namespace
 
-void set_min_threaded_particles(std::size_t n) { g_min_threaded = n; }
-std::size_t min_threaded_particles() { return g_min_threaded; }
+void set_min_threaded_particles(std::size_t n) {
+    g_min_threaded = n;
+}
+std::size_t min_threaded_particles() {
+    return g_min_threaded;
+}
 
 // -------------------------------------------------------------------------------------------
 // Set-up
 
-Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, SetupOptions options)
+Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
+                       SetupOptions options)
     : config_(config), comm_(comm) {
     spacing_ = config.lattice.spacing;
     bounds_ = model.global_bounds;
@@ -99,19 +107,22 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     p_.uses_shear_w = !normal_only_ && config.solver.shear == ShearForm::Energy;
     {
         std::vector<double> mass(n);
-        for (std::size_t i = 0; i < n; ++i) mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
+        for (std::size_t i = 0; i < n; ++i)
+            mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
         p_.mass.assign(std::move(mass));
     }
 
     // 2. Ghost layer: wide enough for every bond partner and, with contact search, every
     //    particle within contact reach.
     double longest = 0, max_radius = 0;
-    for (const Vec3& d : model.directions) longest = std::max(longest, norm(d));
+    for (const Vec3& d : model.directions)
+        longest = std::max(longest, norm(d));
     max_radius = p_.radius.max();
     longest = comm_.max_of(longest);
     max_radius = comm_.max_of(max_radius);
     double reach = longest;
-    if (config.solver.new_contacts) reach = std::max(reach, 2.0 * max_radius + 0.5 * spacing_);
+    if (config.solver.new_contacts)
+        reach = std::max(reach, 2.0 * max_radius + 0.5 * spacing_);
     ghost_width_ = reach * (1.0 + 1e-6) + 1e-9 * spacing_;
     halo_.build(p_, model.subdomain, ghost_width_, comm_);
 
@@ -121,8 +132,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     //    of their own (Bonds, "lattice row"): only the other rows' are stored.
     b_.offset = std::move(model.bond_offset);
     const std::size_t nb = b_.offset.empty() ? 0 : b_.offset.back();
-    const std::size_t partners =
-        model.bond_partner_delta.empty() ? model.bond_partner.size() : model.bond_partner_delta.size();
+    const std::size_t partners = model.bond_partner_delta.empty() ? model.bond_partner.size()
+                                                                  : model.bond_partner_delta.size();
     if (b_.offset.size() != n + 1 || partners != nb || model.bond_direction.size() != nb ||
         model.bond_material.size() != nb) {
         throw Error(ErrorCode::InvalidModel, "bond columns of " + std::to_string(nb) +
@@ -132,7 +143,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     // The distinct reference vectors (BondVectors) are the model's directions.
     b_.d.table.clear();
     b_.d.table.reserve(model.directions.size());
-    for (const Vec3& d : model.directions) b_.d.table.push_back({d, (1.0 / norm(d)) * d});
+    for (const Vec3& d : model.directions)
+        b_.d.table.push_back({d, (1.0 / norm(d)) * d});
     {
         // Bond materials (the model's packed column).
         const PackedColumn<std::uint32_t>& copy_type = model.bond_material;
@@ -143,14 +155,16 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
                                 std::to_string(k) + " is not one of the " +
                                 std::to_string(b_.params.size()) + " materials");
             }
-            if (copy_type.form() == PackedColumn<std::uint32_t>::Form::Uniform) break; // one value
+            if (copy_type.form() == PackedColumn<std::uint32_t>::Form::Uniform)
+                break; // one value
         }
         // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and
         // the time step use them), the particles the structured kernels may take marked.
         sc_setup(model.bond_direction, copy_type);
         // gid → local entries (owned and ghosts; a periodic image shares its gid), sorted.
         std::vector<std::pair<std::int64_t, std::int32_t>> where(p_.size());
-        for (std::size_t i = 0; i < p_.size(); ++i) where[i] = {p_.gid[i], std::int32_t(i)};
+        for (std::size_t i = 0; i < p_.size(); ++i)
+            where[i] = {p_.gid[i], std::int32_t(i)};
         std::sort(where.begin(), where.end());
         const double tol = 1e-6 * spacing_;
         auto resolve = [&](std::size_t i, std::size_t k) {
@@ -160,10 +174,12 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
                                                  : p_.gid[i] + model.bond_partner_delta[k];
             const Vec3 target = p_.x0[i] + bond_d;
             auto it = std::lower_bound(where.begin(), where.end(),
-                                       std::pair<std::int64_t, std::int32_t>{partner_gid, std::numeric_limits<std::int32_t>::min()});
+                                       std::pair<std::int64_t, std::int32_t>{
+                                           partner_gid, std::numeric_limits<std::int32_t>::min()});
             for (; it != where.end() && it->first == partner_gid; ++it) {
                 const Vec3 diff = p_.x0[it->second] - target;
-                if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol && std::fabs(diff[2]) <= tol) {
+                if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
+                    std::fabs(diff[2]) <= tol) {
                     return it->second;
                 }
             }
@@ -184,7 +200,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
         for (std::size_t i = 0; i < n; ++i) {
             const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
             row.resize(end - o);
-            for (std::uint32_t k = o; k < end; ++k) row[k - o] = resolve(i, k);
+            for (std::uint32_t k = o; k < end; ++k)
+                row[k - o] = resolve(i, k);
             if (!compact) {
                 std::copy(row.begin(), row.end(), b_.partner.begin() + o);
                 continue;
@@ -195,7 +212,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
                 at_offsets = std::int64_t(row[s]) ==
                              std::int64_t(i) + b_.lattice.off[std::size_t(__builtin_ctz(m))];
             }
-            if (at_offsets) continue;
+            if (at_offsets)
+                continue;
             b_.xrow.set(i, std::uint32_t(b_.partner.size()));
             b_.partner.insert(b_.partner.end(), row.begin(), row.end());
             model.bond_direction.append_to(b_.d.index, o, end);
@@ -224,9 +242,11 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     p_.f.assign(n, Vec3{});
     b_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.
-    if (any_softening_) b_.damage_n.assign(nb, 0.0);
+    if (any_softening_)
+        b_.damage_n.assign(nb, 0.0);
     // D_s only ever changes under a shear law: without one it is 0 and not stored.
-    if (any_shear_law_) b_.damage_s.assign(nb, 0.0);
+    if (any_shear_law_)
+        b_.damage_s.assign(nb, 0.0);
     const Sym6& e = config.domain.macro_strain;
     has_macro_ = std::any_of(e.begin(), e.end(), [](double x) { return x != 0.0; });
     if (has_macro_) {
@@ -244,14 +264,16 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     }
     const bool friction = std::any_of(b_.params.begin(), b_.params.end(),
                                       [](const BondParams& bp) { return bp.friction > 0; });
-    if (friction && config.solver.contacts) b_.slip.assign(nb, Vec3{});
+    if (friction && config.solver.contacts)
+        b_.slip.assign(nb, Vec3{});
     need_ghost_v_ = friction && (config.solver.contacts || config.solver.new_contacts);
 
     // 4. Least-squares inverses over the intact bonds.
     p_.lsq.assign(n, 0);
     p_.a_inv_table.assign(1, Sym6{});
     lsq_entries_.clear();
-    for (std::size_t i = 0; i < n; ++i) update_lsq(i);
+    for (std::size_t i = 0; i < n; ++i)
+        update_lsq(i);
     sc_classify();
 
     compile_boundaries(model);
@@ -260,7 +282,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     // What only the set-up read is released before ε and W (the largest state arrays) are
     // allocated: the rest of the model, and the reference positions if not kept.
     model = LocalModel{};
-    if (!options.keep_reference_positions && !config.solver.new_contacts) std::vector<Vec3>().swap(p_.x0);
+    if (!options.keep_reference_positions && !config.solver.new_contacts)
+        std::vector<Vec3>().swap(p_.x0);
 #ifdef __GLIBC__
     // (the freed set-up columns are scattered through the heap: handed back to the system so
     // that they do not count on top of the state arrays; measured at 10⁶ particles: 15 MB)
@@ -269,7 +292,8 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm, 
     // ε only where the step reads it: with normal springs only it enters nothing and is computed
     // on demand (update_strain, strain_rows). W of the energy shear form (shear_force_pass) only
     // when some bond has k_s.
-    if (!normal_only_) p_.strain.assign(p_.size(), Sym6{});
+    if (!normal_only_)
+        p_.strain.assign(p_.size(), Sym6{});
     if (p_.uses_shear_w) {
         p_.shear_w.assign(p_.size(), n);
         hold_skew_all();
@@ -284,7 +308,8 @@ void Simulation::update_lsq(std::size_t i) {
     const Bonds::Row r = b_.row(i, scratch);
     const std::uint32_t o = b_.offset[i];
     for (std::uint32_t k = o; k < b_.offset[i + 1]; ++k) {
-        if (b_.state[k] == kBroken) continue;
+        if (b_.state[k] == kBroken)
+            continue;
         add_self_outer(a, b_.d.table[r.dir[k - o]].d);
     }
     Sym6 inv{};
@@ -296,7 +321,8 @@ void Simulation::update_lsq(std::size_t i) {
     std::array<std::uint64_t, 6> bits;
     std::memcpy(bits.data(), inv.data(), sizeof bits);
     const auto [at, added] = lsq_entries_.try_emplace(bits, std::uint32_t(p_.a_inv_table.size()));
-    if (added) p_.a_inv_table.push_back(inv);
+    if (added)
+        p_.a_inv_table.push_back(inv);
     p_.lsq[i] = at->second;
 }
 
@@ -304,12 +330,14 @@ void Simulation::rebuild_least_squares() {
     broken_local_ = 0;
     for (std::size_t i = 0; i < p_.n_owned; ++i) {
         for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            if (b_.state[k] != kIntact) ++broken_local_;
+            if (b_.state[k] != kIntact)
+                ++broken_local_;
         }
         update_lsq(i);
     }
     sc_classify();
-    if (p_.uses_shear_w) hold_skew_all();
+    if (p_.uses_shear_w)
+        hold_skew_all();
 }
 
 bool Simulation::lsq_anisotropic(std::size_t i) const {
@@ -321,7 +349,8 @@ void Simulation::hold_skew_all() {
     ShearWField& w = p_.shear_w;
     const std::size_t n = p_.n_owned;
     for (std::size_t i = 0; i < n; ++i) {
-        if (lsq_anisotropic(i)) w.hold(i);
+        if (lsq_anisotropic(i))
+            w.hold(i);
     }
     w.renumber();
     skew_near_.assign(w.held.size(), 0);
@@ -338,7 +367,8 @@ void Simulation::hold_skew_all() {
                 const std::size_t j = std::size_t(r.partner[k]);
                 near_i = j >= n || w.is_held(j);
             }
-            if (near_i) bits |= std::uint64_t(1) << (i - 64 * word);
+            if (near_i)
+                bits |= std::uint64_t(1) << (i - 64 * word);
         }
         near[word] = bits;
     }
@@ -346,14 +376,16 @@ void Simulation::hold_skew_all() {
 
 void Simulation::hold_skew(std::size_t i) {
     ShearWField& w = p_.shear_w;
-    if (w.is_held(i) || !lsq_anisotropic(i)) return;
+    if (w.is_held(i) || !lsq_anisotropic(i))
+        return;
     w.hold(i);
     skew_near_[i >> 6] |= std::uint64_t(1) << (i & 63);
     Bonds::RowScratch scratch;
     const Bonds::Row r = b_.row(i, scratch);
     for (std::uint32_t k = 0; k < b_.offset[i + 1] - b_.offset[i]; ++k) {
         const std::size_t j = std::size_t(r.partner[k]);
-        if (j < p_.n_owned) skew_near_[j >> 6] |= std::uint64_t(1) << (j & 63);
+        if (j < p_.n_owned)
+            skew_near_[j >> 6] |= std::uint64_t(1) << (j & 63);
     }
     skew_renumber_ = true;
 }
@@ -364,12 +396,15 @@ void Simulation::add_skew_shear(std::size_t i) {
     Vec3 force{}, sum_d{};
     bool any = false;
     auto bond = [&](std::uint32_t k, std::size_t j, const Vec3& d) {
-        if (state[k] == kBroken) return;
+        if (state[k] == kBroken)
+            return;
         sum_d += d;
         const double* p = w.skew_of(j);
-        if (p == nullptr) return;
+        if (p == nullptr)
+            return;
         const Vec3 kj{p[0], p[1], p[2]};
-        if (is_zero(kj)) return;
+        if (is_zero(kj))
+            return;
         force += skew_mul(kj, d);
         any = true;
     };
@@ -379,7 +414,8 @@ void Simulation::add_skew_shear(std::size_t i) {
         std::uint32_t k = o;
         for (std::uint32_t m = b_.lattice.mask[i]; m != 0; m &= m - 1, ++k) {
             const std::size_t dir = std::size_t(std::countr_zero(m));
-            bond(k, std::size_t(std::int64_t(i) + b_.lattice.off[dir]), b_.d.table[b_.lattice.entry[dir]].d);
+            bond(k, std::size_t(std::int64_t(i) + b_.lattice.off[dir]),
+                 b_.d.table[b_.lattice.entry[dir]].d);
         }
     } else {
         Bonds::RowScratch scratch;
@@ -393,7 +429,8 @@ void Simulation::add_skew_shear(std::size_t i) {
         force += skew_mul(ki, sum_d);
         any = true;
     }
-    if (any) p_.f[i] += force;
+    if (any)
+        p_.f[i] += force;
 }
 
 void Simulation::compile_boundaries(const LocalModel& model) {
@@ -427,7 +464,8 @@ void Simulation::compile_boundaries(const LocalModel& model) {
             }
         }
         const double vn = norm(bc.velocity);
-        if (vn > 0) cb.direction = (1.0 / vn) * bc.velocity;
+        if (vn > 0)
+            cb.direction = (1.0 / vn) * bc.velocity;
         bcs_.push_back(std::move(cb));
     }
 
@@ -435,11 +473,14 @@ void Simulation::compile_boundaries(const LocalModel& model) {
     prescribed_.assign(p_.n_owned, 0);
     prescribed_list_.clear();
     for (const CompiledBoundary& cb : bcs_) {
-        if (cb.config.type != BoundaryType::Fixed && cb.config.type != BoundaryType::Velocity) continue;
-        for (std::int32_t i : cb.particles) prescribed_[std::size_t(i)] = 1;
+        if (cb.config.type != BoundaryType::Fixed && cb.config.type != BoundaryType::Velocity)
+            continue;
+        for (std::int32_t i : cb.particles)
+            prescribed_[std::size_t(i)] = 1;
     }
     for (std::size_t i = 0; i < p_.n_owned; ++i) {
-        if (prescribed_[i]) prescribed_list_.push_back(std::int32_t(i));
+        if (prescribed_[i])
+            prescribed_list_.push_back(std::int32_t(i));
     }
 
     // Probes: the particle nearest to each probe position, ties to the smaller id.
@@ -490,12 +531,15 @@ void Simulation::apply_initial_conditions(const LocalModel& model) {
 // initial displacement is not all +0, a copy of it (set-up memory).
 double Simulation::power_iteration_lambda(int iterations) {
     const std::size_t n = p_.n_owned;
-    const bool zero_u = std::all_of(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), [](const Vec3& v) {
-        return std::bit_cast<std::uint64_t>(v[0]) == 0 && std::bit_cast<std::uint64_t>(v[1]) == 0 &&
-               std::bit_cast<std::uint64_t>(v[2]) == 0;
-    });
+    const bool zero_u =
+        std::all_of(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), [](const Vec3& v) {
+            return std::bit_cast<std::uint64_t>(v[0]) == 0 &&
+                   std::bit_cast<std::uint64_t>(v[1]) == 0 &&
+                   std::bit_cast<std::uint64_t>(v[2]) == 0;
+        });
     std::vector<Vec3> saved;
-    if (!zero_u) saved.assign(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n));
+    if (!zero_u)
+        saved.assign(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n));
     Vec3* const x = p_.u.data();
     for (std::size_t i = 0; i < n; ++i) {
         x[i] = {unit_hash(p_.gid[i], 0), unit_hash(p_.gid[i], 1), unit_hash(p_.gid[i], 2)};
@@ -507,7 +551,8 @@ double Simulation::power_iteration_lambda(int iterations) {
         const auto s = reproducible_sums_of(comm_, 2, n, [&](std::size_t c, std::size_t i) {
             return c == 0 ? dot(x[i], -1.0 * p_.f[i]) : p_.mass[i] * dot(x[i], x[i]);
         });
-        if (s[1] > 0) lambda = std::max(lambda, s[0] / s[1]);
+        if (s[1] > 0)
+            lambda = std::max(lambda, s[0] / s[1]);
         // x ← M⁻¹ K x normalised by its largest component (an exact global max).
         double big = 0;
         for (std::size_t i = 0; i < n; ++i) {
@@ -516,8 +561,10 @@ double Simulation::power_iteration_lambda(int iterations) {
             big = std::max({big, std::fabs(x[i][0]), std::fabs(x[i][1]), std::fabs(x[i][2])});
         }
         big = comm_.max_of(big);
-        if (!(big > 0)) break;
-        for (std::size_t i = 0; i < n; ++i) x[i] = (1.0 / big) * x[i];
+        if (!(big > 0))
+            break;
+        for (std::size_t i = 0; i < n; ++i)
+            x[i] = (1.0 / big) * x[i];
     }
     if (zero_u) {
         std::fill(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), Vec3{});
@@ -531,8 +578,8 @@ void Simulation::choose_time_step() {
     // Power iteration on the real (linearised) force routine: the largest eigenvalue λ of
     // M⁻¹K, Δt_crit = 2/√λ with λ raised by 2 % for the iteration's shortfall.
     const double lambda = power_iteration_lambda(50);
-    double crit = lambda > 0 ? 2.0 / std::sqrt(1.02 * lambda)
-                             : std::numeric_limits<double>::infinity();
+    double crit =
+        lambda > 0 ? 2.0 / std::sqrt(1.02 * lambda) : std::numeric_limits<double>::infinity();
     std::string source = "power iteration on the model (50 iterations, +2 % margin)";
     // SC-18 with 0 ≤ ν: the Bloch analysis gives ω²_max = 12 k_n/m in the bulk, so
     // Δt_crit = √(m / (3 k_n)) (docs/PHYSICS.md). Per particle with its stiffest bond.
@@ -548,7 +595,8 @@ void Simulation::choose_time_step() {
             for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
                 kn = std::max(kn, b_.params[r.type[k - b_.offset[i]]].kn);
             }
-            if (kn > 0) closed = std::min(closed, std::sqrt(p_.mass[i] / (3.0 * kn)));
+            if (kn > 0)
+                closed = std::min(closed, std::sqrt(p_.mass[i] / (3.0 * kn)));
         }
         closed = comm_.min_of(closed);
         // The Rayleigh quotient never exceeds λ_max, so without its margin the power iteration
@@ -584,9 +632,11 @@ void Simulation::choose_time_step() {
 double Simulation::compute_runaway_energy() {
     // v_max: the largest speed the model starts with or prescribes, and gravity's over the run.
     double v_max = 0;
-    for (const InitialCondition& ic : config_.initial) v_max = std::max(v_max, norm(ic.velocity));
+    for (const InitialCondition& ic : config_.initial)
+        v_max = std::max(v_max, norm(ic.velocity));
     for (const BoundaryConfig& b : config_.boundaries) {
-        if (b.type == BoundaryType::Velocity) v_max = std::max(v_max, norm(b.velocity));
+        if (b.type == BoundaryType::Velocity)
+            v_max = std::max(v_max, norm(b.velocity));
     }
     const double g = norm(config_.solver.gravity);
     if (g > 0) {
@@ -605,12 +655,13 @@ double Simulation::compute_runaway_energy() {
 
 std::string Simulation::divergence(const HistoryRow& row) const {
     for (std::size_t c = 0; c < row.values.size(); ++c) {
-        if (std::isfinite(row.values[c])) continue;
+        if (std::isfinite(row.values[c]))
+            continue;
         const auto columns = history_columns();
         std::ostringstream msg;
-        msg << "the run diverged at step " << row.step << " (t = " << row.time << " s): "
-            << (c < columns.size() ? columns[c] : "history column " + std::to_string(c)) << " is "
-            << row.values[c];
+        msg << "the run diverged at step " << row.step << " (t = " << row.time
+            << " s): " << (c < columns.size() ? columns[c] : "history column " + std::to_string(c))
+            << " is " << row.values[c];
         return msg.str();
     }
     if (row.values.size() >= 2) {
@@ -662,7 +713,8 @@ void Simulation::update_strain() {
         ScopedTimer t(timers_.halo);
         halo_.forward_displacement(p_, comm_, false);
     }
-    if (p_.strain.size() != p_.size()) p_.strain.assign(p_.size(), Sym6{});
+    if (p_.strain.size() != p_.size())
+        p_.strain.assign(p_.size(), Sym6{});
     strain_pass();
     ScopedTimer t(timers_.halo);
     halo_.forward_strain(p_, comm_);
@@ -681,14 +733,16 @@ void Simulation::strain_rows(std::size_t first, std::span<Sym6> out) const {
     }
     const bool threads = threaded_ && out.size() >= g_min_threaded;
 #pragma omp parallel for schedule(static) if (threads)
-    for (std::size_t r = 0; r < out.size(); ++r) out[r] = strain_of(first + r);
+    for (std::size_t r = 0; r < out.size(); ++r)
+        out[r] = strain_of(first + r);
 }
 
 // ε_i = sym(B_i A_i⁻¹), B_i = Σ_j Δu_ij ⊗ x_ij over the intact bonds in bond order (eq. 1), from
 // the current u (ghosts' u forwarded). The general loop's operations: the structured kernels
 // store the same bits (tests/solver/test_structured.cpp).
 Sym6 Simulation::strain_of(std::size_t i) const {
-    if (!p_.lsq_ok(i)) return Sym6{};
+    if (!p_.lsq_ok(i))
+        return Sym6{};
     const std::uint32_t* const offset = b_.offset.data();
     const std::uint8_t* const state = b_.state.data();
     const BondGeometry* const geom = b_.d.table.data();
@@ -699,9 +753,11 @@ Sym6 Simulation::strain_of(std::size_t i) const {
     const Bonds::Row r = b_.row(i, scratch);
     const std::uint32_t o = offset[i];
     for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
-        if (state[k] == kBroken) continue;
+        if (state[k] == kBroken)
+            continue;
         Vec3 du = u[r.partner[k - o]] - ui;
-        if (has_macro_) du += b_.macro_du[k];
+        if (has_macro_)
+            du += b_.macro_du[k];
         add_outer(bmat, du, geom[r.dir[k - o]].d);
     }
     return sym_product(bmat, p_.a_inv(i));
@@ -741,8 +797,10 @@ void Simulation::compute_forces(bool record, bool linear) {
             shear_force_pass(record);
         }
     }
-    if (!linear && config_.solver.new_contacts) contact_pass(record);
-    if (!linear) external_forces(record);
+    if (!linear && config_.solver.new_contacts)
+        contact_pass(record);
+    if (!linear)
+        external_forces(record);
 }
 
 void Simulation::strain_pass() {
@@ -752,10 +810,12 @@ void Simulation::strain_pass() {
     const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
 #pragma omp parallel for schedule(static) if (threaded_ && general > 0)
     for (std::size_t i = 0; i < general; ++i) {
-        if (sc && sc_cls_[i] != 0) continue;
+        if (sc && sc_cls_[i] != 0)
+            continue;
         p_.strain[i] = strain_of(i);
     }
-    if (sc) sc_strain_pass();
+    if (sc)
+        sc_strain_pass();
 }
 
 // kShear = false only when normal_only_ (every k_s = 0, no shear law): the shear deformation
@@ -769,8 +829,7 @@ bool Simulation::lean_step(bool record, bool linear) const {
     return !record && !linear && !measure_virial_ && !has_macro_ && b_.slip.empty();
 }
 
-template <bool kShear, bool kLean>
-void Simulation::bond_pass(bool record_arg, bool linear_arg) {
+template <bool kShear, bool kLean> void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     ScopedTimer t(timers_.bonds);
     const std::size_t n = p_.n_owned;
     const bool record = !kLean && record_arg;
@@ -780,7 +839,8 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     const bool macro = !kLean && has_macro_;
     const bool slip = !kLean && !b_.slip.empty();
     const bool virial = !kLean && measure_virial_;
-    if (virial) virial_.assign(n, Mat3{});
+    if (virial)
+        virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
     const std::uint32_t* const offset = b_.offset.data();
     std::uint8_t* const state = b_.state.data();
@@ -795,14 +855,16 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
     const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
 #pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_ && general > 0)
     for (std::size_t i = 0; i < general; ++i) {
-        if (sc && sc_cls_[i] != 0) continue;
+        if (sc && sc_cls_[i] != 0)
+            continue;
         Vec3 force{};
         Sym6 tau{};
         double energy = 0;
         Mat3 vir{};
         const Vec3 ui = u[i];
         Sym6 ei{};
-        if constexpr (kShear) ei = strain[i];
+        if constexpr (kShear)
+            ei = strain[i];
         Bonds::RowScratch scratch;
         const Bonds::Row r = b_.row(i, scratch);
         const std::uint32_t o = offset[i];
@@ -812,7 +874,8 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
             const Vec3 d = g.d;
             const Vec3 nrm = g.n; // (1/|d|) d
             Vec3 du = u[j] - ui;
-            if (macro) du += b_.macro_du[k];
+            if (macro)
+                du += b_.macro_du[k];
             const double un = dot(du, nrm); // normal deformation (m), > 0 in tension
             const BondParams& bp = params[r.type[k - o]];
             Vec3 fk{};
@@ -829,7 +892,8 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                     if (!linear) {
                         if (un > 0 && bp.normal.can_break()) {
                             dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
-                            if (any_softening_) b_.damage_n[k] = dn;
+                            if (any_softening_)
+                                b_.damage_n[k] = dn;
                         }
                         if (bp.has_shear_law) {
                             ds = std::max(ds, bp.shear.damage(norm(us)));
@@ -852,13 +916,15 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                         } else {
                             fk += ks_eff * us; // eq. 5 as a pair force
                         }
-                        if (record) energy += 0.5 * (0.5 * fn * un + 0.5 * ks_eff * dot(us, us));
+                        if (record)
+                            energy += 0.5 * (0.5 * fn * un + 0.5 * ks_eff * dot(us, us));
                     }
                 } else {
                     // Without a shear law D_s stays 0, so only D_n can break the bond.
                     if (!linear && un > 0 && bp.normal.can_break()) {
                         dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
-                        if (any_softening_) b_.damage_n[k] = dn;
+                        if (any_softening_)
+                            b_.damage_n[k] = dn;
                         if (dn >= 1.0) {
                             state[k] = kBrokenNow;
                             ++broke;
@@ -868,7 +934,8 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                         const double kn_eff = (un > 0 || linear) ? (1.0 - dn) * bp.kn : bp.kn;
                         const double fn = kn_eff * un;
                         fk = fn * nrm; // eq. 4; the shear terms are exactly 0 (k_s = 0)
-                        if (record) energy += 0.5 * (0.5 * fn * un);
+                        if (record)
+                            energy += 0.5 * (0.5 * fn * un);
                     }
                 }
             }
@@ -893,12 +960,14 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                     b_.slip[k] = s;
                     fk += ft;
                 }
-                if (record) energy += 0.5 * 0.5 * fn * un;
+                if (record)
+                    energy += 0.5 * 0.5 * fn * un;
             } else if (state[k] != kIntact && slip) {
                 b_.slip[k] = Vec3{};
             }
             force += fk;
-            if (virial) add_outer(vir, 0.5 * fk, d);
+            if (virial)
+                add_outer(vir, 0.5 * fk, d);
         }
         p_.f[i] = force;
         if constexpr (kShear) {
@@ -906,11 +975,15 @@ void Simulation::bond_pass(bool record_arg, bool linear_arg) {
                 p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
             }
         }
-        if (record) thread_sums().strain.add(energy);
-        if (virial) virial_[i] = vir;
+        if (record)
+            thread_sums().strain.add(energy);
+        if (virial)
+            virial_[i] = vir;
     }
-    if (sc) broke += sc_bond_pass<kShear>(linear_arg, record_arg);
-    if (broke > 0) breaks_pending_ = true;
+    if (sc)
+        broke += sc_bond_pass<kShear>(linear_arg, record_arg);
+    if (broke > 0)
+        breaks_pending_ = true;
 }
 
 void Simulation::shear_force_pass(bool record) {
@@ -926,7 +999,8 @@ void Simulation::shear_force_pass(bool record) {
     const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
 #pragma omp parallel for schedule(static) if (threaded_ && general > 0)
     for (std::size_t i = 0; i < general; ++i) {
-        if (sc && sc_cls_[i] != 0) continue;
+        if (sc && sc_cls_[i] != 0)
+            continue;
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
         // of the least-squares set (docs/PHYSICS.md, "Shear forces"), with W = S + K (S
         // symmetric, K skew, ShearWField), evaluated as f_i += Σ_j S_j x_ij + S_i Σ_j x_ij (one
@@ -935,22 +1009,26 @@ void Simulation::shear_force_pass(bool record) {
         Vec3 force{}, sum_d{};
         const Sym6 si = w.sym_of(i);
         Mat3 vir{}, wi{};
-        if (virial) wi = w.get(i);
+        if (virial)
+            wi = w.get(i);
         Bonds::RowScratch scratch;
         const Bonds::Row r = b_.row(i, scratch);
         const std::uint32_t o = offset[i];
         for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
-            if (state[k] == kBroken) continue;
+            if (state[k] == kBroken)
+                continue;
             const Vec3& d = geom[r.dir[k - o]].d;
             const std::size_t j = std::size_t(r.partner[k - o]);
             force += mul(w.sym_of(j), d);
             sum_d += d;
-            if (virial) add_outer(vir, 0.5 * mul(wi + w.get(j), d), d);
+            if (virial)
+                add_outer(vir, 0.5 * mul(wi + w.get(j), d), d);
         }
         force += mul(si, sum_d);
         p_.f[i] += force;
         add_skew_shear(i);
-        if (virial) virial_[i] = virial_[i] + vir;
+        if (virial)
+            virial_[i] = virial_[i] + vir;
     }
     if (sc) {
         sc_shear_pass();
@@ -962,7 +1040,8 @@ void Simulation::shear_force_pass(bool record) {
         for (std::size_t word = 0; word < words; ++word) {
             for (std::uint64_t bits = near[word]; bits != 0; bits &= bits - 1) {
                 const std::size_t i = 64 * word + std::size_t(std::countr_zero(bits));
-                if (cls[i] != 0) add_skew_shear(i);
+                if (cls[i] != 0)
+                    add_skew_shear(i);
             }
         }
     }
@@ -975,7 +1054,8 @@ void Simulation::external_forces(bool record) {
     const bool gravity = g[0] != 0 || g[1] != 0 || g[2] != 0;
     const std::size_t n = p_.n_owned;
     if (gravity) {
-        for (std::size_t i = 0; i < n; ++i) p_.f[i] += p_.mass[i] * g;
+        for (std::size_t i = 0; i < n; ++i)
+            p_.f[i] += p_.mass[i] * g;
     }
     if (record) {
         rec_reaction_.assign(bcs_.size(), {});
@@ -985,7 +1065,8 @@ void Simulation::external_forces(bool record) {
         CompiledBoundary& cb = bcs_[b];
         const BoundaryConfig& bc = cb.config;
         const bool applied = bc.type == BoundaryType::Pressure || bc.type == BoundaryType::Viscous;
-        if (record && applied) rec_reaction_[b].assign(3 * cb.particles.size(), 0.0);
+        if (record && applied)
+            rec_reaction_[b].assign(3 * cb.particles.size(), 0.0);
         for (std::size_t k = 0; k < cb.particles.size() && applied; ++k) {
             const auto i = cb.particles[k];
             Vec3 load{};
@@ -999,7 +1080,8 @@ void Simulation::external_forces(bool record) {
             }
             p_.f[i] += load;
             if (record) {
-                for (int c = 0; c < 3; ++c) rec_reaction_[b][3 * k + c] = load[c];
+                for (int c = 0; c < 3; ++c)
+                    rec_reaction_[b][3 * k + c] = load[c];
             }
         }
     }
@@ -1008,16 +1090,18 @@ void Simulation::external_forces(bool record) {
         // (minus every other force on its particles, before damping). All: mean displacement.
         for (std::size_t b = 0; b < bcs_.size(); ++b) {
             const CompiledBoundary& cb = bcs_[b];
-            const bool applied = cb.config.type == BoundaryType::Pressure ||
-                                 cb.config.type == BoundaryType::Viscous;
+            const bool applied =
+                cb.config.type == BoundaryType::Pressure || cb.config.type == BoundaryType::Viscous;
             auto& r = rec_reaction_[b];
             auto& mu = rec_mean_u_[b];
-            if (!applied) r.resize(3 * cb.particles.size());
+            if (!applied)
+                r.resize(3 * cb.particles.size());
             mu.resize(3 * cb.particles.size());
             for (std::size_t k = 0; k < cb.particles.size(); ++k) {
                 const auto i = cb.particles[k];
                 for (int c = 0; c < 3; ++c) {
-                    if (!applied) r[3 * k + c] = -p_.f[i][c];
+                    if (!applied)
+                        r[3 * k + c] = -p_.f[i][c];
                     mu[3 * k + c] = p_.u[i][c] / double(cb.global_count);
                 }
             }
@@ -1037,14 +1121,16 @@ void Simulation::external_forces(bool record) {
     } else if (config_.solver.damping == DampingType::Viscous) {
         const double c = config_.solver.damping_c;
 #pragma omp parallel for schedule(static) if (threaded_)
-        for (std::size_t i = 0; i < n; ++i) p_.f[i] -= (c * p_.mass[i]) * p_.v[i];
+        for (std::size_t i = 0; i < n; ++i)
+            p_.f[i] -= (c * p_.mass[i]) * p_.v[i];
     }
 }
 
 void Simulation::prescribe_velocities(double t_half) {
     for (const CompiledBoundary& cb : bcs_) {
         const BoundaryConfig& bc = cb.config;
-        if (bc.type != BoundaryType::Fixed && bc.type != BoundaryType::Velocity) continue;
+        if (bc.type != BoundaryType::Fixed && bc.type != BoundaryType::Velocity)
+            continue;
         bool active = true;
         Vec3 value{};
         if (bc.type == BoundaryType::Velocity) {
@@ -1056,10 +1142,12 @@ void Simulation::prescribe_velocities(double t_half) {
                 active = bc.after == AfterEnd::Hold;
             }
         }
-        if (!active) continue;
+        if (!active)
+            continue;
         for (std::int32_t i : cb.particles) {
             for (int c = 0; c < 3; ++c) {
-                if (bc.components[c]) p_.v[i][c] = value[c];
+                if (bc.components[c])
+                    p_.v[i][c] = value[c];
             }
         }
     }
@@ -1077,21 +1165,25 @@ void Simulation::integrate(bool record) {
             const double dt_m = dt / p_.mass.uniform; // (the same bits as per particle)
 #pragma omp parallel for schedule(static) if (threaded_)
             for (std::size_t i = 0; i < n; ++i) {
-                if (prescribed[i]) continue;
+                if (prescribed[i])
+                    continue;
                 p_.v[i] += dt_m * p_.f[i];
                 p_.u[i] += dt * p_.v[i];
             }
         } else {
 #pragma omp parallel for schedule(static) if (threaded_)
             for (std::size_t i = 0; i < n; ++i) {
-                if (prescribed[i]) continue;
+                if (prescribed[i])
+                    continue;
                 p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
                 p_.u[i] += dt * p_.v[i];
             }
         }
-        for (std::int32_t i : prescribed_list_) p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+        for (std::int32_t i : prescribed_list_)
+            p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
         prescribe_velocities((double(step_) + 0.5) * dt);
-        for (std::int32_t i : prescribed_list_) p_.u[i] += dt * p_.v[i];
+        for (std::int32_t i : prescribed_list_)
+            p_.u[i] += dt * p_.v[i];
         return;
     }
     // Recording: the kinetic energy at t_n is ½ m v^{n−½}·v^{n+½} (with it, kinetic + strain
@@ -1099,9 +1191,11 @@ void Simulation::integrate(bool record) {
     // a probe's velocity at t_n the mean of the two. v^{n−½} is kept only where v^{n+½} is not
     // final after the kick (the prescribed particles) and for the probes' particles.
     std::vector<Vec3> v_prescribed(prescribed_list_.size()), v_probe;
-    for (std::size_t k = 0; k < prescribed_list_.size(); ++k) v_prescribed[k] = p_.v[std::size_t(prescribed_list_[k])];
+    for (std::size_t k = 0; k < prescribed_list_.size(); ++k)
+        v_prescribed[k] = p_.v[std::size_t(prescribed_list_[k])];
     for (const auto& owners : probe_owner_) {
-        for (std::int32_t i : owners) v_probe.push_back(p_.v[std::size_t(i)]);
+        for (std::int32_t i : owners)
+            v_probe.push_back(p_.v[std::size_t(i)]);
     }
     // Eq. 2: v^{n+½} = v^{n−½} + ΣF^n / m Δt.
     const std::uint8_t* const prescribed = prescribed_.data();
@@ -1109,7 +1203,8 @@ void Simulation::integrate(bool record) {
     for (std::size_t i = 0; i < n; ++i) {
         const Vec3 before = p_.v[i];
         p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
-        if (!prescribed[i]) thread_sums().kinetic.add(0.5 * p_.mass[i] * dot(before, p_.v[i]));
+        if (!prescribed[i])
+            thread_sums().kinetic.add(0.5 * p_.mass[i] * dot(before, p_.v[i]));
     }
     prescribe_velocities((double(step_) + 0.5) * dt);
     for (std::size_t k = 0; k < prescribed_list_.size(); ++k) {
@@ -1130,14 +1225,16 @@ void Simulation::integrate(bool record) {
     }
     // Eq. 3: u^{n+1} = u^n + v^{n+½} Δt.
 #pragma omp parallel for schedule(static) if (threaded_)
-    for (std::size_t i = 0; i < n; ++i) p_.u[i] += dt * p_.v[i];
+    for (std::size_t i = 0; i < n; ++i)
+        p_.u[i] += dt * p_.v[i];
 }
 
 void Simulation::commit_breaks() {
     ScopedTimer t(timers_.breaks);
     // Only bond_pass marks bonds kBrokenNow, and it flags that it did: a step without a new
     // break skips the scan of every bond state.
-    if (!breaks_pending_) return;
+    if (!breaks_pending_)
+        return;
     breaks_pending_ = false;
     const std::size_t n = p_.n_owned;
     std::int64_t newly = 0;
@@ -1156,12 +1253,15 @@ void Simulation::commit_breaks() {
     // The least-squares sets of the particles that lost bonds, serially (shared A⁻¹ table);
     // an A⁻¹ made anisotropic gets its particle a slot for W's skew part.
     for (std::size_t i = 0; i < n; ++i) {
-        if (!dirty[i]) continue;
+        if (!dirty[i])
+            continue;
         dirty[i] = 0;
         update_lsq(i);
-        if (!sc_cls_.empty() && sc_cls_[i] >= 2) sc_cls_[i] = 1; // no longer all intact
+        if (!sc_cls_.empty() && sc_cls_[i] >= 2)
+            sc_cls_[i] = 1;      // no longer all intact
         sc_plan_lanes_.fill(-1); // a class or an A⁻¹ changed: the plans are rebuilt
-        if (p_.uses_shear_w) hold_skew(i);
+        if (p_.uses_shear_w)
+            hold_skew(i);
     }
     if (skew_renumber_) {
         p_.shear_w.renumber();
@@ -1173,7 +1273,9 @@ void Simulation::commit_breaks() {
 // -------------------------------------------------------------------------------------------
 // Diagnostics
 
-std::int64_t Simulation::broken_bonds() { return comm_.sum_of(broken_local_) / 2; }
+std::int64_t Simulation::broken_bonds() {
+    return comm_.sum_of(broken_local_) / 2;
+}
 
 double Simulation::kinetic_energy_half_step() {
     return reproducible_sums_of(comm_, 1, p_.n_owned, [&](std::size_t, std::size_t i) {
@@ -1186,18 +1288,23 @@ std::vector<std::string> Simulation::history_columns() const {
                                   "broken_bonds"};
     for (const CompiledBoundary& cb : bcs_) {
         const std::string& nm = cb.config.name;
-        for (const char* s : {"_fx", "_fy", "_fz", "_ux", "_uy", "_uz"}) cols.push_back(nm + s);
-        if (cb.config.area) cols.push_back(nm + "_stress");
-        if (cb.config.gauge_length) cols.push_back(nm + "_strain");
+        for (const char* s : {"_fx", "_fy", "_fz", "_ux", "_uy", "_uz"})
+            cols.push_back(nm + s);
+        if (cb.config.area)
+            cols.push_back(nm + "_stress");
+        if (cb.config.gauge_length)
+            cols.push_back(nm + "_strain");
     }
     for (const ProbeConfig& pr : config_.output.probes) {
-        for (const char* s : {"_ux", "_uy", "_uz", "_vx", "_vy", "_vz"}) cols.push_back(pr.name + s);
+        for (const char* s : {"_ux", "_uy", "_uz", "_vx", "_vy", "_vz"})
+            cols.push_back(pr.name + s);
     }
     return cols;
 }
 
 HistoryRow Simulation::history_row() {
-    if (!have_record_) throw Error(ErrorCode::Internal, "history_row() before a recorded step");
+    if (!have_record_)
+        throw Error(ErrorCode::Internal, "history_row() before a recorded step");
     // The energies: the threads' exact sums, merged; the boundary and probe columns (few
     // terms) as copies.
     std::array<ExactSum, 2> energies;
@@ -1223,7 +1330,8 @@ HistoryRow Simulation::history_row() {
             small.push_back(std::move(col));
         }
     }
-    for (double value : rec_probe_) small.push_back({value});
+    for (double value : rec_probe_)
+        small.push_back({value});
     const auto sums = reproducible_sums(comm_, small);
     HistoryRow row;
     row.step = record_step_;
@@ -1236,19 +1344,22 @@ HistoryRow Simulation::history_row() {
         Vec3 f{sums[at], sums[at + 1], sums[at + 2]};
         Vec3 u{sums[at + 3], sums[at + 4], sums[at + 5]};
         at += 6;
-        for (int c = 0; c < 3; ++c) row.values.push_back(f[c]);
-        for (int c = 0; c < 3; ++c) row.values.push_back(u[c]);
-        if (cb.config.area) row.values.push_back(dot(f, cb.direction) / *cb.config.area);
+        for (int c = 0; c < 3; ++c)
+            row.values.push_back(f[c]);
+        for (int c = 0; c < 3; ++c)
+            row.values.push_back(u[c]);
+        if (cb.config.area)
+            row.values.push_back(dot(f, cb.direction) / *cb.config.area);
         if (cb.config.gauge_length) {
             row.values.push_back(dot(u, cb.direction) / *cb.config.gauge_length);
         }
     }
     for (std::size_t q = 0; q < probe_owner_.size(); ++q) {
-        for (int c = 0; c < 6; ++c) row.values.push_back(sums[at++]);
+        for (int c = 0; c < 6; ++c)
+            row.values.push_back(sums[at++]);
     }
     return row;
 }
-
 
 Sym6 Simulation::virial_stress(double volume) {
     measure_virial_ = true;
@@ -1257,11 +1368,13 @@ Sym6 Simulation::virial_stress(double volume) {
     std::vector<std::vector<double>> cols(6, std::vector<double>(p_.n_owned));
     for (std::size_t i = 0; i < p_.n_owned; ++i) {
         const Sym6 s = sym_part(virial_[i]);
-        for (int c = 0; c < 6; ++c) cols[c][i] = s[c];
+        for (int c = 0; c < 6; ++c)
+            cols[c][i] = s[c];
     }
     const auto sums = reproducible_sums(comm_, cols);
     Sym6 out;
-    for (int c = 0; c < 6; ++c) out[c] = sums[c] / volume;
+    for (int c = 0; c < 6; ++c)
+        out[c] = sums[c] / volume;
     return out;
 }
 
@@ -1270,7 +1383,8 @@ std::vector<Sym6> Simulation::particle_stress() {
     compute_forces(false, true);
     measure_virial_ = false;
     std::vector<Sym6> out(p_.n_owned);
-    for (std::size_t i = 0; i < p_.n_owned; ++i) out[i] = scaled(1.0 / p_.volume[i], sym_part(virial_[i]));
+    for (std::size_t i = 0; i < p_.n_owned; ++i)
+        out[i] = scaled(1.0 / p_.volume[i], sym_part(virial_[i]));
     return out;
 }
 
@@ -1280,7 +1394,8 @@ void Simulation::apply_stiffness(const std::vector<Vec3>& x, std::vector<Vec3>& 
     std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n), p_.u.begin());
     compute_forces(false, true);
     out.resize(n);
-    for (std::size_t i = 0; i < n; ++i) out[i] = -1.0 * p_.f[i];
+    for (std::size_t i = 0; i < n; ++i)
+        out[i] = -1.0 * p_.f[i];
     std::copy(saved.begin(), saved.end(), p_.u.begin());
 }
 

@@ -13,9 +13,9 @@
 // agree bit for bit.
 //
 // Classes (sc_cls_, per owned particle): 0 the general loops; 1 the scalar kernels here (bonds
-// a canonical subset, present ones marked in b_.lattice.mask); 2 "regular": all 18 bonds, all intact,
-// partners at the fixed local offsets i + b_.lattice.off[K] (an interior particle of this rank's
-// lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels; 4:
+// a canonical subset, present ones marked in b_.lattice.mask); 2 "regular": all 18 bonds, all
+// intact, partners at the fixed local offsets i + b_.lattice.off[K] (an interior particle of this
+// rank's lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels; 4:
 // some bonds absent — a surface particle — the present ones intact at the offsets; 5 and 6:
 // as 2 and 4 with the partners at a second offset set, sc_alt_off_, the plane next to a cut
 // whose partners across it are the ghost plane): consecutive class-2 and class-4 particles
@@ -74,9 +74,9 @@ struct BondConsts {
     bool can_break = false; // false in the linearised operator
     bool contacts = false;  // broken bonds as contacts (false in the linearised operator)
     bool energy_form = true;
-    bool record = false;    // strain energy per particle (history rows)
-    double inv_u = 0;       // 1/u* (regular form's break test)
-    double c_tau = 0;       // ⅛ k_s a² (regular form)
+    bool record = false; // strain energy per particle (history rows)
+    double inv_u = 0;    // 1/u* (regular form's break test)
+    double c_tau = 0;    // ⅛ k_s a² (regular form)
 };
 
 // ---- scalar kernels: one particle, its present bonds in canonical order -----------------------
@@ -88,13 +88,15 @@ struct StrainAcc {
 };
 
 template <int K>
-DLSM_INLINE void strain_bond(StrainAcc& acc, std::uint32_t mask, std::uint32_t& slot, const double* u,
-                             const double* ui, const std::int32_t* partner, const std::uint8_t* state,
-                             const BondGeometry* g) {
+DLSM_INLINE void strain_bond(StrainAcc& acc, std::uint32_t mask, std::uint32_t& slot,
+                             const double* u, const double* ui, const std::int32_t* partner,
+                             const std::uint8_t* state, const BondGeometry* g) {
     constexpr unsigned M = kMask<K>;
-    if (!((mask >> K) & 1u)) return;
+    if (!((mask >> K) & 1u))
+        return;
     const std::uint32_t k = slot++;
-    if (state[k] == kBroken) return;
+    if (state[k] == kBroken)
+        return;
     const double* uj = u + 3 * std::size_t(partner[k]);
     const double du[3] = {uj[0] - ui[0], uj[1] - ui[1], uj[2] - ui[2]};
     add_outer_m<M>(acc.b, du, g[K].d.data());
@@ -102,8 +104,9 @@ DLSM_INLINE void strain_bond(StrainAcc& acc, std::uint32_t mask, std::uint32_t& 
 
 template <std::size_t... K>
 DLSM_INLINE void strain_all(StrainAcc& acc, std::uint32_t mask, std::uint32_t slot, const double* u,
-                            const double* ui, const std::int32_t* partner, const std::uint8_t* state,
-                            const BondGeometry* g, std::index_sequence<K...>) {
+                            const double* ui, const std::int32_t* partner,
+                            const std::uint8_t* state, const BondGeometry* g,
+                            std::index_sequence<K...>) {
     (strain_bond<int(K)>(acc, mask, slot, u, ui, partner, state, g), ...);
 }
 
@@ -116,11 +119,13 @@ struct BondAcc {
 
 // One bond copy of bond_pass (general loop) with D_n = D_s = 0 on intact bonds.
 template <int K, bool kShear>
-DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask, std::uint32_t& slot,
-                           const double* u, const double* ui, const double* strain, const double* ei,
-                           const std::int32_t* partner, std::uint8_t* state, const BondGeometry* g) {
+DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask,
+                           std::uint32_t& slot, const double* u, const double* ui,
+                           const double* strain, const double* ei, const std::int32_t* partner,
+                           std::uint8_t* state, const BondGeometry* g) {
     constexpr unsigned M = kMask<K>;
-    if (!((mask >> K) & 1u)) return;
+    if (!((mask >> K) & 1u))
+        return;
     const std::uint32_t k = slot++;
     const std::size_t j = std::size_t(partner[k]);
     const double* uj = u + 3 * j;
@@ -129,18 +134,22 @@ DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask
     double du[3];
     delta_m<M>(du, uj, ui, 0.0);
     const double un = dotm<M>(du, nrm);
-    double fk[3] = {0, 0, 0}; // only components in M are non-zero (energy form)
+    double fk[3] = {0, 0, 0};            // only components in M are non-zero (energy form)
     auto normal_force = [&](double fn) { // F = f_n n on the components in M
-        if constexpr (has<M, 0>()) fk[0] = fn * nrm[0];
-        if constexpr (has<M, 1>()) fk[1] = fn * nrm[1];
-        if constexpr (has<M, 2>()) fk[2] = fn * nrm[2];
+        if constexpr (has<M, 0>())
+            fk[0] = fn * nrm[0];
+        if constexpr (has<M, 1>())
+            fk[1] = fn * nrm[1];
+        if constexpr (has<M, 2>())
+            fk[2] = fn * nrm[2];
     };
     bool pair_shear = false;
     double us[3] = {0, 0, 0};
     if (state[k] == kIntact) {
         if constexpr (kShear) {
             const double* ej = strain + 6 * j;
-            shear_deformation<M>(us, ei, [&](int c) { return ej[c]; }, d, nrm, 0.0);
+            shear_deformation<M>(
+                us, ei, [&](int c) { return ej[c]; }, d, nrm, 0.0);
         }
         if (un > 0 && c.can_break && std::max(0.0, c.law->damage(un)) >= 1.0) {
             state[k] = kBrokenNow; // eqs. 7–11: D = 1
@@ -148,7 +157,8 @@ DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask
         } else {
             const double fn = c.kn * un; // eq. 4 with D = 0
             normal_force(fn);
-            if (c.record) acc.energy += bond_energy<kShear>(fn, un, c.ks, us);
+            if (c.record)
+                acc.energy += bond_energy<kShear>(fn, un, c.ks, us);
             if constexpr (kShear) {
                 if (c.energy_form) {
                     add_tau<M>(acc.tau, 0.5 * c.ks, us, d, [](double x) { return x; });
@@ -162,15 +172,20 @@ DLSM_INLINE void bond_bond(BondAcc& acc, const BondConsts& c, std::uint32_t mask
         // A broken bond is a compression-only contact with the normal stiffness.
         const double fn = c.kn * un;
         normal_force(fn);
-        if (c.record) acc.energy += 0.5 * 0.5 * fn * un;
+        if (c.record)
+            acc.energy += 0.5 * 0.5 * fn * un;
     }
     if (pair_shear) {
-        for (int r = 0; r < 3; ++r) acc.f[r] += fk[r] + c.ks * us[r];
+        for (int r = 0; r < 3; ++r)
+            acc.f[r] += fk[r] + c.ks * us[r];
         return;
     }
-    if constexpr (has<M, 0>()) acc.f[0] += fk[0];
-    if constexpr (has<M, 1>()) acc.f[1] += fk[1];
-    if constexpr (has<M, 2>()) acc.f[2] += fk[2];
+    if constexpr (has<M, 0>())
+        acc.f[0] += fk[0];
+    if constexpr (has<M, 1>())
+        acc.f[1] += fk[1];
+    if constexpr (has<M, 2>())
+        acc.f[2] += fk[2];
 }
 
 template <bool kShear, std::size_t... K>
@@ -191,9 +206,10 @@ struct RegularAcc {
 };
 
 template <int K>
-DLSM_INLINE void regular_bond(RegularAcc& acc, const BondConsts& c, std::uint32_t o, const double* u,
-                              const double* ui, const double* strain, const double* ei,
-                              const std::int32_t* partner, const BondGeometry* g) {
+DLSM_INLINE void regular_bond(RegularAcc& acc, const BondConsts& c, std::uint32_t o,
+                              const double* u, const double* ui, const double* strain,
+                              const double* ei, const std::int32_t* partner,
+                              const BondGeometry* g) {
     constexpr unsigned M = kMask<K>;
     const std::size_t j = std::size_t(partner[o + std::uint32_t(K)]);
     const double* nrm = g[K].n.data();
@@ -201,23 +217,29 @@ DLSM_INLINE void regular_bond(RegularAcc& acc, const BondConsts& c, std::uint32_
     delta_m<M>(du, u + 3 * j, ui, 0.0);
     const double un = dotm<M>(du, nrm);
     const double* ej = strain + 6 * j;
-    if (c.can_break && un > 0.0 && un * c.inv_u >= 1.0) acc.breaks = true;
+    if (c.can_break && un > 0.0 && un * c.inv_u >= 1.0)
+        acc.breaks = true;
     const double fn = c.kn * un;
     if (c.record) {
         double us[3];
-        shear_deformation<M>(us, ei, [&](int k) { return ej[k]; }, g[K].d.data(), nrm, 0.0);
+        shear_deformation<M>(
+            us, ei, [&](int k) { return ej[k]; }, g[K].d.data(), nrm, 0.0);
         acc.energy += bond_energy<true>(fn, un, c.ks, us);
     }
-    if constexpr (has<M, 0>()) acc.f[0] += fn * nrm[0];
-    if constexpr (has<M, 1>()) acc.f[1] += fn * nrm[1];
-    if constexpr (has<M, 2>()) acc.f[2] += fn * nrm[2];
+    if constexpr (has<M, 0>())
+        acc.f[0] += fn * nrm[0];
+    if constexpr (has<M, 1>())
+        acc.f[1] += fn * nrm[1];
+    if constexpr (has<M, 2>())
+        acc.f[2] += fn * nrm[2];
     regular_add<K>(acc.s, [&](int k) { return ej[k]; });
 }
 
 template <std::size_t... K>
 DLSM_INLINE void regular_all(RegularAcc& acc, const BondConsts& c, std::uint32_t o, const double* u,
                              const double* ui, const double* strain, const double* ei,
-                             const std::int32_t* partner, const BondGeometry* g, std::index_sequence<K...>) {
+                             const std::int32_t* partner, const BondGeometry* g,
+                             std::index_sequence<K...>) {
     (regular_bond<int(K)>(acc, c, o, u, ui, strain, ei, partner, g), ...);
 }
 
@@ -229,50 +251,64 @@ struct ShearAcc {
 // F_i += S_j d over the bonds of the least-squares set; S = sym W component-major (ShearWField).
 template <int K>
 DLSM_INLINE void shear_bond(ShearAcc& acc, std::uint32_t mask, std::uint32_t& slot, const double* w,
-                            std::size_t stride, const std::int32_t* partner, const std::uint8_t* state,
-                            const BondGeometry* g) {
+                            std::size_t stride, const std::int32_t* partner,
+                            const std::uint8_t* state, const BondGeometry* g) {
     constexpr unsigned M = kMask<K>;
-    if (!((mask >> K) & 1u)) return;
+    if (!((mask >> K) & 1u))
+        return;
     const std::uint32_t k = slot++;
-    if (state[k] == kBroken) return;
+    if (state[k] == kBroken)
+        return;
     const double* wj = w + std::size_t(partner[k]);
     const double* d = g[K].d.data();
     for (int r = 0; r < 3; ++r) {
         double row[3] = {0, 0, 0};
-        if constexpr (has<M, 0>()) row[0] = wj[std::size_t(kVoigtOf[r][0]) * stride];
-        if constexpr (has<M, 1>()) row[1] = wj[std::size_t(kVoigtOf[r][1]) * stride];
-        if constexpr (has<M, 2>()) row[2] = wj[std::size_t(kVoigtOf[r][2]) * stride];
+        if constexpr (has<M, 0>())
+            row[0] = wj[std::size_t(kVoigtOf[r][0]) * stride];
+        if constexpr (has<M, 1>())
+            row[1] = wj[std::size_t(kVoigtOf[r][1]) * stride];
+        if constexpr (has<M, 2>())
+            row[2] = wj[std::size_t(kVoigtOf[r][2]) * stride];
         acc.f[r] += dotm<M>(row, d);
     }
-    if constexpr (has<M, 0>()) acc.sum_d[0] += d[0];
-    if constexpr (has<M, 1>()) acc.sum_d[1] += d[1];
-    if constexpr (has<M, 2>()) acc.sum_d[2] += d[2];
+    if constexpr (has<M, 0>())
+        acc.sum_d[0] += d[0];
+    if constexpr (has<M, 1>())
+        acc.sum_d[1] += d[1];
+    if constexpr (has<M, 2>())
+        acc.sum_d[2] += d[2];
 }
 
 template <std::size_t... K>
 DLSM_INLINE void shear_all(ShearAcc& acc, std::uint32_t mask, std::uint32_t slot, const double* w,
-                           std::size_t stride, const std::int32_t* partner, const std::uint8_t* state,
-                           const BondGeometry* g, std::index_sequence<K...>) {
+                           std::size_t stride, const std::int32_t* partner,
+                           const std::uint8_t* state, const BondGeometry* g,
+                           std::index_sequence<K...>) {
     (shear_bond<int(K)>(acc, mask, slot, w, stride, partner, state, g), ...);
 }
 
 // Lane checks of a block from b, branch-free over its lanes.
-template <class T>
-bool lanes_equal(const T* x, std::size_t b, int lanes) {
+template <class T> bool lanes_equal(const T* x, std::size_t b, int lanes) {
     unsigned diff = 0;
-    for (int l = 1; l < lanes; ++l) diff |= unsigned(x[b + std::size_t(l)] != x[b]);
+    for (int l = 1; l < lanes; ++l)
+        diff |= unsigned(x[b + std::size_t(l)] != x[b]);
     return diff == 0;
 }
 // The lanes from b are all class c (no lane lacks a bond: c = 2 or 5).
 bool all_class(const std::uint8_t* cls, std::size_t b, int lanes, unsigned c) {
     unsigned diff = 0;
-    for (int l = 0; l < lanes; ++l) diff |= unsigned(cls[b + std::size_t(l)] ^ c);
+    for (int l = 0; l < lanes; ++l)
+        diff |= unsigned(cls[b + std::size_t(l)] ^ c);
     return diff == 0;
 }
 
 // The lanes [first, lanes) of a block as kernel write bits.
-unsigned fresh_lanes(int lanes, int first) { return ((1u << lanes) - 1u) & ~((1u << first) - 1u); }
-unsigned all_lanes(int lanes) { return (1u << lanes) - 1u; }
+unsigned fresh_lanes(int lanes, int first) {
+    return ((1u << lanes) - 1u) & ~((1u << first) - 1u);
+}
+unsigned all_lanes(int lanes) {
+    return (1u << lanes) - 1u;
+}
 
 // What a block returns when its lanes cannot run as one vector: they then run one by one.
 constexpr std::int64_t kNotBlock = -1;
@@ -288,27 +324,30 @@ constexpr std::int64_t kNotBlock = -1;
 // span runs in one block: in the bond pass a block with such lanes runs two kernels (the
 // regular one and the per-bond one), and the two ends of neighbouring x-rows are such a span.
 template <bool kWholeSpans, class Key, class Scalar, class Block>
-std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, int lanes, Key key,
-                         Scalar& scalar, Block& block) {
+std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls, int lanes,
+                         Key key, Scalar& scalar, Block& block) {
     std::int64_t total = 0;
     const std::size_t nl = std::size_t(lanes);
     std::size_t i = lo;
     while (i < hi) {
         const int k = key(cls[i]);
         if (k == 0) {
-            if (cls[i] != 0) total += scalar(i);
+            if (cls[i] != 0)
+                total += scalar(i);
             ++i;
             continue;
         }
         std::size_t e = i;
-        while (e < hi && key(cls[e]) == k) ++e;
+        while (e < hi && key(cls[e]) == k)
+            ++e;
         if (nl > 0 && e - i >= nl) {
             auto one = [&](std::size_t b, int first) {
                 const std::int64_t r = block(b, first);
                 if (r != kNotBlock) {
                     total += r;
                 } else {
-                    for (int l = first; l < lanes; ++l) total += scalar(b + std::size_t(l));
+                    for (int l = first; l < lanes; ++l)
+                        total += scalar(b + std::size_t(l));
                 }
             };
             std::size_t b = i;
@@ -317,7 +356,8 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
                     const std::size_t end = b + nl;
                     if (end < e && key.lacks(cls[end]) && key.lacks(cls[end - 1])) {
                         std::size_t s = end - 1;
-                        while (s > b && key.lacks(cls[s - 1])) --s;
+                        while (s > b && key.lacks(cls[s - 1]))
+                            --s;
                         if (s > b && s >= i + nl) {
                             one(s - nl, int(nl - (s - b)));
                             b = s;
@@ -328,11 +368,13 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
                 one(b, 0);
                 b += nl;
             }
-            if (b < e) one(e - nl, int(nl - (e - b)));
+            if (b < e)
+                one(e - nl, int(nl - (e - b)));
             i = e;
             continue;
         }
-        for (; i < e; ++i) total += scalar(i);
+        for (; i < e; ++i)
+            total += scalar(i);
     }
     return total;
 }
@@ -358,7 +400,8 @@ DLSM_INLINE std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, 
         const sc::PlanEntry& p = plan[e];
         switch (p.kind) {
         case sc::PlanEntry::kScalar:
-            for (std::size_t k = 0; k < p.count; ++k) total += scalar(std::size_t(p.b) + k);
+            for (std::size_t k = 0; k < p.count; ++k)
+                total += scalar(std::size_t(p.b) + k);
             break;
         case sc::PlanEntry::kBlock: {
             const std::int64_t r = block(std::size_t(p.b), int(p.first));
@@ -390,15 +433,15 @@ DLSM_INLINE std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, 
 // (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
 // gain at 1,000,000 particles. Shares handed out first come, first served, without the owned
 // split: the integration after the passes then ran 1.7x slower on two threads.)
-template <class Range>
-std::int64_t for_shares(std::size_t n, bool threaded, Range range) {
+template <class Range> std::int64_t for_shares(std::size_t n, bool threaded, Range range) {
     std::int64_t total = 0;
 #ifdef _OPENMP
     if (threaded && omp_get_max_threads() > 1) {
         ShareQueues queues{std::size_t(omp_get_max_threads())};
 #pragma omp parallel reduction(+ : total)
         {
-            const auto nt = std::size_t(omp_get_num_threads()), t = std::size_t(omp_get_thread_num());
+            const auto nt = std::size_t(omp_get_num_threads()),
+                       t = std::size_t(omp_get_thread_num());
             // shares per thread: up to 8, each ≥ 64 particles (share s: [n s / S, n (s + 1) / S))
             const std::uint64_t per = std::clamp<std::uint64_t>(std::uint64_t(n) / (64 * nt), 1, 8);
             const std::uint64_t shares = per * nt;
@@ -436,7 +479,9 @@ std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, boo
 // Run key: classes 2 and 4 vectorise together (a block with a class-4 lane is masked), and so
 // do 5 and 6 (their partners at the other offset set), apart from the first two.
 struct VectorKey {
-    int operator()(std::uint8_t c) const { return c == 2 || c == 4 ? 1 : (c == 5 || c == 6 ? 2 : 0); }
+    int operator()(std::uint8_t c) const {
+        return c == 2 || c == 4 ? 1 : (c == 5 || c == 6 ? 2 : 0);
+    }
     bool lacks(std::uint8_t c) const { return c == 4 || c == 6; } // (a vector lane lacking bonds)
 };
 
@@ -445,7 +490,8 @@ struct VectorKey {
 std::vector<const SimdKernels*> simd_sets() {
     std::vector<const SimdKernels*> sets;
     for (const SimdKernels* k : {simd_avx512(), simd_avx2(), simd_base()}) {
-        if (k != nullptr) sets.push_back(k);
+        if (k != nullptr)
+            sets.push_back(k);
     }
     return sets;
 }
@@ -455,15 +501,18 @@ bool cpu_runs(const SimdKernels& k) {
     const std::string name = k.name;
 #if defined(__x86_64__) && defined(__GNUC__)
     __builtin_cpu_init();
-    if (name == "avx512") return __builtin_cpu_supports("avx512f");
-    if (name == "avx2") return __builtin_cpu_supports("avx2");
+    if (name == "avx512")
+        return __builtin_cpu_supports("avx512f");
+    if (name == "avx2")
+        return __builtin_cpu_supports("avx2");
 #endif
     return name == "base";
 }
 
 const SimdKernels* pick_simd(const std::string& want) {
     for (const SimdKernels* k : simd_sets()) {
-        if ((want.empty() || want == k->name) && cpu_runs(*k)) return k;
+        if ((want.empty() || want == k->name) && cpu_runs(*k))
+            return k;
     }
     return nullptr;
 }
@@ -486,12 +535,15 @@ const SimdKernels* active_simd() {
 
 } // namespace
 
-void set_structured_kernels(bool on) { g_structured = on; }
+void set_structured_kernels(bool on) {
+    g_structured = on;
+}
 
 void set_structured_simd(const std::string& name) {
     std::vector<std::string> runs{"auto", "none"};
     for (const SimdKernels* k : simd_sets()) {
-        if (cpu_runs(*k)) runs.push_back(k->name);
+        if (cpu_runs(*k))
+            runs.push_back(k->name);
     }
     if (name == "auto" || name == "none") {
         g_simd = {true, name == "auto" ? pick_simd("") : nullptr};
@@ -500,10 +552,11 @@ void set_structured_simd(const std::string& name) {
     const SimdKernels* k = pick_simd(name);
     if (k == nullptr) {
         std::string list;
-        for (const std::string& r : runs) list += (list.empty() ? "" : ", ") + r;
-        throw std::invalid_argument("structured vector kernels \"" + name +
-                                    "\": not available on this CPU or in this build (available: " +
-                                    list + ")");
+        for (const std::string& r : runs)
+            list += (list.empty() ? "" : ", ") + r;
+        throw std::invalid_argument(
+            "structured vector kernels \"" + name +
+            "\": not available on this CPU or in this build (available: " + list + ")");
     }
     g_simd = {true, k};
 }
@@ -511,7 +564,8 @@ void set_structured_simd(const std::string& name) {
 std::vector<std::string> structured_simd_available() {
     std::vector<std::string> names;
     for (const SimdKernels* k : simd_sets()) {
-        if (cpu_runs(*k)) names.emplace_back(k->name);
+        if (cpu_runs(*k))
+            names.emplace_back(k->name);
     }
     return names;
 }
@@ -528,7 +582,8 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
     sc_cls_.clear();
     b_.lattice.mask.clear();
     b_.lattice.type.clear();
-    if (config_.lattice.type != LatticeType::SC18) return;
+    if (config_.lattice.type != LatticeType::SC18)
+        return;
     // Canonical geometry d = a·s, n = d/|d|, with the operations the table uses.
     const double a = spacing_;
     for (int k = 0; k < 18; ++k) {
@@ -554,22 +609,26 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
                 std::fabs(d[2] - c[2]) <= tol) {
                 b_.d.table[e] = sc_geom_[std::size_t(k)];
                 dir_of[e] = std::int8_t(k);
-                if (!seen[std::size_t(k)]) b_.lattice.entry[std::size_t(k)] = std::uint32_t(e);
+                if (!seen[std::size_t(k)])
+                    b_.lattice.entry[std::size_t(k)] = std::uint32_t(e);
                 seen[std::size_t(k)] = true;
                 break;
             }
         }
     }
-    if (!g_structured || any_softening_ || any_shear_law_) return;
+    if (!g_structured || any_softening_ || any_shear_law_)
+        return;
     const std::size_t n = p_.n_owned;
-    if (n > std::size_t(std::numeric_limits<std::uint32_t>::max())) return; // (plans: 32-bit indices)
+    if (n > std::size_t(std::numeric_limits<std::uint32_t>::max()))
+        return; // (plans: 32-bit indices)
     sc_cls_.assign(n, 0);
     b_.lattice.mask.assign(n, 0);
     b_.lattice.type.assign(n, 0);
     std::size_t structured = 0;
     for (std::size_t i = 0; i < n; ++i) {
         const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
-        if (end == o) continue;
+        if (end == o)
+            continue;
         bool ok = true;
         int last = -1;
         std::uint32_t mask = 0;
@@ -577,7 +636,8 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
             const int dir = dir_of[dir_index[k]];
             ok = dir > last && copy_type[k] == copy_type[o];
             last = dir;
-            if (ok) mask |= 1u << dir;
+            if (ok)
+                mask |= 1u << dir;
         }
         if (ok) {
             sc_cls_[i] = 1;
@@ -601,13 +661,16 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
 // The local offsets of the 18 partners of an interior particle: from the first particle with
 // all 18 bonds whose partners are all owned (lattice order x fastest: i + s_x + n_x (s_y + n_y s_z)
 // in the rank's block). resolve(i, k): the local index of copy k's partner.
-void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve) {
+void Simulation::sc_find_offsets(
+    const std::function<std::int32_t(std::size_t, std::size_t)>& resolve) {
     sc_regular_ = false;
-    if (!sc_on_) return;
+    if (!sc_on_)
+        return;
     const std::size_t n = p_.n_owned;
     auto& off = b_.lattice.off;
     for (std::size_t i = 0; i < n && !sc_regular_; ++i) {
-        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds) continue;
+        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds)
+            continue;
         const std::uint32_t o = b_.offset[i];
         bool owned = true;
         for (std::uint32_t k = 0; k < 18 && owned; ++k) {
@@ -615,7 +678,8 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
             owned = std::size_t(j) < n;
             off[k] = std::int64_t(j) - std::int64_t(i);
         }
-        if (!owned) continue;
+        if (!owned)
+            continue;
         sc_off_min_ = *std::min_element(off.begin(), off.end());
         sc_off_max_ = *std::max_element(off.begin(), off.end());
         sc_regular_ = true;
@@ -626,7 +690,8 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
     // sc_classify checks each particle's partners).
     sc_alt_ = false;
     for (std::size_t i = 0; i < n && sc_regular_ && !sc_alt_; ++i) {
-        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds) continue;
+        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds)
+            continue;
         const std::uint32_t o = b_.offset[i];
         bool ghost = false;
         for (std::uint32_t k = 0; k < 18; ++k) {
@@ -634,7 +699,8 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
             ghost = ghost || std::size_t(j) >= n;
             sc_alt_off_[k] = std::int64_t(j) - std::int64_t(i);
         }
-        if (!ghost || sc_alt_off_ == off) continue;
+        if (!ghost || sc_alt_off_ == off)
+            continue;
         sc_alt_min_ = *std::min_element(sc_alt_off_.begin(), sc_alt_off_.end());
         sc_alt_max_ = *std::max_element(sc_alt_off_.begin(), sc_alt_off_.end());
         sc_alt_ = true;
@@ -650,39 +716,49 @@ void Simulation::sc_find_offsets(const std::function<std::int32_t(std::size_t, s
 // Called at set-up and after bond states were restored; commit_breaks demotes 2, 3, 4 → 1 as
 // bonds break.
 void Simulation::sc_classify() {
-    if (!sc_on_) return;
+    if (!sc_on_)
+        return;
     sc_plan_lanes_.fill(-1);
     const std::size_t n = p_.n_owned;
     for (std::size_t i = 0; i < n; ++i) {
-        if (sc_cls_[i] == 0) continue;
+        if (sc_cls_[i] == 0)
+            continue;
         sc_cls_[i] = 1;
-        if (!p_.lsq_ok(i)) continue;
+        if (!p_.lsq_ok(i))
+            continue;
         const std::uint32_t o = b_.offset[i];
         const DamageEvaluator& law = b_.params[b_.lattice.type[i]].normal;
-        if (law.can_break() && !law.brittle()) continue;
+        if (law.can_break() && !law.brittle())
+            continue;
         const std::uint32_t mask = b_.lattice.mask[i];
         Bonds::RowScratch scratch;
         const Bonds::Row r = b_.row(i, scratch);
         bool intact = true, at_offsets = sc_regular_, at_alt = sc_alt_;
         std::uint32_t k = o;
         for (int dir = 0; dir < 18; ++dir) {
-            if (((mask >> dir) & 1u) == 0) continue;
+            if (((mask >> dir) & 1u) == 0)
+                continue;
             intact = intact && b_.state[k] == kIntact;
             const std::int64_t j = std::int64_t(r.partner[k - o]);
             at_offsets = at_offsets && j == std::int64_t(i) + b_.lattice.off[std::size_t(dir)];
             at_alt = at_alt && j == std::int64_t(i) + sc_alt_off_[std::size_t(dir)];
             ++k;
         }
-        if (!intact) continue;
-        if (mask == kAllBonds) sc_cls_[i] = at_offsets ? 2 : (at_alt ? 5 : 3);
-        else if (at_offsets) sc_cls_[i] = 4;
-        else if (at_alt) sc_cls_[i] = 6;
+        if (!intact)
+            continue;
+        if (mask == kAllBonds)
+            sc_cls_[i] = at_offsets ? 2 : (at_alt ? 5 : 3);
+        else if (at_offsets)
+            sc_cls_[i] = 4;
+        else if (at_alt)
+            sc_cls_[i] = 6;
     }
 }
 
 std::size_t Simulation::structured_particles(int cls) const {
     std::size_t count = 0;
-    for (std::uint8_t f : sc_cls_) count += cls < 0 ? f != 0 : f == cls;
+    for (std::uint8_t f : sc_cls_)
+        count += cls < 0 ? f != 0 : f == cls;
     return count;
 }
 
@@ -703,7 +779,8 @@ SimdView Simulation::sc_alt_view(const SimdView& view) const {
 // straddling the edge of the first or last plane, whose present partners are inside but whose
 // absent ones are not): the block then runs lane by lane.
 const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
-                                              sc::SimdView& local, std::array<std::int64_t, 18>& off,
+                                              sc::SimdView& local,
+                                              std::array<std::int64_t, 18>& off,
                                               bool& masked) const {
     const bool alt = sc_cls_[b] >= 5;
     masked = !all_class(sc_cls_.data(), b, lanes, alt ? 5u : 2u);
@@ -712,12 +789,14 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
     const std::int64_t first = std::int64_t(b);
     if (!masked || (first + (alt ? sc_alt_min_ : sc_off_min_) >= 0 &&
                     first + (alt ? sc_alt_max_ : sc_off_max_) + lanes <= size)) {
-        if (!alt) return &view;
+        if (!alt)
+            return &view;
         local = sc_alt_view(view);
         return &local;
     }
     std::uint32_t present = 0;
-    for (int l = 0; l < lanes; ++l) present |= b_.lattice.mask[b + std::size_t(l)];
+    for (int l = 0; l < lanes; ++l)
+        present |= b_.lattice.mask[b + std::size_t(l)];
     for (std::size_t k = 0; k < 18; ++k) {
         const std::int64_t o = set[k];
         if (first + o >= 0 && first + o + lanes <= size) {
@@ -752,7 +831,8 @@ SimdView Simulation::sc_view() {
     // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
     for (int k = 0; k < 18; ++k) {
         for (int c = 0; c < 3; ++c) {
-            if (kDir[k][c] != 0) v.sum_d[c] += sc_geom_[std::size_t(k)].d[std::size_t(c)];
+            if (kDir[k][c] != 0)
+                v.sum_d[c] += sc_geom_[std::size_t(k)].d[std::size_t(c)];
         }
     }
     return v;
@@ -762,7 +842,8 @@ const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
     const std::size_t n = p_.n_owned;
     std::vector<PlanEntry>& plan = sc_plans_[whole_spans ? 1 : 0];
     int& built = sc_plan_lanes_[whole_spans ? 1 : 0];
-    if (built == lanes) return plan;
+    if (built == lanes)
+        return plan;
     plan.clear();
     const std::uint8_t* const cls = sc_cls_.data();
     const std::uint32_t* const lsq = p_.lsq.data();
@@ -799,8 +880,10 @@ const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
         plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), kind});
         return 0;
     };
-    if (whole_spans) sweep_range<true>(0, n, cls, lanes, VectorKey{}, scalar, block);
-    else sweep_range<false>(0, n, cls, lanes, VectorKey{}, scalar, block);
+    if (whole_spans)
+        sweep_range<true>(0, n, cls, lanes, VectorKey{}, scalar, block);
+    else
+        sweep_range<false>(0, n, cls, lanes, VectorKey{}, scalar, block);
     built = lanes;
     return plan;
 }
@@ -823,7 +906,8 @@ void Simulation::sc_strain_pass() {
         strain_all(acc, mask[i], 0, u, u + 3 * i, r.partner, state + offset[i], g,
                    std::make_index_sequence<18>{});
         Mat3 bmat;
-        for (int k = 0; k < 9; ++k) bmat[std::size_t(k)] = acc.b[k];
+        for (int k = 0; k < 9; ++k)
+            bmat[std::size_t(k)] = acc.b[k];
         p_.strain[i] = sym_product(bmat, p_.a_inv(i));
         return 0;
     };
@@ -836,7 +920,8 @@ void Simulation::sc_strain_pass() {
         SimdView local;
         std::array<std::int64_t, 18> off;
         const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
-        if (vw == nullptr) return kNotBlock;
+        if (vw == nullptr)
+            return kNotBlock;
         const double* a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
         simd->strain(*vw, a_inv, i, fresh_lanes(lanes, first), masked);
         return 0;
@@ -854,8 +939,7 @@ void Simulation::sc_strain_pass() {
     run_plan(sc_plan(false, lanes), n, threaded_, lanes, scalar, block, plain);
 }
 
-template <bool kShear>
-std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
+template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
     const std::size_t n = p_.n_owned;
     const std::uint32_t* const offset = b_.offset.data();
     std::uint8_t* const state = b_.state.data();
@@ -892,11 +976,14 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         const Bonds::Row r = b_.row(i, scratch);
         regular_all(acc, c, 0, u, u + 3 * i, strain, strain + 6 * i, r.partner, g,
                     std::make_index_sequence<18>{});
-        if (acc.breaks) return false;
+        if (acc.breaks)
+            return false;
         p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
-        if (record) thread_sums().strain.add(acc.energy);
+        if (record)
+            thread_sums().strain.add(acc.energy);
         Sym6 tau;
-        for (std::size_t k = 0; k < 6; ++k) tau[k] = c.c_tau * acc.s[k];
+        for (std::size_t k = 0; k < 6; ++k)
+            tau[k] = c.c_tau * acc.s[k];
         p_.shear_w.set(i, product(tau, p_.a_inv(i)));
         return true;
     };
@@ -909,17 +996,20 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
                          kShear ? strain + 6 * i : nullptr, r.partner, state + offset[i], g,
                          std::make_index_sequence<18>{});
         p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
-        if (record) thread_sums().strain.add(acc.energy);
+        if (record)
+            thread_sums().strain.add(acc.energy);
         if constexpr (kShear) {
             if (energy_form) {
-                const Sym6 tau{acc.tau[0], acc.tau[1], acc.tau[2], acc.tau[3], acc.tau[4], acc.tau[5]};
+                const Sym6 tau{acc.tau[0], acc.tau[1], acc.tau[2],
+                               acc.tau[3], acc.tau[4], acc.tau[5]};
                 p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
             }
         }
         return acc.broke;
     };
     auto scalar = [&](std::size_t i) -> std::int64_t {
-        if (regular_form && (cls[i] == 2 || cls[i] == 3 || cls[i] == 5) && regular(i)) return 0;
+        if (regular_form && (cls[i] == 2 || cls[i] == 3 || cls[i] == 5) && regular(i))
+            return 0;
         return canonical(i);
     };
     const SimdKernels* const simd = active_simd();
@@ -954,10 +1044,12 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         double energy_lanes[kMaxLanes] = {};
         double* const energy = record ? energy_lanes : nullptr;
         auto add_energies = [&](unsigned lanes_written) {
-            if (!record) return;
+            if (!record)
+                return;
             ThreadSums& sums = thread_sums();
             for (int l = 0; l < lanes; ++l) {
-                if ((lanes_written >> l) & 1u) sums.strain.add(energy_lanes[l]);
+                if ((lanes_written >> l) & 1u)
+                    sums.strain.add(energy_lanes[l]);
             }
         };
         if (per_bond != 0) {
@@ -970,18 +1062,21 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             add_energies(per_bond);
             if (with_skew) {
                 for (int l = 0; l < lanes; ++l) {
-                    if (((per_bond >> l) & 1u) == 0) continue;
+                    if (((per_bond >> l) & 1u) == 0)
+                        continue;
                     p_.shear_w.set_skew(i + std::size_t(l),
                                         {skew[l], skew[kMaxLanes + l], skew[2 * kMaxLanes + l]});
                 }
             }
             for (int l = 0; l < lanes; ++l) {
-                if (((per_bond >> l) & 1u) == 0 || brk[l] == 0) continue;
+                if (((per_bond >> l) & 1u) == 0 || brk[l] == 0)
+                    continue;
                 const std::size_t il = i + std::size_t(l);
                 for (std::uint32_t k = 0; k < 18; ++k) {
                     if ((brk[l] >> k) & 1u) {
                         // copy slot of direction k: the present directions before it
-                        const std::uint32_t before = std::uint32_t(std::popcount(mask[il] & ((1u << k) - 1u)));
+                        const std::uint32_t before =
+                            std::uint32_t(std::popcount(mask[il] & ((1u << k) - 1u)));
                         state[offset[il] + before] = kBrokenNow;
                         ++broke;
                     }
@@ -993,7 +1088,8 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
             simd->bond_regular(vw, sb, shared_a_inv, i, regular_lanes, brk, energy);
             unsigned valid = regular_lanes; // (a lane with a break is redone, energy included)
             for (int l = 0; l < lanes; ++l) {
-                if (((regular_lanes >> l) & 1u) == 0 || brk[l] == 0) continue;
+                if (((regular_lanes >> l) & 1u) == 0 || brk[l] == 0)
+                    continue;
                 valid &= ~(1u << l);
                 broke += canonical(i + std::size_t(l));
             }
@@ -1002,7 +1098,8 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         return broke;
     };
     auto block = [&](std::size_t i, int first) -> std::int64_t {
-        if (!lanes_equal(type, i, lanes)) return kNotBlock;
+        if (!lanes_equal(type, i, lanes))
+            return kNotBlock;
         unsigned reg = 0; // class-2 (class-5) lanes
         for (int l = 0; l < lanes; ++l) {
             const std::uint8_t c = cls[i + std::size_t(l)];
@@ -1012,7 +1109,8 @@ std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
         SimdView local;
         std::array<std::int64_t, 18> off;
         const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
-        if (vw == nullptr) return kNotBlock;
+        if (vw == nullptr)
+            return kNotBlock;
         const double* shared_a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
         return run_block(i, first, *vw, masked, reg, simd_bond(i), shared_a_inv);
     };
@@ -1048,7 +1146,8 @@ void Simulation::sc_shear_pass() {
         ShearAcc acc;
         Bonds::RowScratch scratch;
         const Bonds::Row r = b_.row(i, scratch);
-        shear_all(acc, mask[i], 0, w, stride, r.partner, state + offset[i], g, std::make_index_sequence<18>{});
+        shear_all(acc, mask[i], 0, w, stride, r.partner, state + offset[i], g,
+                  std::make_index_sequence<18>{});
         const Vec3 sum_d{acc.sum_d[0], acc.sum_d[1], acc.sum_d[2]};
         Vec3 force{acc.f[0], acc.f[1], acc.f[2]};
         force += mul(p_.shear_w.sym_of(i), sum_d);
@@ -1063,7 +1162,8 @@ void Simulation::sc_shear_pass() {
         SimdView local;
         std::array<std::int64_t, 18> off;
         const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
-        if (vw == nullptr) return kNotBlock;
+        if (vw == nullptr)
+            return kNotBlock;
         simd->shear(*vw, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
@@ -1081,13 +1181,19 @@ void Simulation::sc_shear_pass() {
 
 #ifndef DLSM_SC_X86
 namespace sc {
-const SimdKernels* simd_avx512() { return nullptr; }
-const SimdKernels* simd_avx2() { return nullptr; }
+const SimdKernels* simd_avx512() {
+    return nullptr;
+}
+const SimdKernels* simd_avx2() {
+    return nullptr;
+}
 } // namespace sc
 #endif
 #ifndef DLSM_SC_VECTORS
 namespace sc {
-const SimdKernels* simd_base() { return nullptr; }
+const SimdKernels* simd_base() {
+    return nullptr;
+}
 } // namespace sc
 #endif
 

@@ -17,10 +17,10 @@ namespace {
 
 // The 18 SC-18 directions in canonical order: lexicographic in (s_z, s_y, s_x), the order of
 // the partner ids i + s_x + n_x (s_y + n_y s_z) of a lattice numbered x fastest.
-constexpr int kDir[18][3] = {
-    {0, -1, -1}, {-1, 0, -1}, {0, 0, -1}, {1, 0, -1}, {0, 1, -1},
-    {-1, -1, 0}, {0, -1, 0}, {1, -1, 0}, {-1, 0, 0}, {1, 0, 0}, {-1, 1, 0}, {0, 1, 0}, {1, 1, 0},
-    {0, -1, 1}, {-1, 0, 1}, {0, 0, 1}, {1, 0, 1}, {0, 1, 1}};
+constexpr int kDir[18][3] = {{0, -1, -1}, {-1, 0, -1}, {0, 0, -1}, {1, 0, -1}, {0, 1, -1},
+                             {-1, -1, 0}, {0, -1, 0},  {1, -1, 0}, {-1, 0, 0}, {1, 0, 0},
+                             {-1, 1, 0},  {0, 1, 0},   {1, 1, 0},  {0, -1, 1}, {-1, 0, 1},
+                             {0, 0, 1},   {1, 0, 1},   {0, 1, 1}};
 constexpr std::uint32_t kAllBonds = (1u << 18) - 1;
 
 // Bit c set: component c of direction K is non-zero.
@@ -28,22 +28,27 @@ template <int K>
 constexpr unsigned kMask = (kDir[K][0] != 0 ? 1u : 0u) | (kDir[K][1] != 0 ? 2u : 0u) |
                            (kDir[K][2] != 0 ? 4u : 0u);
 
-template <unsigned M, int C>
-constexpr bool has() {
+template <unsigned M, int C> constexpr bool has() {
     return (M >> C) & 1u;
 }
 
 // Σ_c a_c b_c over the components in M, left to right: the 3-term dot() without its exact
 // zero terms.
-template <unsigned M, class A, class B>
-DLSM_INLINE auto dotm(const A* a, const B* b) {
-    if constexpr (M == 1u) return a[0] * b[0];
-    else if constexpr (M == 2u) return a[1] * b[1];
-    else if constexpr (M == 4u) return a[2] * b[2];
-    else if constexpr (M == 3u) return a[0] * b[0] + a[1] * b[1];
-    else if constexpr (M == 5u) return a[0] * b[0] + a[2] * b[2];
-    else if constexpr (M == 6u) return a[1] * b[1] + a[2] * b[2];
-    else return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+template <unsigned M, class A, class B> DLSM_INLINE auto dotm(const A* a, const B* b) {
+    if constexpr (M == 1u)
+        return a[0] * b[0];
+    else if constexpr (M == 2u)
+        return a[1] * b[1];
+    else if constexpr (M == 4u)
+        return a[2] * b[2];
+    else if constexpr (M == 3u)
+        return a[0] * b[0] + a[1] * b[1];
+    else if constexpr (M == 5u)
+        return a[0] * b[0] + a[2] * b[2];
+    else if constexpr (M == 6u)
+        return a[1] * b[1] + a[2] * b[2];
+    else
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
 // Voigt index of tensor component (r, c) (xx yy zz yz xz xy).
@@ -53,9 +58,12 @@ constexpr int kVoigtOf[3][3] = {{0, 5, 4}, {5, 1, 3}, {4, 3, 2}};
 template <unsigned M, class T>
 DLSM_INLINE void add_outer_m(T (&b)[9], const T (&du)[3], const double* d) {
     for (int r = 0; r < 3; ++r) {
-        if constexpr (has<M, 0>()) b[3 * r + 0] += du[r] * d[0];
-        if constexpr (has<M, 1>()) b[3 * r + 1] += du[r] * d[1];
-        if constexpr (has<M, 2>()) b[3 * r + 2] += du[r] * d[2];
+        if constexpr (has<M, 0>())
+            b[3 * r + 0] += du[r] * d[0];
+        if constexpr (has<M, 1>())
+            b[3 * r + 1] += du[r] * d[1];
+        if constexpr (has<M, 2>())
+            b[3 * r + 2] += du[r] * d[2];
     }
 }
 
@@ -63,17 +71,21 @@ DLSM_INLINE void add_outer_m(T (&b)[9], const T (&du)[3], const double* d) {
 template <unsigned M, class T>
 DLSM_INLINE void delta_m(T (&du)[3], const T* uj, const T* ui, T zero) {
     du[0] = du[1] = du[2] = zero;
-    if constexpr (has<M, 0>()) du[0] = uj[0] - ui[0];
-    if constexpr (has<M, 1>()) du[1] = uj[1] - ui[1];
-    if constexpr (has<M, 2>()) du[2] = uj[2] - ui[2];
+    if constexpr (has<M, 0>())
+        du[0] = uj[0] - ui[0];
+    if constexpr (has<M, 1>())
+        du[1] = uj[1] - ui[1];
+    if constexpr (has<M, 2>())
+        du[2] = uj[2] - ui[2];
 }
 
 // The bond's share of the strain energy (J, record only): ½ (½ f_n u_n + ½ k_s |û_s|²), the
 // shear term only with kShear.
-template <bool kShear, class T>
-DLSM_INLINE T bond_energy(T fn, T un, double ks, const T (&us)[3]) {
-    if constexpr (kShear) return 0.5 * (0.5 * fn * un + 0.5 * ks * (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]));
-    else return 0.5 * (0.5 * fn * un);
+template <bool kShear, class T> DLSM_INLINE T bond_energy(T fn, T un, double ks, const T (&us)[3]) {
+    if constexpr (kShear)
+        return 0.5 * (0.5 * fn * un + 0.5 * ks * (us[0] * us[0] + us[1] * us[1] + us[2] * us[2]));
+    else
+        return 0.5 * (0.5 * fn * un);
 }
 
 // Shear deformation (eq. 6): w = ½ ((ε_i + ε_j) d) with ε_b = ½(ε_i + ε_j), û_s = w − (w·n) n,
@@ -84,34 +96,53 @@ DLSM_INLINE void shear_deformation(T (&us)[3], const T* ei, Ej ej, const double*
     T w[3];
     for (int r = 0; r < 3; ++r) {
         T e[3] = {zero, zero, zero};
-        if constexpr (has<M, 0>()) e[0] = ei[kVoigtOf[r][0]] + ej(kVoigtOf[r][0]);
-        if constexpr (has<M, 1>()) e[1] = ei[kVoigtOf[r][1]] + ej(kVoigtOf[r][1]);
-        if constexpr (has<M, 2>()) e[2] = ei[kVoigtOf[r][2]] + ej(kVoigtOf[r][2]);
+        if constexpr (has<M, 0>())
+            e[0] = ei[kVoigtOf[r][0]] + ej(kVoigtOf[r][0]);
+        if constexpr (has<M, 1>())
+            e[1] = ei[kVoigtOf[r][1]] + ej(kVoigtOf[r][1]);
+        if constexpr (has<M, 2>())
+            e[2] = ei[kVoigtOf[r][2]] + ej(kVoigtOf[r][2]);
         w[r] = 0.5 * dotm<M>(e, d);
     }
     const T t = dotm<M>(w, nrm);
-    for (int r = 0; r < 3; ++r) us[r] = w[r];
-    if constexpr (has<M, 0>()) us[0] = w[0] - t * nrm[0];
-    if constexpr (has<M, 1>()) us[1] = w[1] - t * nrm[1];
-    if constexpr (has<M, 2>()) us[2] = w[2] - t * nrm[2];
+    for (int r = 0; r < 3; ++r)
+        us[r] = w[r];
+    if constexpr (has<M, 0>())
+        us[0] = w[0] - t * nrm[0];
+    if constexpr (has<M, 1>())
+        us[1] = w[1] - t * nrm[1];
+    if constexpr (has<M, 2>())
+        us[2] = w[2] - t * nrm[2];
 }
 
 // add_sym_outer(τ, s, û_s, d) of math.hpp without its zero products (d has zeros outside M);
 // keep(x) is x, or a masked x in the vector kernels.
 template <unsigned M, class T, class Z>
 DLSM_INLINE void add_tau(T (&tau)[6], double s, const T (&us)[3], const double* d, Z keep) {
-    if constexpr (has<M, 0>()) tau[0] += keep(s * (us[0] * d[0]));
-    if constexpr (has<M, 1>()) tau[1] += keep(s * (us[1] * d[1]));
-    if constexpr (has<M, 2>()) tau[2] += keep(s * (us[2] * d[2]));
-    if constexpr (has<M, 1>() && has<M, 2>()) tau[3] += keep(s * (0.5 * (us[1] * d[2] + us[2] * d[1])));
-    else if constexpr (has<M, 2>()) tau[3] += keep(s * (0.5 * (us[1] * d[2])));
-    else if constexpr (has<M, 1>()) tau[3] += keep(s * (0.5 * (us[2] * d[1])));
-    if constexpr (has<M, 0>() && has<M, 2>()) tau[4] += keep(s * (0.5 * (us[0] * d[2] + us[2] * d[0])));
-    else if constexpr (has<M, 2>()) tau[4] += keep(s * (0.5 * (us[0] * d[2])));
-    else if constexpr (has<M, 0>()) tau[4] += keep(s * (0.5 * (us[2] * d[0])));
-    if constexpr (has<M, 0>() && has<M, 1>()) tau[5] += keep(s * (0.5 * (us[0] * d[1] + us[1] * d[0])));
-    else if constexpr (has<M, 1>()) tau[5] += keep(s * (0.5 * (us[0] * d[1])));
-    else if constexpr (has<M, 0>()) tau[5] += keep(s * (0.5 * (us[1] * d[0])));
+    if constexpr (has<M, 0>())
+        tau[0] += keep(s * (us[0] * d[0]));
+    if constexpr (has<M, 1>())
+        tau[1] += keep(s * (us[1] * d[1]));
+    if constexpr (has<M, 2>())
+        tau[2] += keep(s * (us[2] * d[2]));
+    if constexpr (has<M, 1>() && has<M, 2>())
+        tau[3] += keep(s * (0.5 * (us[1] * d[2] + us[2] * d[1])));
+    else if constexpr (has<M, 2>())
+        tau[3] += keep(s * (0.5 * (us[1] * d[2])));
+    else if constexpr (has<M, 1>())
+        tau[3] += keep(s * (0.5 * (us[2] * d[1])));
+    if constexpr (has<M, 0>() && has<M, 2>())
+        tau[4] += keep(s * (0.5 * (us[0] * d[2] + us[2] * d[0])));
+    else if constexpr (has<M, 2>())
+        tau[4] += keep(s * (0.5 * (us[0] * d[2])));
+    else if constexpr (has<M, 0>())
+        tau[4] += keep(s * (0.5 * (us[2] * d[0])));
+    if constexpr (has<M, 0>() && has<M, 1>())
+        tau[5] += keep(s * (0.5 * (us[0] * d[1] + us[1] * d[0])));
+    else if constexpr (has<M, 1>())
+        tau[5] += keep(s * (0.5 * (us[0] * d[1])));
+    else if constexpr (has<M, 0>())
+        tau[5] += keep(s * (0.5 * (us[1] * d[0])));
 }
 
 // ---- the regular form of the energy-form τ (a particle whose 18 bonds are all intact) ----
@@ -124,8 +155,7 @@ DLSM_INLINE void add_tau(T (&tau)[6], double s, const T (&us)[3], const double* 
 // L_own(ε) = (4(2ε_xx − ε_yy − ε_zz), 4(2ε_yy − ε_zz − ε_xx), 4(2ε_zz − ε_xx − ε_yy), 12ε_yz,
 // 12ε_xz, 12ε_xy): the same τ as the per-bond sum in exact arithmetic with a sixth of its
 // operations, rounded differently (structured.cpp, "Regular form").
-template <int K>
-struct Axes {
+template <int K> struct Axes {
     static constexpr int nz = (kDir[K][0] != 0) + (kDir[K][1] != 0) + (kDir[K][2] != 0);
     // face: p the axis; edge: p < q the two axes; r the remaining one (q, r: the others for a face)
     static constexpr int p = kDir[K][0] != 0 ? 0 : (kDir[K][1] != 0 ? 1 : 2);
@@ -134,8 +164,7 @@ struct Axes {
     static constexpr int sigma = nz == 2 ? kDir[K][p] * kDir[K][q] : 0;
 };
 
-template <class T>
-DLSM_INLINE void regular_own(T (&s)[6], const T* e) {
+template <class T> DLSM_INLINE void regular_own(T (&s)[6], const T* e) {
     s[0] = 4.0 * ((2.0 * e[0] - e[1]) - e[2]);
     s[1] = 4.0 * ((2.0 * e[1] - e[2]) - e[0]);
     s[2] = 4.0 * ((2.0 * e[2] - e[0]) - e[1]);
@@ -145,8 +174,7 @@ DLSM_INLINE void regular_own(T (&s)[6], const T* e) {
 }
 
 // s += L_K(ε_j); ej(c): Voigt component c of the partner's strain.
-template <int K, class T, class Ej>
-DLSM_INLINE void regular_add(T (&s)[6], Ej ej) {
+template <int K, class T, class Ej> DLSM_INLINE void regular_add(T (&s)[6], Ej ej) {
     using A = Axes<K>;
     constexpr int pq = kVoigtOf[A::p][A::q], pr = kVoigtOf[A::p][A::r], qr = kVoigtOf[A::q][A::r];
     if constexpr (A::nz == 1) {

@@ -27,15 +27,15 @@ struct SimdView {
     const double* strain = nullptr; // 1: Sym6 per local particle (read by the bond pass)
     double* strain_out = nullptr;   // 1: Sym6 per owned particle (written by the strain pass)
     double* f = nullptr;            // N: Vec3 per owned particle
-    double* w = nullptr;            // S = sym W, component-major (ShearWField): w[c · w_stride + i]
+    double* w = nullptr; // S = sym W, component-major (ShearWField): w[c · w_stride + i]
     std::size_t w_stride = 0;
-    const double* d = nullptr;      // m: the 18 canonical d = a·s, [18][3]
-    const double* n = nullptr;      // 1: their unit vectors, [18][3]
-    const std::int64_t* off = nullptr; // the 18 partners' local index offsets
+    const double* d = nullptr;           // m: the 18 canonical d = a·s, [18][3]
+    const double* n = nullptr;           // 1: their unit vectors, [18][3]
+    const std::int64_t* off = nullptr;   // the 18 partners' local index offsets
     const std::uint32_t* mask = nullptr; // owned: bit K set if bond K is present (masked blocks)
     const std::uint32_t* lsq = nullptr;  // owned: entry of a_inv_table
     const double* a_inv_table = nullptr; // 1/m²: Sym6 entries (6 doubles each)
-    double sum_d[3] = {0, 0, 0};    // m: Σ d over the 18 directions, summed in canonical order
+    double sum_d[3] = {0, 0, 0}; // m: Σ d over the 18 directions, summed in canonical order
 };
 
 // Constants of one block's bonds (one material) in the bond pass.
@@ -50,19 +50,23 @@ struct SimdKernels {
     const char* name;
     int lanes;
     // ε_i = sym(B A⁻¹) (a_inv: the block's A⁻¹, 6 Voigt components).
-    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, unsigned write, bool masked);
+    void (*strain)(const SimdView&, const double* a_inv, std::size_t i, unsigned write,
+                   bool masked);
     // Bond pass with (shear = true) or without the shear spring: f, W's symmetric part S (energy
     // form) and, on record steps, energy[l] = lane l's strain energy (J); brk[l] gets bit K when
     // bond K of lane l broke; with `skew` (energy form), W's skew part K component c of lane l at
     // skew[c · kMaxLanes + l].
     void (*bond_shear)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                       unsigned write, std::uint32_t* brk, double* energy, double* skew, bool masked);
+                       unsigned write, std::uint32_t* brk, double* energy, double* skew,
+                       bool masked);
     void (*bond_normal)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
-                        unsigned write, std::uint32_t* brk, double* energy, double* skew, bool masked);
+                        unsigned write, std::uint32_t* brk, double* energy, double* skew,
+                        bool masked);
     // Bond pass of the energy shear form in the regular form (structured.cpp): f, energy and
-    // S (K = 0: a regular particle's A⁻¹ is isotropic); brk[l] != 0 (bit K: bond K breaks): lane l's results are not valid, the caller
-    // computes that particle with the scalar kernel. Valid only for lanes with all 18 bonds
-    // intact (write only those); other lanes' loads must be inside the arrays.
+    // S (K = 0: a regular particle's A⁻¹ is isotropic); brk[l] != 0 (bit K: bond K breaks): lane
+    // l's results are not valid, the caller computes that particle with the scalar kernel. Valid
+    // only for lanes with all 18 bonds intact (write only those); other lanes' loads must be inside
+    // the arrays.
     void (*bond_regular)(const SimdView&, const SimdBond&, const double* a_inv, std::size_t i,
                          unsigned write, std::uint32_t* brk, double* energy);
     // Shear pass (energy form), symmetric parts: f_i += Σ S_j d + S_i Σd.

@@ -21,31 +21,31 @@ inline constexpr int kCheckpointFormatVersion = 1;
 // One rank's complete dynamic state after `step` steps (u at t_step, v at t_step − Δt/2).
 struct CheckpointData {
     std::int64_t step = 0;
-    double dt = 0;                      // s: must equal the restarted run's
+    double dt = 0; // s: must equal the restarted run's
     int rank = 0;
     int nranks = 1;
     std::array<int, 3> decomposition{1, 1, 1};
-    std::string model_fingerprint;      // SHA-256 of model.json and particles.h5
-    std::int64_t broken_copies = 0;     // broken bond copies owned by this rank
+    std::string model_fingerprint;  // SHA-256 of model.json and particles.h5
+    std::int64_t broken_copies = 0; // broken bond copies owned by this rank
 
     // Owned particles, in the rank's local order (global id ascending).
     std::vector<std::int64_t> id;
-    std::vector<Vec3> u;                // m
-    std::vector<Vec3> v;                // m/s
+    std::vector<Vec3> u; // m
+    std::vector<Vec3> v; // m/s
 
     // Bond copies of the owned particles, in the rank's CSR order.
     std::vector<std::int64_t> bond_partner; // global id of the other end (for verification)
     std::vector<std::int32_t> bond_state;   // 0 intact, 2 broken
     std::vector<double> damage_n, damage_s;
-    std::vector<Vec3> bond_slip;            // empty without friction
+    std::vector<Vec3> bond_slip; // empty without friction
 
     // Contacts of never-bonded particles: per owned particle [offset[i], offset[i+1]).
     std::int64_t contacts_built_step = -1;
-    std::vector<std::int64_t> contact_offset;   // n + 1 entries, or empty
-    std::vector<std::int64_t> contact_partner;  // global ids
+    std::vector<std::int64_t> contact_offset;  // n + 1 entries, or empty
+    std::vector<std::int64_t> contact_partner; // global ids
     std::vector<std::array<std::int32_t, 3>> contact_image;
     std::vector<Vec3> contact_slip;
-    std::vector<Vec3> contact_u_at_build;       // n entries, or empty
+    std::vector<Vec3> contact_u_at_build; // n entries, or empty
 };
 
 // "checkpoint/ckpt_000000012000.rank_0003.h5" under the results folder.
@@ -65,7 +65,8 @@ struct CheckpointBondSources {
 };
 struct CheckpointBondSinks {
     template <class T>
-    using Sink = std::function<void(const CheckpointData& c, std::size_t first, std::span<const T> chunk)>;
+    using Sink =
+        std::function<void(const CheckpointData& c, std::size_t first, std::span<const T> chunk)>;
     Sink<std::int64_t> partner;
     Sink<std::int32_t> state;
     Sink<double> damage_n, damage_s;
@@ -102,11 +103,12 @@ void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointView
 void write_checkpoint_h5(const std::filesystem::path& path, const CheckpointData& data,
                          const CheckpointBondSources* bonds = nullptr);
 // Error(InvalidResult)
-CheckpointData read_checkpoint_h5(const std::filesystem::path& path, const CheckpointBondSinks& sinks = {});
+CheckpointData read_checkpoint_h5(const std::filesystem::path& path,
+                                  const CheckpointBondSinks& sinks = {});
 
 struct CheckpointFile {
-    std::string name;       // relative to the results folder
-    std::int64_t size = 0;  // bytes
+    std::string name;      // relative to the results folder
+    std::int64_t size = 0; // bytes
     std::string sha256;
 };
 

@@ -1,7 +1,7 @@
 #pragma once
-// The Collector: merges the per-rank files of a results folder (docs/FORMATS.md, "The results folder") into
-// one HDF5 file ordered by global particle id, an XDMF sidecar for ParaView, a copy of the time
-// histories and gnuplot scripts (docs/FORMATS.md, "Merged results").
+// The Collector: merges the per-rank files of a results folder (docs/FORMATS.md, "The results
+// folder") into one HDF5 file ordered by global particle id, an XDMF sidecar for ParaView, a copy
+// of the time histories and gnuplot scripts (docs/FORMATS.md, "Merged results").
 //
 // Contracts:
 // - Runs on a workstation or the cluster: no MPI, no collectives, single-threaded. Memory is a

@@ -8,20 +8,19 @@
 namespace dlsm {
 
 enum class ErrorCode {
-    InvalidConfig,   // model.json violates the schema (message names the JSON path)
-    InvalidModel,    // particles.h5 violates the format or disagrees with model.json
-    InvalidResult,   // a result file is corrupt, foreign or inconsistent
-    Io,              // a file could not be read or written
-    Unstable,        // the requested parameters are outside the stable range
-    Internal,        // a broken invariant: a bug, reported with context
+    InvalidConfig, // model.json violates the schema (message names the JSON path)
+    InvalidModel,  // particles.h5 violates the format or disagrees with model.json
+    InvalidResult, // a result file is corrupt, foreign or inconsistent
+    Io,            // a file could not be read or written
+    Unstable,      // the requested parameters are outside the stable range
+    Internal,      // a broken invariant: a bug, reported with context
 };
 
 const char* to_string(ErrorCode code);
 
 class Error : public std::runtime_error {
 public:
-    Error(ErrorCode code, const std::string& message)
-        : std::runtime_error(message), code_(code) {}
+    Error(ErrorCode code, const std::string& message) : std::runtime_error(message), code_(code) {}
     ErrorCode code() const { return code_; }
 
 private:

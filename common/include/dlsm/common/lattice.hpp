@@ -26,11 +26,11 @@ struct InterfaceRule {
 
 struct LatticeSpec {
     LatticeType type = LatticeType::SC18;
-    double spacing = 0;        // m: nearest-neighbour distance d
-    double cutoff = 0;         // m: Random bond search radius; default (0) 1.5 d
-    double jitter = 0.25;      // Random: positions displaced uniformly by up to ±jitter·d
-    std::uint64_t seed = 1;    // Random: generator seed (same seed → same packing)
-    Vec3 box_min{};            // m: lattice sites are generated in [box_min, box_max]
+    double spacing = 0;     // m: nearest-neighbour distance d
+    double cutoff = 0;      // m: Random bond search radius; default (0) 1.5 d
+    double jitter = 0.25;   // Random: positions displaced uniformly by up to ±jitter·d
+    std::uint64_t seed = 1; // Random: generator seed (same seed → same packing)
+    Vec3 box_min{};         // m: lattice sites are generated in [box_min, box_max]
     Vec3 box_max{};
     std::array<bool, 3> periodic{false, false, false}; // bonds wrap across the box
     std::vector<Region> keep;  // a site is kept if inside any (empty: keep all)

@@ -75,14 +75,14 @@ struct DamageLaw {
 };
 
 struct MaterialConfig {
-    std::string name;           // unique
-    double youngs_modulus = 0;  // Pa, > 0
-    double poisson_ratio = 0;   // 1, in the stable range (see docs/PHYSICS.md)
-    double density = 0;         // kg/m^3, > 0
-    DamageLaw normal;           // normal spring; damage in tension only
+    std::string name;               // unique
+    double youngs_modulus = 0;      // Pa, > 0
+    double poisson_ratio = 0;       // 1, in the stable range (see docs/PHYSICS.md)
+    double density = 0;             // kg/m^3, > 0
+    DamageLaw normal;               // normal spring; damage in tension only
     std::optional<DamageLaw> shear; // shear spring's own law and u*; absent: shear damage
                                     // follows the normal spring's damage
-    double friction = 0;        // 1: Coulomb coefficient of contacts (0 = frictionless)
+    double friction = 0;            // 1: Coulomb coefficient of contacts (0 = frictionless)
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -91,20 +91,20 @@ enum class RegionShape {
     All,      // every particle
     Box,      // min ≤ x ≤ max componentwise
     Cylinder, // distance to the axis line through `center` ≤ radius, axis_min ≤ x_axis ≤ axis_max
-    Sphere,   // |x − center| ≤ radius
-    Face,     // within `depth` of one face of the particles' bounding box
+    Sphere, // |x − center| ≤ radius
+    Face,   // within `depth` of one face of the particles' bounding box
 };
 const char* to_string(RegionShape shape);
 
 struct Region {
     RegionShape shape = RegionShape::All;
-    Vec3 min{}, max{};  // m: Box corners
-    Vec3 center{};      // m: Cylinder axis point / Sphere centre
-    double radius = 0;  // m: Cylinder / Sphere
-    int axis = 2;       // Cylinder axis / Face normal axis: 0 = x, 1 = y, 2 = z
+    Vec3 min{}, max{};            // m: Box corners
+    Vec3 center{};                // m: Cylinder axis point / Sphere centre
+    double radius = 0;            // m: Cylinder / Sphere
+    int axis = 2;                 // Cylinder axis / Face normal axis: 0 = x, 1 = y, 2 = z
     double axis_min = -kInfinity; // m: Cylinder extent along its axis
     double axis_max = kInfinity;
-    int side = -1;      // Face: −1 = the min face, +1 = the max face
+    int side = -1;               // Face: −1 = the min face, +1 = the max face
     std::optional<double> depth; // m: Face thickness; default half the lattice spacing
 };
 
@@ -121,7 +121,7 @@ enum class BoundaryType {
     Velocity, // prescribed velocity in `components` during [start, end); a platen when it
               // carries `area`/`gauge_length`
     Pressure, // surface pressure history → force P(t)·A_i along −normal on each particle
-    Viscous,  // Lysmer–Kuhlemeyer dashpots: −ρ c_p A v_n n − ρ c_s A v_t (non-reflecting face)
+    Viscous, // Lysmer–Kuhlemeyer dashpots: −ρ c_p A v_n n − ρ c_s A v_t (non-reflecting face)
 };
 const char* to_string(BoundaryType type);
 
@@ -135,15 +135,15 @@ struct BoundaryConfig {
     BoundaryType type = BoundaryType::Fixed;
     Region region;
     std::array<bool, 3> components{true, true, true}; // Fixed / Velocity
-    Vec3 velocity{};        // m/s: Velocity
-    double start = 0;       // s: Velocity active from
-    double end = kInfinity; // s: Velocity active until
+    Vec3 velocity{};                                  // m/s: Velocity
+    double start = 0;                                 // s: Velocity active from
+    double end = kInfinity;                           // s: Velocity active until
     AfterEnd after = AfterEnd::Free;
-    Vec3 normal{};          // 1: outward unit normal (Pressure, Viscous)
-    TimeHistory pressure;   // Pa vs s (Pressure)
+    Vec3 normal{};                           // 1: outward unit normal (Pressure, Viscous)
+    TimeHistory pressure;                    // Pa vs s (Pressure)
     std::optional<double> area_per_particle; // m^2: default spacing² (SC-18), V^(2/3) otherwise
-    std::optional<double> area;         // m^2: reaction stress = reaction force / area
-    std::optional<double> gauge_length; // m: strain = mean displacement / gauge_length
+    std::optional<double> area;              // m^2: reaction stress = reaction force / area
+    std::optional<double> gauge_length;      // m: strain = mean displacement / gauge_length
 };
 
 struct InitialCondition {
@@ -168,10 +168,10 @@ enum class DampingType {
 const char* to_string(DampingType type);
 
 struct SolverConfig {
-    std::optional<double> dt;           // s: user time step (refused above the stable limit)
-    double dt_safety = 0.5;             // 1: default dt = dt_safety × Δt_crit, in (0, 1)
-    std::optional<std::int64_t> steps;  // number of steps; exactly one of steps / duration
-    std::optional<double> duration;     // s: simulated time
+    std::optional<double> dt;          // s: user time step (refused above the stable limit)
+    double dt_safety = 0.5;            // 1: default dt = dt_safety × Δt_crit, in (0, 1)
+    std::optional<std::int64_t> steps; // number of steps; exactly one of steps / duration
+    std::optional<double> duration;    // s: simulated time
     ShearForm shear = ShearForm::Energy;
     DampingType damping = DampingType::None;
     double damping_alpha = 0.7;         // 1: Local damping coefficient, in [0, 1)
@@ -191,9 +191,9 @@ struct ProbeConfig {
 };
 
 struct OutputConfig {
-    std::int64_t frame_interval = 0;    // steps between field frames; 0: first and last only
+    std::int64_t frame_interval = 0; // steps between field frames; 0: first and last only
     std::vector<Field> fields{Field::Displacement, Field::Velocity, Field::Strain, Field::Damage};
-    std::int64_t history_interval = 10; // steps between history rows, ≥ 1
+    std::int64_t history_interval = 10;   // steps between history rows, ≥ 1
     std::int64_t progress_interval = 100; // steps between progress lines, ≥ 1
     std::int64_t checkpoint_interval = 0; // steps between checkpoints; 0: only on signal/end
     std::vector<ProbeConfig> probes;

@@ -96,7 +96,6 @@ inline constexpr const char* kParticlesH5 = "particles.h5";
 // within `limits`.
 Model load_model(const std::filesystem::path& dir, const ModelLimits& limits = {});
 // Writes model.json and particles.h5 into `dir` (created if missing), validating first.
-void save_model(const std::filesystem::path& dir, const ModelConfig& config,
-                const ModelData& data);
+void save_model(const std::filesystem::path& dir, const ModelConfig& config, const ModelData& data);
 
 } // namespace dlsm

@@ -24,15 +24,15 @@ struct PartitionData {
     std::array<int, 3> decomposition{1, 1, 1};
     std::array<int, 3> coords{0, 0, 0};
     std::string model_fingerprint;
-    Vec3 subdomain_lo{}, subdomain_hi{};    // m (±inf at open ends)
+    Vec3 subdomain_lo{}, subdomain_hi{}; // m (±inf at open ends)
     Bounds global_bounds;
     std::int64_t global_particles = 0, global_bonds = 0;
-    double measured_alpha = 0;              // 1/m (random packings), 0 otherwise
+    double measured_alpha = 0; // 1/m (random packings), 0 otherwise
 
-    std::vector<std::int64_t> id;           // owned, ascending
-    std::vector<Vec3> position;             // m
-    std::vector<double> volume;             // m^3
-    std::vector<double> radius;             // m
+    std::vector<std::int64_t> id; // owned, ascending
+    std::vector<Vec3> position;   // m
+    std::vector<double> volume;   // m^3
+    std::vector<double> radius;   // m
     std::vector<std::int32_t> material;
     std::vector<std::int64_t> bond_offset;  // n + 1
     std::vector<std::int64_t> bond_partner; // global ids
@@ -64,7 +64,8 @@ void write_partition_h5(const std::filesystem::path& path, const PartitionData& 
 // of them (the solver's set-up memory peak).
 struct BondSinks {
     template <class T>
-    using Sink = std::function<void(const PartitionData& p, std::size_t first, std::span<const T> chunk)>;
+    using Sink =
+        std::function<void(const PartitionData& p, std::size_t first, std::span<const T> chunk)>;
     Sink<std::int64_t> partner;
     Sink<Vec3> vector;
     Sink<std::int32_t> material;

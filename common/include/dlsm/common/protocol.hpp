@@ -28,20 +28,20 @@ inline constexpr int kVersion = 1;
 inline constexpr std::string_view kTagPrefix = "DLSM/";
 
 // Limits (docs/PROTOCOL.md, "Limits").
-inline constexpr std::size_t kMaxHeaderBytes = 64 * 1024;     // frame 2
+inline constexpr std::size_t kMaxHeaderBytes = 64 * 1024;      // frame 2
 inline constexpr std::size_t kMaxFrameBytes = 2 * 1024 * 1024; // any frame, checked by decode()
 inline constexpr std::size_t kMaxFrames = 8;                   // frames of one message
-inline constexpr int kMaxJsonDepth = 8;                         // nesting of the header
+inline constexpr int kMaxJsonDepth = 8;                        // nesting of the header
 // ZMQ_MAXMSGSIZE of both sockets: a frame above it makes libzmq drop the connection (no reply
 // is possible: the frame is never delivered). Frames between kMaxFrameBytes and this get the
 // error frame_too_large.
 inline constexpr std::int64_t kTransportMaxFrameBytes = 8 * 1024 * 1024;
-inline constexpr std::size_t kMaxChunkBytes = 1024 * 1024;     // length of one chunk request
+inline constexpr std::size_t kMaxChunkBytes = 1024 * 1024; // length of one chunk request
 inline constexpr std::size_t kDefaultChunkBytes = 1024 * 1024;
-inline constexpr int kDefaultWindow = 8;                        // chunk requests in flight
+inline constexpr int kDefaultWindow = 8; // chunk requests in flight
 inline constexpr int kMaxWindow = 64;
 inline constexpr int kMaxEventsPerReply = 1000;
-inline constexpr std::int64_t kMaxWaitMs = 30000;               // events long-poll
+inline constexpr std::int64_t kMaxWaitMs = 30000; // events long-poll
 // ZMTP heartbeats (ZMQ_HEARTBEAT_IVL / _TIMEOUT / _TTL), both ends.
 inline constexpr int kHeartbeatIvlMs = 2000;
 inline constexpr int kHeartbeatTimeoutMs = 10000;
@@ -91,11 +91,32 @@ private:
 // (upload_get is the daemon asking the client for bytes: the receiver drives a transfer).
 enum class Type {
     // requests
-    Ping, Submit, UploadChunk, List, Status, Events, Cancel, Restart, Close, Manifest,
-    ChunkGet, LogRead, Shutdown,
+    Ping,
+    Submit,
+    UploadChunk,
+    List,
+    Status,
+    Events,
+    Cancel,
+    Restart,
+    Close,
+    Manifest,
+    ChunkGet,
+    LogRead,
+    Shutdown,
     // replies and daemon-initiated messages
-    Pong, Submitted, UploadGet, UploadDone, JobList, JobStatus, EventList, Done, FileList,
-    Chunk, LogData, Error,
+    Pong,
+    Submitted,
+    UploadGet,
+    UploadDone,
+    JobList,
+    JobStatus,
+    EventList,
+    Done,
+    FileList,
+    Chunk,
+    LogData,
+    Error,
 };
 const char* to_string(Type type);
 std::optional<Type> type_from_string(std::string_view text);

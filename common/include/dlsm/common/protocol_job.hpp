@@ -79,9 +79,9 @@ inline constexpr const char* kEventNote = "note";         // {message}: daemon r
 
 // What `dlsm-solve` is run with (the launcher's configuration).
 struct SolverCommand {
-    std::string mpirun = "mpirun";         // program (path or name)
-    std::string solver = "dlsm-solve";     // program (path or name)
-    std::vector<std::string> mpirun_args;  // extra arguments before the program (admin's)
+    std::string mpirun = "mpirun";        // program (path or name)
+    std::string solver = "dlsm-solve";    // program (path or name)
+    std::vector<std::string> mpirun_args; // extra arguments before the program (admin's)
 };
 // The argv vector (never a shell string):
 //   mpirun -np N --oversubscribe --bind-to none <mpirun_args…> SOLVER MODEL -o RESULTS

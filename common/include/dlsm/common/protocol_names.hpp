@@ -12,9 +12,9 @@ namespace dlsm::protocol {
 inline constexpr std::size_t kMaxNameBytes = 1024;     // an upload path, all components
 inline constexpr std::size_t kMaxComponentBytes = 255; // one component (NAME_MAX)
 inline constexpr std::size_t kMaxComponents = 32;
-inline constexpr std::size_t kMaxKeyBytes = 128;       // idempotency keys, client ids
+inline constexpr std::size_t kMaxKeyBytes = 128; // idempotency keys, client ids
 inline constexpr std::size_t kMaxJobNameBytes = 128;
-inline constexpr std::size_t kJobIdLength = 12;        // lower-case hex digits
+inline constexpr std::size_t kJobIdLength = 12;          // lower-case hex digits
 inline constexpr std::string_view kPartSuffix = ".part"; // reserved: receivers write name.part
 
 // True iff `text` is well-formed UTF-8 (no overlong forms, no surrogates, ≤ U+10FFFF).

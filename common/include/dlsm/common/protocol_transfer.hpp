@@ -20,13 +20,13 @@
 
 namespace dlsm::protocol {
 
-inline constexpr std::size_t kMaxManifestFiles = 1024; // files of one upload
+inline constexpr std::size_t kMaxManifestFiles = 1024;               // files of one upload
 inline constexpr std::int64_t kMaxFileBytes = std::int64_t(1) << 50; // announced size range
 
 // One file of a manifest. `sha256` is empty for a result file that is not complete yet (it
 // still grows: run.json, history.csv and progress.jsonl while the job runs).
 struct FileEntry {
-    std::string path;  // relative, check_upload_name() rules
+    std::string path;      // relative, check_upload_name() rules
     std::int64_t size = 0; // bytes
     std::string sha256;    // 64 lower-case hex digits, or "" when !complete
     bool complete = true;  // final content: may be fetched and verified

@@ -28,10 +28,10 @@ struct FrameData {
     int rank = 0;
     int nranks = 1;
     std::vector<std::int64_t> id;
-    std::vector<Vec3> displacement;  // m        (empty when not an output field)
-    std::vector<Vec3> velocity;      // m/s      (empty when not an output field)
-    std::vector<Sym6> strain;        // 1, Voigt (empty when not an output field)
-    std::vector<float> damage;       // 1: broken bonds / initial bonds (empty when not a field)
+    std::vector<Vec3> displacement; // m        (empty when not an output field)
+    std::vector<Vec3> velocity;     // m/s      (empty when not an output field)
+    std::vector<Sym6> strain;       // 1, Voigt (empty when not an output field)
+    std::vector<float> damage;      // 1: broken bonds / initial bonds (empty when not a field)
     std::vector<std::int32_t> broken_bonds; // count, present with damage
 
     std::size_t size() const { return id.size(); }
@@ -115,7 +115,8 @@ void write_geometry_h5(const std::filesystem::path& path, const GeometryView& ge
 void write_geometry_h5(const std::filesystem::path& path, const GeometryData& geometry);
 GeometryData read_geometry_h5(const std::filesystem::path& path);
 
-// run.json (format "dlsm-run", version 1) in the results folder: docs/FORMATS.md, "The results folder".
+// run.json (format "dlsm-run", version 1) in the results folder: docs/FORMATS.md, "The results
+// folder".
 enum class RunStatus { Running, Completed, Interrupted, Failed };
 const char* to_string(RunStatus status); // "running", "completed", "interrupted", "failed"
 

@@ -28,10 +28,10 @@ struct SolveOptions {
     std::filesystem::path model_dir;
     std::filesystem::path results_dir;
     std::optional<std::array<int, 3>> decomposition; // default: choose_grid
-    int threads = 0;       // OpenMP threads per rank (0: OMP_NUM_THREADS or the runtime's)
-    bool restart = false;  // continue from results_dir's last complete checkpoint
-    bool force = false;    // replace a previous run in results_dir
-    bool quiet = false;    // no progress lines on stdout
+    int threads = 0;      // OpenMP threads per rank (0: OMP_NUM_THREADS or the runtime's)
+    bool restart = false; // continue from results_dir's last complete checkpoint
+    bool force = false;   // replace a previous run in results_dir
+    bool quiet = false;   // no progress lines on stdout
 };
 
 // Collective. Runs the model; returns a kSolve* exit status. Errors are reported once (by the

@@ -39,14 +39,20 @@ public:
 
     // Normalised force f̃(α) for α ≥ 0 (monotonic loading curve).
     double force_ratio(double alpha) const {
-        if (type_ == LawType::Elastic) return alpha;
-        if (alpha >= 1.0) return 0.0;
-        if (alpha <= d1_) return alpha;
+        if (type_ == LawType::Elastic)
+            return alpha;
+        if (alpha >= 1.0)
+            return 0.0;
+        if (alpha <= d1_)
+            return alpha;
         switch (type_) {
-        case LawType::Brittle: return alpha;
-        case LawType::Bilinear: return d1_ * (1.0 - alpha) / (1.0 - d1_);
+        case LawType::Brittle:
+            return alpha;
+        case LawType::Bilinear:
+            return d1_ * (1.0 - alpha) / (1.0 - d1_);
         case LawType::Trilinear:
-            if (alpha <= d2_) return d1_ + (k_ * d2_ - d1_) * (alpha - d1_) / (d2_ - d1_);
+            if (alpha <= d2_)
+                return d1_ + (k_ * d2_ - d1_) * (alpha - d1_) / (d2_ - d1_);
             return k_ * d2_ * (1.0 - alpha) / (1.0 - d2_);
         case LawType::Nonlinear: {
             if (alpha <= d2_) {
@@ -55,17 +61,21 @@ public:
             }
             return (1.0 - beta_) * d1_ + beta_ * k_ * d2_ * (1.0 - alpha) / (1.0 - d2_);
         }
-        case LawType::Elastic: break;
+        case LawType::Elastic:
+            break;
         }
         return alpha;
     }
 
     // Damage D(u) in [0, 1] for a deformation u ≥ 0 (m); 1 means broken.
     double damage(double u) const {
-        if (type_ == LawType::Elastic || !(u > 0)) return 0.0;
+        if (type_ == LawType::Elastic || !(u > 0))
+            return 0.0;
         const double alpha = u * inv_u_ult_;
-        if (alpha >= 1.0) return 1.0;
-        if (alpha <= d1_) return 0.0;
+        if (alpha >= 1.0)
+            return 1.0;
+        if (alpha <= d1_)
+            return 0.0;
         const double d = 1.0 - force_ratio(alpha) / alpha;
         return d < 0 ? 0.0 : (d > 1 ? 1.0 : d);
     }

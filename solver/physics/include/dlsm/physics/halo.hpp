@@ -21,12 +21,12 @@ namespace dlsm::physics {
 
 // The box of reference positions a rank owns and its place in the process grid.
 struct Subdomain {
-    Vec3 lo{}, hi{};                     // m: owned region [lo, hi); ±inf at non-periodic ends
-    std::array<int, 3> dims{1, 1, 1};    // process grid npx × npy × npz
-    std::array<int, 3> coords{0, 0, 0};  // this rank's cell in the grid
+    Vec3 lo{}, hi{};                    // m: owned region [lo, hi); ±inf at non-periodic ends
+    std::array<int, 3> dims{1, 1, 1};   // process grid npx × npy × npz
+    std::array<int, 3> coords{0, 0, 0}; // this rank's cell in the grid
     std::array<bool, 3> periodic{false, false, false};
-    Vec3 period{};                       // m: box extent along periodic directions
-    Vec3 box_lo{};                       // m: periodic box origin
+    Vec3 period{}; // m: box extent along periodic directions
+    Vec3 box_lo{}; // m: periodic box origin
 };
 
 // Rank of the grid cell `coords` (x fastest).
@@ -53,15 +53,14 @@ public:
 
 private:
     struct Swap {
-        int dest = -1;   // rank receiving `send`, or −1
-        int src = -1;    // rank we receive from, or −1
+        int dest = -1;                  // rank receiving `send`, or −1
+        int src = -1;                   // rank we receive from, or −1
         std::vector<std::int32_t> send; // local indices packed, in order
         std::int32_t recv_first = 0;    // first ghost index written
         std::int32_t recv_count = 0;
         int tag = 0;
     };
-    template <class T>
-    void forward(std::vector<T>& field, Comm& comm) const;
+    template <class T> void forward(std::vector<T>& field, Comm& comm) const;
 
     std::vector<Swap> swaps_;
     // Pack/unpack buffers reused by every forward (no allocation in the step loop once they

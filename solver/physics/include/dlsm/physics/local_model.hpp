@@ -20,16 +20,16 @@ namespace dlsm::physics {
 
 struct LocalBond {
     std::int64_t partner_gid = 0;
-    Vec3 d{};              // m: reference vector owner → partner (minimum image when periodic)
+    Vec3 d{}; // m: reference vector owner → partner (minimum image when periodic)
     std::int32_t material = 0;
 };
 
 struct LocalModel {
     // Owned particles, global id ascending.
     std::vector<std::int64_t> gid;
-    std::vector<Vec3> x0;          // m
-    std::vector<double> volume;    // m^3
-    std::vector<double> radius;    // m
+    std::vector<Vec3> x0;       // m
+    std::vector<double> volume; // m^3
+    std::vector<double> radius; // m
     std::vector<std::int32_t> material;
     // Bonds of owned particle i: entries bond_offset[i] .. bond_offset[i+1] of the three bond
     // columns, partner gid ascending (columns, not LocalBond records; the Simulation releases
@@ -40,10 +40,10 @@ struct LocalModel {
     // materials are packed columns (one value for all, 16 bits, or 32: packed_column.hpp): a
     // one-material lattice block holds 2 bytes of direction and none of material per copy.
     std::vector<std::uint32_t> bond_offset;
-    std::vector<std::int64_t> bond_partner;       // global id of the partner
+    std::vector<std::int64_t> bond_partner;        // global id of the partner
     PackedColumn<std::int32_t> bond_partner_delta; // partner id − owner id
-    PackedColumn<std::uint32_t> bond_direction;   // entry of `directions`
-    PackedColumn<std::uint32_t> bond_material;    // index into the materials, ≤ 65535
+    PackedColumn<std::uint32_t> bond_direction;    // entry of `directions`
+    PackedColumn<std::uint32_t> bond_material;     // index into the materials, ≤ 65535
     // m: the distinct reference vectors owner → partner (minimum image), bit for bit, in order
     // of first appearance (DirectionTable): a lattice has a few hundred.
     std::vector<Vec3> directions;
@@ -59,7 +59,8 @@ struct LocalModel {
                         const Ids& owner_ids, std::size_t expected) {
         if (bond_partner.empty()) {
             std::int64_t d = 0;
-            if (!__builtin_sub_overflow(partner, owner_id, &d) && d >= std::numeric_limits<std::int32_t>::min() &&
+            if (!__builtin_sub_overflow(partner, owner_id, &d) &&
+                d >= std::numeric_limits<std::int32_t>::min() &&
                 d <= std::numeric_limits<std::int32_t>::max()) {
                 bond_partner_delta.push_back(std::int32_t(d));
                 return;
@@ -67,7 +68,8 @@ struct LocalModel {
             std::vector<std::int64_t> ids;
             ids.reserve(std::max(expected, bond_partner_delta.size() + 1));
             for (std::size_t j = 0, r = 0; j < bond_partner_delta.size(); ++j) {
-                while (j >= std::size_t(offset[r + 1])) ++r;
+                while (j >= std::size_t(offset[r + 1]))
+                    ++r;
                 ids.push_back(owner_ids[r] + bond_partner_delta[j]);
             }
             bond_partner_delta = PackedColumn<std::int32_t>{};
@@ -76,7 +78,7 @@ struct LocalModel {
         bond_partner.push_back(partner);
     }
 
-    Bounds global_bounds;          // of all reference positions (Face regions)
+    Bounds global_bounds; // of all reference positions (Face regions)
     Subdomain subdomain;
     std::int64_t global_particles = 0;
     std::int64_t global_bonds = 0;
@@ -90,18 +92,22 @@ struct LocalModel {
 class DirectionTable {
 public:
     explicit DirectionTable(std::vector<Vec3>& table) : table_(table) {
-        for (std::size_t t = 0; t < table_.size(); ++t) index_.emplace(bits_of(table_[t]), std::uint32_t(t));
+        for (std::size_t t = 0; t < table_.size(); ++t)
+            index_.emplace(bits_of(table_[t]), std::uint32_t(t));
     }
     std::uint32_t index_of(const Vec3& d) {
         auto [at, inserted] = index_.try_emplace(bits_of(d), std::uint32_t(table_.size()));
-        if (inserted) table_.push_back(d);
+        if (inserted)
+            table_.push_back(d);
         return at->second;
     }
 
 private:
     struct Bits {
         std::uint64_t c[3];
-        bool operator==(const Bits& o) const { return c[0] == o.c[0] && c[1] == o.c[1] && c[2] == o.c[2]; }
+        bool operator==(const Bits& o) const {
+            return c[0] == o.c[0] && c[1] == o.c[1] && c[2] == o.c[2];
+        }
     };
     struct BitsHash {
         std::size_t operator()(const Bits& v) const {
@@ -154,7 +160,8 @@ LocalModel make_local_model(const ModelConfig& config, const ModelData& data,
 
 // The process grid npx × npy × npz = nranks that minimises the total ghost-layer volume, i.e.
 // the total area of the cuts through the bounding box (periodic directions count their
-// wrap-around cut); ties prefer more cuts along x, then y. Throws Error(InvalidConfig) for nranks < 1.
+// wrap-around cut); ties prefer more cuts along x, then y. Throws Error(InvalidConfig) for nranks
+// < 1.
 std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainConfig& domain,
                                double ghost_width);
 

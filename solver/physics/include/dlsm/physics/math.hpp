@@ -15,9 +15,15 @@ using dlsm::Sym6;
 using dlsm::Vec3;
 using Mat3 = std::array<double, 9>; // row-major general 3×3
 
-inline Vec3 operator+(const Vec3& a, const Vec3& b) { return {a[0] + b[0], a[1] + b[1], a[2] + b[2]}; }
-inline Vec3 operator-(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-inline Vec3 operator*(double s, const Vec3& a) { return {s * a[0], s * a[1], s * a[2]}; }
+inline Vec3 operator+(const Vec3& a, const Vec3& b) {
+    return {a[0] + b[0], a[1] + b[1], a[2] + b[2]};
+}
+inline Vec3 operator-(const Vec3& a, const Vec3& b) {
+    return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
+}
+inline Vec3 operator*(double s, const Vec3& a) {
+    return {s * a[0], s * a[1], s * a[2]};
+}
 inline Vec3& operator+=(Vec3& a, const Vec3& b) {
     a[0] += b[0];
     a[1] += b[1];
@@ -30,18 +36,20 @@ inline Vec3& operator-=(Vec3& a, const Vec3& b) {
     a[2] -= b[2];
     return a;
 }
-inline double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-inline double norm(const Vec3& a) { return std::sqrt(dot(a, a)); }
+inline double dot(const Vec3& a, const Vec3& b) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+inline double norm(const Vec3& a) {
+    return std::sqrt(dot(a, a));
+}
 
 // s · a for a symmetric tensor s.
 inline Vec3 mul(const Sym6& s, const Vec3& a) {
-    return {s[0] * a[0] + s[5] * a[1] + s[4] * a[2],
-            s[5] * a[0] + s[1] * a[1] + s[3] * a[2],
+    return {s[0] * a[0] + s[5] * a[1] + s[4] * a[2], s[5] * a[0] + s[1] * a[1] + s[3] * a[2],
             s[4] * a[0] + s[3] * a[1] + s[2] * a[2]};
 }
 inline Vec3 mul(const Mat3& m, const Vec3& a) {
-    return {m[0] * a[0] + m[1] * a[1] + m[2] * a[2],
-            m[3] * a[0] + m[4] * a[1] + m[5] * a[2],
+    return {m[0] * a[0] + m[1] * a[1] + m[2] * a[2], m[3] * a[0] + m[4] * a[1] + m[5] * a[2],
             m[6] * a[0] + m[7] * a[1] + m[8] * a[2]};
 }
 inline Sym6 operator+(const Sym6& a, const Sym6& b) {
@@ -52,7 +60,8 @@ inline Sym6 scaled(double s, const Sym6& a) {
 }
 inline Mat3 operator+(const Mat3& a, const Mat3& b) {
     Mat3 r;
-    for (int k = 0; k < 9; ++k) r[k] = a[k] + b[k];
+    for (int k = 0; k < 9; ++k)
+        r[k] = a[k] + b[k];
     return r;
 }
 
@@ -61,16 +70,21 @@ inline Mat3 operator+(const Mat3& a, const Mat3& b) {
 inline Sym6 sym_part(const Mat3& m) {
     return {m[0], m[4], m[8], 0.5 * (m[5] + m[7]), 0.5 * (m[2] + m[6]), 0.5 * (m[1] + m[3])};
 }
-inline Vec3 skew_part(const Mat3& m) { return {0.5 * (m[5] - m[7]), 0.5 * (m[2] - m[6]), 0.5 * (m[1] - m[3])}; }
+inline Vec3 skew_part(const Mat3& m) {
+    return {0.5 * (m[5] - m[7]), 0.5 * (m[2] - m[6]), 0.5 * (m[1] - m[3])};
+}
 inline Mat3 from_parts(const Sym6& s, const Vec3& k) {
-    return {s[0], s[5] + k[2], s[4] + k[1], s[5] - k[2], s[1], s[3] + k[0], s[4] - k[1], s[3] - k[0], s[2]};
+    return {s[0],        s[5] + k[2], s[4] + k[1], s[5] - k[2], s[1],
+            s[3] + k[0], s[4] - k[1], s[3] - k[0], s[2]};
 }
 // K a for the skew matrix of k = (K_yz, K_xz, K_xy): (K_xy a_y + K_xz a_z, K_yz a_z − K_xy a_x,
 // −(K_xz a_x + K_yz a_y)).
 inline Vec3 skew_mul(const Vec3& k, const Vec3& a) {
     return {k[2] * a[1] + k[1] * a[2], k[0] * a[2] - k[2] * a[0], -(k[1] * a[0] + k[0] * a[1])};
 }
-inline bool is_zero(const Vec3& a) { return a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0; }
+inline bool is_zero(const Vec3& a) {
+    return a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0;
+}
 
 // a ⊗ b accumulated into a general matrix: m += a bᵀ.
 inline void add_outer(Mat3& m, const Vec3& a, const Vec3& b) {
@@ -108,7 +122,11 @@ inline Sym6 sym_product(const Mat3& m, const Sym6& s) {
     auto ms = [&](int r, int c) {
         return m[3 * r + 0] * sv(0, c) + m[3 * r + 1] * sv(1, c) + m[3 * r + 2] * sv(2, c);
     };
-    return {ms(0, 0), ms(1, 1), ms(2, 2), 0.5 * (ms(1, 2) + ms(2, 1)), 0.5 * (ms(0, 2) + ms(2, 0)),
+    return {ms(0, 0),
+            ms(1, 1),
+            ms(2, 2),
+            0.5 * (ms(1, 2) + ms(2, 1)),
+            0.5 * (ms(0, 2) + ms(2, 0)),
             0.5 * (ms(0, 1) + ms(1, 0))};
 }
 // The general product a · b of two symmetric tensors (not symmetric in general).
@@ -124,7 +142,9 @@ inline Mat3 product(const Sym6& a, const Sym6& b) {
     return r;
 }
 
-inline double trace(const Sym6& s) { return s[0] + s[1] + s[2]; }
+inline double trace(const Sym6& s) {
+    return s[0] + s[1] + s[2];
+}
 inline double det(const Sym6& s) {
     return s[0] * (s[1] * s[2] - s[3] * s[3]) - s[5] * (s[5] * s[2] - s[3] * s[4]) +
            s[4] * (s[5] * s[3] - s[1] * s[4]);
@@ -135,7 +155,8 @@ inline double det(const Sym6& s) {
 inline bool invert_sym(const Sym6& a, Sym6& inv) {
     const double d = det(a);
     const double t = trace(a) / 3.0;
-    if (!(t > 0) || !(d >= 1e-6 * t * t * t)) return false;
+    if (!(t > 0) || !(d >= 1e-6 * t * t * t))
+        return false;
     const double c00 = a[1] * a[2] - a[3] * a[3];
     const double c11 = a[0] * a[2] - a[4] * a[4];
     const double c22 = a[0] * a[1] - a[5] * a[5];

@@ -26,7 +26,7 @@ SpringStiffness spring_stiffness(double youngs_modulus, double poisson_ratio, do
 std::vector<BondParams> derive_bond_params(const ModelConfig& config, double alpha);
 
 // Wave speeds of the continuum (m/s).
-double p_wave_speed(const MaterialConfig& m);  // laterally constrained
+double p_wave_speed(const MaterialConfig& m); // laterally constrained
 double s_wave_speed(const MaterialConfig& m);
 
 } // namespace dlsm::physics

@@ -17,8 +17,7 @@
 
 namespace dlsm::physics {
 
-template <class T>
-class PackedColumn {
+template <class T> class PackedColumn {
     static_assert(std::is_same_v<T, std::int32_t> || std::is_same_v<T, std::uint32_t>);
 
 public:
@@ -35,9 +34,12 @@ public:
 
     T operator[](std::size_t k) const {
         switch (form_) {
-        case Form::Uniform: return uniform_;
-        case Form::Narrow: return T(narrow_[k]);
-        case Form::Wide: break;
+        case Form::Uniform:
+            return uniform_;
+        case Form::Narrow:
+            return T(narrow_[k]);
+        case Form::Wide:
+            break;
         }
         return wide_[k];
     }
@@ -78,7 +80,8 @@ public:
     // Entries [first, last) appended to `out` as U (every value must fit U: the caller's check).
     template <class U>
     void append_to(std::vector<U>& out, std::size_t first, std::size_t last) const {
-        for (std::size_t k = first; k < last; ++k) out.push_back(U((*this)[k]));
+        for (std::size_t k = first; k < last; ++k)
+            out.push_back(U((*this)[k]));
     }
 
     // The values at full width; the column is left empty (its memory released first where it
@@ -89,7 +92,8 @@ public:
             out = std::move(wide_);
         } else {
             out.reserve(size_);
-            for (std::size_t k = 0; k < size_; ++k) out.push_back((*this)[k]);
+            for (std::size_t k = 0; k < size_; ++k)
+                out.push_back((*this)[k]);
         }
         clear();
         return out;
@@ -106,7 +110,8 @@ public:
 
 private:
     static bool fits_narrow(T v) {
-        return v >= T(std::numeric_limits<Narrow>::min()) && v <= T(std::numeric_limits<Narrow>::max());
+        return v >= T(std::numeric_limits<Narrow>::min()) &&
+               v <= T(std::numeric_limits<Narrow>::max());
     }
 
     std::size_t size_ = 0;

@@ -54,7 +54,8 @@ public:
             m |= std::uint64_t(1) << 52;
             s = e - 1;
         }
-        if (m == 0) return;
+        if (m == 0)
+            return;
         const unsigned k = s / 32, r = s % 32;
         const std::uint64_t lo = (m & 0xFFFFFFFFu) << r; // < 2^63
         const std::uint64_t hi = (m >> 32) << r;         // < 2^52
@@ -70,13 +71,15 @@ public:
         d_[k + 1] += d1;
         d_[k + 2] += d2;
         // each add moves a digit by < 2^33: normalised digits (< 2^32) take 2^29 more safely
-        if (++pending_ == (std::uint32_t(1) << 29)) normalise();
+        if (++pending_ == (std::uint32_t(1) << 29))
+            normalise();
     }
     void merge(const ExactSum& o) {
         ExactSum b = o;
         b.normalise();
         normalise();
-        for (int k = 0; k < kDigits; ++k) d_[std::size_t(k)] += b.d_[std::size_t(k)];
+        for (int k = 0; k < kDigits; ++k)
+            d_[std::size_t(k)] += b.d_[std::size_t(k)];
         nonfinite_ = nonfinite_ || o.nonfinite_;
         normalise();
     }
@@ -113,9 +116,9 @@ std::vector<double> exact_sums(Comm& comm, std::span<ExactSum> sums);
 
 namespace detail {
 struct Limbs {
-    std::vector<double> mag;          // per column: the global largest magnitude
-    std::vector<int> expo;            // per column: mag < 2^expo
-    std::vector<std::int64_t> limbs;  // 3 per column
+    std::vector<double> mag;         // per column: the global largest magnitude
+    std::vector<int> expo;           // per column: mag < 2^expo
+    std::vector<std::int64_t> limbs; // 3 per column
 };
 // Scaled limbs of x relative to 2^expo, added to l[0..2].
 inline void add_limbs(double x, int expo, std::int64_t* l) {
@@ -129,9 +132,10 @@ inline void add_limbs(double x, int expo, std::int64_t* l) {
     l[2] += static_cast<std::int64_t>(l0);
 }
 inline double magnitude(double x) {
-    return std::isnan(x) ? std::numeric_limits<double>::infinity() : std::fabs(x); // NaN counts as +inf
+    return std::isnan(x) ? std::numeric_limits<double>::infinity()
+                         : std::fabs(x); // NaN counts as +inf
 }
-void reduce_magnitudes(Comm& comm, Limbs& s); // collective: global max, exponents
+void reduce_magnitudes(Comm& comm, Limbs& s);     // collective: global max, exponents
 std::vector<double> finish(Comm& comm, Limbs& s); // collective: global limb sums, rebuilt
 } // namespace detail
 
@@ -144,13 +148,16 @@ std::vector<double> sums(Comm& comm, std::size_t nc, const Size& size, const Ter
     for (std::size_t c = 0; c < nc; ++c) {
         for (std::size_t i = 0, n = size(c); i < n; ++i) {
             const double a = magnitude(term(c, i));
-            if (a > s.mag[c]) s.mag[c] = a;
+            if (a > s.mag[c])
+                s.mag[c] = a;
         }
     }
     reduce_magnitudes(comm, s);
     for (std::size_t c = 0; c < nc; ++c) {
-        if (!(s.mag[c] > 0) || !std::isfinite(s.mag[c])) continue;
-        for (std::size_t i = 0, n = size(c); i < n; ++i) add_limbs(term(c, i), s.expo[c], &s.limbs[3 * c]);
+        if (!(s.mag[c] > 0) || !std::isfinite(s.mag[c]))
+            continue;
+        for (std::size_t i = 0, n = size(c); i < n; ++i)
+            add_limbs(term(c, i), s.expo[c], &s.limbs[3 * c]);
     }
     return finish(comm, s);
 }
@@ -158,7 +165,8 @@ std::vector<double> sums(Comm& comm, std::size_t nc, const Size& size, const Ter
 
 template <class Term>
 std::vector<double> reproducible_sums_of(Comm& comm, std::size_t nc, std::size_t n, Term&& term) {
-    return detail::sums(comm, nc, [n](std::size_t) { return n; }, term);
+    return detail::sums(
+        comm, nc, [n](std::size_t) { return n; }, term);
 }
 
 } // namespace dlsm::physics

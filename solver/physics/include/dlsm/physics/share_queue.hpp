@@ -27,9 +27,11 @@ public:
     // The next share for thread t of nt: its own from the front, else another thread's from the
     // back; false when no queue has one left.
     bool next(std::size_t t, std::size_t nt, std::uint64_t& share) {
-        if (take(queues_[t], true, share)) return true;
+        if (take(queues_[t], true, share))
+            return true;
         for (std::size_t k = 1; k < nt; ++k) {
-            if (take(queues_[(t + k) % nt], false, share)) return true;
+            if (take(queues_[(t + k) % nt], false, share))
+                return true;
         }
         return false;
     }
@@ -39,7 +41,8 @@ private:
         std::uint64_t cur = queue.load(std::memory_order_relaxed);
         for (;;) {
             const std::uint64_t lo = cur >> 32, hi = cur & 0xffffffffu;
-            if (lo >= hi) return false;
+            if (lo >= hi)
+                return false;
             const std::uint64_t next = front ? ((lo + 1) << 32 | hi) : (lo << 32 | (hi - 1));
             if (queue.compare_exchange_weak(cur, next, std::memory_order_relaxed)) {
                 share = front ? lo : hi - 1;

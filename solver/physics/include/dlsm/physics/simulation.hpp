@@ -81,9 +81,9 @@ struct HistoryRow {
 };
 
 struct TimeStepInfo {
-    double dt = 0;          // s: the step used
-    double critical = 0;    // s: the stability limit Δt_crit
-    std::string source;     // how Δt_crit was obtained
+    double dt = 0;       // s: the step used
+    double critical = 0; // s: the stability limit Δt_crit
+    std::string source;  // how Δt_crit was obtained
 };
 
 // Loops over fewer owned particles than this run on one thread: below it the cost of waking
@@ -105,7 +105,7 @@ void set_structured_kernels(bool on);
 // The default, "auto", is the best set this CPU runs; the DLSM_SIMD environment variable or this
 // call choose another (std::invalid_argument naming the choices if this CPU or build lacks it).
 void set_structured_simd(const std::string& name);
-std::string structured_simd();                       // the set in use ("none" if none)
+std::string structured_simd();                        // the set in use ("none" if none)
 std::vector<std::string> structured_simd_available(); // the sets this CPU runs, best first
 
 // What the set-up keeps beyond what the step needs.
@@ -185,8 +185,8 @@ public:
     Particles& particles() { return p_; } // tests: impose displacements (owned entries)
     const Bonds& bonds() const { return b_; }
     const Contacts& contacts() const { return c_; }
-    Contacts& contacts() { return c_; }   // checkpoint restore
-    Bonds& bonds() { return b_; }         // checkpoint restore
+    Contacts& contacts() { return c_; } // checkpoint restore
+    Bonds& bonds() { return b_; }       // checkpoint restore
     const std::vector<CompiledBoundary>& boundaries() const { return bcs_; }
     const ModelConfig& config() const { return config_; }
     const Halo& halo() const { return halo_; }
@@ -215,8 +215,7 @@ private:
     void compute_forces(bool record, bool linear);
     void strain_pass();
     Sym6 strain_of(std::size_t i) const; // owned i, current u (the general loop's bits)
-    template <bool kShear, bool kLean>
-    void bond_pass(bool record, bool linear);
+    template <bool kShear, bool kLean> void bond_pass(bool record, bool linear);
     bool lean_step(bool record, bool linear) const;
     void shear_force_pass(bool record);
     void external_forces(bool record);
@@ -243,7 +242,8 @@ private:
     // the particles they may serve, from each copy's vector entry and material; then the
     // partners' lattice offsets, resolve(i, k) giving copy k's partner) and the three passes
     // over those particles only.
-    void sc_setup(const PackedColumn<std::uint32_t>& dir_index, const PackedColumn<std::uint32_t>& copy_type);
+    void sc_setup(const PackedColumn<std::uint32_t>& dir_index,
+                  const PackedColumn<std::uint32_t>& copy_type);
     void sc_find_offsets(const std::function<std::int32_t(std::size_t, std::size_t)>& resolve);
     void sc_classify();
     // The pass's sweep (whole_spans: the regular-form bond pass's, structured.cpp), rebuilt
@@ -273,31 +273,32 @@ private:
     struct LsqBitsHash {
         std::size_t operator()(const std::array<std::uint64_t, 6>& b) const {
             std::uint64_t h = 0x9E3779B97F4A7C15ull;
-            for (std::uint64_t x : b) h = (h ^ x) * 0xBF58476D1CE4E5B9ull + (h >> 29);
+            for (std::uint64_t x : b)
+                h = (h ^ x) * 0xBF58476D1CE4E5B9ull + (h >> 29);
             return static_cast<std::size_t>(h ^ (h >> 32));
         }
     };
     std::unordered_map<std::array<std::uint64_t, 6>, std::uint32_t, LsqBitsHash> lsq_entries_;
     std::vector<std::uint8_t> lsq_dirty_;
-    std::vector<std::uint8_t> prescribed_;       // owned: 1 if a Fixed/Velocity boundary holds it
-    std::vector<std::int32_t> prescribed_list_;  // those particles, ascending
+    std::vector<std::uint8_t> prescribed_;      // owned: 1 if a Fixed/Velocity boundary holds it
+    std::vector<std::int32_t> prescribed_list_; // those particles, ascending
     std::vector<std::vector<std::int32_t>> probe_owner_; // per probe: {local index} or {}
     std::vector<std::int64_t> probe_gid_;
     Bounds bounds_;
     double spacing_ = 0;
     double ghost_width_ = 0;
     bool has_macro_ = false;
-    bool need_ghost_v_ = false; // friction needs the partners' velocities
-    bool threaded_ = true;      // OpenMP loops on (n_owned ≥ min_threaded_particles())
-    bool any_shear_law_ = false; // some material has a shear damage law (else D_s ≡ 0)
-    bool any_softening_ = false; // some normal law softens (else an intact bond has D_n = 0)
-    bool normal_only_ = false;  // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
+    bool need_ghost_v_ = false;   // friction needs the partners' velocities
+    bool threaded_ = true;        // OpenMP loops on (n_owned ≥ min_threaded_particles())
+    bool any_shear_law_ = false;  // some material has a shear damage law (else D_s ≡ 0)
+    bool any_softening_ = false;  // some normal law softens (else an intact bond has D_n = 0)
+    bool normal_only_ = false;    // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
     bool breaks_pending_ = false; // bond_pass marked bonds kBrokenNow since the last commit
     bool sc_on_ = false;          // some owned particle takes the structured kernels
     // Owned, per particle: 0 general loops; 1 its bonds are canonical SC-18 directions in
     // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
-    // all intact, partners at the offsets b_.lattice.off (vector kernel, several at a time); 3 all 18
-    // intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
+    // all intact, partners at the offsets b_.lattice.off (vector kernel, several at a time); 3 all
+    // 18 intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
     // intact at the offsets (masked vector kernel); 5 and 6 as 2 and 4 with the partners at the
     // other offset set sc_alt_off_ (the plane next to a cut, whose partners across it are
     // ghosts). Classes 2–6 also have a valid A⁻¹; 2, 3 and 5 are "regular" (all 18 intact).
@@ -315,14 +316,14 @@ private:
     bool skew_renumber_ = false;
     // (per particle, class ≥ 1: the bonded directions and the bond material are b_.lattice's
     // mask and type; the partners' local offsets b_.lattice.off)
-    std::array<BondGeometry, 18> sc_geom_{}; // canonical d = a·s and n = d/|d|
-    std::array<double, 54> sc_d_{}, sc_n_{}; // the same d and n as plain [18][3] arrays
+    std::array<BondGeometry, 18> sc_geom_{};       // canonical d = a·s and n = d/|d|
+    std::array<double, 54> sc_d_{}, sc_n_{};       // the same d and n as plain [18][3] arrays
     std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // extremes of b_.lattice.off
     std::array<std::int64_t, 18> sc_alt_off_{};    // the other offset set (classes 5 and 6)
     std::int64_t sc_alt_min_ = 0, sc_alt_max_ = 0;
-    bool sc_alt_ = false;                          // sc_alt_off_ was found
-    bool sc_regular_ = false;                // b_.lattice.off was found (then rows at the
-                                             // offsets are lattice rows: Bonds)
+    bool sc_alt_ = false;     // sc_alt_off_ was found
+    bool sc_regular_ = false; // b_.lattice.off was found (then rows at the
+                              // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
     double runaway_energy_ = 0; // J (runaway_energy())
     std::int64_t step_ = 0;
@@ -338,10 +339,10 @@ private:
     };
     std::vector<ThreadSums> rec_sums_;
     ThreadSums& thread_sums(); // the calling thread's (inside a pass's parallel region or not)
-    std::vector<std::vector<double>> rec_reaction_;  // per boundary: fx fy fz terms
-    std::vector<std::vector<double>> rec_mean_u_;    // per boundary: ux uy uz terms
-    std::vector<double> rec_probe_;                  // per probe: u^n and v at t_n (6 each)
-    std::vector<Mat3> virial_;                        // owned, when measuring
+    std::vector<std::vector<double>> rec_reaction_; // per boundary: fx fy fz terms
+    std::vector<std::vector<double>> rec_mean_u_;   // per boundary: ux uy uz terms
+    std::vector<double> rec_probe_;                 // per probe: u^n and v at t_n (6 each)
+    std::vector<Mat3> virial_;                      // owned, when measuring
     bool measure_virial_ = false;
     Timers timers_;
 };

@@ -16,8 +16,8 @@
 #include <bit>
 #include <cstdint>
 #include <cstring>
-#include <type_traits>
 #include <span>
+#include <type_traits>
 #include <vector>
 
 #include "dlsm/common/model_config.hpp"
@@ -40,13 +40,13 @@ using Image = std::array<std::int8_t, 3>; // periodic image shift, in periods pe
 // An entry without a slot has K = 0. The step's passes rewrite S and K of every owned entry
 // before they are read (the bond pass, then the halo), so slots may be renumbered between steps.
 struct ShearWField {
-    std::vector<double> sym;   // S, component-major
-    std::size_t stride = 0;    // entries (owned + ghosts)
+    std::vector<double> sym; // S, component-major
+    std::size_t stride = 0;  // entries (owned + ghosts)
     std::size_t n_owned = 0;
-    std::vector<std::uint64_t> held;         // owned: bit i % 64 of word i / 64
-    std::vector<std::uint32_t> held_before;  // per word: held entries in the words before it
+    std::vector<std::uint64_t> held;        // owned: bit i % 64 of word i / 64
+    std::vector<std::uint32_t> held_before; // per word: held entries in the words before it
     std::size_t n_held = 0;
-    std::vector<double> skew;                // K, 3 per slot: n_held + ghosts slots
+    std::vector<double> skew; // K, 3 per slot: n_held + ghosts slots
 
     std::size_t size() const { return stride; }
     bool empty() const { return stride == 0; }
@@ -74,25 +74,30 @@ struct ShearWField {
     }
     // K of entry i (3 values), or nullptr: K = 0.
     const double* skew_of(std::size_t i) const {
-        if (i >= n_owned) return skew.data() + 3 * (n_held + (i - n_owned));
+        if (i >= n_owned)
+            return skew.data() + 3 * (n_held + (i - n_owned));
         const std::uint64_t word = held[i >> 6];
         const std::uint64_t bit = std::uint64_t(1) << (i & 63);
-        if ((word & bit) == 0) return nullptr;
-        return skew.data() + 3 * (held_before[i >> 6] + std::size_t(std::popcount(word & (bit - 1))));
+        if ((word & bit) == 0)
+            return nullptr;
+        return skew.data() +
+               3 * (held_before[i >> 6] + std::size_t(std::popcount(word & (bit - 1))));
     }
     double* skew_of(std::size_t i) {
         return const_cast<double*>(static_cast<const ShearWField*>(this)->skew_of(i));
     }
     Sym6 sym_of(std::size_t i) const {
         Sym6 s;
-        for (std::size_t c = 0; c < 6; ++c) s[c] = sym[c * stride + i];
+        for (std::size_t c = 0; c < 6; ++c)
+            s[c] = sym[c * stride + i];
         return s;
     }
     // Stores S and K of W; an owned entry without a slot keeps K = 0 (its A⁻¹ is isotropic, so
     // K is zero bit for bit: tests/solver/test_compact_storage.cpp).
     void set(std::size_t i, const Mat3& w) { set(i, sym_part(w), skew_part(w)); }
     void set(std::size_t i, const Sym6& s, const Vec3& k) {
-        for (std::size_t c = 0; c < 6; ++c) sym[c * stride + i] = s[c];
+        for (std::size_t c = 0; c < 6; ++c)
+            sym[c * stride + i] = s[c];
         set_skew(i, k);
     }
     // K of entry i alone (dropped without a slot).
@@ -116,8 +121,7 @@ struct ShearWField {
 // runs): then held once, not per entry. `values` empty ⇔ every entry is `uniform`; writing an
 // entry another value (other bits) expands it to per-entry values (once). T: trivially copyable,
 // compared by its bytes (so −0 and +0 differ).
-template <class T>
-struct UniformColumn {
+template <class T> struct UniformColumn {
     std::vector<T> values;
     T uniform{};
     std::size_t count = 0;
@@ -126,11 +130,10 @@ struct UniformColumn {
     bool empty() const { return count == 0; }
     bool is_uniform() const { return values.empty(); }
     T operator[](std::size_t i) const { return values.empty() ? uniform : values[i]; }
-    T max() const
-        requires std::is_arithmetic_v<T>
-    {
+    T max() const requires std::is_arithmetic_v<T> {
         T m = count > 0 ? (*this)[0] : T{};
-        for (T x : values) m = x > m ? x : m;
+        for (T x : values)
+            m = x > m ? x : m;
         return m;
     }
     // Takes v over: one value if every entry has the same bits.
@@ -138,7 +141,8 @@ struct UniformColumn {
         count = v.size();
         uniform = count > 0 ? v[0] : T{};
         bool same = true;
-        for (const T& x : v) same = same && same_bits(x, uniform);
+        for (const T& x : v)
+            same = same && same_bits(x, uniform);
         if (same) {
             std::vector<T>().swap(values);
         } else {
@@ -148,7 +152,8 @@ struct UniformColumn {
     // n entries; new ones are x.
     void resize(std::size_t n, T x) {
         if (values.empty()) {
-            if (count == 0) uniform = x;
+            if (count == 0)
+                uniform = x;
             if (n <= count || same_bits(x, uniform)) {
                 count = n;
                 return;
@@ -160,14 +165,16 @@ struct UniformColumn {
     }
     void set(std::size_t i, T x) {
         if (values.empty()) {
-            if (same_bits(x, uniform)) return;
+            if (same_bits(x, uniform))
+                return;
             values.assign(count, uniform);
         }
         values[i] = x;
     }
     // Entries [first, first + out.size()).
     void copy_rows(std::size_t first, std::span<T> out) const {
-        for (std::size_t k = 0; k < out.size(); ++k) out[k] = (*this)[first + k];
+        for (std::size_t k = 0; k < out.size(); ++k)
+            out[k] = (*this)[first + k];
     }
 
 private:
@@ -180,28 +187,28 @@ struct Particles {
 
     // Owned + ghost ------------------------------------------------------------------------
     std::vector<std::int64_t> gid;
-    std::vector<Vec3> x0;          // m: reference position; ghosts: of this image (shifted);
-                                   // empty if the set-up was told not to keep it (SetupOptions)
-    UniformColumn<Image> image;    // periodic image of the copy (0 for owned particles)
+    std::vector<Vec3> x0;       // m: reference position; ghosts: of this image (shifted);
+                                // empty if the set-up was told not to keep it (SetupOptions)
+    UniformColumn<Image> image; // periodic image of the copy (0 for owned particles)
     UniformColumn<std::int32_t> material;
-    ScalarField radius;            // m: contact radius
-    std::vector<Vec3> u;           // m: displacement at t          (ghosts: forwarded)
-    std::vector<Sym6> strain;      // 1: least-squares strain at t  (ghosts: forwarded)
-    ShearWField shear_w;           // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
-                                   // allocated only if uses_shear_w)
-    bool uses_shear_w = false;     // the energy shear form runs with some k_s ≠ 0
-    std::vector<Vec3> v;           // m/s: velocity at t − Δt/2, leapfrog (ghosts: forwarded
-                                   // only when contacts need it)
+    ScalarField radius;        // m: contact radius
+    std::vector<Vec3> u;       // m: displacement at t          (ghosts: forwarded)
+    std::vector<Sym6> strain;  // 1: least-squares strain at t  (ghosts: forwarded)
+    ShearWField shear_w;       // N/m: W = τ A⁻¹ of the energy shear form (ghosts: forwarded;
+                               // allocated only if uses_shear_w)
+    bool uses_shear_w = false; // the energy shear form runs with some k_s ≠ 0
+    std::vector<Vec3> v;       // m/s: velocity at t − Δt/2, leapfrog (ghosts: forwarded
+                               // only when contacts need it)
 
     // Owned only ---------------------------------------------------------------------------
-    std::vector<Vec3> f;           // N: total force at t
-    ScalarField mass;              // kg
-    ScalarField volume;            // m^3
+    std::vector<Vec3> f; // N: total force at t
+    ScalarField mass;    // kg
+    ScalarField volume;  // m^3
     // Inverse least-squares matrices (Σ x⊗x over intact bonds)⁻¹ (1/m^2), shared: A⁻¹ depends
     // only on a particle's intact bond vectors, so identical neighbourhoods (every interior
     // particle of a lattice) hold one entry. Entry 0 is "no valid inverse" (fewer than three
     // non-coplanar intact bonds; zeros). Entries are never removed.
-    std::vector<std::uint32_t> lsq;   // owned: entry of a_inv_table
+    std::vector<std::uint32_t> lsq; // owned: entry of a_inv_table
     std::vector<Sym6> a_inv_table;
     bool lsq_ok(std::size_t i) const { return lsq[i] != 0; }
     const Sym6& a_inv(std::size_t i) const { return a_inv_table[lsq[i]]; }
@@ -212,18 +219,18 @@ struct Particles {
 
 // Per-bond-material micro parameters, derived once at set-up (micro_params.hpp).
 struct BondParams {
-    double kn = 0;             // N/m: normal spring stiffness
-    double ks = 0;             // N/m: shear spring stiffness (may be < 0 for 0.25 < ν)
-    DamageEvaluator normal;    // normal law (deformation: u_n, tension only)
-    DamageEvaluator shear;     // shear law (deformation: |û_s|); elastic if none
+    double kn = 0;          // N/m: normal spring stiffness
+    double ks = 0;          // N/m: shear spring stiffness (may be < 0 for 0.25 < ν)
+    DamageEvaluator normal; // normal law (deformation: u_n, tension only)
+    DamageEvaluator shear;  // shear law (deformation: |û_s|); elastic if none
     bool has_shear_law = false;
-    double friction = 0;       // Coulomb coefficient of the contact this bond becomes
+    double friction = 0; // Coulomb coefficient of the contact this bond becomes
 };
 
 enum BondState : std::uint8_t {
-    kIntact = 0,      // springs act; in the least-squares sets of both particles
-    kBrokenNow = 1,   // broke this step: springs off, still in the LS sets until the step ends
-    kBroken = 2,      // springs off, out of the LS sets; a contact if contacts are enabled
+    kIntact = 0,    // springs act; in the least-squares sets of both particles
+    kBrokenNow = 1, // broke this step: springs off, still in the LS sets until the step ends
+    kBroken = 2,    // springs off, out of the LS sets; a contact if contacts are enabled
 };
 
 // Reference geometry of one distinct bond vector: d and its unit vector n = (1/|d|) d, computed
@@ -239,8 +246,8 @@ struct BondGeometry {
 // the step needs no square root or division per bond. A random packing has about one entry per
 // copy (52 bytes per copy then instead of 24).
 struct BondVectors {
-    std::vector<std::uint32_t> index;  // per bond copy of an explicit row: entry in `table`
-    std::vector<BondGeometry> table;   // distinct vectors, in order of first appearance
+    std::vector<std::uint32_t> index; // per bond copy of an explicit row: entry in `table`
+    std::vector<BondGeometry> table;  // distinct vectors, in order of first appearance
 };
 
 // Bond copies of the owned particles in CSR form: particle i owns copies [offset[i], offset[i+1]),
@@ -258,26 +265,27 @@ struct BondVectors {
 struct Bonds {
     static constexpr std::uint32_t kLatticeRow = 0xFFFFFFFFu;
 
-    std::vector<std::uint32_t> offset;   // n_owned + 1
-    UniformColumn<std::uint32_t> xrow;   // owned: first explicit entry, or kLatticeRow (may be empty;
-                                         // one value for a block of lattice rows)
-    std::vector<std::int32_t> partner;   // explicit rows: local index of the other end (owned or ghost)
-    BondVectors d;                       // m: reference vector from the owner to the partner
-                                         // (index: explicit rows; table: every row's vectors)
-    std::vector<std::uint16_t> type;     // explicit rows: index into params
+    std::vector<std::uint32_t> offset; // n_owned + 1
+    UniformColumn<std::uint32_t> xrow; // owned: first explicit entry, or kLatticeRow (may be empty;
+                                       // one value for a block of lattice rows)
+    std::vector<std::int32_t>
+        partner;                     // explicit rows: local index of the other end (owned or ghost)
+    BondVectors d;                   // m: reference vector from the owner to the partner
+                                     // (index: explicit rows; table: every row's vectors)
+    std::vector<std::uint16_t> type; // explicit rows: index into params
     struct Lattice {
         std::array<std::int64_t, 18> off{};    // partner local index − own, per direction K
         std::array<std::uint32_t, 18> entry{}; // d.table entry of direction K
         std::vector<std::uint32_t> mask;       // owned (structured rows): bit K set if bonded
         std::vector<std::uint16_t> type;       // owned (structured rows): the row's material
     } lattice;
-    std::vector<std::uint8_t> state;     // BondState
-    std::vector<double> damage_n;        // normal-spring damage D, never decreases (empty: no
-                                         // law softens, an intact bond has D = 0)
-    std::vector<double> damage_s;        // shear-spring damage D_s, never decreases (empty: no
-                                         // shear law anywhere, D_s ≡ 0)
-    std::vector<Vec3> macro_du;          // m: macro-strain displacement jump (periodic); may be empty
-    std::vector<Vec3> slip;              // m: tangential contact spring of broken bonds; may be empty
+    std::vector<std::uint8_t> state; // BondState
+    std::vector<double> damage_n;    // normal-spring damage D, never decreases (empty: no
+                                     // law softens, an intact bond has D = 0)
+    std::vector<double> damage_s;    // shear-spring damage D_s, never decreases (empty: no
+                                     // shear law anywhere, D_s ≡ 0)
+    std::vector<Vec3> macro_du;      // m: macro-strain displacement jump (periodic); may be empty
+    std::vector<Vec3> slip;          // m: tangential contact spring of broken bonds; may be empty
     std::vector<BondParams> params;
 
     std::size_t size() const { return offset.empty() ? 0 : offset.back(); }
@@ -296,9 +304,12 @@ struct Bonds {
     };
     bool lattice_row(std::size_t i) const { return !xrow.empty() && xrow[i] == kLatticeRow; }
     Row row(std::size_t i, RowScratch& scratch) const {
-        if (xrow.empty()) return {partner.data() + offset[i], d.index.data() + offset[i], type.data() + offset[i]};
+        if (xrow.empty())
+            return {partner.data() + offset[i], d.index.data() + offset[i],
+                    type.data() + offset[i]};
         const std::uint32_t x = xrow[i];
-        if (x != kLatticeRow) return {partner.data() + x, d.index.data() + x, type.data() + x};
+        if (x != kLatticeRow)
+            return {partner.data() + x, d.index.data() + x, type.data() + x};
         std::uint32_t m = lattice.mask[i];
         for (std::size_t s = 0; m != 0; ++s, m &= m - 1) {
             const int k = __builtin_ctz(m);
@@ -314,13 +325,13 @@ struct Bonds {
 // each owned particle keeps its own copy of each contact, sorted by partner global id (and
 // image), and only writes its own force.
 struct Contacts {
-    std::vector<std::uint32_t> offset;   // n_owned + 1
-    std::vector<std::int32_t> partner;   // local index
+    std::vector<std::uint32_t> offset; // n_owned + 1
+    std::vector<std::int32_t> partner; // local index
     std::vector<std::int64_t> partner_gid;
     std::vector<Image> partner_image;
-    std::vector<Vec3> slip;              // m: tangential spring (friction only)
-    std::vector<Vec3> u_at_build;        // m: owned displacements at the last search (n_owned)
-    std::int64_t built_step = -1;        // step of the last search; −1: never
+    std::vector<Vec3> slip;       // m: tangential spring (friction only)
+    std::vector<Vec3> u_at_build; // m: owned displacements at the last search (n_owned)
+    std::int64_t built_step = -1; // step of the last search; −1: never
 
     std::size_t size() const { return partner.size(); }
 };
