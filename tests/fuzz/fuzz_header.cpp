@@ -101,20 +101,11 @@ void read_all(const json& header, bool allow_unknown) {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    if (size > kMaxHeaderBytes)
+    // Parsed as decode() parses frame 2.
+    const auto parsed = dlsm::fuzz::parse_header_json(data, size);
+    if (!parsed)
         return 0;
-    // Parsed as decode() parses frame 2: nesting bounded by kMaxJsonDepth.
-    bool too_deep = false;
-    const json header = json::parse(
-        dlsm::fuzz::as_text(data, size),
-        [&too_deep](int depth, json::parse_event_t, json&) {
-            if (depth > kMaxJsonDepth)
-                too_deep = true;
-            return !too_deep;
-        },
-        false);
-    if (too_deep || header.is_discarded())
-        return 0;
+    const json& header = *parsed;
     (void)request_id_of(header);
     read_all(header, false);
     read_all(header, true);

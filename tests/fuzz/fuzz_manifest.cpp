@@ -65,19 +65,11 @@ void check_accepted(const std::vector<FileEntry>& files) {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    if (size > kMaxHeaderBytes)
+    // Parsed as decode() parses frame 2.
+    const auto parsed = dlsm::fuzz::parse_header_json(data, size);
+    if (!parsed)
         return 0;
-    bool too_deep = false;
-    const json manifest = json::parse(
-        dlsm::fuzz::as_text(data, size),
-        [&too_deep](int depth, json::parse_event_t, json&) {
-            if (depth > kMaxJsonDepth)
-                too_deep = true;
-            return !too_deep;
-        },
-        false);
-    if (too_deep || manifest.is_discarded())
-        return 0;
+    const json& manifest = *parsed;
     for (const bool strict : {true, false}) {
         try {
             check_accepted(parse_manifest(manifest, "header.files", kMaxManifestFiles, strict));

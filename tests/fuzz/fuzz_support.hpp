@@ -6,9 +6,14 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "dlsm/common/protocol.hpp"
 
 namespace dlsm::fuzz {
 
@@ -49,5 +54,24 @@ inline std::string_view as_text(const std::uint8_t* data, std::size_t size) {
 // (a valid upload name, up to kMaxNameBytes = 1024, may be quoted whole),
 // so that the error reply of any refused request fits in a header (kMaxHeaderBytes) with room.
 inline constexpr std::size_t kMaxErrorMessageBytes = 2048;
+
+// The input parsed as decode() parses a header frame: at most kMaxHeaderBytes, nesting at most
+// kMaxJsonDepth; nullopt when it is not such a JSON text.
+inline std::optional<nlohmann::json> parse_header_json(const std::uint8_t* data, std::size_t size) {
+    if (size > protocol::kMaxHeaderBytes)
+        return std::nullopt;
+    bool too_deep = false;
+    nlohmann::json j = nlohmann::json::parse(
+        as_text(data, size),
+        [&too_deep](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
+            if (depth > protocol::kMaxJsonDepth)
+                too_deep = true;
+            return !too_deep;
+        },
+        false);
+    if (too_deep || j.is_discarded())
+        return std::nullopt;
+    return j;
+}
 
 } // namespace dlsm::fuzz
