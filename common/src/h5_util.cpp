@@ -175,8 +175,8 @@ void sync_path(const fs::path& path, bool directory) {
 
 // Refuses to traverse any external link: whatever the path, no object of another file is
 // opened through a file we read (an external link reached through a soft link included).
-herr_t refuse_external_link(const char*, const char*, const char*, const char*, unsigned*, hid_t,
-                            void*) {
+herr_t deny_external_traversal(const char*, const char*, const char*, const char*, unsigned*, hid_t,
+                               void*) {
     return -1;
 }
 
@@ -185,7 +185,7 @@ herr_t refuse_external_link(const char*, const char*, const char*, const char*, 
 hid_t no_external_links(hid_t cls) {
     const auto make = [](hid_t c) {
         const hid_t plist = H5Pcreate(c);
-        if (plist < 0 || H5Pset_elink_cb(plist, refuse_external_link, nullptr) < 0) {
+        if (plist < 0 || H5Pset_elink_cb(plist, deny_external_traversal, nullptr) < 0) {
             throw Error(ErrorCode::Internal, "h5: cannot create an access property list");
         }
         return plist;
@@ -198,6 +198,16 @@ hid_t no_external_links(hid_t cls) {
     if (cls == H5P_DATASET_ACCESS)
         return dataset;
     return link;
+}
+
+// Refuses link `name` of `group` when it is an external link, with a message naming `what`
+// (the access lists above refuse any traversal anyway; this names the link itself).
+void refuse_external_link(const Group& group, const std::string& name, const std::string& what) {
+    H5L_info_t link{};
+    if (H5Lget_info(group.id(), name.c_str(), &link, H5P_DEFAULT) < 0)
+        group.fail("cannot inspect " + what + ": " + last_error());
+    if (link.type == H5L_TYPE_EXTERNAL)
+        group.fail(what + " is an external link (refused)");
 }
 
 // The filters HDF5 itself implements; any other (user-defined, id >= 256) would be loaded as
@@ -413,11 +423,7 @@ Group open_group(const Group& parent, const std::string& name) {
     const std::string path = parent.path_of(name);
     if (!has_link(parent, name))
         parent.fail("missing group " + path);
-    H5L_info_t link{};
-    if (H5Lget_info(parent.id(), name.c_str(), &link, H5P_DEFAULT) < 0)
-        parent.fail("cannot inspect group " + path + ": " + last_error());
-    if (link.type == H5L_TYPE_EXTERNAL)
-        parent.fail("group " + path + " is an external link (refused)");
+    refuse_external_link(parent, name, "group " + path);
     ObjectHandle object(H5Oopen(parent.id(), name.c_str(), no_external_links(H5P_LINK_ACCESS)));
     if (!object.valid())
         parent.fail("cannot open group " + path + ": " + last_error());
@@ -528,12 +534,7 @@ DatasetReader::DatasetReader(const Group& group, const std::string& name, Elemen
     if (!has_link(group, name))
         group.fail("missing " + what);
 
-    H5L_info_t link{};
-    if (H5Lget_info(group.id(), name.c_str(), &link, H5P_DEFAULT) < 0) {
-        group.fail("cannot inspect " + what + ": " + last_error());
-    }
-    if (link.type == H5L_TYPE_EXTERNAL)
-        group.fail(what + " is an external link (refused)");
+    refuse_external_link(group, name, what);
     {
         ObjectHandle object(H5Oopen(group.id(), name.c_str(), no_external_links(H5P_LINK_ACCESS)));
         if (!object.valid())

@@ -464,7 +464,10 @@ void Server::start_validation(JobEntry& e) {
     if (e.validating)
         return;
     e.validating = true;
-    validator_->submit(e.job.id, store_.input_dir(e.job.id));
+    std::uintmax_t bytes = 0;
+    for (const auto& f : e.job.files)
+        bytes += std::uintmax_t(f.size); // each in [0, 2^50], checked at submit
+    validator_->submit(e.job.id, store_.input_dir(e.job.id), bytes);
 }
 
 void Server::validation_done(JobEntry& e, bool valid, const std::string& message) {

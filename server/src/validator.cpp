@@ -34,23 +34,6 @@ std::int64_t ValidationDeadline::for_bytes(std::uintmax_t bytes) const {
     return std::min<std::int64_t>(base_ms + std::int64_t(extra), max_ms);
 }
 
-namespace {
-// Bytes of the regular files under `dir` (links not followed); what is unreadable counts 0.
-std::uintmax_t folder_bytes(const fs::path& dir) {
-    std::uintmax_t total = 0;
-    std::error_code ec;
-    for (fs::recursive_directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
-        std::error_code size_ec;
-        if (it->is_regular_file(size_ec) && !it->is_symlink(size_ec)) {
-            const auto n = it->file_size(size_ec);
-            if (!size_ec)
-                total += n;
-        }
-    }
-    return total;
-}
-} // namespace
-
 Validator::~Validator() {
     stop_helper();
 }
@@ -132,15 +115,15 @@ void Validator::send_next() {
         }
     }
     busy_ = true;
-    timeout_ms_ = deadline_.for_bytes(folder_bytes(queue_.front().dir));
+    timeout_ms_ = deadline_.for_bytes(queue_.front().bytes);
     started_ms_ = unix_ms();
 }
 
-void Validator::submit(const std::string& job, const fs::path& dir) {
+void Validator::submit(const std::string& job, const fs::path& dir, std::uintmax_t bytes) {
     if (pending(job))
         return;
     forgotten_.erase(std::remove(forgotten_.begin(), forgotten_.end(), job), forgotten_.end());
-    queue_.push_back({job, dir});
+    queue_.push_back({job, dir, bytes});
     send_next();
 }
 

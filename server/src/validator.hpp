@@ -43,7 +43,8 @@ public:
     ~Validator();
 
     // Queues `dir` of `job` (started at once when nothing else is being checked).
-    void submit(const std::string& job, const std::filesystem::path& dir);
+    // `bytes`: the model's size (its manifest's), which sets the deadline.
+    void submit(const std::string& job, const std::filesystem::path& dir, std::uintmax_t bytes);
     // Forgets a job (cancelled, closed): its result, if any, is dropped.
     void forget(const std::string& job);
     bool pending(const std::string& job) const;
@@ -64,6 +65,7 @@ private:
     struct Item {
         std::string job;
         std::filesystem::path dir;
+        std::uintmax_t bytes = 0;
     };
     void start_helper();
     void stop_helper();
