@@ -13,9 +13,9 @@ endif()
 option(DLSM_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(DLSM_BUILD_TESTS "Build the test suite" ON)
 option(DLSM_NATIVE "Optimise for this machine's CPU (benchmarks only; results stay deterministic per binary)" OFF)
-# The libFuzzer build (tests/fuzz, docs/FUZZING.md, preset "fuzz"): clang++ only, dlsm_common
+# The libFuzzer build (tests/fuzz, docs/FUZZING.md, preset "fuzz"): clang++ only, the libraries of common/
 # and the fuzz targets alone, every object built with ASan + UBSan and fuzzer coverage.
-option(DLSM_FUZZ "Build only dlsm_common and the libFuzzer targets of tests/fuzz (clang++)" OFF)
+option(DLSM_FUZZ "Build only the libraries of common/ and the libFuzzer targets of tests/fuzz (clang++)" OFF)
 
 # Warnings everywhere; floating-point contraction off so that a kernel gives the same bits
 # whatever the compiler decides to fuse (the determinism contract of docs/ARCHITECTURE.md).

@@ -31,7 +31,7 @@ add_library(dlsm_client STATIC
 )
 target_include_directories(dlsm_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_client
-  PUBLIC dlsm_common CLI11::CLI11 fmt::fmt spdlog::spdlog
+  PUBLIC dlsm_collector dlsm_protocol CLI11::CLI11 fmt::fmt spdlog::spdlog
   # dlsm_physics: `dlsm validate` runs the solver's set-up checks (physics::preflight)
   PRIVATE dlsm_physics PNG::PNG cppzmq ssh)
 target_compile_definitions(dlsm_client PRIVATE DLSM_VERSION="${PROJECT_VERSION}")

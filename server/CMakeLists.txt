@@ -7,7 +7,7 @@ find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (+ libzmq3-dev)
 # (dlsm-shepherd starts fast: it is exec'ed for every job).
 add_library(dlsm_shepherd_core STATIC src/posix_util.cpp src/shepherd.cpp)
 target_include_directories(dlsm_shepherd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src
-                           ${PROJECT_SOURCE_DIR}/common/include)
+                           ${PROJECT_SOURCE_DIR}/common/base/include)
 target_link_libraries(dlsm_shepherd_core PUBLIC nlohmann_json::nlohmann_json)
 add_executable(dlsm-shepherd app/shepherd_main.cpp)
 target_link_libraries(dlsm-shepherd PRIVATE dlsm_shepherd_core)
@@ -27,7 +27,7 @@ add_library(dlsm_server STATIC
 )
 target_include_directories(dlsm_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_server
-  PUBLIC dlsm_shepherd_core dlsm_common cppzmq spdlog::spdlog fmt::fmt Threads::Threads)
+  PUBLIC dlsm_shepherd_core dlsm_protocol dlsm_results cppzmq spdlog::spdlog fmt::fmt Threads::Threads)
 target_compile_definitions(dlsm_server PRIVATE DLSM_VERSION="${PROJECT_VERSION}")
 
 add_executable(dlsmd app/dlsmd_main.cpp)

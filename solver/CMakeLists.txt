@@ -31,7 +31,7 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   endif()
 endif()
 target_include_directories(dlsm_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/physics/include)
-target_link_libraries(dlsm_physics PUBLIC dlsm_common OpenMP::OpenMP_CXX)
+target_link_libraries(dlsm_physics PUBLIC dlsm_model OpenMP::OpenMP_CXX)
 # GCC's straight-line (SLP) vectoriser packs the per-particle accumulators of the bond loops
 # (force, τ, virial) into vectors kept in stack memory, so every bond waits on a load-add-store
 # chain; without it they stay in registers (same operations per value: same bits).

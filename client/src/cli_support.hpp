@@ -12,7 +12,7 @@
 
 #include <CLI/CLI.hpp>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::client {
 

@@ -15,9 +15,9 @@
 
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/model_data.hpp"
-#include "dlsm/common/protocol_job.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/model/model_data.hpp"
+#include "dlsm/protocol/protocol_job.hpp"
 #include "job_connection.hpp"
 #include "job_util.hpp"
 

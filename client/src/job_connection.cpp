@@ -17,7 +17,7 @@
 #include <CLI/CLI.hpp>
 #include <zmq_addon.hpp>
 
-#include "dlsm/common/curve_keys.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 #include "job_keys.hpp"
 #include "job_process.hpp"
 #include "ssh_tunnel.hpp"

@@ -16,7 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_support.hpp"
-#include "dlsm/common/protocol.hpp"
+#include "dlsm/protocol/protocol.hpp"
 #include "ssh_session.hpp"
 
 #include <zmq.hpp>

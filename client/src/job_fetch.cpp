@@ -32,12 +32,12 @@
 
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/collector.hpp"
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/protocol_job.hpp"
-#include "dlsm/common/protocol_names.hpp"
-#include "dlsm/common/protocol_transfer.hpp"
-#include "dlsm/common/result_files.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/collector/collector.hpp"
+#include "dlsm/protocol/protocol_job.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
+#include "dlsm/protocol/protocol_transfer.hpp"
+#include "dlsm/results/result_files.hpp"
 #include "job_connection.hpp"
 #include "job_util.hpp"
 

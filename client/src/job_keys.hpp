@@ -10,7 +10,7 @@
 #include <optional>
 #include <string>
 
-#include "dlsm/common/curve_keys.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 
 namespace CLI {
 class App;

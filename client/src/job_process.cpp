@@ -10,7 +10,7 @@
 #include <cstdlib>
 #include <cstring>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 extern char** environ;
 

@@ -12,7 +12,7 @@
 
 #include <fmt/format.h>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::client {
 

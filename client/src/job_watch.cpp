@@ -11,7 +11,7 @@
 
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/protocol_job.hpp"
+#include "dlsm/protocol/protocol_job.hpp"
 #include "job_connection.hpp"
 #include "job_progress.hpp"
 #include "job_util.hpp"

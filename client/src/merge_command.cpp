@@ -9,7 +9,7 @@
 
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/collector.hpp"
+#include "dlsm/collector/collector.hpp"
 
 namespace dlsm::client {
 

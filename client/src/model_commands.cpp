@@ -18,7 +18,7 @@
 #include "builders/uniaxial_image.hpp"
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/model/model_data.hpp"
 
 namespace dlsm::client {
 

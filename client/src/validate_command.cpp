@@ -12,7 +12,7 @@
 #include "builders/common.hpp"
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/model/model_data.hpp"
 #include "dlsm/physics/preflight.hpp"
 
 namespace dlsm::client {

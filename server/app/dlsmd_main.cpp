@@ -34,10 +34,10 @@
 #include <spdlog/spdlog.h>
 
 #include "auth.hpp"
-#include "dlsm/common/curve_keys.hpp"
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/model_data.hpp"
 #include "dlsm/physics/preflight.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 #include "server.hpp"

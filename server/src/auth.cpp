@@ -8,8 +8,8 @@
 #include <spdlog/spdlog.h>
 #include <zmq_addon.hpp>
 
-#include "dlsm/common/curve_keys.hpp"
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 
 namespace dlsm::server {
 

@@ -5,10 +5,10 @@
 
 #include <system_error>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/protocol.hpp"
-#include "dlsm/common/protocol_names.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/protocol/protocol.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
 #include "posix_util.hpp"
 
 namespace dlsm::server {

@@ -21,8 +21,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/protocol_job.hpp"
-#include "dlsm/common/protocol_transfer.hpp"
+#include "dlsm/protocol/protocol_job.hpp"
+#include "dlsm/protocol/protocol_transfer.hpp"
 
 namespace dlsm::server {
 

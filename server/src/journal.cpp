@@ -9,7 +9,7 @@
 #include <cerrno>
 #include <cstring>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::server {
 

@@ -9,7 +9,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 #include "spawn.hpp"

@@ -18,7 +18,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::server {
 

@@ -20,9 +20,9 @@
 
 #include <spdlog/spdlog.h>
 
-#include "dlsm/common/curve_keys.hpp"
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/protocol_names.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
 
 namespace dlsm::server {
 

@@ -24,7 +24,7 @@
 #include <zmq.hpp>
 
 #include "auth.hpp"
-#include "dlsm/common/protocol.hpp"
+#include "dlsm/protocol/protocol.hpp"
 #include "job_store.hpp"
 #include "journal.hpp"
 #include "launcher.hpp"

@@ -13,10 +13,10 @@
 
 #include <spdlog/spdlog.h>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/protocol_names.hpp"
-#include "dlsm/common/result_files.hpp"
-#include "dlsm/common/solver_exit.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/base/solver_exit.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
+#include "dlsm/results/result_files.hpp"
 #include "server_impl.hpp"
 #include "spawn.hpp"
 

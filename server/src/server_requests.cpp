@@ -11,8 +11,8 @@
 
 #include <spdlog/spdlog.h>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/protocol_names.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
 #include "server_impl.hpp"
 
 #ifndef DLSM_VERSION

@@ -11,7 +11,7 @@
 #include <cstring>
 #include <map>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "posix_util.hpp"
 
 extern char** environ;

@@ -9,8 +9,8 @@
 #include <cstring>
 #include <system_error>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/protocol.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/protocol/protocol.hpp"
 
 namespace dlsm::server {
 

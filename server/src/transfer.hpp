@@ -17,8 +17,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/protocol_transfer.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/protocol/protocol_transfer.hpp"
 #include "posix_util.hpp"
 
 namespace dlsm::server {

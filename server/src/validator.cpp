@@ -14,7 +14,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 extern char** environ;
 

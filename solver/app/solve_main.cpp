@@ -10,8 +10,8 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/solver_exit.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/base/solver_exit.hpp"
 #include "dlsm/driver/solve.hpp"
 #include "dlsm/parallel/mpi_comm.hpp"
 #include "dlsm/physics/simulation.hpp"

@@ -19,7 +19,7 @@
 #include "builders/uniaxial_image.hpp"
 #include "cli_support.hpp"
 #include "commands.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/model/model_data.hpp"
 
 namespace fs = std::filesystem;
 using namespace dlsm;

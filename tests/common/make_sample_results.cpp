@@ -9,8 +9,8 @@
 #include <fstream>
 #include <string>
 
-#include "dlsm/common/collector.hpp"
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/collector/collector.hpp"
 #include "sample_results.hpp"
 
 namespace fs = std::filesystem;

@@ -17,8 +17,9 @@
 #include <string>
 #include <vector>
 
-#include "dlsm/common/model_config.hpp"
-#include "dlsm/common/result_files.hpp"
+#include "dlsm/base/atomic_file.hpp"
+#include "dlsm/model/model_config.hpp"
+#include "dlsm/results/result_files.hpp"
 
 namespace dlsm::sample {
 

@@ -6,8 +6,8 @@
 #include <numeric>
 
 #include "../support/temp_dir.hpp"
-#include "dlsm/common/checkpoint.hpp"
-#include "dlsm/common/partition.hpp"
+#include "dlsm/model/partition.hpp"
+#include "dlsm/results/checkpoint.hpp"
 
 namespace {
 

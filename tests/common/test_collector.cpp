@@ -22,9 +22,9 @@
 
 #include "../support/expect_error.hpp"
 #include "../support/temp_dir.hpp"
-#include "dlsm/common/collector.hpp"
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/result_files.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/collector/collector.hpp"
+#include "dlsm/results/result_files.hpp"
 #include "sample_results.hpp"
 
 namespace fs = std::filesystem;

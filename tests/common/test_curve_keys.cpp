@@ -6,8 +6,8 @@
 #include <catch2/catch.hpp>
 
 #include "../support/temp_dir.hpp"
-#include "dlsm/common/curve_keys.hpp"
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 
 using dlsm::KeyEntry;
 

@@ -13,8 +13,8 @@
 
 #include <catch2/catch.hpp>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/lattice.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/lattice.hpp"
 
 using dlsm::build_lattice;
 using dlsm::LatticeSpec;

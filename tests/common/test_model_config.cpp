@@ -12,8 +12,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/model_config.hpp"
 
 using Catch::Matchers::Contains;
 using nlohmann::json;

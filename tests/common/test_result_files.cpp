@@ -21,9 +21,10 @@
 #include "../support/expect_error.hpp"
 #include "../support/same_bits.hpp"
 #include "../support/temp_dir.hpp"
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/model_data.hpp"
-#include "dlsm/common/result_files.hpp"
+#include "dlsm/base/atomic_file.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/model_data.hpp"
+#include "dlsm/results/result_files.hpp"
 
 namespace fs = std::filesystem;
 using Catch::Matchers::Contains;

@@ -14,7 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "config_reader.hpp"
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "fuzz_support.hpp"
 
 namespace {

@@ -15,9 +15,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/protocol.hpp"
-#include "dlsm/common/protocol_job.hpp"
-#include "dlsm/common/protocol_names.hpp"
+#include "dlsm/protocol/protocol.hpp"
+#include "dlsm/protocol/protocol_job.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
 #include "fuzz_support.hpp"
 
 namespace {

@@ -15,9 +15,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/protocol.hpp"
-#include "dlsm/common/protocol_names.hpp"
-#include "dlsm/common/protocol_transfer.hpp"
+#include "dlsm/protocol/protocol.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
+#include "dlsm/protocol/protocol_transfer.hpp"
 #include "fuzz_support.hpp"
 
 namespace {

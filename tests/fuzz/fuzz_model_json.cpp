@@ -13,9 +13,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/model_config.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/model_config.hpp"
+#include "dlsm/model/model_data.hpp"
 #include "fuzz_support.hpp"
 
 namespace {

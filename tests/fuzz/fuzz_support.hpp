@@ -13,7 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/protocol.hpp"
+#include "dlsm/protocol/protocol.hpp"
 
 namespace dlsm::fuzz {
 

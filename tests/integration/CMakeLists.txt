@@ -6,7 +6,7 @@ find_package(cppzmq REQUIRED)
 # An integration test program: links what support.hpp needs and knows the three executables.
 function(dlsm_add_itest name source)
   add_executable(${name} ${source})
-  target_link_libraries(${name} PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+  target_link_libraries(${name} PRIVATE dlsm_client cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   add_dependencies(${name} dlsm dlsmd dlsm-solve)
   target_compile_definitions(${name} PRIVATE

@@ -33,10 +33,10 @@
 
 #include "../support/temp_dir.hpp"
 #include "builders/box.hpp"
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/model_data.hpp"
-#include "dlsm/common/protocol.hpp"
-#include "dlsm/common/protocol_names.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/model/model_data.hpp"
+#include "dlsm/protocol/protocol.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
 
 extern char** environ;
 

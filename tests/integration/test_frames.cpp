@@ -14,8 +14,8 @@
 
 #include <random>
 
-#include "dlsm/common/curve_keys.hpp"
-#include "dlsm/common/hash.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 #include "support.hpp"
 
 using namespace dlsm::itest;

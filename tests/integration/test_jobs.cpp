@@ -7,7 +7,7 @@
 
 #include <catch2/catch.hpp>
 
-#include "dlsm/common/curve_keys.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 #include "support.hpp"
 
 using namespace dlsm::itest;

@@ -2,7 +2,7 @@
 # host and user keys), dlsmd with CURVE, the real client. Each test case is its own ctest test.
 find_package(cppzmq REQUIRED)
 add_executable(test_remote test_remote.cpp)
-target_link_libraries(test_remote PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+target_link_libraries(test_remote PRIVATE dlsm_client cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
 target_include_directories(test_remote PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/tests/integration)
 add_dependencies(test_remote dlsm dlsmd dlsm-solve)
 target_compile_definitions(test_remote PRIVATE

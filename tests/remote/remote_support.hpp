@@ -9,7 +9,7 @@
 
 #include <set>
 
-#include "dlsm/common/curve_keys.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 #include "support.hpp"
 
 namespace dlsm::rtest {

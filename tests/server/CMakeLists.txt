@@ -6,7 +6,7 @@ set(DLSM_ITEST_DEFS
   DLSM_DAEMON_EXE="$<TARGET_FILE:dlsmd>"
   DLSM_SOLVER_EXE="$<TARGET_FILE:dlsm-solve>")
 
-dlsm_add_unit_test(test_protocol SOURCES test_protocol.cpp LIBS dlsm_common LABELS server)
+dlsm_add_unit_test(test_protocol SOURCES test_protocol.cpp LIBS dlsm_protocol LABELS server)
 
 dlsm_add_unit_test(test_server_store SOURCES test_store.cpp
                    LIBS dlsm_server dlsm_client cppzmq hdf5::hdf5 LABELS server)
@@ -15,7 +15,7 @@ target_compile_definitions(test_server_store PRIVATE ${DLSM_ITEST_DEFS})
 add_dependencies(test_server_store dlsmd)
 
 add_executable(test_bad_input test_bad_input.cpp)
-target_link_libraries(test_bad_input PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+target_link_libraries(test_bad_input PRIVATE dlsm_client cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
 target_include_directories(test_bad_input PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
 target_compile_definitions(test_bad_input PRIVATE ${DLSM_ITEST_DEFS}
                            DLSM_LIBHDF5_DEFECTS="${PROJECT_SOURCE_DIR}/tests/fuzz/libhdf5-defects")
@@ -27,7 +27,7 @@ set_tests_properties(test_bad_input PROPERTIES LABELS "integration;server" PROCE
 # Limits that protect the daemon (unread replies, jobs per user, descriptors, revoked keys):
 # one ctest test per tag, each with its own daemon.
 add_executable(test_limits test_limits.cpp)
-target_link_libraries(test_limits PRIVATE dlsm_client dlsm_common cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
+target_link_libraries(test_limits PRIVATE dlsm_client cppzmq hdf5::hdf5 dlsm_test_main Catch2::Catch2)
 target_include_directories(test_limits PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
 target_compile_definitions(test_limits PRIVATE ${DLSM_ITEST_DEFS})
 add_dependencies(test_limits dlsm dlsmd dlsm-solve)

@@ -10,8 +10,8 @@
 
 #include <limits>
 
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/protocol_names.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
 #include "support.hpp"
 
 using namespace dlsm::itest;

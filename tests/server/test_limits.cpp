@@ -13,8 +13,8 @@
 
 #include <catch2/catch.hpp>
 
-#include "dlsm/common/curve_keys.hpp"
-#include "dlsm/common/hash.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/protocol/curve_keys.hpp"
 #include "support.hpp"
 
 using namespace dlsm::itest;

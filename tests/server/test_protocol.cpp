@@ -3,10 +3,10 @@
 // window, the job state table and the solver command.
 #include <catch2/catch.hpp>
 
-#include "dlsm/common/protocol.hpp"
-#include "dlsm/common/protocol_job.hpp"
-#include "dlsm/common/protocol_names.hpp"
-#include "dlsm/common/protocol_transfer.hpp"
+#include "dlsm/protocol/protocol.hpp"
+#include "dlsm/protocol/protocol_job.hpp"
+#include "dlsm/protocol/protocol_names.hpp"
+#include "dlsm/protocol/protocol_transfer.hpp"
 
 using namespace dlsm::protocol;
 using nlohmann::json;

@@ -13,8 +13,8 @@
 
 #include <limits>
 
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/protocol.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/protocol/protocol.hpp"
 #include "job_store.hpp"
 #include "journal.hpp"
 #include "launcher.hpp"

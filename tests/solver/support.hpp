@@ -3,8 +3,8 @@
 
 #include <memory>
 
-#include "dlsm/common/lattice.hpp"
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/model/lattice.hpp"
+#include "dlsm/model/model_config.hpp"
 #include "dlsm/physics/local_model.hpp"
 #include "dlsm/physics/simulation.hpp"
 

@@ -8,7 +8,7 @@
 #include <cstdio>
 #include <random>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "dlsm/physics/micro_params.hpp"
 #include "support.hpp"
 

@@ -15,7 +15,7 @@
 
 #include <catch2/catch.hpp>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 #include "../support/same_bits.hpp"
 #include "support.hpp"

@@ -1,6 +1,6 @@
 find_program(DLSM_H5DIFF h5diff REQUIRED)
 add_executable(test_solve_cli test_solve_cli.cpp)
-target_link_libraries(test_solve_cli PRIVATE dlsm_common dlsm_test_main Catch2::Catch2)
+target_link_libraries(test_solve_cli PRIVATE dlsm_results dlsm_test_main Catch2::Catch2)
 add_dependencies(test_solve_cli dlsm-solve dlsm dlsmd)
 target_compile_definitions(test_solve_cli PRIVATE
   DLSM_SOLVE_EXE="$<TARGET_FILE:dlsm-solve>"

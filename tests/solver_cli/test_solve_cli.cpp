@@ -14,10 +14,10 @@
 #include <nlohmann/json.hpp>
 
 #include "../support/process.hpp"
-#include "dlsm/common/checkpoint.hpp"
-#include "dlsm/common/model_data.hpp"
-#include "dlsm/common/result_files.hpp"
-#include "dlsm/common/solver_exit.hpp"
+#include "dlsm/base/solver_exit.hpp"
+#include "dlsm/model/model_data.hpp"
+#include "dlsm/results/checkpoint.hpp"
+#include "dlsm/results/result_files.hpp"
 
 namespace fs = std::filesystem;
 using dlsm::test::Process;

@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 template <class F> std::string error_of(F&& f, dlsm::ErrorCode code) {
     try {

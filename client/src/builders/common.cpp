@@ -10,7 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::builders {
 

@@ -24,10 +24,10 @@
 #include <string>
 #include <vector>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/lattice.hpp"
-#include "dlsm/common/model_config.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/lattice.hpp"
+#include "dlsm/model/model_config.hpp"
+#include "dlsm/model/model_data.hpp"
 
 namespace dlsm::builders {
 

@@ -8,7 +8,7 @@
 
 #include <png.h>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::builders {
 

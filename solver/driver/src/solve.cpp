@@ -20,16 +20,16 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
-#include "dlsm/common/checkpoint.hpp"
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/hash.hpp"
-#include "dlsm/common/model_data.hpp"
-#include "dlsm/common/partition.hpp"
-#include "dlsm/common/result_files.hpp"
-#include "dlsm/common/solver_exit.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/base/hash.hpp"
+#include "dlsm/base/solver_exit.hpp"
+#include "dlsm/model/model_data.hpp"
+#include "dlsm/model/partition.hpp"
 #include "dlsm/physics/local_model.hpp"
 #include "dlsm/physics/preflight.hpp"
 #include "dlsm/physics/simulation.hpp"
+#include "dlsm/results/checkpoint.hpp"
+#include "dlsm/results/result_files.hpp"
 
 namespace dlsm::driver {
 

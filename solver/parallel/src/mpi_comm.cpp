@@ -2,7 +2,7 @@
 
 #include <climits>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::parallel {
 

@@ -1,6 +1,6 @@
 #include "dlsm/physics/comm.hpp"
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::physics {
 

@@ -4,7 +4,7 @@
 #include <cstring>
 #include <limits>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::physics {
 

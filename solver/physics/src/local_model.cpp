@@ -6,7 +6,7 @@
 #include <numeric>
 #include <unordered_map>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 
 namespace dlsm::physics {
 

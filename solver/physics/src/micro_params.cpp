@@ -3,8 +3,8 @@
 #include <cmath>
 #include <sstream>
 
-#include "dlsm/common/error.hpp"
-#include "dlsm/common/lattice.hpp"
+#include "dlsm/base/error.hpp"
+#include "dlsm/model/lattice.hpp"
 
 namespace dlsm::physics {
 

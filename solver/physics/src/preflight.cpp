@@ -2,7 +2,7 @@
 
 #include <sstream>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "dlsm/physics/comm.hpp"
 #include "dlsm/physics/local_model.hpp"
 

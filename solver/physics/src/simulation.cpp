@@ -17,7 +17,7 @@
 #include <omp.h>
 #endif
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "dlsm/physics/micro_params.hpp"
 #include "dlsm/physics/reduce.hpp"
 

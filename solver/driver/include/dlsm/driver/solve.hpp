@@ -19,7 +19,7 @@
 #include <optional>
 #include <string>
 
-#include "dlsm/common/error.hpp"
+#include "dlsm/base/error.hpp"
 #include "dlsm/physics/comm.hpp"
 
 namespace dlsm::driver {

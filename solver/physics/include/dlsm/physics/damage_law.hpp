@@ -17,7 +17,7 @@
 
 #include <cmath>
 
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/model/model_config.hpp"
 
 namespace dlsm::physics {
 

@@ -11,8 +11,8 @@
 #include <unordered_map>
 #include <vector>
 
-#include "dlsm/common/model_config.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/model/model_config.hpp"
+#include "dlsm/model/model_data.hpp"
 #include "dlsm/physics/halo.hpp"
 #include "dlsm/physics/packed_column.hpp"
 

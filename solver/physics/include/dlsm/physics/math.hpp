@@ -7,7 +7,7 @@
 #include <array>
 #include <cmath>
 
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/model/model_config.hpp"
 
 namespace dlsm::physics {
 

@@ -6,7 +6,7 @@
 
 #include <vector>
 
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/model/model_config.hpp"
 #include "dlsm/physics/system.hpp"
 
 namespace dlsm::physics {

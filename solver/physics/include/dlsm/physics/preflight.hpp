@@ -5,8 +5,8 @@
 
 #include <cstdint>
 
-#include "dlsm/common/model_config.hpp"
-#include "dlsm/common/model_data.hpp"
+#include "dlsm/model/model_config.hpp"
+#include "dlsm/model/model_data.hpp"
 #include "dlsm/physics/simulation.hpp"
 
 namespace dlsm::physics {

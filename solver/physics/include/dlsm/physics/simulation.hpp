@@ -38,7 +38,7 @@
 #include <unordered_map>
 #include <vector>
 
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/model/model_config.hpp"
 #include "dlsm/physics/comm.hpp"
 #include "dlsm/physics/halo.hpp"
 #include "dlsm/physics/local_model.hpp"

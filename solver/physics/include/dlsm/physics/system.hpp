@@ -20,7 +20,7 @@
 #include <type_traits>
 #include <vector>
 
-#include "dlsm/common/model_config.hpp"
+#include "dlsm/model/model_config.hpp"
 #include "dlsm/physics/damage_law.hpp"
 #include "dlsm/physics/math.hpp"
 

@@ -1,0 +1,12 @@
+# dlsm_base: the helpers every other part uses and that know nothing of models, results or
+# the wire — typed errors (error.hpp), SHA-256 (hash.hpp), files that appear whole or not at
+# all (atomic_file.hpp), quoting of untrusted text in messages (untrusted_text.hpp), and the
+# solver's exit statuses (solver_exit.hpp). Depends on nothing of ours.
+add_library(dlsm_base STATIC
+  src/error.cpp
+  src/hash.cpp
+  src/atomic_file.cpp
+  src/untrusted_text.cpp
+)
+target_include_directories(dlsm_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(dlsm_base PRIVATE OpenSSL::Crypto)
