@@ -2,7 +2,6 @@
 // Shared machinery of the `dlsm` command line: the top-level app, error reporting and exit
 // codes, optional-valued options, and the output-folder rule of commands that write folders.
 
-#include <cctype>
 #include <cstdint>
 #include <filesystem>
 #include <map>
@@ -68,22 +67,23 @@ CLI::Validator in_range(double lo, double hi, const std::string& unit = ""); // 
 // An integer >= lo.
 CLI::Validator integer_at_least(std::int64_t lo);
 
-// A name → value option (case-insensitive): a transform that replaces the name by the value's
-// integer code, so that the option may be bound to the enum (or bool) directly. Unknown names
-// get "\"plastic\" is not one of elastic, brittle, ...".
+// A name → value option (case-insensitive): CLI11's CheckedTransformer replaces the name by the
+// value's integer code, so that the option may be bound to the enum (or bool) directly. Only
+// the names are accepted (CheckedTransformer alone would also take the integer codes), and an
+// unknown name gets "\"plastic\" is not one of bilinear, brittle, ..." (names in map order).
 template <class T> CLI::Validator choice(const std::map<std::string, T>& names) {
     std::string list;
     for (const auto& [name, value] : names)
         list += (list.empty() ? "" : ", ") + name;
+    const CLI::Validator by_name = CLI::CheckedTransformer(names, CLI::ignore_case);
     return CLI::Validator(
-        [names, list](std::string& input) -> std::string {
-            std::string lower = input;
-            for (char& ch : lower)
-                ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-            const auto it = names.find(lower);
-            if (it == names.end())
-                return "\"" + input + "\" is not one of " + list;
-            input = std::to_string(static_cast<long long>(it->second));
+        [by_name, list](std::string& input) -> std::string {
+            const std::string given = input;
+            // A name is replaced by its code; an input left as it was matched a code.
+            if (!by_name(input).empty() || input == given) {
+                input = given;
+                return "\"" + given + "\" is not one of " + list;
+            }
             return std::string();
         },
         "{" + list + "}");
