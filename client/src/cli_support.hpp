@@ -2,6 +2,8 @@
 // Shared machinery of the `dlsm` command line: the top-level app, error reporting and exit
 // codes, optional-valued options, and the output-folder rule of commands that write folders.
 
+#include <array>
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <map>
@@ -87,6 +89,15 @@ template <class T> CLI::Validator choice(const std::map<std::string, T>& names) 
             return std::string();
         },
         "{" + list + "}");
+}
+
+// The same for an enumeration listed in model_config.hpp (kLawTypes, kLatticeTypes, ...): the
+// names are the values' to_string(), as in model.json.
+template <class E, std::size_t N> CLI::Validator choice(const std::array<E, N>& values) {
+    std::map<std::string, E> names;
+    for (const E value : values)
+        names.emplace(to_string(value), value);
+    return choice(names);
 }
 
 // The rule of commands that write a folder: a missing or empty folder is fine; an existing

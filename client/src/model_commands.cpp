@@ -18,6 +18,7 @@
 #include "builders/uniaxial_image.hpp"
 #include "cli_support.hpp"
 #include "commands.hpp"
+#include "dlsm/common/model_config.hpp"
 #include "dlsm/common/model_data.hpp"
 
 namespace dlsm::client {
@@ -36,17 +37,7 @@ struct CommonOptions {
     RunControl run;
 };
 
-const std::map<std::string, LawType> kLaws{{"elastic", LawType::Elastic},
-                                           {"brittle", LawType::Brittle},
-                                           {"bilinear", LawType::Bilinear},
-                                           {"trilinear", LawType::Trilinear},
-                                           {"nonlinear", LawType::Nonlinear}};
-const std::map<std::string, LatticeType> kLattices{
-    {"sc18", LatticeType::SC18}, {"fcc12", LatticeType::FCC12}, {"random", LatticeType::Random}};
-const std::map<std::string, ShearForm> kShearForms{{"energy", ShearForm::Energy},
-                                                   {"pairwise", ShearForm::Pairwise}};
-const std::map<std::string, DampingType> kDampings{
-    {"none", DampingType::None}, {"local", DampingType::Local}, {"viscous", DampingType::Viscous}};
+// The model.json enumerations (kLawTypes, kLatticeTypes, ...) come from model_config.hpp.
 const std::map<std::string, UniaxialLoad> kLoads{{"none", UniaxialLoad::None},
                                                  {"tension", UniaxialLoad::Tension},
                                                  {"compression", UniaxialLoad::Compression}};
@@ -121,7 +112,7 @@ void add_run_options(CLI::App* sub, RunControl& run, const std::string& default_
         ->transform(choice(kShearForms))
         ->default_str("energy");
     sub->add_option("--damping", run.damping, "damping: none, local (quasi-static) or viscous")
-        ->transform(choice(kDampings))
+        ->transform(choice(kDampingTypes))
         ->default_str("none");
     sub->add_option("--damping-alpha", run.damping_alpha, "local damping coefficient, [0, 1)")
         ->check(in_range(0.0, 0.999999))
@@ -142,7 +133,7 @@ void add_material_options(CLI::App* sub, MaterialSpec& m, const std::string& u_u
         ->check(above(0))
         ->capture_default_str();
     sub->add_option("--law", m.law, "bond law: elastic, brittle, bilinear, trilinear, nonlinear")
-        ->transform(choice(kLaws))
+        ->transform(choice(kLawTypes))
         ->default_str(to_string(m.law));
     add_optional(*sub, "--u-ult", m.u_ult,
                  "ultimate bond deformation u* (m); default " + u_ult_default)
@@ -224,7 +215,7 @@ void add_box(CLI::App& model) {
         ->excludes(size);
     add_resolution_options(sub, s->common, "spacing 1 mm", "the default bar (4,000 particles)");
     sub->add_option("--lattice", s->box.lattice, "sc18, fcc12 or random (jittered cubic)")
-        ->transform(choice(kLattices))
+        ->transform(choice(kLatticeTypes))
         ->default_str("sc18");
     sub->add_option("--seed", s->box.seed, "random lattice: generator seed")->capture_default_str();
     add_material_options(sub, s->box.material, "tensile strength x d / E");

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <map>
 #include <system_error>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 
@@ -28,23 +29,22 @@ constexpr std::string_view kFormatName = "dlsm-model";
 constexpr std::size_t kMaxModelNameChars = 128;
 constexpr std::size_t kMaxLabelChars = 64;
 
-// Tables of the names written in model.json. Enumerations with a to_string() (bottom of this
-// file) take their names from it.
-template <class E, class... More>
-std::array<Choice<E>, 1 + sizeof...(More)> by_name(E first, More... more) {
-    return {Choice<E>{to_string(first), first}, Choice<E>{to_string(more), more}...};
+// Tables of the names written in model.json: the enumerations listed in model_config.hpp,
+// named by their to_string() (bottom of this file).
+template <class E, std::size_t N> std::array<Choice<E>, N> by_name(const std::array<E, N>& values) {
+    return [&]<std::size_t... I>(std::index_sequence<I...>) {
+        return std::array<Choice<E>, N>{Choice<E>{to_string(values[I]), values[I]}...};
+    }
+    (std::make_index_sequence<N>());
 }
 
-const auto kLatticeTypes = by_name(LatticeType::SC18, LatticeType::FCC12, LatticeType::Random);
-const auto kLawTypes = by_name(LawType::Elastic, LawType::Brittle, LawType::Bilinear,
-                               LawType::Trilinear, LawType::Nonlinear);
-const auto kShapes = by_name(RegionShape::All, RegionShape::Box, RegionShape::Cylinder,
-                             RegionShape::Sphere, RegionShape::Face);
-const auto kBoundaryTypes = by_name(BoundaryType::Fixed, BoundaryType::Velocity,
-                                    BoundaryType::Pressure, BoundaryType::Viscous);
-const auto kShearForms = by_name(ShearForm::Energy, ShearForm::Pairwise);
-const auto kDampingTypes = by_name(DampingType::None, DampingType::Local, DampingType::Viscous);
-const auto kFields = by_name(Field::Displacement, Field::Velocity, Field::Strain, Field::Damage);
+const auto kLatticeTypeNames = by_name(kLatticeTypes);
+const auto kLawTypeNames = by_name(kLawTypes);
+const auto kShapeNames = by_name(kRegionShapes);
+const auto kBoundaryTypeNames = by_name(kBoundaryTypes);
+const auto kShearFormNames = by_name(kShearForms);
+const auto kDampingTypeNames = by_name(kDampingTypes);
+const auto kFieldNames = by_name(kFields);
 
 constexpr std::array kAfterEnd{Choice<AfterEnd>{"free", AfterEnd::Free},
                                Choice<AfterEnd>{"hold", AfterEnd::Hold}};
@@ -115,7 +115,7 @@ std::vector<T> parse_list(const json& array, const std::string& path, Parse pars
 LatticeConfig parse_lattice(const ObjectReader& r) {
     static const std::vector<std::string_view> kKeys{"type", "spacing", "cutoff"};
     LatticeConfig lattice;
-    lattice.type = r.choice_or("type", LatticeType::SC18, kLatticeTypes);
+    lattice.type = r.choice_or("type", LatticeType::SC18, kLatticeTypeNames);
     const bool random = lattice.type == LatticeType::Random;
     r.allow(random ? kKeys : std::vector<std::string_view>{"type", "spacing"}, kKeys,
             "a lattice of type \"" + std::string(to_string(lattice.type)) + "\"");
@@ -170,9 +170,9 @@ DamageLaw parse_law(const ObjectReader& r, bool shear) {
     // Number of leading kKeys each law type takes, in LawType order.
     static constexpr std::array<std::size_t, 5> kKeyCount{1, 2, 3, 5, 6};
     DamageLaw law;
-    law.type = r.choice("type", kLawTypes);
+    law.type = r.choice("type", kLawTypeNames);
     if (shear && law.type == LawType::Elastic) {
-        const auto names = config::names_of(kLawTypes);
+        const auto names = config::names_of(kLawTypeNames);
         r.fail("type", show(r.required("type")) +
                            " is not allowed for a shear law: must be one of " +
                            config::quoted_list(std::span(names).subspan(1)) +
@@ -262,7 +262,7 @@ Region parse_region(const ObjectReader& r) {
     static const std::vector<std::string_view> kKeys{"shape", "min",    "max",  "center",
                                                      "axis",  "radius", "face", "depth"};
     Region g;
-    g.shape = r.choice("shape", kShapes);
+    g.shape = r.choice("shape", kShapeNames);
     const std::string variant = "a region of shape \"" + std::string(to_string(g.shape)) + "\"";
     switch (g.shape) {
     case RegionShape::All:
@@ -390,7 +390,7 @@ std::vector<std::string_view> boundary_keys(BoundaryType type) {
 // Keys of every boundary type, for "not a parameter of a <type> boundary".
 std::vector<std::string_view> all_boundary_keys() {
     std::vector<std::string_view> keys;
-    for (const Choice<BoundaryType>& type : kBoundaryTypes) {
+    for (const Choice<BoundaryType>& type : kBoundaryTypeNames) {
         for (std::string_view key : boundary_keys(type.value)) {
             if (std::find(keys.begin(), keys.end(), key) == keys.end())
                 keys.push_back(key);
@@ -404,7 +404,7 @@ BoundaryConfig parse_boundary(const ObjectReader& r, NameRegistry& labels) {
     BoundaryConfig b;
     b.name = read_identifier(r, "name", kMaxLabelChars, "_-");
     labels.claim(r, b.name);
-    b.type = r.choice("type", kBoundaryTypes);
+    b.type = r.choice("type", kBoundaryTypeNames);
     r.allow(boundary_keys(b.type), kKeys, with_article(to_string(b.type)) + " boundary");
     b.region = parse_region(r.object("region"));
     switch (b.type) {
@@ -445,7 +445,7 @@ InitialCondition parse_initial(const ObjectReader& r) {
 // ---------------------------------------------------------------------------------------------
 void parse_damping(const ObjectReader& r, SolverConfig& s) {
     static const std::vector<std::string_view> kKeys{"type", "alpha", "c"};
-    s.damping = r.choice_or("type", DampingType::None, kDampingTypes);
+    s.damping = r.choice_or("type", DampingType::None, kDampingTypeNames);
     const std::string variant = "damping of type \"" + std::string(to_string(s.damping)) + "\"";
     switch (s.damping) {
     case DampingType::None:
@@ -478,7 +478,7 @@ SolverConfig parse_solver(const ObjectReader& r) {
     } else {
         s.duration = r.number("duration", Range::above(0), "s");
     }
-    s.shear = r.choice_or("shear_formulation", s.shear, kShearForms);
+    s.shear = r.choice_or("shear_formulation", s.shear, kShearFormNames);
     if (const auto damping = r.optional_object("damping"))
         parse_damping(*damping, s);
     s.contacts = r.boolean_or("contacts", s.contacts);
@@ -503,7 +503,7 @@ OutputConfig parse_output(const ObjectReader& r, NameRegistry& labels) {
     OutputConfig o;
     o.frame_interval = r.integer_or("frame_interval", o.frame_interval, 0);
     if (const json* fields = r.optional("fields")) {
-        o.fields = config::read_choice_list(*fields, r.path_of("fields"), kFields);
+        o.fields = config::read_choice_list(*fields, r.path_of("fields"), kFieldNames);
     }
     o.history_interval = r.integer_or("history_interval", o.history_interval, 1);
     o.progress_interval = r.integer_or("progress_interval", o.progress_interval, 1);

@@ -32,6 +32,10 @@ enum class LatticeType {
     Random, // random packing, bonds between particles closer than `cutoff`
 };
 const char* to_string(LatticeType type);
+// Every lattice type, in the order model.json's messages list them, each named by to_string()
+// (model.json's name). The other enumerations with a to_string() have such a list too.
+inline constexpr std::array kLatticeTypes{LatticeType::SC18, LatticeType::FCC12,
+                                          LatticeType::Random};
 
 struct LatticeConfig {
     LatticeType type = LatticeType::SC18;
@@ -64,6 +68,8 @@ enum class LawType {
     Nonlinear, // eq. 11 as reconstructed in docs/PHYSICS.md (β, default 0.3)
 };
 const char* to_string(LawType type);
+inline constexpr std::array kLawTypes{LawType::Elastic, LawType::Brittle, LawType::Bilinear,
+                                      LawType::Trilinear, LawType::Nonlinear};
 
 struct DamageLaw {
     LawType type = LawType::Elastic;
@@ -95,6 +101,8 @@ enum class RegionShape {
     Face,   // within `depth` of one face of the particles' bounding box
 };
 const char* to_string(RegionShape shape);
+inline constexpr std::array kRegionShapes{RegionShape::All, RegionShape::Box, RegionShape::Cylinder,
+                                          RegionShape::Sphere, RegionShape::Face};
 
 struct Region {
     RegionShape shape = RegionShape::All;
@@ -124,6 +132,8 @@ enum class BoundaryType {
     Viscous, // Lysmer–Kuhlemeyer dashpots: −ρ c_p A v_n n − ρ c_s A v_t (non-reflecting face)
 };
 const char* to_string(BoundaryType type);
+inline constexpr std::array kBoundaryTypes{BoundaryType::Fixed, BoundaryType::Velocity,
+                                           BoundaryType::Pressure, BoundaryType::Viscous};
 
 enum class AfterEnd {
     Free, // after `end` the particles move freely
@@ -159,6 +169,7 @@ enum class ShearForm {
     Pairwise, // seed eq. 5 applied as a pair force k_s û_s (not conservative; see PHYSICS.md)
 };
 const char* to_string(ShearForm form);
+inline constexpr std::array kShearForms{ShearForm::Energy, ShearForm::Pairwise};
 
 enum class DampingType {
     None,    // default: wave and dynamic-fracture runs
@@ -166,6 +177,8 @@ enum class DampingType {
     Viscous, // mass-proportional: F ← F − c m v
 };
 const char* to_string(DampingType type);
+inline constexpr std::array kDampingTypes{DampingType::None, DampingType::Local,
+                                          DampingType::Viscous};
 
 struct SolverConfig {
     std::optional<double> dt;          // s: user time step (refused above the stable limit)
@@ -184,6 +197,8 @@ struct SolverConfig {
 
 enum class Field { Displacement, Velocity, Strain, Damage };
 const char* to_string(Field field);
+inline constexpr std::array kFields{Field::Displacement, Field::Velocity, Field::Strain,
+                                    Field::Damage};
 
 struct ProbeConfig {
     std::string name; // unique; names history columns
