@@ -27,14 +27,6 @@ constexpr std::size_t kBuffer = 256 * 1024; // one read from either side
 constexpr std::size_t kMaxToLocal =
     4 << 20; // pending bytes towards ZeroMQ before we stop reading SSH
 
-// One bridged connection: the local socket and its channel.
-struct Link {
-    int fd = -1;
-    ssh_channel ch = nullptr;
-    std::string to_local;
-    bool remote_eof = false;
-};
-
 // Opens a channel to the daemon's endpoint (tcp://HOST:PORT or ipc://PATH) on the head node.
 ssh_channel open_channel(ssh_session s, const std::string& endpoint, std::string& error) {
     ssh_channel ch = ssh_channel_new(s);
@@ -78,6 +70,36 @@ bool write_all_blocking(ssh_channel ch, const char* data, std::size_t n) {
 }
 
 } // namespace
+
+// One bridged connection: the local socket and its channel.
+struct SshTunnel::Link {
+    int fd = -1;
+    ssh_channel ch = nullptr;
+    std::string to_local;
+    bool remote_eof = false;
+
+    // Ends the link in order: EOF and close on the channel, then the local socket.
+    void close() {
+        if (ch) {
+            ssh_channel_send_eof(ch);
+            ssh_channel_close(ch);
+            ssh_channel_free(ch);
+            ch = nullptr;
+        }
+        if (fd >= 0)
+            ::close(fd);
+        fd = -1;
+    }
+    // The session is dead: only frees the channel (nothing can be sent) and closes the socket.
+    void abandon() {
+        if (ch)
+            ssh_channel_free(ch);
+        ch = nullptr;
+        if (fd >= 0)
+            ::close(fd);
+        fd = -1;
+    }
+};
 
 SshTunnel::SshTunnel(std::unique_ptr<SshSession> session, SshTarget target, SshOptions options,
                      json info)
@@ -137,173 +159,39 @@ void SshTunnel::set_error(const std::string& e) {
     error_ = e;
 }
 
-// The bridge. Owns session_ and every channel; nothing else touches them while it runs.
+// The bridge. Owns session_ and every channel; nothing else touches them while it runs. Each
+// pass polls the wake-up eventfd, the listening socket, the SSH socket (when links exist) and
+// every link's local socket, then accepts a new local connection and pumps every link.
 void SshTunnel::run() {
-    std::vector<Link> links;
-    std::vector<char> buf(kBuffer);
-    const auto close_link = [](Link& l) {
-        if (l.ch) {
-            ssh_channel_send_eof(l.ch);
-            ssh_channel_close(l.ch);
-            ssh_channel_free(l.ch);
-            l.ch = nullptr;
-        }
-        if (l.fd >= 0)
-            ::close(l.fd);
-        l.fd = -1;
-    };
-    // The session died: close every local connection (ZeroMQ reconnects), free the channels
-    // before the session.
-    const auto drop_session = [&](const std::string& why) {
-        for (auto& l : links) {
-            if (l.ch)
-                ssh_channel_free(l.ch);
-            l.ch = nullptr;
-            if (l.fd >= 0)
-                ::close(l.fd);
-        }
-        links.clear();
-        session_.reset();
-        set_error(why);
-    };
-    const auto endpoint = [&] {
-        std::lock_guard<std::mutex> g(mu_);
-        return info_.value("endpoint", std::string());
-    };
-    // A new local connection: a channel for it, reconnecting SSH first if it is gone.
-    const auto open_link = [&](int fd) {
-        std::string error;
-        for (int attempt = 0; attempt < 2; ++attempt) {
-            try {
-                if (!session_ || !session_->connected()) {
-                    session_.reset();
-                    session_ = std::make_unique<SshSession>(target_, options_);
-                    ++sessions_;
-                    const json info = session_->daemon_info(options_, target_);
-                    std::lock_guard<std::mutex> g(mu_);
-                    info_ = info;
-                }
-                if (ssh_channel ch = open_channel(session_->handle(), endpoint(), error)) {
-                    links.push_back(Link{fd, ch, {}, false});
-                    set_error("");
-                    return;
-                }
-                if (!session_->connected())
-                    continue; // the old session was dead: a new one
-                // The daemon may have moved (restarted on another port): ask again.
-                const json info = session_->daemon_info(options_, target_);
-                std::lock_guard<std::mutex> g(mu_);
-                info_ = info;
-            } catch (const std::exception& e) {
-                error = e.what();
-                if (session_ && !session_->connected())
-                    session_.reset();
-            }
-        }
-        set_error(error);
-        ::close(fd);
-    };
-
+    buf_.resize(kBuffer);
     bool busy = false; // data may wait in libssh's buffers: poll without waiting
     while (!stop_) {
         std::vector<pollfd> fds;
         fds.push_back({wake_fd_, POLLIN, 0});
         fds.push_back({listen_fd_, POLLIN, 0});
-        const bool watch_ssh = session_ && !links.empty();
-        if (watch_ssh)
+        if (session_ && !links_.empty())
             fds.push_back({ssh_get_fd(session_->handle()), POLLIN, 0});
         const std::size_t first_link = fds.size();
-        for (const auto& l : links)
+        for (const auto& l : links_)
             fds.push_back({l.fd, short(l.to_local.empty() ? POLLIN : POLLIN | POLLOUT), 0});
-        const int timeout = busy ? 0 : (links.empty() ? 1000 : 100);
+        const int timeout = busy ? 0 : (links_.empty() ? 1000 : 100);
         if (::poll(fds.data(), nfds_t(fds.size()), timeout) < 0 && errno != EINTR)
             break;
         if (fds[0].revents)
             break;
         busy = false;
 
-        if (fds[1].revents & POLLIN) {
-            const int c = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
-            if (c >= 0) {
-                ucred cred{};
-                socklen_t len = sizeof cred;
-                if (::getsockopt(c, SOL_SOCKET, SO_PEERCRED, &cred, &len) != 0 ||
-                    cred.uid != ::geteuid()) {
-                    ::close(c); // only this user's processes may use the tunnel
-                } else {
-                    open_link(c);
-                }
-            }
-        }
+        if (fds[1].revents & POLLIN)
+            accept_local();
 
+        // A link accepted just now has no poll entry yet: it is pumped with no events.
         bool dead = false;
         std::string why;
-        for (std::size_t i = 0; i < links.size() && !dead; ++i) {
-            Link& l = links[i];
+        for (std::size_t i = 0; i < links_.size() && !dead; ++i) {
             const short rev = first_link + i < fds.size() ? fds[first_link + i].revents : short(0);
-            // Local → head node.
-            if (rev & (POLLIN | POLLHUP | POLLERR)) {
-                const ssize_t n = ::read(l.fd, buf.data(), buf.size());
-                if (n > 0) {
-                    if (!write_all_blocking(l.ch, buf.data(), std::size_t(n))) {
-                        if (!ssh_is_connected(session_->handle())) {
-                            dead = true;
-                            why = std::string("the SSH connection was lost: ") +
-                                  ssh_get_error(session_->handle());
-                            break;
-                        }
-                        close_link(l);
-                        continue;
-                    }
-                    busy = true;
-                } else if (n == 0 || (errno != EAGAIN && errno != EINTR)) {
-                    close_link(l); // ZeroMQ closed its connection
-                    continue;
-                }
-            }
-            // Head node → local.
-            while (l.to_local.size() < kMaxToLocal && !l.remote_eof) {
-                const int n =
-                    ssh_channel_read_nonblocking(l.ch, buf.data(), std::uint32_t(buf.size()), 0);
-                if (n > 0) {
-                    l.to_local.append(buf.data(), std::size_t(n));
-                } else if (n == 0) {
-                    if (ssh_channel_is_eof(l.ch))
-                        l.remote_eof = true;
-                    break;
-                } else if (n == SSH_EOF) {
-                    l.remote_eof = true;
-                } else {
-                    if (!ssh_is_connected(session_->handle())) {
-                        dead = true;
-                        why = std::string("the SSH connection was lost: ") +
-                              ssh_get_error(session_->handle());
-                    } else {
-                        l.remote_eof = true;
-                    }
-                    break;
-                }
-            }
-            if (dead)
-                break;
-            if (l.to_local.size() >= kMaxToLocal)
-                busy = true;
-            while (!l.to_local.empty()) {
-                const ssize_t w = ::send(l.fd, l.to_local.data(), l.to_local.size(), MSG_NOSIGNAL);
-                if (w > 0) {
-                    l.to_local.erase(0, std::size_t(w));
-                } else {
-                    if (w < 0 && errno != EAGAIN && errno != EINTR) { // ZeroMQ's side is gone
-                        l.remote_eof = true;
-                        l.to_local.clear();
-                    }
-                    break;
-                }
-            }
-            if (l.remote_eof && l.to_local.empty())
-                close_link(l); // the daemon closed it
+            dead = !pump(links_[i], rev, busy, why);
         }
-        if (!dead && session_ && !links.empty() && !ssh_is_connected(session_->handle())) {
+        if (!dead && session_ && !links_.empty() && !ssh_is_connected(session_->handle())) {
             dead = true;
             why = "the SSH connection was lost";
         }
@@ -311,10 +199,172 @@ void SshTunnel::run() {
             drop_session(why);
             continue;
         }
-        std::erase_if(links, [](const Link& l) { return l.fd < 0; });
+        std::erase_if(links_, [](const Link& l) { return l.fd < 0; });
     }
-    for (auto& l : links)
-        close_link(l);
+    for (auto& l : links_)
+        l.close();
+}
+
+// A new local connection: only this user's processes may use the tunnel (SO_PEERCRED).
+void SshTunnel::accept_local() {
+    const int c = ::accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+    if (c < 0)
+        return;
+    ucred cred{};
+    socklen_t len = sizeof cred;
+    if (::getsockopt(c, SOL_SOCKET, SO_PEERCRED, &cred, &len) != 0 || cred.uid != ::geteuid()) {
+        ::close(c);
+        return;
+    }
+    open_link(c);
+}
+
+// A channel for the local connection `fd`, reconnecting SSH first if it is gone. Two attempts:
+// a failure on a session found dead, or a refused channel (the daemon may have moved), gets a
+// second one. On failure `fd` is closed and the error kept for last_error().
+void SshTunnel::open_link(int fd) {
+    std::string error;
+    for (int attempt = 0; attempt < 2; ++attempt) {
+        try {
+            reconnect_if_needed();
+            if (ssh_channel ch = open_channel(session_->handle(), endpoint(), error)) {
+                links_.push_back(Link{fd, ch, {}, false});
+                set_error("");
+                return;
+            }
+            if (!session_->connected())
+                continue; // the old session was dead: a new one
+            // The daemon may have moved (restarted on another port): ask again.
+            refresh_info();
+        } catch (const std::exception& e) {
+            error = e.what();
+            if (session_ && !session_->connected())
+                session_.reset();
+        }
+    }
+    set_error(error);
+    ::close(fd);
+}
+
+// A new session (same host key check, same authentication) when there is none or it died,
+// and the daemon's endpoint learned again over it.
+void SshTunnel::reconnect_if_needed() {
+    if (session_ && session_->connected())
+        return;
+    session_.reset();
+    session_ = std::make_unique<SshSession>(target_, options_);
+    ++sessions_;
+    refresh_info();
+}
+
+// Asks the head node for the daemon's info (its endpoint) and keeps it.
+void SshTunnel::refresh_info() {
+    const json info = session_->daemon_info(options_, target_);
+    std::lock_guard<std::mutex> g(mu_);
+    info_ = info;
+}
+
+std::string SshTunnel::endpoint() const {
+    std::lock_guard<std::mutex> g(mu_);
+    return info_.value("endpoint", std::string());
+}
+
+// One pass over a link: local → head node (when its socket has events), head node → local,
+// then what is pending towards ZeroMQ. Returns false when the SSH session was found lost
+// (`why` says so); a link closed by either side is left with fd -1 for the caller to erase.
+bool SshTunnel::pump(Link& l, short revents, bool& busy, std::string& why) {
+    if (revents & (POLLIN | POLLHUP | POLLERR)) {
+        const Flow flow = local_to_remote(l, busy, why);
+        if (flow == Flow::SessionLost)
+            return false;
+        if (flow == Flow::Closed)
+            return true;
+    }
+    if (remote_to_local(l, why) == Flow::SessionLost)
+        return false;
+    if (l.to_local.size() >= kMaxToLocal)
+        busy = true;
+    flush_to_local(l);
+    if (l.remote_eof && l.to_local.empty())
+        l.close(); // the daemon closed it
+    return true;
+}
+
+// Local → head node: one read from the local socket, written whole to the channel.
+SshTunnel::Flow SshTunnel::local_to_remote(Link& l, bool& busy, std::string& why) {
+    const ssize_t n = ::read(l.fd, buf_.data(), buf_.size());
+    if (n > 0) {
+        if (!write_all_blocking(l.ch, buf_.data(), std::size_t(n))) {
+            if (!ssh_is_connected(session_->handle())) {
+                why = lost_session();
+                return Flow::SessionLost;
+            }
+            l.close();
+            return Flow::Closed;
+        }
+        busy = true;
+    } else if (n == 0 || (errno != EAGAIN && errno != EINTR)) {
+        l.close(); // ZeroMQ closed its connection
+        return Flow::Closed;
+    }
+    return Flow::Open;
+}
+
+// Head node → local: reads the channel into the link's pending bytes, up to kMaxToLocal (the
+// rest waits in libssh) or the channel's end.
+SshTunnel::Flow SshTunnel::remote_to_local(Link& l, std::string& why) {
+    while (l.to_local.size() < kMaxToLocal && !l.remote_eof) {
+        const int n =
+            ssh_channel_read_nonblocking(l.ch, buf_.data(), std::uint32_t(buf_.size()), 0);
+        if (n > 0) {
+            l.to_local.append(buf_.data(), std::size_t(n));
+        } else if (n == 0) {
+            if (ssh_channel_is_eof(l.ch))
+                l.remote_eof = true;
+            break;
+        } else if (n == SSH_EOF) {
+            l.remote_eof = true;
+        } else {
+            if (!ssh_is_connected(session_->handle())) {
+                why = lost_session();
+                return Flow::SessionLost;
+            }
+            l.remote_eof = true;
+            break;
+        }
+    }
+    return Flow::Open;
+}
+
+// Sends what the local socket takes now of the pending bytes; a local side that is gone
+// drops them and marks the link ended.
+void SshTunnel::flush_to_local(Link& l) {
+    while (!l.to_local.empty()) {
+        const ssize_t w = ::send(l.fd, l.to_local.data(), l.to_local.size(), MSG_NOSIGNAL);
+        if (w > 0) {
+            l.to_local.erase(0, std::size_t(w));
+        } else {
+            if (w < 0 && errno != EAGAIN && errno != EINTR) { // ZeroMQ's side is gone
+                l.remote_eof = true;
+                l.to_local.clear();
+            }
+            break;
+        }
+    }
+}
+
+// The session died: close every local connection (ZeroMQ reconnects), free the channels
+// before the session.
+void SshTunnel::drop_session(const std::string& why) {
+    for (auto& l : links_)
+        l.abandon();
+    links_.clear();
+    session_.reset();
+    set_error(why);
+}
+
+std::string SshTunnel::lost_session() const {
+    return std::string("the SSH connection was lost: ") + ssh_get_error(session_->handle());
 }
 
 } // namespace dlsm::client

@@ -15,6 +15,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -42,7 +43,27 @@ public:
     int sessions() const { return sessions_; }
 
 private:
+    struct Link; // one bridged connection: a local socket and its channel
+    // What one step of the bridge left of a link.
+    enum class Flow {
+        Open,        // nothing changed, or data moved
+        Closed,      // the link was closed (by either side)
+        SessionLost, // the SSH session is gone: every link must be dropped
+    };
+
+    // The bridge thread's loop and its steps; only that thread calls them.
     void run();
+    void accept_local();
+    void open_link(int fd);
+    void reconnect_if_needed();
+    void refresh_info();
+    std::string endpoint() const;
+    bool pump(Link& link, short revents, bool& busy, std::string& why);
+    Flow local_to_remote(Link& link, bool& busy, std::string& why);
+    Flow remote_to_local(Link& link, std::string& why);
+    void flush_to_local(Link& link);
+    void drop_session(const std::string& why);
+    std::string lost_session() const;
     void set_error(const std::string& e);
 
     std::unique_ptr<SshSession> session_; // owned by the bridge thread once it runs
@@ -56,6 +77,8 @@ private:
     std::atomic<int> sessions_{1};
     mutable std::mutex mu_; // error_, info_
     std::string error_;
+    std::vector<Link> links_; // the bridge thread's
+    std::vector<char> buf_;   // the bridge thread's: one read from either side
     std::thread thread_;
 };
 
