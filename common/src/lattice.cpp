@@ -393,17 +393,16 @@ double uniform01(std::mt19937_64& engine) {
     return static_cast<double>(engine() >> 11) * 0x1.0p-53;
 }
 
-ModelData build_random_lattice(const LatticeSpec& spec, double cutoff) {
+// The kept sites of the jittered simple cubic grid, ids 0, 1, ... in x-fastest order. Every
+// candidate draws its three offsets (uniform in ±jitter d per axis), kept or not, so positions
+// do not depend on holes; a jittered site that leaves a periodic box is wrapped into it.
+void place_random_sites(const LatticeSpec& spec, const std::array<Axis, 3>& ax,
+                        const SiteRules& rules, ParticleSet& p) {
     const double d = spec.spacing;
-    const std::array<Axis, 3> ax = make_axes(spec, d, d, 1, cutoff, "spacings");
     const std::int64_t nx = ax[0].points, ny = ax[1].points, nz = ax[2].points;
     const double volume = d * d * d;
     const double radius = 0.5 * d;
     const double amplitude = spec.jitter * d;
-
-    const SiteRules rules(spec);
-    ModelData data;
-    ParticleSet& p = data.particles;
     const auto candidates = static_cast<std::size_t>(nx * ny * nz);
     p.id.reserve(candidates);
     p.position.reserve(candidates);
@@ -439,72 +438,75 @@ ModelData build_random_lattice(const LatticeSpec& spec, double cutoff) {
             }
     if (next_id == 0)
         refuse_empty(spec);
-    const auto n = static_cast<std::size_t>(next_id);
+}
 
-    // Cell list: cells at least `cutoff` wide (periodic directions: the box; others: the
-    // particles' bounds), at most ~2 N cells in all.
-    std::array<double, 3> lo{}, width{};
-    std::array<std::int64_t, 3> cells{};
-    for (std::size_t c = 0; c < 3; ++c) {
-        double extent = 0;
-        if (ax[c].periodic) {
-            lo[c] = spec.box_min[c];
-            extent = ax[c].period;
-        } else {
-            double mn = p.position[0][c], mx = mn;
-            for (const Vec3& x : p.position) {
-                mn = std::min(mn, x[c]);
-                mx = std::max(mx, x[c]);
+// Particles binned into cells at least `cutoff` wide (periodic directions: the box; others:
+// the particles' bounds), at most ~2 N cells in all; ids ascending within each cell.
+class CellList {
+public:
+    CellList(const LatticeSpec& spec, const std::array<Axis, 3>& ax,
+             const std::vector<Vec3>& positions, double cutoff)
+        : ax_(ax) {
+        const std::size_t n = positions.size();
+        for (std::size_t c = 0; c < 3; ++c) {
+            double extent = 0;
+            if (ax[c].periodic) {
+                lo_[c] = spec.box_min[c];
+                extent = ax[c].period;
+            } else {
+                double mn = positions[0][c], mx = mn;
+                for (const Vec3& x : positions) {
+                    mn = std::min(mn, x[c]);
+                    mx = std::max(mx, x[c]);
+                }
+                lo_[c] = mn;
+                extent = mx - mn;
             }
-            lo[c] = mn;
-            extent = mx - mn;
+            cells_[c] = std::max<std::int64_t>(
+                1, static_cast<std::int64_t>(std::floor(extent / (cutoff * (1 + kTol)))));
+            width_[c] = extent;
         }
-        cells[c] = std::max<std::int64_t>(
-            1, static_cast<std::int64_t>(std::floor(extent / (cutoff * (1 + kTol)))));
-        width[c] = extent;
-    }
-    const auto cell_limit = static_cast<std::int64_t>(2 * n + 8);
-    while (cells[0] * cells[1] * cells[2] > cell_limit) {
-        auto& largest = *std::max_element(cells.begin(), cells.end());
-        largest = std::max<std::int64_t>(1, largest / 2);
-    }
-    for (std::size_t c = 0; c < 3; ++c) {
-        width[c] = width[c] > 0 ? width[c] / static_cast<double>(cells[c]) : 1.0;
-    }
-    auto cell_of = [&](const Vec3& x, std::size_t c) {
-        const auto v = static_cast<std::int64_t>(std::floor((x[c] - lo[c]) / width[c]));
-        return std::clamp<std::int64_t>(v, 0, cells[c] - 1);
-    };
-    auto linear = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
-        return static_cast<std::size_t>(i + cells[0] * (j + cells[1] * k));
-    };
-    const auto total_cells = static_cast<std::size_t>(cells[0] * cells[1] * cells[2]);
-    std::vector<std::int64_t> start(total_cells + 1, 0);
-    std::vector<std::int32_t> items(n);
-    for (std::size_t i = 0; i < n; ++i) {
-        const Vec3& x = p.position[i];
-        ++start[linear(cell_of(x, 0), cell_of(x, 1), cell_of(x, 2)) + 1];
-    }
-    for (std::size_t c = 0; c < total_cells; ++c)
-        start[c + 1] += start[c];
-    {
-        std::vector<std::int64_t> fill(start.begin(), start.end() - 1);
-        for (std::size_t i = 0; i < n; ++i) { // ids ascending within each cell
-            const Vec3& x = p.position[i];
-            items[static_cast<std::size_t>(
-                fill[linear(cell_of(x, 0), cell_of(x, 1), cell_of(x, 2))]++)] =
+        const auto cell_limit = static_cast<std::int64_t>(2 * n + 8);
+        while (cells_[0] * cells_[1] * cells_[2] > cell_limit) {
+            auto& largest = *std::max_element(cells_.begin(), cells_.end());
+            largest = std::max<std::int64_t>(1, largest / 2);
+        }
+        for (std::size_t c = 0; c < 3; ++c) {
+            width_[c] = width_[c] > 0 ? width_[c] / static_cast<double>(cells_[c]) : 1.0;
+        }
+        const auto total_cells = static_cast<std::size_t>(cells_[0] * cells_[1] * cells_[2]);
+        start_.assign(total_cells + 1, 0);
+        items_.resize(n);
+        for (std::size_t i = 0; i < n; ++i)
+            ++start_[cell_index(positions[i]) + 1];
+        for (std::size_t c = 0; c < total_cells; ++c)
+            start_[c + 1] += start_[c];
+        std::vector<std::int64_t> fill(start_.begin(), start_.end() - 1);
+        for (std::size_t i = 0; i < n; ++i) // ids ascending within each cell
+            items_[static_cast<std::size_t>(fill[cell_index(positions[i])]++)] =
                 static_cast<std::int32_t>(i);
-        }
+    }
+
+    // Cell of `x` along axis c (clamped into the grid).
+    std::int64_t cell_of(const Vec3& x, std::size_t c) const {
+        const auto v = static_cast<std::int64_t>(std::floor((x[c] - lo_[c]) / width_[c]));
+        return std::clamp<std::int64_t>(v, 0, cells_[c] - 1);
+    }
+    std::size_t linear(std::int64_t i, std::int64_t j, std::int64_t k) const {
+        return static_cast<std::size_t>(i + cells_[0] * (j + cells_[1] * k));
+    }
+    std::size_t cell_index(const Vec3& x) const {
+        return linear(cell_of(x, 0), cell_of(x, 1), cell_of(x, 2));
     }
     // Distinct neighbour cells along one axis (periodic: wrapped, deduplicated).
-    auto neighbour_cells = [&](std::size_t c, std::int64_t cell,
-                               std::array<std::int64_t, 3>& out) -> std::size_t {
+    std::size_t neighbour_cells(std::size_t c, std::int64_t cell,
+                                std::array<std::int64_t, 3>& out) const {
         std::size_t count = 0;
         for (std::int64_t dc = -1; dc <= 1; ++dc) {
             std::int64_t v = cell + dc;
-            if (ax[c].periodic) {
-                v = (v + cells[c]) % cells[c];
-            } else if (v < 0 || v >= cells[c]) {
+            if (ax_[c].periodic) {
+                v = (v + cells_[c]) % cells_[c];
+            } else if (v < 0 || v >= cells_[c]) {
                 continue;
             }
             if (std::find(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(count), v) ==
@@ -513,10 +515,27 @@ ModelData build_random_lattice(const LatticeSpec& spec, double cutoff) {
             }
         }
         return count;
-    };
+    }
+    // The particles of `cell`: items()[start(cell)] up to items()[start(cell + 1)].
+    std::int64_t start(std::size_t cell) const { return start_[cell]; }
+    std::int32_t item(std::int64_t s) const { return items_[static_cast<std::size_t>(s)]; }
 
+private:
+    const std::array<Axis, 3>& ax_;
+    std::array<double, 3> lo_{}, width_{};
+    std::array<std::int64_t, 3> cells_{};
+    std::vector<std::int64_t> start_; // per cell: first index into items_; one more at the end
+    std::vector<std::int32_t> items_; // particle ids, cell by cell
+};
+
+// Bonds between particles closer than `cutoff` (minimum image along periodic directions),
+// each particle's partners j > i appended in ascending order.
+void add_random_bonds(ModelData& data, const SiteRules& rules, const std::array<Axis, 3>& ax,
+                      const CellList& grid, double spacing, double cutoff) {
+    const ParticleSet& p = data.particles;
+    const std::size_t n = p.position.size();
     const double pi = 3.14159265358979323846;
-    const double per_particle = 2.0 * pi / 3.0 * std::pow(cutoff / d, 3);
+    const double per_particle = 2.0 * pi / 3.0 * std::pow(cutoff / spacing, 3);
     const auto expected_bonds = static_cast<std::size_t>(per_particle * static_cast<double>(n));
     data.bonds.pairs.reserve(expected_bonds);
     data.bonds.material.reserve(expected_bonds);
@@ -527,14 +546,14 @@ ModelData build_random_lattice(const LatticeSpec& spec, double cutoff) {
         std::array<std::array<std::int64_t, 3>, 3> nb{};
         std::array<std::size_t, 3> nbn{};
         for (std::size_t c = 0; c < 3; ++c)
-            nbn[c] = neighbour_cells(c, cell_of(xi, c), nb[c]);
+            nbn[c] = grid.neighbour_cells(c, grid.cell_of(xi, c), nb[c]);
         js.clear();
         for (std::size_t a = 0; a < nbn[2]; ++a)
             for (std::size_t b = 0; b < nbn[1]; ++b)
                 for (std::size_t e = 0; e < nbn[0]; ++e) {
-                    const std::size_t cell = linear(nb[0][e], nb[1][b], nb[2][a]);
-                    for (std::int64_t s = start[cell]; s < start[cell + 1]; ++s) {
-                        const std::int32_t j = items[static_cast<std::size_t>(s)];
+                    const std::size_t cell = grid.linear(nb[0][e], nb[1][b], nb[2][a]);
+                    for (std::int64_t s = grid.start(cell); s < grid.start(cell + 1); ++s) {
+                        const std::int32_t j = grid.item(s);
                         if (static_cast<std::size_t>(j) <= i)
                             continue;
                         const Vec3& xj = p.position[static_cast<std::size_t>(j)];
@@ -553,6 +572,16 @@ ModelData build_random_lattice(const LatticeSpec& spec, double cutoff) {
         std::sort(js.begin(), js.end());
         add_bonds(data, rules, static_cast<std::int64_t>(i), js.data(), js.size());
     }
+}
+
+ModelData build_random_lattice(const LatticeSpec& spec, double cutoff) {
+    const std::array<Axis, 3> ax =
+        make_axes(spec, spec.spacing, spec.spacing, 1, cutoff, "spacings");
+    const SiteRules rules(spec);
+    ModelData data;
+    place_random_sites(spec, ax, rules, data.particles);
+    const CellList grid(spec, ax, data.particles.position, cutoff);
+    add_random_bonds(data, rules, ax, grid, spec.spacing, cutoff);
     return data;
 }
 
