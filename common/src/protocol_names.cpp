@@ -75,14 +75,6 @@ std::string shown(std::string_view s) {
 
 } // namespace
 
-bool is_utf8(std::string_view text) {
-    for (std::size_t i = 0; i < text.size();) {
-        if (next_code_point(text, i) < 0)
-            return false;
-    }
-    return true;
-}
-
 void check_upload_name(std::string_view name, const std::string& what) {
     if (name.empty())
         bad_name(what, name, "a name must not be empty");

@@ -80,7 +80,6 @@ void read_all(const json& header, bool allow_unknown) {
                 const std::string s = r.string(k, 0, kMaxHeaderBytes);
                 refused_or_ok([&] { check_upload_name(s, r.path_of(k)); });
                 refused_or_ok([&] { check_job_name(s, r.path_of(k)); });
-                (void)is_utf8(s);
             });
             refused_or_ok([&] { (void)r.opt_string(k, 0, 8); });
             refused_or_ok([&] {

@@ -4,7 +4,6 @@
 #include <cctype>
 #include <fstream>
 #include <iterator>
-#include <sstream>
 
 #include <png.h>
 
@@ -162,16 +161,6 @@ GreyImage read_grey_image(const std::filesystem::path& path) {
     if (bytes.size() >= 2 && bytes[0] == 'P' && (bytes[1] == '2' || bytes[1] == '5'))
         return parse_pgm(bytes, path.string());
     bad_image(path.string(), "not a PGM (P2, P5) or PNG image");
-}
-
-std::string to_plain_pgm(const GreyImage& image) {
-    std::ostringstream out;
-    out << "P2\n" << image.width << ' ' << image.height << "\n255\n";
-    for (std::size_t k = 0; k < image.pixels.size(); ++k) {
-        out << static_cast<int>(image.pixels[k]);
-        out << ((k + 1) % 16 == 0 || k + 1 == image.pixels.size() ? '\n' : ' ');
-    }
-    return out.str();
 }
 
 } // namespace dlsm::builders

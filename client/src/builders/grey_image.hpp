@@ -35,7 +35,4 @@ GreyImage parse_png(std::string_view bytes, const std::string& name);
 // if the file cannot be read, Error(InvalidConfig) for any other format or a malformed image.
 GreyImage read_grey_image(const std::filesystem::path& path);
 
-// Plain PGM (P2) text of an image, 16 values per line: for tests and hand-made examples.
-std::string to_plain_pgm(const GreyImage& image);
-
 } // namespace dlsm::builders

@@ -17,9 +17,6 @@ inline constexpr std::size_t kMaxJobNameBytes = 128;
 inline constexpr std::size_t kJobIdLength = 12;          // lower-case hex digits
 inline constexpr std::string_view kPartSuffix = ".part"; // reserved: receivers write name.part
 
-// True iff `text` is well-formed UTF-8 (no overlong forms, no surrogates, ≤ U+10FFFF).
-bool is_utf8(std::string_view text);
-
 // An upload (or result) path relative to the job's folder: 1…kMaxNameBytes bytes of UTF-8, no
 // NUL, C0/C1 control character or DEL, no backslash; '/'-separated components, none empty
 // (no leading '/', so no absolute path; no "//", no trailing '/'), none "." or "..", each at
