@@ -31,6 +31,7 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
+#include "../support/process.hpp"
 #include "../support/temp_dir.hpp"
 #include "builders/box.hpp"
 #include "dlsm/common/hash.hpp"
@@ -52,16 +53,8 @@ inline const std::string kClient = DLSM_CLIENT_EXE;
 inline const std::string kDaemon = DLSM_DAEMON_EXE;
 inline const std::string kSolver = DLSM_SOLVER_EXE;
 
-// The environment mpirun needs as root in tests (DLSM_MPI_TEST_ENV of cmake/DlsmTesting.cmake).
-inline std::vector<std::string> mpi_env() {
-    return {"OMPI_ALLOW_RUN_AS_ROOT=1",
-            "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1",
-            "OMPI_MCA_rmaps_base_oversubscribe=1",
-            "OMPI_MCA_mpi_yield_when_idle=1",
-            "OMP_WAIT_POLICY=passive",
-            "OMPI_MCA_btl=self,vader,tcp",
-            "OMPI_MCA_btl_vader_single_copy_mechanism=none"};
-}
+// The environment mpirun needs as root in tests (one definition, in tests/support).
+using dlsm::test::mpi_env;
 
 // Polls `condition` until it holds or `timeout` passes (the check, not the sleep, synchronises).
 inline bool wait_until(const std::function<bool()>& condition, milliseconds timeout) {

@@ -95,7 +95,7 @@ inline bool wait_for(const std::function<bool()>& condition, std::chrono::second
     return condition();
 }
 
-// The environment mpirun needs as root in tests.
+// The environment mpirun needs as root in tests (DLSM_MPI_TEST_ENV of cmake/DlsmTesting.cmake).
 inline std::vector<std::string> mpi_env() {
     return {"OMPI_ALLOW_RUN_AS_ROOT=1",
             "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1",
