@@ -25,8 +25,11 @@
 #include <cctype>
 #include <cstdio>
 #include <iostream>
+#include <optional>
 #include <sstream>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -284,24 +287,37 @@ void report(int fd, const std::string& msg) {
     ::close(fd);
 }
 
-} // namespace
-
-int main(int argc, char** argv) {
-    CLI::App app{
-        "dlsmd: the dlsm job daemon (accepts jobs over ZeroMQ, runs dlsm-solve under mpirun, "
-        "streams results back)"};
-    app.set_version_flag("--version", DLSM_VERSION);
-    ServerConfig cfg;
+// The daemon's own options as given; complete_config() turns them into the ServerConfig.
+struct DaemonOptions {
     bool foreground = false;
     std::string state_dir, solver, mpirun, log_level = "info";
     double retention = 7 * 86400, grace = 20, upload_timeout = 3600, validate_timeout = 30;
     long long quota = 0, min_free = 256ll << 20;
-    long long unread_conn = cfg.max_unread_connection_bytes,
-              unread_user = cfg.max_unread_user_bytes;
-    app.add_flag("--foreground", foreground,
+    long long unread_conn = 0, unread_user = 0; // default: ServerConfig's
+};
+
+// The subcommands and their arguments (info, authorize; the hidden shepherd, validate-model).
+struct Subcommands {
+    CLI::App* info = nullptr;
+    std::string info_dir;
+    CLI::App* auth = nullptr;
+    std::string auth_dir, auth_user, auth_key;
+    CLI::App* shep = nullptr;
+    std::string attempt_dir;
+    int lock_fd = -1;
+    std::vector<std::string> shep_argv;
+    CLI::App* val = nullptr;
+    std::string model_dir;
+    bool serve = false;
+};
+
+void add_daemon_options(CLI::App& app, ServerConfig& cfg, DaemonOptions& o) {
+    o.unread_conn = cfg.max_unread_connection_bytes;
+    o.unread_user = cfg.max_unread_user_bytes;
+    app.add_flag("--foreground", o.foreground,
                  "stay in the foreground, log to stderr (tests, systemd)");
     app.add_option(
-        "--state-dir", state_dir,
+        "--state-dir", o.state_dir,
         "state folder (default $DLSM_STATE_DIR, $XDG_STATE_HOME/dlsm or ~/.local/state/dlsm)");
     app.add_option(
         "--endpoint", cfg.endpoint,
@@ -311,10 +327,10 @@ int main(int argc, char** argv) {
     app.add_option("--max-cores", cfg.max_cores,
                    "cores (ranks x threads) of all running jobs (default: this machine's)")
         ->check(CLI::Range(1, 1 << 24));
-    app.add_option("--retention", retention,
+    app.add_option("--retention", o.retention,
                    "finished jobs are deleted this long after they end (e.g. 7d)")
         ->transform(duration_validator());
-    app.add_option("--quota", quota, "upload quota per user (e.g. 50G; 0: none)")
+    app.add_option("--quota", o.quota, "upload quota per user (e.g. 50G; 0: none)")
         ->transform(size_validator());
     app.add_option("--max-user-jobs", cfg.max_user_jobs,
                    "jobs a user may hold in any state, until closed or deleted by --retention "
@@ -331,130 +347,128 @@ int main(int argc, char** argv) {
                                                         : "must be at least 1M + 4K (one chunk)";
         },
         "");
-    app.add_option("--max-unread-per-connection", unread_conn,
+    app.add_option("--max-unread-per-connection", o.unread_conn,
                    "replies a connection has not read that the daemon holds for it (default 72M; "
                    "more: busy)")
         ->transform(size_validator())
         ->check(at_least_a_chunk);
-    app.add_option("--max-unread-per-user", unread_user,
+    app.add_option("--max-unread-per-user", o.unread_user,
                    "replies all connections of a user have not read (default 256M; more: busy)")
         ->transform(size_validator())
         ->check(at_least_a_chunk);
-    app.add_option("--min-free", min_free, "free disk space an upload must leave (e.g. 1G)")
+    app.add_option("--min-free", o.min_free, "free disk space an upload must leave (e.g. 1G)")
         ->transform(size_validator());
-    app.add_option("--cancel-grace", grace, "time between SIGTERM and SIGKILL of a cancelled job")
+    app.add_option("--cancel-grace", o.grace, "time between SIGTERM and SIGKILL of a cancelled job")
         ->transform(duration_validator());
-    app.add_option("--upload-timeout", upload_timeout,
+    app.add_option("--upload-timeout", o.upload_timeout,
                    "an upload without data this long is abandoned")
         ->transform(duration_validator());
     app.add_option(
-           "--validate-timeout", validate_timeout,
+           "--validate-timeout", o.validate_timeout,
            "time the check of an uploaded model may take, plus 0.25 s per MiB of it (at most 1 h)")
         ->transform(duration_validator());
-    app.add_option("--solver", solver,
+    app.add_option("--solver", o.solver,
                    "dlsm-solve (default: next to dlsmd, ../solver/dlsm-solve, PATH)");
-    app.add_option("--mpirun", mpirun, "mpirun (default: PATH)");
+    app.add_option("--mpirun", o.mpirun, "mpirun (default: PATH)");
     app.add_option("--mpirun-arg", cfg.mpirun_args,
                    "extra mpirun argument (repeatable; the administrator's, never a user's)");
-    app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
+    app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error")
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
 
     app.add_flag("--allow-plaintext", cfg.allow_plaintext,
                  "no CURVE on a tcp:// endpoint (refused unless the address is loopback: every "
                  "local user can connect)");
-    auto* info = app.add_subcommand(
+}
+
+void add_subcommands(CLI::App& app, Subcommands& s) {
+    s.info = app.add_subcommand(
         "info", "print whether a dlsmd serves the state folder, its endpoint and CURVE key (JSON)");
-    std::string info_dir;
-    info->add_option("--state-dir", info_dir, "state folder (default as for the daemon)");
-    auto* auth =
-        app.add_subcommand("authorize", "allow a client's CURVE public key, acting as USER");
-    std::string auth_dir, auth_user, auth_key;
-    auth->add_option("--state-dir", auth_dir, "state folder (default as for the daemon)");
-    auth->add_option("user", auth_user, "the user the key acts as (owner of its jobs)")->required();
-    auth->add_option("key", auth_key, "the client's public key (`dlsm keys show`)")->required();
-    auto* shep = app.add_subcommand("shepherd", "")->group(""); // hidden
-    std::string attempt_dir;
-    int lock_fd = -1;
-    std::vector<std::string> shep_argv;
-    shep->add_option("--attempt-dir", attempt_dir)->required();
-    shep->add_option("--lock-fd", lock_fd);
-    shep->add_option("command", shep_argv)->required();
-    shep->positionals_at_end();
-    auto* val = app.add_subcommand("validate-model", "")->group(""); // hidden
-    std::string model_dir;
-    bool serve = false;
-    val->add_option("dir", model_dir);
-    val->add_flag("--serve", serve);
+    s.info->add_option("--state-dir", s.info_dir, "state folder (default as for the daemon)");
+    s.auth = app.add_subcommand("authorize", "allow a client's CURVE public key, acting as USER");
+    s.auth->add_option("--state-dir", s.auth_dir, "state folder (default as for the daemon)");
+    s.auth->add_option("user", s.auth_user, "the user the key acts as (owner of its jobs)")
+        ->required();
+    s.auth->add_option("key", s.auth_key, "the client's public key (`dlsm keys show`)")->required();
+    s.shep = app.add_subcommand("shepherd", "")->group(""); // hidden
+    s.shep->add_option("--attempt-dir", s.attempt_dir)->required();
+    s.shep->add_option("--lock-fd", s.lock_fd);
+    s.shep->add_option("command", s.shep_argv)->required();
+    s.shep->positionals_at_end();
+    s.val = app.add_subcommand("validate-model", "")->group(""); // hidden
+    s.val->add_option("dir", s.model_dir);
+    s.val->add_flag("--serve", s.serve);
+}
 
+// The exit status of the subcommand given, or nullopt when none was (the daemon itself).
+std::optional<int> run_subcommand(const Subcommands& s) {
+    if (*s.shep)
+        return shepherd_main(s.attempt_dir, s.lock_fd, s.shep_argv);
+    if (*s.val)
+        return validate_model_main(s.model_dir, s.serve);
     try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        return app.exit(e) == 0 ? 0 : 2;
-    }
-    if (*shep)
-        return shepherd_main(attempt_dir, lock_fd, shep_argv);
-    if (*val)
-        return validate_model_main(model_dir, serve);
-    try {
-        if (*info)
+        if (*s.info)
             return info_main(
-                fs::absolute(info_dir.empty() ? default_state_dir() : fs::path(info_dir)));
-        if (*auth)
+                fs::absolute(s.info_dir.empty() ? default_state_dir() : fs::path(s.info_dir)));
+        if (*s.auth)
             return authorize_main(
-                fs::absolute(auth_dir.empty() ? default_state_dir() : fs::path(auth_dir)),
-                auth_user, auth_key);
+                fs::absolute(s.auth_dir.empty() ? default_state_dir() : fs::path(s.auth_dir)),
+                s.auth_user, s.auth_key);
     } catch (const std::exception& e) {
         std::cerr << "dlsmd: error: " << e.what() << std::endl;
         return 1;
     }
+    return std::nullopt;
+}
 
-    int report_fd = -1;
-    try {
-        cfg.state_dir = state_dir.empty() ? default_state_dir() : fs::path(state_dir);
-        cfg.state_dir = fs::absolute(cfg.state_dir);
-        make_private_dir(cfg.state_dir);
-        cfg.retention_s = std::int64_t(retention);
-        cfg.cancel_grace_s = grace;
-        cfg.upload_timeout_s = std::int64_t(upload_timeout);
-        cfg.validate_timeout_ms = std::max<std::int64_t>(std::int64_t(validate_timeout * 1000), 1);
-        cfg.quota_bytes = quota;
-        cfg.min_free_bytes = min_free;
-        cfg.max_unread_connection_bytes = unread_conn;
-        cfg.max_unread_user_bytes = unread_user;
-        cfg.self_exe = self_executable();
-        // The small dlsm-shepherd next to dlsmd starts fastest; else `dlsmd shepherd`.
-        if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd";
-            ::access(s.c_str(), X_OK) == 0) {
-            cfg.shepherd = {s.string()};
-        } else {
-            cfg.shepherd = {cfg.self_exe.string(), "shepherd"};
-        }
-        cfg.user = local_user();
-        if (cfg.max_cores <= 0)
-            cfg.max_cores = this_machines_cores();
-        cfg.solver = solver.empty() ? find_solver(cfg.self_exe) : fs::absolute(solver);
-        const auto mp = find_in_path(mpirun.empty() ? "mpirun" : mpirun);
-        if (!mp)
-            throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
-                              "cannot find mpirun in PATH: give --mpirun PATH");
-        cfg.mpirun = fs::absolute(*mp);
-    } catch (const std::exception& e) {
-        std::cerr << "dlsmd: error: " << e.what() << std::endl;
-        return 1;
+// The rest of the ServerConfig from the options: the state folder (made, private), limits in
+// the config's units, this executable, the shepherd, the user, the cores, dlsm-solve and
+// mpirun. Throws on a missing program or an unusable state folder.
+void complete_config(const DaemonOptions& o, ServerConfig& cfg) {
+    cfg.state_dir = o.state_dir.empty() ? default_state_dir() : fs::path(o.state_dir);
+    cfg.state_dir = fs::absolute(cfg.state_dir);
+    make_private_dir(cfg.state_dir);
+    cfg.retention_s = std::int64_t(o.retention);
+    cfg.cancel_grace_s = o.grace;
+    cfg.upload_timeout_s = std::int64_t(o.upload_timeout);
+    cfg.validate_timeout_ms = std::max<std::int64_t>(std::int64_t(o.validate_timeout * 1000), 1);
+    cfg.quota_bytes = o.quota;
+    cfg.min_free_bytes = o.min_free;
+    cfg.max_unread_connection_bytes = o.unread_conn;
+    cfg.max_unread_user_bytes = o.unread_user;
+    cfg.self_exe = self_executable();
+    // The small dlsm-shepherd next to dlsmd starts fastest; else `dlsmd shepherd`.
+    if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd";
+        ::access(s.c_str(), X_OK) == 0) {
+        cfg.shepherd = {s.string()};
+    } else {
+        cfg.shepherd = {cfg.self_exe.string(), "shepherd"};
     }
-    if (!foreground) {
-        const int rc = detach(report_fd, cfg.state_dir / "dlsmd.log");
-        if (rc >= 0)
-            return rc;
-    }
+    cfg.user = local_user();
+    if (cfg.max_cores <= 0)
+        cfg.max_cores = this_machines_cores();
+    cfg.solver = o.solver.empty() ? find_solver(cfg.self_exe) : fs::absolute(o.solver);
+    const auto mp = find_in_path(o.mpirun.empty() ? "mpirun" : o.mpirun);
+    if (!mp)
+        throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
+                          "cannot find mpirun in PATH: give --mpirun PATH");
+    cfg.mpirun = fs::absolute(*mp);
+}
+
+// Logging to stderr (the log file once detached) and the allocator's settings for chunks.
+void start_logging(const std::string& level) {
     spdlog::set_default_logger(spdlog::stderr_logger_mt("dlsmd"));
     spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%l] %v");
-    spdlog::set_level(spdlog::level::from_str(log_level));
+    spdlog::set_level(spdlog::level::from_str(level));
     spdlog::flush_on(spdlog::level::info);
     // Chunks are 1 MiB buffers, several in flight, freed by ZeroMQ's I/O thread: keep them in
     // the heap (no mmap/munmap and page faults per chunk) and keep up to 16 MiB of it.
     ::mallopt(M_MMAP_THRESHOLD, 4 << 20);
     ::mallopt(M_TRIM_THRESHOLD, 16 << 20);
+}
+
+// Runs the server until it stops; its readiness, or why it did not start, goes to stdout or
+// stderr (foreground) and to the parent waiting on `report_fd` (detached).
+int serve(ServerConfig& cfg, bool foreground, int report_fd) {
     cfg.on_ready = [&](const std::string& endpoint) {
         if (foreground)
             std::cout << "dlsmd: listening on " << endpoint << std::endl;
@@ -475,4 +489,40 @@ int main(int argc, char** argv) {
         report(report_fd, std::string("error ") + e.what());
         return 1;
     }
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{
+        "dlsmd: the dlsm job daemon (accepts jobs over ZeroMQ, runs dlsm-solve under mpirun, "
+        "streams results back)"};
+    app.set_version_flag("--version", DLSM_VERSION);
+    ServerConfig cfg;
+    DaemonOptions options;
+    Subcommands sub;
+    add_daemon_options(app, cfg, options);
+    add_subcommands(app, sub);
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        return app.exit(e) == 0 ? 0 : 2;
+    }
+    if (const std::optional<int> rc = run_subcommand(sub))
+        return *rc;
+
+    try {
+        complete_config(options, cfg);
+    } catch (const std::exception& e) {
+        std::cerr << "dlsmd: error: " << e.what() << std::endl;
+        return 1;
+    }
+    int report_fd = -1;
+    if (!options.foreground) {
+        const int rc = detach(report_fd, cfg.state_dir / "dlsmd.log");
+        if (rc >= 0)
+            return rc;
+    }
+    start_logging(options.log_level);
+    return serve(cfg, options.foreground, report_fd);
 }
