@@ -245,6 +245,16 @@ private:
     void save_state_now_and_then();
     bool held(const FileEntry& e);
     std::int64_t prepare(Active& act);
+    // The round's files: every complete file of `m` not held yet, each prepared (its .part
+    // opened, resumed where it stopped) and added to `window`; the state saved once.
+    std::vector<Active> open_round(const Manifest& m, protocol::TransferWindow& window);
+    // Sends ChunkGet requests while the window and --limit-rate allow; `req_file` maps each
+    // request id to its file.
+    void request_chunks(protocol::TransferWindow& window, const std::vector<Active>& active,
+                        std::map<std::uint64_t, std::size_t>& req_file);
+    // Writes a received chunk at `offset` of the file's .part (all of it, retrying EINTR).
+    static void write_chunk(const Active& act, std::int64_t offset, std::string_view data);
+    static void close_files(std::vector<Active>& active);
     void complete(Active& act, const std::string& sha256, const std::string& job_state);
     void report(const json& line);
 
@@ -410,9 +420,9 @@ void Fetcher::complete(Active& act, const std::string& got, const std::string& j
     }
 }
 
-int Fetcher::round(const Manifest& m) {
+std::vector<Fetcher::Active> Fetcher::open_round(const Manifest& m,
+                                                 protocol::TransferWindow& window) {
     std::vector<Active> active;
-    protocol::TransferWindow window(a_.window, a_.chunk);
     try {
         for (const auto& e : m.files) {
             if (!e.complete || held(e))
@@ -427,12 +437,59 @@ int Fetcher::round(const Manifest& m) {
         if (!active.empty() || unsaved_)
             save_state();
     } catch (...) {
-        for (auto& act : active) {
-            if (act.fd >= 0)
-                ::close(act.fd);
-        }
+        close_files(active);
         throw;
     }
+    return active;
+}
+
+void Fetcher::request_chunks(protocol::TransferWindow& window, const std::vector<Active>& active,
+                             std::map<std::uint64_t, std::size_t>& req_file) {
+    while (true) {
+        if (a_.limit_rate > 0) {
+            const double elapsed =
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+            if (double(requested_bytes_) > a_.limit_rate * elapsed)
+                break;
+        }
+        const auto r = window.next();
+        if (!r)
+            break;
+        const auto& e = active[r->file].entry;
+        const auto id = conn_.send(Type::ChunkGet, {{"job", a_.job},
+                                                    {"path", e.path},
+                                                    {"offset", r->offset},
+                                                    {"length", r->length},
+                                                    {"sha256", e.sha256}});
+        req_file[id] = r->file;
+        requested_bytes_ += r->length;
+    }
+}
+
+void Fetcher::write_chunk(const Active& act, std::int64_t offset, std::string_view data) {
+    std::size_t done = 0;
+    while (done < data.size()) {
+        const ssize_t n =
+            ::pwrite(act.fd, data.data() + done, data.size() - done, off_t(offset) + off_t(done));
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n < 0)
+            throw Error(ErrorCode::Io,
+                        act.entry.path + ".part: cannot write: " + std::strerror(errno));
+        done += std::size_t(n);
+    }
+}
+
+void Fetcher::close_files(std::vector<Active>& active) {
+    for (auto& act : active) {
+        if (act.fd >= 0)
+            ::close(act.fd);
+    }
+}
+
+int Fetcher::round(const Manifest& m) {
+    protocol::TransferWindow window(a_.window, a_.chunk);
+    std::vector<Active> active = open_round(m, window);
     int refused = 0;
     std::map<std::uint64_t, std::size_t> req_file; // request id → file
     const bool tty = !a_.json && isatty(STDERR_FILENO);
@@ -452,26 +509,7 @@ int Fetcher::round(const Manifest& m) {
         while (!window.all_done()) {
             complete_hashed(hasher.take_done());
             // Ask for chunks while the window (and the rate limit) allows.
-            while (true) {
-                if (a_.limit_rate > 0) {
-                    const double elapsed =
-                        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_)
-                            .count();
-                    if (double(requested_bytes_) > a_.limit_rate * elapsed)
-                        break;
-                }
-                const auto r = window.next();
-                if (!r)
-                    break;
-                const auto& e = active[r->file].entry;
-                const auto id = conn_.send(Type::ChunkGet, {{"job", a_.job},
-                                                            {"path", e.path},
-                                                            {"offset", r->offset},
-                                                            {"length", r->length},
-                                                            {"sha256", e.sha256}});
-                req_file[id] = r->file;
-                requested_bytes_ += r->length;
-            }
+            request_chunks(window, active, req_file);
             const Ms wait = window.in_flight() > 0 ? Ms(20000) : Ms(50);
             auto in = conn_.receive_incoming(wait);
             const protocol::Message* msg = in ? &in->message : nullptr;
@@ -504,17 +542,7 @@ int Fetcher::round(const Manifest& m) {
                 protocol::TransferWindow::Accept::Ok)
                 continue;
             Active& act = active[f];
-            std::size_t done = 0;
-            while (done < data.size()) {
-                const ssize_t n = ::pwrite(act.fd, data.data() + done, data.size() - done,
-                                           off_t(offset) + off_t(done));
-                if (n < 0 && errno == EINTR)
-                    continue;
-                if (n < 0)
-                    throw Error(ErrorCode::Io,
-                                act.entry.path + ".part: cannot write: " + std::strerror(errno));
-                done += std::size_t(n);
-            }
+            write_chunk(act, offset, data);
             bytes_ += std::int64_t(data.size());
             hasher.add(f, act.hash.get(), std::move(in->frames.at(3))); // `data` views this frame
             if (tty) {
@@ -529,10 +557,7 @@ int Fetcher::round(const Manifest& m) {
         if (unsaved_)
             save_state();
     } catch (...) {
-        for (auto& act : active) {
-            if (act.fd >= 0)
-                ::close(act.fd);
-        }
+        close_files(active);
         if (unsaved_) {
             try {
                 save_state(); // best effort: what was verified is not hashed again next time
@@ -543,10 +568,7 @@ int Fetcher::round(const Manifest& m) {
             std::fprintf(stderr, "\n");
         throw;
     }
-    for (auto& act : active) {
-        if (act.fd >= 0)
-            ::close(act.fd);
-    }
+    close_files(active);
     if (tty && total > 0)
         std::fprintf(stderr, "\n");
     return refused;
