@@ -231,6 +231,7 @@ TEST_CASE("SC18 ids are x fastest, then y, then z", "[lattice][order]") {
         const auto id = static_cast<long>(i);
         CHECK(x[i][0] == Approx(static_cast<double>(id % 4)));
         CHECK(x[i][1] == Approx(static_cast<double>((id / 4) % 4)));
+        // the layer index: NOLINTNEXTLINE(bugprone-integer-division)
         CHECK(x[i][2] == Approx(static_cast<double>(id / 16)));
     }
 }
@@ -409,7 +410,7 @@ TEST_CASE("Random periodic: minimum-image pairs, particles wrapped into the box"
         // Within ±jitter·d of its site (id order x fastest), up to a period.
         const auto id = static_cast<long>(i);
         const Vec3 site{-2.0 + static_cast<double>(id % 4), -2.0 + static_cast<double>(id / 4 % 4),
-                        -2.0 + static_cast<double>(id / 16)};
+                        -2.0 + static_cast<double>(id / 16)}; // NOLINT(bugprone-integer-division)
         const Vec3 r = separation(site, x, periods_of(s));
         for (int k = 0; k < 3; ++k)
             REQUIRE(std::abs(r[k]) <= 0.45 * d * (1 + 1e-12));

@@ -444,7 +444,7 @@ namespace {
 
 // A file of 3 float64 values standing for a secret the reader may read (a key, /etc/shadow).
 fs::path secret_file(const fs::path& dir) {
-    const fs::path path = dir / "secret.bin";
+    fs::path path = dir / "secret.bin";
     const double values[3] = {4242.4242, 4343.4343, 4444.4444};
     std::ofstream(path, std::ios::binary)
         .write(reinterpret_cast<const char*>(values), sizeof values);

@@ -366,6 +366,7 @@ TEST_CASE("the skew part of W is zero bit for bit where A⁻¹ is isotropic", "[
             x = r(rng) * std::ldexp(1.0, int(r(rng) * 40));
         const Mat3 w = product(tau, iso);
         CHECK(is_zero(skew_part(w)));
+        // bit for bit, signed zeros included: NOLINTNEXTLINE(bugprone-suspicious-memory-comparison)
         CHECK(std::memcmp(from_parts(sym_part(w), skew_part(w)).data(), w.data(), sizeof w) == 0);
         // an anisotropic A⁻¹: S + K is W, and K a is the skew matrix times a
         const Mat3 wa = product(tau, aniso);
