@@ -25,6 +25,7 @@ TEST_PACKAGES=(
   procps                                     # ps/pgrep for process-group checks
   clang libclang-rt-14-dev                   # scripts/fuzz.sh: libFuzzer + ASan/UBSan (preset "fuzz")
   clang-format                               # scripts/check-format.sh (.clang-format; run by test.sh)
+  clang-tidy                                 # scripts/check-tidy.sh (.clang-tidy; run by test.sh)
 )
 
 mode=${1:-build}

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite from scratch: installs what it needs, configures and builds in a fresh
 # build folder, then runs every test through ctest (unit, MPI at 1/2/4 ranks, integration).
-# Before building: the formatting check (scripts/check-format.sh).
+# Before building: the formatting check (scripts/check-format.sh); after the build, clang-tidy
+# (scripts/check-tidy.sh).
 #   ./scripts/test.sh            (root, or a user with sudo, on Debian 12)
 # Environment: DLSM_BUILD_DIR (default build/test), DLSM_JOBS (default: nproc),
 # DLSM_FUZZ_SECONDS (seconds per fuzz target, default 20; 0 skips fuzzing).
@@ -14,6 +15,9 @@ jobs=${DLSM_JOBS:-$(nproc)}
 rm -rf "$build"
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo
 cmake --build "$build" -j "$jobs"
+# clang-tidy over the project's own sources (.clang-tidy; zero warnings), from the build's
+# compile commands.
+DLSM_JOBS=$jobs ./scripts/check-tidy.sh "$build"
 # The fuzz targets (clang, ASan + UBSan; docs/FUZZING.md): a short run each, from their seeds and
 # regression inputs; any finding fails. DLSM_FUZZ_SECONDS=0 skips them.
 fuzz_seconds=${DLSM_FUZZ_SECONDS:-20}
