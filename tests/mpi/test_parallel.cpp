@@ -166,6 +166,156 @@ TEST_CASE("parallel runs reproduce the serial run bit for bit", "[Parallel][dete
     }
 }
 
+namespace {
+
+// Two frictional blocks with a gap of one lattice plane (never bonded across it), the upper
+// one thrown down and sideways onto the lower: contacts with slip within a few hundred steps,
+// across rank cuts and (periodic x) periodic images.
+Problem collision_problem(std::array<bool, 3> periodic) {
+    Problem pr;
+    auto& c = pr.config;
+    c = test::elastic_config(36e9, 0.2, 2450, 1e-3);
+    c.materials[0].normal.type = LawType::Brittle;
+    c.materials[0].normal.u_ult = 2e-6;
+    c.materials[0].friction = 0.5;
+    c.solver.new_contacts = true;
+    c.solver.contact_interval = 7;
+    const std::array<int, 3> n{8, 6, 11};
+    if (periodic[0] || periodic[1] || periodic[2])
+        test::make_periodic(c, n, periodic);
+    Region upper;
+    upper.shape = RegionShape::Box;
+    upper.min = {-1, -1, 5.5e-3};
+    upper.max = {1, 1, 1};
+    c.initial.push_back({upper, {4.0, 0, -30.0}, {}});
+    c.output.probes.push_back({"p", {3e-3, 3e-3, 6e-3}});
+    LatticeSpec s;
+    s.spacing = 1e-3;
+    s.periodic = periodic;
+    for (int k = 0; k < 3; ++k)
+        s.box_max[k] = periodic[k] ? n[k] * 1e-3 : (n[k] - 1) * 1e-3;
+    Region gap;
+    gap.shape = RegionShape::Box;
+    gap.min = {-1, -1, 4.5e-3};
+    gap.max = {1, 1, 5.5e-3};
+    s.holes.push_back(gap);
+    pr.data = build_lattice(s);
+    return pr;
+}
+
+// What a checkpoint keeps of a rank (the driver's Run::checkpoint, without the file), as copies.
+struct Saved {
+    std::int64_t step = 0;
+    std::vector<Vec3> u, v, bond_slip, contact_slip, contact_u_at_build;
+    std::vector<std::int32_t> bond_state;
+    std::vector<double> damage_n, damage_s;
+    std::int64_t contacts_built_step = -1;
+    std::vector<std::int64_t> contact_offset, contact_partner;
+    std::vector<std::array<std::int32_t, 3>> contact_image;
+    std::size_t contacts = 0, slipping = 0; // contacts, and those with slip ≠ 0
+};
+
+Saved save(const Simulation& sim) {
+    const auto& p = sim.particles();
+    const auto& b = sim.bonds();
+    const auto& c = sim.contacts();
+    const std::size_t n = p.n_owned;
+    Saved s;
+    s.step = sim.step_index();
+    s.u.assign(p.u.begin(), p.u.begin() + std::ptrdiff_t(n));
+    s.v.assign(p.v.begin(), p.v.begin() + std::ptrdiff_t(n));
+    s.bond_slip = b.slip;
+    s.bond_state.assign(b.state.begin(), b.state.end());
+    s.damage_n = b.damage_n.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_n;
+    s.damage_s = b.damage_s.empty() ? std::vector<double>(b.size(), 0.0) : b.damage_s;
+    s.contacts_built_step = c.built_step;
+    s.contact_offset.assign(c.offset.begin(), c.offset.end());
+    s.contact_partner = c.partner_gid;
+    for (const Image& img : c.partner_image)
+        s.contact_image.push_back({img[0], img[1], img[2]});
+    s.contact_slip = c.slip;
+    s.contact_u_at_build = c.u_at_build;
+    s.contacts = c.size();
+    for (const Vec3& slip : c.slip)
+        s.slipping += slip != Vec3{};
+    return s;
+}
+
+void restore(Simulation& sim, const Saved& s) {
+    // (in two chunks, as a checkpoint's columns may come)
+    const std::size_t half = s.bond_state.size() / 2;
+    for (std::size_t first : {std::size_t(0), half}) {
+        const std::size_t count = first == 0 ? half : s.bond_state.size() - half;
+        sim.restore_bond_states(first, std::span(s.bond_state).subspan(first, count));
+        sim.restore_damage_n(first, std::span(s.damage_n).subspan(first, count));
+        sim.restore_damage_s(first, std::span(s.damage_s).subspan(first, count));
+    }
+    RestartState r;
+    r.step = s.step;
+    r.u = s.u;
+    r.v = s.v;
+    r.bond_slip = s.bond_slip;
+    r.contacts_built_step = s.contacts_built_step;
+    r.contact_offset = s.contact_offset;
+    r.contact_partner = s.contact_partner;
+    r.contact_image = s.contact_image;
+    r.contact_slip = s.contact_slip;
+    r.contact_u_at_build = s.contact_u_at_build;
+    sim.restore(r);
+}
+
+} // namespace
+
+TEST_CASE("a restored simulation continues bit for bit, contacts included", "[Parallel][restart]") {
+    parallel::MpiComm comm;
+    const int np = comm.size();
+    const int steps = 600, at = 270; // (270: not a multiple of the contact interval, 7)
+    set_min_threaded_particles(0);
+    omp_set_num_threads(1);
+    std::vector<std::array<int, 3>> grids{{np, 1, 1}};
+    if (np == 2)
+        grids.push_back({1, 1, 2});
+    if (np == 4)
+        grids.push_back({2, 1, 2});
+    for (const std::array<bool, 3> periodic :
+         {std::array<bool, 3>{false, false, false}, std::array<bool, 3>{true, false, false}}) {
+        const Problem pr = collision_problem(periodic);
+        for (const auto& dims : grids) {
+            const std::array<int, 3> coords{comm.rank() % dims[0],
+                                            (comm.rank() / dims[0]) % dims[1],
+                                            comm.rank() / (dims[0] * dims[1])};
+            INFO("periodic x: " << periodic[0] << ", grid " << dims[0] << "x" << dims[1] << "x"
+                                << dims[2]);
+            const RunResult whole = run(pr, comm, dims, steps);
+            Simulation first(pr.config, make_local_model(pr.config, pr.data, dims, coords), comm);
+            for (int s = 0; s < at; ++s)
+                first.step(false);
+            const Saved saved = save(first);
+            // the state restored has contacts, with slip
+            CHECK(comm.sum_of(std::int64_t(saved.contacts)) > 0);
+            CHECK(comm.sum_of(std::int64_t(saved.slipping)) > 0);
+            Simulation second(pr.config, make_local_model(pr.config, pr.data, dims, coords), comm);
+            restore(second, saved);
+            CHECK(second.step_index() == at);
+            for (int s = at; s < steps; ++s)
+                second.step(s + 1 == steps);
+            const std::vector<double> history = second.history_row().values;
+            second.update_strain();
+            const auto state = owned_state(second);
+            std::int64_t mismatched = 0;
+            for (const auto& [gid, st] : state) {
+                const auto it = whole.state.find(gid);
+                if (it == whole.state.end() || !same_bits(st, it->second))
+                    ++mismatched;
+            }
+            CHECK(comm.sum_of(mismatched) == 0);
+            CHECK(all_ranks(comm, state.size() == whole.state.size()));
+            CHECK(second.broken_bonds() == whole.broken);
+            CHECK(all_ranks(comm, history == whole.history));
+        }
+    }
+}
+
 TEST_CASE("halo: every ghost holds its owner's value after each exchange", "[Parallel][halo]") {
     parallel::MpiComm comm;
     const int np = comm.size();

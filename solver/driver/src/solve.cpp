@@ -682,8 +682,8 @@ void Run::restore() {
     if (auto o = collective(
             comm_, false,
             [&] {
-                auto& p = sim_->particles();
-                auto& b = sim_->bonds();
+                const auto& p = sim_->particles();
+                const auto& b = sim_->bonds();
                 const std::size_t n = p.n_owned;
                 // The per-copy columns arrive chunk by chunk, in file order: every partner is
                 // checked before any state is taken over (a checkpoint that does not match changes
@@ -717,22 +717,16 @@ void Run::restore() {
                                             " of bond copy " + std::to_string(first + c) +
                                             " is not 0, 1 or 2");
                         }
-                        b.state[first + c] = static_cast<std::uint8_t>(chunk[c]);
                     }
+                    sim_->restore_bond_states(first, chunk);
                 };
                 sinks.damage_n = [&](const CheckpointData&, std::size_t first,
                                      std::span<const double> chunk) {
-                    if (b.damage_n.empty())
-                        return;
-                    std::copy(chunk.begin(), chunk.end(),
-                              b.damage_n.begin() + std::ptrdiff_t(first));
+                    sim_->restore_damage_n(first, chunk);
                 };
                 sinks.damage_s = [&](const CheckpointData&, std::size_t first,
                                      std::span<const double> chunk) {
-                    if (b.damage_s.empty())
-                        return;
-                    std::copy(chunk.begin(), chunk.end(),
-                              b.damage_s.begin() + std::ptrdiff_t(first));
+                    sim_->restore_damage_s(first, chunk);
                 };
                 const CheckpointData d = read_checkpoint_h5(
                     opt_.results_dir / checkpoint_file_name(step[0], comm_.rank()), sinks);
@@ -742,45 +736,19 @@ void Run::restore() {
                     if (d.id[i] != p.gid[i]) {
                         throw Error(ErrorCode::InvalidResult, "checkpoint particle order differs");
                     }
-                    p.u[i] = d.u[i];
-                    p.v[i] = d.v[i];
                 }
-                if (!b.slip.empty())
-                    b.slip = d.bond_slip;
-                // Contacts: partner local copies from (global id, image).
-                auto& c = sim_->contacts();
-                c = physics::Contacts{};
-                c.built_step = d.contacts_built_step;
-                if (!d.contact_offset.empty()) {
-                    std::unordered_multimap<std::int64_t, std::int32_t> where;
-                    for (std::size_t i = 0; i < p.size(); ++i)
-                        where.emplace(p.gid[i], std::int32_t(i));
-                    c.offset.assign(d.contact_offset.begin(), d.contact_offset.end());
-                    for (std::size_t k = 0; k < d.contact_partner.size(); ++k) {
-                        const physics::Image img{std::int8_t(d.contact_image[k][0]),
-                                                 std::int8_t(d.contact_image[k][1]),
-                                                 std::int8_t(d.contact_image[k][2])};
-                        std::int32_t found = -1;
-                        auto [lo, hi] = where.equal_range(d.contact_partner[k]);
-                        for (auto it = lo; it != hi; ++it) {
-                            if (p.image[it->second] == img)
-                                found = it->second;
-                        }
-                        if (found < 0) {
-                            throw Error(ErrorCode::InvalidResult,
-                                        "checkpoint contact partner " +
-                                            std::to_string(d.contact_partner[k]) +
-                                            " is not on this rank");
-                        }
-                        c.partner.push_back(found);
-                        c.partner_gid.push_back(d.contact_partner[k]);
-                        c.partner_image.push_back(img);
-                    }
-                    c.slip = d.contact_slip;
-                    c.u_at_build = d.contact_u_at_build;
-                }
-                sim_->set_step_index(step[0]);
-                sim_->rebuild_least_squares();
+                physics::RestartState state;
+                state.step = step[0];
+                state.u = d.u;
+                state.v = d.v;
+                state.bond_slip = d.bond_slip;
+                state.contacts_built_step = d.contacts_built_step;
+                state.contact_offset = d.contact_offset;
+                state.contact_partner = d.contact_partner;
+                state.contact_image = d.contact_image;
+                state.contact_slip = d.contact_slip;
+                state.contact_u_at_build = d.contact_u_at_build;
+                sim_->restore(state);
             });
         o.code) {
         throw Error(ErrorCode::InvalidResult, o.message);

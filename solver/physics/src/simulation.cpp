@@ -60,6 +60,32 @@ double interpolate(const TimeHistory& h, double t) {
     return h.value[k - 1] + w * (h.value[k] - h.value[k - 1]);
 }
 
+// The local entries (owned and ghosts) by global id: a particle's ghosts at other periodic
+// images share its gid, so the caller's test tells them apart (the reference position for a
+// bond partner, the image for a contact partner).
+class EntriesByGid {
+public:
+    explicit EntriesByGid(const std::vector<std::int64_t>& gid) : where_(gid.size()) {
+        for (std::size_t i = 0; i < gid.size(); ++i)
+            where_[i] = {gid[i], std::int32_t(i)};
+        std::sort(where_.begin(), where_.end());
+    }
+    // The first entry (in local order) with this gid that `match(local index)` accepts, or −1.
+    template <class Match> std::int32_t find(std::int64_t gid, const Match& match) const {
+        auto it = std::lower_bound(
+            where_.begin(), where_.end(),
+            std::pair<std::int64_t, std::int32_t>{gid, std::numeric_limits<std::int32_t>::min()});
+        for (; it != where_.end() && it->first == gid; ++it) {
+            if (match(it->second))
+                return it->second;
+        }
+        return -1;
+    }
+
+private:
+    std::vector<std::pair<std::int64_t, std::int32_t>> where_; // (gid, local index), sorted
+};
+
 } // namespace
 
 namespace {
@@ -161,11 +187,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
         // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and
         // the time step use them), the particles the structured kernels may take marked.
         sc_setup(model.bond_direction, copy_type);
-        // gid → local entries (owned and ghosts; a periodic image shares its gid), sorted.
-        std::vector<std::pair<std::int64_t, std::int32_t>> where(p_.size());
-        for (std::size_t i = 0; i < p_.size(); ++i)
-            where[i] = {p_.gid[i], std::int32_t(i)};
-        std::sort(where.begin(), where.end());
+        const EntriesByGid entries(p_.gid);
         const double tol = 1e-6 * spacing_;
         auto resolve = [&](std::size_t i, std::size_t k) {
             const Vec3& bond_d = b_.d.table[model.bond_direction[k]].d;
@@ -173,16 +195,14 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
                                                  ? model.bond_partner[k]
                                                  : p_.gid[i] + model.bond_partner_delta[k];
             const Vec3 target = p_.x0[i] + bond_d;
-            auto it = std::lower_bound(where.begin(), where.end(),
-                                       std::pair<std::int64_t, std::int32_t>{
-                                           partner_gid, std::numeric_limits<std::int32_t>::min()});
-            for (; it != where.end() && it->first == partner_gid; ++it) {
-                const Vec3 diff = p_.x0[it->second] - target;
-                if (std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
-                    std::fabs(diff[2]) <= tol) {
-                    return it->second;
-                }
-            }
+            // (the copy whose reference position is x_i + d: the right periodic image)
+            const std::int32_t j = entries.find(partner_gid, [&](std::int32_t e) {
+                const Vec3 diff = p_.x0[e] - target;
+                return std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
+                       std::fabs(diff[2]) <= tol;
+            });
+            if (j >= 0)
+                return j;
             std::ostringstream msg;
             msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle " << partner_gid
                 << " is neither owned by nor a ghost on rank " << comm_.rank() << " (ghost layer "
@@ -324,6 +344,68 @@ void Simulation::update_lsq(std::size_t i) {
     if (added)
         p_.a_inv_table.push_back(inv);
     p_.lsq[i] = at->second;
+}
+
+void Simulation::restore_bond_states(std::size_t first, std::span<const std::int32_t> states) {
+    if (first + states.size() > b_.state.size())
+        throw Error(ErrorCode::Internal, "restore_bond_states: bond copies out of range");
+    for (std::size_t c = 0; c < states.size(); ++c) {
+        if (states[c] < kIntact || states[c] > kBroken)
+            throw Error(ErrorCode::Internal, "restore_bond_states: not a bond state");
+        b_.state[first + c] = static_cast<std::uint8_t>(states[c]);
+    }
+}
+
+void Simulation::restore_damage_n(std::size_t first, std::span<const double> damage) {
+    if (b_.damage_n.empty())
+        return;
+    if (first + damage.size() > b_.damage_n.size())
+        throw Error(ErrorCode::Internal, "restore_damage_n: bond copies out of range");
+    std::copy(damage.begin(), damage.end(), b_.damage_n.begin() + std::ptrdiff_t(first));
+}
+
+void Simulation::restore_damage_s(std::size_t first, std::span<const double> damage) {
+    if (b_.damage_s.empty())
+        return;
+    if (first + damage.size() > b_.damage_s.size())
+        throw Error(ErrorCode::Internal, "restore_damage_s: bond copies out of range");
+    std::copy(damage.begin(), damage.end(), b_.damage_s.begin() + std::ptrdiff_t(first));
+}
+
+void Simulation::restore(const RestartState& s) {
+    const std::size_t n = p_.n_owned;
+    if (s.u.size() != n || s.v.size() != n)
+        throw Error(ErrorCode::Internal, "restore: displacements and velocities of " +
+                                             std::to_string(n) + " owned particles expected");
+    std::copy(s.u.begin(), s.u.end(), p_.u.begin());
+    std::copy(s.v.begin(), s.v.end(), p_.v.begin());
+    if (!b_.slip.empty())
+        b_.slip.assign(s.bond_slip.begin(), s.bond_slip.end());
+    // Contacts: each partner's local entry from its (global id, image).
+    c_ = Contacts{};
+    c_.built_step = s.contacts_built_step;
+    if (!s.contact_offset.empty()) {
+        const EntriesByGid entries(p_.gid);
+        c_.offset.assign(s.contact_offset.begin(), s.contact_offset.end());
+        for (std::size_t k = 0; k < s.contact_partner.size(); ++k) {
+            const Image img{std::int8_t(s.contact_image[k][0]), std::int8_t(s.contact_image[k][1]),
+                            std::int8_t(s.contact_image[k][2])};
+            const std::int32_t found = entries.find(
+                s.contact_partner[k], [&](std::int32_t e) { return p_.image[e] == img; });
+            if (found < 0) {
+                throw Error(ErrorCode::InvalidResult, "checkpoint contact partner " +
+                                                          std::to_string(s.contact_partner[k]) +
+                                                          " is not on this rank");
+            }
+            c_.partner.push_back(found);
+            c_.partner_gid.push_back(s.contact_partner[k]);
+            c_.partner_image.push_back(img);
+        }
+        c_.slip.assign(s.contact_slip.begin(), s.contact_slip.end());
+        c_.u_at_build.assign(s.contact_u_at_build.begin(), s.contact_u_at_build.end());
+    }
+    step_ = s.step;
+    rebuild_least_squares();
 }
 
 void Simulation::rebuild_least_squares() {

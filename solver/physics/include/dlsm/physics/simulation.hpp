@@ -108,6 +108,23 @@ void set_structured_simd(const std::string& name);
 std::string structured_simd();                        // the set in use ("none" if none)
 std::vector<std::string> structured_simd_available(); // the sets this CPU runs, best first
 
+// One rank's dynamic state after `step` steps, as a checkpoint holds it (views; owned entries
+// in local order, bond copies in CSR order): Simulation::restore's input. The bond states and
+// damages come separately, chunk by chunk (restore_bond_states, restore_damage_n/_s).
+struct RestartState {
+    std::int64_t step = 0;
+    std::span<const Vec3> u, v;      // m at t_step, m/s at t_step − Δt/2 (n_owned each)
+    std::span<const Vec3> bond_slip; // m per bond copy; taken only if the run keeps slip
+    // Contacts between never-bonded particles: per owned particle [offset[i], offset[i + 1]),
+    // each partner named by global id and periodic image (the local index is this rank's).
+    std::int64_t contacts_built_step = -1;
+    std::span<const std::int64_t> contact_offset; // n_owned + 1 entries, or empty (no list)
+    std::span<const std::int64_t> contact_partner;
+    std::span<const std::array<std::int32_t, 3>> contact_image;
+    std::span<const Vec3> contact_slip;
+    std::span<const Vec3> contact_u_at_build;
+};
+
 // What the set-up keeps beyond what the step needs.
 struct SetupOptions {
     // particles().x0 after construction. The step reads the reference positions only for the
@@ -185,8 +202,6 @@ public:
     Particles& particles() { return p_; } // tests: impose displacements (owned entries)
     const Bonds& bonds() const { return b_; }
     const Contacts& contacts() const { return c_; }
-    Contacts& contacts() { return c_; } // checkpoint restore
-    Bonds& bonds() { return b_; }       // checkpoint restore
     const std::vector<CompiledBoundary>& boundaries() const { return bcs_; }
     const ModelConfig& config() const { return config_; }
     const Halo& halo() const { return halo_; }
@@ -196,10 +211,17 @@ public:
     // with cls 1 or 2 those of that class only (2: regular, the vector kernels' particles).
     std::size_t structured_particles(int cls = -1) const;
 
-    // Restart support: the step counter, and the full rebuild of least-squares inverses from
-    // the bond states (after bond states were restored).
-    void set_step_index(std::int64_t step) { step_ = step; }
-    void rebuild_least_squares();
+    // Restart from a checkpoint (local, no communication), before the first step: first the
+    // bond copies' states (0 intact, 1 broken this step, 2 broken: Error(Internal) otherwise)
+    // and damages, chunk by chunk from copy `first` (damages ignored where not stored: D ≡ 0),
+    // then restore(): displacements, velocities, bond slip, the contact list (each partner
+    // found among the owned and ghost entries by global id and image; Error(InvalidResult) if
+    // it is not on this rank), the step counter, and the least-squares inverses and structured
+    // classes rebuilt from the bond states.
+    void restore_bond_states(std::size_t first, std::span<const std::int32_t> states);
+    void restore_damage_n(std::size_t first, std::span<const double> damage);
+    void restore_damage_s(std::size_t first, std::span<const double> damage);
+    void restore(const RestartState& state);
 
     // Timers (s) per named region, accumulated over steps on this rank.
     struct Timers {
@@ -227,6 +249,7 @@ private:
     double compute_runaway_energy(); // collective (after choose_time_step)
     double power_iteration_lambda(int iterations);
     void update_lsq(std::size_t i);
+    void rebuild_least_squares(); // every owned particle's, from the bond states
     // W's skew parts (ShearWField): whether owned i's A⁻¹ is anisotropic (then K_i may be
     // non-zero); slots for every such particle and the particles next to one or to a ghost
     // (skew_near_), from scratch (set-up, restart) or for one particle whose A⁻¹ changed
