@@ -279,6 +279,13 @@ private:
     void progress(std::int64_t step);
     void checkpoint(std::int64_t step);
     void restore();
+    std::vector<RunFrame> plan_frames() const;
+    bool records_history(std::int64_t n) const; // step n's history row is written
+    void start_manifest(const std::vector<RunFrame>& frames);
+    void open_outputs();
+    void log_start();
+    int step_loop(const std::vector<RunFrame>& frames);
+    void log_completion();
     void finish(RunStatus status, const std::string& message = {});
     FrameView frame_view(int frame) const;
 
@@ -767,89 +774,85 @@ void Run::finish(RunStatus status, const std::string& message) {
     write_run_manifest(opt_.results_dir, manifest_);
 }
 
-int Run::execute() {
-    if (int code = setup())
-        return code;
-    if (opt_.restart) {
-        try {
-            restore();
-        } catch (const Error& e) {
-            return exit_code_of(e) == kSolveBadInput ? kSolveBadInput : kSolveFailed;
-        }
-    }
-
-    // Frames: steps 0, k·frame_interval, and the last step.
+// Frames: steps 0, k·frame_interval, and the last step.
+std::vector<RunFrame> Run::plan_frames() const {
     std::vector<RunFrame> frames;
     const std::int64_t fi = config_.output.frame_interval;
     for (std::int64_t s = 0; s < steps_; s += (fi > 0 ? fi : steps_)) {
         frames.push_back({int(frames.size()), s, double(s) * sim_->dt()});
     }
     frames.push_back({int(frames.size()), steps_, double(steps_) * sim_->dt()});
-    std::unordered_map<std::int64_t, int> frame_at;
-    for (const auto& f : frames)
-        frame_at[f.step] = f.frame;
+    return frames;
+}
 
-    if (auto o = collective(
-            comm_, false,
-            [&] {
-                if (comm_.rank() == 0) {
-                    const bool keep = opt_.restart && fs::exists(opt_.results_dir / "run.json");
-                    manifest_ = keep ? read_run_manifest(opt_.results_dir) : RunManifest{};
-                    manifest_.model = config_.name;
-                    manifest_.nranks = comm_.size();
-                    manifest_.decomposition = dims_;
-                    manifest_.threads = omp_get_max_threads();
-                    manifest_.particles = global_particles_;
-                    manifest_.bonds = global_bonds_;
-                    manifest_.dt = sim_->dt();
-                    manifest_.dt_critical = sim_->time_step().critical;
-                    manifest_.steps = steps_;
-                    manifest_.fields = config_.output.fields;
-                    manifest_.frames = frames;
-                    manifest_.history_columns = sim_->history_columns();
-                    manifest_.status = RunStatus::Running;
-                    manifest_.finished.reset();
-                    manifest_.message.reset();
-                    int written = 0;
-                    for (const auto& f : frames)
-                        written += f.step < first_step_;
-                    manifest_.frames_written = written;
-                    if (!keep)
-                        manifest_.started = utc_now();
-                    write_run_manifest(opt_.results_dir, manifest_);
-                    // history.csv: a fresh header, or the rows before the restart step kept.
-                    const fs::path hist = opt_.results_dir / "history.csv";
-                    std::vector<std::string> kept;
-                    if (opt_.restart) {
-                        std::ifstream in(hist);
-                        std::string line;
-                        std::getline(in, line); // header
-                        while (std::getline(in, line)) {
-                            if (std::stoll(line.substr(0, line.find(','))) < first_step_)
-                                kept.push_back(line);
-                        }
-                    }
-                    history_.open(hist, std::ios::trunc);
-                    history_ << "step,time";
-                    for (const auto& c : manifest_.history_columns)
-                        history_ << ',' << c;
-                    history_ << '\n';
-                    for (const auto& l : kept)
-                        history_ << l << '\n';
-                    history_.flush();
-                    progress_.open(opt_.results_dir / "progress.jsonl",
-                                   opt_.restart ? std::ios::app : std::ios::trunc);
-                    if (!history_ || !progress_) {
-                        throw Error(ErrorCode::Io,
-                                    "cannot write history.csv or progress.jsonl in " +
-                                        opt_.results_dir.string());
-                    }
-                }
-            });
-        o.code) {
-        return o.code;
+bool Run::records_history(std::int64_t n) const {
+    return n % config_.output.history_interval == 0 || n + 1 == steps_;
+}
+
+// Rank 0: run.json at the start of the loop (a restart keeps the original's start time).
+void Run::start_manifest(const std::vector<RunFrame>& frames) {
+    const bool keep = opt_.restart && fs::exists(opt_.results_dir / "run.json");
+    manifest_ = keep ? read_run_manifest(opt_.results_dir) : RunManifest{};
+    manifest_.model = config_.name;
+    manifest_.nranks = comm_.size();
+    manifest_.decomposition = dims_;
+    manifest_.threads = omp_get_max_threads();
+    manifest_.particles = global_particles_;
+    manifest_.bonds = global_bonds_;
+    manifest_.dt = sim_->dt();
+    manifest_.dt_critical = sim_->time_step().critical;
+    manifest_.steps = steps_;
+    manifest_.fields = config_.output.fields;
+    manifest_.frames = frames;
+    manifest_.history_columns = sim_->history_columns();
+    manifest_.status = RunStatus::Running;
+    manifest_.finished.reset();
+    manifest_.message.reset();
+    int written = 0;
+    for (const auto& f : frames)
+        written += f.step < first_step_;
+    manifest_.frames_written = written;
+    if (!keep)
+        manifest_.started = utc_now();
+    write_run_manifest(opt_.results_dir, manifest_);
+}
+
+// Rank 0: history.csv with a fresh header and, on a restart, the rows of the steps before the
+// restart step kept (the file's first rows: they are in step order, one per step that
+// records_history, so their number is known without reading their steps); progress.jsonl
+// fresh, or appended to on a restart.
+void Run::open_outputs() {
+    const fs::path hist = opt_.results_dir / "history.csv";
+    std::vector<std::string> kept;
+    if (opt_.restart) {
+        std::int64_t rows = 0;
+        for (std::int64_t n = 0; n < first_step_; ++n)
+            rows += records_history(n);
+        std::ifstream in(hist);
+        std::string line;
+        std::getline(in, line); // header
+        while (std::int64_t(kept.size()) < rows && std::getline(in, line))
+            kept.push_back(line);
     }
-    // (which kernels the particles take: the speed a rank can reach depends on it)
+    history_.open(hist, std::ios::trunc);
+    history_ << "step,time";
+    for (const auto& c : manifest_.history_columns)
+        history_ << ',' << c;
+    history_ << '\n';
+    for (const auto& l : kept)
+        history_ << l << '\n';
+    history_.flush();
+    progress_.open(opt_.results_dir / "progress.jsonl",
+                   opt_.restart ? std::ios::app : std::ios::trunc);
+    if (!history_ || !progress_) {
+        throw Error(ErrorCode::Io,
+                    "cannot write history.csv or progress.jsonl in " + opt_.results_dir.string());
+    }
+}
+
+// Collective: rank 0 logs the run's size and time step, and which kernels the particles take
+// (the speed a rank can reach depends on it).
+void Run::log_start() {
     const std::int64_t in_vector =
         comm_.sum_of(std::int64_t(sim_->structured_particles(2) + sim_->structured_particles(4) +
                                   sim_->structured_particles(5) + sim_->structured_particles(6)));
@@ -867,7 +870,16 @@ int Run::execute() {
                      sim_->dt(), sim_->dt() / sim_->time_step().critical,
                      sim_->time_step().critical, sim_->time_step().source, steps_, first_step_);
     }
+}
 
+// Collective: steps first_step_ .. steps_ with frames, history rows, progress lines and
+// checkpoints on their schedules; stops at a signal (checkpoint written) or a diverged row.
+// Returns kSolveCompleted (run.json not yet final), or the status of a run that ended
+// otherwise (run.json written).
+int Run::step_loop(const std::vector<RunFrame>& frames) {
+    std::unordered_map<std::int64_t, int> frame_at;
+    for (const auto& f : frames)
+        frame_at[f.step] = f.frame;
     loop_start_ = std::chrono::steady_clock::now();
     sim_->reset_timers();
     const auto& out = config_.output;
@@ -884,7 +896,7 @@ int Run::execute() {
             }
             if (auto it = frame_at.find(n); it != frame_at.end())
                 write_frame(it->second);
-            const bool record = n % out.history_interval == 0 || n + 1 == steps_;
+            const bool record = records_history(n);
             const auto step_start = std::chrono::steady_clock::now();
             sim_->step(record);
             step_seconds_ +=
@@ -918,9 +930,13 @@ int Run::execute() {
         finish(RunStatus::Failed, e.what());
         return kSolveFailed;
     }
-    finish(RunStatus::Completed);
-    // Collective: each region's largest time over the ranks (a rank that waits in the halo for a
-    // slower one shows it as halo time; the slowest rank's compute regions show why).
+    return kSolveCompleted;
+}
+
+// Collective: each region's largest time over the ranks (a rank that waits in the halo for a
+// slower one shows it as halo time; the slowest rank's compute regions show why); rank 0 logs
+// them with its own and the throughput.
+void Run::log_completion() {
     const auto& t = sim_->timers();
     double most[8] = {t.halo,     t.strain,   t.bonds,     t.shear,
                       t.contacts, t.external, t.integrate, t.breaks};
@@ -947,6 +963,33 @@ int Run::execute() {
                               most[0], most[1], most[2], most[3], most[4], most[5], most[6],
                               most[7]));
     }
+}
+
+// Collective: set-up, restore (--restart), the step loop, the final run.json.
+int Run::execute() {
+    if (int code = setup())
+        return code;
+    if (opt_.restart) {
+        try {
+            restore();
+        } catch (const Error& e) {
+            return exit_code_of(e) == kSolveBadInput ? kSolveBadInput : kSolveFailed;
+        }
+    }
+    const std::vector<RunFrame> frames = plan_frames();
+    if (auto o = collective(comm_, true,
+                            [&] {
+                                start_manifest(frames);
+                                open_outputs();
+                            });
+        o.code) {
+        return o.code;
+    }
+    log_start();
+    if (const int code = step_loop(frames); code != kSolveCompleted)
+        return code;
+    finish(RunStatus::Completed);
+    log_completion();
     return kSolveCompleted;
 }
 
