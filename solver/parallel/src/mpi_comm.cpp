@@ -56,26 +56,6 @@ void MpiComm::max(std::int64_t* v, int n) {
     check(MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_INT64_T, MPI_MAX, comm_), "MPI_Allreduce");
 }
 
-std::vector<std::vector<std::byte>> MpiComm::all_gather(const std::vector<std::byte>& mine) {
-    int n = count_of(mine.size());
-    std::vector<int> counts(size_), displs(size_);
-    check(MPI_Allgather(&n, 1, MPI_INT, counts.data(), 1, MPI_INT, comm_), "MPI_Allgather");
-    long total = 0;
-    for (int r = 0; r < size_; ++r) {
-        displs[r] = static_cast<int>(total);
-        total += counts[r];
-    }
-    std::vector<std::byte> all(static_cast<std::size_t>(total));
-    check(MPI_Allgatherv(mine.data(), n, MPI_BYTE, all.data(), counts.data(), displs.data(),
-                         MPI_BYTE, comm_),
-          "MPI_Allgatherv");
-    std::vector<std::vector<std::byte>> out(size_);
-    for (int r = 0; r < size_; ++r) {
-        out[r].assign(all.begin() + displs[r], all.begin() + displs[r] + counts[r]);
-    }
-    return out;
-}
-
 void MpiComm::barrier() {
     check(MPI_Barrier(comm_), "MPI_Barrier");
 }

@@ -193,11 +193,4 @@ void Halo::forward_shear_state(Particles& p, Comm& comm) const {
     }
 }
 
-std::size_t Halo::ghost_sends() const {
-    std::size_t n = 0;
-    for (const Swap& s : swaps_)
-        n += s.send.size();
-    return n * sizeof(Vec3);
-}
-
 } // namespace dlsm::physics

@@ -21,8 +21,6 @@ public:
     void max(double* values, int n) override;
     void min(double* values, int n) override;
     void max(std::int64_t* values, int n) override;
-    // Collective: the bytes of every rank, concatenated in rank order, on every rank.
-    std::vector<std::vector<std::byte>> all_gather(const std::vector<std::byte>& mine);
     void barrier();
     // Ends every rank of the job with `code` (for failures not seen by all ranks).
     [[noreturn]] void abort(int code);

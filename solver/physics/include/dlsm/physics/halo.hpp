@@ -47,10 +47,6 @@ public:
     // Collective: ghost W = τ A⁻¹ (energy shear form) ← owner's.
     void forward_shear_state(Particles& p, Comm& comm) const;
 
-    std::size_t n_swaps() const { return swaps_.size(); }
-    // Bytes sent per forward_displacement call on this rank (diagnostics, benchmarks).
-    std::size_t ghost_sends() const;
-
 private:
     struct Swap {
         int dest = -1;                  // rank receiving `send`, or −1
