@@ -107,8 +107,25 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     : config_(config), comm_(comm) {
     spacing_ = config.lattice.spacing;
     bounds_ = model.global_bounds;
-    const double alpha = lattice_alpha(config.lattice, model.measured_alpha);
-    b_.params = derive_bond_params(config, alpha);
+    derive_micro_parameters(model);
+    take_owned_particles(model);
+    build_ghost_layer(model);
+    build_bond_rows(model);
+    release_model_bonds(model);
+    allocate_bond_state(model);
+    build_least_squares();
+    compile_boundaries();
+    apply_initial_conditions();
+    release_setup(model, options);
+    allocate_strain_and_shear_state();
+    choose_time_step();
+    runaway_energy_ = compute_runaway_energy();
+}
+
+// The bond materials' micro parameters (micro_params.hpp) and what they imply for the step.
+void Simulation::derive_micro_parameters(const LocalModel& model) {
+    const double alpha = lattice_alpha(config_.lattice, model.measured_alpha);
+    b_.params = derive_bond_params(config_, alpha);
     // ν = 0.25 everywhere (k_s = 0) and no shear damage law: the strain has no effect on the
     // step (compute_forces).
     any_softening_ = std::any_of(b_.params.begin(), b_.params.end(),
@@ -118,7 +135,9 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     normal_only_ = std::all_of(b_.params.begin(), b_.params.end(), [](const BondParams& bp) {
         return bp.ks == 0.0 && !bp.has_shear_law;
     });
+}
 
+void Simulation::take_owned_particles(LocalModel& model) {
     // 1. Owned particles.
     const std::size_t n = model.gid.size();
     p_.n_owned = n;
@@ -130,14 +149,16 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     p_.radius.assign(std::move(model.radius));
     p_.volume.assign(std::move(model.volume));
     // (u, v, f, strain and W are allocated in step 3, once the model's bond columns are gone)
-    p_.uses_shear_w = !normal_only_ && config.solver.shear == ShearForm::Energy;
+    p_.uses_shear_w = !normal_only_ && config_.solver.shear == ShearForm::Energy;
     {
         std::vector<double> mass(n);
         for (std::size_t i = 0; i < n; ++i)
-            mass[i] = config.materials.at(p_.material[i]).density * p_.volume[i];
+            mass[i] = config_.materials.at(p_.material[i]).density * p_.volume[i];
         p_.mass.assign(std::move(mass));
     }
+}
 
+void Simulation::build_ghost_layer(const LocalModel& model) {
     // 2. Ghost layer: wide enough for every bond partner and, with contact search, every
     //    particle within contact reach.
     double longest = 0, max_radius = 0;
@@ -147,11 +168,14 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     longest = comm_.max_of(longest);
     max_radius = comm_.max_of(max_radius);
     double reach = longest;
-    if (config.solver.new_contacts)
+    if (config_.solver.new_contacts)
         reach = std::max(reach, 2.0 * max_radius + 0.5 * spacing_);
     ghost_width_ = reach * (1.0 + 1e-6) + 1e-9 * spacing_;
     halo_.build(p_, model.subdomain, ghost_width_, comm_);
+}
 
+void Simulation::build_bond_rows(LocalModel& model) {
+    const std::size_t n = p_.n_owned;
     // 3. Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
     //    reference position is x_i + d: the right periodic image). SC-18 rows the structured
     //    kernels serve with partners at the lattice offsets keep no partner, vector or material
@@ -249,6 +273,9 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
             copy_type.append_to(b_.type, 0, nb);
         }
     }
+}
+
+void Simulation::release_model_bonds(LocalModel& model) {
     // The model's bond columns are not needed any more: released before the per-bond state
     // is allocated (the set-up's memory peak).
     // (swap with empty vectors: `v = {}` would keep the capacity)
@@ -256,6 +283,11 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     model.bond_partner_delta.clear();
     model.bond_direction.clear();
     model.bond_material.clear();
+}
+
+void Simulation::allocate_bond_state(const LocalModel& model) {
+    const std::size_t n = p_.n_owned;
+    const std::size_t nb = b_.size();
     // The state arrays, owned + ghost (f owned only); ε and W at the end of the set-up.
     p_.u.assign(p_.size(), Vec3{});
     p_.v.assign(p_.size(), Vec3{});
@@ -267,7 +299,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     // D_s only ever changes under a shear law: without one it is 0 and not stored.
     if (any_shear_law_)
         b_.damage_s.assign(nb, 0.0);
-    const Sym6& e = config.domain.macro_strain;
+    const Sym6& e = config_.domain.macro_strain;
     has_macro_ = std::any_of(e.begin(), e.end(), [](double x) { return x != 0.0; });
     if (has_macro_) {
         b_.macro_du.assign(nb, Vec3{});
@@ -284,10 +316,13 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     }
     const bool friction = std::any_of(b_.params.begin(), b_.params.end(),
                                       [](const BondParams& bp) { return bp.friction > 0; });
-    if (friction && config.solver.contacts)
+    if (friction && config_.solver.contacts)
         b_.slip.assign(nb, Vec3{});
-    need_ghost_v_ = friction && (config.solver.contacts || config.solver.new_contacts);
+    need_ghost_v_ = friction && (config_.solver.contacts || config_.solver.new_contacts);
+}
 
+void Simulation::build_least_squares() {
+    const std::size_t n = p_.n_owned;
     // 4. Least-squares inverses over the intact bonds.
     p_.lsq.assign(n, 0);
     p_.a_inv_table.assign(1, Sym6{});
@@ -295,20 +330,24 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     for (std::size_t i = 0; i < n; ++i)
         update_lsq(i);
     sc_classify();
+}
 
-    compile_boundaries(model);
-    apply_initial_conditions(model);
-
+void Simulation::release_setup(LocalModel& model, const SetupOptions& options) {
     // What only the set-up read is released before ε and W (the largest state arrays) are
     // allocated: the rest of the model, and the reference positions if not kept.
     model = LocalModel{};
-    if (!options.keep_reference_positions && !config.solver.new_contacts)
+    if (!options.keep_reference_positions && !config_.solver.new_contacts)
         std::vector<Vec3>().swap(p_.x0);
 #ifdef __GLIBC__
     // (the freed set-up columns are scattered through the heap: handed back to the system so
-    // that they do not count on top of the state arrays; measured at 10⁶ particles: 15 MB)
+    // that they do not count on top of the state arrays; bench/README.md, "Figures quoted from
+    // the code")
     malloc_trim(0);
 #endif
+}
+
+void Simulation::allocate_strain_and_shear_state() {
+    const std::size_t n = p_.n_owned;
     // ε only where the step reads it: with normal springs only it enters nothing and is computed
     // on demand (update_strain, strain_rows). W of the energy shear form (shear_force_pass) only
     // when some bond has k_s.
@@ -318,8 +357,6 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
         p_.shear_w.assign(p_.size(), n);
         hold_skew_all();
     }
-    choose_time_step();
-    runaway_energy_ = compute_runaway_energy();
 }
 
 void Simulation::update_lsq(std::size_t i) {
@@ -515,8 +552,7 @@ void Simulation::add_skew_shear(std::size_t i) {
         p_.f[i] += force;
 }
 
-void Simulation::compile_boundaries(const LocalModel& model) {
-    (void)model;
+void Simulation::compile_boundaries() {
     bcs_.clear();
     for (const BoundaryConfig& bc : config_.boundaries) {
         CompiledBoundary cb;
@@ -593,8 +629,7 @@ void Simulation::compile_boundaries(const LocalModel& model) {
     }
 }
 
-void Simulation::apply_initial_conditions(const LocalModel& model) {
-    (void)model;
+void Simulation::apply_initial_conditions() {
     for (const InitialCondition& ic : config_.initial) {
         for (std::size_t i = 0; i < p_.n_owned; ++i) {
             if (region_contains(ic.region, p_.x0[i], bounds_, spacing_)) {
@@ -855,10 +890,10 @@ void Simulation::compute_forces(bool record, bool linear) {
         // k_s = 0 and no shear law: the bond strain enters no force, no energy and no damage
         // (eqs. 5–6 vanish identically), so the strain pass, both strain/shear-state halos and
         // the shear-force pass are skipped; the strain is computed on demand (update_strain).
-        if (lean_step(record, linear)) {
-            bond_pass<false, true>(record, linear);
+        if (const BondPassFlags flags = bond_pass_flags(record, linear); flags.forces_only()) {
+            bond_pass<false, true>(flags);
         } else {
-            bond_pass<false, false>(record, linear);
+            bond_pass<false, false>(flags);
         }
     } else {
         strain_pass();
@@ -866,17 +901,17 @@ void Simulation::compute_forces(bool record, bool linear) {
             ScopedTimer t(timers_.halo);
             halo_.forward_strain(p_, comm_);
         }
-        if (lean_step(record, linear)) {
-            bond_pass<true, true>(record, linear);
+        if (const BondPassFlags flags = bond_pass_flags(record, linear); flags.forces_only()) {
+            bond_pass<true, true>(flags);
         } else {
-            bond_pass<true, false>(record, linear);
+            bond_pass<true, false>(flags);
         }
         if (config_.solver.shear == ShearForm::Energy) {
             {
                 ScopedTimer t(timers_.halo);
                 halo_.forward_shear_state(p_, comm_);
             }
-            shear_force_pass(record);
+            shear_force_pass();
         }
     }
     if (!linear && config_.solver.new_contacts)
@@ -904,23 +939,31 @@ void Simulation::strain_pass() {
 // û_s (eq. 6), the shear force k_s(1 − D)û_s (eq. 5) and the energy-form τ_i are all exactly
 // zero there and are not computed; the normal spring (eq. 4), damage (eqs. 7–11) and contacts
 // are evaluated with the same operations in the same order as with kShear = true.
-// The common step: nothing recorded, no virial, no macroscopic strain, no friction slip, not
-// the linearised operator. bond_pass<…, true> is compiled for it with those branches gone (the
-// same operations on the values that remain: the same bits).
-bool Simulation::lean_step(bool record, bool linear) const {
-    return !record && !linear && !measure_virial_ && !has_macro_ && b_.slip.empty();
+BondPassFlags Simulation::bond_pass_flags(bool record, bool linear) const {
+    BondPassFlags f;
+    f.record = record;
+    f.linear = linear;
+    f.energy_form = config_.solver.shear == ShearForm::Energy;
+    f.contacts = config_.solver.contacts && !linear;
+    f.macro = has_macro_;
+    f.slip = !b_.slip.empty();
+    f.virial = measure_virial_;
+    return f;
 }
 
-template <bool kShear, bool kLean> void Simulation::bond_pass(bool record_arg, bool linear_arg) {
+// kForcesOnly: the common step (BondPassFlags::forces_only), compiled with the branches of the
+// flags it excludes gone: they are constants (false) below, the same operations on the values
+// that remain (the same bits).
+template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPassFlags& flags) {
     ScopedTimer t(timers_.bonds);
     const std::size_t n = p_.n_owned;
-    const bool record = !kLean && record_arg;
-    const bool linear = !kLean && linear_arg;
-    const bool energy_form = config_.solver.shear == ShearForm::Energy;
-    const bool contacts = config_.solver.contacts && !linear;
-    const bool macro = !kLean && has_macro_;
-    const bool slip = !kLean && !b_.slip.empty();
-    const bool virial = !kLean && measure_virial_;
+    const bool record = !kForcesOnly && flags.record;
+    const bool linear = !kForcesOnly && flags.linear;
+    const bool energy_form = flags.energy_form;
+    const bool contacts = flags.contacts;
+    const bool macro = !kForcesOnly && flags.macro;
+    const bool slip = !kForcesOnly && flags.slip;
+    const bool virial = !kForcesOnly && flags.virial;
     if (virial)
         virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
@@ -1063,13 +1106,12 @@ template <bool kShear, bool kLean> void Simulation::bond_pass(bool record_arg, b
             virial_[i] = vir;
     }
     if (sc)
-        broke += sc_bond_pass<kShear>(linear_arg, record_arg);
+        broke += sc_bond_pass<kShear>(flags.linear, flags.record);
     if (broke > 0)
         breaks_pending_ = true;
 }
 
-void Simulation::shear_force_pass(bool record) {
-    (void)record;
+void Simulation::shear_force_pass() {
     ScopedTimer t(timers_.shear);
     const std::size_t n = p_.n_owned;
     const bool virial = measure_virial_;

@@ -63,6 +63,20 @@ struct PlanEntry {
 };
 } // namespace sc
 
+// What a bond pass computes besides the springs' forces (Simulation::bond_pass), fixed for the
+// pass.
+struct BondPassFlags {
+    bool record = false;      // the history row's energies are summed
+    bool linear = false;      // the linearised operator: no damage change, no contacts
+    bool energy_form = false; // shear as W = τ A⁻¹ (ShearForm::Energy), not pair forces
+    bool contacts = false;    // broken bonds act as compression-only contacts
+    bool macro = false;       // macro-strain displacement jumps across periodic boundaries
+    bool slip = false;        // friction slip of broken bonds (contacts with friction)
+    bool virial = false;      // per-particle virial kept (virial_stress, particle_stress)
+    // The common step: only the springs' forces (and contacts, energy_form as set).
+    bool forces_only() const { return !record && !linear && !virial && !macro && !slip; }
+};
+
 // A boundary condition resolved to this rank's owned particles.
 struct CompiledBoundary {
     BoundaryConfig config;
@@ -234,17 +248,33 @@ public:
     void reset_timers() { timers_ = Timers{}; }
 
 private:
+    // The set-up's steps, in the constructor's order: micro parameters (b_.params and the
+    // flags they set); the owned particles taken from the model; the ghost layer (collective);
+    // the bond rows with every partner resolved to its local entry (lattice rows compacted);
+    // the model's bond columns released; the per-bond state allocated; the least-squares
+    // inverses; the boundaries and initial conditions; the rest of the model (and x0 unless
+    // kept) released; ε and W allocated.
+    void derive_micro_parameters(const LocalModel& model);
+    void take_owned_particles(LocalModel& model);
+    void build_ghost_layer(const LocalModel& model);
+    void build_bond_rows(LocalModel& model);
+    void release_model_bonds(LocalModel& model);
+    void allocate_bond_state(const LocalModel& model);
+    void build_least_squares();
+    void release_setup(LocalModel& model, const SetupOptions& options);
+    void allocate_strain_and_shear_state();
+
     void compute_forces(bool record, bool linear);
     void strain_pass();
     Sym6 strain_of(std::size_t i) const; // owned i, current u (the general loop's bits)
-    template <bool kShear, bool kLean> void bond_pass(bool record, bool linear);
-    bool lean_step(bool record, bool linear) const;
-    void shear_force_pass(bool record);
+    BondPassFlags bond_pass_flags(bool record, bool linear) const;
+    template <bool kShear, bool kForcesOnly> void bond_pass(const BondPassFlags& flags);
+    void shear_force_pass();
     void external_forces(bool record);
     void integrate(bool record);
     void commit_breaks();
-    void compile_boundaries(const LocalModel& model);
-    void apply_initial_conditions(const LocalModel& model);
+    void compile_boundaries();       // (owned particles' reference positions)
+    void apply_initial_conditions(); // (owned u and v)
     void choose_time_step();
     double compute_runaway_energy(); // collective (after choose_time_step)
     double power_iteration_lambda(int iterations);
