@@ -287,8 +287,8 @@ std::array<int, 3> choose_grid(int nranks, const Bounds& bounds, const DomainCon
     // Ties go to the grid with the most cuts along z, then y: lattice particles are numbered x
     // fastest, so a cut across x breaks every row into two runs, each ending next to the cut in
     // the scalar kernels (partners are ghosts there) and in an overlapping vector block; a cut
-    // across z leaves whole planes. Measured at 1,000,000 particles on 2 ranks: 1x1x2 runs the
-    // step loop 1.2-1.5x faster than 2x1x1 (bench/README.md).
+    // across z leaves whole planes, which run faster (bench/README.md, "Figures quoted from
+    // the code").
     std::array<int, 3> best{1, 1, nranks};
     double best_cost = kInfinity;
     for (int nz = nranks; nz >= 1; --nz) {

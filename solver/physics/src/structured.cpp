@@ -426,14 +426,13 @@ DLSM_INLINE std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, 
 // returns the sum of what it returns. Threaded: thread t owns the contiguous t-th of the
 // particles (the split of the other, static, per-particle loops, so each thread finds the data it
 // last wrote in its own caches) cut into up to 8 shares; it runs its shares from the front, then
-// takes what is left of the others' from their back ends. A thread on a slower CPU — this kind
-// of machine's two vCPUs differ by up to 45 % at the same moment — thus hands work over instead
+// takes what is left of the others' from their back ends. A thread on a slower CPU (virtual
+// CPUs of one machine can differ much in speed at the same moment) thus hands work over instead
 // of the others waiting for it at the pass's end. Each share writes only its own particles; which
-// thread runs a share changes no result.
-// (Tiles of rows swept along z, to keep the partner planes in cache, were tried: no measurable
-// gain at 1,000,000 particles. Shares handed out first come, first served, without the owned
-// split: the integration after the passes then ran 1.7x slower on two threads.)
-template <class Range> std::int64_t for_shares(std::size_t n, bool threaded, Range range) {
+// thread runs a share changes no result. (The alternatives tried, and what they measured:
+// bench/README.md, "Figures quoted from the code".)
+template <class Range>
+std::int64_t for_shares(std::size_t n, [[maybe_unused]] bool threaded, Range range) {
     std::int64_t total = 0;
 #ifdef _OPENMP
     if (threaded && omp_get_max_threads() > 1) {
@@ -454,8 +453,6 @@ template <class Range> std::int64_t for_shares(std::size_t n, bool threaded, Ran
         }
         return total;
     }
-#else
-    (void)threaded;
 #endif
     total += range(0, n);
     return total;
