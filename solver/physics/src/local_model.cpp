@@ -101,6 +101,171 @@ bool inside(const Subdomain& sd, const Vec3& x) {
     return true;
 }
 
+// Each particle's owner rank, by position (Error(InvalidModel) for a particle in no
+// subdomain); `owned` gets each rank's particles in model order.
+std::vector<int> assign_owners(const ParticleSet& ps, const Decomposition& out,
+                               std::vector<std::vector<std::size_t>>& owned) {
+    const int nranks = int(out.ranks.size());
+    std::vector<int> owner(ps.size(), -1);
+    owned.assign(std::size_t(nranks), {});
+    for (std::size_t i = 0; i < ps.size(); ++i) {
+        for (int r = 0; r < nranks; ++r) {
+            if (inside(out.ranks[r].subdomain, ps.position[i])) {
+                owner[i] = r;
+                break;
+            }
+        }
+        if (owner[i] < 0) {
+            throw Error(ErrorCode::InvalidModel, "particle " + std::to_string(ps.id[i]) +
+                                                     " lies in no subdomain (outside the box)");
+        }
+        owned[owner[i]].push_back(i);
+    }
+    return owner;
+}
+
+// Model index of a global id: a table when the ids are dense, else binary search.
+class ModelIndex {
+public:
+    explicit ModelIndex(const ParticleSet& ps) {
+        for (std::int64_t id : ps.id)
+            max_id_ = std::max(max_id_, id);
+        dense_ = max_id_ >= 0 && std::uint64_t(max_id_) < 2 * std::uint64_t(ps.size()) + 16;
+        if (dense_) {
+            table_.assign(std::size_t(max_id_) + 1, -1);
+            for (std::size_t i = 0; i < ps.size(); ++i)
+                table_[std::size_t(ps.id[i])] = std::int64_t(i);
+        } else {
+            sorted_.resize(ps.size());
+            for (std::size_t i = 0; i < ps.size(); ++i)
+                sorted_[i] = {ps.id[i], i};
+            std::sort(sorted_.begin(), sorted_.end());
+        }
+    }
+    // The index of `id`, the end of a bond to `other` (Error(InvalidModel) naming the bond if
+    // the model has no such particle).
+    std::size_t operator()(std::int64_t id, std::int64_t other) const {
+        if (dense_) {
+            if (id >= 0 && id <= max_id_ && table_[std::size_t(id)] >= 0)
+                return std::size_t(table_[std::size_t(id)]);
+        } else {
+            const auto it = std::lower_bound(sorted_.begin(), sorted_.end(),
+                                             std::pair<std::int64_t, std::size_t>{id, 0});
+            if (it != sorted_.end() && it->first == id)
+                return it->second;
+        }
+        throw Error(ErrorCode::InvalidModel, "bond (" + std::to_string(std::min(id, other)) + ", " +
+                                                 std::to_string(std::max(id, other)) +
+                                                 "): particle " + std::to_string(id) +
+                                                 " is not in the model");
+    }
+
+private:
+    std::int64_t max_id_ = -1;
+    bool dense_ = false;
+    std::vector<std::int64_t> table_;
+    std::vector<std::pair<std::int64_t, std::size_t>> sorted_;
+};
+
+// Each rank's owned particles sorted by global id, and their columns copied into its model.
+void take_owned_particles(const ParticleSet& ps, std::vector<std::vector<std::size_t>>& owned,
+                          Decomposition& out) {
+    for (std::size_t r = 0; r < owned.size(); ++r) {
+        auto& list = owned[r];
+        std::sort(list.begin(), list.end(),
+                  [&](std::size_t a, std::size_t b) { return ps.id[a] < ps.id[b]; });
+        LocalModel& m = out.ranks[r];
+        for (std::size_t k = 0; k < list.size(); ++k) {
+            const auto i = list[k];
+            m.gid.push_back(ps.id[i]);
+            m.x0.push_back(ps.position[i]);
+            m.volume.push_back(ps.volume[i]);
+            m.radius.push_back(ps.radius[i]);
+            m.material.push_back(ps.material[i]);
+        }
+    }
+}
+
+// Each particle's bond copies in bond order (CSR over the model's particles): copy 2k is bond k
+// from its end a, 2k + 1 from its end b (C: 4 bytes per copy below 2^32 copies, else 8). Then
+// every rank's bond rows from its owned ends, canonical geometry (bond_vector of a < b, negated
+// at b), sorted by partner, and the ghosts each rank needs.
+template <class C>
+void add_bond_rows(const ModelConfig& config, const ModelData& data, const ModelIndex& model_index,
+                   const std::vector<int>& owner,
+                   const std::vector<std::vector<std::size_t>>& owned, Decomposition& out) {
+    const auto& ps = data.particles;
+    const int nranks = int(out.ranks.size());
+    const std::size_t nbonds = data.bonds.size();
+    std::vector<std::uint64_t> first(ps.size() + 1, 0);
+    for (std::size_t k = 0; k < nbonds; ++k) {
+        const auto [a, b] = data.bonds.pairs[k];
+        ++first[model_index(a, b) + 1];
+        ++first[model_index(b, a) + 1];
+    }
+    for (std::size_t i = 0; i < ps.size(); ++i)
+        first[i + 1] += first[i];
+    std::vector<C> copies(2 * nbonds);
+    {
+        std::vector<std::uint64_t> fill(first.begin(), first.end() - 1);
+        for (std::size_t k = 0; k < nbonds; ++k) {
+            const auto [a, b] = data.bonds.pairs[k];
+            copies[fill[model_index(a, b)]++] = C(2 * k);
+            copies[fill[model_index(b, a)]++] = C(2 * k + 1);
+        }
+    }
+    std::vector<LocalBond> list;
+    for (int r = 0; r < nranks; ++r) {
+        LocalModel& m = out.ranks[r];
+        DirectionTable directions(m.directions);
+        m.bond_offset.assign(owned[r].size() + 1, 0);
+        std::size_t rank_copies = 0;
+        for (std::size_t i : owned[r])
+            rank_copies += std::size_t(first[i + 1] - first[i]);
+        m.bond_partner_delta.reserve(rank_copies);
+        m.bond_direction.reserve(rank_copies);
+        m.bond_material.reserve(rank_copies);
+        std::vector<std::array<std::int64_t, 2>> needs;
+        for (std::size_t k = 0; k < owned[r].size(); ++k) {
+            const std::size_t i = owned[r][k];
+            list.clear();
+            for (std::uint64_t c = first[i]; c < first[i + 1]; ++c) {
+                const std::size_t bond = std::size_t(copies[c] / 2);
+                const auto [a, b] = data.bonds.pairs[bond];
+                const Vec3 d = bond_vector(ps.position[model_index(a, b)],
+                                           ps.position[model_index(b, a)], config.domain);
+                const auto mat = data.bonds.material[bond];
+                if (copies[c] % 2 == 0) {
+                    list.push_back({b, d, mat});
+                } else {
+                    list.push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
+                }
+            }
+            std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
+                return x.partner_gid < y.partner_gid;
+            });
+            m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
+            for (const LocalBond& lb : list) {
+                m.append_partner(m.gid[k], lb.partner_gid, m.bond_offset, m.gid, rank_copies);
+                m.bond_direction.push_back(directions.index_of(lb.d));
+                if (lb.material < 0 || lb.material > 65535) {
+                    throw Error(ErrorCode::InvalidModel,
+                                "bond (" + std::to_string(ps.id[i]) + ", " +
+                                    std::to_string(lb.partner_gid) + "): bond material " +
+                                    std::to_string(lb.material) + " is not in 0 .. 65535");
+                }
+                m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
+                const int o = owner[model_index(lb.partner_gid, ps.id[i])];
+                if (o != r)
+                    needs.push_back({lb.partner_gid, o});
+            }
+        }
+        std::sort(needs.begin(), needs.end());
+        needs.erase(std::unique(needs.begin(), needs.end()), needs.end());
+        out.ghost_needs[r] = std::move(needs);
+    }
+}
+
 } // namespace
 
 Decomposition cut_model(const ModelConfig& config, const ModelData& data,
@@ -122,148 +287,14 @@ Decomposition cut_model(const ModelConfig& config, const ModelData& data,
         m.global_bonds = static_cast<std::int64_t>(data.bonds.size());
         m.measured_alpha = alpha;
     }
-
-    // Owner of every particle, by position; then each rank's owned particles by global id.
-    std::vector<int> owner(ps.size(), -1);
-    std::vector<std::vector<std::size_t>> owned(nranks);
-    for (std::size_t i = 0; i < ps.size(); ++i) {
-        for (int r = 0; r < nranks; ++r) {
-            if (inside(out.ranks[r].subdomain, ps.position[i])) {
-                owner[i] = r;
-                break;
-            }
-        }
-        if (owner[i] < 0) {
-            throw Error(ErrorCode::InvalidModel, "particle " + std::to_string(ps.id[i]) +
-                                                     " lies in no subdomain (outside the box)");
-        }
-        owned[owner[i]].push_back(i);
-    }
-    // Model index of a global id: a table when the ids are dense, else binary search.
-    std::int64_t max_id = -1;
-    for (std::int64_t id : ps.id)
-        max_id = std::max(max_id, id);
-    const bool dense = max_id >= 0 && std::uint64_t(max_id) < 2 * std::uint64_t(ps.size()) + 16;
-    std::vector<std::int64_t> table;
-    std::vector<std::pair<std::int64_t, std::size_t>> sorted;
-    if (dense) {
-        table.assign(std::size_t(max_id) + 1, -1);
-        for (std::size_t i = 0; i < ps.size(); ++i)
-            table[std::size_t(ps.id[i])] = std::int64_t(i);
+    std::vector<std::vector<std::size_t>> owned;
+    const std::vector<int> owner = assign_owners(ps, out, owned);
+    const ModelIndex model_index(ps);
+    take_owned_particles(ps, owned, out);
+    if (2 * data.bonds.size() <= std::numeric_limits<std::uint32_t>::max()) {
+        add_bond_rows<std::uint32_t>(config, data, model_index, owner, owned, out);
     } else {
-        sorted.resize(ps.size());
-        for (std::size_t i = 0; i < ps.size(); ++i)
-            sorted[i] = {ps.id[i], i};
-        std::sort(sorted.begin(), sorted.end());
-    }
-    auto model_index = [&](std::int64_t id, std::int64_t other) -> std::size_t {
-        if (dense) {
-            if (id >= 0 && id <= max_id && table[std::size_t(id)] >= 0)
-                return std::size_t(table[std::size_t(id)]);
-        } else {
-            const auto it = std::lower_bound(sorted.begin(), sorted.end(),
-                                             std::pair<std::int64_t, std::size_t>{id, 0});
-            if (it != sorted.end() && it->first == id)
-                return it->second;
-        }
-        throw Error(ErrorCode::InvalidModel, "bond (" + std::to_string(std::min(id, other)) + ", " +
-                                                 std::to_string(std::max(id, other)) +
-                                                 "): particle " + std::to_string(id) +
-                                                 " is not in the model");
-    };
-    for (int r = 0; r < nranks; ++r) {
-        auto& list = owned[r];
-        std::sort(list.begin(), list.end(),
-                  [&](std::size_t a, std::size_t b) { return ps.id[a] < ps.id[b]; });
-        LocalModel& m = out.ranks[r];
-        for (std::size_t k = 0; k < list.size(); ++k) {
-            const auto i = list[k];
-            m.gid.push_back(ps.id[i]);
-            m.x0.push_back(ps.position[i]);
-            m.volume.push_back(ps.volume[i]);
-            m.radius.push_back(ps.radius[i]);
-            m.material.push_back(ps.material[i]);
-        }
-    }
-
-    // Each particle's bond copies in bond order (CSR): 2k is bond k from its end a, 2k + 1 from
-    // its end b — 4 bytes per copy below 2^32 copies, else 8.
-    const std::size_t nbonds = data.bonds.size();
-    std::vector<std::uint64_t> first(ps.size() + 1, 0);
-    for (std::size_t k = 0; k < nbonds; ++k) {
-        const auto [a, b] = data.bonds.pairs[k];
-        ++first[model_index(a, b) + 1];
-        ++first[model_index(b, a) + 1];
-    }
-    for (std::size_t i = 0; i < ps.size(); ++i)
-        first[i + 1] += first[i];
-    auto bonds_of_ranks = [&]<class C>(std::vector<C>& copies) {
-        {
-            std::vector<std::uint64_t> fill(first.begin(), first.end() - 1);
-            for (std::size_t k = 0; k < nbonds; ++k) {
-                const auto [a, b] = data.bonds.pairs[k];
-                copies[fill[model_index(a, b)]++] = C(2 * k);
-                copies[fill[model_index(b, a)]++] = C(2 * k + 1);
-            }
-        }
-        // Bonds from each owned end, canonical geometry (bond_vector of a < b, negated at b).
-        std::vector<LocalBond> list;
-        for (int r = 0; r < nranks; ++r) {
-            LocalModel& m = out.ranks[r];
-            DirectionTable directions(m.directions);
-            m.bond_offset.assign(owned[r].size() + 1, 0);
-            std::size_t rank_copies = 0;
-            for (std::size_t i : owned[r])
-                rank_copies += std::size_t(first[i + 1] - first[i]);
-            m.bond_partner_delta.reserve(rank_copies);
-            m.bond_direction.reserve(rank_copies);
-            m.bond_material.reserve(rank_copies);
-            std::vector<std::array<std::int64_t, 2>> needs;
-            for (std::size_t k = 0; k < owned[r].size(); ++k) {
-                const std::size_t i = owned[r][k];
-                list.clear();
-                for (std::uint64_t c = first[i]; c < first[i + 1]; ++c) {
-                    const std::size_t bond = std::size_t(copies[c] / 2);
-                    const auto [a, b] = data.bonds.pairs[bond];
-                    const Vec3 d = bond_vector(ps.position[model_index(a, b)],
-                                               ps.position[model_index(b, a)], config.domain);
-                    const auto mat = data.bonds.material[bond];
-                    if (copies[c] % 2 == 0) {
-                        list.push_back({b, d, mat});
-                    } else {
-                        list.push_back({a, Vec3{-d[0], -d[1], -d[2]}, mat});
-                    }
-                }
-                std::sort(list.begin(), list.end(), [](const LocalBond& x, const LocalBond& y) {
-                    return x.partner_gid < y.partner_gid;
-                });
-                m.bond_offset[k + 1] = m.bond_offset[k] + static_cast<std::uint32_t>(list.size());
-                for (const LocalBond& lb : list) {
-                    m.append_partner(m.gid[k], lb.partner_gid, m.bond_offset, m.gid, rank_copies);
-                    m.bond_direction.push_back(directions.index_of(lb.d));
-                    if (lb.material < 0 || lb.material > 65535) {
-                        throw Error(ErrorCode::InvalidModel,
-                                    "bond (" + std::to_string(ps.id[i]) + ", " +
-                                        std::to_string(lb.partner_gid) + "): bond material " +
-                                        std::to_string(lb.material) + " is not in 0 .. 65535");
-                    }
-                    m.bond_material.push_back(static_cast<std::uint16_t>(lb.material));
-                    const int o = owner[model_index(lb.partner_gid, ps.id[i])];
-                    if (o != r)
-                        needs.push_back({lb.partner_gid, o});
-                }
-            }
-            std::sort(needs.begin(), needs.end());
-            needs.erase(std::unique(needs.begin(), needs.end()), needs.end());
-            out.ghost_needs[r] = std::move(needs);
-        }
-    };
-    if (2 * nbonds <= std::numeric_limits<std::uint32_t>::max()) {
-        std::vector<std::uint32_t> copies(2 * nbonds);
-        bonds_of_ranks(copies);
-    } else {
-        std::vector<std::uint64_t> copies(2 * nbonds);
-        bonds_of_ranks(copies);
+        add_bond_rows<std::uint64_t>(config, data, model_index, owner, owned, out);
     }
     return out;
 }
