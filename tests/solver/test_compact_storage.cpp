@@ -1,6 +1,6 @@
 // The solver's memory-saving forms give exactly what the plain ones do: PackedColumn
 // (physics/packed_column.hpp, the model's bond columns; the cutter's partner differences) and
-// ScalarField (physics/system.hpp, per-particle mass, volume, radius) return the values given and
+// ScalarField (physics/state.hpp, per-particle mass, volume, radius) return the values given and
 // hold one value when every entry has it; reproducible_sums_of (physics/reduce.hpp) sums computed
 // terms to the bits of the same terms stored.
 #include <algorithm>
@@ -20,7 +20,7 @@
 #include "dlsm/physics/packed_column.hpp"
 #include "dlsm/physics/reduce.hpp"
 #include "dlsm/physics/simulation.hpp"
-#include "dlsm/physics/system.hpp"
+#include "dlsm/physics/state.hpp"
 
 #include "../support/same_bits.hpp"
 #include "support.hpp"
@@ -352,7 +352,7 @@ TEST_CASE("cut_model holds partners as differences, or as ids once one does not 
 }
 
 // W of the energy shear form is held as its symmetric part for every particle and its skew part
-// only where A⁻¹ is anisotropic (ShearWField, system.hpp): with an isotropic A⁻¹ = a I the skew
+// only where A⁻¹ is anisotropic (ShearWField, state.hpp): with an isotropic A⁻¹ = a I the skew
 // part of τ A⁻¹ is zero bit for bit, whatever τ.
 TEST_CASE("the skew part of W is zero bit for bit where A⁻¹ is isotropic", "[physics][compact]") {
     using namespace dlsm::physics;

@@ -248,19 +248,19 @@ bool partition_matches(const fs::path& dir, const std::array<int, 3>& dims,
 // checkpoint's column, chunk by chunk), through Bonds::row.
 class PartnerIds {
 public:
-    PartnerIds(const physics::Particles& p, const physics::Bonds& b) : p_(p), b_(b) {
+    PartnerIds(const physics::Particles& p, const physics::Bonds& b) : particles_(p), bonds_(b) {
         if (p.n_owned > 0)
             row_ = b.row(0, scratch_);
     }
     std::int64_t operator()(std::size_t k) {
-        while (k >= b_.offset[owner_ + 1])
-            row_ = b_.row(++owner_, scratch_);
-        return p_.gid[std::size_t(row_.partner[k - b_.offset[owner_]])];
+        while (k >= bonds_.offset[owner_ + 1])
+            row_ = bonds_.row(++owner_, scratch_);
+        return particles_.gid[std::size_t(row_.partner[k - bonds_.offset[owner_]])];
     }
 
 private:
-    const physics::Particles& p_;
-    const physics::Bonds& b_;
+    const physics::Particles& particles_;
+    const physics::Bonds& bonds_;
     std::size_t owner_ = 0;
     physics::Bonds::RowScratch scratch_;
     physics::Bonds::Row row_{};
@@ -854,8 +854,10 @@ void Run::open_outputs() {
 // (the speed a rank can reach depends on it).
 void Run::log_start() {
     const std::int64_t in_vector =
-        comm_.sum_of(std::int64_t(sim_->structured_particles(2) + sim_->structured_particles(4) +
-                                  sim_->structured_particles(5) + sim_->structured_particles(6)));
+        comm_.sum_of(std::int64_t(sim_->structured_particles(physics::sc::kRegular) +
+                                  sim_->structured_particles(physics::sc::kMasked) +
+                                  sim_->structured_particles(physics::sc::kRegularAlt) +
+                                  sim_->structured_particles(physics::sc::kMaskedAlt)));
     const std::int64_t in_structured = comm_.sum_of(std::int64_t(sim_->structured_particles()));
     if (comm_.rank() == 0) {
         spdlog::info("kernels: {} of {} particles in the {} vector kernels, {} more in the scalar "

@@ -125,36 +125,36 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
 // The bond materials' micro parameters (micro_params.hpp) and what they imply for the step.
 void Simulation::derive_micro_parameters(const LocalModel& model) {
     const double alpha = lattice_alpha(config_.lattice, model.measured_alpha);
-    b_.params = derive_bond_params(config_, alpha);
+    bonds_.params = derive_bond_params(config_, alpha);
     // ν = 0.25 everywhere (k_s = 0) and no shear damage law: the strain has no effect on the
     // step (compute_forces).
-    any_softening_ = std::any_of(b_.params.begin(), b_.params.end(),
+    any_softening_ = std::any_of(bonds_.params.begin(), bonds_.params.end(),
                                  [](const BondParams& bp) { return bp.normal.softens(); });
-    any_shear_law_ = std::any_of(b_.params.begin(), b_.params.end(),
+    any_shear_law_ = std::any_of(bonds_.params.begin(), bonds_.params.end(),
                                  [](const BondParams& bp) { return bp.has_shear_law; });
-    normal_only_ = std::all_of(b_.params.begin(), b_.params.end(), [](const BondParams& bp) {
-        return bp.ks == 0.0 && !bp.has_shear_law;
-    });
+    normal_only_ =
+        std::all_of(bonds_.params.begin(), bonds_.params.end(),
+                    [](const BondParams& bp) { return bp.ks == 0.0 && !bp.has_shear_law; });
 }
 
 void Simulation::take_owned_particles(LocalModel& model) {
     // 1. Owned particles.
     const std::size_t n = model.gid.size();
-    p_.n_owned = n;
+    particles_.n_owned = n;
     threaded_ = n >= g_min_threaded;
-    p_.gid = std::move(model.gid);
-    p_.x0 = std::move(model.x0);
-    p_.image.resize(n, Image{0, 0, 0});
-    p_.material.assign(std::move(model.material));
-    p_.radius.assign(std::move(model.radius));
-    p_.volume.assign(std::move(model.volume));
+    particles_.gid = std::move(model.gid);
+    particles_.x0 = std::move(model.x0);
+    particles_.image.resize(n, Image{0, 0, 0});
+    particles_.material.assign(std::move(model.material));
+    particles_.radius.assign(std::move(model.radius));
+    particles_.volume.assign(std::move(model.volume));
     // (u, v, f, strain and W are allocated in step 3, once the model's bond columns are gone)
-    p_.uses_shear_w = !normal_only_ && config_.solver.shear == ShearForm::Energy;
+    particles_.uses_shear_w = !normal_only_ && config_.solver.shear == ShearForm::Energy;
     {
         std::vector<double> mass(n);
         for (std::size_t i = 0; i < n; ++i)
-            mass[i] = config_.materials.at(p_.material[i]).density * p_.volume[i];
-        p_.mass.assign(std::move(mass));
+            mass[i] = config_.materials.at(particles_.material[i]).density * particles_.volume[i];
+        particles_.mass.assign(std::move(mass));
     }
 }
 
@@ -164,46 +164,46 @@ void Simulation::build_ghost_layer(const LocalModel& model) {
     double longest = 0, max_radius = 0;
     for (const Vec3& d : model.directions)
         longest = std::max(longest, norm(d));
-    max_radius = p_.radius.max();
+    max_radius = particles_.radius.max();
     longest = comm_.max_of(longest);
     max_radius = comm_.max_of(max_radius);
     double reach = longest;
     if (config_.solver.new_contacts)
         reach = std::max(reach, 2.0 * max_radius + 0.5 * spacing_);
     ghost_width_ = reach * (1.0 + 1e-6) + 1e-9 * spacing_;
-    halo_.build(p_, model.subdomain, ghost_width_, comm_);
+    halo_.build(particles_, model.subdomain, ghost_width_, comm_);
 }
 
 void Simulation::build_bond_rows(LocalModel& model) {
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     // 3. Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
     //    reference position is x_i + d: the right periodic image). SC-18 rows the structured
     //    kernels serve with partners at the lattice offsets keep no partner, vector or material
     //    of their own (Bonds, "lattice row"): only the other rows' are stored.
-    b_.offset = std::move(model.bond_offset);
-    const std::size_t nb = b_.offset.empty() ? 0 : b_.offset.back();
+    bonds_.offset = std::move(model.bond_offset);
+    const std::size_t nb = bonds_.offset.empty() ? 0 : bonds_.offset.back();
     const std::size_t partners = model.bond_partner_delta.empty() ? model.bond_partner.size()
                                                                   : model.bond_partner_delta.size();
-    if (b_.offset.size() != n + 1 || partners != nb || model.bond_direction.size() != nb ||
+    if (bonds_.offset.size() != n + 1 || partners != nb || model.bond_direction.size() != nb ||
         model.bond_material.size() != nb) {
         throw Error(ErrorCode::InvalidModel, "bond columns of " + std::to_string(nb) +
                                                  " copies do not match the bond offsets of " +
                                                  std::to_string(n) + " particles");
     }
     // The distinct reference vectors (BondVectors) are the model's directions.
-    b_.d.table.clear();
-    b_.d.table.reserve(model.directions.size());
+    bonds_.d.table.clear();
+    bonds_.d.table.reserve(model.directions.size());
     for (const Vec3& d : model.directions)
-        b_.d.table.push_back({d, (1.0 / norm(d)) * d});
+        bonds_.d.table.push_back({d, (1.0 / norm(d)) * d});
     {
         // Bond materials (the model's packed column).
         const PackedColumn<std::uint32_t>& copy_type = model.bond_material;
         for (std::size_t k = 0; k < nb; ++k) {
-            if (std::size_t(copy_type[k]) >= b_.params.size()) {
+            if (std::size_t(copy_type[k]) >= bonds_.params.size()) {
                 throw Error(ErrorCode::InvalidModel,
                             "bond material " + std::to_string(copy_type[k]) + " of bond copy " +
                                 std::to_string(k) + " is not one of the " +
-                                std::to_string(b_.params.size()) + " materials");
+                                std::to_string(bonds_.params.size()) + " materials");
             }
             if (copy_type.form() == PackedColumn<std::uint32_t>::Form::Uniform)
                 break; // one value
@@ -211,66 +211,67 @@ void Simulation::build_bond_rows(LocalModel& model) {
         // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and
         // the time step use them), the particles the structured kernels may take marked.
         sc_setup(model.bond_direction, copy_type);
-        const EntriesByGid entries(p_.gid);
+        const EntriesByGid entries(particles_.gid);
         const double tol = 1e-6 * spacing_;
         auto resolve = [&](std::size_t i, std::size_t k) {
-            const Vec3& bond_d = b_.d.table[model.bond_direction[k]].d;
+            const Vec3& bond_d = bonds_.d.table[model.bond_direction[k]].d;
             const std::int64_t partner_gid = model.bond_partner_delta.empty()
                                                  ? model.bond_partner[k]
-                                                 : p_.gid[i] + model.bond_partner_delta[k];
-            const Vec3 target = p_.x0[i] + bond_d;
+                                                 : particles_.gid[i] + model.bond_partner_delta[k];
+            const Vec3 target = particles_.x0[i] + bond_d;
             // (the copy whose reference position is x_i + d: the right periodic image)
             const std::int32_t j = entries.find(partner_gid, [&](std::int32_t e) {
-                const Vec3 diff = p_.x0[e] - target;
+                const Vec3 diff = particles_.x0[e] - target;
                 return std::fabs(diff[0]) <= tol && std::fabs(diff[1]) <= tol &&
                        std::fabs(diff[2]) <= tol;
             });
             if (j >= 0)
                 return j;
             std::ostringstream msg;
-            msg << "bond (" << p_.gid[i] << ", " << partner_gid << "): particle " << partner_gid
-                << " is neither owned by nor a ghost on rank " << comm_.rank() << " (ghost layer "
-                << ghost_width_ << " m)";
+            msg << "bond (" << particles_.gid[i] << ", " << partner_gid << "): particle "
+                << partner_gid << " is neither owned by nor a ghost on rank " << comm_.rank()
+                << " (ghost layer " << ghost_width_ << " m)";
             throw Error(ErrorCode::InvalidModel, msg.str());
         };
         sc_find_offsets(resolve);
         const bool compact = sc_regular_;
         std::vector<std::int32_t> row;
         if (compact) {
-            b_.xrow.resize(n, Bonds::kLatticeRow); // (one value while every row is a lattice row)
+            bonds_.explicit_start.resize(
+                n, Bonds::kLatticeRow); // (one value while every row is a lattice row)
         } else {
-            b_.partner.resize(nb);
+            bonds_.partner.resize(nb);
         }
         for (std::size_t i = 0; i < n; ++i) {
-            const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
+            const std::uint32_t o = bonds_.offset[i], end = bonds_.offset[i + 1];
             row.resize(end - o);
             for (std::uint32_t k = o; k < end; ++k)
                 row[k - o] = resolve(i, k);
             if (!compact) {
-                std::copy(row.begin(), row.end(), b_.partner.begin() + o);
+                std::copy(row.begin(), row.end(), bonds_.partner.begin() + o);
                 continue;
             }
-            bool at_offsets = sc_cls_[i] != 0;
-            std::uint32_t m = at_offsets ? b_.lattice.mask[i] : 0;
+            bool at_offsets = sc_class_[i] != sc::kGeneral;
+            std::uint32_t m = at_offsets ? bonds_.lattice.mask[i] : 0;
             for (std::size_t s = 0; m != 0 && at_offsets; ++s, m &= m - 1) {
                 at_offsets = std::int64_t(row[s]) ==
-                             std::int64_t(i) + b_.lattice.off[std::size_t(__builtin_ctz(m))];
+                             std::int64_t(i) + bonds_.lattice.off[std::size_t(__builtin_ctz(m))];
             }
             if (at_offsets)
                 continue;
-            b_.xrow.set(i, std::uint32_t(b_.partner.size()));
-            b_.partner.insert(b_.partner.end(), row.begin(), row.end());
-            model.bond_direction.append_to(b_.d.index, o, end);
-            copy_type.append_to(b_.type, o, end);
+            bonds_.explicit_start.set(i, std::uint32_t(bonds_.partner.size()));
+            bonds_.partner.insert(bonds_.partner.end(), row.begin(), row.end());
+            model.bond_direction.append_to(bonds_.d.index, o, end);
+            copy_type.append_to(bonds_.type, o, end);
         }
         if (compact) {
-            b_.partner.shrink_to_fit();
-            b_.d.index.shrink_to_fit();
-            b_.type.shrink_to_fit();
+            bonds_.partner.shrink_to_fit();
+            bonds_.d.index.shrink_to_fit();
+            bonds_.type.shrink_to_fit();
         } else {
-            b_.d.index = model.bond_direction.take_wide();
-            b_.type.reserve(nb);
-            copy_type.append_to(b_.type, 0, nb);
+            bonds_.d.index = model.bond_direction.take_wide();
+            bonds_.type.reserve(nb);
+            copy_type.append_to(bonds_.type, 0, nb);
         }
     }
 }
@@ -286,46 +287,46 @@ void Simulation::release_model_bonds(LocalModel& model) {
 }
 
 void Simulation::allocate_bond_state(const LocalModel& model) {
-    const std::size_t n = p_.n_owned;
-    const std::size_t nb = b_.size();
+    const std::size_t n = particles_.n_owned;
+    const std::size_t nb = bonds_.size();
     // The state arrays, owned + ghost (f owned only); ε and W at the end of the set-up.
-    p_.u.assign(p_.size(), Vec3{});
-    p_.v.assign(p_.size(), Vec3{});
-    p_.f.assign(n, Vec3{});
-    b_.state.assign(nb, kIntact);
+    particles_.u.assign(particles_.size(), Vec3{});
+    particles_.v.assign(particles_.size(), Vec3{});
+    particles_.f.assign(n, Vec3{});
+    bonds_.state.assign(nb, kIntact);
     // D_n of an intact bond is 0 unless some law softens: then it is not stored.
     if (any_softening_)
-        b_.damage_n.assign(nb, 0.0);
+        bonds_.damage_n.assign(nb, 0.0);
     // D_s only ever changes under a shear law: without one it is 0 and not stored.
     if (any_shear_law_)
-        b_.damage_s.assign(nb, 0.0);
+        bonds_.damage_s.assign(nb, 0.0);
     const Sym6& e = config_.domain.macro_strain;
     has_macro_ = std::any_of(e.begin(), e.end(), [](double x) { return x != 0.0; });
     if (has_macro_) {
-        b_.macro_du.assign(nb, Vec3{});
+        bonds_.macro_du.assign(nb, Vec3{});
         const Vec3& period = model.subdomain.period;
         Bonds::RowScratch scratch;
         for (std::size_t i = 0; i < n; ++i) {
-            const Bonds::Row r = b_.row(i, scratch);
-            for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-                const Image img = p_.image[r.partner[k - b_.offset[i]]];
+            const Bonds::Row r = bonds_.row(i, scratch);
+            for (std::uint32_t k = bonds_.offset[i]; k < bonds_.offset[i + 1]; ++k) {
+                const Image img = particles_.image[r.partner[k - bonds_.offset[i]]];
                 const Vec3 shift{img[0] * period[0], img[1] * period[1], img[2] * period[2]};
-                b_.macro_du[k] = mul(e, shift);
+                bonds_.macro_du[k] = mul(e, shift);
             }
         }
     }
-    const bool friction = std::any_of(b_.params.begin(), b_.params.end(),
+    const bool friction = std::any_of(bonds_.params.begin(), bonds_.params.end(),
                                       [](const BondParams& bp) { return bp.friction > 0; });
     if (friction && config_.solver.contacts)
-        b_.slip.assign(nb, Vec3{});
+        bonds_.slip.assign(nb, Vec3{});
     need_ghost_v_ = friction && (config_.solver.contacts || config_.solver.new_contacts);
 }
 
 void Simulation::build_least_squares() {
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     // 4. Least-squares inverses over the intact bonds.
-    p_.lsq.assign(n, 0);
-    p_.a_inv_table.assign(1, Sym6{});
+    particles_.lsq.assign(n, 0);
+    particles_.a_inv_table.assign(1, Sym6{});
     lsq_entries_.clear();
     for (std::size_t i = 0; i < n; ++i)
         update_lsq(i);
@@ -337,7 +338,7 @@ void Simulation::release_setup(LocalModel& model, const SetupOptions& options) {
     // allocated: the rest of the model, and the reference positions if not kept.
     model = LocalModel{};
     if (!options.keep_reference_positions && !config_.solver.new_contacts)
-        std::vector<Vec3>().swap(p_.x0);
+        std::vector<Vec3>().swap(particles_.x0);
 #ifdef __GLIBC__
     // (the freed set-up columns are scattered through the heap: handed back to the system so
     // that they do not count on top of the state arrays; bench/README.md, "Figures quoted from
@@ -347,14 +348,14 @@ void Simulation::release_setup(LocalModel& model, const SetupOptions& options) {
 }
 
 void Simulation::allocate_strain_and_shear_state() {
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     // ε only where the step reads it: with normal springs only it enters nothing and is computed
     // on demand (update_strain, strain_rows). W of the energy shear form (shear_force_pass) only
     // when some bond has k_s.
     if (!normal_only_)
-        p_.strain.assign(p_.size(), Sym6{});
-    if (p_.uses_shear_w) {
-        p_.shear_w.assign(p_.size(), n);
+        particles_.strain.assign(particles_.size(), Sym6{});
+    if (particles_.uses_shear_w) {
+        particles_.shear_w.assign(particles_.size(), n);
         hold_skew_all();
     }
 }
@@ -362,84 +363,85 @@ void Simulation::allocate_strain_and_shear_state() {
 void Simulation::update_lsq(std::size_t i) {
     Sym6 a{};
     Bonds::RowScratch scratch;
-    const Bonds::Row r = b_.row(i, scratch);
-    const std::uint32_t o = b_.offset[i];
-    for (std::uint32_t k = o; k < b_.offset[i + 1]; ++k) {
-        if (b_.state[k] == kBroken)
+    const Bonds::Row r = bonds_.row(i, scratch);
+    const std::uint32_t o = bonds_.offset[i];
+    for (std::uint32_t k = o; k < bonds_.offset[i + 1]; ++k) {
+        if (bonds_.state[k] == kBroken)
             continue;
-        add_self_outer(a, b_.d.table[r.dir[k - o]].d);
+        add_self_outer(a, bonds_.d.table[r.dir[k - o]].d);
     }
     Sym6 inv{};
     if (!invert_sym(a, inv)) {
-        p_.lsq[i] = 0;
+        particles_.lsq[i] = 0;
         return;
     }
     // The entry with these bits, or a new one (serial: the table and its index are shared).
     std::array<std::uint64_t, 6> bits;
     std::memcpy(bits.data(), inv.data(), sizeof bits);
-    const auto [at, added] = lsq_entries_.try_emplace(bits, std::uint32_t(p_.a_inv_table.size()));
+    const auto [at, added] =
+        lsq_entries_.try_emplace(bits, std::uint32_t(particles_.a_inv_table.size()));
     if (added)
-        p_.a_inv_table.push_back(inv);
-    p_.lsq[i] = at->second;
+        particles_.a_inv_table.push_back(inv);
+    particles_.lsq[i] = at->second;
 }
 
 void Simulation::restore_bond_states(std::size_t first, std::span<const std::int32_t> states) {
-    if (first + states.size() > b_.state.size())
+    if (first + states.size() > bonds_.state.size())
         throw Error(ErrorCode::Internal, "restore_bond_states: bond copies out of range");
     for (std::size_t c = 0; c < states.size(); ++c) {
         if (states[c] < kIntact || states[c] > kBroken)
             throw Error(ErrorCode::Internal, "restore_bond_states: not a bond state");
-        b_.state[first + c] = static_cast<std::uint8_t>(states[c]);
+        bonds_.state[first + c] = static_cast<std::uint8_t>(states[c]);
     }
 }
 
 void Simulation::restore_damage_n(std::size_t first, std::span<const double> damage) {
-    if (b_.damage_n.empty())
+    if (bonds_.damage_n.empty())
         return;
-    if (first + damage.size() > b_.damage_n.size())
+    if (first + damage.size() > bonds_.damage_n.size())
         throw Error(ErrorCode::Internal, "restore_damage_n: bond copies out of range");
-    std::copy(damage.begin(), damage.end(), b_.damage_n.begin() + std::ptrdiff_t(first));
+    std::copy(damage.begin(), damage.end(), bonds_.damage_n.begin() + std::ptrdiff_t(first));
 }
 
 void Simulation::restore_damage_s(std::size_t first, std::span<const double> damage) {
-    if (b_.damage_s.empty())
+    if (bonds_.damage_s.empty())
         return;
-    if (first + damage.size() > b_.damage_s.size())
+    if (first + damage.size() > bonds_.damage_s.size())
         throw Error(ErrorCode::Internal, "restore_damage_s: bond copies out of range");
-    std::copy(damage.begin(), damage.end(), b_.damage_s.begin() + std::ptrdiff_t(first));
+    std::copy(damage.begin(), damage.end(), bonds_.damage_s.begin() + std::ptrdiff_t(first));
 }
 
 void Simulation::restore(const RestartState& s) {
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     if (s.u.size() != n || s.v.size() != n)
         throw Error(ErrorCode::Internal, "restore: displacements and velocities of " +
                                              std::to_string(n) + " owned particles expected");
-    std::copy(s.u.begin(), s.u.end(), p_.u.begin());
-    std::copy(s.v.begin(), s.v.end(), p_.v.begin());
-    if (!b_.slip.empty())
-        b_.slip.assign(s.bond_slip.begin(), s.bond_slip.end());
+    std::copy(s.u.begin(), s.u.end(), particles_.u.begin());
+    std::copy(s.v.begin(), s.v.end(), particles_.v.begin());
+    if (!bonds_.slip.empty())
+        bonds_.slip.assign(s.bond_slip.begin(), s.bond_slip.end());
     // Contacts: each partner's local entry from its (global id, image).
-    c_ = Contacts{};
-    c_.built_step = s.contacts_built_step;
+    contacts_ = Contacts{};
+    contacts_.built_step = s.contacts_built_step;
     if (!s.contact_offset.empty()) {
-        const EntriesByGid entries(p_.gid);
-        c_.offset.assign(s.contact_offset.begin(), s.contact_offset.end());
+        const EntriesByGid entries(particles_.gid);
+        contacts_.offset.assign(s.contact_offset.begin(), s.contact_offset.end());
         for (std::size_t k = 0; k < s.contact_partner.size(); ++k) {
             const Image img{std::int8_t(s.contact_image[k][0]), std::int8_t(s.contact_image[k][1]),
                             std::int8_t(s.contact_image[k][2])};
             const std::int32_t found = entries.find(
-                s.contact_partner[k], [&](std::int32_t e) { return p_.image[e] == img; });
+                s.contact_partner[k], [&](std::int32_t e) { return particles_.image[e] == img; });
             if (found < 0) {
                 throw Error(ErrorCode::InvalidResult, "checkpoint contact partner " +
                                                           std::to_string(s.contact_partner[k]) +
                                                           " is not on this rank");
             }
-            c_.partner.push_back(found);
-            c_.partner_gid.push_back(s.contact_partner[k]);
-            c_.partner_image.push_back(img);
+            contacts_.partner.push_back(found);
+            contacts_.partner_gid.push_back(s.contact_partner[k]);
+            contacts_.partner_image.push_back(img);
         }
-        c_.slip.assign(s.contact_slip.begin(), s.contact_slip.end());
-        c_.u_at_build.assign(s.contact_u_at_build.begin(), s.contact_u_at_build.end());
+        contacts_.slip.assign(s.contact_slip.begin(), s.contact_slip.end());
+        contacts_.u_at_build.assign(s.contact_u_at_build.begin(), s.contact_u_at_build.end());
     }
     step_ = s.step;
     rebuild_least_squares();
@@ -447,26 +449,26 @@ void Simulation::restore(const RestartState& s) {
 
 void Simulation::rebuild_least_squares() {
     broken_local_ = 0;
-    for (std::size_t i = 0; i < p_.n_owned; ++i) {
-        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            if (b_.state[k] != kIntact)
+    for (std::size_t i = 0; i < particles_.n_owned; ++i) {
+        for (std::uint32_t k = bonds_.offset[i]; k < bonds_.offset[i + 1]; ++k) {
+            if (bonds_.state[k] != kIntact)
                 ++broken_local_;
         }
         update_lsq(i);
     }
     sc_classify();
-    if (p_.uses_shear_w)
+    if (particles_.uses_shear_w)
         hold_skew_all();
 }
 
 bool Simulation::lsq_anisotropic(std::size_t i) const {
-    const Sym6& a = p_.a_inv(i);
+    const Sym6& a = particles_.a_inv(i);
     return !(a[0] == a[1] && a[1] == a[2] && a[3] == 0.0 && a[4] == 0.0 && a[5] == 0.0);
 }
 
 void Simulation::hold_skew_all() {
-    ShearWField& w = p_.shear_w;
-    const std::size_t n = p_.n_owned;
+    ShearWField& w = particles_.shear_w;
+    const std::size_t n = particles_.n_owned;
     for (std::size_t i = 0; i < n; ++i) {
         if (lsq_anisotropic(i))
             w.hold(i);
@@ -481,8 +483,8 @@ void Simulation::hold_skew_all() {
         Bonds::RowScratch scratch;
         for (std::size_t i = 64 * word; i < std::min(n, 64 * word + 64); ++i) {
             bool near_i = w.is_held(i);
-            const Bonds::Row r = b_.row(i, scratch);
-            for (std::uint32_t k = 0; k < b_.offset[i + 1] - b_.offset[i] && !near_i; ++k) {
+            const Bonds::Row r = bonds_.row(i, scratch);
+            for (std::uint32_t k = 0; k < bonds_.offset[i + 1] - bonds_.offset[i] && !near_i; ++k) {
                 const std::size_t j = std::size_t(r.partner[k]);
                 near_i = j >= n || w.is_held(j);
             }
@@ -494,24 +496,24 @@ void Simulation::hold_skew_all() {
 }
 
 void Simulation::hold_skew(std::size_t i) {
-    ShearWField& w = p_.shear_w;
+    ShearWField& w = particles_.shear_w;
     if (w.is_held(i) || !lsq_anisotropic(i))
         return;
     w.hold(i);
     skew_near_[i >> 6] |= std::uint64_t(1) << (i & 63);
     Bonds::RowScratch scratch;
-    const Bonds::Row r = b_.row(i, scratch);
-    for (std::uint32_t k = 0; k < b_.offset[i + 1] - b_.offset[i]; ++k) {
+    const Bonds::Row r = bonds_.row(i, scratch);
+    for (std::uint32_t k = 0; k < bonds_.offset[i + 1] - bonds_.offset[i]; ++k) {
         const std::size_t j = std::size_t(r.partner[k]);
-        if (j < p_.n_owned)
+        if (j < particles_.n_owned)
             skew_near_[j >> 6] |= std::uint64_t(1) << (j & 63);
     }
     skew_renumber_ = true;
 }
 
 void Simulation::add_skew_shear(std::size_t i) {
-    const ShearWField& w = p_.shear_w;
-    const std::uint8_t* const state = b_.state.data();
+    const ShearWField& w = particles_.shear_w;
+    const std::uint8_t* const state = bonds_.state.data();
     Vec3 force{}, sum_d{};
     bool any = false;
     auto bond = [&](std::uint32_t k, std::size_t j, const Vec3& d) {
@@ -527,20 +529,20 @@ void Simulation::add_skew_shear(std::size_t i) {
         force += skew_mul(kj, d);
         any = true;
     };
-    const std::uint32_t o = b_.offset[i];
-    if (b_.lattice_row(i)) {
+    const std::uint32_t o = bonds_.offset[i];
+    if (bonds_.lattice_row(i)) {
         // (row() without its scratch: copy k of the row is the k-th direction in the mask)
         std::uint32_t k = o;
-        for (std::uint32_t m = b_.lattice.mask[i]; m != 0; m &= m - 1, ++k) {
+        for (std::uint32_t m = bonds_.lattice.mask[i]; m != 0; m &= m - 1, ++k) {
             const std::size_t dir = std::size_t(std::countr_zero(m));
-            bond(k, std::size_t(std::int64_t(i) + b_.lattice.off[dir]),
-                 b_.d.table[b_.lattice.entry[dir]].d);
+            bond(k, std::size_t(std::int64_t(i) + bonds_.lattice.off[dir]),
+                 bonds_.d.table[bonds_.lattice.entry[dir]].d);
         }
     } else {
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
-        for (std::uint32_t k = o; k < b_.offset[i + 1]; ++k) {
-            bond(k, std::size_t(r.partner[k - o]), b_.d.table[r.dir[k - o]].d);
+        const Bonds::Row r = bonds_.row(i, scratch);
+        for (std::uint32_t k = o; k < bonds_.offset[i + 1]; ++k) {
+            bond(k, std::size_t(r.partner[k - o]), bonds_.d.table[r.dir[k - o]].d);
         }
     }
     const Vec3 ki = w.skew_value(i);
@@ -549,7 +551,7 @@ void Simulation::add_skew_shear(std::size_t i) {
         any = true;
     }
     if (any)
-        p_.f[i] += force;
+        particles_.f[i] += force;
 }
 
 void Simulation::compile_boundaries() {
@@ -557,8 +559,8 @@ void Simulation::compile_boundaries() {
     for (const BoundaryConfig& bc : config_.boundaries) {
         CompiledBoundary cb;
         cb.config = bc;
-        for (std::size_t i = 0; i < p_.n_owned; ++i) {
-            if (region_contains(bc.region, p_.x0[i], bounds_, spacing_)) {
+        for (std::size_t i = 0; i < particles_.n_owned; ++i) {
+            if (region_contains(bc.region, particles_.x0[i], bounds_, spacing_)) {
                 cb.particles.push_back(static_cast<std::int32_t>(i));
             }
         }
@@ -571,11 +573,11 @@ void Simulation::compile_boundaries() {
                 } else if (config_.lattice.type == LatticeType::SC18) {
                     a = spacing_ * spacing_;
                 } else {
-                    a = std::cbrt(p_.volume[i]) * std::cbrt(p_.volume[i]);
+                    a = std::cbrt(particles_.volume[i]) * std::cbrt(particles_.volume[i]);
                 }
                 cb.area.push_back(a);
                 if (bc.type == BoundaryType::Viscous) {
-                    const MaterialConfig& m = config_.materials[p_.material[i]];
+                    const MaterialConfig& m = config_.materials[particles_.material[i]];
                     cb.zp.push_back(m.density * p_wave_speed(m) * a);
                     cb.zs.push_back(m.density * s_wave_speed(m) * a);
                 }
@@ -588,7 +590,7 @@ void Simulation::compile_boundaries() {
     }
 
     // Particles whose velocity some boundary may prescribe (integrate's fused pass skips them).
-    prescribed_.assign(p_.n_owned, 0);
+    prescribed_.assign(particles_.n_owned, 0);
     prescribed_list_.clear();
     for (const CompiledBoundary& cb : bcs_) {
         if (cb.config.type != BoundaryType::Fixed && cb.config.type != BoundaryType::Velocity)
@@ -596,7 +598,7 @@ void Simulation::compile_boundaries() {
         for (std::int32_t i : cb.particles)
             prescribed_[std::size_t(i)] = 1;
     }
-    for (std::size_t i = 0; i < p_.n_owned; ++i) {
+    for (std::size_t i = 0; i < particles_.n_owned; ++i) {
         if (prescribed_[i])
             prescribed_list_.push_back(std::int32_t(i));
     }
@@ -608,12 +610,12 @@ void Simulation::compile_boundaries() {
         double best = std::numeric_limits<double>::max();
         std::int64_t best_gid = std::numeric_limits<std::int64_t>::max();
         std::int32_t best_i = -1;
-        for (std::size_t i = 0; i < p_.n_owned; ++i) {
-            const Vec3 dx = p_.x0[i] - pr.position;
+        for (std::size_t i = 0; i < particles_.n_owned; ++i) {
+            const Vec3 dx = particles_.x0[i] - pr.position;
             const double d2 = dot(dx, dx);
-            if (d2 < best || (d2 == best && p_.gid[i] < best_gid)) {
+            if (d2 < best || (d2 == best && particles_.gid[i] < best_gid)) {
                 best = d2;
-                best_gid = p_.gid[i];
+                best_gid = particles_.gid[i];
                 best_i = static_cast<std::int32_t>(i);
             }
         }
@@ -631,10 +633,10 @@ void Simulation::compile_boundaries() {
 
 void Simulation::apply_initial_conditions() {
     for (const InitialCondition& ic : config_.initial) {
-        for (std::size_t i = 0; i < p_.n_owned; ++i) {
-            if (region_contains(ic.region, p_.x0[i], bounds_, spacing_)) {
-                p_.u[i] = ic.displacement;
-                p_.v[i] = ic.velocity;
+        for (std::size_t i = 0; i < particles_.n_owned; ++i) {
+            if (region_contains(ic.region, particles_.x0[i], bounds_, spacing_)) {
+                particles_.u[i] = ic.displacement;
+                particles_.v[i] = ic.velocity;
             }
         }
     }
@@ -647,34 +649,36 @@ void Simulation::apply_initial_conditions() {
 // apply_stiffness), so the iteration holds two per-particle sums of its own and, only when the
 // initial displacement is not all +0, a copy of it (set-up memory).
 double Simulation::power_iteration_lambda(int iterations) {
-    const std::size_t n = p_.n_owned;
-    const bool zero_u =
-        std::all_of(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), [](const Vec3& v) {
-            return std::bit_cast<std::uint64_t>(v[0]) == 0 &&
-                   std::bit_cast<std::uint64_t>(v[1]) == 0 &&
-                   std::bit_cast<std::uint64_t>(v[2]) == 0;
-        });
+    const std::size_t n = particles_.n_owned;
+    const bool zero_u = std::all_of(particles_.u.begin(), particles_.u.begin() + std::ptrdiff_t(n),
+                                    [](const Vec3& v) {
+                                        return std::bit_cast<std::uint64_t>(v[0]) == 0 &&
+                                               std::bit_cast<std::uint64_t>(v[1]) == 0 &&
+                                               std::bit_cast<std::uint64_t>(v[2]) == 0;
+                                    });
     std::vector<Vec3> saved;
     if (!zero_u)
-        saved.assign(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n));
-    Vec3* const x = p_.u.data();
+        saved.assign(particles_.u.begin(), particles_.u.begin() + std::ptrdiff_t(n));
+    Vec3* const x = particles_.u.data();
     for (std::size_t i = 0; i < n; ++i) {
-        x[i] = {unit_hash(p_.gid[i], 0), unit_hash(p_.gid[i], 1), unit_hash(p_.gid[i], 2)};
+        x[i] = {unit_hash(particles_.gid[i], 0), unit_hash(particles_.gid[i], 1),
+                unit_hash(particles_.gid[i], 2)};
     }
     double lambda = 0;
     for (int it = 0; it < iterations; ++it) {
         compute_forces(false, true);
         // xᵀKx and xᵀMx, terms computed where summed (no per-particle arrays)
         const auto s = reproducible_sums_of(comm_, 2, n, [&](std::size_t c, std::size_t i) {
-            return c == 0 ? dot(x[i], -1.0 * p_.f[i]) : p_.mass[i] * dot(x[i], x[i]);
+            return c == 0 ? dot(x[i], -1.0 * particles_.f[i])
+                          : particles_.mass[i] * dot(x[i], x[i]);
         });
         if (s[1] > 0)
             lambda = std::max(lambda, s[0] / s[1]);
         // x ← M⁻¹ K x normalised by its largest component (an exact global max).
         double big = 0;
         for (std::size_t i = 0; i < n; ++i) {
-            const double w = 1.0 / p_.mass[i];
-            x[i] = w * (-1.0 * p_.f[i]);
+            const double w = 1.0 / particles_.mass[i];
+            x[i] = w * (-1.0 * particles_.f[i]);
             big = std::max({big, std::fabs(x[i][0]), std::fabs(x[i][1]), std::fabs(x[i][2])});
         }
         big = comm_.max_of(big);
@@ -684,9 +688,9 @@ double Simulation::power_iteration_lambda(int iterations) {
             x[i] = (1.0 / big) * x[i];
     }
     if (zero_u) {
-        std::fill(p_.u.begin(), p_.u.begin() + std::ptrdiff_t(n), Vec3{});
+        std::fill(particles_.u.begin(), particles_.u.begin() + std::ptrdiff_t(n), Vec3{});
     } else {
-        std::copy(saved.begin(), saved.end(), p_.u.begin());
+        std::copy(saved.begin(), saved.end(), particles_.u.begin());
     }
     return lambda;
 }
@@ -705,15 +709,15 @@ void Simulation::choose_time_step() {
                                     [](const MaterialConfig& m) { return m.poisson_ratio >= 0; });
     if (sc && nonneg) {
         double closed = std::numeric_limits<double>::infinity();
-        for (std::size_t i = 0; i < p_.n_owned; ++i) {
+        for (std::size_t i = 0; i < particles_.n_owned; ++i) {
             double kn = 0;
             Bonds::RowScratch scratch;
-            const Bonds::Row r = b_.row(i, scratch);
-            for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-                kn = std::max(kn, b_.params[r.type[k - b_.offset[i]]].kn);
+            const Bonds::Row r = bonds_.row(i, scratch);
+            for (std::uint32_t k = bonds_.offset[i]; k < bonds_.offset[i + 1]; ++k) {
+                kn = std::max(kn, bonds_.params[r.type[k - bonds_.offset[i]]].kn);
             }
             if (kn > 0)
-                closed = std::min(closed, std::sqrt(p_.mass[i] / (3.0 * kn)));
+                closed = std::min(closed, std::sqrt(particles_.mass[i] / (3.0 * kn)));
         }
         closed = comm_.min_of(closed);
         // The Rayleigh quotient never exceeds λ_max, so without its margin the power iteration
@@ -762,10 +766,11 @@ double Simulation::compute_runaway_energy() {
         v_max = std::max(v_max, g * duration);
     }
     // Σ E_i V_i and Σ m_i, exact (the same bits on every rank count).
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     const auto s = reproducible_sums_of(comm_, 2, n, [&](std::size_t c, std::size_t i) {
-        return c == 0 ? config_.materials[std::size_t(p_.material[i])].youngs_modulus * p_.volume[i]
-                      : p_.mass[i];
+        return c == 0 ? config_.materials[std::size_t(particles_.material[i])].youngs_modulus *
+                            particles_.volume[i]
+                      : particles_.mass[i];
     });
     return kRunawayFactor * (s[0] + s[1] * v_max * v_max);
 }
@@ -828,25 +833,25 @@ void Simulation::step(bool record) {
 void Simulation::update_strain() {
     {
         ScopedTimer t(timers_.halo);
-        halo_.forward_displacement(p_, comm_, false);
+        halo_.forward_displacement(particles_, comm_, false);
     }
-    if (p_.strain.size() != p_.size())
-        p_.strain.assign(p_.size(), Sym6{});
+    if (particles_.strain.size() != particles_.size())
+        particles_.strain.assign(particles_.size(), Sym6{});
     strain_pass();
     ScopedTimer t(timers_.halo);
-    halo_.forward_strain(p_, comm_);
+    halo_.forward_strain(particles_, comm_);
 }
 
 void Simulation::prepare_strain_rows() {
     ScopedTimer t(timers_.halo);
-    halo_.forward_displacement(p_, comm_, false);
+    halo_.forward_displacement(particles_, comm_, false);
 }
 
 void Simulation::strain_rows(std::size_t first, std::span<Sym6> out) const {
-    if (first > p_.n_owned || out.size() > p_.n_owned - first) {
-        throw Error(ErrorCode::Internal, "strain rows " + std::to_string(first) + "+" +
-                                             std::to_string(out.size()) + " of " +
-                                             std::to_string(p_.n_owned) + " owned particles");
+    if (first > particles_.n_owned || out.size() > particles_.n_owned - first) {
+        throw Error(ErrorCode::Internal,
+                    "strain rows " + std::to_string(first) + "+" + std::to_string(out.size()) +
+                        " of " + std::to_string(particles_.n_owned) + " owned particles");
     }
     const bool threads = threaded_ && out.size() >= g_min_threaded;
 #pragma omp parallel for schedule(static) if (threads)
@@ -858,33 +863,33 @@ void Simulation::strain_rows(std::size_t first, std::span<Sym6> out) const {
 // the current u (ghosts' u forwarded). The general loop's operations: the structured kernels
 // store the same bits (tests/solver/test_structured.cpp).
 Sym6 Simulation::strain_of(std::size_t i) const {
-    if (!p_.lsq_ok(i))
+    if (!particles_.lsq_ok(i))
         return Sym6{};
-    const std::uint32_t* const offset = b_.offset.data();
-    const std::uint8_t* const state = b_.state.data();
-    const BondGeometry* const geom = b_.d.table.data();
-    const Vec3* const u = p_.u.data();
+    const std::uint32_t* const offset = bonds_.offset.data();
+    const std::uint8_t* const state = bonds_.state.data();
+    const BondGeometry* const geom = bonds_.d.table.data();
+    const Vec3* const u = particles_.u.data();
     Mat3 bmat{};
     const Vec3 ui = u[i];
     Bonds::RowScratch scratch;
-    const Bonds::Row r = b_.row(i, scratch);
+    const Bonds::Row r = bonds_.row(i, scratch);
     const std::uint32_t o = offset[i];
     for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
         if (state[k] == kBroken)
             continue;
         Vec3 du = u[r.partner[k - o]] - ui;
         if (has_macro_)
-            du += b_.macro_du[k];
+            du += bonds_.macro_du[k];
         add_outer(bmat, du, geom[r.dir[k - o]].d);
     }
-    return sym_product(bmat, p_.a_inv(i));
+    return sym_product(bmat, particles_.a_inv(i));
 }
 
 void Simulation::compute_forces(bool record, bool linear) {
     const bool need_v = !linear && need_ghost_v_;
     {
         ScopedTimer t(timers_.halo);
-        halo_.forward_displacement(p_, comm_, need_v);
+        halo_.forward_displacement(particles_, comm_, need_v);
     }
     if (normal_only_) {
         // k_s = 0 and no shear law: the bond strain enters no force, no energy and no damage
@@ -899,7 +904,7 @@ void Simulation::compute_forces(bool record, bool linear) {
         strain_pass();
         {
             ScopedTimer t(timers_.halo);
-            halo_.forward_strain(p_, comm_);
+            halo_.forward_strain(particles_, comm_);
         }
         if (const BondPassFlags flags = bond_pass_flags(record, linear); flags.forces_only()) {
             bond_pass<true, true>(flags);
@@ -909,7 +914,7 @@ void Simulation::compute_forces(bool record, bool linear) {
         if (config_.solver.shear == ShearForm::Energy) {
             {
                 ScopedTimer t(timers_.halo);
-                halo_.forward_shear_state(p_, comm_);
+                halo_.forward_shear_state(particles_, comm_);
             }
             shear_force_pass();
         }
@@ -922,14 +927,14 @@ void Simulation::compute_forces(bool record, bool linear) {
 
 void Simulation::strain_pass() {
     ScopedTimer t(timers_.strain);
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     const bool sc = sc_on_ && !has_macro_; // the structured kernel takes its particles
     const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
 #pragma omp parallel for schedule(static) if (threaded_ && general > 0)
     for (std::size_t i = 0; i < general; ++i) {
-        if (sc && sc_cls_[i] != 0)
+        if (sc && sc_class_[i] != sc::kGeneral)
             continue;
-        p_.strain[i] = strain_of(i);
+        particles_.strain[i] = strain_of(i);
     }
     if (sc)
         sc_strain_pass();
@@ -946,7 +951,7 @@ BondPassFlags Simulation::bond_pass_flags(bool record, bool linear) const {
     f.energy_form = config_.solver.shear == ShearForm::Energy;
     f.contacts = config_.solver.contacts && !linear;
     f.macro = has_macro_;
-    f.slip = !b_.slip.empty();
+    f.slip = !bonds_.slip.empty();
     f.virial = measure_virial_;
     return f;
 }
@@ -956,7 +961,7 @@ BondPassFlags Simulation::bond_pass_flags(bool record, bool linear) const {
 // that remain (the same bits).
 template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPassFlags& flags) {
     ScopedTimer t(timers_.bonds);
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     const bool record = !kForcesOnly && flags.record;
     const bool linear = !kForcesOnly && flags.linear;
     const bool energy_form = flags.energy_form;
@@ -967,20 +972,20 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
     if (virial)
         virial_.assign(n, Mat3{});
     const double dt = dt_info_.dt;
-    const std::uint32_t* const offset = b_.offset.data();
-    std::uint8_t* const state = b_.state.data();
-    const BondGeometry* const geom = b_.d.table.data();
-    const BondParams* const params = b_.params.data();
-    const Vec3* const u = p_.u.data();
-    const Sym6* const strain = p_.strain.data();
+    const std::uint32_t* const offset = bonds_.offset.data();
+    std::uint8_t* const state = bonds_.state.data();
+    const BondGeometry* const geom = bonds_.d.table.data();
+    const BondParams* const params = bonds_.params.data();
+    const Vec3* const u = particles_.u.data();
+    const Sym6* const strain = particles_.strain.data();
     std::int64_t broke = 0;
     // The structured kernels take their particles unless the virial is measured or there is a
     // macroscopic strain or friction slip (structured.cpp).
-    const bool sc = sc_on_ && !measure_virial_ && !has_macro_ && b_.slip.empty();
+    const bool sc = sc_on_ && !measure_virial_ && !has_macro_ && bonds_.slip.empty();
     const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
 #pragma omp parallel for schedule(static) reduction(+ : broke) if (threaded_ && general > 0)
     for (std::size_t i = 0; i < general; ++i) {
-        if (sc && sc_cls_[i] != 0)
+        if (sc && sc_class_[i] != sc::kGeneral)
             continue;
         Vec3 force{};
         Sym6 tau{};
@@ -991,7 +996,7 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
         if constexpr (kShear)
             ei = strain[i];
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         const std::uint32_t o = offset[i];
         for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
             const std::int32_t j = r.partner[k - o];
@@ -1000,12 +1005,12 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
             const Vec3 nrm = g.n; // (1/|d|) d
             Vec3 du = u[j] - ui;
             if (macro)
-                du += b_.macro_du[k];
+                du += bonds_.macro_du[k];
             const double un = dot(du, nrm); // normal deformation (m), > 0 in tension
             const BondParams& bp = params[r.type[k - o]];
             Vec3 fk{};
             if (state[k] == kIntact) {
-                double dn = any_softening_ ? b_.damage_n[k] : 0.0;
+                double dn = any_softening_ ? bonds_.damage_n[k] : 0.0;
                 if constexpr (kShear) {
                     // Shear deformation from the bond strain (eq. 6): û_s = ε_b d − (n·ε_b d) n.
                     // ε_b d = ½ ((ε_i + ε_j) d): the ½ applied to the 3 components of the
@@ -1013,16 +1018,16 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
                     const Vec3 w = 0.5 * mul(ei + strain[j], d);
                     const Vec3 us = w - dot(w, nrm) * nrm;
                     // D_s only ever changes under a shear law: without one it is 0 (not read).
-                    double ds = any_shear_law_ ? b_.damage_s[k] : 0.0;
+                    double ds = any_shear_law_ ? bonds_.damage_s[k] : 0.0;
                     if (!linear) {
                         if (un > 0 && bp.normal.can_break()) {
                             dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
                             if (any_softening_)
-                                b_.damage_n[k] = dn;
+                                bonds_.damage_n[k] = dn;
                         }
                         if (bp.has_shear_law) {
                             ds = std::max(ds, bp.shear.damage(norm(us)));
-                            b_.damage_s[k] = ds;
+                            bonds_.damage_s[k] = ds;
                         }
                         if (dn >= 1.0 || ds >= 1.0) {
                             state[k] = kBrokenNow;
@@ -1049,7 +1054,7 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
                     if (!linear && un > 0 && bp.normal.can_break()) {
                         dn = std::max(dn, bp.normal.damage(un)); // eqs. 7–11, irreversible
                         if (any_softening_)
-                            b_.damage_n[k] = dn;
+                            bonds_.damage_n[k] = dn;
                         if (dn >= 1.0) {
                             state[k] = kBrokenNow;
                             ++broke;
@@ -1070,9 +1075,9 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
                 fk = fn * nrm;
                 if (slip && bp.friction > 0) {
                     // Incremental tangential spring (stiffness k_n) capped by Coulomb.
-                    const Vec3 dv = p_.v[j] - p_.v[i];
+                    const Vec3 dv = particles_.v[j] - particles_.v[i];
                     const Vec3 dvt = dv - dot(dv, nrm) * nrm;
-                    Vec3 s = b_.slip[k];
+                    Vec3 s = bonds_.slip[k];
                     s = s - dot(s, nrm) * nrm;
                     s += dt * dvt;
                     Vec3 ft = bp.kn * s;
@@ -1082,22 +1087,23 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
                         ft = (cap / ftn) * ft;
                         s = (1.0 / bp.kn) * ft;
                     }
-                    b_.slip[k] = s;
+                    bonds_.slip[k] = s;
                     fk += ft;
                 }
                 if (record)
                     energy += 0.5 * 0.5 * fn * un;
             } else if (state[k] != kIntact && slip) {
-                b_.slip[k] = Vec3{};
+                bonds_.slip[k] = Vec3{};
             }
             force += fk;
             if (virial)
                 add_outer(vir, 0.5 * fk, d);
         }
-        p_.f[i] = force;
+        particles_.f[i] = force;
         if constexpr (kShear) {
             if (energy_form) {
-                p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
+                particles_.shear_w.set(i, particles_.lsq_ok(i) ? product(tau, particles_.a_inv(i))
+                                                               : Mat3{});
             }
         }
         if (record)
@@ -1113,17 +1119,17 @@ template <bool kShear, bool kForcesOnly> void Simulation::bond_pass(const BondPa
 
 void Simulation::shear_force_pass() {
     ScopedTimer t(timers_.shear);
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     const bool virial = measure_virial_;
-    const std::uint32_t* const offset = b_.offset.data();
-    const std::uint8_t* const state = b_.state.data();
-    const BondGeometry* const geom = b_.d.table.data();
-    const ShearWField& w = p_.shear_w;
+    const std::uint32_t* const offset = bonds_.offset.data();
+    const std::uint8_t* const state = bonds_.state.data();
+    const BondGeometry* const geom = bonds_.d.table.data();
+    const ShearWField& w = particles_.shear_w;
     const bool sc = sc_on_ && !virial; // the structured kernel takes its particles
     const std::size_t general = sc && sc_general_ == 0 ? 0 : n; // (none left to the loop)
 #pragma omp parallel for schedule(static) if (threaded_ && general > 0)
     for (std::size_t i = 0; i < general; ++i) {
-        if (sc && sc_cls_[i] != 0)
+        if (sc && sc_class_[i] != sc::kGeneral)
             continue;
         // Energy-consistent shear force: F_i = −∂E_s/∂u_i = Σ_j (W_i + W_j) x_ij over the bonds
         // of the least-squares set (docs/PHYSICS.md, "Shear forces"), with W = S + K (S
@@ -1136,7 +1142,7 @@ void Simulation::shear_force_pass() {
         if (virial)
             wi = w.get(i);
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         const std::uint32_t o = offset[i];
         for (std::uint32_t k = o; k < offset[i + 1]; ++k) {
             if (state[k] == kBroken)
@@ -1149,7 +1155,7 @@ void Simulation::shear_force_pass() {
                 add_outer(vir, 0.5 * mul(wi + w.get(j), d), d);
         }
         force += mul(si, sum_d);
-        p_.f[i] += force;
+        particles_.f[i] += force;
         add_skew_shear(i);
         if (virial)
             virial_[i] = virial_[i] + vir;
@@ -1159,7 +1165,7 @@ void Simulation::shear_force_pass() {
         // the skew parts of the structured particles next to an anisotropic A⁻¹ or a ghost
         const std::uint64_t* const near = skew_near_.data();
         const std::size_t words = skew_near_.size();
-        const std::uint8_t* const cls = sc_cls_.data();
+        const std::uint8_t* const cls = sc_class_.data();
 #pragma omp parallel for schedule(static) if (threaded_)
         for (std::size_t word = 0; word < words; ++word) {
             for (std::uint64_t bits = near[word]; bits != 0; bits &= bits - 1) {
@@ -1176,10 +1182,10 @@ void Simulation::external_forces(bool record) {
     const double time = double(step_) * dt_info_.dt;
     const Vec3 g = config_.solver.gravity;
     const bool gravity = g[0] != 0 || g[1] != 0 || g[2] != 0;
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     if (gravity) {
         for (std::size_t i = 0; i < n; ++i)
-            p_.f[i] += p_.mass[i] * g;
+            particles_.f[i] += particles_.mass[i] * g;
     }
     if (record) {
         rec_reaction_.assign(bcs_.size(), {});
@@ -1197,12 +1203,12 @@ void Simulation::external_forces(bool record) {
             if (bc.type == BoundaryType::Pressure) {
                 load = (-interpolate(bc.pressure, time) * cb.area[k]) * bc.normal;
             } else {
-                const Vec3 vi = p_.v[i];
+                const Vec3 vi = particles_.v[i];
                 const double vn = dot(vi, bc.normal);
                 const Vec3 vt = vi - vn * bc.normal;
                 load = -1.0 * ((cb.zp[k] * vn) * bc.normal + cb.zs[k] * vt);
             }
-            p_.f[i] += load;
+            particles_.f[i] += load;
             if (record) {
                 for (int c = 0; c < 3; ++c)
                     rec_reaction_[b][3 * k + c] = load[c];
@@ -1225,8 +1231,8 @@ void Simulation::external_forces(bool record) {
                 const auto i = cb.particles[k];
                 for (int c = 0; c < 3; ++c) {
                     if (!applied)
-                        r[3 * k + c] = -p_.f[i][c];
-                    mu[3 * k + c] = p_.u[i][c] / double(cb.global_count);
+                        r[3 * k + c] = -particles_.f[i][c];
+                    mu[3 * k + c] = particles_.u[i][c] / double(cb.global_count);
                 }
             }
         }
@@ -1237,16 +1243,16 @@ void Simulation::external_forces(bool record) {
 #pragma omp parallel for schedule(static) if (threaded_)
         for (std::size_t i = 0; i < n; ++i) {
             for (int c = 0; c < 3; ++c) {
-                const double vc = p_.v[i][c];
+                const double vc = particles_.v[i][c];
                 const double s = vc > 0 ? 1.0 : (vc < 0 ? -1.0 : 0.0);
-                p_.f[i][c] -= a * std::fabs(p_.f[i][c]) * s;
+                particles_.f[i][c] -= a * std::fabs(particles_.f[i][c]) * s;
             }
         }
     } else if (config_.solver.damping == DampingType::Viscous) {
         const double c = config_.solver.damping_c;
 #pragma omp parallel for schedule(static) if (threaded_)
         for (std::size_t i = 0; i < n; ++i)
-            p_.f[i] -= (c * p_.mass[i]) * p_.v[i];
+            particles_.f[i] -= (c * particles_.mass[i]) * particles_.v[i];
     }
 }
 
@@ -1271,7 +1277,7 @@ void Simulation::prescribe_velocities(double t_half) {
         for (std::int32_t i : cb.particles) {
             for (int c = 0; c < 3; ++c) {
                 if (bc.components[c])
-                    p_.v[i][c] = value[c];
+                    particles_.v[i][c] = value[c];
             }
         }
     }
@@ -1279,35 +1285,35 @@ void Simulation::prescribe_velocities(double t_half) {
 
 void Simulation::integrate(bool record) {
     ScopedTimer t(timers_.integrate);
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     const double dt = dt_info_.dt;
     if (!record) {
         // One pass over the particles no boundary prescribes (eqs. 2 and 3 back to back, the
         // same operations as below); the prescribed ones get eq. 2, their prescription, eq. 3.
         const std::uint8_t* const prescribed = prescribed_.data();
-        if (p_.mass.is_uniform()) {
-            const double dt_m = dt / p_.mass.uniform; // (the same bits as per particle)
+        if (particles_.mass.is_uniform()) {
+            const double dt_m = dt / particles_.mass.uniform; // (the same bits as per particle)
 #pragma omp parallel for schedule(static) if (threaded_)
             for (std::size_t i = 0; i < n; ++i) {
                 if (prescribed[i])
                     continue;
-                p_.v[i] += dt_m * p_.f[i];
-                p_.u[i] += dt * p_.v[i];
+                particles_.v[i] += dt_m * particles_.f[i];
+                particles_.u[i] += dt * particles_.v[i];
             }
         } else {
 #pragma omp parallel for schedule(static) if (threaded_)
             for (std::size_t i = 0; i < n; ++i) {
                 if (prescribed[i])
                     continue;
-                p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
-                p_.u[i] += dt * p_.v[i];
+                particles_.v[i] += (dt / particles_.mass[i]) * particles_.f[i];
+                particles_.u[i] += dt * particles_.v[i];
             }
         }
         for (std::int32_t i : prescribed_list_)
-            p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+            particles_.v[i] += (dt / particles_.mass[i]) * particles_.f[i];
         prescribe_velocities((double(step_) + 0.5) * dt);
         for (std::int32_t i : prescribed_list_)
-            p_.u[i] += dt * p_.v[i];
+            particles_.u[i] += dt * particles_.v[i];
         return;
     }
     // Recording: the kinetic energy at t_n is ½ m v^{n−½}·v^{n+½} (with it, kinetic + strain
@@ -1316,24 +1322,24 @@ void Simulation::integrate(bool record) {
     // final after the kick (the prescribed particles) and for the probes' particles.
     std::vector<Vec3> v_prescribed(prescribed_list_.size()), v_probe;
     for (std::size_t k = 0; k < prescribed_list_.size(); ++k)
-        v_prescribed[k] = p_.v[std::size_t(prescribed_list_[k])];
+        v_prescribed[k] = particles_.v[std::size_t(prescribed_list_[k])];
     for (const auto& owners : probe_owner_) {
         for (std::int32_t i : owners)
-            v_probe.push_back(p_.v[std::size_t(i)]);
+            v_probe.push_back(particles_.v[std::size_t(i)]);
     }
     // Eq. 2: v^{n+½} = v^{n−½} + ΣF^n / m Δt.
     const std::uint8_t* const prescribed = prescribed_.data();
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
-        const Vec3 before = p_.v[i];
-        p_.v[i] += (dt / p_.mass[i]) * p_.f[i];
+        const Vec3 before = particles_.v[i];
+        particles_.v[i] += (dt / particles_.mass[i]) * particles_.f[i];
         if (!prescribed[i])
-            thread_sums().kinetic.add(0.5 * p_.mass[i] * dot(before, p_.v[i]));
+            thread_sums().kinetic.add(0.5 * particles_.mass[i] * dot(before, particles_.v[i]));
     }
     prescribe_velocities((double(step_) + 0.5) * dt);
     for (std::size_t k = 0; k < prescribed_list_.size(); ++k) {
         const std::size_t i = std::size_t(prescribed_list_[k]);
-        rec_sums_[0].kinetic.add(0.5 * p_.mass[i] * dot(v_prescribed[k], p_.v[i]));
+        rec_sums_[0].kinetic.add(0.5 * particles_.mass[i] * dot(v_prescribed[k], particles_.v[i]));
     }
     // Probes at t_n: u^n and the mean of v^{n−½} and v^{n+½} (owner rank only; others 0).
     rec_probe_.assign(6 * probe_owner_.size(), 0.0);
@@ -1342,15 +1348,15 @@ void Simulation::integrate(bool record) {
         for (std::int32_t i : probe_owner_[q]) {
             const Vec3& before = v_probe[at++];
             for (int c = 0; c < 3; ++c) {
-                rec_probe_[6 * q + c] = p_.u[i][c];
-                rec_probe_[6 * q + 3 + c] = 0.5 * (before[c] + p_.v[i][c]);
+                rec_probe_[6 * q + c] = particles_.u[i][c];
+                rec_probe_[6 * q + 3 + c] = 0.5 * (before[c] + particles_.v[i][c]);
             }
         }
     }
     // Eq. 3: u^{n+1} = u^n + v^{n+½} Δt.
 #pragma omp parallel for schedule(static) if (threaded_)
     for (std::size_t i = 0; i < n; ++i)
-        p_.u[i] += dt * p_.v[i];
+        particles_.u[i] += dt * particles_.v[i];
 }
 
 void Simulation::commit_breaks() {
@@ -1360,15 +1366,15 @@ void Simulation::commit_breaks() {
     if (!breaks_pending_)
         return;
     breaks_pending_ = false;
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     std::int64_t newly = 0;
     lsq_dirty_.resize(n, 0);
     std::uint8_t* const dirty = lsq_dirty_.data();
 #pragma omp parallel for schedule(static) reduction(+ : newly) if (threaded_)
     for (std::size_t i = 0; i < n; ++i) {
-        for (std::uint32_t k = b_.offset[i]; k < b_.offset[i + 1]; ++k) {
-            if (b_.state[k] == kBrokenNow) {
-                b_.state[k] = kBroken;
+        for (std::uint32_t k = bonds_.offset[i]; k < bonds_.offset[i + 1]; ++k) {
+            if (bonds_.state[k] == kBrokenNow) {
+                bonds_.state[k] = kBroken;
                 dirty[i] = 1;
                 ++newly;
             }
@@ -1381,14 +1387,14 @@ void Simulation::commit_breaks() {
             continue;
         dirty[i] = 0;
         update_lsq(i);
-        if (!sc_cls_.empty() && sc_cls_[i] >= 2)
-            sc_cls_[i] = 1;      // no longer all intact
-        sc_plan_lanes_.fill(-1); // a class or an A⁻¹ changed: the plans are rebuilt
-        if (p_.uses_shear_w)
+        if (!sc_class_.empty() && sc_class_[i] >= sc::kRegular)
+            sc_class_[i] = sc::kCanonical; // no longer all intact
+        sc_plan_lanes_.fill(-1);           // a class or an A⁻¹ changed: the plans are rebuilt
+        if (particles_.uses_shear_w)
             hold_skew(i);
     }
     if (skew_renumber_) {
-        p_.shear_w.renumber();
+        particles_.shear_w.renumber();
         skew_renumber_ = false;
     }
     broken_local_ += newly;
@@ -1402,8 +1408,8 @@ std::int64_t Simulation::broken_bonds() {
 }
 
 double Simulation::kinetic_energy_half_step() {
-    return reproducible_sums_of(comm_, 1, p_.n_owned, [&](std::size_t, std::size_t i) {
-        return 0.5 * p_.mass[i] * dot(p_.v[i], p_.v[i]);
+    return reproducible_sums_of(comm_, 1, particles_.n_owned, [&](std::size_t, std::size_t i) {
+        return 0.5 * particles_.mass[i] * dot(particles_.v[i], particles_.v[i]);
     })[0];
 }
 
@@ -1489,8 +1495,8 @@ Sym6 Simulation::virial_stress(double volume) {
     measure_virial_ = true;
     compute_forces(false, true);
     measure_virial_ = false;
-    std::vector<std::vector<double>> cols(6, std::vector<double>(p_.n_owned));
-    for (std::size_t i = 0; i < p_.n_owned; ++i) {
+    std::vector<std::vector<double>> cols(6, std::vector<double>(particles_.n_owned));
+    for (std::size_t i = 0; i < particles_.n_owned; ++i) {
         const Sym6 s = sym_part(virial_[i]);
         for (int c = 0; c < 6; ++c)
             cols[c][i] = s[c];
@@ -1506,21 +1512,22 @@ std::vector<Sym6> Simulation::particle_stress() {
     measure_virial_ = true;
     compute_forces(false, true);
     measure_virial_ = false;
-    std::vector<Sym6> out(p_.n_owned);
-    for (std::size_t i = 0; i < p_.n_owned; ++i)
-        out[i] = scaled(1.0 / p_.volume[i], sym_part(virial_[i]));
+    std::vector<Sym6> out(particles_.n_owned);
+    for (std::size_t i = 0; i < particles_.n_owned; ++i)
+        out[i] = scaled(1.0 / particles_.volume[i], sym_part(virial_[i]));
     return out;
 }
 
 void Simulation::apply_stiffness(const std::vector<Vec3>& x, std::vector<Vec3>& out) {
-    const std::size_t n = p_.n_owned;
-    std::vector<Vec3> saved(p_.u.begin(), p_.u.begin() + static_cast<std::ptrdiff_t>(n));
-    std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n), p_.u.begin());
+    const std::size_t n = particles_.n_owned;
+    std::vector<Vec3> saved(particles_.u.begin(),
+                            particles_.u.begin() + static_cast<std::ptrdiff_t>(n));
+    std::copy(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(n), particles_.u.begin());
     compute_forces(false, true);
     out.resize(n);
     for (std::size_t i = 0; i < n; ++i)
-        out[i] = -1.0 * p_.f[i];
-    std::copy(saved.begin(), saved.end(), p_.u.begin());
+        out[i] = -1.0 * particles_.f[i];
+    std::copy(saved.begin(), saved.end(), particles_.u.begin());
 }
 
 } // namespace dlsm::physics

@@ -12,19 +12,18 @@
 // kernel serves a particle therefore changes nothing, and runs on any ranks and threads still
 // agree bit for bit.
 //
-// Classes (sc_cls_, per owned particle): 0 the general loops; 1 the scalar kernels here (bonds
-// a canonical subset, present ones marked in b_.lattice.mask); 2 "regular": all 18 bonds, all
-// intact, partners at the fixed local offsets i + b_.lattice.off[K] (an interior particle of this
-// rank's lattice block; 3: the same but with a partner elsewhere, e.g. a ghost: scalar kernels; 4:
-// some bonds absent — a surface particle — the present ones intact at the offsets; 5 and 6:
-// as 2 and 4 with the partners at a second offset set, sc_alt_off_, the plane next to a cut
-// whose partners across it are the ghost plane): consecutive class-2 and class-4 particles
-// (class-5 and class-6 ones) run as one vector of lanes (masked if a lane lacks
-// a bond: an absent bond adds +0, as a skipped one does), each lane doing
-// the scalar kernel's operations in the same order (structured_simd.inc, compiled once per
-// instruction set — AVX-512 8 lanes, AVX2 4, the default set 2 — and chosen at run time for
-// the CPU: set_structured_simd). The IEEE operations are the same in every set, so the choice
-// changes no bit either.
+// Classes (sc_class_, per owned particle; named by sc::Class): 0 the general loops; 1 the scalar
+// kernels here (bonds a canonical subset, present ones marked in bonds_.lattice.mask); 2 "regular":
+// all 18 bonds, all intact, partners at the fixed local offsets i + bonds_.lattice.off[K] (an
+// interior particle of this rank's lattice block; 3: the same but with a partner elsewhere, e.g. a
+// ghost: scalar kernels; 4: some bonds absent — a surface particle — the present ones intact at the
+// offsets; 5 and 6: as 2 and 4 with the partners at a second offset set, sc_alt_offsets_, the plane
+// next to a cut whose partners across it are the ghost plane): consecutive class-2 and class-4
+// particles (class-5 and class-6 ones) run as one vector of lanes (masked if a lane lacks a bond:
+// an absent bond adds +0, as a skipped one does), each lane doing the scalar kernel's operations in
+// the same order (structured_simd.inc, compiled once per instruction set — AVX-512 8 lanes, AVX2 4,
+// the default set 2 — and chosen at run time for the CPU: set_structured_simd). The IEEE operations
+// are the same in every set, so the choice changes no bit either.
 //
 // Regular form. The exception to the contract: in the energy shear form, a regular particle
 // (classes 2, 3 and 5: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3 has a
@@ -477,9 +476,11 @@ std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, boo
 // do 5 and 6 (their partners at the other offset set), apart from the first two.
 struct VectorKey {
     int operator()(std::uint8_t c) const {
-        return c == 2 || c == 4 ? 1 : (c == 5 || c == 6 ? 2 : 0);
+        return c == kRegular || c == kMasked ? 1 : (c == kRegularAlt || c == kMaskedAlt ? 2 : 0);
     }
-    bool lacks(std::uint8_t c) const { return c == 4 || c == 6; } // (a vector lane lacking bonds)
+    bool lacks(std::uint8_t c) const {
+        return c == kMasked || c == kMaskedAlt;
+    } // (a lane lacking bonds)
 };
 
 // ---- choice of the vector kernels ----
@@ -576,9 +577,9 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
                           const PackedColumn<std::uint32_t>& copy_type) {
     sc_on_ = false;
     sc_regular_ = false;
-    sc_cls_.clear();
-    b_.lattice.mask.clear();
-    b_.lattice.type.clear();
+    sc_class_.clear();
+    bonds_.lattice.mask.clear();
+    bonds_.lattice.type.clear();
     if (config_.lattice.type != LatticeType::SC18)
         return;
     // Canonical geometry d = a·s, n = d/|d|, with the operations the table uses.
@@ -595,19 +596,19 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
     // ones: exact zeros where the lattice has them, the same vector in both copies of a bond.
     // A lattice row's copies of direction K take the first such entry (the same bits).
     const double tol = 1e-6 * a;
-    std::vector<std::int8_t> dir_of(b_.d.table.size(), -1);
-    b_.lattice.entry.fill(0);
+    std::vector<std::int8_t> dir_of(bonds_.d.table.size(), -1);
+    bonds_.lattice.entry.fill(0);
     std::array<bool, 18> seen{};
-    for (std::size_t e = 0; e < b_.d.table.size(); ++e) {
-        const Vec3 d = b_.d.table[e].d;
+    for (std::size_t e = 0; e < bonds_.d.table.size(); ++e) {
+        const Vec3 d = bonds_.d.table[e].d;
         for (int k = 0; k < 18; ++k) {
             const Vec3& c = sc_geom_[std::size_t(k)].d;
             if (std::fabs(d[0] - c[0]) <= tol && std::fabs(d[1] - c[1]) <= tol &&
                 std::fabs(d[2] - c[2]) <= tol) {
-                b_.d.table[e] = sc_geom_[std::size_t(k)];
+                bonds_.d.table[e] = sc_geom_[std::size_t(k)];
                 dir_of[e] = std::int8_t(k);
                 if (!seen[std::size_t(k)])
-                    b_.lattice.entry[std::size_t(k)] = std::uint32_t(e);
+                    bonds_.lattice.entry[std::size_t(k)] = std::uint32_t(e);
                 seen[std::size_t(k)] = true;
                 break;
             }
@@ -615,15 +616,15 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
     }
     if (!g_structured || any_softening_ || any_shear_law_)
         return;
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     if (n > std::size_t(std::numeric_limits<std::uint32_t>::max()))
         return; // (plans: 32-bit indices)
-    sc_cls_.assign(n, 0);
-    b_.lattice.mask.assign(n, 0);
-    b_.lattice.type.assign(n, 0);
+    sc_class_.assign(n, kGeneral);
+    bonds_.lattice.mask.assign(n, 0);
+    bonds_.lattice.type.assign(n, 0);
     std::size_t structured = 0;
     for (std::size_t i = 0; i < n; ++i) {
-        const std::uint32_t o = b_.offset[i], end = b_.offset[i + 1];
+        const std::uint32_t o = bonds_.offset[i], end = bonds_.offset[i + 1];
         if (end == o)
             continue;
         bool ok = true;
@@ -637,9 +638,9 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
                 mask |= 1u << dir;
         }
         if (ok) {
-            sc_cls_[i] = 1;
-            b_.lattice.mask[i] = mask;
-            b_.lattice.type[i] = std::uint16_t(copy_type[o]);
+            sc_class_[i] = kCanonical;
+            bonds_.lattice.mask[i] = mask;
+            bonds_.lattice.type[i] = std::uint16_t(copy_type[o]);
             ++structured;
         }
     }
@@ -647,9 +648,9 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
     sc_general_ = n - structured;
     sc_plan_lanes_.fill(-1);
     if (!sc_on_) {
-        sc_cls_.clear();
-        b_.lattice.mask.clear();
-        b_.lattice.type.clear();
+        sc_class_.clear();
+        bonds_.lattice.mask.clear();
+        bonds_.lattice.type.clear();
     }
     // (the offsets follow once partners can be resolved: sc_find_offsets; class 2 is assigned
     // by sc_classify once bond states and least-squares sets exist)
@@ -663,12 +664,12 @@ void Simulation::sc_find_offsets(
     sc_regular_ = false;
     if (!sc_on_)
         return;
-    const std::size_t n = p_.n_owned;
-    auto& off = b_.lattice.off;
+    const std::size_t n = particles_.n_owned;
+    auto& off = bonds_.lattice.off;
     for (std::size_t i = 0; i < n && !sc_regular_; ++i) {
-        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds)
+        if (sc_class_[i] == sc::kGeneral || bonds_.lattice.mask[i] != kAllBonds)
             continue;
-        const std::uint32_t o = b_.offset[i];
+        const std::uint32_t o = bonds_.offset[i];
         bool owned = true;
         for (std::uint32_t k = 0; k < 18 && owned; ++k) {
             const std::int32_t j = resolve(i, o + k);
@@ -687,19 +688,19 @@ void Simulation::sc_find_offsets(
     // sc_classify checks each particle's partners).
     sc_alt_ = false;
     for (std::size_t i = 0; i < n && sc_regular_ && !sc_alt_; ++i) {
-        if (sc_cls_[i] == 0 || b_.lattice.mask[i] != kAllBonds)
+        if (sc_class_[i] == sc::kGeneral || bonds_.lattice.mask[i] != kAllBonds)
             continue;
-        const std::uint32_t o = b_.offset[i];
+        const std::uint32_t o = bonds_.offset[i];
         bool ghost = false;
         for (std::uint32_t k = 0; k < 18; ++k) {
             const std::int32_t j = resolve(i, o + k);
             ghost = ghost || std::size_t(j) >= n;
-            sc_alt_off_[k] = std::int64_t(j) - std::int64_t(i);
+            sc_alt_offsets_[k] = std::int64_t(j) - std::int64_t(i);
         }
-        if (!ghost || sc_alt_off_ == off)
+        if (!ghost || sc_alt_offsets_ == off)
             continue;
-        sc_alt_min_ = *std::min_element(sc_alt_off_.begin(), sc_alt_off_.end());
-        sc_alt_max_ = *std::max_element(sc_alt_off_.begin(), sc_alt_off_.end());
+        sc_alt_min_ = *std::min_element(sc_alt_offsets_.begin(), sc_alt_offsets_.end());
+        sc_alt_max_ = *std::max_element(sc_alt_offsets_.begin(), sc_alt_offsets_.end());
         sc_alt_ = true;
     }
 }
@@ -707,7 +708,7 @@ void Simulation::sc_find_offsets(
 // Classes 3 and 2 (regular) for the class-1 particles with all 18 bonds intact, a valid
 // least-squares inverse and a law the regular kernels evaluate (elastic or brittle): a property
 // of the particle alone, the same on any ranks (the regular form's bits depend on it). Class 2
-// also has its partners at the offsets b_.lattice.off (vector kernels). Class 4: the same for a
+// also has its partners at the offsets bonds_.lattice.off (vector kernels). Class 4: the same for a
 // particle that lacks some bonds (a surface), partners at the offsets (masked vector kernels;
 // per-bond τ, not the regular form). The others stay class 1.
 // Called at set-up and after bond states were restored; commit_breaks demotes 2, 3, 4 → 1 as
@@ -716,45 +717,45 @@ void Simulation::sc_classify() {
     if (!sc_on_)
         return;
     sc_plan_lanes_.fill(-1);
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     for (std::size_t i = 0; i < n; ++i) {
-        if (sc_cls_[i] == 0)
+        if (sc_class_[i] == kGeneral)
             continue;
-        sc_cls_[i] = 1;
-        if (!p_.lsq_ok(i))
+        sc_class_[i] = kCanonical;
+        if (!particles_.lsq_ok(i))
             continue;
-        const std::uint32_t o = b_.offset[i];
-        const DamageEvaluator& law = b_.params[b_.lattice.type[i]].normal;
+        const std::uint32_t o = bonds_.offset[i];
+        const DamageEvaluator& law = bonds_.params[bonds_.lattice.type[i]].normal;
         if (law.can_break() && !law.brittle())
             continue;
-        const std::uint32_t mask = b_.lattice.mask[i];
+        const std::uint32_t mask = bonds_.lattice.mask[i];
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         bool intact = true, at_offsets = sc_regular_, at_alt = sc_alt_;
         std::uint32_t k = o;
         for (int dir = 0; dir < 18; ++dir) {
             if (((mask >> dir) & 1u) == 0)
                 continue;
-            intact = intact && b_.state[k] == kIntact;
+            intact = intact && bonds_.state[k] == kIntact;
             const std::int64_t j = std::int64_t(r.partner[k - o]);
-            at_offsets = at_offsets && j == std::int64_t(i) + b_.lattice.off[std::size_t(dir)];
-            at_alt = at_alt && j == std::int64_t(i) + sc_alt_off_[std::size_t(dir)];
+            at_offsets = at_offsets && j == std::int64_t(i) + bonds_.lattice.off[std::size_t(dir)];
+            at_alt = at_alt && j == std::int64_t(i) + sc_alt_offsets_[std::size_t(dir)];
             ++k;
         }
         if (!intact)
             continue;
         if (mask == kAllBonds)
-            sc_cls_[i] = at_offsets ? 2 : (at_alt ? 5 : 3);
+            sc_class_[i] = at_offsets ? kRegular : (at_alt ? kRegularAlt : kRegularScalar);
         else if (at_offsets)
-            sc_cls_[i] = 4;
+            sc_class_[i] = kMasked;
         else if (at_alt)
-            sc_cls_[i] = 6;
+            sc_class_[i] = kMaskedAlt;
     }
 }
 
 std::size_t Simulation::structured_particles(int cls) const {
     std::size_t count = 0;
-    for (std::uint8_t f : sc_cls_)
+    for (std::uint8_t f : sc_class_)
         count += cls < 0 ? f != 0 : f == cls;
     return count;
 }
@@ -762,12 +763,12 @@ std::size_t Simulation::structured_particles(int cls) const {
 // `view` with the partners at the other offset set (classes 5 and 6).
 SimdView Simulation::sc_alt_view(const SimdView& view) const {
     SimdView v = view;
-    v.off = sc_alt_off_.data();
+    v.off = sc_alt_offsets_.data();
     return v;
 }
 
 // The view the block of `lanes` particles from b runs with: its lanes share one offset set
-// (classes 2 and 4: the lattice's, b_.lattice.off; 5 and 6: sc_alt_off_), and `masked` says
+// (classes 2 and 4: the lattice's, bonds_.lattice.off; 5 and 6: sc_alt_offsets_), and `masked` says
 // whether some lane lacks a bond (class 4 or 6). A masked block reads u, ε and S at b + off[K] + l
 // for every K and lane l, present bond or not, so all of those must be inside the local arrays
 // (owned and ghosts). Near the arrays' ends (the first and last planes of a rank's block) a
@@ -779,10 +780,10 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
                                               sc::SimdView& local,
                                               std::array<std::int64_t, 18>& off,
                                               bool& masked) const {
-    const bool alt = sc_cls_[b] >= 5;
-    masked = !all_class(sc_cls_.data(), b, lanes, alt ? 5u : 2u);
-    const std::array<std::int64_t, 18>& set = alt ? sc_alt_off_ : b_.lattice.off;
-    const std::int64_t size = std::int64_t(p_.size());
+    const bool alt = sc_class_[b] >= kRegularAlt;
+    masked = !all_class(sc_class_.data(), b, lanes, alt ? kRegularAlt : kRegular);
+    const std::array<std::int64_t, 18>& set = alt ? sc_alt_offsets_ : bonds_.lattice.off;
+    const std::int64_t size = std::int64_t(particles_.size());
     const std::int64_t first = std::int64_t(b);
     if (!masked || (first + (alt ? sc_alt_min_ : sc_off_min_) >= 0 &&
                     first + (alt ? sc_alt_max_ : sc_off_max_) + lanes <= size)) {
@@ -793,7 +794,7 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
     }
     std::uint32_t present = 0;
     for (int l = 0; l < lanes; ++l)
-        present |= b_.lattice.mask[b + std::size_t(l)];
+        present |= bonds_.lattice.mask[b + std::size_t(l)];
     for (std::size_t k = 0; k < 18; ++k) {
         const std::int64_t o = set[k];
         if (first + o >= 0 && first + o + lanes <= size) {
@@ -812,19 +813,19 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
 // The view of this rank's arrays the vector kernels take (structured_simd.hpp).
 SimdView Simulation::sc_view() {
     SimdView v;
-    v.u = p_.u.data()->data();
+    v.u = particles_.u.data()->data();
     // (ε is not allocated in a normal-springs-only run: no kernel reads or writes it then)
-    v.strain_out = p_.strain.empty() ? nullptr : p_.strain.data()->data();
+    v.strain_out = particles_.strain.empty() ? nullptr : particles_.strain.data()->data();
     v.strain = v.strain_out;
-    v.f = p_.f.data()->data();
-    v.w = p_.uses_shear_w ? p_.shear_w.sym.data() : nullptr;
-    v.w_stride = p_.shear_w.stride;
+    v.f = particles_.f.data()->data();
+    v.w = particles_.uses_shear_w ? particles_.shear_w.sym.data() : nullptr;
+    v.w_stride = particles_.shear_w.stride;
     v.d = sc_d_.data();
     v.n = sc_n_.data();
-    v.off = b_.lattice.off.data();
-    v.mask = b_.lattice.mask.data();
-    v.lsq = p_.lsq.data();
-    v.a_inv_table = p_.a_inv_table.data()->data();
+    v.off = bonds_.lattice.off.data();
+    v.mask = bonds_.lattice.mask.data();
+    v.lsq = particles_.lsq.data();
+    v.a_inv_table = particles_.a_inv_table.data()->data();
     // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
     for (int k = 0; k < 18; ++k) {
         for (int c = 0; c < 3; ++c) {
@@ -836,15 +837,15 @@ SimdView Simulation::sc_view() {
 }
 
 const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
-    const std::size_t n = p_.n_owned;
+    const std::size_t n = particles_.n_owned;
     std::vector<PlanEntry>& plan = sc_plans_[whole_spans ? 1 : 0];
     int& built = sc_plan_lanes_[whole_spans ? 1 : 0];
     if (built == lanes)
         return plan;
     plan.clear();
-    const std::uint8_t* const cls = sc_cls_.data();
-    const std::uint32_t* const lsq = p_.lsq.data();
-    const std::uint16_t* const type = b_.lattice.type.data();
+    const std::uint8_t* const cls = sc_class_.data();
+    const std::uint32_t* const lsq = particles_.lsq.data();
+    const std::uint16_t* const type = bonds_.lattice.type.data();
     auto scalar = [&](std::size_t i) -> std::int64_t {
         if (!plan.empty() && plan.back().kind == PlanEntry::kScalar &&
             std::size_t(plan.back().b) + plan.back().count == i && plan.back().count < UINT16_MAX) {
@@ -858,7 +859,7 @@ const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
     // their x bond, hence its material, and all 18 intact bonds give one A⁻¹ — and checked anyway)
     auto block = [&](std::size_t b, int first) -> std::int64_t {
         const std::uint8_t c = cls[b];
-        const bool plain = (c == 2 || c == 5) && all_class(cls, b, lanes, c) &&
+        const bool plain = (c == kRegular || c == kRegularAlt) && all_class(cls, b, lanes, c) &&
                            lanes_equal(lsq, b, lanes) && lanes_equal(type, b, lanes);
         if (!plain) {
             plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), PlanEntry::kBlock});
@@ -886,32 +887,32 @@ const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
 }
 
 void Simulation::sc_strain_pass() {
-    const std::size_t n = p_.n_owned;
-    const std::uint32_t* const offset = b_.offset.data();
-    const std::uint8_t* const state = b_.state.data();
-    const std::uint32_t* const mask = b_.lattice.mask.data();
+    const std::size_t n = particles_.n_owned;
+    const std::uint32_t* const offset = bonds_.offset.data();
+    const std::uint8_t* const state = bonds_.state.data();
+    const std::uint32_t* const mask = bonds_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
-    const double* const u = p_.u.data()->data();
+    const double* const u = particles_.u.data()->data();
     auto scalar = [&](std::size_t i) -> std::int64_t {
-        if (!p_.lsq_ok(i)) {
-            p_.strain[i] = Sym6{};
+        if (!particles_.lsq_ok(i)) {
+            particles_.strain[i] = Sym6{};
             return 0;
         }
         StrainAcc acc;
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         strain_all(acc, mask[i], 0, u, u + 3 * i, r.partner, state + offset[i], g,
                    std::make_index_sequence<18>{});
         Mat3 bmat;
         for (int k = 0; k < 9; ++k)
             bmat[std::size_t(k)] = acc.b[k];
-        p_.strain[i] = sym_product(bmat, p_.a_inv(i));
+        particles_.strain[i] = sym_product(bmat, particles_.a_inv(i));
         return 0;
     };
     const SimdKernels* const simd = active_simd();
     const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
-    const std::uint32_t* const lsq = p_.lsq.data();
+    const std::uint32_t* const lsq = particles_.lsq.data();
     auto block = [&](std::size_t i, int first) -> std::int64_t {
         bool masked = false;
         SimdView local;
@@ -919,14 +920,14 @@ void Simulation::sc_strain_pass() {
         const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
         if (vw == nullptr)
             return kNotBlock;
-        const double* a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
+        const double* a_inv = lanes_equal(lsq, i, lanes) ? particles_.a_inv(i).data() : nullptr;
         simd->strain(*vw, a_inv, i, fresh_lanes(lanes, first), masked);
         return 0;
     };
     const SimdView alt_view = sc_alt_view(view);
     auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
         const SimdView& vw = alt ? alt_view : view;
-        const double* a_inv = p_.a_inv(b).data();
+        const double* a_inv = particles_.a_inv(b).data();
         for (int k = 0; k < count; ++k) {
             simd->strain(vw, a_inv, b + std::size_t(k * lanes),
                          fresh_lanes(lanes, k == 0 ? first : 0), false);
@@ -937,19 +938,19 @@ void Simulation::sc_strain_pass() {
 }
 
 template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool record) {
-    const std::size_t n = p_.n_owned;
-    const std::uint32_t* const offset = b_.offset.data();
-    std::uint8_t* const state = b_.state.data();
-    const std::uint8_t* const cls = sc_cls_.data();
-    const std::uint32_t* const mask = b_.lattice.mask.data();
-    const std::uint16_t* const type = b_.lattice.type.data(); // per particle
+    const std::size_t n = particles_.n_owned;
+    const std::uint32_t* const offset = bonds_.offset.data();
+    std::uint8_t* const state = bonds_.state.data();
+    const std::uint8_t* const cls = sc_class_.data();
+    const std::uint32_t* const mask = bonds_.lattice.mask.data();
+    const std::uint16_t* const type = bonds_.lattice.type.data(); // per particle
     const BondGeometry* const g = sc_geom_.data();
-    const double* const u = p_.u.data()->data();
-    const double* const strain = kShear ? p_.strain.data()->data() : nullptr;
+    const double* const u = particles_.u.data()->data();
+    const double* const strain = kShear ? particles_.strain.data()->data() : nullptr;
     const bool energy_form = config_.solver.shear == ShearForm::Energy;
     const bool contacts = config_.solver.contacts && !linear;
     auto consts = [&](std::size_t i) {
-        const BondParams& bp = b_.params[type[i]];
+        const BondParams& bp = bonds_.params[type[i]];
         BondConsts c;
         c.kn = bp.kn;
         c.ks = bp.ks;
@@ -970,49 +971,51 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
         RegularAcc acc;
         regular_own(acc.s, strain + 6 * i);
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         regular_all(acc, c, 0, u, u + 3 * i, strain, strain + 6 * i, r.partner, g,
                     std::make_index_sequence<18>{});
         if (acc.breaks)
             return false;
-        p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
+        particles_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
         if (record)
             thread_sums().strain.add(acc.energy);
         Sym6 tau;
         for (std::size_t k = 0; k < 6; ++k)
             tau[k] = c.c_tau * acc.s[k];
-        p_.shear_w.set(i, product(tau, p_.a_inv(i)));
+        particles_.shear_w.set(i, product(tau, particles_.a_inv(i)));
         return true;
     };
     auto canonical = [&](std::size_t i) -> std::int64_t {
         const BondConsts c = consts(i);
         BondAcc acc;
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         bond_all<kShear>(acc, c, mask[i], 0, u, u + 3 * i, strain,
                          kShear ? strain + 6 * i : nullptr, r.partner, state + offset[i], g,
                          std::make_index_sequence<18>{});
-        p_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
+        particles_.f[i] = {acc.f[0], acc.f[1], acc.f[2]};
         if (record)
             thread_sums().strain.add(acc.energy);
         if constexpr (kShear) {
             if (energy_form) {
                 const Sym6 tau{acc.tau[0], acc.tau[1], acc.tau[2],
                                acc.tau[3], acc.tau[4], acc.tau[5]};
-                p_.shear_w.set(i, p_.lsq_ok(i) ? product(tau, p_.a_inv(i)) : Mat3{});
+                particles_.shear_w.set(i, particles_.lsq_ok(i) ? product(tau, particles_.a_inv(i))
+                                                               : Mat3{});
             }
         }
         return acc.broke;
     };
     auto scalar = [&](std::size_t i) -> std::int64_t {
-        if (regular_form && (cls[i] == 2 || cls[i] == 3 || cls[i] == 5) && regular(i))
+        if (regular_form &&
+            (cls[i] == kRegular || cls[i] == kRegularScalar || cls[i] == kRegularAlt) && regular(i))
             return 0;
         return canonical(i);
     };
     const SimdKernels* const simd = active_simd();
     const int lanes = simd == nullptr ? 0 : simd->lanes;
     const SimdView view = sc_view();
-    const std::uint32_t* const lsq = p_.lsq.data();
+    const std::uint32_t* const lsq = particles_.lsq.data();
     // Lanes share one bond material (its constants are scalars); a block with a lane lacking
     // bonds (class 4) loads inside the arrays. In the regular form its class-2 lanes take the
     // regular kernel and the others the per-bond one, each writing only its own lanes. A⁻¹
@@ -1051,9 +1054,9 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
         };
         if (per_bond != 0) {
             std::uint32_t brk[kMaxLanes] = {};
-            const double* a_inv = uses_a_inv ? shared_a_inv : p_.a_inv(i).data();
+            const double* a_inv = uses_a_inv ? shared_a_inv : particles_.a_inv(i).data();
             double skew[3 * kMaxLanes];
-            const bool with_skew = uses_a_inv && p_.shear_w.n_held > 0;
+            const bool with_skew = uses_a_inv && particles_.shear_w.n_held > 0;
             (kShear ? simd->bond_shear : simd->bond_normal)(vw, sb, a_inv, i, per_bond, brk, energy,
                                                             with_skew ? skew : nullptr, masked);
             add_energies(per_bond);
@@ -1061,8 +1064,8 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
                 for (int l = 0; l < lanes; ++l) {
                     if (((per_bond >> l) & 1u) == 0)
                         continue;
-                    p_.shear_w.set_skew(i + std::size_t(l),
-                                        {skew[l], skew[kMaxLanes + l], skew[2 * kMaxLanes + l]});
+                    particles_.shear_w.set_skew(i + std::size_t(l), {skew[l], skew[kMaxLanes + l],
+                                                                     skew[2 * kMaxLanes + l]});
                 }
             }
             for (int l = 0; l < lanes; ++l) {
@@ -1100,7 +1103,7 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
         unsigned reg = 0; // class-2 (class-5) lanes
         for (int l = 0; l < lanes; ++l) {
             const std::uint8_t c = cls[i + std::size_t(l)];
-            reg |= unsigned(c == 2 || c == 5) << l;
+            reg |= unsigned(c == kRegular || c == kRegularAlt) << l;
         }
         bool masked = false;
         SimdView local;
@@ -1108,7 +1111,8 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
         const SimdView* vw = sc_block_view(view, i, lanes, local, off, masked);
         if (vw == nullptr)
             return kNotBlock;
-        const double* shared_a_inv = lanes_equal(lsq, i, lanes) ? p_.a_inv(i).data() : nullptr;
+        const double* shared_a_inv =
+            lanes_equal(lsq, i, lanes) ? particles_.a_inv(i).data() : nullptr;
         return run_block(i, first, *vw, masked, reg, simd_bond(i), shared_a_inv);
     };
     // (the regular form runs two kernels on a block with lanes lacking bonds; the per-bond
@@ -1117,7 +1121,7 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
     auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
         const SimdView& vw = alt ? alt_view : view;
         const SimdBond sb = simd_bond(b);
-        const double* a_inv = p_.a_inv(b).data();
+        const double* a_inv = particles_.a_inv(b).data();
         std::int64_t broke = 0;
         for (int k = 0; k < count; ++k) {
             broke += run_block(b + std::size_t(k * lanes), k == 0 ? first : 0, vw, false,
@@ -1132,23 +1136,23 @@ template std::int64_t Simulation::sc_bond_pass<true>(bool, bool);
 template std::int64_t Simulation::sc_bond_pass<false>(bool, bool);
 
 void Simulation::sc_shear_pass() {
-    const std::size_t n = p_.n_owned;
-    const std::uint32_t* const offset = b_.offset.data();
-    const std::uint8_t* const state = b_.state.data();
-    const std::uint32_t* const mask = b_.lattice.mask.data();
+    const std::size_t n = particles_.n_owned;
+    const std::uint32_t* const offset = bonds_.offset.data();
+    const std::uint8_t* const state = bonds_.state.data();
+    const std::uint32_t* const mask = bonds_.lattice.mask.data();
     const BondGeometry* const g = sc_geom_.data();
-    const double* const w = p_.shear_w.sym.data();
-    const std::size_t stride = p_.shear_w.stride;
+    const double* const w = particles_.shear_w.sym.data();
+    const std::size_t stride = particles_.shear_w.stride;
     auto scalar = [&](std::size_t i) -> std::int64_t {
         ShearAcc acc;
         Bonds::RowScratch scratch;
-        const Bonds::Row r = b_.row(i, scratch);
+        const Bonds::Row r = bonds_.row(i, scratch);
         shear_all(acc, mask[i], 0, w, stride, r.partner, state + offset[i], g,
                   std::make_index_sequence<18>{});
         const Vec3 sum_d{acc.sum_d[0], acc.sum_d[1], acc.sum_d[2]};
         Vec3 force{acc.f[0], acc.f[1], acc.f[2]};
-        force += mul(p_.shear_w.sym_of(i), sum_d);
-        p_.f[i] += force;
+        force += mul(particles_.shear_w.sym_of(i), sum_d);
+        particles_.f[i] += force;
         return 0;
     };
     const SimdKernels* const simd = active_simd();

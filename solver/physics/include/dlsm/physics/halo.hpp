@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "dlsm/physics/comm.hpp"
-#include "dlsm/physics/system.hpp"
+#include "dlsm/physics/state.hpp"
 
 namespace dlsm::physics {
 

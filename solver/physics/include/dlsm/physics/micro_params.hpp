@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "dlsm/common/model_config.hpp"
-#include "dlsm/physics/system.hpp"
+#include "dlsm/physics/state.hpp"
 
 namespace dlsm::physics {
 

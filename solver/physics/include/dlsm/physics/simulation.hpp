@@ -43,12 +43,26 @@
 #include "dlsm/physics/halo.hpp"
 #include "dlsm/physics/local_model.hpp"
 #include "dlsm/physics/reduce.hpp"
-#include "dlsm/physics/system.hpp"
+#include "dlsm/physics/state.hpp"
 
 namespace dlsm::physics {
 
 namespace sc {
 struct SimdView;
+// Which kernels an owned particle takes (Simulation::sc_class_; structured.cpp, "Classes").
+// Every class but kGeneral has canonical SC-18 bond directions in canonical order with one bond
+// material; kRegular … kMaskedAlt also a valid A⁻¹ and every present bond intact.
+enum Class : std::uint8_t {
+    kGeneral = 0,       // the general loops
+    kCanonical = 1,     // the structured scalar kernel
+    kRegular = 2,       // all 18 bonds, partners at the offsets bonds_.lattice.off: vector kernel
+    kRegularScalar = 3, // all 18 bonds, some partner elsewhere (a ghost): scalar, regular form
+    kMasked = 4,        // some bonds absent, the others at the offsets: masked vector kernel
+    kRegularAlt = 5,    // kRegular with the partners at the other offset set (sc_alt_offsets_:
+                        // the plane next to a cut, whose partners across it are ghosts)
+    kMaskedAlt = 6,     // kMasked at the other offset set
+};
+// kRegular, kRegularScalar and kRegularAlt are "regular": all 18 bonds intact.
 // One step of a structured pass's sweep over the owned particles (structured.cpp, "Plans"):
 // `count` scalar-kernel particles from b (kScalar); one vector block from b whose lanes
 // [first, lanes) are new (kBlock: its view and constants found when it runs); or `count`
@@ -212,10 +226,10 @@ public:
     std::int64_t step_index() const { return step_; }
     double time() const { return double(step_) * dt_info_.dt; }
 
-    const Particles& particles() const { return p_; }
-    Particles& particles() { return p_; } // tests: impose displacements (owned entries)
-    const Bonds& bonds() const { return b_; }
-    const Contacts& contacts() const { return c_; }
+    const Particles& particles() const { return particles_; }
+    Particles& particles() { return particles_; } // tests: impose displacements (owned entries)
+    const Bonds& bonds() const { return bonds_; }
+    const Contacts& contacts() const { return contacts_; }
     const std::vector<CompiledBoundary>& boundaries() const { return bcs_; }
     const ModelConfig& config() const { return config_; }
     const Halo& halo() const { return halo_; }
@@ -248,7 +262,7 @@ public:
     void reset_timers() { timers_ = Timers{}; }
 
 private:
-    // The set-up's steps, in the constructor's order: micro parameters (b_.params and the
+    // The set-up's steps, in the constructor's order: micro parameters (bonds_.params and the
     // flags they set); the owned particles taken from the model; the ghost layer (collective);
     // the bond rows with every partner resolved to its local entry (lattice rows compacted);
     // the model's bond columns released; the per-bond state allocated; the least-squares
@@ -316,9 +330,9 @@ private:
 
     ModelConfig config_;
     Comm& comm_;
-    Particles p_;
-    Bonds b_;
-    Contacts c_;
+    Particles particles_;
+    Bonds bonds_;
+    Contacts contacts_;
     double contact_skin_ = 0; // m: search margin of the contact list
     Halo halo_;
     std::vector<CompiledBoundary> bcs_;
@@ -348,16 +362,10 @@ private:
     bool normal_only_ = false;    // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
     bool breaks_pending_ = false; // bond_pass marked bonds kBrokenNow since the last commit
     bool sc_on_ = false;          // some owned particle takes the structured kernels
-    // Owned, per particle: 0 general loops; 1 its bonds are canonical SC-18 directions in
-    // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
-    // all intact, partners at the offsets b_.lattice.off (vector kernel, several at a time); 3 all
-    // 18 intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
-    // intact at the offsets (masked vector kernel); 5 and 6 as 2 and 4 with the partners at the
-    // other offset set sc_alt_off_ (the plane next to a cut, whose partners across it are
-    // ghosts). Classes 2–6 also have a valid A⁻¹; 2, 3 and 5 are "regular" (all 18 intact).
-    std::vector<std::uint8_t> sc_cls_;
+    // Owned, per particle: its sc::Class.
+    std::vector<std::uint8_t> sc_class_;
     std::size_t sc_general_ = 0; // owned particles of class 0 (the general loops' work)
-    // The passes' sweeps of sc_cls_ (sc_plan): [0] without, [1] with whole spans, built for
+    // The passes' sweeps of sc_class_ (sc_plan): [0] without, [1] with whole spans, built for
     // sc_plan_lanes_ lanes (−1: to be rebuilt, once a class or an A⁻¹ changed: sc_classify,
     // commit_breaks).
     std::array<std::vector<sc::PlanEntry>, 2> sc_plans_;
@@ -367,15 +375,15 @@ private:
     // Grows with the slots, never shrinks.
     std::vector<std::uint64_t> skew_near_;
     bool skew_renumber_ = false;
-    // (per particle, class ≥ 1: the bonded directions and the bond material are b_.lattice's
-    // mask and type; the partners' local offsets b_.lattice.off)
-    std::array<BondGeometry, 18> sc_geom_{};       // canonical d = a·s and n = d/|d|
-    std::array<double, 54> sc_d_{}, sc_n_{};       // the same d and n as plain [18][3] arrays
-    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // extremes of b_.lattice.off
-    std::array<std::int64_t, 18> sc_alt_off_{};    // the other offset set (classes 5 and 6)
+    // (per particle, class ≥ 1: the bonded directions and the bond material are bonds_.lattice's
+    // mask and type; the partners' local offsets bonds_.lattice.off)
+    std::array<BondGeometry, 18> sc_geom_{};        // canonical d = a·s and n = d/|d|
+    std::array<double, 54> sc_d_{}, sc_n_{};        // the same d and n as plain [18][3] arrays
+    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0;  // extremes of bonds_.lattice.off
+    std::array<std::int64_t, 18> sc_alt_offsets_{}; // the other offset set (classes 5 and 6)
     std::int64_t sc_alt_min_ = 0, sc_alt_max_ = 0;
-    bool sc_alt_ = false;     // sc_alt_off_ was found
-    bool sc_regular_ = false; // b_.lattice.off was found (then rows at the
+    bool sc_alt_ = false;     // sc_alt_offsets_ was found
+    bool sc_regular_ = false; // bonds_.lattice.off was found (then rows at the
                               // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
     double runaway_energy_ = 0; // J (runaway_energy())

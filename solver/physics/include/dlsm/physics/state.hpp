@@ -254,20 +254,20 @@ struct BondVectors {
 // and the per-copy state (state, damage_n, damage_s, macro_du, slip) is indexed by copy.
 //
 // A copy's partner, reference vector and material are stored for the explicit rows only: row i
-// holds them at [xrow[i], xrow[i] + count_i) of partner, d.index and type (xrow empty: every row
-// explicit at offset[i]). A lattice row (xrow[i] == kLatticeRow: an SC-18 particle whose bonds
-// are lattice directions in canonical order with one material and partners at the fixed local
-// offsets, simulation.hpp's structured kernels) stores none of them: they are implied by
-// lattice (copy s of the row is the s-th direction K set in lattice.mask[i], partner
-// i + lattice.off[K], vector entry lattice.entry[K], material lattice.type[i]). A lattice
-// interior particle thus keeps 18 bytes of bond data (its states) instead of 198. Read rows
-// through row().
+// holds them at [explicit_start[i], explicit_start[i] + count_i) of partner, d.index and type
+// (explicit_start empty: every row explicit at offset[i]). A lattice row (explicit_start[i] ==
+// kLatticeRow: an SC-18 particle whose bonds are lattice directions in canonical order with one
+// material and partners at the fixed local offsets, simulation.hpp's structured kernels) stores
+// none of them: they are implied by lattice (copy s of the row is the s-th direction K set in
+// lattice.mask[i], partner i + lattice.off[K], vector entry lattice.entry[K], material
+// lattice.type[i]). A lattice interior particle thus keeps 18 bytes of bond data (its states)
+// instead of 198. Read rows through row().
 struct Bonds {
     static constexpr std::uint32_t kLatticeRow = 0xFFFFFFFFu;
 
-    std::vector<std::uint32_t> offset; // n_owned + 1
-    UniformColumn<std::uint32_t> xrow; // owned: first explicit entry, or kLatticeRow (may be empty;
-                                       // one value for a block of lattice rows)
+    std::vector<std::uint32_t> offset;           // n_owned + 1
+    UniformColumn<std::uint32_t> explicit_start; // owned: first explicit entry, or kLatticeRow (may
+                                                 // be empty; one value for a block of lattice rows)
     std::vector<std::int32_t>
         partner;                     // explicit rows: local index of the other end (owned or ghost)
     BondVectors d;                   // m: reference vector from the owner to the partner
@@ -302,12 +302,14 @@ struct Bonds {
         std::array<std::uint32_t, 18> dir;
         std::array<std::uint16_t, 18> type;
     };
-    bool lattice_row(std::size_t i) const { return !xrow.empty() && xrow[i] == kLatticeRow; }
+    bool lattice_row(std::size_t i) const {
+        return !explicit_start.empty() && explicit_start[i] == kLatticeRow;
+    }
     Row row(std::size_t i, RowScratch& scratch) const {
-        if (xrow.empty())
+        if (explicit_start.empty())
             return {partner.data() + offset[i], d.index.data() + offset[i],
                     type.data() + offset[i]};
-        const std::uint32_t x = xrow[i];
+        const std::uint32_t x = explicit_start[i];
         if (x != kLatticeRow)
             return {partner.data() + x, d.index.data() + x, type.data() + x};
         std::uint32_t m = lattice.mask[i];
