@@ -110,6 +110,7 @@ Simulation::Simulation(const ModelConfig& config, LocalModel model, Comm& comm,
     derive_micro_parameters(model);
     take_owned_particles(model);
     build_ghost_layer(model);
+    take_bond_columns(model);
     build_bond_rows(model);
     release_model_bonds(model);
     allocate_bond_state(model);
@@ -174,12 +175,11 @@ void Simulation::build_ghost_layer(const LocalModel& model) {
     halo_.build(particles_, model.subdomain, ghost_width_, comm_);
 }
 
-void Simulation::build_bond_rows(LocalModel& model) {
+// The bond offsets taken over and the model's bond columns checked against them
+// (Error(InvalidModel) if they do not match); the distinct reference vectors (BondVectors) are
+// the model's directions.
+void Simulation::take_bond_columns(LocalModel& model) {
     const std::size_t n = particles_.n_owned;
-    // 3. Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
-    //    reference position is x_i + d: the right periodic image). SC-18 rows the structured
-    //    kernels serve with partners at the lattice offsets keep no partner, vector or material
-    //    of their own (Bonds, "lattice row"): only the other rows' are stored.
     bonds_.offset = std::move(model.bond_offset);
     const std::size_t nb = bonds_.offset.empty() ? 0 : bonds_.offset.back();
     const std::size_t partners = model.bond_partner_delta.empty() ? model.bond_partner.size()
@@ -195,19 +195,29 @@ void Simulation::build_bond_rows(LocalModel& model) {
     bonds_.d.table.reserve(model.directions.size());
     for (const Vec3& d : model.directions)
         bonds_.d.table.push_back({d, (1.0 / norm(d)) * d});
-    {
-        // Bond materials (the model's packed column).
-        const PackedColumn<std::uint32_t>& copy_type = model.bond_material;
-        for (std::size_t k = 0; k < nb; ++k) {
-            if (std::size_t(copy_type[k]) >= bonds_.params.size()) {
-                throw Error(ErrorCode::InvalidModel,
-                            "bond material " + std::to_string(copy_type[k]) + " of bond copy " +
-                                std::to_string(k) + " is not one of the " +
-                                std::to_string(bonds_.params.size()) + " materials");
-            }
-            if (copy_type.form() == PackedColumn<std::uint32_t>::Form::Uniform)
-                break; // one value
+    // Bond materials (the model's packed column).
+    const PackedColumn<std::uint32_t>& copy_type = model.bond_material;
+    for (std::size_t k = 0; k < nb; ++k) {
+        if (std::size_t(copy_type[k]) >= bonds_.params.size()) {
+            throw Error(ErrorCode::InvalidModel,
+                        "bond material " + std::to_string(copy_type[k]) + " of bond copy " +
+                            std::to_string(k) + " is not one of the " +
+                            std::to_string(bonds_.params.size()) + " materials");
         }
+        if (copy_type.form() == PackedColumn<std::uint32_t>::Form::Uniform)
+            break; // one value
+    }
+}
+
+// Bond copies, resolving each partner to its owned or ghost local entry (the copy whose
+// reference position is x_i + d: the right periodic image). SC-18 rows the structured kernels
+// serve with partners at the lattice offsets keep no partner, vector or material of their own
+// (Bonds, "lattice row"): only the other rows' are stored.
+void Simulation::build_bond_rows(LocalModel& model) {
+    const std::size_t n = particles_.n_owned;
+    const std::size_t nb = bonds_.size();
+    {
+        const PackedColumn<std::uint32_t>& copy_type = model.bond_material;
         // SC-18: bond vectors snapped to the lattice's a·s (before the least-squares sets and
         // the time step use them), the particles the structured kernels may take marked.
         sc_setup(model.bond_direction, copy_type);
@@ -237,8 +247,8 @@ void Simulation::build_bond_rows(LocalModel& model) {
         const bool compact = sc_regular_;
         std::vector<std::int32_t> row;
         if (compact) {
-            bonds_.explicit_start.resize(
-                n, Bonds::kLatticeRow); // (one value while every row is a lattice row)
+            // (one value while every row is a lattice row)
+            bonds_.explicit_start.resize(n, Bonds::kLatticeRow);
         } else {
             bonds_.partner.resize(nb);
         }

@@ -264,13 +264,14 @@ public:
 private:
     // The set-up's steps, in the constructor's order: micro parameters (bonds_.params and the
     // flags they set); the owned particles taken from the model; the ghost layer (collective);
-    // the bond rows with every partner resolved to its local entry (lattice rows compacted);
-    // the model's bond columns released; the per-bond state allocated; the least-squares
-    // inverses; the boundaries and initial conditions; the rest of the model (and x0 unless
-    // kept) released; ε and W allocated.
+    // the model's bond columns checked; the bond rows with every partner resolved to its local
+    // entry (lattice rows compacted); the model's bond columns released; the per-bond state
+    // allocated; the least-squares inverses; the boundaries and initial conditions; the rest of the
+    // model (and x0 unless kept) released; ε and W allocated.
     void derive_micro_parameters(const LocalModel& model);
     void take_owned_particles(LocalModel& model);
     void build_ghost_layer(const LocalModel& model);
+    void take_bond_columns(LocalModel& model);
     void build_bond_rows(LocalModel& model);
     void release_model_bonds(LocalModel& model);
     void allocate_bond_state(const LocalModel& model);
