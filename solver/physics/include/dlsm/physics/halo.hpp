@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "dlsm/physics/comm.hpp"
-#include "dlsm/physics/system.hpp"
+#include "dlsm/physics/state.hpp"
 
 namespace dlsm::physics {
 
@@ -46,10 +46,6 @@ public:
     void forward_strain(Particles& p, Comm& comm) const;
     // Collective: ghost W = τ A⁻¹ (energy shear form) ← owner's.
     void forward_shear_state(Particles& p, Comm& comm) const;
-
-    std::size_t n_swaps() const { return swaps_.size(); }
-    // Bytes sent per forward_displacement call on this rank (diagnostics, benchmarks).
-    std::size_t ghost_sends() const;
 
 private:
     struct Swap {

@@ -43,12 +43,26 @@
 #include "dlsm/physics/halo.hpp"
 #include "dlsm/physics/local_model.hpp"
 #include "dlsm/physics/reduce.hpp"
-#include "dlsm/physics/system.hpp"
+#include "dlsm/physics/state.hpp"
 
 namespace dlsm::physics {
 
 namespace sc {
 struct SimdView;
+// Which kernels an owned particle takes (Simulation::sc_class_; structured.cpp, "Classes").
+// Every class but kGeneral has canonical SC-18 bond directions in canonical order with one bond
+// material; kRegular … kMaskedAlt also a valid A⁻¹ and every present bond intact.
+enum Class : std::uint8_t {
+    kGeneral = 0,       // the general loops
+    kCanonical = 1,     // the structured scalar kernel
+    kRegular = 2,       // all 18 bonds, partners at the offsets bonds_.lattice.off: vector kernel
+    kRegularScalar = 3, // all 18 bonds, some partner elsewhere (a ghost): scalar, regular form
+    kMasked = 4,        // some bonds absent, the others at the offsets: masked vector kernel
+    kRegularAlt = 5,    // kRegular with the partners at the other offset set (sc_alt_offsets_:
+                        // the plane next to a cut, whose partners across it are ghosts)
+    kMaskedAlt = 6,     // kMasked at the other offset set
+};
+// kRegular, kRegularScalar and kRegularAlt are "regular": all 18 bonds intact.
 // One step of a structured pass's sweep over the owned particles (structured.cpp, "Plans"):
 // `count` scalar-kernel particles from b (kScalar); one vector block from b whose lanes
 // [first, lanes) are new (kBlock: its view and constants found when it runs); or `count`
@@ -62,6 +76,20 @@ struct PlanEntry {
     Kind kind = kScalar;
 };
 } // namespace sc
+
+// What a bond pass computes besides the springs' forces (Simulation::bond_pass), fixed for the
+// pass.
+struct BondPassFlags {
+    bool record = false;      // the history row's energies are summed
+    bool linear = false;      // the linearised operator: no damage change, no contacts
+    bool energy_form = false; // shear as W = τ A⁻¹ (ShearForm::Energy), not pair forces
+    bool contacts = false;    // broken bonds act as compression-only contacts
+    bool macro = false;       // macro-strain displacement jumps across periodic boundaries
+    bool slip = false;        // friction slip of broken bonds (contacts with friction)
+    bool virial = false;      // per-particle virial kept (virial_stress, particle_stress)
+    // The common step: only the springs' forces (and contacts, energy_form as set).
+    bool forces_only() const { return !record && !linear && !virial && !macro && !slip; }
+};
 
 // A boundary condition resolved to this rank's owned particles.
 struct CompiledBoundary {
@@ -107,6 +135,23 @@ void set_structured_kernels(bool on);
 void set_structured_simd(const std::string& name);
 std::string structured_simd();                        // the set in use ("none" if none)
 std::vector<std::string> structured_simd_available(); // the sets this CPU runs, best first
+
+// One rank's dynamic state after `step` steps, as a checkpoint holds it (views; owned entries
+// in local order, bond copies in CSR order): Simulation::restore's input. The bond states and
+// damages come separately, chunk by chunk (restore_bond_states, restore_damage_n/_s).
+struct RestartState {
+    std::int64_t step = 0;
+    std::span<const Vec3> u, v;      // m at t_step, m/s at t_step − Δt/2 (n_owned each)
+    std::span<const Vec3> bond_slip; // m per bond copy; taken only if the run keeps slip
+    // Contacts between never-bonded particles: per owned particle [offset[i], offset[i + 1]),
+    // each partner named by global id and periodic image (the local index is this rank's).
+    std::int64_t contacts_built_step = -1;
+    std::span<const std::int64_t> contact_offset; // n_owned + 1 entries, or empty (no list)
+    std::span<const std::int64_t> contact_partner;
+    std::span<const std::array<std::int32_t, 3>> contact_image;
+    std::span<const Vec3> contact_slip;
+    std::span<const Vec3> contact_u_at_build;
+};
 
 // What the set-up keeps beyond what the step needs.
 struct SetupOptions {
@@ -181,12 +226,10 @@ public:
     std::int64_t step_index() const { return step_; }
     double time() const { return double(step_) * dt_info_.dt; }
 
-    const Particles& particles() const { return p_; }
-    Particles& particles() { return p_; } // tests: impose displacements (owned entries)
-    const Bonds& bonds() const { return b_; }
-    const Contacts& contacts() const { return c_; }
-    Contacts& contacts() { return c_; } // checkpoint restore
-    Bonds& bonds() { return b_; }       // checkpoint restore
+    const Particles& particles() const { return particles_; }
+    Particles& particles() { return particles_; } // tests: impose displacements (owned entries)
+    const Bonds& bonds() const { return bonds_; }
+    const Contacts& contacts() const { return contacts_; }
     const std::vector<CompiledBoundary>& boundaries() const { return bcs_; }
     const ModelConfig& config() const { return config_; }
     const Halo& halo() const { return halo_; }
@@ -196,10 +239,17 @@ public:
     // with cls 1 or 2 those of that class only (2: regular, the vector kernels' particles).
     std::size_t structured_particles(int cls = -1) const;
 
-    // Restart support: the step counter, and the full rebuild of least-squares inverses from
-    // the bond states (after bond states were restored).
-    void set_step_index(std::int64_t step) { step_ = step; }
-    void rebuild_least_squares();
+    // Restart from a checkpoint (local, no communication), before the first step: first the
+    // bond copies' states (0 intact, 1 broken this step, 2 broken: Error(Internal) otherwise)
+    // and damages, chunk by chunk from copy `first` (damages ignored where not stored: D ≡ 0),
+    // then restore(): displacements, velocities, bond slip, the contact list (each partner
+    // found among the owned and ghost entries by global id and image; Error(InvalidResult) if
+    // it is not on this rank), the step counter, and the least-squares inverses and structured
+    // classes rebuilt from the bond states.
+    void restore_bond_states(std::size_t first, std::span<const std::int32_t> states);
+    void restore_damage_n(std::size_t first, std::span<const double> damage);
+    void restore_damage_s(std::size_t first, std::span<const double> damage);
+    void restore(const RestartState& state);
 
     // Timers (s) per named region, accumulated over steps on this rank.
     struct Timers {
@@ -212,21 +262,39 @@ public:
     void reset_timers() { timers_ = Timers{}; }
 
 private:
+    // The set-up's steps, in the constructor's order: micro parameters (bonds_.params and the
+    // flags they set); the owned particles taken from the model; the ghost layer (collective);
+    // the model's bond columns checked; the bond rows with every partner resolved to its local
+    // entry (lattice rows compacted); the model's bond columns released; the per-bond state
+    // allocated; the least-squares inverses; the boundaries and initial conditions; the rest of the
+    // model (and x0 unless kept) released; ε and W allocated.
+    void derive_micro_parameters(const LocalModel& model);
+    void take_owned_particles(LocalModel& model);
+    void build_ghost_layer(const LocalModel& model);
+    void take_bond_columns(LocalModel& model);
+    void build_bond_rows(LocalModel& model);
+    void release_model_bonds(LocalModel& model);
+    void allocate_bond_state(const LocalModel& model);
+    void build_least_squares();
+    void release_setup(LocalModel& model, const SetupOptions& options);
+    void allocate_strain_and_shear_state();
+
     void compute_forces(bool record, bool linear);
     void strain_pass();
     Sym6 strain_of(std::size_t i) const; // owned i, current u (the general loop's bits)
-    template <bool kShear, bool kLean> void bond_pass(bool record, bool linear);
-    bool lean_step(bool record, bool linear) const;
-    void shear_force_pass(bool record);
+    BondPassFlags bond_pass_flags(bool record, bool linear) const;
+    template <bool kShear, bool kForcesOnly> void bond_pass(const BondPassFlags& flags);
+    void shear_force_pass();
     void external_forces(bool record);
     void integrate(bool record);
     void commit_breaks();
-    void compile_boundaries(const LocalModel& model);
-    void apply_initial_conditions(const LocalModel& model);
+    void compile_boundaries();       // (owned particles' reference positions)
+    void apply_initial_conditions(); // (owned u and v)
     void choose_time_step();
     double compute_runaway_energy(); // collective (after choose_time_step)
     double power_iteration_lambda(int iterations);
     void update_lsq(std::size_t i);
+    void rebuild_least_squares(); // every owned particle's, from the bond states
     // W's skew parts (ShearWField): whether owned i's A⁻¹ is anisotropic (then K_i may be
     // non-zero); slots for every such particle and the particles next to one or to a ghost
     // (skew_near_), from scratch (set-up, restart) or for one particle whose A⁻¹ changed
@@ -263,9 +331,9 @@ private:
 
     ModelConfig config_;
     Comm& comm_;
-    Particles p_;
-    Bonds b_;
-    Contacts c_;
+    Particles particles_;
+    Bonds bonds_;
+    Contacts contacts_;
     double contact_skin_ = 0; // m: search margin of the contact list
     Halo halo_;
     std::vector<CompiledBoundary> bcs_;
@@ -295,16 +363,10 @@ private:
     bool normal_only_ = false;    // every k_s = 0 (ν = 0.25) and no shear law: no strain pass
     bool breaks_pending_ = false; // bond_pass marked bonds kBrokenNow since the last commit
     bool sc_on_ = false;          // some owned particle takes the structured kernels
-    // Owned, per particle: 0 general loops; 1 its bonds are canonical SC-18 directions in
-    // canonical order with one bond material (structured scalar kernel); 2 also all 18 of them,
-    // all intact, partners at the offsets b_.lattice.off (vector kernel, several at a time); 3 all
-    // 18 intact, a partner elsewhere (scalar, regular form); 4 some bonds absent, the present ones
-    // intact at the offsets (masked vector kernel); 5 and 6 as 2 and 4 with the partners at the
-    // other offset set sc_alt_off_ (the plane next to a cut, whose partners across it are
-    // ghosts). Classes 2–6 also have a valid A⁻¹; 2, 3 and 5 are "regular" (all 18 intact).
-    std::vector<std::uint8_t> sc_cls_;
+    // Owned, per particle: its sc::Class.
+    std::vector<std::uint8_t> sc_class_;
     std::size_t sc_general_ = 0; // owned particles of class 0 (the general loops' work)
-    // The passes' sweeps of sc_cls_ (sc_plan): [0] without, [1] with whole spans, built for
+    // The passes' sweeps of sc_class_ (sc_plan): [0] without, [1] with whole spans, built for
     // sc_plan_lanes_ lanes (−1: to be rebuilt, once a class or an A⁻¹ changed: sc_classify,
     // commit_breaks).
     std::array<std::vector<sc::PlanEntry>, 2> sc_plans_;
@@ -314,15 +376,15 @@ private:
     // Grows with the slots, never shrinks.
     std::vector<std::uint64_t> skew_near_;
     bool skew_renumber_ = false;
-    // (per particle, class ≥ 1: the bonded directions and the bond material are b_.lattice's
-    // mask and type; the partners' local offsets b_.lattice.off)
-    std::array<BondGeometry, 18> sc_geom_{};       // canonical d = a·s and n = d/|d|
-    std::array<double, 54> sc_d_{}, sc_n_{};       // the same d and n as plain [18][3] arrays
-    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0; // extremes of b_.lattice.off
-    std::array<std::int64_t, 18> sc_alt_off_{};    // the other offset set (classes 5 and 6)
+    // (per particle, class ≥ 1: the bonded directions and the bond material are bonds_.lattice's
+    // mask and type; the partners' local offsets bonds_.lattice.off)
+    std::array<BondGeometry, 18> sc_geom_{};        // canonical d = a·s and n = d/|d|
+    std::array<double, 54> sc_d_{}, sc_n_{};        // the same d and n as plain [18][3] arrays
+    std::int64_t sc_off_min_ = 0, sc_off_max_ = 0;  // extremes of bonds_.lattice.off
+    std::array<std::int64_t, 18> sc_alt_offsets_{}; // the other offset set (classes 5 and 6)
     std::int64_t sc_alt_min_ = 0, sc_alt_max_ = 0;
-    bool sc_alt_ = false;     // sc_alt_off_ was found
-    bool sc_regular_ = false; // b_.lattice.off was found (then rows at the
+    bool sc_alt_ = false;     // sc_alt_offsets_ was found
+    bool sc_regular_ = false; // bonds_.lattice.off was found (then rows at the
                               // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
     double runaway_energy_ = 0; // J (runaway_energy())
