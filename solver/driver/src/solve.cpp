@@ -160,9 +160,10 @@ BondSinks condensing_sinks(const std::filesystem::path& file, physics::LocalMode
     return s;
 }
 
-// Takes m's particle and partner columns (moved, or released once converted); its bond vectors
-// and materials stay for bond_sources (the partition's are written from them chunk by chunk).
-PartitionData to_partition(physics::LocalModel&& m, int rank, int nranks,
+// Takes m's particle and partner columns (moved out, or released once converted); its bond
+// vectors, materials and partner differences stay in m for write_partition's sources (the
+// partition's are written from them chunk by chunk). So m is an lvalue: only part of it moves.
+PartitionData to_partition(physics::LocalModel& m, int rank, int nranks,
                            const std::array<int, 3>& dims, const std::string& fingerprint,
                            std::vector<std::array<std::int64_t, 2>>&& needs) {
     PartitionData p;
@@ -202,7 +203,7 @@ void write_partition(const fs::path& model_dir, const Model& model, const std::a
     for (int r = 0; r < nranks; ++r) {
         physics::LocalModel& m = cut.ranks[r];
         const PartitionData p =
-            to_partition(std::move(m), r, nranks, dims, fingerprint, std::move(cut.ghost_needs[r]));
+            to_partition(m, r, nranks, dims, fingerprint, std::move(cut.ghost_needs[r]));
         BondSources sources;
         if (!m.bond_partner_delta.empty()) {
             // the ids of copies [first, first + out.size()): owner id + difference

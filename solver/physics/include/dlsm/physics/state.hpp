@@ -178,7 +178,10 @@ template <class T> struct UniformColumn {
     }
 
 private:
-    static bool same_bits(const T& a, const T& b) { return std::memcmp(&a, &b, sizeof(T)) == 0; }
+    // Bits, not values: -0.0 and +0.0 are different columns, a NaN equals itself.
+    static bool same_bits(const T& a, const T& b) {
+        return std::memcmp(&a, &b, sizeof(T)) == 0; // NOLINT(bugprone-suspicious-memory-comparison)
+    }
 };
 using ScalarField = UniformColumn<double>;
 
