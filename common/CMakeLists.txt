@@ -1,7 +1,7 @@
 # common/: what the solver, the daemon and the client share, as six libraries that depend
 # downwards only (each folder's CMakeLists.txt says what it holds):
 #
-#   dlsm_base       errors, SHA-256, atomic files, untrusted-text quoting, solver exit codes
+#   dlsm_base       errors, SHA-256, atomic files, processes, paths, hex, time, quoting, exit codes
 #   dlsm_h5         the hardened HDF5 reader/writer every format goes through      (base)
 #   dlsm_model      model.json, particles.h5, lattices, regions, partitions         (h5, base)
 #   dlsm_results    per-rank frames and geometry, run.json, checkpoints             (model)

@@ -3,17 +3,18 @@
 # subcommands the daemon runs itself with.
 find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (+ libzmq3-dev)
 
-# The shepherd and the POSIX helpers: no dependency but libc, libstdc++ and nlohmann's header
-# (dlsm-shepherd starts fast: it is exec'ed for every job).
+# The shepherd and the POSIX helpers: no shared library but libc, libstdc++ and nlohmann's header
+# (dlsm-shepherd starts fast: it is exec'ed for every job). dlsm_base is static and the shepherd
+# uses none of its hashing: --as-needed keeps the libcrypto that dlsm_base brings along off its
+# NEEDED list (`ldd dlsm-shepherd`).
 add_library(dlsm_shepherd_core STATIC src/posix_util.cpp src/shepherd.cpp)
-target_include_directories(dlsm_shepherd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src
-                           ${PROJECT_SOURCE_DIR}/common/base/include)
-target_link_libraries(dlsm_shepherd_core PUBLIC nlohmann_json::nlohmann_json)
+target_include_directories(dlsm_shepherd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(dlsm_shepherd_core PUBLIC dlsm_base nlohmann_json::nlohmann_json)
 add_executable(dlsm-shepherd app/shepherd_main.cpp)
 target_link_libraries(dlsm-shepherd PRIVATE dlsm_shepherd_core)
+target_link_options(dlsm-shepherd PRIVATE LINKER:--as-needed)
 
 add_library(dlsm_server STATIC
-  src/spawn.cpp
   src/journal.cpp
   src/job_store.cpp
   src/transfer.cpp

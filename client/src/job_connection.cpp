@@ -3,7 +3,6 @@
 
 #include <fcntl.h>
 #include <sys/file.h>
-#include <sys/random.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -17,6 +16,7 @@
 #include <CLI/CLI.hpp>
 #include <zmq_addon.hpp>
 
+#include "dlsm/base/hex.hpp"
 #include "dlsm/protocol/curve_keys.hpp"
 #include "job_keys.hpp"
 #include "job_process.hpp"
@@ -54,22 +54,12 @@ std::string key_safe(std::string s) {
     return s.substr(0, 128);
 }
 
-fs::path exe_dir() {
-    std::error_code ec;
-    return fs::read_symlink("/proc/self/exe", ec).parent_path();
-}
-
 fs::path find_program(const char* env, const char* name, const char* build_dir) {
     if (env) {
         if (const char* e = std::getenv(env); e && *e)
             return e;
     }
-    const fs::path dir = exe_dir();
-    for (const fs::path& p : {dir / name, dir / ".." / build_dir / name}) {
-        if (::access(p.c_str(), X_OK) == 0)
-            return fs::weakly_canonical(p);
-    }
-    if (auto p = find_in_path(name))
+    if (auto p = find_companion(name, build_dir))
         return *p;
     throw Error(ErrorCode::Io, std::string("cannot find ") + name + " (next to dlsm, in ../" +
                                    build_dir + "/ or in PATH)" +
@@ -101,15 +91,6 @@ void add_server_options(CLI::App& cmd, ServerOptions& o) {
                    "tcp://: the daemon's CURVE public key (Z85; else the pinned one)");
     cmd.add_flag("--plaintext", o.plaintext,
                  "tcp://: no CURVE (only for a daemon on loopback started with --allow-plaintext)");
-}
-
-fs::path default_state_dir() {
-    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d)
-        return d;
-    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x)
-        return fs::path(x) / "dlsm";
-    const char* home = std::getenv("HOME");
-    return fs::path(home && *home ? home : "/tmp") / ".local" / "state" / "dlsm";
 }
 
 fs::path find_daemon_program() {
@@ -160,17 +141,7 @@ Connection::~Connection() {
 }
 
 std::string Connection::new_key() {
-    unsigned char b[16];
-    if (::getrandom(b, sizeof b, 0) != ssize_t(sizeof b)) {
-        throw Error(ErrorCode::Io, "getrandom failed");
-    }
-    static const char* hex = "0123456789abcdef";
-    std::string s;
-    for (unsigned char c : b) {
-        s += hex[c >> 4];
-        s += hex[c & 15];
-    }
-    return s;
+    return random_hex(16);
 }
 
 std::string Connection::local_daemon_key() const {
@@ -181,12 +152,6 @@ std::string Connection::local_daemon_key() const {
             return line.substr(6);
     }
     return {};
-}
-
-bool Connection::is_loopback(const std::string& ep) {
-    const std::string hp = ep.substr(ep.find("://") + 3);
-    const std::string host = hp.substr(0, hp.rfind(':'));
-    return host.rfind("127.", 0) == 0 || host == "[::1]" || host == "localhost";
 }
 
 std::optional<std::string> Connection::resolve_endpoint() const {
@@ -355,7 +320,7 @@ json Connection::connect() {
                 check_daemon_key(endpoint_, key);
                 unverified_key_ = !pinned_daemon_key(endpoint_);
             }
-        } else if (!is_loopback(endpoint_)) {
+        } else if (!protocol::is_loopback_endpoint(endpoint_)) {
             throw UsageError(
                 "--server " + endpoint_ +
                 ": the daemon's CURVE public key is unknown: give --server-key KEY "

@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_support.hpp"
+#include "dlsm/protocol/endpoint.hpp"
 #include "dlsm/protocol/protocol.hpp"
 #include "ssh_session.hpp"
 
@@ -66,7 +67,7 @@ struct ServerOptions {
 void add_server_options(CLI::App& cmd, ServerOptions& options);
 
 // $DLSM_STATE_DIR, else $XDG_STATE_HOME/dlsm, else ~/.local/state/dlsm (the daemon's default).
-std::filesystem::path default_state_dir();
+using protocol::default_state_dir;
 // dlsmd: $DLSM_DAEMON, next to dlsm, ../server/dlsmd (build tree), else PATH.
 std::filesystem::path find_daemon_program();
 // dlsm-solve: next to dlsm, ../solver/dlsm-solve (build tree), else PATH.
@@ -133,7 +134,6 @@ private:
     void setup_curve(const std::string& server_key);
     std::optional<std::string> resolve_endpoint() const;
     std::string local_daemon_key() const;
-    static bool is_loopback(const std::string& endpoint);
     bool local_daemon_running() const;
     void start_local_daemon();
 

@@ -1,6 +1,6 @@
 #pragma once
-// Child processes of the client, started from an argv vector (posix_spawn, never a shell):
-// the on-demand daemon and, for `dlsm run`, mpirun.
+// Child processes of the client, started from an argv vector (dlsm/base/process.hpp: posix_spawn,
+// never a shell): the on-demand daemon and, for `dlsm run`, mpirun. (find_in_path: paths.hpp.)
 
 #include <sys/types.h>
 
@@ -9,10 +9,9 @@
 #include <string>
 #include <vector>
 
-namespace dlsm::client {
+#include "dlsm/base/paths.hpp"
 
-// `name` if it contains a '/', else its first executable match in PATH.
-std::optional<std::filesystem::path> find_in_path(const std::string& name);
+namespace dlsm::client {
 
 struct ProcessResult {
     int status = -1;    // exit status, or 128 + signal

@@ -35,16 +35,18 @@
 
 #include "auth.hpp"
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/paths.hpp"
 #include "dlsm/model/model_data.hpp"
 #include "dlsm/physics/preflight.hpp"
 #include "dlsm/protocol/curve_keys.hpp"
+#include "dlsm/protocol/endpoint.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 #include "server.hpp"
-#include "spawn.hpp"
 
 namespace fs = std::filesystem;
 using namespace dlsm::server;
+using dlsm::protocol::default_state_dir;
 
 namespace {
 
@@ -122,13 +124,8 @@ int this_machines_cores() {
 
 // dlsm-solve next to dlsmd (installed layout), else ../solver/dlsm-solve (the build tree:
 // build/server/dlsmd, build/solver/dlsm-solve), else PATH.
-fs::path find_solver(const fs::path& self) {
-    const fs::path dir = self.parent_path();
-    for (const fs::path& p : {dir / "dlsm-solve", dir / ".." / "solver" / "dlsm-solve"}) {
-        if (::access(p.c_str(), X_OK) == 0)
-            return fs::weakly_canonical(p);
-    }
-    if (auto p = find_in_path("dlsm-solve"))
+fs::path find_solver() {
+    if (auto p = dlsm::find_companion("dlsm-solve", "solver"))
         return *p;
     throw dlsm::Error(
         dlsm::ErrorCode::InvalidConfig,
@@ -421,7 +418,7 @@ int main(int argc, char** argv) {
         cfg.min_free_bytes = min_free;
         cfg.max_unread_connection_bytes = unread_conn;
         cfg.max_unread_user_bytes = unread_user;
-        cfg.self_exe = self_executable();
+        cfg.self_exe = dlsm::self_executable();
         // The small dlsm-shepherd next to dlsmd starts fastest; else `dlsmd shepherd`.
         if (const fs::path s = cfg.self_exe.parent_path() / "dlsm-shepherd";
             ::access(s.c_str(), X_OK) == 0) {
@@ -432,8 +429,8 @@ int main(int argc, char** argv) {
         cfg.user = local_user();
         if (cfg.max_cores <= 0)
             cfg.max_cores = this_machines_cores();
-        cfg.solver = solver.empty() ? find_solver(cfg.self_exe) : fs::absolute(solver);
-        const auto mp = find_in_path(mpirun.empty() ? "mpirun" : mpirun);
+        cfg.solver = solver.empty() ? find_solver() : fs::absolute(solver);
+        const auto mp = dlsm::find_in_path(mpirun.empty() ? "mpirun" : mpirun);
         if (!mp)
             throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
                               "cannot find mpirun in PATH: give --mpirun PATH");

@@ -163,7 +163,7 @@ void JobStore::create(const Job& job) {
     for (const char* sub : {"input", "results", "results/frames", "logs", "attempts"}) {
         make_private_dir(tmp / sub);
     }
-    write_file_durable(tmp / "job.json", to_json(job).dump(1));
+    write_file_atomic(tmp / "job.json", to_json(job).dump(1), {.mode = 0600});
     // The folder appears under its id only when it is complete.
     fs::rename(tmp, dir, ec);
     if (ec)
@@ -173,8 +173,9 @@ void JobStore::create(const Job& job) {
 }
 
 void JobStore::save(Job& job, bool sync) {
-    job.updated = utc_now();
-    write_file_durable(job_dir(job.id) / "job.json", to_json(job).dump(1), 0600, sync);
+    job.updated = utc_now_millis();
+    write_file_atomic(job_dir(job.id) / "job.json", to_json(job).dump(1),
+                      {.mode = 0600, .durable = sync});
 }
 
 std::vector<Job> JobStore::load_all(std::vector<std::string>& problems) const {
@@ -244,7 +245,7 @@ void JobStore::save_key(const std::string& owner, const std::string& client, con
     r["client"] = client;
     r["key"] = key;
     r["time_ms"] = unix_ms();
-    write_file_durable(key_file(owner, client, key), r.dump());
+    write_file_atomic(key_file(owner, client, key), r.dump(), {.mode = 0600});
 }
 
 void JobStore::purge_keys(std::int64_t max_age_ms) {

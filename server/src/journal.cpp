@@ -59,7 +59,7 @@ Journal::Journal(fs::path file) : file_(std::move(file)) {
 
 std::int64_t Journal::append(nlohmann::json event) {
     const std::int64_t seq = last() + 1;
-    nlohmann::json line{{"seq", seq}, {"time", utc_now()}};
+    nlohmann::json line{{"seq", seq}, {"time", utc_now_millis()}};
     for (auto& [k, v] : event.items())
         line[k] = std::move(v);
     const std::string text =

@@ -10,9 +10,9 @@
 #include <nlohmann/json.hpp>
 
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/process.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
-#include "spawn.hpp"
 
 namespace dlsm::server {
 
@@ -91,12 +91,12 @@ public:
                       {"--attempt-dir", spec.attempt_dir.string(), "--lock-fd", "3", "--"});
         o.argv.insert(o.argv.end(), spec.argv.begin(), spec.argv.end());
         o.env_add = spec.env;
-        o.stdout_path = spec.stdout_path;
-        o.stderr_path = spec.stderr_path;
+        o.out = Stdio::file(spec.stdout_path);
+        o.err = Stdio::file(spec.stderr_path);
         o.work_dir = spec.work_dir;
-        o.new_session = true;
+        o.group = ProcessGroup::NewSession;
         o.pass_fd = lock.get();
-        spawn_process(o);
+        spawn(o);
         // The shepherd holds the lock now; our descriptor closes here.
     }
 

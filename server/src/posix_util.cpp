@@ -4,16 +4,13 @@
 #include <fcntl.h>
 #include <linux/openat2.h>
 #include <sys/file.h>
-#include <sys/random.h>
 #include <sys/stat.h>
 #include <sys/statvfs.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 
 #include <cerrno>
-#include <chrono>
 #include <cstring>
-#include <ctime>
 #include <dirent.h>
 #include <fstream>
 #include <sstream>
@@ -32,42 +29,6 @@ namespace {
 
 } // namespace
 
-UniqueFd& UniqueFd::operator=(UniqueFd&& o) noexcept {
-    if (this != &o)
-        reset(o.release());
-    return *this;
-}
-
-UniqueFd::~UniqueFd() {
-    reset();
-}
-
-void UniqueFd::reset(int fd) {
-    if (fd_ >= 0)
-        ::close(fd_);
-    fd_ = fd;
-}
-
-std::int64_t unix_ms() {
-    return std::chrono::duration_cast<std::chrono::milliseconds>(
-               std::chrono::system_clock::now().time_since_epoch())
-        .count();
-}
-
-std::string utc_iso(std::int64_t ms) {
-    const std::time_t t = std::time_t(ms / 1000);
-    std::tm tm{};
-    gmtime_r(&t, &tm);
-    char buf[40];
-    const std::size_t n = std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
-    std::snprintf(buf + n, sizeof buf - n, ".%03dZ", int(ms % 1000));
-    return buf;
-}
-
-std::string utc_now() {
-    return utc_iso(unix_ms());
-}
-
 void make_private_dir(const fs::path& dir) {
     std::error_code ec;
     fs::create_directories(dir, ec);
@@ -75,31 +36,6 @@ void make_private_dir(const fs::path& dir) {
         throw Error(ErrorCode::Io, dir.string() + ": cannot create the folder: " + ec.message());
     if (::chmod(dir.c_str(), 0700) != 0)
         io_error(dir.string() + ": cannot make it private (0700)", errno);
-}
-
-void fsync_dir(const fs::path& dir) {
-    const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-    if (fd < 0)
-        io_error(dir.string() + ": cannot open the folder", errno);
-    const int rc = ::fsync(fd);
-    const int err = errno;
-    ::close(fd);
-    if (rc != 0)
-        io_error(dir.string() + ": cannot fsync the folder", err);
-}
-
-void write_all(int fd, const void* data, std::size_t size, const std::string& what) {
-    const char* p = static_cast<const char*>(data);
-    while (size > 0) {
-        const ssize_t n = ::write(fd, p, size);
-        if (n < 0) {
-            if (errno == EINTR)
-                continue;
-            io_error(what, errno);
-        }
-        p += n;
-        size -= std::size_t(n);
-    }
 }
 
 void pwrite_all(int fd, const void* data, std::size_t size, std::int64_t offset,
@@ -134,29 +70,6 @@ std::size_t pread_full(int fd, void* data, std::size_t size, std::int64_t offset
         got += std::size_t(n);
     }
     return got;
-}
-
-void write_file_durable(const fs::path& path, std::string_view contents, mode_t mode, bool sync) {
-    const fs::path tmp = path.string() + ".tmp";
-    UniqueFd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, mode));
-    if (!fd)
-        io_error(tmp.string() + ": cannot create", errno);
-    try {
-        write_all(fd.get(), contents.data(), contents.size(), tmp.string() + ": cannot write");
-        if (sync && ::fsync(fd.get()) != 0)
-            io_error(tmp.string() + ": cannot fsync", errno);
-    } catch (...) {
-        ::unlink(tmp.c_str());
-        throw;
-    }
-    fd.reset();
-    if (::rename(tmp.c_str(), path.c_str()) != 0) {
-        const int err = errno;
-        ::unlink(tmp.c_str());
-        io_error(path.string() + ": cannot rename " + tmp.string() + " into place", err);
-    }
-    if (sync)
-        fsync_dir(path.parent_path().empty() ? fs::path(".") : path.parent_path());
 }
 
 std::optional<std::string> read_file_if_exists(const fs::path& path) {
@@ -316,27 +229,6 @@ std::string boot_id() {
     std::string id;
     std::getline(in, id);
     return id;
-}
-
-std::string random_hex(std::size_t n_bytes) {
-    std::string bytes(n_bytes, '\0');
-    std::size_t got = 0;
-    while (got < n_bytes) {
-        const ssize_t n = ::getrandom(bytes.data() + got, n_bytes - got, 0);
-        if (n < 0) {
-            if (errno == EINTR)
-                continue;
-            io_error("getrandom", errno);
-        }
-        got += std::size_t(n);
-    }
-    static const char* hex = "0123456789abcdef";
-    std::string out;
-    for (unsigned char c : bytes) {
-        out += hex[c >> 4];
-        out += hex[c & 15];
-    }
-    return out;
 }
 
 bool try_lock(int fd) {

@@ -1,8 +1,9 @@
 #pragma once
-// POSIX helpers of the daemon: owned file descriptors, durable writes (temp name + fsync +
-// rename + fsync of the folder), opening beneath a folder without following links, /proc
-// process facts (start time, session), locks and random ids. Every function that can fail
-// throws dlsm::Error(Io) naming the path and the system error, unless it says otherwise.
+// POSIX helpers of the daemon: opening beneath a folder without following links, /proc process
+// facts (start time, session), locks, positioned reads and writes. Every function that can fail
+// throws dlsm::Error(Io) naming the path and the system error, unless it says otherwise. The
+// helpers it shares with the rest live in dlsm_base: UniqueFd and write_all (fd.hpp), durable
+// writes (atomic_file.hpp), time stamps (time.hpp), random ids (hex.hpp).
 
 #include <sys/types.h>
 
@@ -13,49 +14,17 @@
 #include <string_view>
 #include <vector>
 
+#include "dlsm/base/atomic_file.hpp"
+#include "dlsm/base/fd.hpp"
+#include "dlsm/base/hex.hpp"
+#include "dlsm/base/time.hpp"
+
 namespace dlsm::server {
-
-// An owned file descriptor (closed on destruction).
-class UniqueFd {
-public:
-    UniqueFd() = default;
-    explicit UniqueFd(int fd) : fd_(fd) {}
-    UniqueFd(UniqueFd&& o) noexcept : fd_(o.release()) {}
-    UniqueFd& operator=(UniqueFd&& o) noexcept;
-    UniqueFd(const UniqueFd&) = delete;
-    UniqueFd& operator=(const UniqueFd&) = delete;
-    ~UniqueFd();
-    int get() const { return fd_; }
-    int release() {
-        const int fd = fd_;
-        fd_ = -1;
-        return fd;
-    }
-    explicit operator bool() const { return fd_ >= 0; }
-    void reset(int fd = -1);
-
-private:
-    int fd_ = -1;
-};
-
-// Wall clock: milliseconds since the Unix epoch, and UTC ISO-8601 with milliseconds.
-std::int64_t unix_ms();
-std::string utc_iso(std::int64_t unix_ms);
-std::string utc_now();
 
 // Creates `dir` (and missing parents) and makes it mode 0700.
 void make_private_dir(const std::filesystem::path& dir);
-void fsync_dir(const std::filesystem::path& dir);
-// Durable replace: writes "<path>.tmp" (mode `mode`), fsyncs it, renames it over `path` and
-// fsyncs the folder. After a crash `path` holds the old or the new contents, never a mix.
-// With `sync` false the fsyncs are skipped: still atomic for every process (a crash of the
-// writer leaves old or new), but a power cut may lose it — for facts that a power cut makes
-// moot anyway (the processes they describe die with it).
-void write_file_durable(const std::filesystem::path& path, std::string_view contents,
-                        mode_t mode = 0600, bool sync = true);
 // The whole file, or nullopt when it does not exist (other errors throw).
 std::optional<std::string> read_file_if_exists(const std::filesystem::path& path);
-void write_all(int fd, const void* data, std::size_t size, const std::string& what);
 void pwrite_all(int fd, const void* data, std::size_t size, std::int64_t offset,
                 const std::string& what);
 // Reads up to `size` bytes at `offset` (short only at end of file).
@@ -88,9 +57,6 @@ std::vector<ProcStat> processes_in_session(pid_t sid);
 // /proc/sys/kernel/random/boot_id ("" if unreadable): pids and start ticks mean something only
 // within one boot.
 std::string boot_id();
-
-// `n` random bytes as 2n lower-case hex digits (getrandom).
-std::string random_hex(std::size_t n_bytes);
 
 // flock(LOCK_EX | LOCK_NB): true if taken.
 bool try_lock(int fd);

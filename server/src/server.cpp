@@ -22,6 +22,7 @@
 
 #include "dlsm/base/error.hpp"
 #include "dlsm/protocol/curve_keys.hpp"
+#include "dlsm/protocol/endpoint.hpp"
 #include "dlsm/protocol/protocol_names.hpp"
 
 namespace dlsm::server {
@@ -32,25 +33,8 @@ using protocol::Code;
 using protocol::ProtocolError;
 using protocol::Type;
 
-fs::path default_state_dir() {
-    if (const char* d = std::getenv("DLSM_STATE_DIR"); d && *d)
-        return d;
-    if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x)
-        return fs::path(x) / "dlsm";
-    const char* home = std::getenv("HOME");
-    return fs::path(home && *home ? home : "/tmp") / ".local" / "state" / "dlsm";
-}
-
 std::string default_endpoint(const fs::path& state_dir) {
     return "ipc://" + (fs::absolute(state_dir) / "dlsmd.sock").string();
-}
-
-bool is_loopback_endpoint(const std::string& ep) {
-    if (ep.rfind("tcp://", 0) != 0)
-        return false;
-    const std::string hp = ep.substr(6);
-    const std::string host = hp.substr(0, hp.rfind(':'));
-    return host.rfind("127.", 0) == 0 || host == "[::1]" || host == "localhost";
 }
 
 Server::Server(ServerConfig config)
@@ -94,7 +78,7 @@ void Server::open_socket() {
     std::string curve_public;
     if (ep.rfind("tcp://", 0) == 0) {
         if (cfg_.allow_plaintext) {
-            if (!is_loopback_endpoint(ep)) {
+            if (!protocol::is_loopback_endpoint(ep)) {
                 throw Error(
                     ErrorCode::InvalidConfig,
                     "--endpoint " + ep +
@@ -137,9 +121,10 @@ void Server::open_socket() {
     if (endpoint_.rfind("ipc://", 0) == 0)
         ::chmod(endpoint_.substr(6).c_str(), 0600);
     // Line 2, with CURVE: the daemon's public key (`dlsmd info`, local clients).
-    write_file_durable(cfg_.state_dir / "endpoint",
-                       endpoint_ + "\n" +
-                           (curve_public.empty() ? std::string() : "curve " + curve_public + "\n"));
+    write_file_atomic(cfg_.state_dir / "endpoint",
+                      endpoint_ + "\n" +
+                          (curve_public.empty() ? std::string() : "curve " + curve_public + "\n"),
+                      {.mode = 0600});
     const std::string info =
         json{{"pid", ::getpid()}, {"endpoint", endpoint_}, {"epoch", epoch_}}.dump();
     if (::ftruncate(lock_fd_.get(), 0) == 0)

@@ -48,13 +48,8 @@ struct ServerConfig {
     std::function<void(const std::string& endpoint)> on_ready;
 };
 
-// The default state folder: $DLSM_STATE_DIR, else $XDG_STATE_HOME/dlsm, else
-// ~/.local/state/dlsm.
-std::filesystem::path default_state_dir();
 // ipc://<state_dir>/dlsmd.sock
 std::string default_endpoint(const std::filesystem::path& state_dir);
-// Is the host of tcp://HOST:PORT a loopback address (127.0.0.0/8, ::1, localhost)?
-bool is_loopback_endpoint(const std::string& endpoint);
 
 // Runs the daemon until SIGTERM/SIGINT or a `shutdown` request; returns the exit status.
 // Throws dlsm::Error when it cannot start (state folder, lock held by another dlsmd: the

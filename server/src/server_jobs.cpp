@@ -18,7 +18,6 @@
 #include "dlsm/protocol/protocol_names.hpp"
 #include "dlsm/results/result_files.hpp"
 #include "server_impl.hpp"
-#include "spawn.hpp"
 
 namespace dlsm::server {
 
@@ -106,7 +105,7 @@ void Server::transition(JobEntry& e, JobState to, const std::string& message) {
                                              protocol::to_string(a.state) + " → " +
                                              protocol::to_string(to) + " is not in the table");
     }
-    const std::string now = utc_now();
+    const std::string now = utc_now_millis();
     a.state = to;
     if (!message.empty())
         a.message = message;
@@ -517,7 +516,7 @@ void Server::housekeeping() {
         const std::string finished = e.job.finished();
         if (!finished.empty()) {
             // ISO-8601 UTC strings of one format order like the times they name.
-            if (utc_iso(now - cfg_.retention_s * 1000) > finished)
+            if (utc_iso_millis(now - cfg_.retention_s * 1000) > finished)
                 expired.push_back(id);
         }
     }

@@ -103,7 +103,7 @@ void Server::on_ping(const std::string& routing, const std::string& user,
            {"version", DLSM_VERSION},
            {"protocol", protocol::kVersion},
            {"user", user},
-           {"started", utc_iso(started_ms_)},
+           {"started", utc_iso_millis(started_ms_)},
            {"endpoint", endpoint_},
            {"backend", backend_->name()},
            {"max_jobs", cfg_.max_jobs},
@@ -191,7 +191,7 @@ void Server::on_submit(const std::string& routing, const std::string& user,
     job.client = q.client;
     job.key = q.key;
     job.fingerprint = fp;
-    job.created = job.updated = utc_now();
+    job.created = job.updated = utc_now_millis();
     job.spec = q.spec;
     job.files = q.files;
     job.attempts.push_back(Attempt{});
@@ -379,7 +379,7 @@ json Server::mutate(JobEntry& e, Type op) {
             break;
         case JobState::Starting:
         case JobState::Running:
-            a.cancel_requested = utc_now();
+            a.cancel_requested = utc_now_millis();
             transition(e, JobState::Cancelling,
                        "cancel requested by " + e.job.owner); // intent first
             e.kill_after_ms = unix_ms() + std::int64_t(cfg_.cancel_grace_s * 1000);
@@ -406,7 +406,7 @@ json Server::mutate(JobEntry& e, Type op) {
         Attempt next;
         next.n = a.n + 1;
         next.state = JobState::Queued;
-        next.queued = utc_now();
+        next.queued = utc_now_millis();
         const fs::path results = store_.results_dir(id);
         const auto index = read_file_if_exists(results / "checkpoint" / "latest.json");
         const auto ckpt = index ? json::parse(*index, nullptr, false) : json();

@@ -25,6 +25,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "dlsm/base/process.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 
@@ -48,23 +49,19 @@ extern "C" void forward_signal(int sig) {
 // shepherd.json is atomic but not fsynced (a power cut ends the processes it describes, and the
 // new boot id tells the daemon so); exit.json, the attempt's outcome, is fsynced.
 void write_json(const fs::path& path, const nlohmann::json& j, bool sync) {
-    write_file_durable(path, j.dump(1), 0600, sync);
+    write_file_atomic(path, j.dump(1), {.mode = 0600, .durable = sync});
 }
 
 nlohmann::json shepherd_json(const ShepherdInfo& s, const char* state) {
-    return {{"pid", s.pid},
-            {"start_ticks", s.start_ticks},
-            {"sid", s.sid},
-            {"boot_id", s.boot_id},
-            {"mpirun_pid", s.mpirun_pid},
-            {"mpirun_pgid", s.mpirun_pgid},
-            {"state", state},
-            {"time", utc_now()}};
+    return {{"pid", s.pid},         {"start_ticks", s.start_ticks}, {"sid", s.sid},
+            {"boot_id", s.boot_id}, {"mpirun_pid", s.mpirun_pid},   {"mpirun_pgid", s.mpirun_pgid},
+            {"state", state},       {"time", utc_now_millis()}};
 }
 
 void write_exit(const fs::path& dir, const ExitInfo& e) {
-    nlohmann::json j{
-        {"finished", utc_now()}, {"message", e.message}, {"leftovers_killed", e.leftovers_killed}};
+    nlohmann::json j{{"finished", utc_now_millis()},
+                     {"message", e.message},
+                     {"leftovers_killed", e.leftovers_killed}};
     j["exit_code"] = e.exit_code ? nlohmann::json(*e.exit_code) : nlohmann::json();
     j["signal"] = e.signal ? nlohmann::json(*e.signal) : nlohmann::json();
     write_json(dir / "exit.json", j, true);
@@ -144,51 +141,30 @@ int shepherd_main(const fs::path& dir, int lock_fd, const std::vector<std::strin
             write_exit(dir, exit);
             return 0;
         }
-        // 3. exec errors come back through a close-on-exec pipe.
-        int pipe_fds[2];
-        if (::pipe2(pipe_fds, O_CLOEXEC) != 0)
-            throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
-        std::vector<char*> args;
-        for (const auto& a : argv)
-            args.push_back(const_cast<char*>(a.c_str()));
-        args.push_back(nullptr);
-        const pid_t child = ::fork();
-        if (child < 0)
-            throw std::runtime_error(std::string("fork: ") + std::strerror(errno));
-        if (child == 0) {
-            ::setpgid(0, 0);
-            struct sigaction dfl {};
-            dfl.sa_handler = SIG_DFL;
-            for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGPIPE})
-                ::sigaction(sig, &dfl, nullptr);
-            sigset_t none;
-            sigemptyset(&none);
-            ::sigprocmask(SIG_SETMASK, &none, nullptr);
-            ::execvp(args[0], args.data());
-            const int err = errno;
-            [[maybe_unused]] ssize_t n = ::write(pipe_fds[1], &err, sizeof err);
-            ::_exit(127);
+        // 3. In a process group of its own (set before exec: no race with the first signal);
+        // the lock stays ours (close-on-exec). posix_spawn reports a failed exec itself.
+        SpawnOptions o;
+        o.argv = argv;
+        o.in = o.out = o.err = Stdio::inherit();
+        o.group = ProcessGroup::NewGroup;
+        pid_t child = -1;
+        try {
+            child = spawn(o).pid;
+        } catch (const SpawnError& e) {
+            // As a forked child whose exec failed would have ended.
+            exit.message = "cannot execute " + argv[0] + ": " + std::strerror(e.error_number());
+            exit.exit_code = 127;
         }
-        ::setpgid(child, child); // also here: no race with the first signal
-        ::close(pipe_fds[1]);
-        int exec_errno = 0;
-        ssize_t n;
-        do {
-            n = ::read(pipe_fds[0], &exec_errno, sizeof exec_errno);
-        } while (n < 0 && errno == EINTR);
-        ::close(pipe_fds[0]);
-        info.mpirun_pid = child;
-        info.mpirun_pgid = child;
-        if (n == ssize_t(sizeof exec_errno)) {
-            exit.message = "cannot execute " + argv[0] + ": " + std::strerror(exec_errno);
-        } else {
+        if (child > 0) {
+            info.mpirun_pid = child;
+            info.mpirun_pgid = child;
             g_mpirun_pgid = child;
             write_json(dir / "shepherd.json", shepherd_json(info, "running"), false);
             if (g_pending_signal)
                 ::kill(-child, int(g_pending_signal));
         }
         // 4.
-        while (true) {
+        while (child > 0) {
             int st = 0;
             const pid_t p = ::waitpid(-1, &st, 0);
             if (p < 0) {

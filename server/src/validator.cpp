@@ -3,7 +3,6 @@
 
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -15,8 +14,7 @@
 #include <spdlog/spdlog.h>
 
 #include "dlsm/base/error.hpp"
-
-extern char** environ;
+#include "dlsm/base/process.hpp"
 
 namespace dlsm::server {
 
@@ -39,43 +37,24 @@ Validator::~Validator() {
 }
 
 void Validator::start_helper() {
-    int in[2], out[2];
-    if (::pipe2(in, O_CLOEXEC) != 0 || ::pipe2(out, O_CLOEXEC) != 0) {
-        throw Error(ErrorCode::Io, std::string("pipe: ") + std::strerror(errno));
-    }
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_adddup2(&fa, in[0], 0);
-    posix_spawn_file_actions_adddup2(&fa, out[1], 1);
-    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
-    posix_spawn_file_actions_addclosefrom_np(&fa, 3);
-    posix_spawnattr_t attr;
-    posix_spawnattr_init(&attr);
-    sigset_t none, defaults;
-    sigemptyset(&none);
-    sigfillset(&defaults);
-    posix_spawnattr_setsigmask(&attr, &none);
-    posix_spawnattr_setsigdefault(&attr, &defaults);
-    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
-    std::vector<char*> argv;
-    for (auto& a : command_)
-        argv.push_back(a.data());
-    argv.push_back(nullptr);
-    const int rc = ::posix_spawn(&pid_, argv[0], &fa, &attr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&fa);
-    posix_spawnattr_destroy(&attr);
+    SpawnOptions o;
+    o.argv = command_;
+    o.search_path = false;
+    o.in = Stdio::pipe();
+    o.out = Stdio::pipe();
+    o.signals = SignalReset::All;
     reaped_status_ = -1;
-    ::close(in[0]);
-    ::close(out[1]);
-    if (rc != 0) {
-        ::close(in[1]);
-        ::close(out[0]);
+    Child child;
+    try {
+        child = spawn(o);
+    } catch (const SpawnError& e) {
         pid_ = -1;
-        throw Error(ErrorCode::Io,
-                    "cannot start the model validator " + command_[0] + ": " + std::strerror(rc));
+        throw Error(ErrorCode::Io, "cannot start the model validator " + command_[0] + ": " +
+                                       std::strerror(e.error_number()));
     }
-    in_.reset(in[1]);
-    out_.reset(out[0]);
+    pid_ = child.pid;
+    in_ = std::move(child.in);
+    out_ = std::move(child.out);
     ::fcntl(out_.get(), F_SETFL, O_NONBLOCK);
     buffer_.clear();
 }

@@ -8,6 +8,7 @@
 #include <system_error>
 
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/fd.hpp"
 
 namespace dlsm {
 
@@ -15,20 +16,13 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// fsyncs a file or a folder (opened read-only, which Linux allows for fsync).
-void sync_path(const fs::path& path, bool directory) {
-    const int flags = O_RDONLY | O_CLOEXEC | (directory ? O_DIRECTORY : 0);
-    const int fd = ::open(path.c_str(), flags);
-    if (fd < 0) {
-        throw Error(ErrorCode::Io,
-                    path.string() + ": cannot open for fsync: " + std::strerror(errno));
-    }
-    if (::fsync(fd) != 0) {
-        const int saved = errno;
-        ::close(fd);
-        throw Error(ErrorCode::Io, path.string() + ": fsync failed: " + std::strerror(saved));
-    }
-    ::close(fd);
+[[noreturn]] void io_error(const std::string& what, int err) {
+    throw Error(ErrorCode::Io, what + ": " + std::strerror(err));
+}
+
+fs::path folder_of(const fs::path& path) {
+    const fs::path folder = path.parent_path();
+    return folder.empty() ? fs::path(".") : folder;
 }
 
 } // namespace
@@ -39,58 +33,65 @@ fs::path temp_path_of(const fs::path& path) {
     return tmp;
 }
 
+void fsync_dir(const fs::path& dir) {
+    UniqueFd fd(::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC));
+    if (!fd)
+        io_error(dir.string() + ": cannot open the folder", errno);
+    if (::fsync(fd.get()) != 0)
+        io_error(dir.string() + ": cannot fsync the folder", errno);
+}
+
 void commit_temp_file(const fs::path& tmp, const fs::path& path) {
-    sync_path(tmp, false);
+    {
+        // Linux allows fsync on a descriptor opened read-only.
+        UniqueFd fd(::open(tmp.c_str(), O_RDONLY | O_CLOEXEC));
+        if (!fd)
+            io_error(tmp.string() + ": cannot open for fsync", errno);
+        if (::fsync(fd.get()) != 0)
+            io_error(tmp.string() + ": fsync failed", errno);
+    }
     std::error_code ec;
     fs::rename(tmp, path, ec);
     if (ec) {
         throw Error(ErrorCode::Io, path.string() + ": cannot rename " + tmp.string() +
                                        " into place: " + ec.message());
     }
-    fs::path folder = path.parent_path();
-    if (folder.empty())
-        folder = ".";
-    sync_path(folder, true);
+    fsync_dir(folder_of(path));
 }
 
-void write_file_atomic(const fs::path& path, const std::string& contents) {
+void write_file_atomic(const fs::path& path, std::string_view contents, const AtomicWrite& how) {
     const std::string name = path.string();
     const fs::path tmp = temp_path_of(path);
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd < 0) {
-        throw Error(ErrorCode::Io,
-                    name + ": cannot create " + tmp.string() + ": " + std::strerror(errno));
-    }
-    auto fail = [&](const std::string& what, int err, bool opened) {
-        if (opened)
-            ::close(fd);
-        std::error_code ec;
-        fs::remove(tmp, ec);
-        throw Error(ErrorCode::Io, name + ": " + what + ": " + std::strerror(err));
-    };
-    const char* data = contents.data();
-    std::size_t left = contents.size();
-    while (left > 0) {
-        const ssize_t written = ::write(fd, data, left);
-        if (written < 0) {
-            if (errno == EINTR)
-                continue;
-            fail("cannot write " + tmp.string(), errno, true);
-        }
-        data += written;
-        left -= static_cast<std::size_t>(written);
-    }
-    if (::fsync(fd) != 0)
-        fail("cannot fsync " + tmp.string(), errno, true);
-    if (::close(fd) != 0)
-        fail("cannot close " + tmp.string(), errno, false);
+    UniqueFd fd(
+        ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, how.mode));
+    if (!fd)
+        io_error(name + ": cannot create " + tmp.string(), errno);
     try {
-        commit_temp_file(tmp, path);
+        write_all(fd.get(), contents.data(), contents.size(),
+                  name + ": cannot write " + tmp.string());
+        if (how.durable && ::fsync(fd.get()) != 0)
+            io_error(name + ": cannot fsync " + tmp.string(), errno);
+        if (::close(fd.release()) != 0)
+            io_error(name + ": cannot close " + tmp.string(), errno);
+        if (how.replace) {
+            if (::rename(tmp.c_str(), path.c_str()) != 0)
+                io_error(name + ": cannot rename " + tmp.string() + " into place", errno);
+        } else {
+            // link() fails if the target exists: an existing file is never replaced.
+            if (::link(tmp.c_str(), path.c_str()) != 0) {
+                const int err = errno;
+                if (err == EEXIST)
+                    throw Error(ErrorCode::Io, name + ": already exists (not replaced)");
+                io_error(name, err);
+            }
+            ::unlink(tmp.c_str());
+        }
     } catch (...) {
-        std::error_code ec;
-        fs::remove(tmp, ec);
+        ::unlink(tmp.c_str());
         throw;
     }
+    if (how.durable)
+        fsync_dir(folder_of(path));
 }
 
 } // namespace dlsm

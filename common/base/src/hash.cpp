@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/hex.hpp"
 
 namespace dlsm {
 
@@ -28,14 +29,7 @@ std::string Sha256::hex() {
     unsigned char md[EVP_MAX_MD_SIZE];
     unsigned int len = 0;
     EVP_DigestFinal_ex(static_cast<EVP_MD_CTX*>(ctx_), md, &len);
-    static const char* digits = "0123456789abcdef";
-    std::string out;
-    out.reserve(2 * len);
-    for (unsigned int i = 0; i < len; ++i) {
-        out.push_back(digits[md[i] >> 4]);
-        out.push_back(digits[md[i] & 15]);
-    }
-    return out;
+    return to_hex(md, len);
 }
 
 std::string sha256_hex(std::string_view bytes) {

@@ -7,16 +7,11 @@
 //   2. write every output under "<final name>.tmp" in out_dir, merging and checking the frame
 //      files one frame at a time (all ranks of that frame in memory, never all frames);
 //   3. rename the temporary files into place (results.h5 first);
-//   4. run gnuplot on each script (fork/exec, no shell); failures are reported, not thrown.
+//   4. run gnuplot on each script (posix_spawn, no shell); failures are reported, not thrown.
 // On an exception in 1-2 the temporary files (and folders this merge created) are removed.
 #include "dlsm/collector/collector.hpp"
 
-#include <fcntl.h>
-#include <poll.h>
-#include <signal.h>
-#include <sys/stat.h>
 #include <sys/wait.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <array>
@@ -36,6 +31,8 @@
 
 #include "dlsm/base/atomic_file.hpp"
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/paths.hpp"
+#include "dlsm/base/process.hpp"
 #include "dlsm/h5/h5_util.hpp"
 
 namespace dlsm {
@@ -700,34 +697,17 @@ std::vector<PlotScript> make_plot_scripts(const std::vector<std::string>& column
 }
 
 // ---------------------------------------------------------------------------------------------
-// Running gnuplot: fork/exec with an argument vector, no shell.
+// Running gnuplot: an argument vector, no shell (dlsm/base/process.hpp).
 
 // The executable file `program` names: itself when it contains a '/', else the first match in
-// PATH. nullopt when there is none.
+// PATH (absolute). nullopt when there is none.
 std::optional<fs::path> find_program(const std::string& program) {
-    auto executable = [](const fs::path& p) {
-        struct stat st {};
-        return ::stat(p.c_str(), &st) == 0 && S_ISREG(st.st_mode) && ::access(p.c_str(), X_OK) == 0;
-    };
     if (program.empty())
         return std::nullopt;
-    if (program.find('/') != std::string::npos) {
-        if (executable(program))
-            return fs::absolute(program);
+    const std::optional<fs::path> found = find_in_path(program);
+    if (!found || !is_executable_file(*found))
         return std::nullopt;
-    }
-    const char* env = std::getenv("PATH");
-    const std::string path = env != nullptr ? env : "/usr/local/bin:/usr/bin:/bin";
-    std::size_t start = 0;
-    while (start <= path.size()) {
-        const std::size_t colon = std::min(path.find(':', start), path.size());
-        const std::string dir = path.substr(start, colon - start);
-        const fs::path candidate = fs::path(dir.empty() ? "." : dir) / program;
-        if (executable(candidate))
-            return fs::absolute(candidate);
-        start = colon + 1;
-    }
-    return std::nullopt;
+    return fs::absolute(*found);
 }
 
 struct RunResult {
@@ -739,83 +719,25 @@ struct RunResult {
 // stderr captured; kills it after `timeout`.
 RunResult run_program(const fs::path& program, const std::vector<std::string>& args,
                       const fs::path& cwd, std::chrono::seconds timeout) {
-    // Everything the child needs is prepared before fork: after it, only async-signal-safe
-    // calls (chdir, open, dup2, execv, write, _exit).
-    const std::string program_s = program.string();
-    const std::string cwd_s = cwd.string();
-    std::vector<std::string> argv_s;
-    argv_s.push_back(program_s);
-    argv_s.insert(argv_s.end(), args.begin(), args.end());
-    std::vector<char*> argv;
-    for (std::string& a : argv_s)
-        argv.push_back(a.data());
-    argv.push_back(nullptr);
-
-    int pipe_fds[2];
-    if (::pipe2(pipe_fds, O_CLOEXEC) != 0)
-        return {false, std::string("cannot create a pipe: ") + std::strerror(errno)};
-    const pid_t pid = ::fork();
-    if (pid < 0) {
-        const int err = errno;
-        ::close(pipe_fds[0]);
-        ::close(pipe_fds[1]);
-        return {false, std::string("cannot fork: ") + std::strerror(err)};
+    SpawnOptions o;
+    o.argv.push_back(program.string());
+    o.argv.insert(o.argv.end(), args.begin(), args.end());
+    o.search_path = false;
+    o.work_dir = cwd;
+    o.err = Stdio::pipe();
+    o.signals = SignalReset::None;
+    Captured c;
+    try {
+        c = run_captured(o, {kStderrKeep, timeout});
+    } catch (const Error& e) {
+        return {false, e.what()}; // "cannot start PROGRAM: reason" (also a missing cwd)
     }
-    if (pid == 0) {
-        auto die = [&](const char* what) {
-            [[maybe_unused]] const ssize_t w = ::write(pipe_fds[1], what, std::strlen(what));
-            ::_exit(127);
-        };
-        const int null_fd = ::open("/dev/null", O_RDWR);
-        if (null_fd < 0)
-            die("cannot open /dev/null");
-        if (::chdir(cwd_s.c_str()) != 0)
-            die("cannot change to the plots folder");
-        if (::dup2(null_fd, STDIN_FILENO) < 0 || ::dup2(null_fd, STDOUT_FILENO) < 0 ||
-            ::dup2(pipe_fds[1], STDERR_FILENO) < 0) {
-            die("cannot redirect stdin, stdout and stderr");
-        }
-        ::execv(program_s.c_str(), argv.data());
-        die("cannot execute the program");
-    }
-    ::close(pipe_fds[1]);
-    std::string captured;
-    bool timed_out = false;
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    char buffer[4096];
-    while (true) {
-        const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
-            deadline - std::chrono::steady_clock::now());
-        if (left.count() <= 0) {
-            timed_out = true;
-            ::kill(pid, SIGKILL);
-            break;
-        }
-        pollfd p{pipe_fds[0], POLLIN, 0};
-        const int ready = ::poll(&p, 1, static_cast<int>(std::min<long>(left.count(), 1000)));
-        if (ready < 0 && errno != EINTR)
-            break;
-        if (ready <= 0)
-            continue;
-        const ssize_t got = ::read(pipe_fds[0], buffer, sizeof buffer);
-        if (got < 0 && errno == EINTR)
-            continue;
-        if (got <= 0)
-            break; // EOF: the child closed stderr (exited)
-        if (captured.size() < kStderrKeep)
-            captured.append(buffer, static_cast<std::size_t>(got));
-    }
-    ::close(pipe_fds[0]);
-    int status = 0;
-    while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-    }
-    if (captured.size() > kStderrKeep)
-        captured.resize(kStderrKeep);
-    while (!captured.empty() && (captured.back() == '\n' || captured.back() == ' '))
-        captured.pop_back();
-    const std::string detail = captured.empty() ? "" : ": " + captured;
-    if (timed_out)
+    const int status = c.wait_status;
+    const std::string detail = c.output.empty() ? "" : ": " + c.output;
+    if (c.timed_out)
         return {false, "killed after " + std::to_string(timeout.count()) + " s" + detail};
+    if (status < 0)
+        return {false, "failed" + detail};
     if (WIFEXITED(status) && WEXITSTATUS(status) == 0)
         return {true, ""};
     if (WIFEXITED(status))

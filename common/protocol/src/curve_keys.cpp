@@ -1,17 +1,14 @@
 // CURVE key files (curve_keys.hpp).
 #include "dlsm/protocol/curve_keys.hpp"
 
-#include <fcntl.h>
 #include <sys/stat.h>
-#include <unistd.h>
 
-#include <cerrno>
-#include <cstring>
 #include <fstream>
 #include <sstream>
 
 #include <zmq.h>
 
+#include "dlsm/base/atomic_file.hpp"
 #include "dlsm/base/error.hpp"
 
 namespace dlsm {
@@ -20,32 +17,13 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// A file only its owner can read (0600), written whole or not at all; with `exclusive` an
+// existing file is never replaced (a key pair, once made, stays).
 void write_private(const fs::path& path, const std::string& text, bool exclusive) {
     std::error_code ec;
     if (!path.parent_path().empty())
         fs::create_directories(path.parent_path(), ec);
-    const fs::path tmp = path.string() + ".tmp";
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, 0600);
-    if (fd < 0)
-        throw Error(ErrorCode::Io, tmp.string() + ": " + std::strerror(errno));
-    const bool ok =
-        ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
-    ::close(fd);
-    if (!ok)
-        throw Error(ErrorCode::Io, tmp.string() + ": write failed");
-    if (exclusive) {
-        // link() fails if the target exists: an existing key is never replaced.
-        if (::link(tmp.c_str(), path.c_str()) != 0) {
-            const int e = errno;
-            ::unlink(tmp.c_str());
-            throw Error(ErrorCode::Io,
-                        path.string() + ": " +
-                            (e == EEXIST ? "already exists (not replaced)" : std::strerror(e)));
-        }
-        ::unlink(tmp.c_str());
-    } else if (::rename(tmp.c_str(), path.c_str()) != 0) {
-        throw Error(ErrorCode::Io, path.string() + ": " + std::strerror(errno));
-    }
+    write_file_atomic(path, text, {.mode = 0600, .replace = !exclusive});
 }
 
 std::optional<std::string> read_text(const fs::path& path) {

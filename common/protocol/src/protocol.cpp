@@ -78,23 +78,10 @@ bool is_type_token(std::string_view s) {
                        [](char c) { return (c >= 'a' && c <= 'z') || c == '_'; });
 }
 
-// Printable rendering of untrusted bytes for an error message (at most 40 bytes shown).
+// Printable rendering of untrusted bytes (a frame, a tag) for an error message: 40 bytes at
+// most, everything but printable ASCII as \xNN.
 std::string show_bytes(std::string_view s) {
-    std::string out = "\"";
-    for (std::size_t i = 0; i < s.size() && i < 40; ++i) {
-        const auto c = static_cast<unsigned char>(s[i]);
-        if (c >= 0x20 && c < 0x7f && c != '"' && c != '\\') {
-            out += static_cast<char>(c);
-        } else {
-            static const char* hex = "0123456789abcdef";
-            out += "\\x";
-            out += hex[c >> 4];
-            out += hex[c & 15];
-        }
-    }
-    if (s.size() > 40)
-        out += "…";
-    return out + "\"";
+    return text::quoted(s, 40, text::Escape::NonPrintable);
 }
 
 const char* kind_of(const json& v) {

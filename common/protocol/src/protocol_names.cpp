@@ -3,6 +3,7 @@
 
 #include <cstdint>
 
+#include "dlsm/base/untrusted_text.hpp"
 #include "dlsm/protocol/protocol.hpp"
 
 namespace dlsm::protocol {
@@ -46,26 +47,10 @@ bool is_control(std::int32_t cp) {
     return cp < 0x20 || cp == 0x7f || (cp >= 0x80 && cp <= 0x9f);
 }
 
-// Printable form of an untrusted name for messages: control bytes escaped, capped.
+// Printable form of an untrusted name for messages: 80 bytes at most, control bytes as \xNN
+// (UTF-8 stays readable).
 std::string shown(std::string_view s) {
-    std::string out = "\"";
-    std::size_t n = 0;
-    for (char ch : s) {
-        if (++n > 80) {
-            out += "…";
-            break;
-        }
-        const auto c = static_cast<unsigned char>(ch);
-        if (c < 0x20 || c == 0x7f) {
-            static const char* hex = "0123456789abcdef";
-            out += "\\x";
-            out += hex[c >> 4];
-            out += hex[c & 15];
-        } else {
-            out += ch;
-        }
-    }
-    return out + "\"";
+    return text::quoted(s, 80, text::Escape::Controls);
 }
 
 [[noreturn]] void bad_name(const std::string& what, std::string_view name,

@@ -8,7 +8,6 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
-#include <ctime>
 #include <fstream>
 #include <functional>
 #include <iostream>
@@ -23,6 +22,7 @@
 #include "dlsm/base/error.hpp"
 #include "dlsm/base/hash.hpp"
 #include "dlsm/base/solver_exit.hpp"
+#include "dlsm/base/time.hpp"
 #include "dlsm/model/model_data.hpp"
 #include "dlsm/model/partition.hpp"
 #include "dlsm/physics/local_model.hpp"
@@ -81,15 +81,6 @@ Outcome collective(Comm& comm, bool rank0_only, const std::function<void()>& fn)
         std::cerr << "dlsm-solve: error: " << mine.message << std::endl;
     }
     return {int(code), mine.message};
-}
-
-std::string utc_now() {
-    const std::time_t t = std::time(nullptr);
-    std::tm tm{};
-    gmtime_r(&t, &tm);
-    char buf[32];
-    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-    return buf;
 }
 
 std::string format_number(double x) {
@@ -793,7 +784,7 @@ void Run::finish(RunStatus status, const std::string& message) {
     if (comm_.rank() != 0)
         return;
     manifest_.status = status;
-    manifest_.finished = utc_now();
+    manifest_.finished = utc_now_seconds();
     if (!message.empty())
         manifest_.message = message;
     write_run_manifest(opt_.results_dir, manifest_);
@@ -847,7 +838,7 @@ int Run::execute() {
                         written += f.step < first_step_;
                     manifest_.frames_written = written;
                     if (!keep)
-                        manifest_.started = utc_now();
+                        manifest_.started = utc_now_seconds();
                     write_run_manifest(opt_.results_dir, manifest_);
                     // history.csv: a fresh header, or the rows before the restart step kept.
                     const fs::path hist = opt_.results_dir / "history.csv";

@@ -20,4 +20,14 @@ std::string shortened(std::string_view text, std::size_t max_bytes);
 // token read so far: the token shortened to 40 bytes, the whole to 400.
 std::string json_error_text(std::string_view what);
 
+// Which bytes quoted() writes as \xNN.
+enum class Escape {
+    Controls,     // < 0x20 and 0x7f (UTF-8 text stays readable)
+    NonPrintable, // everything but printable ASCII, and '"' and '\\' (any bytes, e.g. a wire tag)
+};
+
+// `text` in double quotes for a message: at most `max_bytes` bytes shown, "…" appended when
+// cut, the bytes `escape` names as \xNN.
+std::string quoted(std::string_view text, std::size_t max_bytes, Escape escape);
+
 } // namespace dlsm::text
