@@ -1,4 +1,7 @@
 
+# dlsm_base's shared helpers (processes, paths, hex, time, atomic files, quoting) and
+# dlsm_protocol's endpoint.hpp.
+dlsm_add_unit_test(test_base SOURCES test_base.cpp LIBS dlsm_protocol)
 dlsm_add_unit_test(test_lattice SOURCES test_lattice.cpp LIBS dlsm_collector dlsm_protocol)
 dlsm_add_unit_test(test_particles_h5 SOURCES test_particles_h5.cpp LIBS dlsm_collector dlsm_protocol hdf5::hdf5)
 dlsm_add_unit_test(test_result_files SOURCES test_result_files.cpp LIBS dlsm_collector dlsm_protocol hdf5::hdf5)
