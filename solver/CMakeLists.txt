@@ -49,7 +49,7 @@ target_link_libraries(dlsm_parallel PUBLIC dlsm_physics MPI::MPI_CXX)
 # The run driver (no MPI: it talks through physics::Comm).
 add_library(dlsm_solver STATIC driver/src/solve.cpp)
 target_include_directories(dlsm_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/driver/include)
-target_link_libraries(dlsm_solver PUBLIC dlsm_physics PRIVATE spdlog::spdlog fmt::fmt)
+target_link_libraries(dlsm_solver PUBLIC dlsm_physics dlsm_results PRIVATE spdlog::spdlog fmt::fmt)
 
 add_executable(dlsm-solve app/solve_main.cpp)
 target_link_libraries(dlsm-solve PRIVATE dlsm_solver dlsm_parallel CLI11::CLI11 spdlog::spdlog)
