@@ -23,6 +23,7 @@
 #include "transfer.hpp"
 
 using namespace dlsm::server;
+using dlsm::UniqueFd; // dlsm_base (fd.hpp)
 using dlsm::itest::wait_until;
 namespace fs = std::filesystem;
 using nlohmann::json;
