@@ -85,8 +85,9 @@ int main(int argc, char** argv) {
         const double len = std::sqrt(double(kDirs[b][0] * kDirs[b][0] + kDirs[b][1] * kDirs[b][1] +
                                             kDirs[b][2] * kDirs[b][2]));
         for (int c = 0; c < 3; ++c) {
-            d[std::size_t(3 * b + c)] = a * kDirs[b][c];
-            nrm[std::size_t(3 * b + c)] = kDirs[b][c] / len;
+            const std::size_t at = 3 * std::size_t(b) + std::size_t(c);
+            d[at] = a * kDirs[b][c];
+            nrm[at] = kDirs[b][c] / len;
         }
         off[std::size_t(b)] =
             kDirs[b][0] + std::int64_t(cells) * (kDirs[b][1] + std::int64_t(cells) * kDirs[b][2]);

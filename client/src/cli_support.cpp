@@ -51,7 +51,7 @@ std::string read_number(const std::string& input, double& value) {
 CLI::Validator number_check(std::function<bool(double)> ok, const std::string& rule,
                             const std::string& unit) {
     return CLI::Validator(
-        [ok, rule, unit](std::string& input) -> std::string {
+        [ok = std::move(ok), rule, unit](std::string& input) -> std::string {
             double value = 0;
             std::string error = read_number(input, value);
             if (!error.empty())

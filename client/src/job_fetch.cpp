@@ -496,7 +496,7 @@ int Fetcher::round(const Manifest& m) {
     const std::int64_t total = window.bytes_total();
     // Declared after `active`: joined before the hashes it uses go.
     Hasher hasher(hash_lanes(), std::size_t(a_.chunk) * kHashQueueChunks);
-    const auto complete_hashed = [&](std::vector<std::pair<std::size_t, std::string>> done) {
+    const auto complete_hashed = [&](const std::vector<std::pair<std::size_t, std::string>>& done) {
         for (const auto& [f, sha] : done)
             complete(active[f], sha, m.state);
     };

@@ -401,7 +401,7 @@ json SshSession::daemon_info(const SshOptions& o, const SshTarget& t) {
         if (!line.empty())
             last = line;
     }
-    const json info = json::parse(last, nullptr, false);
+    json info = json::parse(last, nullptr, false);
     if (r.status != 0 || !info.is_object()) {
         throw Error(ErrorCode::Io, where_ + ": `" + o.remote_dlsmd + " info` failed (exit status " +
                                        std::to_string(r.status) +

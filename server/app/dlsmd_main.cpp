@@ -490,7 +490,7 @@ int serve(ServerConfig& cfg, bool foreground, int report_fd) {
 
 } // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char** argv) try {
     CLI::App app{
         "dlsmd: the dlsm job daemon (accepts jobs over ZeroMQ, runs dlsm-solve under mpirun, "
         "streams results back)"};
@@ -522,4 +522,10 @@ int main(int argc, char** argv) {
     }
     start_logging(options.log_level);
     return serve(cfg, options.foreground, report_fd);
+} catch (const std::exception& e) { // an error outside every handler: a message, not abort()
+    std::cerr << "dlsmd: error: " << e.what() << std::endl;
+    return 1;
+} catch (...) {
+    std::cerr << "dlsmd: error: unknown exception" << std::endl;
+    return 1;
 }

@@ -37,7 +37,9 @@
 namespace dlsm::server {
 
 // Everything the daemon holds in memory about one job; `job` mirrors job.json.
-struct JobEntry {
+// (clang-tidy 14 reports an exception escaping the implicit special members without naming a
+// path; no member has a user-declared destructor or move.)
+struct JobEntry { // NOLINT(bugprone-exception-escape)
     Job job;
     std::unique_ptr<Journal> journal;
     ResultTable results;

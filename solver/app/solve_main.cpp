@@ -22,7 +22,7 @@ extern "C" void on_signal(int) {
 }
 } // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char** argv) try {
     dlsm::parallel::MpiSession mpi(argc, argv);
     dlsm::parallel::MpiComm comm;
     // Logs go to stderr; stdout carries only the progress lines (JSON, one per line).
@@ -106,4 +106,10 @@ int main(int argc, char** argv) {
         std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
         return dlsm::kSolveFailed;
     }
+} catch (const std::exception& e) { // an error outside every handler: a message, not abort()
+    std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
+    return dlsm::kSolveFailed;
+} catch (...) {
+    std::cerr << "dlsm-solve: error: unknown exception" << std::endl;
+    return dlsm::kSolveFailed;
 }

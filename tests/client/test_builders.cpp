@@ -71,7 +71,7 @@ double extent(const BuiltModel& m, const std::vector<std::size_t>& rows, int axi
 
 // A fresh empty folder under the temp directory.
 fs::path temp_dir(const std::string& name) {
-    const fs::path dir = fs::temp_directory_path() / ("dlsm_test_builders_" + name);
+    fs::path dir = fs::temp_directory_path() / ("dlsm_test_builders_" + name);
     fs::remove_all(dir);
     fs::create_directories(dir);
     return dir;

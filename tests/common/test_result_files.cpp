@@ -66,6 +66,7 @@ FrameData full_frame(std::size_t n) {
 
 void check_same(const FrameData& a, const FrameData& b) {
     CHECK(a.step == b.step);
+    // bit for bit: NOLINTNEXTLINE(bugprone-suspicious-memory-comparison)
     CHECK(std::memcmp(&a.time, &b.time, sizeof(double)) == 0);
     CHECK(a.frame == b.frame);
     CHECK(a.rank == b.rank);
@@ -114,7 +115,7 @@ struct RawFile {
 };
 
 fs::path written_frame(const TempDir& dir, std::size_t n = 4) {
-    const fs::path path = dir.path / dlsm::frame_file_name(12, 3);
+    fs::path path = dir.path / dlsm::frame_file_name(12, 3);
     dlsm::write_frame_h5(path, full_frame(n));
     return path;
 }

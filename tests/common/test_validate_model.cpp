@@ -41,9 +41,7 @@ std::string invalid(const ModelConfig& config, const ModelData& data) {
 // per particle, each once with a < b, sorted. Materials alternate 0/1 along x.
 ModelData block(int n) {
     ModelData d;
-    auto id_of = [n](int i, int j, int k) {
-        return static_cast<std::int64_t>((k * n + j) * n + i);
-    };
+    auto id_of = [n](int i, int j, int k) { return (std::int64_t(k) * n + j) * n + i; };
     for (int k = 0; k < n; ++k) {
         for (int j = 0; j < n; ++j) {
             for (int i = 0; i < n; ++i) {

@@ -89,6 +89,7 @@ public:
         for (const auto& kv : env)
             envmap[kv.substr(0, kv.find('='))] = kv;
         std::vector<std::string> envs;
+        envs.reserve(envmap.size());
         for (auto& [k, v] : envmap)
             envs.push_back(v);
         std::vector<char*> a, e;

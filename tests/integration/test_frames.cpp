@@ -370,6 +370,7 @@ TEST_CASE("random and truncated frames: the daemon stays up and a normal client 
     INFO("seed " << kSeed);
     Garbage garbage(kSeed);
     std::vector<std::unique_ptr<CurvePeer>> peers;
+    peers.reserve(3);
     for (int i = 0; i < 3; ++i)
         peers.push_back(std::make_unique<CurvePeer>(d.endpoint(), server_key, fuzzer));
     REQUIRE(peers[0]->call(Type::Ping, json::object(), seconds(10)));

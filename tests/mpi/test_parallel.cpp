@@ -73,9 +73,12 @@ std::map<std::int64_t, State> owned_state(const Simulation& sim) {
     return out;
 }
 
+// Bits, not values (-0.0 differs from +0.0).
 bool same_bits(const State& a, const State& b) {
+    // NOLINTBEGIN(bugprone-suspicious-memory-comparison)
     return std::memcmp(&a.u, &b.u, sizeof a.u) == 0 && std::memcmp(&a.v, &b.v, sizeof a.v) == 0 &&
            std::memcmp(&a.strain, &b.strain, sizeof a.strain) == 0 && a.bonds == b.bonds;
+    // NOLINTEND(bugprone-suspicious-memory-comparison)
 }
 
 struct RunResult {

@@ -39,7 +39,7 @@ struct Remote {
                 std::vector<std::string> env = {"SSH_AUTH_SOCK="},
                 const ClientConfig* who = nullptr) const {
         args.insert(args.end(), more_args.begin(), more_args.end());
-        return run_client(args, tmp.path, (who ? *who : client).env(env), kLong);
+        return run_client(args, tmp.path, (who ? *who : client).env(std::move(env)), kLong);
     }
     // `dlsm COMMAND… SERVER_ARGS…` started in the background (stderr to scratch/ERR_NAME).
     Proc start(std::vector<std::string> command, const std::vector<std::string>& server_args,
@@ -68,7 +68,7 @@ std::string public_key_of_daemon(const fs::path& state) {
 std::string job_of(const Result& r) {
     INFO(r.err);
     REQUIRE(r.status == 0);
-    const std::string id = r.out.substr(0, r.out.find('\n'));
+    std::string id = r.out.substr(0, r.out.find('\n'));
     REQUIRE(dlsm::protocol::is_job_id(id));
     return id;
 }
@@ -237,7 +237,7 @@ TEST_CASE(
         return r.dlsm({"server", "status"}, a);
     };
     auto pass_file = [&](const std::string& name, const std::string& text, fs::perms mode) {
-        const fs::path f = r.tmp.path / name;
+        fs::path f = r.tmp.path / name;
         std::ofstream(f) << text;
         fs::permissions(f, mode);
         return f;
@@ -517,9 +517,12 @@ TEST_CASE("`dlsm server start` over SSH (a saved profile) brings up a daemon tha
     struct Cleanup { // the daemon outlives its SSH session: stop it whatever happens
         fs::path lock;
         ~Cleanup() {
-            const auto j = json::parse(slurp(lock), nullptr, false);
-            if (j.is_object() && j.value("pid", 0) > 0)
-                ::kill(j.value("pid", 0), SIGKILL);
+            try {
+                const auto j = json::parse(slurp(lock), nullptr, false);
+                if (j.is_object() && j.value("pid", 0) > 0)
+                    ::kill(j.value("pid", 0), SIGKILL);
+            } catch (...) { // no lock file: no daemon to stop
+            }
         }
     } cleanup{state / "dlsmd.lock"};
 

@@ -224,7 +224,7 @@ TEST_CASE("jobs per user are limited in total and waiting: quota_exceeded naming
     CHECK(r.header["code"] == "quota_exceeded");
     std::string msg = r.header["message"];
     CHECK(msg.find("--max-user-queued") != std::string::npos);
-    CHECK(msg.find("2") != std::string::npos);
+    CHECK(msg.find('2') != std::string::npos);
     // One cancelled: it no longer waits, a third job fits.
     REQUIRE(c.call(Type::Cancel, keyed("c1", jobs[0])).type == Type::Done);
     r = c.call(Type::Submit, submit_header("k3"));
@@ -237,7 +237,7 @@ TEST_CASE("jobs per user are limited in total and waiting: quota_exceeded naming
     CHECK(r.header["code"] == "quota_exceeded");
     msg = r.header["message"];
     CHECK(msg.find("--max-user-jobs") != std::string::npos);
-    CHECK(msg.find("3") != std::string::npos);
+    CHECK(msg.find('3') != std::string::npos);
     // A restart of the cancelled job would make three wait.
     r = c.call(Type::Restart, keyed("r1", jobs[0]));
     REQUIRE(r.type == Type::Error);

@@ -161,8 +161,7 @@ TEST_CASE("upload names: relative UTF-8 paths without tricks", "[protocol][names
         "a//b",
         "a/",
         "a\\b",
-        "a\x01"
-        "b",
+        "a\001b",
         std::string("a\0b", 3),
         "bad\x7f",
         "\xc3\x28",

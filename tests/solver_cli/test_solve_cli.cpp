@@ -49,7 +49,7 @@ int solve(int np, const fs::path& model, const fs::path& results, const fs::path
 // A small brittle tension bar from the box builder, with JSON edits applied.
 fs::path make_bar(const fs::path& dir, const std::string& name, const nlohmann::json& output,
                   std::int64_t steps, std::vector<std::string> extra = {}) {
-    const fs::path model = dir / name;
+    fs::path model = dir / name;
     std::vector<std::string> argv{kCli,
                                   "model",
                                   "box",
@@ -244,11 +244,13 @@ TEST_CASE("per-rank outputs hold every particle once; the 4-rank merge equals th
             const auto g = dlsm::read_geometry_h5(tmp.path / "par" / dlsm::geometry_file_name(r));
             for (std::size_t k = 0; k < g.size(); ++k) {
                 const std::size_t at = row_of.at(g.id[k]);
+                // bit for bit: NOLINTBEGIN(bugprone-suspicious-memory-comparison)
                 differing +=
                     std::memcmp(&g.position[k], &m.data.particles.position[at],
                                 sizeof(dlsm::Vec3)) != 0 ||
                     g.material[k] != m.data.particles.material[at] ||
                     std::memcmp(&g.volume[k], &m.data.particles.volume[at], sizeof(double)) != 0;
+                // NOLINTEND(bugprone-suspicious-memory-comparison)
                 ++checked;
             }
         }

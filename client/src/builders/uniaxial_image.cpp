@@ -13,6 +13,11 @@ namespace dlsm::builders {
 
 namespace {
 
+// The slot of the material pair (a, b), a <= b, in an nm × nm table.
+std::size_t pair_slot(int a, int b, int nm) {
+    return std::size_t(a) * std::size_t(nm) + std::size_t(b);
+}
+
 int parse_grey(const std::string& text, const std::string& what) {
     const double v = parse_double(text, what);
     if (v != std::floor(v) || v < 0 || v > 255)
@@ -250,12 +255,12 @@ BuiltModel build_uniaxial_image(const UniaxialImageOptions& o, const GreyImage& 
     for (std::size_t k = 0; k < b.size(); ++k) {
         const int ma = material_of(b.pairs[k][0]), mb = material_of(b.pairs[k][1]);
         if (ma != mb)
-            pair_material[static_cast<std::size_t>(std::min(ma, mb) * nm + std::max(ma, mb))] = 0;
+            pair_material[pair_slot(std::min(ma, mb), std::max(ma, mb), nm)] = 0;
     }
     std::int64_t interface_bonds = 0;
     for (int a = 0; a < nm; ++a) {
         for (int bb = a + 1; bb < nm; ++bb) {
-            int& slot = pair_material[static_cast<std::size_t>(a * nm + bb)];
+            int& slot = pair_material[pair_slot(a, bb, nm)];
             if (slot < 0)
                 continue;
             const MaterialConfig& ma = c.materials[static_cast<std::size_t>(a)];
@@ -278,8 +283,7 @@ BuiltModel build_uniaxial_image(const UniaxialImageOptions& o, const GreyImage& 
         if (ma == mb) {
             b.material[k] = ma;
         } else {
-            b.material[k] =
-                pair_material[static_cast<std::size_t>(std::min(ma, mb) * nm + std::max(ma, mb))];
+            b.material[k] = pair_material[pair_slot(std::min(ma, mb), std::max(ma, mb), nm)];
             ++interface_bonds;
         }
     }

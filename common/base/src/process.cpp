@@ -78,6 +78,7 @@ Child spawn(const SpawnOptions& o) {
 
     std::vector<std::string> args = o.argv;
     std::vector<char*> argv;
+    argv.reserve(args.size() + 1);
     for (auto& s : args)
         argv.push_back(s.data());
     argv.push_back(nullptr);
@@ -113,8 +114,9 @@ Child spawn(const SpawnOptions& o) {
             if (::pipe2(fds, O_CLOEXEC) != 0)
                 io_error("pipe", errno);
             UniqueFd read_end(fds[0]), write_end(fds[1]);
-            UniqueFd mine = input ? std::move(write_end) : std::move(read_end);
-            UniqueFd theirs = high_copy(input ? read_end.get() : write_end.get());
+            UniqueFd& their_end = input ? read_end : write_end;
+            UniqueFd theirs = high_copy(their_end.get());
+            UniqueFd mine = std::move(input ? write_end : read_end);
             posix_spawn_file_actions_adddup2(&sa.fa, theirs.get(), target);
             child_ends.push_back(std::move(theirs));
             (target == 0 ? child.in : target == 1 ? child.out : child.err) = std::move(mine);

@@ -277,7 +277,7 @@ std::string ObjectReader::string(std::string_view key) const {
 
 std::string ObjectReader::string_or(std::string_view key, std::string fallback) const {
     const json* v = optional(key);
-    return v ? read_string(*v, path_of(key)) : fallback;
+    return v ? read_string(*v, path_of(key)) : std::move(fallback);
 }
 
 bool ObjectReader::boolean_or(std::string_view key, bool fallback) const {

@@ -86,7 +86,7 @@ private:
 // A string of 1 to `max_chars` ASCII letters, digits and characters of `punctuation`.
 std::string read_identifier(const ObjectReader& r, std::string_view key, std::size_t max_chars,
                             std::string_view punctuation) {
-    const std::string s = r.string(key);
+    std::string s = r.string(key);
     const auto allowed = [&](char c) {
         return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') ||
                punctuation.find(c) != punctuation.npos;

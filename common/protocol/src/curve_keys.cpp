@@ -104,7 +104,7 @@ std::optional<CurveKeyPair> load_key_pair(const fs::path& path) {
 CurveKeyPair load_or_make_key_pair(const fs::path& path) {
     if (auto p = load_key_pair(path))
         return *p;
-    const CurveKeyPair p = make_curve_key_pair();
+    CurveKeyPair p = make_curve_key_pair();
     try {
         save_key_pair(path, p);
     } catch (const Error&) {

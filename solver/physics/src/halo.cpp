@@ -187,8 +187,8 @@ void Halo::forward_shear_state(Particles& p, Comm& comm) const {
         for (std::int32_t k = 0; k < s.recv_count; ++k) {
             double e[9];
             std::memcpy(e, in.data() + std::size_t(k) * kEntry, kEntry);
-            w.set(std::size_t(s.recv_first + k), Sym6{e[0], e[1], e[2], e[3], e[4], e[5]},
-                  Vec3{e[6], e[7], e[8]});
+            w.set(std::size_t(s.recv_first) + std::size_t(k),
+                  Sym6{e[0], e[1], e[2], e[3], e[4], e[5]}, Vec3{e[6], e[7], e[8]});
         }
     }
 }

@@ -588,8 +588,9 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
         const Vec3 d{double(kDir[k][0]) * a, double(kDir[k][1]) * a, double(kDir[k][2]) * a};
         sc_geom_[std::size_t(k)] = {d, (1.0 / norm(d)) * d};
         for (int c = 0; c < 3; ++c) {
-            sc_d_[std::size_t(3 * k + c)] = sc_geom_[std::size_t(k)].d[std::size_t(c)];
-            sc_n_[std::size_t(3 * k + c)] = sc_geom_[std::size_t(k)].n[std::size_t(c)];
+            const std::size_t at = 3 * std::size_t(k) + std::size_t(c);
+            sc_d_[at] = sc_geom_[std::size_t(k)].d[std::size_t(c)];
+            sc_n_[at] = sc_geom_[std::size_t(k)].n[std::size_t(c)];
         }
     }
     // Snap the distinct bond vectors that are lattice vectors up to rounding to the canonical
@@ -631,7 +632,7 @@ void Simulation::sc_setup(const PackedColumn<std::uint32_t>& dir_index,
         int last = -1;
         std::uint32_t mask = 0;
         for (std::uint32_t k = o; k < end && ok; ++k) {
-            const int dir = dir_of[dir_index[k]];
+            const int dir = dir_of[dir_index[k]]; // NOLINT(bugprone-signed-char-misuse): -1 = none
             ok = dir > last && copy_type[k] == copy_type[o];
             last = dir;
             if (ok)
