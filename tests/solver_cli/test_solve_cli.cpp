@@ -125,6 +125,40 @@ TEST_CASE("restart from a checkpoint continues bit-identically", "[cli][restart]
     }
 }
 
+namespace {
+// Every file under `dir` with its bytes (a snapshot to compare a folder before and after).
+std::map<std::string, std::string> folder_contents(const fs::path& dir) {
+    std::map<std::string, std::string> out;
+    for (const auto& e : fs::recursive_directory_iterator(dir)) {
+        if (e.is_regular_file())
+            out[fs::relative(e.path(), dir).string()] = slurp(e.path());
+    }
+    return out;
+}
+} // namespace
+
+TEST_CASE("a restart on another rank count is refused before anything is written",
+          "[cli][restart]") {
+    TempDir tmp("restart-layout");
+    const fs::path model =
+        make_bar(tmp.path, "bar", {{"checkpoint_interval", 300}, {"frame_interval", 200}}, 600);
+    const fs::path res = tmp.path / "res";
+    REQUIRE(solve(2, model, res, tmp.path / "a") == dlsm::kSolveCompleted);
+    const auto before = folder_contents(res);
+    REQUIRE(before.count("frames/geometry.rank_0001.h5") == 1);
+    for (int np : {1, 3}) {
+        INFO(np << " ranks");
+        const fs::path log = tmp.path / ("refused" + std::to_string(np));
+        CHECK(solve(np, model, res, log, {"--restart"}) == dlsm::kSolveBadInput);
+        CHECK(slurp(fs::path(log.string() + ".err")).find("restart with the same ranks") !=
+              std::string::npos);
+        // Nothing of the stored run changed: no geometry file rewritten or added.
+        CHECK(folder_contents(res) == before);
+    }
+    // And the stored run still continues on its own layout.
+    CHECK(solve(2, model, res, tmp.path / "b", {"--restart"}) == dlsm::kSolveCompleted);
+}
+
 TEST_CASE("a stop signal leaves a usable checkpoint; a truncated checkpoint is refused",
           "[cli][signal]") {
     TempDir tmp("signal");

@@ -271,6 +271,7 @@ private:
     void progress(std::int64_t step);
     void checkpoint(std::int64_t step);
     void restore();
+    void check_checkpoint_fits(const CheckpointIndex& idx) const;
     std::vector<RunFrame> plan_frames() const;
     bool records_history(std::int64_t n) const; // step n's history row is written
     void start_manifest(const std::vector<RunFrame>& frames);
@@ -440,6 +441,11 @@ void Run::prepare_results() {
             throw Error(ErrorCode::InvalidConfig,
                         dir.string() + " holds no run to restart (no run.json)");
         }
+        // A restart this run cannot make is refused here, before the set-up writes anything
+        // into the folder (the geometry files of step 4 would otherwise be replaced by this
+        // layout's, and the stored run would no longer merge).
+        if (opt_.restart)
+            check_checkpoint_fits(read_checkpoint_index(dir));
         if (opt_.force && !opt_.restart) {
             for (const char* name :
                  {"frames", "checkpoint", "history.csv", "progress.jsonl", "run.json"}) {
@@ -650,28 +656,33 @@ void Run::checkpoint(std::int64_t step) {
     last_checkpoint_ = step;
 }
 
+// The checkpoint `idx` belongs to this model and this run's layout (ranks and process grid).
+void Run::check_checkpoint_fits(const CheckpointIndex& idx) const {
+    if (idx.model_fingerprint != fingerprint_) {
+        throw Error(ErrorCode::InvalidModel,
+                    "the checkpoint was made from another version of the model");
+    }
+    if (idx.nranks != comm_.size() || idx.decomposition != dims_) {
+        throw Error(ErrorCode::InvalidConfig, "the checkpoint was written by " +
+                                                  std::to_string(idx.nranks) + " ranks as " +
+                                                  std::to_string(idx.decomposition[0]) + "x" +
+                                                  std::to_string(idx.decomposition[1]) + "x" +
+                                                  std::to_string(idx.decomposition[2]) +
+                                                  "; restart with the same ranks and --decomp");
+    }
+}
+
 void Run::restore() {
     CheckpointIndex idx;
-    if (auto o = collective(
-            comm_, true,
-            [&] {
-                idx = read_checkpoint_index(opt_.results_dir);
-                if (idx.model_fingerprint != fingerprint_) {
-                    throw Error(ErrorCode::InvalidModel,
-                                "the checkpoint was made from another version of the model");
-                }
-                if (idx.nranks != comm_.size() || idx.decomposition != dims_) {
-                    throw Error(ErrorCode::InvalidConfig,
-                                "the checkpoint was written by " + std::to_string(idx.nranks) +
-                                    " ranks as " + std::to_string(idx.decomposition[0]) + "x" +
-                                    std::to_string(idx.decomposition[1]) + "x" +
-                                    std::to_string(idx.decomposition[2]) +
-                                    "; restart with the same ranks and --decomp");
-                }
-                if (idx.dt != sim_->dt()) {
-                    throw Error(ErrorCode::InvalidModel, "the checkpoint's time step differs");
-                }
-            });
+    if (auto o = collective(comm_, true,
+                            [&] {
+                                idx = read_checkpoint_index(opt_.results_dir);
+                                check_checkpoint_fits(idx);
+                                if (idx.dt != sim_->dt()) {
+                                    throw Error(ErrorCode::InvalidModel,
+                                                "the checkpoint's time step differs");
+                                }
+                            });
         o.code) {
         throw Error(o.code == kSolveBadInput ? ErrorCode::InvalidConfig : ErrorCode::InvalidResult,
                     o.message);
