@@ -390,6 +390,23 @@ TEST_CASE("an unknown field with a huge name is refused with a short message tha
     CHECK(std::string(small.what()) == "header.extra: unknown field");
 }
 
+TEST_CASE("an accessor asked for a huge key names it shortened", "[protocol][fuzz]") {
+    // Found by fuzz_header (tests/fuzz/regressions/header/long-key-in-field-path): the field path
+    // of a type or range error quoted the whole key.
+    const std::string key(2000, 'k');
+    const json h{{key, "text"}};
+    const ProtocolError e = refusal_of([&] { HeaderReader(h).integer(key.c_str(), 0, 10); });
+    CHECK(e.code() == Code::InvalidField);
+    CHECK(std::string(e.what()).size() < 300);
+    CHECK(e.field().size() < 300);
+    CHECK(e.field().rfind("header.kkkk", 0) == 0);
+    // The reader's own short keys are shown whole.
+    const ProtocolError small = refusal_of([&] {
+        HeaderReader(json{{"req", "x"}}).integer("req", 0, 10);
+    });
+    CHECK(small.field() == "header.req");
+}
+
 TEST_CASE("a header that is not JSON is refused with a short message even when a token is long",
           "[protocol][fuzz]") {
     // An unterminated string token of 65,000 bytes: nlohmann quotes the whole token.

@@ -316,6 +316,10 @@ bool HeaderReader::has(const char* key) const {
     return it != object_.end() && !it->is_null();
 }
 
+std::string HeaderReader::path_of(const char* key) const {
+    return path_ + "." + text::shortened(key, text::kShownKeyBytes);
+}
+
 const json& HeaderReader::get(const char* key) const {
     seen_.emplace_back(key);
     const auto it = object_.find(key);

@@ -178,7 +178,9 @@ public:
     const nlohmann::json& array(const char* key, std::size_t max_items) const;
     const nlohmann::json& object(const char* key) const;
     const nlohmann::json& any(const char* key) const;
-    std::string path_of(const char* key) const { return path_ + "." + key; }
+    // "<path>.<key>", the key shortened to text::kShownKeyBytes (the reader's own keys are
+    // short; an untrusted one must not make an error outgrow its reply).
+    std::string path_of(const char* key) const;
     const std::string& path() const { return path_; }
     // Refuses keys not asked for (unless allow_unknown).
     void finish() const;
