@@ -26,6 +26,7 @@ TEST_PACKAGES=(
   clang libclang-rt-14-dev                   # scripts/fuzz.sh: libFuzzer + ASan/UBSan (preset "fuzz")
   clang-format                               # scripts/check-format.sh (.clang-format; run by test.sh)
   clang-tidy                                 # scripts/check-tidy.sh (.clang-tidy; run by test.sh)
+  slurm-wlm munge                            # a real Slurm (tests/support/slurm_cluster) for the Slurm backend's tests
 )
 
 mode=${1:-build}

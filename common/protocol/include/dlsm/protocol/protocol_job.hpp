@@ -7,6 +7,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -45,14 +46,41 @@ bool holds_cores(JobState state);
 inline constexpr int kMaxRanks = 4096;
 inline constexpr int kMaxThreads = 1024;
 
+// What a job asks of a cluster's scheduler (the Slurm backend's; `dlsm submit --nodes …`).
+// Every field is optional: 0 / "" / empty means not given (Slurm's or the partition's default
+// then). job_spec_from_json checks their form; the daemon checks them against its backend and
+// its administrator's allow-list (a local-mpirun daemon refuses every one of them).
+struct SchedulerSpec {
+    int nodes = 0;        // [1, kMaxRanks], at most ranks
+    std::string time;     // wall time in Slurm's formats: M, M:S, H:M:S, D-H, D-H:M, D-H:M:S
+    std::int64_t time_s = 0;             // `time` in seconds (derived from it, never sent)
+    std::string partition, account, qos; // 1 … 64 of A-Z a-z 0-9 . _ - , not starting with '-'
+    std::string mem_per_cpu;             // 1 … 9 digits and an optional K, M, G or T (Slurm's)
+    int continues = 0;                   // [0, kMaxContinues]: attempts after a wall-time stop
+    // Further sbatch long options, name (without "--": 1 … 32 of a-z 0-9 -, starting with a
+    // letter) → value (0 … 256 printable ASCII characters; "" for a flag).
+    std::map<std::string, std::string> options;
+    bool empty() const {
+        return nodes == 0 && time.empty() && partition.empty() && account.empty() &&
+               qos.empty() && mem_per_cpu.empty() && continues == 0 && options.empty();
+    }
+};
+inline constexpr int kMaxContinues = 100;
+inline constexpr std::int64_t kMaxWallTimeS = 366ll * 24 * 3600;
+// Seconds of a wall time in one of Slurm's formats (see SchedulerSpec::time), in
+// [1, kMaxWallTimeS]; ProtocolError(InvalidField) naming `field` and the value otherwise.
+std::int64_t parse_wall_time(const std::string& text, const std::string& field);
+
 struct JobSpec {
     int ranks = 1;
     int threads = 1;
     std::optional<std::array<int, 3>> decomposition; // product == ranks
+    SchedulerSpec scheduler;
     int cores() const { return ranks * threads; }
 };
 nlohmann::json to_json(const JobSpec& spec);
-// Reads {ranks, threads, decomp?} from `object` (InvalidField naming `path`).
+// Reads {ranks, threads, decomp?, nodes?, time?, partition?, account?, qos?, mem_per_cpu?,
+// continue?, sbatch?} from `object` (InvalidField naming `path`).
 JobSpec job_spec_from_json(const nlohmann::json& object, const std::string& path, bool strict);
 
 // The header of a `submit` request (without `req`).
