@@ -10,6 +10,9 @@ find_package(cppzmq REQUIRED) # Debian: cppzmq-dev (+ libzmq3-dev)
 add_library(dlsm_shepherd_core STATIC src/posix_util.cpp src/shepherd.cpp)
 target_include_directories(dlsm_shepherd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(dlsm_shepherd_core PUBLIC dlsm_base nlohmann_json::nlohmann_json)
+# launcher.hpp names protocol::JobSpec (header-only types): the headers, not the library.
+target_include_directories(dlsm_shepherd_core PUBLIC
+  $<TARGET_PROPERTY:dlsm_protocol,INTERFACE_INCLUDE_DIRECTORIES>)
 add_executable(dlsm-shepherd app/shepherd_main.cpp)
 target_link_libraries(dlsm-shepherd PRIVATE dlsm_shepherd_core)
 target_link_options(dlsm-shepherd PRIVATE LINKER:--as-needed)
@@ -20,6 +23,7 @@ add_library(dlsm_server STATIC
   src/transfer.cpp
   src/validator.cpp
   src/local_backend.cpp
+  src/slurm_backend.cpp
   src/server.cpp
   src/server_requests.cpp
   src/server_jobs.cpp

@@ -44,6 +44,7 @@
 #include "dlsm/protocol/curve_keys.hpp"
 #include "dlsm/protocol/endpoint.hpp"
 #include "launcher.hpp"
+#include "slurm_backend.hpp"
 #include "posix_util.hpp"
 #include "server.hpp"
 
@@ -243,6 +244,15 @@ int info_main(const fs::path& dir) {
             if (line.rfind("curve ", 0) == 0)
                 out["public_key"] = line.substr(6);
         }
+        // Written by the daemon at start: {backend, scheduler?: {cluster, partitions}}.
+        const auto b = nlohmann::json::parse(read_file_if_exists(dir / "backend.json").value_or(""),
+                                             nullptr, false);
+        if (b.is_object()) {
+            for (const char* k : {"backend", "scheduler"}) {
+                if (b.contains(k))
+                    out[k] = b[k];
+            }
+        }
     }
     std::cout << out.dump() << std::endl;
     return 0;
@@ -291,6 +301,10 @@ struct DaemonOptions {
     double retention = 7 * 86400, grace = 20, upload_timeout = 3600, validate_timeout = 30;
     long long quota = 0, min_free = 256ll << 20;
     long long unread_conn = 0, unread_user = 0; // default: ServerConfig's
+    std::string backend = "local";
+    double slurm_poll = 15, slurm_warn = 120;
+    std::vector<std::string> sbatch_allow;
+    bool max_jobs_given = false, max_cores_given = false;
 };
 
 // The subcommands and their arguments (info, authorize; the hidden shepherd, validate-model).
@@ -372,6 +386,28 @@ void add_daemon_options(CLI::App& app, ServerConfig& cfg, DaemonOptions& o) {
     app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error")
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
 
+    app.add_option("--backend", o.backend,
+                   "where jobs run: local (mpirun on this machine, the default) or slurm (each "
+                   "attempt a Slurm batch job: sbatch, squeue, scancel on PATH; the state folder "
+                   "on a file system the compute nodes share)")
+        ->check(CLI::IsMember({"local", "local-mpirun", "slurm"}));
+    app.add_option("--slurm-poll", o.slurm_poll,
+                   "slurm: one squeue for all jobs this often (default 15s; 1 s right after a "
+                   "change)")
+        ->transform(duration_validator());
+    app.add_option("--slurm-warn", o.slurm_warn,
+                   "slurm: SIGTERM to the ranks this long before the wall time, so that they "
+                   "checkpoint (sbatch --signal; default 2m)")
+        ->transform(duration_validator());
+    app.add_option("--sbatch-allow", o.sbatch_allow,
+                   "slurm: an sbatch long option users may give (`dlsm submit --sbatch "
+                   "NAME=VALUE`), e.g. constraint, gres, exclusive (repeatable)");
+    app.add_option("--srun-arg", cfg.slurm.srun_args,
+                   "slurm: extra srun argument before the solver (repeatable; the "
+                   "administrator's)");
+    app.set_config("--config", "",
+                   "read these options from a file (TOML or INI: `backend = \"slurm\"`, "
+                   "`sbatch-allow = [\"constraint\"]`); the command line wins");
     app.add_flag("--allow-plaintext", cfg.allow_plaintext,
                  "no CURVE on a tcp:// endpoint (refused unless the address is loopback: every "
                  "local user can connect)");
@@ -441,14 +477,33 @@ void complete_config(const DaemonOptions& o, ServerConfig& cfg) {
         cfg.shepherd = {cfg.self_exe.string(), "shepherd"};
     }
     cfg.user = local_user();
+    cfg.backend = o.backend == "slurm" ? "slurm" : "local-mpirun";
+    if (cfg.backend == "slurm") {
+        // Slurm queues and places the jobs: the daemon hands them all on (its own limits are
+        // for a single machine), unless the administrator set them.
+        if (!o.max_jobs_given)
+            cfg.max_jobs = 100000;
+        if (!o.max_cores_given)
+            cfg.max_cores = 1 << 24;
+        cfg.slurm.poll_s = std::max(o.slurm_poll, 0.1);
+        cfg.slurm.fast_poll_s = std::min(cfg.slurm.poll_s, 1.0);
+        cfg.slurm.warn_s = int(std::clamp(o.slurm_warn, 1.0, 65535.0));
+        cfg.slurm.allowed_options = {o.sbatch_allow.begin(), o.sbatch_allow.end()};
+        cfg.slurm.work_dir = cfg.state_dir / "slurm";
+        check_allowed_options(cfg.slurm.allowed_options);
+    }
     if (cfg.max_cores <= 0)
         cfg.max_cores = this_machines_cores();
     cfg.solver = o.solver.empty() ? find_solver() : fs::absolute(o.solver);
     const auto mp = dlsm::find_in_path(o.mpirun.empty() ? "mpirun" : o.mpirun);
-    if (!mp)
+    if (mp) {
+        cfg.mpirun = fs::absolute(*mp);
+    } else if (cfg.backend == "slurm") {
+        cfg.mpirun = "mpirun"; // not used: srun starts the ranks
+    } else {
         throw dlsm::Error(dlsm::ErrorCode::InvalidConfig,
                           "cannot find mpirun in PATH: give --mpirun PATH");
-    cfg.mpirun = fs::absolute(*mp);
+    }
 }
 
 // Logging to stderr (the log file once detached) and the allocator's settings for chunks.
@@ -507,6 +562,8 @@ int main(int argc, char** argv) try {
     }
     if (const std::optional<int> rc = run_subcommand(sub))
         return *rc;
+    options.max_jobs_given = app.count("--max-jobs") > 0;
+    options.max_cores_given = app.count("--max-cores") > 0;
 
     try {
         complete_config(options, cfg);

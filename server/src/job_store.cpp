@@ -38,6 +38,14 @@ json to_json(const Attempt& a) {
     j["from_step"] = a.from_step ? json(*a.from_step) : json();
     j["exit_code"] = a.exit_code ? json(*a.exit_code) : json();
     j["signal"] = a.signal ? json(*a.signal) : json();
+    if (!a.batch_id.empty()) {
+        j["batch"] = {{"id", a.batch_id},
+                      {"state", a.batch_state},
+                      {"reason", a.batch_reason},
+                      {"nodes", a.batch_nodes}};
+    }
+    if (a.continuation)
+        j["continuation"] = true;
     return j;
 }
 
@@ -69,6 +77,15 @@ Attempt attempt_from_json(const json& j) {
     a.sid = pid_t(r.integer("sid", 0, INT32_MAX));
     a.mpirun_pid = pid_t(r.integer("mpirun_pid", 0, INT32_MAX));
     a.progress_start = r.opt_integer("progress_start", 0, INT64_MAX).value_or(0);
+    if (r.has("batch")) {
+        protocol::HeaderReader b(r.object("batch"), "attempts[].batch", true);
+        a.batch_id = b.string("id", 0, 64);
+        a.batch_state = b.opt_string("state", 0, 64).value_or("");
+        a.batch_reason = b.opt_string("reason", 0, 256).value_or("");
+        a.batch_nodes = b.opt_string("nodes", 0, 4096).value_or("");
+    }
+    if (r.has("continuation"))
+        a.continuation = r.boolean("continuation");
     return a;
 }
 

@@ -45,6 +45,10 @@ struct Attempt {
     std::uint64_t shepherd_start = 0; // /proc start ticks of the shepherd
     pid_t sid = 0;                    // session id of every process of the attempt
     pid_t mpirun_pid = 0;
+    // The scheduler's job (batch backends): its id, last state and reason seen, its nodes.
+    std::string batch_id, batch_state, batch_reason, batch_nodes;
+    // Started by the daemon after attempt n-1 stopped at its wall time (`--continue`).
+    bool continuation = false;
 };
 
 struct Job {

@@ -1,7 +1,8 @@
 #pragma once
 // How an attempt of a job is started, observed and stopped. The server talks to a Backend only;
-// LocalMpirunBackend (local_backend.cpp) runs mpirun on this machine under a shepherd, a Slurm
-// backend will implement the same interface with sbatch/squeue/sacct.
+// LocalMpirunBackend (local_backend.cpp) runs mpirun on this machine under a shepherd;
+// SlurmBackend (slurm_backend.cpp) hands the attempt to Slurm with sbatch and watches it with
+// one squeue per poll interval for all attempts together.
 //
 // Every fact about an attempt lives in its attempt folder (JobStore::attempt_dir), so that a
 // restarted daemon observes an attempt exactly as the one that started it did. The local
@@ -24,12 +25,18 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
+#include "dlsm/protocol/protocol_job.hpp"
+
 namespace dlsm::server {
 
 struct LaunchSpec {
     std::string job_id;
     int attempt = 1;
-    std::vector<std::string> argv;     // the solver command (protocol::solver_argv)
+    protocol::JobSpec spec;            // ranks, threads, the scheduler's part
+    std::vector<std::string> argv;     // the solver command under mpirun (protocol::solver_argv)
+    std::vector<std::string> solver;   // the same without mpirun and its options: SOLVER ARGS…
     std::vector<std::string> env;      // "NAME=value" added to the daemon's environment
     std::filesystem::path attempt_dir; // created by the caller
     std::filesystem::path work_dir;    // the current folder of mpirun
@@ -65,6 +72,17 @@ struct Observation {
     ShepherdInfo info;
     ExitInfo exit;
     std::string message;
+    std::string handle; // what runs the attempt, for people: "shepherd pid 12", "Slurm job 34"
+    // The scheduler's view (batch backends; all "" when unknown or local).
+    struct Batch {
+        std::string id;     // the scheduler's job id
+        std::string state;  // its state word, e.g. PENDING, RUNNING, TIMEOUT
+        std::string reason; // why it waits or ended, e.g. Resources, Priority ("" for None)
+        std::string nodes;  // the nodes it runs on, e.g. n[1-2]
+        bool operator==(const Batch&) const = default;
+    } batch;
+    // The attempt was stopped at its wall time (or preempted): a continuation may follow.
+    bool stopped_at_limit = false;
 };
 
 class Backend {
@@ -83,13 +101,31 @@ public:
     // Hard stop: SIGKILL to every process of the attempt's session except the shepherd (which
     // then records the exit). Returns the number of processes signalled.
     virtual int kill_all(const std::filesystem::path& attempt_dir) = 0;
-    // Pids of the attempt's live processes (shepherd excluded).
+    // Pids of the attempt's live processes on this machine (shepherd excluded).
     virtual std::vector<pid_t> processes(const std::filesystem::path& attempt_dir) = 0;
+
+    // Refuses (protocol::ProtocolError InvalidField, naming the field and value) a job this
+    // backend cannot run as asked (e.g. scheduler options on the local backend).
+    virtual void check_spec(const protocol::JobSpec& spec) const = 0;
+    // Called on every turn of the daemon's loop: the backend's own asynchronous work (a batched
+    // poll of the scheduler, commands finishing). True when observations may have changed.
+    virtual bool tick(std::int64_t /*now_ms*/) { return false; }
+    // A child of the daemon was reaped (waitpid(-1) in the loop): true when it was the backend's.
+    virtual bool reaped(pid_t /*pid*/, int /*wait_status*/) { return false; }
+    // The latest time (unix ms) the loop should next call tick(); 0: no wish.
+    virtual std::int64_t next_tick_ms() const { return 0; }
+    // {"backend": name(), …}: what `dlsm server status` and `dlsmd info` show (for Slurm the
+    // cluster and its partitions).
+    virtual nlohmann::json describe() const { return {{"backend", name()}}; }
 };
 
 // `shepherd` is the shepherd's command before its options: {".../dlsm-shepherd"}, or
 // {".../dlsmd", "shepherd"}.
 std::unique_ptr<Backend> make_local_backend(std::vector<std::string> shepherd);
+
+struct SlurmConfig;
+// The Slurm backend (slurm_backend.hpp). Throws dlsm::Error when sbatch/squeue are missing.
+std::unique_ptr<Backend> make_slurm_backend(const SlurmConfig& config);
 
 // The shepherd's main (shepherd.cpp): `dlsm-shepherd --attempt-dir D --lock-fd N -- ARGV…`,
 // also the hidden `dlsmd shepherd …` subcommand. Returns its exit status.

@@ -11,6 +11,7 @@
 
 #include "dlsm/base/error.hpp"
 #include "dlsm/base/process.hpp"
+#include "dlsm/protocol/protocol.hpp"
 #include "launcher.hpp"
 #include "posix_util.hpp"
 
@@ -107,10 +108,12 @@ public:
             ob.exit = *e;
             if (auto s = read_shepherd_info(dir))
                 ob.info = *s;
+            ob.handle = "shepherd pid " + std::to_string(ob.info.pid);
             return ob;
         }
         if (auto s = read_shepherd_info(dir)) {
             ob.info = *s;
+            ob.handle = "shepherd pid " + std::to_string(s->pid);
             const bool alive = (s->boot_id.empty() || s->boot_id == boot_) &&
                                process_matches(s->pid, s->start_ticks);
             if (alive) {
@@ -192,6 +195,28 @@ public:
                 out.push_back(p.pid);
         }
         return out;
+    }
+
+    void check_spec(const protocol::JobSpec& spec) const override {
+        const auto& s = spec.scheduler;
+        if (s.empty())
+            return;
+        const char* field = s.nodes        ? "nodes"
+                            : !s.time.empty()      ? "time"
+                            : !s.partition.empty() ? "partition"
+                            : !s.account.empty()   ? "account"
+                            : !s.qos.empty()       ? "qos"
+                            : !s.mem_per_cpu.empty() ? "mem_per_cpu"
+                            : s.continues          ? "continue"
+                                                   : "sbatch";
+        throw protocol::ProtocolError(
+            protocol::Code::InvalidField,
+            std::string("spec.") + field +
+                ": this daemon runs jobs with mpirun on its own machine (backend local-mpirun) "
+                "and has no scheduler: start it with --backend slurm on a Slurm login node to "
+                "use --nodes, --time, --partition, --account, --qos, --mem-per-cpu, --continue "
+                "or --sbatch",
+            std::string("spec.") + field);
     }
 
 private:

@@ -20,6 +20,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "dlsm/base/atomic_file.hpp"
 #include "dlsm/base/error.hpp"
 #include "dlsm/protocol/curve_keys.hpp"
 #include "dlsm/protocol/endpoint.hpp"
@@ -37,12 +38,29 @@ std::string default_endpoint(const fs::path& state_dir) {
     return "ipc://" + (fs::absolute(state_dir) / "dlsmd.sock").string();
 }
 
+namespace {
+
+std::unique_ptr<Backend> make_backend(const ServerConfig& cfg) {
+    if (cfg.backend == "slurm") {
+        SlurmConfig s = cfg.slurm;
+        if (s.work_dir.empty())
+            s.work_dir = cfg.state_dir / "slurm";
+        return make_slurm_backend(s);
+    }
+    if (cfg.backend != "local-mpirun" && cfg.backend != "local")
+        throw Error(ErrorCode::InvalidConfig, "backend \"" + cfg.backend +
+                                                  "\": must be local (local-mpirun) or slurm");
+    return make_local_backend(cfg.shepherd.empty()
+                                  ? std::vector<std::string>{cfg.self_exe.string(), "shepherd"}
+                                  : cfg.shepherd);
+}
+
+} // namespace
+
 Server::Server(ServerConfig config)
     : cfg_(std::move(config)), epoch_(std::to_string(unix_ms()) + "-" + random_hex(4)),
       started_ms_(unix_ms()), store_(cfg_.state_dir),
-      backend_(make_local_backend(cfg_.shepherd.empty()
-                                      ? std::vector<std::string>{cfg_.self_exe.string(), "shepherd"}
-                                      : cfg_.shepherd)),
+      backend_(make_backend(cfg_)),
       validator_(std::make_unique<Validator>(
           std::vector<std::string>{cfg_.self_exe.string(), "validate-model", "--serve"},
           Validator::Deadline{cfg_.validate_timeout_ms, 250,
@@ -151,6 +169,8 @@ int Server::run() {
     if (!signal_fd_)
         throw Error(ErrorCode::Io, std::string("signalfd: ") + std::strerror(errno));
 
+    // What `dlsmd info` tells of the backend (the Slurm cluster and its partitions).
+    write_file_atomic(cfg_.state_dir / "backend.json", backend_->describe().dump() + "\n");
     recover();
     open_socket();
     spdlog::info("dlsmd {} listening on {} (state {}, max {} jobs, {} cores, backend {})", epoch_,
@@ -187,7 +207,8 @@ int Server::run() {
             }
             receive_all();
             const std::int64_t now = unix_ms();
-            const bool scan = now >= next_scan_ms_;
+            const bool backend_changed = backend_->tick(now);
+            const bool scan = backend_changed || now >= next_scan_ms_;
             if (scan)
                 next_scan_ms_ = now + 1000;
             for (auto& [id, e] : jobs_) {
@@ -221,6 +242,8 @@ std::int64_t Server::next_timeout_ms() const {
         next = std::min(next, p.deadline_ms);
     if (validator_->deadline_ms())
         next = std::min(next, validator_->deadline_ms());
+    if (const std::int64_t b = backend_->next_tick_ms(); b > 0)
+        next = std::min(next, b);
     for (const auto& [id, e] : jobs_) {
         if (e.pending_progress)
             next = std::min(next, e.last_progress_ms + 500);
@@ -430,7 +453,8 @@ void Server::reap_children() {
         if (pid <= 0)
             return;
         // Shepherds are observed through their files; reaping them is all we do for them.
-        validator_->reaped(pid, st);
+        if (!backend_->reaped(pid, st))
+            validator_->reaped(pid, st);
     }
 }
 
@@ -521,10 +545,10 @@ void Server::recover() {
                         e,
                         {{"type", protocol::kEventNote},
                          {"message", "dlsmd restarted (epoch " + epoch_ + "): re-adopted attempt " +
-                                         std::to_string(e.job.current().n) + " (shepherd pid " +
-                                         std::to_string(ob.info.pid) + ")"}});
-                    spdlog::info("job {}: re-adopted attempt {} (shepherd pid {})", id,
-                                 e.job.current().n, ob.info.pid);
+                                         std::to_string(e.job.current().n) + " (" + ob.handle +
+                                         ")"}});
+                    spdlog::info("job {}: re-adopted attempt {} ({})", id, e.job.current().n,
+                                 ob.handle);
                 }
                 if (e.job.state() == JobState::Cancelling) {
                     e.kill_after_ms = unix_ms() + std::int64_t(cfg_.cancel_grace_s * 1000);

@@ -10,6 +10,8 @@
 #include <string>
 #include <vector>
 
+#include "slurm_backend.hpp"
+
 namespace dlsm::server {
 
 struct ServerConfig {
@@ -39,6 +41,10 @@ struct ServerConfig {
     std::vector<std::string> mpirun_args; // extra mpirun arguments (admin's; users give none)
     std::filesystem::path self_exe;       // this dlsmd (for `dlsmd validate-model`)
     std::vector<std::string> shepherd;    // the shepherd's command (launcher.hpp)
+    // Where attempts run: "local-mpirun" (mpirun on this machine) or "slurm" (sbatch; `slurm`
+    // configures it, its work_dir defaulting to STATE_DIR/slurm).
+    std::string backend = "local-mpirun";
+    SlurmConfig slurm;
     std::string user; // the daemon's user (ipc and plain-text clients act as it)
     // tcp:// endpoints use CURVE (key pair STATE_DIR/server.key, made on first start; clients
     // listed in STATE_DIR/authorized_clients, auth.hpp) unless this is set, which is allowed

@@ -140,6 +140,12 @@ private:
     void launch(JobEntry& e);
     void check_attempt(JobEntry& e);
     void end_attempt(JobEntry& e, JobState to, const std::string& message);
+    void note_batch(JobEntry& e, const Observation& ob);
+    bool continue_after_limit(JobEntry& e, const Observation& ob);
+    // Adds attempt n+1 in Queued: from the latest checkpoint when there is one, else from step 0
+    // (the old results removed). `continuation`: the daemon's, after a stop at the wall time
+    // (counted against spec.scheduler.continues); else the owner's `restart`.
+    const Attempt& add_attempt(JobEntry& e, bool continuation);
     void start_following(JobEntry& e);
     void stop_following(JobEntry& e);
     void read_progress(JobEntry& e, bool flush_all);

@@ -69,6 +69,8 @@ std::string exit_description(const ExitInfo& x) {
         default:
             s = "mpirun exited with status " + std::to_string(*x.exit_code) + ": see `dlsm logs`";
         }
+    } else if (!x.message.empty()) {
+        return x.message;
     } else {
         s = "mpirun's end is unknown";
     }
@@ -184,8 +186,12 @@ void Server::launch(JobEntry& e) {
         spec.job_id = id;
         spec.attempt = a.n;
         protocol::SolverCommand cmd{cfg_.mpirun.string(), cfg_.solver.string(), cfg_.mpirun_args};
+        spec.spec = e.job.spec;
         spec.argv =
             protocol::solver_argv(cmd, e.job.spec, store_.input_dir(id), results, a.restart, true);
+        // The solver and its options, without mpirun's part (a batch backend runs it with srun).
+        spec.solver.assign(spec.argv.begin() + std::ptrdiff_t(6 + cfg_.mpirun_args.size()),
+                           spec.argv.end());
         spec.env = {"OMP_NUM_THREADS=" + std::to_string(e.job.spec.threads)};
         spec.attempt_dir = dir;
         spec.work_dir = store_.job_dir(id);
@@ -375,6 +381,7 @@ void Server::check_attempt(JobEntry& e) {
         }
         return false;
     };
+    note_batch(e, ob);
     const std::int64_t now = unix_ms();
     switch (ob.kind) {
     case Observation::Kind::NotStarted:
@@ -409,8 +416,12 @@ void Server::check_attempt(JobEntry& e) {
         const bool cancelling = a.state == JobState::Cancelling;
         const bool ok =
             ob.exit.exit_code && *ob.exit.exit_code == kSolveCompleted && ob.exit.message.empty();
+        const bool at_limit = ob.stopped_at_limit || (ob.exit.exit_code &&
+                                                      *ob.exit.exit_code == kSolveInterrupted);
         if (ok) {
             end_attempt(e, JobState::Completed, "");
+        } else if (!cancelling && at_limit && continue_after_limit(e, ob)) {
+            return;
         } else if (cancelling) {
             end_attempt(e, JobState::Cancelled, "cancelled by " + e.job.owner);
         } else {
@@ -433,6 +444,95 @@ void Server::check_attempt(JobEntry& e) {
         return;
     }
     }
+}
+
+// The scheduler's view of the attempt (id, state, reason, nodes): saved and told (a note event
+// that `dlsm watch` prints) when it changes.
+void Server::note_batch(JobEntry& e, const Observation& ob) {
+    Attempt& a = e.job.current();
+    const auto& b = ob.batch;
+    if (b.id.empty() || (a.batch_id == b.id && a.batch_state == b.state &&
+                         a.batch_reason == b.reason && a.batch_nodes == b.nodes))
+        return;
+    const bool told = a.batch_id != b.id || a.batch_state != b.state || a.batch_reason != b.reason;
+    a.batch_id = b.id;
+    a.batch_state = b.state;
+    a.batch_reason = b.reason;
+    if (!b.nodes.empty())
+        a.batch_nodes = b.nodes;
+    store_.save(e.job, false);
+    if (!told)
+        return;
+    std::string text = "Slurm job " + b.id + (b.state.empty() ? " submitted" : ": " + b.state);
+    if (!b.reason.empty())
+        text += " (" + b.reason + ")";
+    if (!a.batch_nodes.empty() && b.state == "RUNNING")
+        text += " on " + a.batch_nodes;
+    append_event(e, {{"type", protocol::kEventNote},
+                     {"attempt", a.n},
+                     {"message", text},
+                     {"batch",
+                      {{"id", b.id}, {"state", b.state}, {"reason", b.reason}, {"nodes", a.batch_nodes}}}});
+}
+
+// An attempt stopped at its wall time (the ranks checkpointed on Slurm's warning signal, or
+// Slurm ended it as TIMEOUT/PREEMPTED): with continuations left (spec.scheduler.continues) and
+// a checkpoint, the job goes on as a new attempt from it. False: nothing was done.
+bool Server::continue_after_limit(JobEntry& e, const Observation& ob) {
+    int used = 0;
+    for (const auto& x : e.job.attempts)
+        used += x.continuation ? 1 : 0;
+    const int allowed = e.job.spec.scheduler.continues;
+    if (used >= allowed)
+        return false;
+    const fs::path results = store_.results_dir(e.job.id);
+    if (!fs::exists(results / "checkpoint" / "latest.json") || !fs::exists(results / "run.json"))
+        return false;
+    std::string why = ob.exit.exit_code && *ob.exit.exit_code == kSolveInterrupted
+                          ? "stopped at its wall time with a checkpoint"
+                          : ob.exit.message;
+    end_attempt(e, JobState::Failed,
+                why + "; continuing (" + std::to_string(used + 1) + " of " +
+                    std::to_string(allowed) + ")");
+    add_attempt(e, true);
+    return true;
+}
+
+const Attempt& Server::add_attempt(JobEntry& e, bool continuation) {
+    const std::string& id = e.job.id;
+    Attempt next;
+    next.n = e.job.current().n + 1;
+    next.state = JobState::Queued;
+    next.queued = utc_now_millis();
+    next.continuation = continuation;
+    const fs::path results = store_.results_dir(id);
+    const auto index = read_file_if_exists(results / "checkpoint" / "latest.json");
+    const auto ckpt = index ? json::parse(*index, nullptr, false) : json();
+    if (ckpt.is_object() && ckpt.contains("step") && ckpt["step"].is_number_integer() &&
+        fs::exists(results / "run.json")) {
+        next.restart = true;
+        next.from_step = ckpt["step"].get<std::int64_t>();
+    } else {
+        // No checkpoint: the new attempt starts over; the old results would be mixed in.
+        std::error_code ec;
+        for (const char* name : {"run.json", "history.csv", "progress.jsonl", "checkpoint"}) {
+            fs::remove_all(results / name, ec);
+        }
+        for (const auto& f : fs::directory_iterator(results / "frames", ec))
+            fs::remove(f.path(), ec);
+        e.results.clear();
+    }
+    e.job.attempts.push_back(next);
+    store_.save(e.job);
+    const std::string from = next.restart ? "from the checkpoint at step " +
+                                                std::to_string(*next.from_step)
+                                          : std::string("from step 0 (no checkpoint)");
+    append_event(e, {{"type", protocol::kEventState},
+                     {"state", "queued"},
+                     {"attempt", next.n},
+                     {"message", (continuation ? "continuation " : "restart ") + from}});
+    spdlog::info("job {}: {} as attempt {}", id, continuation ? "continued" : "restart", next.n);
+    return e.job.current();
 }
 
 void Server::end_attempt(JobEntry& e, JobState to, const std::string& message) {
@@ -627,6 +727,7 @@ json Server::summary(const JobEntry& e, bool detailed) const {
            {"cores", job.spec.cores()},
            {"message", a.message},
            {"events", e.journal ? e.journal->last() : 0},
+           {"backend", backend_->name()},
            {"results",
             {{"files", e.results.complete_files()}, {"bytes", e.results.complete_bytes()}}}};
     json progress = e.pending_progress ? *e.pending_progress : e.last_progress;
@@ -649,6 +750,13 @@ json Server::summary(const JobEntry& e, bool detailed) const {
                {"sid", x.sid},
                {"mpirun_pid", x.mpirun_pid}};
         t["from_step"] = x.from_step ? json(*x.from_step) : json();
+        if (!x.batch_id.empty()) {
+            t["batch"] = {{"id", x.batch_id},
+                          {"state", x.batch_state},
+                          {"reason", x.batch_reason},
+                          {"nodes", x.batch_nodes}};
+        }
+        t["continuation"] = x.continuation;
         t["exit_code"] = x.exit_code ? json(*x.exit_code) : json();
         t["signal"] = x.signal ? json(*x.signal) : json();
         attempts.push_back(t);

@@ -108,6 +108,8 @@ void Server::on_ping(const std::string& routing, const std::string& user,
            {"backend", backend_->name()},
            {"max_jobs", cfg_.max_jobs},
            {"max_cores", cfg_.max_cores}};
+    if (const json d = backend_->describe(); d.contains("scheduler"))
+        h["scheduler"] = d["scheduler"];
     if (req)
         h["req"] = *req;
     send(routing, protocol::Message(Type::Pong, h));
@@ -123,6 +125,7 @@ void Server::on_submit(const std::string& routing, const std::string& user,
         HeaderReader(m.header).integer("req", 0, std::int64_t(1) << 53); // throws naming req
     no_payload(m);
     const protocol::SubmitRequest q = protocol::parse_submit(m.header);
+    backend_->check_spec(q.spec);
     const std::string fp = protocol::fingerprint(q);
 
     const auto key = std::make_tuple(user, q.client, q.key);
@@ -403,37 +406,7 @@ json Server::mutate(JobEntry& e, Type op) {
                                     ": only a failed or cancelled job can be restarted");
         }
         check_job_limits(e.job.owner, false); // the restarted job waits in the queue
-        Attempt next;
-        next.n = a.n + 1;
-        next.state = JobState::Queued;
-        next.queued = utc_now_millis();
-        const fs::path results = store_.results_dir(id);
-        const auto index = read_file_if_exists(results / "checkpoint" / "latest.json");
-        const auto ckpt = index ? json::parse(*index, nullptr, false) : json();
-        if (ckpt.is_object() && ckpt.contains("step") && ckpt["step"].is_number_integer() &&
-            fs::exists(results / "run.json")) {
-            next.restart = true;
-            next.from_step = ckpt["step"].get<std::int64_t>();
-        } else {
-            // No checkpoint: the new attempt starts over; the old results would be mixed in.
-            std::error_code ec;
-            for (const char* name : {"run.json", "history.csv", "progress.jsonl", "checkpoint"}) {
-                fs::remove_all(results / name, ec);
-            }
-            for (const auto& f : fs::directory_iterator(results / "frames", ec))
-                fs::remove(f.path(), ec);
-            e.results.clear();
-        }
-        e.job.attempts.push_back(next);
-        store_.save(e.job);
-        append_event(
-            e, {{"type", protocol::kEventState},
-                {"state", "queued"},
-                {"attempt", next.n},
-                {"message", next.restart ? "restart from the checkpoint at step " +
-                                               std::to_string(*next.from_step)
-                                         : std::string("restart from step 0 (no checkpoint)")}});
-        spdlog::info("job {}: restart as attempt {}", id, next.n);
+        const Attempt& next = add_attempt(e, false);
         json h{{"job", id}, {"state", "queued"}, {"attempt", next.n}};
         h["from_step"] = next.from_step ? json(*next.from_step) : json(0);
         return h;

@@ -36,3 +36,5 @@ foreach(tag reply-window job-limits fd revoke)
   set_tests_properties(limits.${tag} PROPERTIES
     LABELS "integration;server" PROCESSORS 2 TIMEOUT 120 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
 endforeach()
+
+dlsm_add_unit_test(test_slurm_backend SOURCES test_slurm_backend.cpp LIBS dlsm_server LABELS server)
