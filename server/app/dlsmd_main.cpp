@@ -44,9 +44,9 @@
 #include "dlsm/protocol/curve_keys.hpp"
 #include "dlsm/protocol/endpoint.hpp"
 #include "launcher.hpp"
-#include "slurm_backend.hpp"
 #include "posix_util.hpp"
 #include "server.hpp"
+#include "slurm_backend.hpp"
 
 namespace fs = std::filesystem;
 using namespace dlsm::server;

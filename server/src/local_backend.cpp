@@ -201,14 +201,14 @@ public:
         const auto& s = spec.scheduler;
         if (s.empty())
             return;
-        const char* field = s.nodes        ? "nodes"
-                            : !s.time.empty()      ? "time"
-                            : !s.partition.empty() ? "partition"
-                            : !s.account.empty()   ? "account"
-                            : !s.qos.empty()       ? "qos"
+        const char* field = s.nodes                  ? "nodes"
+                            : !s.time.empty()        ? "time"
+                            : !s.partition.empty()   ? "partition"
+                            : !s.account.empty()     ? "account"
+                            : !s.qos.empty()         ? "qos"
                             : !s.mem_per_cpu.empty() ? "mem_per_cpu"
-                            : s.continues          ? "continue"
-                                                   : "sbatch";
+                            : s.continues            ? "continue"
+                                                     : "sbatch";
         throw protocol::ProtocolError(
             protocol::Code::InvalidField,
             std::string("spec.") + field +

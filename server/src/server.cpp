@@ -48,8 +48,8 @@ std::unique_ptr<Backend> make_backend(const ServerConfig& cfg) {
         return make_slurm_backend(s);
     }
     if (cfg.backend != "local-mpirun" && cfg.backend != "local")
-        throw Error(ErrorCode::InvalidConfig, "backend \"" + cfg.backend +
-                                                  "\": must be local (local-mpirun) or slurm");
+        throw Error(ErrorCode::InvalidConfig,
+                    "backend \"" + cfg.backend + "\": must be local (local-mpirun) or slurm");
     return make_local_backend(cfg.shepherd.empty()
                                   ? std::vector<std::string>{cfg.self_exe.string(), "shepherd"}
                                   : cfg.shepherd);
@@ -59,8 +59,7 @@ std::unique_ptr<Backend> make_backend(const ServerConfig& cfg) {
 
 Server::Server(ServerConfig config)
     : cfg_(std::move(config)), epoch_(std::to_string(unix_ms()) + "-" + random_hex(4)),
-      started_ms_(unix_ms()), store_(cfg_.state_dir),
-      backend_(make_backend(cfg_)),
+      started_ms_(unix_ms()), store_(cfg_.state_dir), backend_(make_backend(cfg_)),
       validator_(std::make_unique<Validator>(
           std::vector<std::string>{cfg_.self_exe.string(), "validate-model", "--serve"},
           Validator::Deadline{cfg_.validate_timeout_ms, 250,
@@ -542,11 +541,10 @@ void Server::recover() {
                 if (ob.kind == Observation::Kind::Running ||
                     ob.kind == Observation::Kind::Starting) {
                     append_event(
-                        e,
-                        {{"type", protocol::kEventNote},
-                         {"message", "dlsmd restarted (epoch " + epoch_ + "): re-adopted attempt " +
-                                         std::to_string(e.job.current().n) + " (" + ob.handle +
-                                         ")"}});
+                        e, {{"type", protocol::kEventNote},
+                            {"message",
+                             "dlsmd restarted (epoch " + epoch_ + "): re-adopted attempt " +
+                                 std::to_string(e.job.current().n) + " (" + ob.handle + ")"}});
                     spdlog::info("job {}: re-adopted attempt {} ({})", id, e.job.current().n,
                                  ob.handle);
                 }

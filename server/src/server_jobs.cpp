@@ -416,8 +416,8 @@ void Server::check_attempt(JobEntry& e) {
         const bool cancelling = a.state == JobState::Cancelling;
         const bool ok =
             ob.exit.exit_code && *ob.exit.exit_code == kSolveCompleted && ob.exit.message.empty();
-        const bool at_limit = ob.stopped_at_limit || (ob.exit.exit_code &&
-                                                      *ob.exit.exit_code == kSolveInterrupted);
+        const bool at_limit =
+            ob.stopped_at_limit || (ob.exit.exit_code && *ob.exit.exit_code == kSolveInterrupted);
         if (ok) {
             end_attempt(e, JobState::Completed, "");
         } else if (!cancelling && at_limit && continue_after_limit(e, ob)) {
@@ -468,11 +468,12 @@ void Server::note_batch(JobEntry& e, const Observation& ob) {
         text += " (" + b.reason + ")";
     if (!a.batch_nodes.empty() && b.state == "RUNNING")
         text += " on " + a.batch_nodes;
-    append_event(e, {{"type", protocol::kEventNote},
-                     {"attempt", a.n},
-                     {"message", text},
-                     {"batch",
-                      {{"id", b.id}, {"state", b.state}, {"reason", b.reason}, {"nodes", a.batch_nodes}}}});
+    append_event(
+        e, {{"type", protocol::kEventNote},
+            {"attempt", a.n},
+            {"message", text},
+            {"batch",
+             {{"id", b.id}, {"state", b.state}, {"reason", b.reason}, {"nodes", a.batch_nodes}}}});
 }
 
 // An attempt stopped at its wall time (the ranks checkpointed on Slurm's warning signal, or
@@ -524,9 +525,9 @@ const Attempt& Server::add_attempt(JobEntry& e, bool continuation) {
     }
     e.job.attempts.push_back(next);
     store_.save(e.job);
-    const std::string from = next.restart ? "from the checkpoint at step " +
-                                                std::to_string(*next.from_step)
-                                          : std::string("from step 0 (no checkpoint)");
+    const std::string from = next.restart
+                                 ? "from the checkpoint at step " + std::to_string(*next.from_step)
+                                 : std::string("from step 0 (no checkpoint)");
     append_event(e, {{"type", protocol::kEventState},
                      {"state", "queued"},
                      {"attempt", next.n},

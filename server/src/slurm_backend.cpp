@@ -36,10 +36,12 @@ namespace {
 // in an administrator's allow-list.
 const std::set<std::string>& reserved_options() {
     static const std::set<std::string> r{
-        "account", "array", "batch", "chdir", "comment", "cpus-per-task", "error", "export",
-        "export-file", "get-user-env", "hold", "input", "job-name", "mem-per-cpu", "nodes",
-        "ntasks", "open-mode", "output", "parsable", "partition", "qos", "requeue",
-        "no-requeue", "signal", "test-only", "time", "uid", "gid", "wait", "wrap", "chdir"};
+        "account",   "array",       "batch",       "chdir",        "comment",    "cpus-per-task",
+        "error",     "export",      "export-file", "get-user-env", "hold",       "input",
+        "job-name",  "mem-per-cpu", "nodes",       "ntasks",       "open-mode",  "output",
+        "parsable",  "partition",   "qos",         "requeue",      "no-requeue", "signal",
+        "test-only", "time",        "uid",         "gid",          "wait",       "wrap",
+        "chdir"};
     return r;
 }
 
@@ -245,9 +247,9 @@ std::vector<QueueRow> parse_squeue(std::string_view out) {
 }
 
 BatchPhase batch_phase(std::string_view s) {
-    static const std::set<std::string_view> waiting{"PENDING", "REQUEUED", "REQUEUE_FED",
+    static const std::set<std::string_view> waiting{"PENDING",      "REQUEUED",      "REQUEUE_FED",
                                                     "REQUEUE_HOLD", "RESV_DEL_HOLD", "SUSPENDED",
-                                                    "STOPPED", "RESIZING"};
+                                                    "STOPPED",      "RESIZING"};
     static const std::set<std::string_view> running{"CONFIGURING", "RUNNING",   "COMPLETING",
                                                     "STAGE_OUT",   "SIGNALING", "POWER_UP_NODE",
                                                     "UPDATE_DB"};
@@ -294,11 +296,11 @@ public:
                 "spec.sbatch");
         }
         if (spec.scheduler.nodes > spec.ranks) {
-            throw protocol::ProtocolError(
-                protocol::Code::InvalidField,
-                "spec.nodes: " + std::to_string(spec.scheduler.nodes) + " nodes for " +
-                    std::to_string(spec.ranks) + " ranks: give at least one rank per node",
-                "spec.nodes");
+            throw protocol::ProtocolError(protocol::Code::InvalidField,
+                                          "spec.nodes: " + std::to_string(spec.scheduler.nodes) +
+                                              " nodes for " + std::to_string(spec.ranks) +
+                                              " ranks: give at least one rank per node",
+                                          "spec.nodes");
         }
     }
 
@@ -315,11 +317,10 @@ public:
         const std::string name = slurm_job_name(spec.job_id, spec.attempt);
         // The intent is durable before sbatch can reach the controller: a daemon that dies
         // now reconciles by the job name instead of submitting twice.
-        write_file_atomic(dir / "submit.json",
-                          json{{"job_name", name}, {"intent", utc_iso_millis(now)},
-                               {"intent_ms", now}}
-                              .dump() +
-                              "\n");
+        write_file_atomic(
+            dir / "submit.json",
+            json{{"job_name", name}, {"intent", utc_iso_millis(now)}, {"intent_ms", now}}.dump() +
+                "\n");
         std::error_code ec;
         for (const char* f : {"sbatch.out", "sbatch.err", "sbatch.pid", "submit_failed.json"})
             fs::remove(dir / f, ec);
@@ -416,11 +417,11 @@ public:
                     t.ended_seen_ms = now;
                 if (now - t.ended_seen_ms >= std::int64_t(c_.exit_record_grace_s * 1000)) {
                     ob.kind = Observation::Kind::Exited;
-                    ob.exit.message = "Slurm ended job " + t.id + " as " + row->second.state +
-                                      (row->second.reason.empty()
-                                           ? std::string()
-                                           : " (" + row->second.reason + ")") +
-                                      " before the solver's exit was recorded";
+                    ob.exit.message =
+                        "Slurm ended job " + t.id + " as " + row->second.state +
+                        (row->second.reason.empty() ? std::string()
+                                                    : " (" + row->second.reason + ")") +
+                        " before the solver's exit was recorded";
                     ob.stopped_at_limit =
                         row->second.state == "TIMEOUT" || row->second.state == "PREEMPTED";
                     t.ended = true;
@@ -501,8 +502,8 @@ public:
                     ::kill(-it->pid, SIGKILL);
                     ::kill(it->pid, SIGKILL);
                     it->killed = true;
-                    spdlog::warn("{} (pid {}) took over {} s: killed", kind_name(it->kind),
-                                 it->pid, c_.command_timeout_s);
+                    spdlog::warn("{} (pid {}) took over {} s: killed", kind_name(it->kind), it->pid,
+                                 c_.command_timeout_s);
                 }
                 ++it;
                 continue;
@@ -607,13 +608,12 @@ private:
     bool adopt(const fs::path& dir, Tracked& t, const std::string& id, std::int64_t now) {
         if (!is_slurm_id(id))
             return false;
-        write_file_atomic(dir / "slurm.json",
-                          json{{"job_id", id},
-                               {"job_name", t.name},
-                               {"submitted", utc_iso_millis(now)},
-                               {"submitted_ms", now}}
-                              .dump() +
-                              "\n");
+        write_file_atomic(dir / "slurm.json", json{{"job_id", id},
+                                                   {"job_name", t.name},
+                                                   {"submitted", utc_iso_millis(now)},
+                                                   {"submitted_ms", now}}
+                                                      .dump() +
+                                                  "\n");
         t.id = id;
         t.batch.id = id;
         t.submitted_ms = now;
@@ -700,7 +700,8 @@ private:
                 if (it == p.by_id.end() || it->second.state != t.batch.state ||
                     it->second.reason != t.batch.reason) {
                     fast_left_ = std::max(fast_left_, c_.fast_polls);
-                    next_poll_ms_ = std::min(next_poll_ms_, now + std::int64_t(c_.fast_poll_s * 1000));
+                    next_poll_ms_ =
+                        std::min(next_poll_ms_, now + std::int64_t(c_.fast_poll_s * 1000));
                 }
             }
             poll_ = std::move(p);
@@ -723,8 +724,8 @@ private:
                 return;
             }
             const std::string err = excerpt(read_small(cmd.dir / "sbatch.err"));
-            t.submit_error = "sbatch refused the job (status " + std::to_string(status) +
-                             ")" + (err.empty() ? "" : ": " + err);
+            t.submit_error = "sbatch refused the job (status " + std::to_string(status) + ")" +
+                             (err.empty() ? "" : ": " + err);
             write_file_atomic(cmd.dir / "submit_failed.json",
                               json{{"message", t.submit_error}}.dump() + "\n");
             return;
@@ -782,10 +783,11 @@ private:
                 const bool is_default = part.ends_with("*");
                 if (is_default)
                     part.pop_back();
-                sched["partitions"].push_back({{"name", excerpt(part, 64)},
-                                               {"default", is_default},
-                                               {"state", excerpt(line.substr(b1 + 1, b2 - b1 - 1), 16)},
-                                               {"nodes", std::atoi(line.c_str() + b2 + 1)}});
+                sched["partitions"].push_back(
+                    {{"name", excerpt(part, 64)},
+                     {"default", is_default},
+                     {"state", excerpt(line.substr(b1 + 1, b2 - b1 - 1), 16)},
+                     {"nodes", std::atoi(line.c_str() + b2 + 1)}});
             }
         } catch (const std::exception& e) {
             spdlog::warn("asking Slurm for the cluster's name and partitions: {}", e.what());

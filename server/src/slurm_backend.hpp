@@ -37,10 +37,10 @@ struct SlurmConfig {
     std::vector<std::string> srun_args;               // the administrator's, before the solver
     // sbatch long options (names without "--") users may give with `dlsm submit --sbatch`.
     std::set<std::string> allowed_options;
-    double poll_s = 15;       // squeue interval (s)
-    double fast_poll_s = 1;   // … right after a submission, a cancel or a state change
-    int fast_polls = 10;      // this many fast polls follow a change
-    int warn_s = 120;         // --signal=TERM@warn_s: ranks checkpoint before the wall time
+    double poll_s = 15;             // squeue interval (s)
+    double fast_poll_s = 1;         // … right after a submission, a cancel or a state change
+    int fast_polls = 10;            // this many fast polls follow a change
+    int warn_s = 120;               // --signal=TERM@warn_s: ranks checkpoint before the wall time
     double command_timeout_s = 60;  // sbatch, squeue, scancel: killed after this
     double exit_record_grace_s = 5; // an ended job's exit.json may lag its state (shared FS)
     double cancel_repeat_s = 10;    // scancel is repeated at most this often per attempt

@@ -21,8 +21,13 @@ LaunchSpec sample_spec(const std::filesystem::path& root) {
     s.attempt = 2;
     s.spec.ranks = 4;
     s.spec.threads = 2;
-    s.solver = {"/opt/dlsm/bin/dlsm-solve", (root / "input").string(), "-o",
-                (root / "results").string(), "--threads", "2", "-q"};
+    s.solver = {"/opt/dlsm/bin/dlsm-solve",
+                (root / "input").string(),
+                "-o",
+                (root / "results").string(),
+                "--threads",
+                "2",
+                "-q"};
     s.attempt_dir = root / "attempts" / "2";
     s.work_dir = root;
     s.stdout_path = root / "logs" / "2.stdout";
@@ -64,8 +69,7 @@ TEST_CASE("Slurm's state words map to waiting, running and ended", "[slurm]") {
         CHECK(batch_phase(s) == BatchPhase::Ended);
 }
 
-TEST_CASE("the sbatch argv carries the spec as separate options, never a shell string",
-          "[slurm]") {
+TEST_CASE("the sbatch argv carries the spec as separate options, never a shell string", "[slurm]") {
     TempDir tmp("slurm");
     SlurmConfig c;
     c.warn_s = 120;
