@@ -387,7 +387,8 @@ void Server::check_attempt(JobEntry& e) {
     case Observation::Kind::NotStarted:
         end_attempt(e,
                     e.job.state() == JobState::Cancelling ? JobState::Cancelled : JobState::Failed,
-                    "the shepherd did not start (see the job's logs)");
+                    ob.message.empty() ? "the shepherd did not start (see the job's logs)"
+                                       : ob.message);
         return;
     case Observation::Kind::Starting:
     case Observation::Kind::Running: {

@@ -386,6 +386,8 @@ public:
                                  t.id);
                 } else {
                     ob.kind = Observation::Kind::NotStarted; // safe to submit (again)
+                    ob.message = "sbatch gave no answer and Slurm has no job named " + t.name +
+                                 ": the attempt was never submitted (`dlsm restart` submits it)";
                     t.has_intent = false;
                     return ob;
                 }

@@ -226,7 +226,9 @@ inline Result run_client(const std::vector<std::string>& args, const fs::path& s
 // --allow-plaintext) unless `curve` (tests/remote).
 class Daemon {
 public:
-    Daemon(const fs::path& state_dir, std::vector<std::string> args = {}, bool curve = false)
+    // `env`: added to mpi_env() (e.g. a Slurm fixture's SLURM_CONF).
+    Daemon(const fs::path& state_dir, std::vector<std::string> args = {}, bool curve = false,
+           const std::vector<std::string>& env = {})
         : state_(state_dir) {
         std::vector<std::string> argv{kDaemon,       "--foreground",
                                       "--state-dir", state_dir.string(),
@@ -237,7 +239,9 @@ public:
             argv.emplace_back("--allow-plaintext");
         argv.insert(argv.end(), args.begin(), args.end());
         fs::create_directories(state_dir);
-        proc_ = std::make_unique<Proc>(argv, state_dir.string() + ".dlsmd.err", mpi_env());
+        std::vector<std::string> e = mpi_env();
+        e.insert(e.end(), env.begin(), env.end());
+        proc_ = std::make_unique<Proc>(argv, state_dir.string() + ".dlsmd.err", e);
         const auto l = proc_->line_where(
             [](const std::string& s) { return s.rfind("dlsmd: listening on ", 0) == 0; },
             seconds(30));
@@ -430,6 +434,45 @@ inline std::string comm_of(pid_t pid) {
     std::string c;
     std::getline(in, c);
     return c;
+}
+
+// The jobs' side of the integration tests: `dlsm submit` (returns the job id), `dlsm status
+// --json`, a `dlsm watch --json` child, and one event line's type. `env` is added to the
+// client's environment.
+inline std::string submit(const Daemon& d, const fs::path& model, const fs::path& scratch,
+                          std::vector<std::string> extra = {},
+                          const std::vector<std::string>& env = {}) {
+    std::vector<std::string> args{"submit", model.string(), "--ranks",
+                                  "2",      "--server",     d.endpoint()};
+    args.insert(args.end(), extra.begin(), extra.end());
+    const auto r = run_client(args, scratch, env);
+    INFO(r.err);
+    REQUIRE(r.status == 0);
+    std::string id = r.out.substr(0, r.out.find('\n'));
+    REQUIRE(dlsm::protocol::is_job_id(id));
+    return id;
+}
+
+inline json status(const Daemon& d, const std::string& job, const fs::path& scratch) {
+    const auto r = run_client({"status", job, "--json", "--server", d.endpoint()}, scratch);
+    INFO(r.err);
+    REQUIRE(r.status == 0);
+    return json::parse(r.out);
+}
+
+// A `dlsm watch --json` child; its lines are the job's events.
+inline std::unique_ptr<Proc> watch(const std::vector<std::string>& server_args, const std::string& job,
+                            const fs::path& scratch, const std::vector<std::string>& env = {}) {
+    std::vector<std::string> argv{kClient, "watch", job, "--json"};
+    argv.insert(argv.end(), server_args.begin(), server_args.end());
+    auto e = mpi_env();
+    e.insert(e.end(), env.begin(), env.end());
+    return std::make_unique<Proc>(argv, scratch / ("watch-" + job + ".err"), e);
+}
+
+inline bool is_event(const std::string& line, const char* type) {
+    const auto j = json::parse(line, nullptr, false);
+    return j.is_object() && j.value("type", std::string()) == type;
 }
 
 } // namespace dlsm::itest

@@ -16,41 +16,6 @@ namespace {
 
 constexpr auto kLong = seconds(180);
 
-std::string submit(const Daemon& d, const fs::path& model, const fs::path& scratch,
-                   std::vector<std::string> extra = {}) {
-    std::vector<std::string> args{"submit", model.string(), "--ranks",
-                                  "2",      "--server",     d.endpoint()};
-    args.insert(args.end(), extra.begin(), extra.end());
-    const auto r = run_client(args, scratch);
-    INFO(r.err);
-    REQUIRE(r.status == 0);
-    std::string id = r.out.substr(0, r.out.find('\n'));
-    REQUIRE(dlsm::protocol::is_job_id(id));
-    return id;
-}
-
-json status(const Daemon& d, const std::string& job, const fs::path& scratch) {
-    const auto r = run_client({"status", job, "--json", "--server", d.endpoint()}, scratch);
-    INFO(r.err);
-    REQUIRE(r.status == 0);
-    return json::parse(r.out);
-}
-
-// A `dlsm watch --json` child; its lines are the job's events.
-std::unique_ptr<Proc> watch(const std::vector<std::string>& server_args, const std::string& job,
-                            const fs::path& scratch, const std::vector<std::string>& env = {}) {
-    std::vector<std::string> argv{kClient, "watch", job, "--json"};
-    argv.insert(argv.end(), server_args.begin(), server_args.end());
-    auto e = mpi_env();
-    e.insert(e.end(), env.begin(), env.end());
-    return std::make_unique<Proc>(argv, scratch / ("watch-" + job + ".err"), e);
-}
-
-bool is_event(const std::string& line, const char* type) {
-    const auto j = json::parse(line, nullptr, false);
-    return j.is_object() && j.value("type", std::string()) == type;
-}
-
 std::int64_t iso_ms(const std::string& iso) {
     std::tm tm{};
     int ms = 0;
