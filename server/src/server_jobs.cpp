@@ -385,10 +385,9 @@ void Server::check_attempt(JobEntry& e) {
     const std::int64_t now = unix_ms();
     switch (ob.kind) {
     case Observation::Kind::NotStarted:
-        end_attempt(e,
-                    e.job.state() == JobState::Cancelling ? JobState::Cancelled : JobState::Failed,
-                    ob.message.empty() ? "the shepherd did not start (see the job's logs)"
-                                       : ob.message);
+        end_attempt(
+            e, e.job.state() == JobState::Cancelling ? JobState::Cancelled : JobState::Failed,
+            ob.message.empty() ? "the shepherd did not start (see the job's logs)" : ob.message);
         return;
     case Observation::Kind::Starting:
     case Observation::Kind::Running: {

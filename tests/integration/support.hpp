@@ -461,8 +461,9 @@ inline json status(const Daemon& d, const std::string& job, const fs::path& scra
 }
 
 // A `dlsm watch --json` child; its lines are the job's events.
-inline std::unique_ptr<Proc> watch(const std::vector<std::string>& server_args, const std::string& job,
-                            const fs::path& scratch, const std::vector<std::string>& env = {}) {
+inline std::unique_ptr<Proc> watch(const std::vector<std::string>& server_args,
+                                   const std::string& job, const fs::path& scratch,
+                                   const std::vector<std::string>& env = {}) {
     std::vector<std::string> argv{kClient, "watch", job, "--json"};
     argv.insert(argv.end(), server_args.begin(), server_args.end());
     auto e = mpi_env();

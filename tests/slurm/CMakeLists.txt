@@ -41,3 +41,16 @@ endfunction()
 
 dlsm_add_slurm_test(test_slurm_fixture test_slurm_fixture.cpp PREFIX fixture TIMEOUT 90
   TAGS bring-up bring-up-failure exit-code mpi controller-restart teardown)
+
+# The Slurm backend end to end (test_slurm_jobs.cpp): dlsmd --backend slurm, the real client
+# and solver under srun, one cluster and daemon per case.
+find_package(cppzmq REQUIRED)
+dlsm_add_slurm_test(test_slurm_jobs test_slurm_jobs.cpp PREFIX jobs TIMEOUT 600
+  TAGS flow cancel fail walltime daemon-restart ctld-restart pending poll-cost
+  LIBS dlsm_client cppzmq hdf5::hdf5)
+target_include_directories(test_slurm_jobs PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
+add_dependencies(test_slurm_jobs dlsm dlsmd dlsm-solve)
+target_compile_definitions(test_slurm_jobs PRIVATE
+  DLSM_CLIENT_EXE="$<TARGET_FILE:dlsm>"
+  DLSM_DAEMON_EXE="$<TARGET_FILE:dlsmd>"
+  DLSM_SOLVER_EXE="$<TARGET_FILE:dlsm-solve>")

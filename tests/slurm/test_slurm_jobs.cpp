@@ -8,6 +8,7 @@
 #include <catch2/catch.hpp>
 
 #include <fstream>
+#include <set>
 
 #include "../support/slurm_cluster.hpp"
 #include "dlsm/base/hash.hpp"
@@ -20,6 +21,14 @@ namespace {
 
 constexpr auto kLong = seconds(240);
 
+// munged insists that every folder above its socket be searchable by all: the temporary folder
+// (mkdtemp: 0700) is opened to 0755 for the cluster inside it.
+fs::path open_for_munge(const fs::path& dir) {
+    fs::permissions(dir, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
+                             fs::perms::others_read | fs::perms::others_exec);
+    return dir;
+}
+
 // The cluster's environment for the client too (sbatch is run by the daemon only, but
 // OMPI_MCA_btl matters to `dlsm run`'s reference run as little as it does to the job).
 struct Site {
@@ -27,7 +36,7 @@ struct Site {
     SlurmCluster cluster;
     std::unique_ptr<Daemon> daemon;
     explicit Site(const std::string& tag, std::vector<std::string> daemon_args = {})
-        : tmp(tag), cluster(tmp.path / "slurm") {
+        : tmp(tag), cluster(open_for_munge(tmp.path) / "slurm") {
         start(std::move(daemon_args));
     }
     void start(std::vector<std::string> args = {}) {
@@ -37,12 +46,22 @@ struct Site {
     }
     const fs::path& path() const { return tmp.path; }
     std::vector<std::string> server() const { return {"--server", daemon->endpoint()}; }
-    std::string submit(const fs::path& model, std::vector<std::string> extra) const {
-        return itest::submit(*daemon, model, tmp.path, std::move(extra));
+    // `dlsm submit MODEL EXTRA…` (one rank unless EXTRA says --ranks).
+    std::string submit(const fs::path& model, const std::vector<std::string>& extra) const {
+        std::vector<std::string> args{"submit", model.string(), "--server", daemon->endpoint()};
+        args.insert(args.end(), extra.begin(), extra.end());
+        const auto r = run_client(args, tmp.path);
+        INFO(r.err);
+        REQUIRE(r.status == 0);
+        std::string id = r.out.substr(0, r.out.find('\n'));
+        REQUIRE(dlsm::protocol::is_job_id(id));
+        return id;
     }
-    json status(const std::string& job) const { return itest::status(*daemon, job, tmp.path); }
+    json status(const std::string& job) const {
+        return dlsm::itest::status(*daemon, job, tmp.path);
+    }
     std::unique_ptr<Proc> watch(const std::string& job) const {
-        return itest::watch(server(), job, tmp.path);
+        return dlsm::itest::watch(server(), job, tmp.path);
     }
     fs::path job_dir(const std::string& job) const { return tmp.path / "state" / "jobs" / job; }
     // Slurm's jobs named after a dlsm job (any attempt).
@@ -76,8 +95,8 @@ std::vector<pid_t> solver_processes(const fs::path& results) {
         std::ifstream st(e.path() / "stat");
         std::getline(st, stat);
         const auto close = stat.rfind(')');
-        const bool zombie = close != std::string::npos && close + 2 < stat.size() &&
-                            stat[close + 2] == 'Z';
+        const bool zombie =
+            close != std::string::npos && close + 2 < stat.size() && stat[close + 2] == 'Z';
         if (!zombie && cmd.find(results.string()) != std::string::npos)
             out.push_back(pid);
     }
@@ -137,7 +156,7 @@ TEST_CASE("a 2-node, 4-rank job through Slurm: watched, fetched while it runs, m
     bool while_running = false;
     for (const auto& e : json_lines(fetch.out())) {
         while_running = while_running || (e.value("event", std::string()) == "fetched" &&
-                                           e.value("job_state", std::string()) == "running");
+                                          e.value("job_state", std::string()) == "running");
     }
     CHECK(while_running);
     // watch told what Slurm did with it.
@@ -186,7 +205,7 @@ TEST_CASE("cancel of a running Slurm job: every rank gone, the state cancelled, 
     const auto c = run_client({"cancel", job, "--server", s.daemon->endpoint()}, s.path());
     INFO(c.err);
     REQUIRE(c.status == 0);
-    REQUIRE(w->wait_exit(kLong) == 3); // watch: cancelled
+    REQUIRE(w->wait_exit(kLong) == 3);      // watch: cancelled
     CHECK(Clock::now() - t0 < seconds(20)); // within the grace period
     CHECK(s.status(job)["state"] == "cancelled");
     CHECK(solver_processes(results).empty());
@@ -347,11 +366,12 @@ TEST_CASE("a job Slurm cannot start yet shows PENDING with Slurm's reason", "[pe
         [](const std::string& l) {
             const auto j = json::parse(l, nullptr, false);
             return j.is_object() && j.value("type", std::string()) == "note" &&
-                   j.value("message", std::string()).find("PENDING") != std::string::npos;
+                   j.value("message", std::string()).find("PENDING (Resources)") !=
+                       std::string::npos;
         },
         kLong);
+    INFO(wb->out());
     REQUIRE(pending);
-    CHECK(pending->find("Resources") != std::string::npos);
     const json st = s.status(b);
     CHECK(st["state"] == "starting");
     CHECK(st["attempts"][0]["batch"]["state"] == "PENDING");
@@ -370,7 +390,7 @@ TEST_CASE("a job Slurm cannot start yet shows PENDING with Slurm's reason", "[pe
 
 TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "[poll-cost]") {
     TempDir tmp("slurm-poll");
-    SlurmCluster cluster(tmp.path / "slurm");
+    SlurmCluster cluster(open_for_munge(tmp.path) / "slurm");
     // A squeue on PATH that counts its calls, then runs the real one.
     const fs::path bin = tmp.path / "bin";
     fs::create_directories(bin);
@@ -382,8 +402,8 @@ TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "
     fs::permissions(bin / "squeue", fs::perms::owner_all);
     std::vector<std::string> env = cluster.env();
     env.push_back("PATH=" + bin.string() + ":" + std::getenv("PATH"));
-    Daemon d(tmp.path / "state", {"--backend", "slurm", "--slurm-poll", "2", "--sbatch-allow", "begin"},
-             false, env);
+    Daemon d(tmp.path / "state",
+             {"--backend", "slurm", "--slurm-poll", "2", "--sbatch-allow", "begin"}, false, env);
     make_bar(tmp.path / "model", 300, 1, 1.0);
     std::vector<std::string> jobs;
     for (int i = 0; i < 50; ++i) {
@@ -408,8 +428,8 @@ TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "
     const auto polls = count() - before;
     const double window = std::chrono::duration<double>(Clock::now() - t0).count();
     INFO("squeue calls in " << window << " s: " << polls);
-    CHECK(polls >= 3);             // it does poll
-    CHECK(polls <= window + 2);    // one call per interval for all 50 jobs, never one per job
+    CHECK(polls >= 3);          // it does poll
+    CHECK(polls <= window + 2); // one call per interval for all 50 jobs, never one per job
     const json st = status(d, jobs.back(), tmp.path);
     CHECK(st["attempts"][0]["batch"]["state"] == "PENDING");
     CHECK(st["attempts"][0]["batch"]["reason"] == "BeginTime");
