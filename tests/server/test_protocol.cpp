@@ -1,8 +1,11 @@
 // The message layer of the protocol (common/protocol*.hpp): grammar, limits and their error
 // codes in the documented order, header reading, upload names, manifests, the receiver's
 // window, the job state table and the solver command.
+#include <algorithm>
+
 #include <catch2/catch.hpp>
 
+#include "dlsm/base/hash.hpp"
 #include "dlsm/protocol/protocol.hpp"
 #include "dlsm/protocol/protocol_job.hpp"
 #include "dlsm/protocol/protocol_names.hpp"
@@ -416,4 +419,279 @@ TEST_CASE("a header that is not JSON is refused with a short message even when a
     CHECK(e.code() == Code::Malformed);
     CHECK(std::string(e.what()).size() < 1000);
     CHECK_THAT(e.what(), Catch::Matchers::Contains("the header is not valid JSON"));
+}
+
+// The scheduler part of a job's spec (SchedulerSpec, issue 22): each field's forms, refusals
+// that name the field and quote the value, and specs without it serialised as before.
+namespace {
+
+json spec_with(const json& extra) {
+    json j{{"ranks", 4}, {"threads", 2}};
+    for (const auto& [k, v] : extra.items())
+        j[k] = v;
+    return j;
+}
+
+// The refusal of job_spec_from_json(spec_with(extra)): InvalidField naming `field` (the path),
+// its message containing `field` and each of `contains`.
+void refused(const json& extra, const std::string& field,
+             const std::vector<std::string>& contains = {}) {
+    INFO(extra.dump());
+    const ProtocolError e = refusal_of([&] { job_spec_from_json(spec_with(extra), "spec", true); });
+    CHECK(e.code() == Code::InvalidField);
+    CHECK(e.field() == field);
+    CHECK_THAT(e.what(), Catch::Matchers::StartsWith(field + ": "));
+    for (const auto& c : contains)
+        CHECK_THAT(e.what(), Catch::Matchers::Contains(c));
+    CHECK(std::string(e.what()).size() < 400);
+}
+
+SchedulerSpec scheduler_of(const json& extra) {
+    return job_spec_from_json(spec_with(extra), "spec", true).scheduler;
+}
+
+} // namespace
+
+TEST_CASE("wall times: Slurm's six formats, every part range-checked", "[protocol][scheduler]") {
+    const std::vector<std::pair<std::string, std::int64_t>> good{
+        {"30", 30 * 60},
+        {"90", 90 * 60}, // minutes alone may exceed 59
+        {"5:30", 5 * 60 + 30},
+        {"120:00", 120 * 60},
+        {"1:30:00", 5400},
+        {"48:00:00", 48 * 3600}, // a leading hour part may exceed 23
+        {"0:00:01", 1},
+        {"2-0", 2 * 86400},
+        {"1-12", 86400 + 12 * 3600},
+        {"1-12:30", 86400 + 12 * 3600 + 30 * 60},
+        {"1-12:30:15", 86400 + 12 * 3600 + 30 * 60 + 15},
+        {"0-0:0:1", 1},
+        {"366-0", kMaxWallTimeS},
+        {"0527040", kMaxWallTimeS}, // leading zeros; minutes
+    };
+    for (const auto& [t, s] : good) {
+        INFO(t);
+        CHECK(parse_wall_time(t, "spec.time") == s);
+    }
+    const std::vector<std::pair<std::string, std::string>> bad{
+        {"", "is not a wall time"},
+        {"0", "out of range"},
+        {"0:0:0", "out of range"},
+        {"366-0:0:1", "out of range"},
+        {"527041", "out of range"},
+        {"5:60", "seconds 60"},
+        {"1:60:00", "minutes 60"},
+        {"1:00:60", "seconds 60"},
+        {"1-24", "hours 24"},
+        {"1-0:60", "minutes 60"},
+        {"1-0:0:60", "seconds 60"},
+        {"1:2:3:4", "is not a wall time"},
+        {"1-2-3", "is not a wall time"},
+        {"-1", "is not a wall time"},
+        {"1-", "is not a wall time"},
+        {":30", "is not a wall time"},
+        {"1::0", "is not a wall time"},
+        {"+5", "is not a wall time"},
+        {" 5", "is not a wall time"},
+        {"5m", "is not a wall time"},
+        {"1.5", "is not a wall time"},
+        {"INFINITE", "is not a wall time"},
+        {"UNLIMITED", "is not a wall time"},
+        {"1000000000", "is not a wall time"}, // more than 9 digits in a part
+        {"99999999999999999999:0", "is not a wall time"},
+    };
+    for (const auto& [t, why] : bad) {
+        INFO(t);
+        try {
+            parse_wall_time(t, "--time");
+            FAIL("accepted");
+        } catch (const ProtocolError& e) {
+            CHECK(e.code() == Code::InvalidField);
+            CHECK(e.field() == "--time");
+            CHECK_THAT(e.what(), Catch::Matchers::StartsWith("--time: \"" + t + "\" "));
+            CHECK_THAT(e.what(), Catch::Matchers::Contains(why));
+        }
+    }
+    CHECK(format_wall_time(1) == "0:00:01");
+    CHECK(format_wall_time(1800) == "0:30:00");
+    CHECK(format_wall_time(86400 + 3 * 3600 + 4 * 60 + 5) == "1-03:04:05");
+    CHECK(format_wall_time(kMaxWallTimeS) == "366-00:00:00");
+}
+
+TEST_CASE("scheduler fields: accepted forms", "[protocol][scheduler]") {
+    CHECK(scheduler_of(json::object()).empty());
+    CHECK(scheduler_of({{"nodes", 1}}).nodes == 1);
+    CHECK(scheduler_of({{"nodes", 4}}).nodes == 4); // = ranks
+    const SchedulerSpec t = scheduler_of({{"time", "1-00:30"}});
+    CHECK(t.time == "1-00:30");
+    CHECK(t.time_s == 86400 + 1800);
+    for (const char* name : {"debug", "a", "gpu.v100_x-1", "debug,batch", "A9"}) {
+        INFO(name);
+        CHECK(scheduler_of({{"partition", name}}).partition == name);
+        CHECK(scheduler_of({{"account", name}}).account == name);
+        CHECK(scheduler_of({{"qos", name}}).qos == name);
+    }
+    CHECK(scheduler_of({{"partition", std::string(64, 'p')}}).partition.size() == 64);
+    for (const char* mem : {"0", "2048", "4G", "512M", "1T", "100K", "123456789G"}) {
+        INFO(mem);
+        CHECK(scheduler_of({{"mem_per_cpu", mem}}).mem_per_cpu == mem);
+    }
+    CHECK(scheduler_of({{"continue", 0}}).continues == 0);
+    CHECK(scheduler_of({{"continue", kMaxContinues}}).continues == kMaxContinues);
+    const SchedulerSpec o = scheduler_of(
+        {{"sbatch", {{"exclusive", ""}, {"constraint", "ib&avx2"}, {"gres", "gpu:1"}}}});
+    CHECK(o.options == std::map<std::string, std::string>{
+                           {"exclusive", ""}, {"constraint", "ib&avx2"}, {"gres", "gpu:1"}});
+    CHECK(scheduler_of({{"sbatch", json::object()}}).options.empty());
+}
+
+TEST_CASE("scheduler fields: refused forms name the field and quote the value",
+          "[protocol][scheduler]") {
+    refused({{"nodes", 0}}, "spec.nodes", {"[1, 4096]"});
+    refused({{"nodes", 5}}, "spec.nodes", {"5 nodes for 4 ranks"});
+    refused({{"nodes", "2"}}, "spec.nodes", {"integer"});
+    refused({{"time", "25:61"}}, "spec.time", {"\"25:61\"", "seconds 61"});
+    refused({{"time", "1-25"}}, "spec.time", {"\"1-25\"", "hours 25"});
+    refused({{"time", 30}}, "spec.time", {"must be a string"});
+    for (const char* key : {"partition", "account", "qos"}) {
+        const std::string f = std::string("spec.") + key;
+        refused({{key, ""}}, f, {"\"\"", "is not a Slurm name"});
+        refused({{key, "-debug"}}, f, {"\"-debug\"", "not starting with '-'"});
+        refused({{key, "de bug"}}, f, {"\"de bug\""});
+        refused({{key, "debug;rm -rf /"}}, f, {"\"debug;rm -rf /\""});
+        refused({{key, "d\u00e9bug"}}, f, {"\"d\\xc3\\xa9bug\""});
+        refused({{key, "a\nb"}}, f, {"\"a\\x0ab\""});
+        refused({{key, std::string(65, 'p')}}, f, {"1 to 64"});
+        refused({{key, 1}}, f, {"must be a string"});
+    }
+    for (const char* mem : {"", "G", "4GB", "4g", "-1", "1.5G", "1234567890", "4 G", "0x10"})
+        refused({{"mem_per_cpu", mem}}, "spec.mem_per_cpu",
+                {"\"" + std::string(mem) + "\"", "is not a memory size"});
+    refused({{"continue", -1}}, "spec.continue", {"[0, 100]"});
+    refused({{"continue", kMaxContinues + 1}}, "spec.continue", {"[0, 100]"});
+    refused({{"sbatch", "--exclusive"}}, "spec.sbatch", {"must be an object"});
+    refused({{"sbatch", {{"--exclusive", ""}}}}, "spec.sbatch", {"\"--exclusive\"", "without"});
+    refused({{"sbatch", {{"Exclusive", ""}}}}, "spec.sbatch", {"\"Exclusive\""});
+    refused({{"sbatch", {{"1x", ""}}}}, "spec.sbatch", {"\"1x\""});
+    refused({{"sbatch", {{"gres=gpu", ""}}}}, "spec.sbatch", {"\"gres=gpu\""});
+    refused({{"sbatch", {{"", ""}}}}, "spec.sbatch", {"\"\""});
+    refused({{"sbatch", {{std::string(33, 'a'), ""}}}}, "spec.sbatch", {"1 to 32"});
+    refused({{"sbatch", {{"time", "1:00"}}}}, "spec.sbatch", {"\"time\"", "--time"});
+    refused({{"sbatch", {{"ntasks", "8"}}}}, "spec.sbatch", {"\"ntasks\"", "--ranks"});
+    refused({{"sbatch", {{"cpus-per-task", "8"}}}}, "spec.sbatch", {"--threads"});
+    refused({{"sbatch", {{"output", "/etc/x"}}}}, "spec.sbatch", {"\"output\"", "daemon"});
+    refused({{"sbatch", {{"constraint", "a\nb"}}}}, "spec.sbatch.constraint", {"\"a\\x0ab\""});
+    refused({{"sbatch", {{"constraint", std::string(257, 'c')}}}}, "spec.sbatch.constraint",
+            {"0 to 256"});
+    refused({{"sbatch", {{"exclusive", true}}}}, "spec.sbatch.exclusive", {"must be a string"});
+    json many = json::object();
+    for (int i = 0; i < int(kMaxSbatchOptions) + 1; ++i)
+        many["opt" + std::to_string(i)] = "";
+    refused({{"sbatch", many}}, "spec.sbatch", {"at most 32"});
+    // Unknown keys: refused strictly (requests), ignored leniently (a newer daemon's job.json).
+    refused({{"node", 2}}, "spec.node", {"unknown field"});
+    CHECK(job_spec_from_json(spec_with({{"node", 2}}), "job.spec", false).scheduler.empty());
+}
+
+TEST_CASE("a spec without scheduler fields serialises exactly as before them; with them it "
+          "round-trips",
+          "[protocol][scheduler]") {
+    // The JSON and fingerprint of a spec from before issue 22 (stored job.json files and the
+    // idempotency of retried submits depend on both).
+    JobSpec old;
+    old.ranks = 2;
+    CHECK(to_json(old).dump() == R"({"ranks":2,"threads":1})");
+    old.decomposition = std::array<int, 3>{1, 1, 2};
+    CHECK(to_json(old).dump() == R"({"decomp":[1,1,2],"ranks":2,"threads":1})");
+    const SubmitRequest q = parse_submit(submit_header());
+    CHECK(fingerprint(q) ==
+          dlsm::sha256_hex(R"({"files":[{"path":"model.json","sha256":")" + std::string(64, 'a') +
+                           R"(","size":10},{"path":"particles.h5","sha256":")" +
+                           std::string(64, 'b') +
+                           R"(","size":20}],"name":"bar","spec":{"ranks":2,"threads":1}})"));
+
+    JobSpec s;
+    s.ranks = 8;
+    s.threads = 2;
+    s.scheduler.nodes = 2;
+    s.scheduler.time = "0:30:00";
+    s.scheduler.partition = "debug";
+    s.scheduler.account = "proj-1";
+    s.scheduler.qos = "normal";
+    s.scheduler.mem_per_cpu = "2G";
+    s.scheduler.continues = 3;
+    s.scheduler.options = {{"exclusive", ""}, {"constraint", "ib"}};
+    const json j = to_json(s);
+    CHECK(j == json::parse(R"({"ranks":8,"threads":2,"nodes":2,"time":"0:30:00",
+        "partition":"debug","account":"proj-1","qos":"normal","mem_per_cpu":"2G","continue":3,
+        "sbatch":{"exclusive":"","constraint":"ib"}})"));
+    const JobSpec back = job_spec_from_json(j, "spec", true);
+    CHECK(back.ranks == 8);
+    CHECK(back.threads == 2);
+    CHECK(back.scheduler.nodes == 2);
+    CHECK(back.scheduler.time == "0:30:00");
+    CHECK(back.scheduler.time_s == 1800); // derived
+    CHECK(back.scheduler.partition == "debug");
+    CHECK(back.scheduler.account == "proj-1");
+    CHECK(back.scheduler.qos == "normal");
+    CHECK(back.scheduler.mem_per_cpu == "2G");
+    CHECK(back.scheduler.continues == 3);
+    CHECK(back.scheduler.options == s.scheduler.options);
+    CHECK(to_json(back) == j);
+    CHECK_FALSE(j.contains("time_s")); // derived, never sent
+    // Each field alone appears alone, and changes the fingerprint.
+    json h = submit_header();
+    h["spec"]["partition"] = "debug";
+    const SubmitRequest with = parse_submit(h);
+    CHECK(to_json(with.spec).dump() == R"({"partition":"debug","ranks":2,"threads":1})");
+    CHECK(fingerprint(with) != fingerprint(q));
+    // "continue": 0 is the default: read, and not written back.
+    h = submit_header();
+    h["spec"]["continue"] = 0;
+    CHECK(fingerprint(parse_submit(h)) == fingerprint(q));
+}
+
+TEST_CASE("scheduler fields: long and odd strings are refused with short messages, no crash",
+          "[protocol][scheduler][fuzz]") {
+    const std::vector<std::string> odd{
+        std::string(60000, '1'),
+        std::string(60000, 'p'),
+        std::string(1000, '-'),
+        std::string("deb\0ug", 6),
+        "\xff\xfe",
+        "\xc3",
+        std::string(30000, ':'),
+        std::string(30000, '1') + "-1",
+        "1-" + std::string(30000, '1'),
+        "\x1b[31mred",
+        "$(reboot)",
+        "`id`",
+    };
+    for (const auto& s : odd) {
+        INFO(s.substr(0, 20));
+        json spec = spec_with(json::object());
+        for (const char* key : {"time", "partition", "account", "qos", "mem_per_cpu"}) {
+            json one = spec;
+            one[key] = s; // nlohmann keeps invalid UTF-8 until dump()
+            const ProtocolError e = refusal_of([&] { job_spec_from_json(one, "spec", true); });
+            CHECK(e.code() == Code::InvalidField);
+            CHECK(e.field() == std::string("spec.") + key);
+            CHECK(std::string(e.what()).size() < 400);
+        }
+        json name = spec;
+        name["sbatch"] = {{s, ""}};
+        const ProtocolError en = refusal_of([&] { job_spec_from_json(name, "spec", true); });
+        CHECK(std::string(en.what()).size() < 400);
+        CHECK(en.field().size() < 100);
+        json value = spec;
+        value["sbatch"] = {{"constraint", s}};
+        if (s.size() <= kMaxSbatchValueBytes &&
+            std::all_of(s.begin(), s.end(), [](char c) { return c >= 0x20 && c < 0x7f; })) {
+            CHECK(scheduler_of({{"sbatch", {{"constraint", s}}}}).options.at("constraint") == s);
+        } else {
+            const ProtocolError ev = refusal_of([&] { job_spec_from_json(value, "spec", true); });
+            CHECK(ev.field() == "spec.sbatch.constraint");
+            CHECK(std::string(ev.what()).size() < 400);
+        }
+    }
 }

@@ -51,9 +51,9 @@ inline constexpr int kMaxThreads = 1024;
 // then). job_spec_from_json checks their form; the daemon checks them against its backend and
 // its administrator's allow-list (a local-mpirun daemon refuses every one of them).
 struct SchedulerSpec {
-    int nodes = 0;        // [1, kMaxRanks], at most ranks
-    std::string time;     // wall time in Slurm's formats: M, M:S, H:M:S, D-H, D-H:M, D-H:M:S
-    std::int64_t time_s = 0;             // `time` in seconds (derived from it, never sent)
+    int nodes = 0;           // [1, kMaxRanks], at most ranks
+    std::string time;        // wall time in Slurm's formats: M, M:S, H:M:S, D-H, D-H:M, D-H:M:S
+    std::int64_t time_s = 0; // `time` in seconds (derived from it, never sent)
     std::string partition, account, qos; // 1 … 64 of A-Z a-z 0-9 . _ - , not starting with '-'
     std::string mem_per_cpu;             // 1 … 9 digits and an optional K, M, G or T (Slurm's)
     int continues = 0;                   // [0, kMaxContinues]: attempts after a wall-time stop
@@ -61,8 +61,8 @@ struct SchedulerSpec {
     // letter) → value (0 … 256 printable ASCII characters; "" for a flag).
     std::map<std::string, std::string> options;
     bool empty() const {
-        return nodes == 0 && time.empty() && partition.empty() && account.empty() &&
-               qos.empty() && mem_per_cpu.empty() && continues == 0 && options.empty();
+        return nodes == 0 && time.empty() && partition.empty() && account.empty() && qos.empty() &&
+               mem_per_cpu.empty() && continues == 0 && options.empty();
     }
 };
 inline constexpr int kMaxContinues = 100;
@@ -70,6 +70,25 @@ inline constexpr std::int64_t kMaxWallTimeS = 366ll * 24 * 3600;
 // Seconds of a wall time in one of Slurm's formats (see SchedulerSpec::time), in
 // [1, kMaxWallTimeS]; ProtocolError(InvalidField) naming `field` and the value otherwise.
 std::int64_t parse_wall_time(const std::string& text, const std::string& field);
+// The wall time of `seconds` (> 0) as Slurm prints it: "H:MM:SS", or "D-HH:MM:SS" from a day on.
+std::string format_wall_time(std::int64_t seconds);
+// Form checks of SchedulerSpec's fields (the forms of its comments), shared by
+// job_spec_from_json and the client's options: ProtocolError(InvalidField, "<field>: "<value>"
+// is not …", field) otherwise, the value quoted shortened (untrusted text).
+inline constexpr std::size_t kMaxSchedulerNameBytes = 64;
+inline constexpr std::size_t kMaxSbatchNameBytes = 32;
+inline constexpr std::size_t kMaxSbatchValueBytes = 256;
+inline constexpr std::size_t kMaxSbatchOptions = 32;
+// partition, account, qos
+void check_scheduler_name(const std::string& value, const std::string& field);
+void check_mem_per_cpu(const std::string& value, const std::string& field);
+// One entry of SchedulerSpec::options (`field` is the options' path, e.g. "spec.sbatch"). Names
+// that the job's spec sets (nodes, ntasks, cpus-per-task, time, partition, account, qos,
+// mem-per-cpu: the message names the field to use) or the daemon sets (job-name, comment,
+// output, error, chdir, wrap, parsable) are refused; whether a name is allowed at all is the
+// daemon's allow-list.
+void check_sbatch_option(const std::string& name, const std::string& value,
+                         const std::string& field);
 
 struct JobSpec {
     int ranks = 1;
