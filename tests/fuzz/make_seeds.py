@@ -73,6 +73,14 @@ write("header", "submit_large.json", json.dumps(large).encode())
 write("manifest", "large.json", json.dumps(files + many).encode())
 write("config_json", "large.json", json.dumps({"a": many, "b": {"c": "x" * 2000}}).encode())
 
+# A submit with the scheduler's fields (issue 22: the Slurm backend), every one of them set.
+slurm = dict(requests["submit"], spec={
+    "ranks": 4, "threads": 2, "nodes": 2, "time": "1-00:30:00", "partition": "debug",
+    "account": "proj-1", "qos": "normal", "mem_per_cpu": "2G", "continue": 2,
+    "sbatch": {"exclusive": "", "constraint": "ib&avx2"}})
+write("protocol", "submit_slurm", SEP.join([b"DLSM/1", b"submit", json.dumps(slurm).encode()]))
+write("header", "submit_slurm.json", json.dumps(slurm).encode())
+
 # A long string value (4,000 bytes) in a request: refused for its length, and one mutation away
 # from a long key or a long malformed token.
 long_after = {"req": 4, "after": "x" * 4000}
