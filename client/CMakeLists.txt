@@ -13,6 +13,7 @@ add_library(dlsm_client STATIC
   src/job_process.cpp
   src/job_progress.cpp
   src/job_util.cpp
+  src/job_scheduler.cpp
   src/job_commands.cpp
   src/job_watch.cpp
   src/job_fetch.cpp

@@ -19,6 +19,7 @@
 #include "dlsm/model/model_data.hpp"
 #include "dlsm/protocol/protocol_job.hpp"
 #include "job_connection.hpp"
+#include "job_scheduler.hpp"
 #include "job_util.hpp"
 
 namespace dlsm::client {
@@ -38,6 +39,7 @@ struct SubmitArgs {
     int threads = 1;
     std::string decomp;
     std::string name;
+    SchedulerOptions scheduler;
     bool json = false;
     ServerOptions server;
 };
@@ -64,7 +66,10 @@ protocol::JobSpec spec_of(int ranks, int threads, const std::string& decomp) {
 }
 
 void run_submit(const SubmitArgs& a) {
-    // 1. The same validator as the solver's, before anything leaves this machine.
+    // 1. The options and the same validator as the solver's, before anything leaves this
+    // machine.
+    protocol::JobSpec spec = spec_of(a.ranks, a.threads, a.decomp);
+    spec.scheduler = scheduler_spec_of(a.scheduler, a.ranks);
     Model model;
     try {
         model = load_model(a.model);
@@ -75,7 +80,7 @@ void run_submit(const SubmitArgs& a) {
     }
     protocol::SubmitRequest q;
     q.name = a.name.empty() ? model.config.name : a.name;
-    q.spec = spec_of(a.ranks, a.threads, a.decomp);
+    q.spec = spec;
     std::map<std::string, fs::path> local;
     for (const char* f : {kModelJson, kParticlesH5}) {
         const fs::path p = a.model / f;
@@ -92,7 +97,15 @@ void run_submit(const SubmitArgs& a) {
 
     // 2. Submit (the job exists on the daemon from its reply on), then serve its chunk requests.
     Connection conn(a.server);
-    conn.connect();
+    const json pong = conn.connect();
+    // A daemon that runs jobs with its own mpirun has no scheduler to give them to (the daemon
+    // refuses them too; this says so before the upload).
+    if (!spec.scheduler.empty() && pong.value("backend", std::string()) == "local-mpirun") {
+        throw UsageError("dlsmd at " + conn.endpoint() +
+                         " runs jobs with mpirun on its own machine (backend local-mpirun): "
+                         "--nodes, --time, --partition, --account, --qos, --mem-per-cpu, "
+                         "--continue and --sbatch need a daemon started with --backend slurm");
+    }
     q.client = conn.client_id();
     q.key = Connection::new_key();
     const json header = protocol::to_json(q);
@@ -172,9 +185,10 @@ void run_submit(const SubmitArgs& a) {
         return;
     }
     std::cout << job << std::endl;
+    const std::string slurm = describe_scheduler(protocol::to_json(q.spec));
     std::cerr << fmt::format(
-        "dlsm: job {} ({}) {}: {} ranks x {} threads; follow it with `dlsm watch {}`\n", job,
-        q.name, state, q.spec.ranks, q.spec.threads, job);
+        "dlsm: job {} ({}) {}: {} ranks x {} threads{}; follow it with `dlsm watch {}`\n", job,
+        q.name, state, q.spec.ranks, q.spec.threads, slurm.empty() ? "" : "; slurm: " + slurm, job);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -242,6 +256,10 @@ void run_status(const ReadArgs& a) {
     std::cout << fmt::format("  owner:    {}\n  spec:     {} ranks x {} threads\n  created:  {}\n",
                              j.value("owner", ""), j["spec"].value("ranks", 0),
                              j["spec"].value("threads", 0), j.value("created", ""));
+    if (!j.value("backend", std::string()).empty())
+        std::cout << "  backend:  " << j.value("backend", "") << "\n";
+    if (const std::string slurm = describe_scheduler(j["spec"]); !slurm.empty())
+        std::cout << "  slurm:    " << slurm << "\n";
     if (!j.value("finished", std::string()).empty())
         std::cout << "  finished: " << j.value("finished", "") << "\n";
     if (j["progress"].is_object())
@@ -254,9 +272,11 @@ void run_status(const ReadArgs& a) {
             end = fmt::format(", exit {}", t["exit_code"].get<int>());
         if (t["signal"].is_number())
             end = fmt::format(", signal {}", t["signal"].get<int>());
+        const std::string state = t.value("state", "");
         std::cout << fmt::format(
-            "  attempt {}: {}{}{}{}\n", t.value("n", 0), t.value("state", ""),
-            t.value("restart", false) ? " (restart)" : "", end,
+            "  attempt {}: {}{}{}{}{}\n", t.value("n", 0), state,
+            t.value("restart", false) ? " (restart)" : "",
+            describe_batch(t.contains("batch") ? t["batch"] : json(), state), end,
             t.value("started", std::string()).empty() ? "" : ", started " + t.value("started", ""));
     }
 }
@@ -407,6 +427,7 @@ void add_job_commands(CLI::App& app) {
                         "process grid AxBxC (product = ranks; default: the solver's choice)");
         cmd->add_option("--name", a->name, "job name (default: the model's name)");
         cmd->add_flag("--json", a->json, "print {job, state, name, endpoint} as JSON");
+        add_scheduler_options(*cmd, a->scheduler);
         add_server_options(*cmd, a->server);
         cmd->callback([a] { run_submit(*a); });
     }

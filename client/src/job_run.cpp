@@ -20,6 +20,7 @@
 #include "job_connection.hpp"
 #include "job_process.hpp"
 #include "job_progress.hpp"
+#include "job_scheduler.hpp"
 
 namespace dlsm::client {
 
@@ -141,6 +142,7 @@ void add_run_command(CLI::App& app) {
     cmd->add_flag("--json", a->json, "print progress records and a final summary as JSON lines");
     cmd->add_option("--solver", a->solver, "dlsm-solve (default: next to dlsm, ../solver/, PATH)");
     cmd->add_option("--mpirun", a->mpirun, "mpirun (default: PATH)");
+    refuse_scheduler_options(*cmd, "run");
     cmd->callback([a] { run_local(*a); });
 }
 

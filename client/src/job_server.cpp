@@ -15,6 +15,7 @@
 #include "cli_support.hpp"
 #include "commands.hpp"
 #include "job_connection.hpp"
+#include "job_scheduler.hpp"
 
 namespace dlsm::client {
 
@@ -43,6 +44,7 @@ void print_pong(const json& p, bool as_json) {
         p.value("version", ""), p.value("pid", 0), p.value("endpoint", ""), p.value("user", ""),
         p.value("started", ""), p.value("epoch", ""), p.value("max_jobs", 0),
         p.value("max_cores", 0));
+    std::cout << describe_backend(p);
 }
 
 void run_start(const ServerArgs& a) {

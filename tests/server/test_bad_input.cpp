@@ -264,6 +264,27 @@ TEST_CASE(
     CHECK(snapshot() == before);
 }
 
+TEST_CASE("scheduler options to a local-mpirun daemon: refused by the client before the upload, "
+          "naming --backend slurm; a bad one refused before the daemon is asked",
+          "[bad]") {
+    const Snapshot before = snapshot();
+    const auto r =
+        run_client({"submit", (fx().tmp.path / "model").string(), "--ranks", "2", "--nodes", "2",
+                    "--partition", "debug", "--server", fx().daemon->endpoint()},
+                   fx().tmp.path);
+    CHECK(r.status == 2);
+    CHECK(r.err.find("backend local-mpirun") != std::string::npos);
+    CHECK(r.err.find("--backend slurm") != std::string::npos);
+    const auto bad = run_client({"submit", (fx().tmp.path / "model").string(), "--ranks", "2",
+                                 "--time", "1-24", "--server", fx().daemon->endpoint()},
+                                fx().tmp.path);
+    CHECK(bad.status == 2);
+    CHECK(bad.err.find("--time: \"1-24\" has hours 24") != std::string::npos);
+    RawClient c(fx().daemon->endpoint());
+    check_serving(c);
+    CHECK(snapshot() == before); // no job appeared
+}
+
 TEST_CASE("unknown job id: unknown_job; a malformed id: invalid_field", "[bad]") {
     const Snapshot before = snapshot();
     RawClient c(fx().daemon->endpoint());

@@ -156,8 +156,7 @@ void check_mem_per_cpu(const std::string& v, const std::string& field) {
         refuse(field, v, "is not a memory size: 1 to 9 digits and an optional K, M, G or T");
 }
 
-void check_sbatch_option(const std::string& name, const std::string& value,
-                         const std::string& field) {
+void check_sbatch_name(const std::string& name, const std::string& field) {
     const bool ok = !name.empty() && name.size() <= kMaxSbatchNameBytes && name[0] >= 'a' &&
                     name[0] <= 'z' && std::all_of(name.begin(), name.end(), [](char c) {
                         return is_digit(c) || (c >= 'a' && c <= 'z') || c == '-';
@@ -175,9 +174,12 @@ void check_sbatch_option(const std::string& name, const std::string& value,
         if (name == option)
             refuse(field, name, "is set by the daemon");
     }
+}
+
+void check_sbatch_value(const std::string& value, const std::string& field) {
     if (value.size() > kMaxSbatchValueBytes ||
         !std::all_of(value.begin(), value.end(), [](char c) { return c >= 0x20 && c < 0x7f; })) {
-        refuse(field + "." + name, value,
+        refuse(field, value,
                "is not an sbatch option's value: 0 to " + std::to_string(kMaxSbatchValueBytes) +
                    " printable ASCII characters");
     }
@@ -339,7 +341,8 @@ JobSpec job_spec_from_json(const nlohmann::json& object, const std::string& path
                 throw ProtocolError(Code::InvalidField,
                                     field + ": must be a string (\"\" for a flag)", field);
             }
-            check_sbatch_option(name, value.get<std::string>(), at);
+            check_sbatch_name(name, at);
+            check_sbatch_value(value.get<std::string>(), at + "." + name);
             q.options[name] = value.get<std::string>();
         }
     }

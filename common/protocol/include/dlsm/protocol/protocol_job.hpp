@@ -82,13 +82,13 @@ inline constexpr std::size_t kMaxSbatchOptions = 32;
 // partition, account, qos
 void check_scheduler_name(const std::string& value, const std::string& field);
 void check_mem_per_cpu(const std::string& value, const std::string& field);
-// One entry of SchedulerSpec::options (`field` is the options' path, e.g. "spec.sbatch"). Names
-// that the job's spec sets (nodes, ntasks, cpus-per-task, time, partition, account, qos,
-// mem-per-cpu: the message names the field to use) or the daemon sets (job-name, comment,
-// output, error, chdir, wrap, parsable) are refused; whether a name is allowed at all is the
-// daemon's allow-list.
-void check_sbatch_option(const std::string& name, const std::string& value,
-                         const std::string& field);
+// The name of one entry of SchedulerSpec::options. Names that the job's spec sets (nodes,
+// ntasks, cpus-per-task, time, partition, account, qos, mem-per-cpu: the message names the field
+// to use) or the daemon sets (job-name, comment, output, error, chdir, wrap, parsable) are
+// refused; whether a name is allowed at all is the daemon's allow-list.
+void check_sbatch_name(const std::string& name, const std::string& field);
+// The value of one entry ("" for a flag).
+void check_sbatch_value(const std::string& value, const std::string& field);
 
 struct JobSpec {
     int ranks = 1;
