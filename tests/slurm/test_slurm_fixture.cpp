@@ -2,28 +2,38 @@
 // slurmd on this machine. Each case is its own ctest test (slurm.fixture.<tag>) with its own
 // cluster, folder and ports. They wait on what Slurm reports, with deadlines, never on sleeps.
 //
-// Measured on the 2-core Debian 12 test machine (Slurm 22.05.8), for the backend's author:
-// - bring-up to both nodes idle ~1.3 s; sbatch to RUNNING 0.15–1.1 s (the once-a-second main
-//   scheduler; batch_sched_delay=0 helps only the first job); a 2-node srun job ~2 s in all.
+// Measured on the 2-core Debian 12 test machine (Slurm 22.05.8), for the backend's author (the
+// hidden case "[measure]" at the end prints most of it again):
+// - bring-up to both nodes idle 1.0-1.5 s. sbatch to RUNNING: 0.8-1.1 s (the once-a-second main
+//   scheduler), but ~2.1 s for the first job after slurmctld starts (its scheduler begins ~3 s
+//   after start). A 4-rank srun job on both nodes: ~3 s from sbatch to COMPLETED.
 // - `squeue -h -t all --me -o '%i|%T|%r|%N|%j'` prints e.g.
-//     18|PENDING|Resources||wrap          (nodes busy)     19|PENDING|Priority||wrap
-//     20|PENDING|JobHeldUser||wrap        (sbatch -H)      13|PENDING|PartitionNodeLimit||wrap
-//     17|RUNNING|None|n[1-2]|wrap         1|FAILED|NonZeroExitCode|n1|wrap
-//     12|COMPLETED|None|n[1-2]|job.sh     17|CANCELLED|None|n[1-2]|wrap  26|TIMEOUT|TimeLimit|n1|w
+//     7|PENDING|Resources||wrap            (nodes busy)   8|PENDING|Priority||wrap (behind 7)
+//     9|PENDING|JobHeldUser||wrap          (sbatch -H)    10|PENDING|PartitionNodeLimit||wrap
+//     11|PENDING|PartitionConfig||wrap     (-n9)          6|RUNNING|None|n[1-2]|wrap
+//     12|PENDING|Nodes required for job are DOWN, DRAINED or reserved for jobs in higher
+//        priority partitions||wrap         (-p small while n1 is busy: a reason with spaces)
+//     1|FAILED|NonZeroExitCode|n1|wrap     3|COMPLETED|None|n1|wrap
+//     6|CANCELLED|None|n[1-2]|wrap         26|TIMEOUT|TimeLimit|n1|wrap
 //   `-j a,b` with unknown ids leaves them out (rc 0); `-j x` of one unknown id is rc 1.
 // - `--nodes=3` (only 2 exist) is accepted (rc 0, EnforcePartLimits is off) and pends with
 //   reason PartitionNodeLimit; `-n 9` (more CPUs than exist) pends with PartitionConfig; an
 //   unknown partition is refused at sbatch (rc 1, "Invalid partition name specified").
-// - `scancel --signal=TERM JOB` reaches the srun steps' ranks only (not the batch shell); srun
-//   returns the ranks' exit code, the job ends FAILED 42:0 when they exit 42 (the step's log says
-//   "STEP … CANCELLED" all the same). `--full` also signals the batch shell, and srun then kills
-//   its ranks (SIGKILL). On a pending job `--signal` fails, rc 228 ("can not be altered now").
-//   A plain scancel: CANCELLED, ExitCode 0:15.
-// - `--time` is whole minutes: `--time=0:05` becomes TimeLimit=00:01:00. `--signal=TERM@40`
-//   signals the steps only (B: for the batch shell), on time (±1 s).
+// - `scancel --signal=TERM JOB` reaches the srun steps' ranks only (not the batch shell), within
+//   0.2 s; srun returns the ranks' exit code (42 here); the step's log says "STEP … CANCELLED"
+//   all the same; the job's state is the batch script's exit (`srun …; echo` is COMPLETED 0:0,
+//   `exec srun` FAILED 42:0). `--full` also signals the batch shell, and srun then SIGKILLs its
+//   ranks. On a PENDING job `scancel --signal=TERM` blocks ~95 s retrying, then rc 228 ("Job
+//   can not be altered now"): use `scancel --state=RUNNING --signal=TERM` (instant, rc 0, the
+//   pending job untouched) and a plain scancel for pending ones (CANCELLED, ExitCode 0:15).
+// - `--time` is whole minutes: `--time=0:05` becomes TimeLimit=00:01:00 (TIMEOUT at 60 s ±0.3).
+//   `--signal=TERM@40` signals the steps only (B: for the batch shell), on time (±1 s).
 // - While slurmctld is down every client command takes ~9 s to fail (rc 1, "Unable to contact
-//   slurm controller"); stopping it takes ~1.5 s, restarting 0.2–1 s, then the nodes are "unk"
-//   for a moment while jobs run on.
+//   slurm controller"). Stopping it takes 0.1-1.7 s, restarting 0.1-1 s; the nodes are "unk"
+//   for a moment after while jobs run on. A batch job that ended while it was down was recorded
+//   0.6-15 s after the restart (slurmd retries the completion).
+// - --mem/--mem-per-cpu need RealMemory on the nodes (Options::real_memory_mb), else sbatch
+//   fails "Requested node configuration is not available".
 #include <signal.h>
 
 #include <catch2/catch.hpp>
@@ -39,6 +49,7 @@
 
 #include "../support/slurm_cluster.hpp"
 #include "../support/temp_dir.hpp"
+#include "dlsm/base/process.hpp"
 
 namespace fs = std::filesystem;
 using dlsm::test::SlurmCluster;
@@ -275,4 +286,124 @@ TEST_CASE("a cluster that cannot start says which part failed, and leaves nothin
     CHECK(std::regex_search(message, std::regex("slurm(ctld|d-n[12]) exited at start")));
     CHECK(message.find("NoSuchKeyword") != std::string::npos); // the log's tail
     CHECK(SlurmCluster::processes_under(tmp.path).empty());    // munged stopped again
+}
+
+// Run by the [killed] case as a child of its own: a cluster with a running job in the folder
+// named by DLSM_SLURM_TEST_DIR; writes "ready" there, then waits to be killed.
+TEST_CASE("helper: a process that dies with its cluster up", "[.][killed-helper]") {
+    const char* dir = std::getenv("DLSM_SLURM_TEST_DIR");
+    REQUIRE(dir);
+    SlurmCluster c(dir);
+    const std::string id = submit(c, {"-D", dir, "--wrap", "sleep 300"});
+    wait_state(c, id, {"RUNNING"}, 30s);
+    std::ofstream(fs::path(dir) / "ready") << id;
+    std::this_thread::sleep_for(120s); // SIGKILLed long before
+}
+
+TEST_CASE("a test process killed with its cluster up leaves no Slurm behind", "[killed]") {
+    TempDir tmp("slurm");
+    dlsm::SpawnOptions o;
+    o.argv = {"/proc/self/exe", "[killed-helper]"};
+    o.search_path = false;
+    o.env_add = {"DLSM_SLURM_TEST_DIR=" + tmp.path.string()};
+    o.out = dlsm::Stdio::file(tmp.path / "helper.out");
+    o.err = dlsm::Stdio::as_stdout();
+    const pid_t helper = dlsm::spawn(o).pid;
+    const auto ready_by = Clock::now() + 40s;
+    while (!fs::exists(tmp.path / "ready") && Clock::now() < ready_by)
+        std::this_thread::sleep_for(20ms);
+    INFO(slurp(tmp.path / "helper.out"));
+    REQUIRE(fs::exists(tmp.path / "ready"));
+    const auto before = SlurmCluster::processes_under(tmp.path);
+    REQUIRE(before.size() >= 6); // munged, slurmctld, 2 slurmd, slurmstepd, the job's shell, …
+
+    ::kill(helper, SIGKILL); // no destructor runs: the watchdog must clean up
+    dlsm::wait_for(helper);
+    const auto t0 = Clock::now();
+    std::vector<pid_t> left;
+    const auto end = Clock::now() + 40s;
+    do {
+        left = SlurmCluster::processes_under(tmp.path);
+        if (!left.empty())
+            std::this_thread::sleep_for(50ms);
+    } while (!left.empty() && Clock::now() < end);
+    WARN("the watchdog cleaned up in " << std::chrono::duration<double>(Clock::now() - t0).count()
+                                       << " s");
+    CHECK(left.empty());
+    for (const pid_t p : before)
+        CHECK(gone(p));
+}
+
+// Not a test: prints what the top comment of this file states (latencies, squeue's states and
+// reasons, scancel --signal), for whoever writes or revises the backend.
+//   test_slurm_fixture "[measure]"
+TEST_CASE("measure: latencies, squeue lines, scancel --signal=TERM on a step", "[.][measure]") {
+    TempDir tmp("slurm");
+    SlurmCluster c(tmp.path);
+    const std::string d = tmp.path.string();
+    auto squeue = [&](const std::string& ids) {
+        return c.run({"squeue", "-h", "-t", "all", "--me", "-j", ids, "-o", "%i|%T|%r|%N|%j"})
+            .output;
+    };
+    for (int i = 0; i < 5; ++i) {
+        const auto t0 = Clock::now();
+        const std::string id = submit(c, {"-D", d, "--wrap", "true"});
+        wait_state(c, id, {"RUNNING", "COMPLETED"}, 30s);
+        const double run = std::chrono::duration<double>(Clock::now() - t0).count();
+        wait_state(c, id, {"COMPLETED"}, 30s);
+        WARN("job " << id << ": sbatch to RUNNING " << run << " s, to COMPLETED "
+                    << std::chrono::duration<double>(Clock::now() - t0).count() << " s");
+    }
+    const std::string busy = submit(c, {"-D", d, "-N2", "-n4", "--wrap", "sleep 30"});
+    wait_state(c, busy, {"RUNNING"}, 30s);
+    const std::string res = submit(c, {"-D", d, "--wrap", "true"});
+    const std::string prio = submit(c, {"-D", d, "--wrap", "true"});
+    const std::string held = submit(c, {"-D", d, "-H", "--wrap", "true"});
+    const std::string three = submit(c, {"-D", d, "-N3", "--wrap", "true"});
+    const std::string many = submit(c, {"-D", d, "-n9", "--wrap", "true"});
+    const std::string failed = submit(c, {"-D", d, "-p", "small", "--wrap", "exit 3"});
+    // Until the scheduler has given every pending job its reason (none is "None" any more).
+    const std::string all =
+        busy + "," + res + "," + prio + "," + held + "," + three + "," + many + "," + failed;
+    std::string lines;
+    const auto reasons_by = Clock::now() + 30s;
+    do {
+        lines = squeue(all);
+    } while (lines.find("PENDING|None|") != std::string::npos && Clock::now() < reasons_by);
+    WARN("squeue:\n" << lines);
+    WARN("unknown partition: "
+         << c.run({"sbatch", "--parsable", "-p", "nosuch", "--wrap", "true"}).output);
+    c.run({"scancel", busy, res, prio, three, many});
+    wait_state(c, busy, {"CANCELLED"}, 30s);
+    WARN("after scancel:\n" << squeue(busy + "," + three));
+
+    const fs::path script = tmp.path / "term.sh";
+    std::ofstream(script) << "#!/bin/sh\nsrun --mpi=pmix -N2 -n4 " << DLSM_MPI_PROBE_EXE
+                          << " --wait-term 60\necho srun exit $?\n";
+    fs::permissions(script, fs::perms(0755));
+    const std::string term =
+        submit(c, {"-D", d, "-N2", "-n4", "-o", d + "/term.out", script.string()});
+    const auto up_by = Clock::now() + 30s;
+    while (slurp(tmp.path / "term.out").find("rank 3 size") == std::string::npos &&
+           Clock::now() < up_by)
+        std::this_thread::sleep_for(20ms);
+    const auto t0 = Clock::now();
+    c.run({"scancel", "--signal=TERM", term});
+    const auto f = wait_state(c, term, {"COMPLETED", "FAILED", "CANCELLED"}, 60s);
+    WARN("scancel --signal=TERM: " << f.at("JobState") << " " << f.at("ExitCode") << " after "
+                                   << std::chrono::duration<double>(Clock::now() - t0).count()
+                                   << " s\n"
+                                   << slurp(tmp.path / "term.out") << squeue(term));
+    const auto t2 = Clock::now();
+    const auto running_only = c.run({"scancel", "--state=RUNNING", "--signal=TERM", held});
+    WARN("scancel --state=RUNNING --signal=TERM on a pending job: rc "
+         << running_only.status << " after "
+         << std::chrono::duration<double>(Clock::now() - t2).count()
+         << " s: " << running_only.output << "; then " << squeue(held));
+    const auto t1 = Clock::now();
+    const auto pending_signal = c.run({"scancel", "--signal=TERM", held}, 120s);
+    WARN("scancel --signal=TERM on a pending job: rc "
+         << pending_signal.status << " after "
+         << std::chrono::duration<double>(Clock::now() - t1).count()
+         << " s: " << pending_signal.output);
 }

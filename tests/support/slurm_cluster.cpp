@@ -3,6 +3,7 @@
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <netinet/in.h>
+#include <pthread.h>
 #include <signal.h>
 #include <sys/random.h>
 #include <sys/socket.h>
@@ -260,11 +261,70 @@ pid_t SlurmCluster::start_daemon(const std::string& name, const std::vector<std:
     o.err = dlsm::Stdio::as_stdout();
     o.group = dlsm::ProcessGroup::NewSession;
     o.work_dir = dir_;
+    pid_t pid = -1;
     try {
-        return dlsm::spawn(o).pid;
+        pid = dlsm::spawn(o).pid;
     } catch (const std::exception& e) {
         fail(std::string("cannot start ") + name + ": " + e.what(), name);
     }
+    tell_watchdog("+" + std::to_string(pid));
+    return pid;
+}
+
+void SlurmCluster::stop_daemon(pid_t& pid, std::chrono::milliseconds grace) noexcept {
+    if (pid <= 0)
+        return;
+    stop_child(pid, grace);
+    tell_watchdog("-" + std::to_string(pid)); // reaped: the pid may be reused from now on
+    pid = -1;
+}
+
+// The watchdog's script: "+PID" / "-PID" lines add and remove a daemon, "quit" ends it quietly;
+// end of input without "quit" means the fixture's process is gone.
+constexpr const char* kWatchdogScript = R"(pids=
+while read -r w; do
+  case $w in
+    quit) exit 0 ;;
+    +*) pids="$pids ${w#+}" ;;
+    -*) keep=; for p in $pids; do [ "$p" = "${w#-}" ] || keep="$keep $p"; done; pids=$keep ;;
+  esac
+done
+timeout 10 scancel --user=root
+i=0
+while [ $i -lt 50 ] && out=$(timeout 3 squeue -h -t PD,R,CG,CF,S -o %i) && [ -n "$out" ]; do
+  sleep 0.2; i=$((i + 1))
+done
+[ -z "$pids" ] || kill -KILL $pids
+)";
+
+void SlurmCluster::start_watchdog() {
+    dlsm::SpawnOptions o;
+    o.argv = {"/bin/sh", "-c", kWatchdogScript};
+    o.search_path = false;
+    o.env_add = env();
+    o.in = dlsm::Stdio::pipe();
+    o.out = dlsm::Stdio::file(log_dir() / "watchdog.out");
+    o.err = dlsm::Stdio::as_stdout();
+    o.group = dlsm::ProcessGroup::NewSession; // outlives a Ctrl-C to the test's group
+    auto child = dlsm::spawn(o);
+    watchdog_ = child.pid;
+    watchdog_fd_ = child.in.release(); // close-on-exec: no other child holds it open
+}
+
+void SlurmCluster::tell_watchdog(const std::string& line) noexcept {
+    if (watchdog_fd_ < 0)
+        return;
+    // A watchdog that died must not kill this process with SIGPIPE.
+    sigset_t pipe_set, old;
+    sigemptyset(&pipe_set);
+    sigaddset(&pipe_set, SIGPIPE);
+    pthread_sigmask(SIG_BLOCK, &pipe_set, &old);
+    const std::string l = line + "\n";
+    if (::write(watchdog_fd_, l.data(), l.size()) < 0 && errno == EPIPE) {
+        const timespec zero{};
+        sigtimedwait(&pipe_set, nullptr, &zero);
+    }
+    pthread_sigmask(SIG_SETMASK, &old, nullptr);
 }
 
 void SlurmCluster::check_alive(pid_t pid, const std::string& name) const {
@@ -341,6 +401,8 @@ void SlurmCluster::start() {
         c << line << "\n";
     write_file(conf_, c.str());
 
+    start_watchdog();
+
     munged_ = start_daemon(
         "munged", {munged, "-F", "--socket=" + socket, "--key-file=" + d + "/munge/munge.key",
                    "--log-file=" + d + "/log/munged.log", "--pid-file=" + d + "/munge/munged.pid",
@@ -398,8 +460,7 @@ SlurmCluster::Result SlurmCluster::run(const std::vector<std::string>& argv,
 }
 
 void SlurmCluster::stop_controller() {
-    stop_child(ctld_, 20s);
-    ctld_ = -1;
+    stop_daemon(ctld_, 20s);
 }
 
 void SlurmCluster::start_controller() {
@@ -434,11 +495,17 @@ void SlurmCluster::stop_all() noexcept {
         }
     } catch (...) {
     }
-    stop_child(slurmd1_, 10s);
-    stop_child(slurmd2_, 10s);
-    stop_child(ctld_, 10s);
-    stop_child(munged_, 10s);
-    slurmd1_ = slurmd2_ = ctld_ = munged_ = -1;
+    stop_daemon(slurmd1_, 10s);
+    stop_daemon(slurmd2_, 10s);
+    stop_daemon(ctld_, 10s);
+    stop_daemon(munged_, 10s);
+    tell_watchdog("quit");
+    if (watchdog_fd_ >= 0)
+        ::close(watchdog_fd_);
+    watchdog_fd_ = -1;
+    if (watchdog_ > 0)
+        dlsm::wait_for(watchdog_); // it has read "quit", or end of input: exits at once
+    watchdog_ = -1;
     // What Slurm left of jobs (slurmstepd is re-parented to init, tasks under it), not the
     // test's own children (a daemon under test whose state folder lies under dir_).
     try {

@@ -38,7 +38,8 @@ public:
     // Cancels every job, waits (bounded, ~20 s) until none is pending, running or completing,
     // stops the daemons it started by pid (SIGTERM, SIGKILL after 10 s), reaps them, then
     // SIGKILLs what Slurm left of its jobs (processes_under(dir), not descendants of this
-    // process). Never throws.
+    // process). Never throws. Should the process die without it, a watchdog child does the
+    // same roughly (scancel, then SIGKILL to the daemons).
     ~SlurmCluster();
     SlurmCluster(const SlurmCluster&) = delete;
     SlurmCluster& operator=(const SlurmCluster&) = delete;
@@ -88,7 +89,10 @@ public:
 private:
     void start();
     void stop_all() noexcept;
+    void start_watchdog();
+    void tell_watchdog(const std::string& line) noexcept;
     pid_t start_daemon(const std::string& name, const std::vector<std::string>& argv);
+    void stop_daemon(pid_t& pid, std::chrono::milliseconds grace) noexcept;
     void check_alive(pid_t pid, const std::string& name) const;
     [[noreturn]] void fail(const std::string& what, const std::string& log_name) const;
     std::string log_tail(const std::string& log_name) const;
@@ -96,6 +100,11 @@ private:
     std::filesystem::path dir_, conf_;
     Options options_;
     pid_t munged_ = -1, ctld_ = -1, slurmd1_ = -1, slurmd2_ = -1;
+    // A /bin/sh child told every daemon pid through its stdin; when that pipe closes without
+    // "quit" (this process killed, e.g. by ctest's timeout), it cancels the jobs and SIGKILLs
+    // the daemons, so that no Slurm outlives a killed test.
+    pid_t watchdog_ = -1;
+    int watchdog_fd_ = -1;
 };
 
 // A free TCP port on 127.0.0.1 now (bind to port 0, read it back, close): never fixed ports.
