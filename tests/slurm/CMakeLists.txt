@@ -40,4 +40,4 @@ function(dlsm_add_slurm_test target source)
 endfunction()
 
 dlsm_add_slurm_test(test_slurm_fixture test_slurm_fixture.cpp PREFIX fixture TIMEOUT 90
-  TAGS bring-up bring-up-failure exit-code mpi controller-restart teardown killed)
+  TAGS bring-up bring-up-failure exit-code mpi controller-restart teardown)

@@ -300,7 +300,8 @@ TEST_CASE("helper: a process that dies with its cluster up", "[.][killed-helper]
     std::this_thread::sleep_for(120s); // SIGKILLed long before
 }
 
-TEST_CASE("a test process killed with its cluster up leaves no Slurm behind", "[killed]") {
+TEST_CASE("a test process killed with its cluster up leaves no Slurm behind",
+          "[teardown][killed]") {
     TempDir tmp("slurm");
     dlsm::SpawnOptions o;
     o.argv = {"/proc/self/exe", "[killed-helper]"};
