@@ -322,29 +322,16 @@ public:
             json{{"job_name", name}, {"intent", utc_iso_millis(now)}, {"intent_ms", now}}.dump() +
                 "\n");
         std::error_code ec;
-        for (const char* f : {"sbatch.out", "sbatch.err", "sbatch.pid", "submit_failed.json"})
-            fs::remove(dir / f, ec);
-        SpawnOptions o;
-        o.argv = argv;
-        o.out = Stdio::file(dir / "sbatch.out");
-        o.err = Stdio::file(dir / "sbatch.err");
-        o.work_dir = spec.work_dir;
-        o.group = ProcessGroup::NewGroup;
-        const Child child = spawn(o);
-        if (auto st = read_proc_stat(child.pid)) {
-            write_file_atomic(dir / "sbatch.pid",
-                              json{{"pid", child.pid}, {"start_ticks", st->start_ticks}}.dump());
-        }
+        fs::remove(dir / "submit_failed.json", ec);
         Tracked& t = tracked_[dir.string()];
         t = Tracked{};
+        t.loaded = true;
+        t.has_intent = true;
         t.name = name;
         t.intent_ms = now;
-        t.submitting = true;
         t.seen_ms = now;
-        commands_.push_back(
-            {child.pid, Command::Submit, dir, now, now + timeout_ms(), std::nullopt, false});
-        spdlog::info("job {}: attempt {}: sbatch started (pid {})", spec.job_id, spec.attempt,
-                     child.pid);
+        const pid_t pid = start_sbatch(dir, argv, t, now); // throws: nothing was submitted
+        spdlog::info("job {}: attempt {}: sbatch started (pid {})", spec.job_id, spec.attempt, pid);
     }
 
     Observation observe(const fs::path& dir) override {
@@ -356,6 +343,11 @@ public:
         if (auto e = read_exit_info(dir)) {
             ob.kind = Observation::Kind::Exited;
             ob.exit = *e;
+            // The batch script exits with srun's status: Slurm's final word follows from it.
+            if (!ob.batch.id.empty() && e->exit_code) {
+                ob.batch.state = *e->exit_code == 0 ? "COMPLETED" : "FAILED";
+                ob.batch.reason = *e->exit_code == 0 ? "" : "NonZeroExitCode";
+            }
             t.ended = true;
             return ob;
         }
@@ -370,7 +362,7 @@ public:
                 t.ended = true;
                 return ob;
             }
-            if (t.submitting || orphan_sbatch_alive(dir)) {
+            if (t.submitting || t.retry_at_ms || orphan_sbatch_alive(dir)) {
                 ob.kind = Observation::Kind::Starting;
                 ob.message = "submitting to Slurm";
                 return ob;
@@ -462,8 +454,8 @@ public:
         // A job that waits has no ranks to checkpoint: it is simply taken out of the queue.
         if (t.kind != Observation::Kind::Running)
             scancel(dir, {"--quiet", t.id});
-        else
-            scancel(dir, {"--quiet", "--signal=TERM", t.id}); // the steps (srun's ranks) only
+        else // the steps (srun's ranks) only; --state: a pending job would hang scancel ~95 s
+            scancel(dir, {"--quiet", "--state=RUNNING", "--signal=TERM", t.id});
         want_poll(now);
     }
 
@@ -514,6 +506,13 @@ public:
             changed = true;
             it = commands_.erase(it);
         }
+        for (auto& [dir, t] : tracked_) {
+            if (t.retry_at_ms && now >= t.retry_at_ms && !t.cancel_wanted) {
+                t.retry_at_ms = 0;
+                resubmit(dir, t, now);
+                changed = true;
+            }
+        }
         // Forget attempts the daemon no longer looks at (ended ones, or removed jobs).
         for (auto it = tracked_.begin(); it != tracked_.end();) {
             it = now - it->second.seen_ms > 120000 ? tracked_.erase(it) : std::next(it);
@@ -560,6 +559,8 @@ private:
         std::int64_t last_signal_ms = 0, last_kill_ms = 0;
         bool cancel_wanted = false;
         bool ended = false;
+        int retries = 0;              // sbatch runs after a transient failure
+        std::int64_t retry_at_ms = 0; // the next one (0: none due)
         std::int64_t seen_ms = 0;
         bool loaded = false;
     };
@@ -599,6 +600,59 @@ private:
             t.batch.nodes = started.value("nodes", std::string());
         }
         return t;
+    }
+
+    static constexpr int kMaxSubmitRetries = 30;
+    static constexpr std::int64_t kSubmitRetryMs = 10000;
+
+    // sbatch's words when the controller did not answer (nothing was submitted then).
+    static bool transient_failure(const std::string& err) {
+        for (const char* s :
+             {"Unable to contact slurm controller", "Socket timed out", "temporarily unable",
+              "Slurm backup controller in standby", "Communication connection failure"}) {
+            if (err.find(s) != std::string::npos)
+                return true;
+        }
+        return false;
+    }
+
+    // sbatch again with the argv of sbatch.json (after a transient failure).
+    void resubmit(const std::string& dir_text, Tracked& t, std::int64_t now) {
+        const fs::path dir(dir_text);
+        const json saved = read_json(dir / "sbatch.json");
+        if (!saved.is_object() || !saved.contains("argv") || !saved["argv"].is_array()) {
+            t.submit_error = "sbatch.json is missing or damaged: cannot submit again";
+            return;
+        }
+        try {
+            start_sbatch(dir, saved["argv"].get<std::vector<std::string>>(), t, now);
+        } catch (const std::exception& e) {
+            t.submit_error = std::string("cannot run sbatch again: ") + e.what();
+        }
+    }
+
+    // Starts sbatch (its output to sbatch.out/err, its pid and start time to sbatch.pid, so
+    // that a restarted daemon can tell whether it still runs). Throws SpawnError.
+    pid_t start_sbatch(const fs::path& dir, const std::vector<std::string>& argv, Tracked& t,
+                       std::int64_t now) {
+        std::error_code ec;
+        for (const char* f : {"sbatch.out", "sbatch.err", "sbatch.pid"})
+            fs::remove(dir / f, ec);
+        SpawnOptions o;
+        o.argv = argv;
+        o.out = Stdio::file(dir / "sbatch.out");
+        o.err = Stdio::file(dir / "sbatch.err");
+        o.work_dir = dir.parent_path().parent_path(); // the job's folder (sbatch --chdir too)
+        o.group = ProcessGroup::NewGroup;
+        const Child child = spawn(o);
+        if (auto st = read_proc_stat(child.pid)) {
+            write_file_atomic(dir / "sbatch.pid",
+                              json{{"pid", child.pid}, {"start_ticks", st->start_ticks}}.dump());
+        }
+        t.submitting = true;
+        commands_.push_back(
+            {child.pid, Command::Submit, dir, now, now + timeout_ms(), std::nullopt, false});
+        return child.pid;
     }
 
     bool orphan_sbatch_alive(const fs::path& dir) const {
@@ -726,6 +780,16 @@ private:
                 return;
             }
             const std::string err = excerpt(read_small(cmd.dir / "sbatch.err"));
+            if (transient_failure(err) && t.retries < kMaxSubmitRetries) {
+                // The controller did not answer (down, restarting): nothing was submitted.
+                ++t.retries;
+                t.retry_at_ms = now + kSubmitRetryMs;
+                spdlog::warn("{}: sbatch could not reach Slurm ({}); trying again in {} s "
+                             "({} of {})",
+                             cmd.dir.string(), err, kSubmitRetryMs / 1000, t.retries,
+                             kMaxSubmitRetries);
+                return;
+            }
             t.submit_error = "sbatch refused the job (status " + std::to_string(status) + ")" +
                              (err.empty() ? "" : ": " + err);
             write_file_atomic(cmd.dir / "submit_failed.json",

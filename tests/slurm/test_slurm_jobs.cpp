@@ -259,14 +259,19 @@ TEST_CASE("a failing job and an unknown partition end failed with the reason; th
 TEST_CASE("a run longer than its wall time goes on from its checkpoint in new Slurm jobs and "
           "ends bit-identical to an uninterrupted run",
           "[walltime]") {
-    // Slurm's limit is whole minutes: --time 1 with the warning 55 s before it, so Slurm's
-    // SIGTERM reaches the ranks within about 5-35 s of each start (its timer runs every 30 s).
-    Site s("slurm-walltime", {"--slurm-warn", "55s"});
-    make_bar(s.path() / "model", 3000000, 5, 0.02);
+    // Slurm's limit is whole minutes: --time 1, and the daemon's warning at half of it (its cap
+    // for short limits), so Slurm's SIGTERM reaches the ranks 30 s into each attempt. The run
+    // takes about 50 s on an idle 2-core machine, longer beside the reference run (on one rank,
+    // at the same time): two attempts at least.
+    Site s("slurm-walltime", {"--slurm-warn", "50s"});
+    make_bar(s.path() / "model", 200000, 5, 0.02);
+    Proc reference({kClient, "run", (s.path() / "model").string(), "--ranks", "1", "-o",
+                    (s.path() / "local").string()},
+                   s.path() / "reference.err", mpi_env());
     const std::string job =
         s.submit(s.path() / "model", {"--ranks", "2", "--time", "1", "--continue", "8"});
     auto w = s.watch(job);
-    const auto wrc = w->wait_exit(seconds(600));
+    const auto wrc = w->wait_exit(seconds(900));
     INFO(w->err());
     INFO(s.daemon->log());
     REQUIRE(wrc == 0);
@@ -287,12 +292,14 @@ TEST_CASE("a run longer than its wall time goes on from its checkpoint in new Sl
     }
     CHECK(ids.size() == st["attempts"].size()); // one Slurm job per attempt
 
-    const auto f = run_client({"fetch", job, "--json", "-o", (s.path() / "fetched").string(),
-                               "--server", s.daemon->endpoint()},
+    const auto f = run_client({"fetch", job, "--follow", "--json", "-o",
+                               (s.path() / "fetched").string(), "--server", s.daemon->endpoint()},
                               s.path());
     INFO(f.err);
     REQUIRE(f.status == 0);
-    local_run(s.path() / "model", s.path() / "local", s.path());
+    const auto rrc = reference.wait_exit(seconds(600));
+    INFO(reference.err());
+    REQUIRE(rrc == 0);
     require_same_results(s.path() / "fetched", s.path() / "local");
 }
 
