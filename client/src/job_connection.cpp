@@ -177,8 +177,9 @@ bool Connection::local_daemon_running() const {
 void Connection::start_local_daemon() {
     const fs::path dlsmd = find_daemon_program();
     // dlsmd detaches by itself (own session) and exits once it listens.
-    const ProcessResult r =
-        run_and_capture({dlsmd.string(), "--state-dir", options_.state_dir.string()});
+    std::vector<std::string> argv{dlsmd.string(), "--state-dir", options_.state_dir.string()};
+    argv.insert(argv.end(), options_.daemon_args.begin(), options_.daemon_args.end());
+    const ProcessResult r = run_and_capture(argv);
     if (r.status != 0 && r.status != 3) {
         throw Unreachable(
             "could not start the local daemon (" + dlsmd.string() +
@@ -247,7 +248,7 @@ json Connection::connect_ssh() {
                                   "; start one with `dlsm server start --server " +
                                   options_.server + "`");
             }
-            session->start_daemon(options_.ssh, target);
+            session->start_daemon(options_.ssh, target, options_.daemon_args);
             info = session->daemon_info(options_.ssh, target);
             if (!info.value("running", false))
                 throw Unreachable("the dlsmd started on " + where + " is not running");

@@ -60,6 +60,9 @@ struct ServerOptions {
     std::filesystem::path state_dir; // the local daemon's state folder (default_state_dir())
     SshOptions ssh;                  // ssh:// servers
     bool start_remote = false; // `dlsm server start`: start a dlsmd on the head node if none runs
+    // Options for a dlsmd this client starts (`dlsm server start --backend slurm`); fixed
+    // words only, never a user's free text.
+    std::vector<std::string> daemon_args;
     std::string server_key;    // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
     bool plaintext = false;    // --plaintext: no CURVE on a loopback tcp:// server
 };

@@ -28,6 +28,7 @@ namespace {
 struct ServerArgs {
     bool json = false;
     ServerOptions server;
+    std::string backend; // `start --backend`: "" (the daemon's default), local or slurm
 };
 
 void print_pong(const json& p, bool as_json) {
@@ -51,8 +52,19 @@ void run_start(const ServerArgs& a) {
     ServerOptions o = a.server;
     o.no_start = false;
     o.start_remote = true; // ssh://: start a dlsmd on the head node if none runs there
+    if (!a.backend.empty())
+        o.daemon_args = {"--backend", a.backend};
     Connection conn(o);
-    print_pong(conn.connect(), a.json);
+    const json pong = conn.connect();
+    print_pong(pong, a.json);
+    const std::string runs = pong.value("backend", std::string("local-mpirun"));
+    const bool same = a.backend.empty() || runs == a.backend ||
+                      (a.backend == "local" && runs == "local-mpirun");
+    if (!same) {
+        std::cerr << "dlsm: warning: the daemon already ran with backend " << runs
+                  << ", not " << a.backend
+                  << ": stop it (`dlsm server stop`) and start it again to change" << std::endl;
+    }
 }
 
 void run_status(const ServerArgs& a) {
@@ -113,6 +125,12 @@ void add_server_commands(CLI::App& app) {
         auto* cmd = group->add_subcommand(name, help);
         cmd->add_flag("--json", a->json, "print JSON");
         add_server_options(*cmd, a->server);
+        if (std::string(name) == "start") {
+            cmd->add_option("--backend", a->backend,
+                            "for a daemon this starts: local (mpirun on its machine) or slurm "
+                            "(every job a Slurm batch job; on a login node)")
+                ->check(CLI::IsMember({"local", "slurm"}));
+        }
         const std::string n = name;
         cmd->callback([a, n] {
             if (n == "start")

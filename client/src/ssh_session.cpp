@@ -421,9 +421,11 @@ std::string SshSession::authorize_key(const SshOptions& o, const SshTarget& t,
     return r.status == 0 ? std::string() : first_line(r.err + r.out);
 }
 
-std::string SshSession::start_daemon(const SshOptions& o, const SshTarget& t) {
-    const auto r =
-        exec(dlsmd_argv(o, t, {"--endpoint", "tcp://127.0.0.1:*"}), std::chrono::seconds(60));
+std::string SshSession::start_daemon(const SshOptions& o, const SshTarget& t,
+                                     const std::vector<std::string>& daemon_args) {
+    std::vector<std::string> args{"--endpoint", "tcp://127.0.0.1:*"};
+    args.insert(args.end(), daemon_args.begin(), daemon_args.end());
+    const auto r = exec(dlsmd_argv(o, t, args), std::chrono::seconds(60));
     if (r.status != 0 && r.status != 3) { // 3: another dlsmd already serves the state folder
         throw Error(ErrorCode::Io, where_ + ": could not start " + o.remote_dlsmd +
                                        " (exit status " + std::to_string(r.status) +

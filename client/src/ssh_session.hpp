@@ -70,7 +70,8 @@ public:
     std::string authorize_key(const SshOptions& options, const SshTarget& target,
                               const std::string& user, const std::string& key);
     // Starts a detached dlsmd on the head node (loopback TCP, CURVE); returns its output.
-    std::string start_daemon(const SshOptions& options, const SshTarget& target);
+    std::string start_daemon(const SshOptions& options, const SshTarget& target,
+                             const std::vector<std::string>& daemon_args = {});
 
     ssh_session_struct* handle() { return session_; }
     bool connected() const;

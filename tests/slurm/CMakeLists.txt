@@ -46,7 +46,7 @@ dlsm_add_slurm_test(test_slurm_fixture test_slurm_fixture.cpp PREFIX fixture TIM
 # and solver under srun, one cluster and daemon per case.
 find_package(cppzmq REQUIRED)
 dlsm_add_slurm_test(test_slurm_jobs test_slurm_jobs.cpp PREFIX jobs TIMEOUT 600
-  TAGS flow cancel fail walltime daemon-restart ctld-restart pending poll-cost
+  TAGS flow cancel fail walltime daemon-restart ctld-restart pending poll-cost server-start
   LIBS dlsm_client cppzmq hdf5::hdf5)
 target_include_directories(test_slurm_jobs PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
 add_dependencies(test_slurm_jobs dlsm dlsmd dlsm-solve)

@@ -441,3 +441,51 @@ TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "
     CHECK(st["attempts"][0]["batch"]["state"] == "PENDING");
     CHECK(st["attempts"][0]["batch"]["reason"] == "BeginTime");
 }
+
+TEST_CASE("dlsm server start --backend slurm starts a Slurm daemon; info and status name the "
+          "cluster and its partitions",
+          "[server-start]") {
+    TempDir tmp("slurm-start");
+    SlurmCluster cluster(open_for_munge(tmp.path) / "slurm");
+    const fs::path state = tmp.path / "state";
+    std::vector<std::string> env = cluster.env();
+    env.push_back("DLSM_STATE_DIR=" + state.string());
+    const auto start =
+        run_client({"server", "start", "--backend", "slurm", "--json"}, tmp.path, env);
+    INFO(start.err);
+    REQUIRE(start.status == 0);
+    struct Stop { // the daemon is detached: stopped however the test ends
+        std::vector<std::string> env;
+        fs::path scratch;
+        ~Stop() { run_client({"server", "stop"}, scratch, env); }
+    } stop{env, tmp.path};
+    const json pong = json::parse(start.out);
+    CHECK(pong["backend"] == "slurm");
+    CHECK(pong["scheduler"]["cluster"] == cluster.cluster_name());
+    bool debug_default = false, small = false;
+    for (const auto& p : pong["scheduler"]["partitions"]) {
+        debug_default =
+            debug_default || (p["name"] == "debug" && p["default"] == true && p["nodes"] == 2);
+        small = small || p["name"] == "small";
+    }
+    CHECK(debug_default);
+    CHECK(small);
+    const auto status = run_client({"server", "status"}, tmp.path, env);
+    CHECK(status.status == 0);
+    CHECK(status.out.find("slurm") != std::string::npos);
+    CHECK(status.out.find(cluster.cluster_name()) != std::string::npos);
+    // dlsmd info (what the client asks over SSH) says the same.
+    Proc info({kDaemon, "info", "--state-dir", state.string()}, tmp.path / "info.err");
+    REQUIRE(info.wait_exit(seconds(30)) == 0);
+    const json i = json::parse(info.out());
+    CHECK(i["running"] == true);
+    CHECK(i["backend"] == "slurm");
+    CHECK(i["scheduler"]["cluster"] == cluster.cluster_name());
+    // An sbatch option outside the daemon's allow-list (here empty) is refused, naming it.
+    make_bar(tmp.path / "model", 300, 1, 1.0);
+    const auto bad = run_client({"submit", (tmp.path / "model").string(), "--sbatch", "gres=gpu:1"},
+                                tmp.path, env);
+    CHECK(bad.status != 0);
+    CHECK(bad.err.find("gres") != std::string::npos);
+    CHECK(bad.err.find("allow") != std::string::npos);
+}
