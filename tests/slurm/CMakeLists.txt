@@ -22,9 +22,12 @@ target_link_libraries(dlsm_mpi_probe PRIVATE MPI::MPI_CXX)
 #   slurm.<p>.<tag>. It knows DLSM_MPI_PROBE_EXE (the probe's path). PROCESSORS 1: the daemons
 #   mostly wait, so two clusters fit the 2-core test machine side by side.
 function(dlsm_add_slurm_test target source)
-  cmake_parse_arguments(T "" "PREFIX;TIMEOUT" "TAGS;LIBS" ${ARGN})
+  cmake_parse_arguments(T "" "PREFIX;TIMEOUT;PROCESSORS" "TAGS;LIBS" ${ARGN})
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 120)
+  endif()
+  if(NOT T_PROCESSORS)
+    set(T_PROCESSORS 1)
   endif()
   add_executable(${target} ${source})
   target_link_libraries(${target} PRIVATE dlsm_test_slurm ${T_LIBS} dlsm_test_main
@@ -35,7 +38,7 @@ function(dlsm_add_slurm_test target source)
   foreach(tag IN LISTS T_TAGS)
     add_test(NAME slurm.${T_PREFIX}.${tag} COMMAND ${target} "[${tag}]")
     set_tests_properties(slurm.${T_PREFIX}.${tag} PROPERTIES
-      LABELS "slurm" PROCESSORS 1 TIMEOUT ${T_TIMEOUT} ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
+      LABELS "slurm" PROCESSORS ${T_PROCESSORS} TIMEOUT ${T_TIMEOUT} ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
   endforeach()
 endfunction()
 
@@ -45,9 +48,16 @@ dlsm_add_slurm_test(test_slurm_fixture test_slurm_fixture.cpp PREFIX fixture TIM
 # The Slurm backend end to end (test_slurm_jobs.cpp): dlsmd --backend slurm, the real client
 # and solver under srun, one cluster and daemon per case.
 find_package(cppzmq REQUIRED)
-dlsm_add_slurm_test(test_slurm_jobs test_slurm_jobs.cpp PREFIX jobs TIMEOUT 600
-  TAGS flow cancel fail walltime daemon-restart ctld-restart pending poll-cost server-start
+# The cases that run the solver's ranks take both cores (PROCESSORS 2), as the integration tests
+# do; the others mostly wait on Slurm.
+dlsm_add_slurm_test(test_slurm_jobs test_slurm_jobs.cpp PREFIX jobs TIMEOUT 600 PROCESSORS 2
+  TAGS flow cancel fail walltime daemon-restart ctld-restart pending
   LIBS dlsm_client cppzmq hdf5::hdf5)
+foreach(tag poll-cost server-start)
+  add_test(NAME slurm.jobs.${tag} COMMAND test_slurm_jobs "[${tag}]")
+  set_tests_properties(slurm.jobs.${tag} PROPERTIES
+    LABELS "slurm" PROCESSORS 1 TIMEOUT 300 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")
+endforeach()
 target_include_directories(test_slurm_jobs PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
 add_dependencies(test_slurm_jobs dlsm dlsmd dlsm-solve)
 target_compile_definitions(test_slurm_jobs PRIVATE

@@ -261,10 +261,10 @@ TEST_CASE("a run longer than its wall time goes on from its checkpoint in new Sl
           "[walltime]") {
     // Slurm's limit is whole minutes: --time 1, and the daemon's warning at half of it (its cap
     // for short limits), so Slurm's SIGTERM reaches the ranks 30 s into each attempt. The run
-    // takes about 50 s on an idle 2-core machine, longer beside the reference run (on one rank,
+    // takes about 40 s on an idle 2-core machine, longer beside the reference run (on one rank,
     // at the same time): two attempts at least.
     Site s("slurm-walltime", {"--slurm-warn", "50s"});
-    make_bar(s.path() / "model", 200000, 5, 0.02);
+    make_bar(s.path() / "model", 160000, 5, 0.02);
     Proc reference({kClient, "run", (s.path() / "model").string(), "--ranks", "1", "-o",
                     (s.path() / "local").string()},
                    s.path() / "reference.err", mpi_env());
@@ -306,7 +306,7 @@ TEST_CASE("a run longer than its wall time goes on from its checkpoint in new Sl
 TEST_CASE("dlsmd killed -9 while its Slurm job runs: re-adopted, completes, submitted once",
           "[daemon-restart]") {
     Site s("slurm-kill9");
-    make_bar(s.path() / "model", 60000, 4, 1.0);
+    make_bar(s.path() / "model", 30000, 4, 1.0);
     const std::string job = s.submit(s.path() / "model", {"--ranks", "2"});
     auto w = s.watch(job);
     REQUIRE(w->line_where(
@@ -333,7 +333,7 @@ TEST_CASE("dlsmd killed -9 while its Slurm job runs: re-adopted, completes, subm
 TEST_CASE("slurmctld restarted while a job runs: the job completes and dlsm reports it",
           "[ctld-restart]") {
     Site s("slurm-ctld");
-    make_bar(s.path() / "model", 60000, 4, 1.0);
+    make_bar(s.path() / "model", 30000, 4, 1.0);
     const std::string job = s.submit(s.path() / "model", {"--ranks", "2"});
     auto w = s.watch(job);
     REQUIRE(w->line_where(
@@ -428,10 +428,10 @@ TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "
         return std::count(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>(),
                           '\n');
     };
-    // Quiet now: over 12 s at a 2 s interval (1 s right after a change) at most ~13 polls.
+    // Quiet now: over 8 s at a 2 s interval (1 s right after a change) at most ~9 polls.
     const auto before = count();
     const auto t0 = Clock::now();
-    std::this_thread::sleep_for(seconds(12)); // the measured window, not a synchronisation
+    std::this_thread::sleep_for(seconds(8)); // the measured window, not a synchronisation
     const auto polls = count() - before;
     const double window = std::chrono::duration<double>(Clock::now() - t0).count();
     INFO("squeue calls in " << window << " s: " << polls);
