@@ -33,6 +33,8 @@ constexpr int kMaxLogEvents = 500;             // log events per attempt (the fi
 constexpr std::size_t kMaxLogLine = 1000;      // bytes of one log event's line
 constexpr std::int64_t kProgressEveryMs = 500; // at most two progress events per second
 constexpr std::size_t kReadStep = 1 << 20;     // bytes read from a growing file per look
+constexpr std::size_t kMaxScriptBytes = 64 << 10; // a batch script shown by `status --json`
+constexpr std::size_t kMaxTailBytes = 300;        // the stderr line a failure message quotes
 
 // The new bytes of a growing file from `offset`, at most kReadStep.
 std::string read_from(const fs::path& path, std::int64_t offset) {
@@ -77,6 +79,25 @@ std::string exit_description(const ExitInfo& x) {
     if (!x.message.empty())
         s += "; " + x.message;
     return s;
+}
+
+// The last non-empty line of a log file (its last 4 KiB read), printable, at most kMaxTailBytes.
+std::string last_line(const fs::path& path) {
+    std::error_code ec;
+    const auto size = fs::file_size(path, ec);
+    if (ec || size == 0)
+        return {};
+    std::string data = read_from(path, std::int64_t(size > 4096 ? size - 4096 : 0));
+    while (!data.empty() && (data.back() == '\n' || data.back() == '\r' || data.back() == ' '))
+        data.pop_back();
+    std::string line = data.substr(data.rfind('\n') == std::string::npos ? 0 : data.rfind('\n') + 1);
+    if (line.size() > kMaxTailBytes)
+        line = line.substr(line.size() - kMaxTailBytes);
+    for (char& c : line) {
+        if ((unsigned char)c < 0x20 || c == 0x7f)
+            c = '?';
+    }
+    return line;
 }
 
 // The message run.json of a failed run gives (why it failed: the step and the reason of a
@@ -426,6 +447,9 @@ void Server::check_attempt(JobEntry& e) {
             end_attempt(e, JobState::Cancelled, "cancelled by " + e.job.owner);
         } else {
             std::string why = exit_description(ob.exit);
+            if (const std::string tail = last_line(store_.log_file(e.job.id, a.n, "stderr"));
+                !tail.empty())
+                why += "; stderr ends: " + tail;
             // (a diverged run wrote run.json just before it exited: its message is this run's)
             if (ob.exit.exit_code && *ob.exit.exit_code == kSolveDiverged) {
                 if (const std::string m = run_failure(store_.results_dir(e.job.id)); !m.empty())
@@ -756,6 +780,19 @@ json Server::summary(const JobEntry& e, bool detailed) const {
                           {"state", x.batch_state},
                           {"reason", x.batch_reason},
                           {"nodes", x.batch_nodes}};
+        }
+        // A batch attempt's exact script and sbatch command (kept in its folder).
+        const fs::path dir = store_.attempt_dir(job.id, x.n);
+        if (const auto script = read_file_if_exists(dir / "job.sbatch");
+            script && script->size() <= kMaxScriptBytes) {
+            json& b = t["batch"];
+            if (!b.is_object())
+                b = json::object();
+            b["script"] = *script;
+            const auto argv = json::parse(read_file_if_exists(dir / "sbatch.json").value_or(""),
+                                          nullptr, false);
+            if (argv.is_object() && argv.contains("argv"))
+                b["sbatch"] = argv["argv"];
         }
         t["continuation"] = x.continuation;
         t["exit_code"] = x.exit_code ? json(*x.exit_code) : json();

@@ -125,7 +125,7 @@ TEST_CASE("an allow-list may not free the options dlsmd sets itself", "[slurm]")
 }
 
 TEST_CASE("shell_quote survives bash for any bytes", "[slurm]") {
-    for (const std::string text :
+    for (const std::string& text :
          {std::string("plain"), std::string("it's"), std::string("$(touch /tmp/x) `id` ;|&"),
           std::string("'''"), std::string("new\nline"), std::string(" lead and trail "),
           std::string("")}) {

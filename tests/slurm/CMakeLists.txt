@@ -53,7 +53,7 @@ find_package(cppzmq REQUIRED)
 dlsm_add_slurm_test(test_slurm_jobs test_slurm_jobs.cpp PREFIX jobs TIMEOUT 600 PROCESSORS 2
   TAGS flow cancel fail walltime daemon-restart ctld-restart pending
   LIBS dlsm_client cppzmq hdf5::hdf5)
-foreach(tag poll-cost server-start)
+foreach(tag poll-cost server-start lost-reply)
   add_test(NAME slurm.jobs.${tag} COMMAND test_slurm_jobs "[${tag}]")
   set_tests_properties(slurm.jobs.${tag} PROPERTIES
     LABELS "slurm" PROCESSORS 1 TIMEOUT 300 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")

@@ -409,8 +409,12 @@ TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "
     fs::permissions(bin / "squeue", fs::perms::owner_all);
     std::vector<std::string> env = cluster.env();
     env.push_back("PATH=" + bin.string() + ":" + std::getenv("PATH"));
-    Daemon d(tmp.path / "state",
-             {"--backend", "slurm", "--slurm-poll", "2", "--sbatch-allow", "begin"}, false, env);
+    // The daemon's options from its config file this time (CLI11: TOML or INI).
+    {
+        std::ofstream f(tmp.path / "dlsmd.toml");
+        f << "backend = \"slurm\"\nslurm-poll = \"2s\"\nsbatch-allow = [\"begin\"]\n";
+    }
+    Daemon d(tmp.path / "state", {"--config", (tmp.path / "dlsmd.toml").string()}, false, env);
     make_bar(tmp.path / "model", 300, 1, 1.0);
     std::vector<std::string> jobs;
     for (int i = 0; i < 50; ++i) {
@@ -488,4 +492,59 @@ TEST_CASE("dlsm server start --backend slurm starts a Slurm daemon; info and sta
     CHECK(bad.status != 0);
     CHECK(bad.err.find("gres") != std::string::npos);
     CHECK(bad.err.find("allow") != std::string::npos);
+}
+
+TEST_CASE("sbatch's reply lost with the daemon (killed -9): the restarted daemon finds the job "
+          "by its name and never submits it twice",
+          "[lost-reply]") {
+    TempDir tmp("slurm-lost");
+    SlurmCluster cluster(open_for_munge(tmp.path) / "slurm");
+    // An sbatch whose submission reaches Slurm but whose reply never comes back.
+    const fs::path bin = tmp.path / "bin";
+    fs::create_directories(bin);
+    const fs::path marker = tmp.path / "submitted";
+    {
+        std::ofstream f(bin / "sbatch");
+        f << "#!/bin/sh\nout=$(/usr/bin/sbatch \"$@\") || exit $?\necho \"$out\" > '"
+          << marker.string() << ".tmp'\nmv '" << marker.string() << ".tmp' '" << marker.string()
+          << "'\nexec sleep 300\n";
+    }
+    fs::permissions(bin / "sbatch", fs::perms::owner_all);
+    std::vector<std::string> env = cluster.env();
+    const fs::path state = tmp.path / "state";
+    const std::vector<std::string> args{"--backend", "slurm", "--slurm-poll", "1"};
+    auto lost_env = env;
+    lost_env.push_back("PATH=" + bin.string() + ":" + std::getenv("PATH"));
+    auto d = std::make_unique<Daemon>(state, args, false, lost_env);
+    make_bar(tmp.path / "model", 3000, 2, 1.0);
+    const std::string job = submit(*d, tmp.path / "model", tmp.path);
+    REQUIRE(wait_until([&] { return fs::exists(marker); }, seconds(60)));
+    // Slurm has the job; the daemon does not know its id. Kill both the daemon and its sbatch.
+    d->kill9();
+    const fs::path attempt = state / "jobs" / job / "attempts" / "1";
+    REQUIRE(!fs::exists(attempt / "slurm.json"));
+    const auto pid = json::parse(std::ifstream(attempt / "sbatch.pid")).value("pid", 0);
+    REQUIRE(pid > 0);
+    ::kill(pid, SIGKILL);
+    REQUIRE(
+        wait_until([&] { return ::kill(pid, 0) != 0 || comm_of(pid) != "sleep"; }, seconds(10)));
+
+    Daemon d2(state, args, false, env);
+    auto w = watch({"--server", d2.endpoint()}, job, tmp.path);
+    const auto rc = w->wait_exit(kLong);
+    INFO(w->err());
+    INFO(d2.log());
+    REQUIRE(rc == 0);
+    std::string submitted;
+    std::getline(std::ifstream(marker), submitted);
+    const json st = status(d2, job, tmp.path);
+    CHECK(st["state"] == "completed");
+    CHECK(st["attempts"].size() == 1);
+    CHECK(st["attempts"][0]["batch"]["id"] == submitted); // the job Slurm got, adopted
+    const auto r = cluster.run({"squeue", "--noheader", "--states=all", "--format=%j"});
+    int named = 0;
+    std::istringstream in(r.output);
+    for (std::string name; in >> name;)
+        named += name.rfind("dlsm-" + job + "-", 0) == 0;
+    CHECK(named == 1); // submitted once
 }
