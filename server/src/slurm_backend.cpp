@@ -114,11 +114,18 @@ void check_allowed_options(const std::set<std::string>& allowed) {
                         "--sbatch-allow " + text::quoted(name, 64, text::Escape::NonPrintable) +
                             ": an sbatch long option's name without \"--\" (a-z 0-9 -)");
         }
-        if (reserved_options().count(name)) {
-            throw Error(ErrorCode::InvalidConfig,
-                        "--sbatch-allow " + name +
-                            ": dlsmd sets this option itself (or it has its own `dlsm submit` "
-                            "option); it cannot be allowed as a free sbatch option");
+        for (const auto& r : reserved_options()) {
+            // sbatch takes any unambiguous abbreviation (--out for --output): a prefix of a
+            // reserved name is that name.
+            if (r.compare(0, name.size(), name) == 0) {
+                throw Error(ErrorCode::InvalidConfig,
+                            "--sbatch-allow " + name + ": " +
+                                (r == name ? "dlsmd sets this option itself (or it has its own "
+                                             "`dlsm submit` option)"
+                                           : "sbatch would read it as --" + r +
+                                                 ", which dlsmd sets itself") +
+                                "; it cannot be allowed as a free sbatch option");
+            }
         }
     }
 }

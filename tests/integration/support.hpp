@@ -476,4 +476,19 @@ inline bool is_event(const std::string& line, const char* type) {
     return j.is_object() && j.value("type", std::string()) == type;
 }
 
+// The merged results (every dataset, bit for bit) and history.csv of a fetched job against a
+// local run of the same model (FOLDER/merged/results.h5, FOLDER/history.csv).
+inline void require_same_results(const fs::path& fetched, const fs::path& local) {
+    const auto a = h5_datasets(fetched / "merged" / "results.h5");
+    const auto b = h5_datasets(local / "merged" / "results.h5");
+    REQUIRE(a.size() > 10);
+    REQUIRE(a.size() == b.size());
+    for (const auto& [name, bytes] : a) {
+        INFO(name);
+        REQUIRE(b.count(name) == 1);
+        CHECK(bytes == b.at(name)); // bit for bit
+    }
+    CHECK(dlsm::sha256_file(fetched / "history.csv") == dlsm::sha256_file(local / "history.csv"));
+}
+
 } // namespace dlsm::itest

@@ -61,17 +61,7 @@ TEST_CASE("submit, watch, fetch --follow and merge give the same bits as a local
     INFO(local.err);
     REQUIRE(local.status == 0);
 
-    const auto a = h5_datasets(tmp.path / "fetched" / "merged" / "results.h5");
-    const auto b = h5_datasets(tmp.path / "local" / "merged" / "results.h5");
-    REQUIRE(a.size() > 10);
-    REQUIRE(a.size() == b.size());
-    for (const auto& [name, bytes] : a) {
-        INFO(name);
-        REQUIRE(b.count(name) == 1);
-        CHECK(bytes == b.at(name)); // bit for bit
-    }
-    CHECK(dlsm::sha256_file(tmp.path / "fetched" / "history.csv") ==
-          dlsm::sha256_file(tmp.path / "local" / "history.csv"));
+    require_same_results(tmp.path / "fetched", tmp.path / "local");
     // It is a fracture run: bonds broke.
     const auto st = status(d, job, tmp.path);
     CHECK(st["progress"].value("broken_bonds", 0) > 0);

@@ -9,6 +9,7 @@
 
 #include <set>
 
+#include "../support/ports.hpp"
 #include "dlsm/protocol/curve_keys.hpp"
 #include "support.hpp"
 
@@ -36,23 +37,6 @@ inline std::string slurp(const fs::path& p) {
     std::stringstream s;
     s << in.rdbuf();
     return s.str();
-}
-
-// A port that was free a moment ago (bind 127.0.0.1:0, read it, release it).
-inline int free_port() {
-    const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    a.sin_port = 0;
-    socklen_t len = sizeof a;
-    if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-        ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) != 0) {
-        ::close(fd);
-        throw std::runtime_error("cannot bind a loopback port");
-    }
-    ::close(fd);
-    return ntohs(a.sin_port);
 }
 
 inline pid_t parent_of(pid_t pid) {
@@ -89,7 +73,7 @@ public:
         for (const auto& kv : mpi_env())
             env += " " + kv;
         for (int attempt = 0; attempt < 5 && !proc_; ++attempt) {
-            port_ = free_port();
+            port_ = dlsm::test::free_tcp_port();
             std::ofstream cfg(dir_ / "sshd_config");
             cfg << "Port " << port_ << "\nListenAddress 127.0.0.1\nHostKey "
                 << (dir_ / "host_key").string() << "\nAuthorizedKeysFile "

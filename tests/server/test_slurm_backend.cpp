@@ -120,6 +120,9 @@ TEST_CASE("an allow-list may not free the options dlsmd sets itself", "[slurm]")
     for (const char* bad : {"output", "chdir", "wrap", "job-name", "export", "signal", "time"})
         CHECK_THROWS_WITH(check_allowed_options({bad}), Catch::Contains(bad));
     CHECK_THROWS_WITH(check_allowed_options({"--gres"}), Catch::Contains("without"));
+    // sbatch reads an abbreviation as the whole option: --out is --output.
+    CHECK_THROWS_WITH(check_allowed_options({"out"}), Catch::Contains("--output"));
+    CHECK_THROWS_WITH(check_allowed_options({"part"}), Catch::Contains("--partition"));
     CHECK_THROWS(check_allowed_options({"Gres"}));
     CHECK_THROWS(check_allowed_options({""}));
 }

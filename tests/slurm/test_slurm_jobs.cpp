@@ -113,20 +113,6 @@ bool has_event(const std::string& out, const std::string& type, const std::strin
     return false;
 }
 
-// The merged results of a fetched job against a local run of the same model.
-void require_same_results(const fs::path& fetched, const fs::path& local) {
-    const auto a = h5_datasets(fetched / "merged" / "results.h5");
-    const auto b = h5_datasets(local / "merged" / "results.h5");
-    REQUIRE(a.size() > 10);
-    REQUIRE(a.size() == b.size());
-    for (const auto& [name, bytes] : a) {
-        INFO(name);
-        REQUIRE(b.count(name) == 1);
-        CHECK(bytes == b.at(name)); // bit for bit
-    }
-    CHECK(dlsm::sha256_file(fetched / "history.csv") == dlsm::sha256_file(local / "history.csv"));
-}
-
 void local_run(const fs::path& model, const fs::path& out, const fs::path& scratch) {
     const auto r = run_client({"run", model.string(), "--ranks", "2", "-o", out.string()}, scratch);
     INFO(r.err);
@@ -192,12 +178,7 @@ TEST_CASE("cancel of a running Slurm job: every rank gone, the state cancelled, 
     make_bar(s.path() / "model", 4000000, 4, 1.0);
     const std::string job = s.submit(s.path() / "model", {"--ranks", "2"});
     auto w = s.watch(job);
-    REQUIRE(w->line_where(
-        [](const std::string& l) {
-            const auto j = json::parse(l, nullptr, false);
-            return j.is_object() && j.value("type", std::string()) == "progress";
-        },
-        kLong));
+    REQUIRE(w->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong));
     const fs::path results = s.job_dir(job) / "results";
     const auto ranks = solver_processes(results);
     REQUIRE(ranks.size() == 2);
@@ -235,12 +216,7 @@ TEST_CASE("a failing job and an unknown partition end failed with the reason; th
     // A rank killed: srun ends the step, the job fails with the exit status.
     const std::string job = s.submit(s.path() / "model", {"--ranks", "2"});
     auto w = s.watch(job);
-    REQUIRE(w->line_where(
-        [](const std::string& l) {
-            const auto j = json::parse(l, nullptr, false);
-            return j.is_object() && j.value("type", std::string()) == "progress";
-        },
-        kLong));
+    REQUIRE(w->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong));
     const auto ranks = solver_processes(s.job_dir(job) / "results");
     REQUIRE(!ranks.empty());
     ::kill(ranks.front(), SIGKILL);
@@ -309,12 +285,7 @@ TEST_CASE("dlsmd killed -9 while its Slurm job runs: re-adopted, completes, subm
     make_bar(s.path() / "model", 30000, 4, 1.0);
     const std::string job = s.submit(s.path() / "model", {"--ranks", "2"});
     auto w = s.watch(job);
-    REQUIRE(w->line_where(
-        [](const std::string& l) {
-            const auto j = json::parse(l, nullptr, false);
-            return j.is_object() && j.value("type", std::string()) == "progress";
-        },
-        kLong));
+    REQUIRE(w->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong));
     s.daemon->kill9();
     REQUIRE(!solver_processes(s.job_dir(job) / "results").empty()); // the job runs on
     s.start();
@@ -336,12 +307,7 @@ TEST_CASE("slurmctld restarted while a job runs: the job completes and dlsm repo
     make_bar(s.path() / "model", 30000, 4, 1.0);
     const std::string job = s.submit(s.path() / "model", {"--ranks", "2"});
     auto w = s.watch(job);
-    REQUIRE(w->line_where(
-        [](const std::string& l) {
-            const auto j = json::parse(l, nullptr, false);
-            return j.is_object() && j.value("type", std::string()) == "progress";
-        },
-        kLong));
+    REQUIRE(w->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong));
     s.cluster.stop_controller();
     // The ranks go on without the controller.
     CHECK(!solver_processes(s.job_dir(job) / "results").empty());
@@ -361,12 +327,7 @@ TEST_CASE("a job Slurm cannot start yet shows PENDING with Slurm's reason", "[pe
     const int cpus = 2 * s.cluster.cpus_per_node();
     const std::string a = s.submit(s.path() / "long", {"--ranks", std::to_string(cpus)});
     auto wa = s.watch(a);
-    REQUIRE(wa->line_where(
-        [](const std::string& l) {
-            const auto j = json::parse(l, nullptr, false);
-            return j.is_object() && j.value("type", std::string()) == "progress";
-        },
-        kLong));
+    REQUIRE(wa->line_where([](const std::string& l) { return is_event(l, "progress"); }, kLong));
     const std::string b = s.submit(s.path() / "small", {});
     auto wb = s.watch(b);
     const auto pending = wb->line_where(

@@ -179,33 +179,6 @@ bool is_job_leftover(pid_t pid) {
 
 } // namespace
 
-std::vector<int> free_tcp_ports(int count) {
-    std::vector<int> fds, ports;
-    for (int i = 0; i < count; ++i) {
-        const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-        if (fd < 0)
-            throw std::runtime_error("Slurm fixture: socket failed");
-        fds.push_back(fd);
-        sockaddr_in a{};
-        a.sin_family = AF_INET;
-        a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-        a.sin_port = 0;
-        socklen_t len = sizeof a;
-        if (::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-            ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) != 0)
-            throw std::runtime_error("Slurm fixture: cannot bind 127.0.0.1:0");
-        ports.push_back(ntohs(a.sin_port));
-    }
-    // All held open until here: `count` different ports.
-    for (const int fd : fds)
-        ::close(fd);
-    return ports;
-}
-
-int free_tcp_port() {
-    return free_tcp_ports(1).front();
-}
-
 SlurmCluster::SlurmCluster(const fs::path& dir, int cpus_per_node)
     : SlurmCluster(dir, Options{cpus_per_node, 4000, {}, 30s}) {}
 

@@ -18,6 +18,8 @@
 #include <string>
 #include <vector>
 
+#include "ports.hpp"
+
 namespace dlsm::test {
 
 class SlurmCluster {
@@ -106,10 +108,5 @@ private:
     pid_t watchdog_ = -1;
     int watchdog_fd_ = -1;
 };
-
-// A free TCP port on 127.0.0.1 now (bind to port 0, read it back, close): never fixed ports.
-int free_tcp_port();
-// `count` different free ports (all held open while they are picked).
-std::vector<int> free_tcp_ports(int count);
 
 } // namespace dlsm::test
