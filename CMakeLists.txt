@@ -73,3 +73,5 @@ if(DLSM_BUILD_TESTS)
   include(DlsmTesting)
   add_subdirectory(tests)
 endif()
+# Benchmarks built by name only (bench/README.md); after tests/, whose Slurm fixture one uses.
+add_subdirectory(bench/slurm)
