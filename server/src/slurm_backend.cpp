@@ -69,13 +69,27 @@ std::string excerpt(const std::string& text, std::size_t max = 600) {
     return out;
 }
 
+// At most `max` bytes of a file ("" when it cannot be opened). The buffer follows the file's
+// size, not `max`: a buffer of `max` bytes filled per call cost the poll's 64 MiB bound ~150 ms
+// of CPU per squeue answer, whatever its length (bench/slurm).
 std::string read_small(const fs::path& path, std::size_t max = 1 << 16) {
     UniqueFd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW));
     if (!fd)
         return {};
-    std::string buf(max, '\0');
-    const ssize_t n = ::read(fd.get(), buf.data(), buf.size());
-    buf.resize(n > 0 ? std::size_t(n) : 0);
+    struct stat st {};
+    std::size_t want = 4096;
+    if (::fstat(fd.get(), &st) == 0 && st.st_size > 0)
+        want = std::size_t(st.st_size) + 1; // + 1: the end is seen by the first read
+    std::string buf;
+    std::size_t used = 0;
+    while (used < max) {
+        buf.resize(std::min(max, std::max(want, used + 4096)));
+        const ssize_t n = ::read(fd.get(), buf.data() + used, buf.size() - used);
+        if (n <= 0)
+            break;
+        used += std::size_t(n);
+    }
+    buf.resize(used);
     return buf;
 }
 
