@@ -10,7 +10,8 @@
 // fake: an sbatch that prints an id at once (`echo $$`): the backend's own overhead.
 // Prints "mode=<m> submissions=<k> launch_med_us= launch_max_us= known_med_us= known_max_us="
 // (launch: the launch() call alone; known: launch() called → id known). WORK_DIR must be empty
-// or missing; it is left behind (run.sh removes it).
+// or missing, the folders above it searchable by all (munged's rule); it is left behind (run.sh
+// removes it).
 #include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -66,7 +67,7 @@ void reap_all(Backend& b) {
 
 } // namespace
 
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
     if (argc < 3 || (std::string(argv[1]) != "real" && std::string(argv[1]) != "fake")) {
         std::cerr << "usage: dlsm-slurm-sbatch-latency real|fake WORK_DIR [SUBMISSIONS=10]\n";
         return 2;
@@ -169,4 +170,12 @@ int main(int argc, char** argv) {
               << " known_max_us=" << k.substr(k.find(' ') + 1) << std::endl;
     // Children still running (a poll) are left to the fixture's teardown or exit.
     return 0;
+}
+
+int main(int argc, char** argv) {
+    try {
+        return run(argc, argv);
+    } catch (const std::exception& e) {
+        die(e.what());
+    }
 }
