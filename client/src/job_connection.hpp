@@ -63,8 +63,8 @@ struct ServerOptions {
     // Options for a dlsmd this client starts (`dlsm server start --backend slurm`); fixed
     // words only, never a user's free text.
     std::vector<std::string> daemon_args;
-    std::string server_key;    // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
-    bool plaintext = false;    // --plaintext: no CURVE on a loopback tcp:// server
+    std::string server_key; // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
+    bool plaintext = false; // --plaintext: no CURVE on a loopback tcp:// server
 };
 // Adds --server and --no-start to a subcommand.
 void add_server_options(CLI::App& cmd, ServerOptions& options);

@@ -58,12 +58,12 @@ void run_start(const ServerArgs& a) {
     const json pong = conn.connect();
     print_pong(pong, a.json);
     const std::string runs = pong.value("backend", std::string("local-mpirun"));
-    const bool same = a.backend.empty() || runs == a.backend ||
-                      (a.backend == "local" && runs == "local-mpirun");
+    const bool same =
+        a.backend.empty() || runs == a.backend || (a.backend == "local" && runs == "local-mpirun");
     if (!same) {
-        std::cerr << "dlsm: warning: the daemon already ran with backend " << runs
-                  << ", not " << a.backend
-                  << ": stop it (`dlsm server stop`) and start it again to change" << std::endl;
+        std::cerr << "dlsm: warning: the daemon already ran with backend " << runs << ", not "
+                  << a.backend << ": stop it (`dlsm server stop`) and start it again to change"
+                  << std::endl;
     }
 }
 

@@ -29,10 +29,10 @@ using protocol::Type;
 
 namespace {
 
-constexpr int kMaxLogEvents = 500;             // log events per attempt (the files keep all)
-constexpr std::size_t kMaxLogLine = 1000;      // bytes of one log event's line
-constexpr std::int64_t kProgressEveryMs = 500; // at most two progress events per second
-constexpr std::size_t kReadStep = 1 << 20;     // bytes read from a growing file per look
+constexpr int kMaxLogEvents = 500;                // log events per attempt (the files keep all)
+constexpr std::size_t kMaxLogLine = 1000;         // bytes of one log event's line
+constexpr std::int64_t kProgressEveryMs = 500;    // at most two progress events per second
+constexpr std::size_t kReadStep = 1 << 20;        // bytes read from a growing file per look
 constexpr std::size_t kMaxScriptBytes = 64 << 10; // a batch script shown by `status --json`
 constexpr std::size_t kMaxTailBytes = 300;        // the stderr line a failure message quotes
 
@@ -90,7 +90,8 @@ std::string last_line(const fs::path& path) {
     std::string data = read_from(path, std::int64_t(size > 4096 ? size - 4096 : 0));
     while (!data.empty() && (data.back() == '\n' || data.back() == '\r' || data.back() == ' '))
         data.pop_back();
-    std::string line = data.substr(data.rfind('\n') == std::string::npos ? 0 : data.rfind('\n') + 1);
+    std::string line =
+        data.substr(data.rfind('\n') == std::string::npos ? 0 : data.rfind('\n') + 1);
     if (line.size() > kMaxTailBytes)
         line = line.substr(line.size() - kMaxTailBytes);
     for (char& c : line) {
@@ -789,8 +790,8 @@ json Server::summary(const JobEntry& e, bool detailed) const {
             if (!b.is_object())
                 b = json::object();
             b["script"] = *script;
-            const auto argv = json::parse(read_file_if_exists(dir / "sbatch.json").value_or(""),
-                                          nullptr, false);
+            const auto argv =
+                json::parse(read_file_if_exists(dir / "sbatch.json").value_or(""), nullptr, false);
             if (argv.is_object() && argv.contains("argv"))
                 b["sbatch"] = argv["argv"];
         }

@@ -331,9 +331,14 @@ public:
             throw Error(ErrorCode::Internal, dir.string() + ": this attempt was already submitted");
         const fs::path script = dir / "job.sbatch";
         const auto argv = sbatch_argv(c_, spec, script);
-        write_file_atomic(script, batch_script(c_, spec));
-        ::chmod(script.c_str(), 0700);
-        write_file_atomic(dir / "sbatch.json", json{{"argv", argv}}.dump(2) + "\n");
+        // Only submit.json must survive a power cut (it is the reconciliation key); the script
+        // and the argv are written again by any new launch, so they skip the fsyncs.
+        AtomicWrite quick;
+        quick.durable = false;
+        quick.mode = 0700;
+        write_file_atomic(script, batch_script(c_, spec), quick);
+        quick.mode = 0600;
+        write_file_atomic(dir / "sbatch.json", json{{"argv", argv}}.dump(2) + "\n", quick);
         const std::int64_t now = unix_ms();
         const std::string name = slurm_job_name(spec.job_id, spec.attempt);
         // The intent is durable before sbatch can reach the controller: a daemon that dies
@@ -667,8 +672,12 @@ private:
         o.group = ProcessGroup::NewGroup;
         const Child child = spawn(o);
         if (auto st = read_proc_stat(child.pid)) {
+            AtomicWrite quick; // moot after a power cut: the process dies with it
+            quick.durable = false;
+            quick.mode = 0600;
             write_file_atomic(dir / "sbatch.pid",
-                              json{{"pid", child.pid}, {"start_ticks", st->start_ticks}}.dump());
+                              json{{"pid", child.pid}, {"start_ticks", st->start_ticks}}.dump(),
+                              quick);
         }
         t.submitting = true;
         commands_.push_back(
