@@ -245,7 +245,7 @@ TEST_CASE("a run longer than its wall time goes on from its checkpoint in new Sl
                     (s.path() / "local").string()},
                    s.path() / "reference.err", mpi_env());
     const std::string job =
-        s.submit(s.path() / "model", {"--ranks", "2", "--time", "1", "--continue", "8"});
+        s.submit(s.path() / "model", {"--ranks", "2", "--time", "1", "--continue", "20"});
     auto w = s.watch(job);
     const auto wrc = w->wait_exit(seconds(900));
     INFO(w->err());
