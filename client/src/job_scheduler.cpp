@@ -114,12 +114,15 @@ protocol::SchedulerSpec scheduler_spec_of(const SchedulerOptions& o, int ranks) 
         s.time_s = checked([&] { return protocol::parse_wall_time(o.time, "--time"); });
         s.time = o.time;
     }
-    for (auto [value, option, target] :
+    for (const auto& named :
          {std::tuple{&o.partition, "--partition", &s.partition},
           std::tuple{&o.account, "--account", &s.account}, std::tuple{&o.qos, "--qos", &s.qos}}) {
+        // (named variables, not a structured binding: clang 14 cannot capture those)
+        const std::string* value = std::get<0>(named);
+        const char* option = std::get<1>(named);
         if (!value->empty()) {
             checked([&] { protocol::check_scheduler_name(*value, option); });
-            *target = *value;
+            *std::get<2>(named) = *value;
         }
     }
     if (!o.mem_per_cpu.empty()) {

@@ -378,6 +378,7 @@ TEST_CASE("50 queued jobs cost one squeue per poll interval, not one per job", "
     Daemon d(tmp.path / "state", {"--config", (tmp.path / "dlsmd.toml").string()}, false, env);
     make_bar(tmp.path / "model", 300, 1, 1.0);
     std::vector<std::string> jobs;
+    jobs.reserve(50);
     for (int i = 0; i < 50; ++i) {
         jobs.push_back(submit(d, tmp.path / "model", tmp.path, {"--sbatch", "begin=now+1hour"}));
     }
@@ -422,7 +423,12 @@ TEST_CASE("dlsm server start --backend slurm starts a Slurm daemon; info and sta
     struct Stop { // the daemon is detached: stopped however the test ends
         std::vector<std::string> env;
         fs::path scratch;
-        ~Stop() { run_client({"server", "stop"}, scratch, env); }
+        ~Stop() {
+            try {
+                run_client({"server", "stop"}, scratch, env);
+            } catch (...) { // a destructor must not throw; the fixture's teardown follows
+            }
+        }
     } stop{env, tmp.path};
     const json pong = json::parse(start.out);
     CHECK(pong["backend"] == "slurm");
