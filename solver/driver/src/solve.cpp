@@ -1,13 +1,17 @@
 #include "dlsm/driver/solve.hpp"
 
+#include <fcntl.h>
 #include <omp.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <functional>
 #include <iostream>
@@ -20,6 +24,7 @@
 #include <spdlog/spdlog.h>
 
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/fd.hpp"
 #include "dlsm/base/hash.hpp"
 #include "dlsm/base/solver_exit.hpp"
 #include "dlsm/base/time.hpp"
@@ -82,6 +87,60 @@ Outcome collective(Comm& comm, bool rank0_only, const std::function<void()>& fn)
     }
     return {int(code), mine.message};
 }
+
+// An error `collective` has already reported on stderr (the step loop records it in run.json
+// without printing it again); every rank throws it alike.
+struct Reported : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+[[noreturn]] void throw_reported(const Outcome& o) {
+    throw Reported(o.message);
+}
+
+// Rank 0's append-only text files (history.csv, progress.jsonl), written with write(2): an
+// append that fails (ENOSPC, EIO) throws Error(Io) "<path>: cannot write: <strerror>" and is
+// undone (the file truncated back to its last whole append), so the file never holds part of a
+// row; close() fsyncs, so a file the run reports complete is on the disk.
+class TextOutput {
+public:
+    // Creates or truncates `path`, or (append) opens it for appending.
+    void open(const fs::path& path, bool append) {
+        path_ = path;
+        fd_.reset(::open(path.c_str(),
+                         O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC | (append ? 0 : O_TRUNC), 0644));
+        if (!fd_)
+            fail("cannot open", errno);
+        size_ = ::lseek(fd_.get(), 0, SEEK_END);
+        if (size_ < 0)
+            fail("cannot seek", errno);
+    }
+    void append(std::string_view text) {
+        try {
+            write_all(fd_.get(), text.data(), text.size(), path_.string() + ": cannot write");
+        } catch (const Error&) {
+            (void)::ftruncate(fd_.get(), size_); // (best effort: the write error is the news)
+            throw;
+        }
+        size_ += off_t(text.size());
+    }
+    void close() {
+        if (!fd_)
+            return;
+        if (::fsync(fd_.get()) != 0)
+            fail("cannot fsync", errno);
+        if (::close(fd_.release()) != 0)
+            fail("cannot close", errno);
+    }
+
+private:
+    [[noreturn]] void fail(const char* what, int err) const {
+        throw Error(ErrorCode::Io, path_.string() + ": " + what + ": " + std::strerror(err));
+    }
+    fs::path path_;
+    UniqueFd fd_;
+    off_t size_ = 0; // bytes of whole appends
+};
 
 std::string format_number(double x) {
     char buf[40];
@@ -269,6 +328,7 @@ private:
     void write_frame(int frame);
     void append_history(const physics::HistoryRow& row);
     void progress(std::int64_t step);
+    std::string progress_line(std::int64_t step, double ke, std::int64_t broken) const;
     void checkpoint(std::int64_t step);
     void restore();
     void check_checkpoint_fits(const CheckpointIndex& idx) const;
@@ -279,7 +339,7 @@ private:
     void log_start();
     int step_loop(const std::vector<RunFrame>& frames);
     void log_completion();
-    void finish(RunStatus status, const std::string& message = {});
+    int finish(RunStatus status, const std::string& message = {});
     FrameView frame_view(int frame) const;
 
     SolveOptions opt_;
@@ -291,7 +351,7 @@ private:
     std::int64_t global_particles_ = 0, global_bonds_ = 0;
     std::int64_t steps_ = 0, first_step_ = 0;
     RunManifest manifest_;
-    std::ofstream history_, progress_;
+    TextOutput history_, progress_; // rank 0's
     std::chrono::steady_clock::time_point loop_start_;
     double step_seconds_ = 0; // s: wall time inside Simulation::step on rank 0 (no I/O)
     std::int64_t last_checkpoint_ = -1;
@@ -526,29 +586,52 @@ void Run::write_frame(int frame) {
                                           frame_view(frame));
                        });
         o.code) {
-        throw Error(ErrorCode::Io, o.message);
+        throw_reported(o);
     }
-    if (comm_.rank() == 0) {
-        manifest_.frames_written = frame + 1;
-        write_run_manifest(opt_.results_dir, manifest_);
+    if (auto o = collective(comm_, true,
+                            [&] {
+                                manifest_.frames_written = frame + 1;
+                                write_run_manifest(opt_.results_dir, manifest_);
+                            });
+        o.code) {
+        throw_reported(o);
     }
 }
 
+// Collective (rank 0 writes).
 void Run::append_history(const physics::HistoryRow& row) {
-    if (comm_.rank() != 0)
-        return;
-    std::string line = std::to_string(row.step) + "," + format_number(row.time);
-    for (double v : row.values)
-        line += "," + format_number(v);
-    history_ << line << '\n';
-    history_.flush();
+    if (auto o = collective(comm_, true,
+                            [&] {
+                                std::string line =
+                                    std::to_string(row.step) + "," + format_number(row.time);
+                                for (double v : row.values)
+                                    line += "," + format_number(v);
+                                line += '\n';
+                                history_.append(line);
+                            });
+        o.code) {
+        throw_reported(o);
+    }
 }
 
 void Run::progress(std::int64_t step) {
     const double ke = sim_->kinetic_energy_half_step();
     const std::int64_t broken = sim_->broken_bonds();
-    if (comm_.rank() != 0)
-        return;
+    std::string line;
+    if (auto o = collective(comm_, true,
+                            [&] {
+                                line = progress_line(step, ke, broken);
+                                progress_.append(line + '\n');
+                            });
+        o.code) {
+        throw_reported(o);
+    }
+    if (comm_.rank() == 0 && !opt_.quiet)
+        std::cout << line << std::endl;
+}
+
+// Rank 0: the progress line of step `step` (JSON, no newline).
+std::string Run::progress_line(std::int64_t step, double ke, std::int64_t broken) const {
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - loop_start_).count();
     const double done = double(step - first_step_);
@@ -563,11 +646,7 @@ void Run::progress(std::int64_t step) {
                      {"eta", eta},
                      {"kinetic_energy", ke},
                      {"broken_bonds", broken}};
-    const std::string line = j.dump();
-    progress_ << line << '\n';
-    progress_.flush();
-    if (!opt_.quiet)
-        std::cout << line << std::endl;
+    return j.dump();
 }
 
 void Run::checkpoint(std::int64_t step) {
@@ -628,7 +707,7 @@ void Run::checkpoint(std::int64_t step) {
     if (auto o = collective(comm_, false,
                             [&] { write_checkpoint_h5(opt_.results_dir / name, d, &bonds); });
         o.code) {
-        throw Error(ErrorCode::Io, o.message);
+        throw_reported(o);
     }
     // Every rank's file is complete: rank 0 commits the index, then removes older checkpoints.
     if (auto o = collective(
@@ -651,7 +730,7 @@ void Run::checkpoint(std::int64_t step) {
                 }
             });
         o.code) {
-        throw Error(ErrorCode::Io, o.message);
+        throw_reported(o);
     }
     last_checkpoint_ = step;
 }
@@ -767,14 +846,17 @@ void Run::restore() {
     last_checkpoint_ = step[0];
 }
 
-void Run::finish(RunStatus status, const std::string& message) {
-    if (comm_.rank() != 0)
-        return;
-    manifest_.status = status;
-    manifest_.finished = utc_now_seconds();
-    if (!message.empty())
-        manifest_.message = message;
-    write_run_manifest(opt_.results_dir, manifest_);
+// Collective (rank 0 writes): run.json's final status. Never throws: a run.json that cannot be
+// written is reported on stderr and returns kSolveFailed on every rank (0: written).
+int Run::finish(RunStatus status, const std::string& message) {
+    const Outcome o = collective(comm_, true, [&] {
+        manifest_.status = status;
+        manifest_.finished = utc_now_seconds();
+        if (!message.empty())
+            manifest_.message = message;
+        write_run_manifest(opt_.results_dir, manifest_);
+    });
+    return o.code ? kSolveFailed : 0;
 }
 
 // Frames: steps 0, k·frame_interval, and the last step.
@@ -837,20 +919,15 @@ void Run::open_outputs() {
         while (std::int64_t(kept.size()) < rows && std::getline(in, line))
             kept.push_back(line);
     }
-    history_.open(hist, std::ios::trunc);
-    history_ << "step,time";
+    std::string head = "step,time";
     for (const auto& c : manifest_.history_columns)
-        history_ << ',' << c;
-    history_ << '\n';
+        head += ',' + c;
+    head += '\n';
     for (const auto& l : kept)
-        history_ << l << '\n';
-    history_.flush();
-    progress_.open(opt_.results_dir / "progress.jsonl",
-                   opt_.restart ? std::ios::app : std::ios::trunc);
-    if (!history_ || !progress_) {
-        throw Error(ErrorCode::Io,
-                    "cannot write history.csv or progress.jsonl in " + opt_.results_dir.string());
-    }
+        head += l + '\n';
+    history_.open(hist, false);
+    history_.append(head);
+    progress_.open(opt_.results_dir / "progress.jsonl", opt_.restart);
 }
 
 // Collective: rank 0 logs the run's size and time step, and which kernels the particles take
@@ -893,9 +970,12 @@ int Run::step_loop(const std::vector<RunFrame>& frames) {
             if ((n - first_step_) % kSignalCheckInterval == 0 && n > first_step_ &&
                 comm_.any(g_stop != 0)) {
                 checkpoint(n);
-                finish(RunStatus::Interrupted, "stopped by a signal at step " + std::to_string(n));
                 if (comm_.rank() == 0) {
                     spdlog::warn("stopped by a signal: checkpoint at step {} written", n);
+                }
+                if (finish(RunStatus::Interrupted,
+                           "stopped by a signal at step " + std::to_string(n))) {
+                    return kSolveFailed;
                 }
                 return kSolveInterrupted;
             }
@@ -917,7 +997,7 @@ int Run::step_loop(const std::vector<RunFrame>& frames) {
                            "or give a smaller solver.dt or solver.dt_safety";
                     if (comm_.rank() == 0)
                         std::cerr << "dlsm-solve: error: " << why << std::endl;
-                    finish(RunStatus::Failed, why);
+                    (void)finish(RunStatus::Failed, why); // (a failure to write it: on stderr)
                     return kSolveDiverged;
                 }
             }
@@ -929,10 +1009,22 @@ int Run::step_loop(const std::vector<RunFrame>& frames) {
             }
         }
         write_frame(frame_at.at(steps_));
+        // history.csv and progress.jsonl on the disk before run.json says "completed"
+        if (auto o = collective(comm_, true,
+                                [&] {
+                                    history_.close();
+                                    progress_.close();
+                                });
+            o.code) {
+            throw_reported(o);
+        }
+    } catch (const Reported& e) { // (on stderr already)
+        (void)finish(RunStatus::Failed, e.what());
+        return kSolveFailed;
     } catch (const std::exception& e) {
         if (comm_.rank() == 0)
             std::cerr << "dlsm-solve: error: " << e.what() << std::endl;
-        finish(RunStatus::Failed, e.what());
+        (void)finish(RunStatus::Failed, e.what());
         return kSolveFailed;
     }
     return kSolveCompleted;
@@ -993,7 +1085,8 @@ int Run::execute() {
     log_start();
     if (const int code = step_loop(frames); code != kSolveCompleted)
         return code;
-    finish(RunStatus::Completed);
+    if (finish(RunStatus::Completed))
+        return kSolveFailed;
     log_completion();
     return kSolveCompleted;
 }

@@ -12,7 +12,12 @@
 //      run.json "failed" naming the step and why, exit kSolveDiverged (every rank alike);
 //      progress due → rank 0 appends progress.jsonl
 //   5. checkpoint due at n+1 → every rank writes its file, rank 0 the index
-// then the final frame at N and run.json "completed".
+// then the final frame at N, history.csv and progress.jsonl fsynced, and run.json "completed".
+// A write of any results file that fails (a full disk: ENOSPC) ends the run on every rank:
+// the message names the file and the system's reason (strerror) on stderr and in run.json
+// "failed", kSolveFailed; history.csv and progress.jsonl keep whole lines only. A run.json that
+// cannot be written either (the disk still full) keeps its last status ("running"): the
+// message is on stderr and the status is still kSolveFailed (never a signal).
 
 #include <array>
 #include <filesystem>
