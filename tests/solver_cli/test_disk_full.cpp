@@ -46,7 +46,7 @@ struct Tmpfs {
 // A brittle bar that runs long enough to fill the disk under it: a history row every step and a
 // progress line every 20 steps, frames at the first and the last step only.
 fs::path make_long_bar(const fs::path& dir) {
-    const fs::path model = dir / "bar";
+    fs::path model = dir / "bar";
     REQUIRE(dlsm::test::run({kCli, "model", "box", "--cells", "4", "4", "8", "--spacing", "1e-3",
                              "--strain-rate", "20", "--steps", "200000", "-o", model.string()},
                             dir / "build") == 0);
