@@ -79,10 +79,10 @@ Attempt attempt_from_json(const json& j) {
     a.progress_start = r.opt_integer("progress_start", 0, INT64_MAX).value_or(0);
     if (r.has("batch")) {
         protocol::HeaderReader b(r.object("batch"), "attempts[].batch", true);
-        a.batch_id = b.string("id", 0, 64);
-        a.batch_state = b.opt_string("state", 0, 64).value_or("");
-        a.batch_reason = b.opt_string("reason", 0, 256).value_or("");
-        a.batch_nodes = b.opt_string("nodes", 0, 4096).value_or("");
+        a.batch_id = b.string("id", 0, kMaxBatchId);
+        a.batch_state = b.opt_string("state", 0, kMaxBatchState).value_or("");
+        a.batch_reason = b.opt_string("reason", 0, kMaxBatchReason).value_or("");
+        a.batch_nodes = b.opt_string("nodes", 0, kMaxBatchNodes).value_or("");
     }
     if (r.has("continuation"))
         a.continuation = r.boolean("continuation");

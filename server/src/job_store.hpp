@@ -13,6 +13,7 @@
 // Contract: every change of a job's state is written here (save()) before it is acted upon or
 // acknowledged; a record on disk is always complete (written to a temp name, fsynced, renamed).
 
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -29,6 +30,11 @@ namespace dlsm::server {
 using protocol::JobState;
 
 // One run of a job: attempt 1 from the upload, n+1 from `restart`.
+// Bytes of an attempt's batch fields (the backend bounds what it observes to these; job.json's
+// reader refuses more).
+inline constexpr std::size_t kMaxBatchId = 64, kMaxBatchState = 64, kMaxBatchReason = 256,
+                             kMaxBatchNodes = 4096;
+
 struct Attempt {
     int n = 1;
     JobState state = JobState::Uploading;

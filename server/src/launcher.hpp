@@ -73,7 +73,8 @@ struct Observation {
     ExitInfo exit;
     std::string message;
     std::string handle; // what runs the attempt, for people: "shepherd pid 12", "Slurm job 34"
-    // The scheduler's view (batch backends; all "" when unknown or local).
+    // The scheduler's view (batch backends; all "" when unknown or local). The backend bounds
+    // each field to its kMaxBatch* (job_store.hpp: saved in job.json, whose reader checks them).
     struct Batch {
         std::string id;     // the scheduler's job id
         std::string state;  // its state word, e.g. PENDING, RUNNING, TIMEOUT

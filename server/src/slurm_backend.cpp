@@ -23,6 +23,7 @@
 #include "dlsm/base/time.hpp"
 #include "dlsm/base/untrusted_text.hpp"
 #include "dlsm/protocol/protocol.hpp"
+#include "job_store.hpp"
 #include "posix_util.hpp"
 
 namespace dlsm::server {
@@ -99,6 +100,17 @@ json read_json(const fs::path& path) {
         return json();
     auto j = json::parse(text, nullptr, false);
     return j.is_object() ? j : json();
+}
+
+// A field of an attempt file (written by dlsmd or by the batch script from its environment):
+// the value if it has the expected type, else the default; never throws.
+std::string text_field(const json& j, const char* key, std::size_t max) {
+    const auto it = j.find(key);
+    return it != j.end() && it->is_string() ? it->get<std::string>().substr(0, max) : std::string();
+}
+std::int64_t int_field(const json& j, const char* key) {
+    const auto it = j.find(key);
+    return it != j.end() && it->is_number_integer() ? it->get<std::int64_t>() : 0;
 }
 
 bool is_slurm_id(std::string_view s) {
@@ -262,6 +274,11 @@ std::vector<QueueRow> parse_squeue(std::string_view out) {
             r.reason.clear();
         if (r.nodes == "(null)")
             r.nodes.clear();
+        // Bounded as job.json's reader bounds them (a long node list would make the job
+        // record unreadable after a restart).
+        r.state.resize(std::min(r.state.size(), kMaxBatchState));
+        r.reason.resize(std::min(r.reason.size(), kMaxBatchReason));
+        r.nodes.resize(std::min(r.nodes.size(), kMaxBatchNodes));
         rows.push_back(std::move(r));
     }
     return rows;
@@ -608,22 +625,25 @@ private:
         const json intent = read_json(dir / "submit.json");
         if (intent.is_object()) {
             t.has_intent = true;
-            t.name = intent.value("job_name", std::string());
-            t.intent_ms = intent.value("intent_ms", std::int64_t(0));
+            t.name = text_field(intent, "job_name", 128);
+            t.intent_ms = int_field(intent, "intent_ms");
         }
         const json s = read_json(dir / "slurm.json");
-        if (s.is_object() && is_slurm_id(s.value("job_id", std::string()))) {
-            t.id = s["job_id"].get<std::string>();
-            t.submitted_ms = s.value("submitted_ms", std::int64_t(0));
+        if (s.is_object() && is_slurm_id(text_field(s, "job_id", kMaxBatchId))) {
+            t.id = text_field(s, "job_id", kMaxBatchId);
+            t.submitted_ms = int_field(s, "submitted_ms");
             t.batch.id = t.id;
         }
         const json failed = read_json(dir / "submit_failed.json");
-        if (failed.is_object())
-            t.submit_error = failed.value("message", std::string("sbatch refused the job"));
+        if (failed.is_object()) {
+            t.submit_error = text_field(failed, "message", 2000);
+            if (t.submit_error.empty())
+                t.submit_error = "sbatch refused the job";
+        }
         const json started = read_json(dir / "started.json");
         if (started.is_object()) {
             t.kind = Observation::Kind::Running;
-            t.batch.nodes = started.value("nodes", std::string());
+            t.batch.nodes = text_field(started, "nodes", kMaxBatchNodes);
         }
         return t;
     }
@@ -687,8 +707,9 @@ private:
 
     bool orphan_sbatch_alive(const fs::path& dir) const {
         const json p = read_json(dir / "sbatch.pid");
-        return p.is_object() &&
-               process_matches(p.value("pid", 0), p.value("start_ticks", std::uint64_t(0)));
+        return p.is_object() && int_field(p, "pid") > 0 && int_field(p, "pid") <= INT32_MAX &&
+               process_matches(pid_t(int_field(p, "pid")), std::uint64_t(std::max<std::int64_t>(
+                                                               0, int_field(p, "start_ticks"))));
     }
 
     bool adopt(const fs::path& dir, Tracked& t, const std::string& id, std::int64_t now) {

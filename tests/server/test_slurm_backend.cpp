@@ -9,6 +9,7 @@
 
 #include "../support/temp_dir.hpp"
 #include "dlsm/base/process.hpp"
+#include "job_store.hpp"
 #include "slurm_backend.hpp"
 
 using namespace dlsm::server;
@@ -57,6 +58,13 @@ TEST_CASE("squeue lines are parsed field by field; foreign lines are skipped", "
     CHECK(rows[1].nodes == "n[1-2]");
     CHECK(rows[2].name == "name|with|bars"); // the name is the last field: it may hold '|'
     CHECK(parse_squeue("").empty());
+    // Fields are bounded as job.json's reader bounds them.
+    const auto longs = parse_squeue("16|" + std::string(500, 'S') + "|" + std::string(900, 'r') +
+                                    "|" + std::string(9000, 'n') + "|dlsm-x-1\n");
+    REQUIRE(longs.size() == 1);
+    CHECK(longs[0].state.size() == kMaxBatchState);
+    CHECK(longs[0].reason.size() == kMaxBatchReason);
+    CHECK(longs[0].nodes.size() == kMaxBatchNodes);
 }
 
 TEST_CASE("Slurm's state words map to waiting, running and ended", "[slurm]") {
