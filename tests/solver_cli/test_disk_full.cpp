@@ -3,8 +3,10 @@
 // that fails ends the run with kSolveFailed and a message naming the file and the system's
 // reason, never a signal, and never a run reported completed that lost rows.
 //
-// The model writes frames only at steps 0 and N (frame_interval 0), and the disk is filled after
-// frame 0: the frame writer's own full-disk behaviour (finding 4a) is not tested here.
+// The first cases' model writes frames only at steps 0 and N (frame_interval 0), and the disk is
+// filled after frame 0; the last case fills the disk with frames (finding 4a): the frame writer
+// and dlsm merge fail with the file's name and errno, never with SIGSEGV in HDF5's clean-up at
+// exit (libhdf5 1.10 crashes closing again a file whose close failed).
 #include <catch2/catch.hpp>
 
 #include <sys/mount.h>
@@ -142,9 +144,11 @@ TEST_CASE("a disk that fills during the run fails it with the file's name and er
                             err.find((res / "progress.jsonl").string()) != std::string::npos;
     CHECK(names_file);
     CHECK(err.find("No space left on device") != std::string::npos);
-    // run.json could not be rewritten on the full disk: whatever it holds, not "completed".
+    // run.json is rewritten on the full disk in the room .reserve kept for it: "failed", and why.
     fs::remove(disk.dir / "filler");
-    CHECK(dlsm::read_run_manifest(res).status != dlsm::RunStatus::Completed);
+    const auto manifest = dlsm::read_run_manifest(res);
+    CHECK(manifest.status == dlsm::RunStatus::Failed);
+    CHECK(manifest.message.value_or("").find("No space left on device") != std::string::npos);
     check_history(res / "history.csv");
 }
 
@@ -182,10 +186,55 @@ TEST_CASE("a disk full for a moment fails the run; history.csv keeps only whole 
     if (manifest.status == dlsm::RunStatus::Completed)
         CHECK(std::int64_t(rows) == manifest.steps);
     CHECK(*status == dlsm::kSolveFailed);
-    CHECK(manifest.status != dlsm::RunStatus::Completed);
-    // (the run fails at the first write the full disk refuses: its run.json, rewritten then,
-    // is refused too and keeps "running"; a failed one says why)
-    if (manifest.status == dlsm::RunStatus::Failed)
-        CHECK(manifest.message.value_or("").find("No space left on device") != std::string::npos);
+    CHECK(manifest.status == dlsm::RunStatus::Failed);
+    CHECK(manifest.message.value_or("").find("No space left on device") != std::string::npos);
     CHECK(err.find("No space left on device") != std::string::npos);
+}
+
+TEST_CASE("frames that fill the disk fail the run and the merge with exit 1, not a signal",
+          "[cli][disk-full]") {
+    TempDir tmp("disk-frames");
+    fs::path model = tmp.path / "bar";
+    // Frames of ~850 kB (16,000 particles) against a run.json of 3 kB: the write that finds the
+    // disk full is almost always a frame's, whose failed HDF5 close used to crash at exit.
+    REQUIRE(dlsm::test::run({kCli, "model", "box", "--cells", "20", "20", "40", "--spacing",
+                             "1e-3", "--steps", "100000", "-o", model.string()},
+                            tmp.path / "build") == 0);
+    {
+        std::ifstream in(model / "model.json");
+        nlohmann::json j = nlohmann::json::parse(in);
+        j["output"]["frame_interval"] = 200;
+        j["output"]["checkpoint_interval"] = 0;
+        std::ofstream(model / "model.json") << j.dump(2);
+    }
+    const Tmpfs disk(tmp.path / "disk", "6m");
+    const fs::path res = disk.dir / "res";
+    for (const int np : {1, 2}) {
+        DYNAMIC_SECTION(np << " rank(s)") {
+            Process p = start(np, model, res, tmp.path / ("run" + std::to_string(np)));
+            const int status = p.wait();
+            const std::string err = p.stderr_text();
+            INFO(err);
+            CHECK(status == dlsm::kSolveFailed); // not 139 (SIGSEGV at exit)
+            // (a frame, or run.json rewritten after a frame: whichever the disk refuses first)
+            CHECK(err.find(res.string() + "/") != std::string::npos);
+            CHECK(err.find("No space left on device") != std::string::npos);
+            CHECK(err.find("errno =") == std::string::npos); // HDF5's raw description, shortened
+            const auto manifest = dlsm::read_run_manifest(res);
+            CHECK(manifest.status == dlsm::RunStatus::Failed);
+            CHECK(manifest.message.value_or("").find("No space left on device") !=
+                  std::string::npos);
+            // run.json said so although the run had filled the disk: .reserve's room was used.
+            CHECK(!fs::exists(res / ".reserve"));
+            // The merged file (> 1 MB) cannot be written in the room left (< 300 kB) either.
+            Process merge = dlsm::test::spawn({kCli, "merge", res.string(), "--no-plots"},
+                                              tmp.path / ("merge" + std::to_string(np)));
+            const int merged = merge.wait();
+            INFO(merge.stderr_text());
+            CHECK(merged == 1);
+            CHECK(merge.stderr_text().find("No space left on device") != std::string::npos);
+            CHECK(!fs::exists(res / "merged" / "results.h5"));
+            fs::remove_all(res);
+        }
+    }
 }

@@ -8,8 +8,10 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <new>
@@ -27,12 +29,33 @@ constexpr std::size_t kChunkBytes = std::size_t{1} << 20;
 constexpr std::size_t kContiguousBytes = std::size_t{64} << 10;
 constexpr unsigned kDeflateLevel = 4;
 
+// The innermost description; a failed system call's ("file write failed: time = …, filename =
+// …, errno = 28, error message = 'No space left on device', buf = 0x…") shortened to what a
+// person needs: "file write failed: No space left on device".
 herr_t walk_error(unsigned /*n*/, const H5E_error2_t* err, void* client) {
     auto* out = static_cast<std::string*>(client);
     if (out->empty() && err != nullptr && err->desc != nullptr && err->desc[0] != '\0') {
-        *out = err->desc;
+        std::string desc = err->desc;
+        const std::string tag = "error message = '";
+        const std::size_t at = desc.find(tag);
+        const std::size_t what = desc.find(':');
+        if (at != std::string::npos && what != std::string::npos && what < at) {
+            const std::size_t end = desc.find('\'', at + tag.size());
+            if (end != std::string::npos)
+                desc = desc.substr(0, what) + ": " +
+                       desc.substr(at + tag.size(), end - at - tag.size());
+        }
+        *out = std::move(desc);
     }
     return 0;
+}
+
+std::atomic<bool> close_failed{false};
+
+// Registered by init() in place of HDF5's own exit handler.
+void terminate_library() {
+    if (!close_failed.load())
+        H5close();
 }
 
 struct ElementInfo {
@@ -246,11 +269,18 @@ void check_storage(const Group& group, hid_t dataset, const std::string& what) {
 } // namespace
 
 void init() {
+    static const bool exit_handler = [] {
+        H5dont_atexit();
+        return std::atexit(terminate_library) == 0;
+    }();
+    (void)exit_handler;
     H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
     // Filter plugins are never loaded: a file from the network must not choose code to run.
     static const bool no_plugins = H5PLset_loading_state(0) >= 0;
     (void)no_plugins;
 }
+
+void note_close_failure() noexcept { close_failed.store(true); }
 
 std::string last_error() {
     std::string out;

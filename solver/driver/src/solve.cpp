@@ -142,6 +142,36 @@ private:
     off_t size_ = 0; // bytes of whole appends
 };
 
+// Rank 0's room for run.json's last rewrite: a file of `bytes` allocated in the results folder
+// (".reserve", never streamed or merged) when the run starts, freed when run.json is written
+// for the last time, or first when that write fails, so that a disk filled by the run's own
+// frames (or by anything else) still takes the run.json that says "failed" and why. Best effort:
+// a disk already too full for the reserve runs without one.
+class SpaceReserve {
+public:
+    void allocate(const fs::path& path, off_t bytes) {
+        release();
+        UniqueFd fd(::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600));
+        if (!fd)
+            return;
+        path_ = path;
+        if (::posix_fallocate(fd.get(), 0, bytes) != 0 || ::fsync(fd.get()) != 0)
+            release();
+    }
+    // Frees the room; false when there was none.
+    bool release() {
+        if (path_.empty())
+            return false;
+        std::error_code ec;
+        fs::remove(path_, ec);
+        path_.clear();
+        return true;
+    }
+
+private:
+    fs::path path_;
+};
+
 std::string format_number(double x) {
     char buf[40];
     std::snprintf(buf, sizeof buf, "%.17g", x);
@@ -352,6 +382,7 @@ private:
     std::int64_t steps_ = 0, first_step_ = 0;
     RunManifest manifest_;
     TextOutput history_, progress_; // rank 0's
+    SpaceReserve reserve_;          // rank 0's
     std::chrono::steady_clock::time_point loop_start_;
     double step_seconds_ = 0; // s: wall time inside Simulation::step on rank 0 (no I/O)
     std::int64_t last_checkpoint_ = -1;
@@ -854,7 +885,14 @@ int Run::finish(RunStatus status, const std::string& message) {
         manifest_.finished = utc_now_seconds();
         if (!message.empty())
             manifest_.message = message;
-        write_run_manifest(opt_.results_dir, manifest_);
+        try {
+            write_run_manifest(opt_.results_dir, manifest_);
+        } catch (const Error&) {
+            if (!reserve_.release()) // the disk full: the reserve's room, then again
+                throw;
+            write_run_manifest(opt_.results_dir, manifest_);
+        }
+        reserve_.release();
     });
     return o.code ? kSolveFailed : 0;
 }
@@ -900,6 +938,10 @@ void Run::start_manifest(const std::vector<RunFrame>& frames) {
     if (!keep)
         manifest_.started = utc_now_seconds();
     write_run_manifest(opt_.results_dir, manifest_);
+    // Already lists every frame: the last rewrite adds a status, a time and a message.
+    std::error_code ec;
+    const auto size = fs::file_size(opt_.results_dir / "run.json", ec);
+    reserve_.allocate(opt_.results_dir / ".reserve", off_t(ec ? 0 : size) * 2 + (64 << 10));
 }
 
 // Rank 0: history.csv with a fresh header and, on a restart, the rows of the steps before the

@@ -37,8 +37,15 @@
 namespace dlsm::h5 {
 
 // Turns HDF5's automatic error printing off for the calling thread. Idempotent and cheap;
-// called by every entry point below.
+// called by every entry point below, and before any other HDF5 call of the program: the first
+// call replaces HDF5's own exit handler (H5_term_library) by one that skips the library's
+// clean-up once any close has failed (note_close_failure). A file whose close failed (a full
+// disk while flushing) is left half torn down by libhdf5 1.10, and closing it again at exit
+// crashes (SIGSEGV in H5F__close_cb): such a file is a temp file this code removes anyway.
 void init();
+
+// Records that an HDF5 close failed (Handle does it); see init().
+void note_close_failure() noexcept;
 
 // Owner of one HDF5 identifier, closed by `Close` in the destructor. Move-only.
 template <herr_t (*Close)(hid_t)> class Handle {
@@ -60,10 +67,17 @@ public:
     hid_t get() const { return id_; }
     bool valid() const { return id_ >= 0; }
     // Closes now; returns false when HDF5 reports an error (or there was nothing to close).
-    bool close() { return valid() && Close(std::exchange(id_, H5I_INVALID_HID)) >= 0; }
+    bool close() {
+        if (!valid())
+            return false;
+        if (Close(std::exchange(id_, H5I_INVALID_HID)) >= 0)
+            return true;
+        note_close_failure();
+        return false;
+    }
     void reset() {
-        if (valid())
-            Close(std::exchange(id_, H5I_INVALID_HID));
+        if (valid() && Close(std::exchange(id_, H5I_INVALID_HID)) < 0)
+            note_close_failure();
     }
 
 private:
