@@ -197,8 +197,8 @@ TEST_CASE("frames that fill the disk fail the run and the merge with exit 1, not
     fs::path model = tmp.path / "bar";
     // Frames of ~850 kB (16,000 particles) against a run.json of 3 kB: the write that finds the
     // disk full is almost always a frame's, whose failed HDF5 close used to crash at exit.
-    REQUIRE(dlsm::test::run({kCli, "model", "box", "--cells", "20", "20", "40", "--spacing",
-                             "1e-3", "--steps", "100000", "-o", model.string()},
+    REQUIRE(dlsm::test::run({kCli, "model", "box", "--cells", "20", "20", "40", "--spacing", "1e-3",
+                             "--steps", "100000", "-o", model.string()},
                             tmp.path / "build") == 0);
     {
         std::ifstream in(model / "model.json");

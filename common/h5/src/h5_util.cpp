@@ -280,7 +280,9 @@ void init() {
     (void)no_plugins;
 }
 
-void note_close_failure() noexcept { close_failed.store(true); }
+void note_close_failure() noexcept {
+    close_failed.store(true);
+}
 
 std::string last_error() {
     std::string out;
