@@ -5,6 +5,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <cstring>
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -94,6 +95,19 @@ void run_local(RunArgs a) {
     const int status = child.wait();
     view.finish();
     if (status != kSolveCompleted) {
+        // A solver that died (a rank killed, out of memory) left run.json "running".
+        try {
+            // (mpirun's 128 + N: a rank ended by signal N)
+            const std::string how = status > 128 && status < 128 + NSIG
+                                        ? fmt::format("status {} (a rank ended by signal {}, {})",
+                                                      status, status - 128, strsignal(status - 128))
+                                        : fmt::format("status {}", status);
+            (void)record_run_end(
+                a.out, RunStatus::Failed,
+                fmt::format("{} exited with {} without the run's end recorded", argv[0], how));
+        } catch (const Error& e) {
+            std::cerr << "dlsm: warning: " << e.what() << "\n";
+        }
         std::string why;
         if (status == kSolveDiverged) {
             // (run.json, written just before that exit, says at which step and why)

@@ -22,6 +22,23 @@ struct MergeArgs {
     bool json = false;
 };
 
+// "frame 4", "frames 4-60 (57)", "frames 2, 5-9 (6)".
+std::string frame_list(const std::vector<int>& frames) {
+    std::string out = frames.size() == 1 ? "frame " : "frames ";
+    for (std::size_t k = 0; k < frames.size();) {
+        std::size_t end = k;
+        while (end + 1 < frames.size() && frames[end + 1] == frames[end] + 1)
+            ++end;
+        out += (k ? ", " : "") + std::to_string(frames[k]);
+        if (end > k)
+            out += "-" + std::to_string(frames[end]);
+        k = end + 1;
+    }
+    if (frames.size() > 1)
+        out += " (" + std::to_string(frames.size()) + ")";
+    return out;
+}
+
 void run_merge(const MergeArgs& a) {
     MergeOptions opt;
     opt.out_dir = a.out;
@@ -47,21 +64,36 @@ void run_merge(const MergeArgs& a) {
                          {"history", r.history_path.string()},
                          {"plots_made", r.plots_made},
                          {"plots_message", r.plots_message}};
+        j["run_message"] = r.run_message;
         j["missing_frames"] = nlohmann::json::array();
         for (const auto& m : r.missing_frames) {
-            j["missing_frames"].push_back(
-                {{"frame", m.frame}, {"step", m.step}, {"missing_ranks", m.missing_ranks}});
+            j["missing_frames"].push_back({{"frame", m.frame},
+                                           {"step", m.step},
+                                           {"missing_ranks", m.missing_ranks},
+                                           {"partial", m.partial()}});
         }
         std::cout << j.dump(2) << std::endl;
         return;
     }
     std::cout << "merged " << r.merged_frames.size() << " frame(s) of " << r.particles
               << " particles (run " << to_string(r.run_status) << ")\n";
-    if (!r.missing_frames.empty()) {
-        std::cout << "not merged (incomplete): frames";
-        for (const auto& m : r.missing_frames)
-            std::cout << ' ' << m.frame;
-        std::cout << "\n";
+    if (!r.run_message.empty() && r.run_status != RunStatus::Completed)
+        std::cout << "  the run " << to_string(r.run_status) << ": " << r.run_message << "\n";
+    std::vector<int> unwritten;
+    for (const auto& m : r.missing_frames) {
+        if (m.partial()) {
+            std::cout << "not merged: frame " << m.frame << " (step " << m.step << ") is partly "
+                      << "written: " << m.missing_ranks.size() << " of " << m.nranks
+                      << " rank files missing\n";
+        } else {
+            unwritten.push_back(m.frame);
+        }
+    }
+    if (!unwritten.empty()) {
+        std::cout << "not merged: " << frame_list(unwritten)
+                  << (r.run_status == RunStatus::Running ? " not written yet (the run is running)"
+                                                         : " never written (the run ended before)")
+                  << "\n";
     }
     std::cout << "  " << r.h5_path.string() << "\n  " << r.xdmf_path.string()
               << "  (open in ParaView)\n";

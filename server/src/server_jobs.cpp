@@ -562,6 +562,18 @@ const Attempt& Server::add_attempt(JobEntry& e, bool continuation) {
 }
 
 void Server::end_attempt(JobEntry& e, JobState to, const std::string& message) {
+    // A solver that ended without recording it (killed, its node lost, out of memory, the
+    // wall-time limit) left run.json "running": the results folder says what the job says.
+    if (to == JobState::Failed || to == JobState::Cancelled) {
+        try {
+            (void)record_run_end(
+                store_.results_dir(e.job.id),
+                to == JobState::Cancelled ? RunStatus::Interrupted : RunStatus::Failed, message);
+        } catch (const std::exception& err) {
+            spdlog::warn("job {}: cannot record the run's end in run.json: {}", e.job.id,
+                         err.what());
+        }
+    }
     read_logs(e, true);
     read_progress(e, true);
     scan_results(e, true);

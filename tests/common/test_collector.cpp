@@ -538,6 +538,11 @@ TEST_CASE("a run still going: complete frames are merged, the others reported", 
     CHECK(report.missing_frames[1].missing_ranks == std::vector<int>{0, 1});
     CHECK(report.missing_frames[1].in_progress_ranks.empty());
     CHECK(report.missing_frames[2].frame == 4);
+    // Frame 2 was begun (rank 0's file, rank 1's temp file); 3 and 4 not by any rank.
+    CHECK(report.missing_frames[0].partial());
+    CHECK_FALSE(report.missing_frames[1].partial());
+    CHECK_FALSE(report.missing_frames[2].partial());
+    CHECK(report.run_message.empty());
     CHECK(attribute_of<std::int64_t>(report.h5_path, "/frames", "frames") ==
           std::vector<std::int64_t>{0, 1});
     const auto d = all_datasets(report.h5_path);

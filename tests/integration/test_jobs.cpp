@@ -8,6 +8,7 @@
 #include <catch2/catch.hpp>
 
 #include "dlsm/protocol/curve_keys.hpp"
+#include "dlsm/results/result_files.hpp"
 #include "support.hpp"
 
 using namespace dlsm::itest;
@@ -28,6 +29,47 @@ std::int64_t iso_ms(const std::string& iso) {
 
 std::vector<json> events_of(const std::string& out) {
     return json_lines(out);
+}
+
+// Live dlsm-solve processes with `arg` among their arguments.
+std::vector<pid_t> solver_ranks_with(const std::string& arg) {
+    std::vector<pid_t> out;
+    for (const auto& e : fs::directory_iterator("/proc")) {
+        const std::string name = e.path().filename().string();
+        if (name.find_first_not_of("0123456789") != std::string::npos)
+            continue;
+        const auto pid = pid_t(std::stol(name));
+        if (comm_of(pid) != "dlsm-solve")
+            continue;
+        std::ifstream in(e.path() / "cmdline");
+        std::string a;
+        while (std::getline(in, a, '\0')) {
+            if (a == arg) {
+                out.push_back(pid);
+                break;
+            }
+        }
+    }
+    return out;
+}
+
+// What `dlsm merge --json` and `dlsm merge` say of a results folder whose run was killed: it
+// failed (and why), some frames merged, the rest never written (none of them partial).
+void check_merge_of_killed_run(const fs::path& results, const fs::path& scratch) {
+    const auto m = run_client({"merge", results.string(), "--no-plots", "--json"}, scratch);
+    INFO(m.err);
+    REQUIRE(m.status == 0);
+    const json r = json::parse(m.out);
+    CHECK(r["run_status"] == "failed");
+    CHECK(!r["run_message"].get<std::string>().empty());
+    CHECK(!r["merged_frames"].empty());
+    REQUIRE(!r["missing_frames"].empty());
+    for (const auto& f : r["missing_frames"])
+        CHECK(f["partial"] == false);
+    const auto text = run_client({"merge", results.string(), "--no-plots"}, scratch);
+    INFO(text.out);
+    CHECK(text.out.find("(run failed)") != std::string::npos);
+    CHECK(text.out.find("never written (the run ended before)") != std::string::npos);
 }
 
 } // namespace
@@ -348,4 +390,55 @@ TEST_CASE("a wrong --server-key is refused naming the key and is not pinned; the
         run_client({"list", "--server", d.endpoint(), "--server-key", wrong_key}, tmp.path, env);
     CHECK(c.status == 2);
     CHECK(c.err.find("CHANGED") != std::string::npos);
+}
+
+TEST_CASE("a killed rank: the job, run.json and merge say failed, for dlsmd and for dlsm run",
+          "[dead-rank]") {
+    TempDir tmp("dead-rank");
+    // A long bar with many frames: some are written before the kill, most never.
+    make_bar(tmp.path / "model", 400000, 400, 1.0);
+    const auto kill_a_rank = [](const std::string& results) {
+        std::vector<pid_t> ranks;
+        REQUIRE(wait_until(
+            [&] {
+                ranks = solver_ranks_with(results);
+                return ranks.size() == 2 &&
+                       fs::exists(fs::path(results) / dlsm::frame_file_name(1, 1));
+            },
+            kLong));
+        REQUIRE(::kill(ranks[0], SIGKILL) == 0);
+    };
+
+    SECTION("a job of dlsmd") {
+        Daemon d(tmp.path / "state");
+        const std::string job = submit(d, tmp.path / "model", tmp.path);
+        auto w = watch({"--server", d.endpoint()}, job, tmp.path);
+        kill_a_rank((tmp.path / "state" / "jobs" / job / "results").string());
+        REQUIRE(w->wait_exit(kLong) != 0);
+        const json st = status(d, job, tmp.path);
+        CHECK(st["state"] == "failed");
+        const auto f = run_client(
+            {"fetch", job, "-o", (tmp.path / "fetched").string(), "--server", d.endpoint()},
+            tmp.path);
+        INFO(f.err);
+        REQUIRE(f.status == 0);
+        const auto m = dlsm::read_run_manifest(tmp.path / "fetched");
+        CHECK(m.status == dlsm::RunStatus::Failed);
+        CHECK(m.finished.has_value());
+        // The job's failure message, e.g. "mpirun … exit 137 …; stderr ends: …".
+        CHECK(m.message.value_or("") == st["attempts"][0].value("message", std::string("?")));
+        check_merge_of_killed_run(tmp.path / "fetched", tmp.path);
+    }
+    SECTION("dlsm run") {
+        const fs::path out = tmp.path / "local";
+        Proc run({kClient, "run", (tmp.path / "model").string(), "--ranks", "2", "--no-merge",
+                  "--json", "-o", out.string()},
+                 tmp.path / "run.err", mpi_env());
+        kill_a_rank(out.string());
+        REQUIRE(run.wait_exit(kLong) != 0);
+        const auto m = dlsm::read_run_manifest(out);
+        CHECK(m.status == dlsm::RunStatus::Failed);
+        CHECK(m.message.value_or("").find("without the run's end recorded") != std::string::npos);
+        check_merge_of_killed_run(out, tmp.path);
+    }
 }

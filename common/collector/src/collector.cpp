@@ -813,10 +813,11 @@ MergeReport merge_results(const fs::path& results_dir, const MergeOptions& optio
 
     MergeReport report;
     report.run_status = run.status;
+    report.run_message = run.message.value_or("");
     report.particles = static_cast<std::int64_t>(geometry.id.size());
     std::vector<RunFrame> complete;
     for (const RunFrame& entry : run.frames) {
-        MissingFrame missing{entry.frame, entry.step, entry.time, {}, {}};
+        MissingFrame missing{entry.frame, entry.step, entry.time, {}, {}, std::size_t(run.nranks)};
         for (int r = 0; r < run.nranks; ++r) {
             const fs::path path = results_dir / frame_file_name(entry.frame, r);
             std::error_code ec;

@@ -38,6 +38,7 @@
 
 #include "dlsm/base/atomic_file.hpp"
 #include "dlsm/base/error.hpp"
+#include "dlsm/base/time.hpp"
 #include "dlsm/h5/h5_util.hpp"
 
 namespace dlsm {
@@ -786,6 +787,25 @@ void write_run_manifest(const fs::path& results_dir, const RunManifest& manifest
                                        results_dir.string() + ": " + ec.message());
     }
     write_file_atomic(path, doc.dump(2) + "\n");
+}
+
+bool record_run_end(const fs::path& results_dir, RunStatus status, const std::string& message) {
+    std::error_code ec;
+    if (!fs::is_regular_file(results_dir / kRunFileName, ec))
+        return false;
+    RunManifest m;
+    try {
+        m = read_run_manifest(results_dir);
+    } catch (const Error&) {
+        return false;
+    }
+    if (m.status != RunStatus::Running)
+        return false;
+    m.status = status;
+    m.finished = utc_now_seconds();
+    m.message = message;
+    write_run_manifest(results_dir, m);
+    return true;
 }
 
 } // namespace dlsm

@@ -48,10 +48,15 @@ struct MissingFrame {
     double time = 0;                    // s
     std::vector<int> missing_ranks;     // ascending
     std::vector<int> in_progress_ranks; // those of missing_ranks with a "<name>.tmp" present
+    // Some rank's file (or temp file) exists: the frame was begun. Otherwise no rank wrote any
+    // of it: not reached yet (a running run) or never (a run that ended before it).
+    bool partial() const { return !in_progress_ranks.empty() || missing_ranks.size() < nranks; }
+    std::size_t nranks = 0; // ranks of the run
 };
 
 struct MergeReport {
     RunStatus run_status = RunStatus::Running; // run.json's status at the time of the merge
+    std::string run_message;                   // run.json's message (why it failed), or ""
     std::int64_t particles = 0;                // N: rows of every merged dataset
     std::vector<int> merged_frames;            // frame indices merged, ascending
     std::vector<MissingFrame> missing_frames;  // frames of run.json not merged, ascending

@@ -159,4 +159,13 @@ RunManifest read_run_manifest(const std::filesystem::path& results_dir);
 // that read_run_manifest would refuse (nothing written then).
 void write_run_manifest(const std::filesystem::path& results_dir, const RunManifest& manifest);
 
+// For whoever launched dlsm-solve (`dlsm run`, dlsmd's backends), once the solver has ended
+// without recording its end itself (a rank killed, a node lost, a wall-time limit): a run.json
+// that still says "running" becomes `status` (Failed or Interrupted) with `message` and the
+// time now; every other field is kept. Returns true when run.json was changed; false when there
+// is none, it records an end already, or it cannot be read (then it is left as it is). Throws
+// Error(Io) when the new run.json cannot be written (the old one is then intact).
+bool record_run_end(const std::filesystem::path& results_dir, RunStatus status,
+                    const std::string& message);
+
 } // namespace dlsm
