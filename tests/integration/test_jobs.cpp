@@ -54,7 +54,7 @@ std::vector<pid_t> solver_ranks_with(const std::string& arg) {
 }
 
 // What `dlsm merge --json` and `dlsm merge` say of a results folder whose run was killed: it
-// failed (and why), some frames merged, the rest never written (none of them partial).
+// failed (and why), some frames merged, at most one partly written, the rest never written.
 void check_merge_of_killed_run(const fs::path& results, const fs::path& scratch) {
     const auto m = run_client({"merge", results.string(), "--no-plots", "--json"}, scratch);
     INFO(m.err);
@@ -64,8 +64,13 @@ void check_merge_of_killed_run(const fs::path& results, const fs::path& scratch)
     CHECK(!r["run_message"].get<std::string>().empty());
     CHECK(!r["merged_frames"].empty());
     REQUIRE(!r["missing_frames"].empty());
+    // The rank killed while the other wrote (or the killed one was writing) one frame, at most:
+    // the survivor waits at the next halo exchange.
+    int partial = 0;
     for (const auto& f : r["missing_frames"])
-        CHECK(f["partial"] == false);
+        partial += f["partial"] == true;
+    CHECK(partial <= 1);
+    CHECK(r["missing_frames"].back()["partial"] == false);
     const auto text = run_client({"merge", results.string(), "--no-plots"}, scratch);
     INFO(text.out);
     CHECK(text.out.find("(run failed)") != std::string::npos);

@@ -541,3 +541,63 @@ TEST_CASE("a run that diverges ends failed, naming the step and why, on any rank
         CHECK(*m.message == message); // the same step and reason on every rank count
     }
 }
+
+// The box builder's default tension bar (issue 27, finding 5): on the random packing it used to
+// diverge once bonds broke (nearly coplanar least-squares sets; docs/PHYSICS.md, "One step");
+// on FCC-12 it broke no bond within its default run, though `dlsm model box --help` says it
+// does. Both: completed, bonds broken before the end, the energy bounded.
+TEST_CASE("the box builder's default bars break within their run and stay bounded",
+          "[cli][default-bars]") {
+    TempDir tmp("default-bars");
+    // (FCC-12 at a quarter of the default cross-section and length: the same strains, 12x
+    // fewer particles)
+    for (const auto& [lattice, cells] :
+         {std::pair<std::string, std::vector<std::string>>{"random", {}},
+          {"fcc12", {"--cells", "6", "6", "24"}}}) {
+        DYNAMIC_SECTION(lattice) {
+            const fs::path model = tmp.path / lattice;
+            std::vector<std::string> argv{kCli,    "model", "box",         "--lattice",
+                                          lattice, "-o",    model.string()};
+            argv.insert(argv.end(), cells.begin(), cells.end());
+            REQUIRE(dlsm::test::run(argv, tmp.path / (lattice + "-build")) == 0);
+            const fs::path res = tmp.path / (lattice + "-res");
+            const int rc = solve(2, model, res, tmp.path / (lattice + "-run"));
+            INFO(slurp(tmp.path / (lattice + "-run.err")));
+            CHECK(rc == dlsm::kSolveCompleted);
+            std::istringstream in(slurp(res / "history.csv"));
+            std::string line;
+            std::getline(in, line);
+            const auto column = [&](const std::string& name) {
+                std::istringstream h(line);
+                std::string c;
+                for (int k = 0; std::getline(h, c, ','); ++k) {
+                    if (c == name)
+                        return k;
+                }
+                FAIL("history.csv has no column " << name);
+                return -1;
+            };
+            const int ke = column("kinetic_energy"), broken = column("broken_bonds");
+            double max_ke = 0;
+            std::int64_t rows = 0, first_break = -1, last_broken = 0;
+            while (std::getline(in, line)) {
+                std::vector<std::string> v;
+                std::istringstream r(line);
+                for (std::string c; std::getline(r, c, ',');)
+                    v.push_back(c);
+                REQUIRE(v.size() > std::size_t(std::max(ke, broken)));
+                max_ke = std::max(max_ke, std::stod(v[std::size_t(ke)]));
+                last_broken = std::stoll(v[std::size_t(broken)]);
+                if (last_broken > 0 && first_break < 0)
+                    first_break = rows;
+                ++rows;
+            }
+            INFO("rows " << rows << ", first broken bond at row " << first_break
+                         << ", max kinetic energy " << max_ke << " J");
+            CHECK(last_broken > 0);
+            CHECK(first_break > 0);
+            CHECK(first_break < rows * 3 / 4); // breaks within the run, not at its very end
+            CHECK(max_ke < 0.01);              // J: ~5e-4 at most; it diverged to 1e37
+        }
+    }
+}

@@ -149,11 +149,16 @@ BuiltModel build_box(const BoxOptions& o) {
     // Face depth: one lattice plane (random packings: the jittered top layer).
     const std::optional<double> depth =
         o.lattice == LatticeType::Random ? std::optional<double>(0.6 * d) : std::nullopt;
-    double failure_strain = 0; // estimate: the largest u*/d of the materials
+    // Estimate: the largest over the materials of the bar's strain at which its most stretched
+    // bond reaches u*: u*/d over that bond's n·ε̂·n for the uniaxial ε̂ = diag(−ν, −ν, 1) —
+    // 1 for the axial bonds of SC-18 and a random packing; (1 − ν)/2 for FCC-12, whose bonds
+    // are all at 45° or 90° to the axis (with the bare u*/d its default bar broke no bond).
+    double failure_strain = 0;
     for (const MaterialConfig& m : c.materials) {
+        const double along_bond = o.lattice == LatticeType::FCC12 ? (1 - m.poisson_ratio) / 2 : 1.0;
         failure_strain = std::max(failure_strain, m.normal.type == LawType::Elastic
                                                       ? o.tensile_strength / m.youngs_modulus
-                                                      : m.normal.u_ult / d);
+                                                      : m.normal.u_ult / d / along_bond);
     }
     double default_duration = 0;
     if (o.load == UniaxialLoad::None) {
@@ -176,7 +181,8 @@ BuiltModel build_box(const BoxOptions& o) {
         model.notes.push_back(
             std::string(tension ? "tension" : "compression") + ": platen 'top' at " +
             quantity(v, "m/s") + " (strain rate " + quantity(o.strain_rate, "1/s") + " over " +
-            quantity(length, "m") + "), 'bottom' held in z; failure strain estimate u*/d = " +
+            quantity(length, "m") + "), 'bottom' held in z; failure strain estimate " +
+            std::string(o.lattice == LatticeType::FCC12 ? "u*/d / ((1 - nu)/2)" : "u*/d") + " = " +
             g4(failure_strain) + ", reached at " + quantity(failure_strain / o.strain_rate, "s"));
     }
     c.description = "Box " + g4(g[0].extent()) + " x " + g4(g[1].extent()) + " x " +

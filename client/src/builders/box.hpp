@@ -66,8 +66,9 @@ std::array<GridAxis, 3> box_grid(const BoxOptions& options, double spacing);
 // Load (tension/compression): velocity platen `top` (face z+) moving at ±ε̇·L with area = the
 // block's cross-section and gauge_length = L, the distance between the platen layers, so the
 // history has top_stress (Pa) and top_strain; fixed boundary `bottom` (face z−) holds z.
-// Default run: tension 2, compression 12 times the failure strain estimate u*/d over ε̇ (the
-// default bar breaks at about 0.9 of u*/d, after ~1,950 of its ~4,300 steps);
+// Default run: tension 2, compression 12 times the failure strain estimate over ε̇: u*/d, over
+// (1 − ν)/2 for FCC-12 (no bond along the axis) (the default bar breaks at about 0.9 of it, after
+// ~1,950 of its ~4,300 steps; FCC-12 after ~6,100 of ~13,300);
 // no load: 20 P-wave transits of the longest side.
 BuiltModel build_box(const BoxOptions& options);
 

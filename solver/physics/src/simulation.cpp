@@ -380,8 +380,11 @@ void Simulation::update_lsq(std::size_t i) {
             continue;
         add_self_outer(a, bonds_.d.table[r.dir[k - o]].d);
     }
+    // An ill-conditioned set (docs/PHYSICS.md, "One step", 1.) has no strain: its inverse would
+    // scale the symmetric part of the fit by 1/λ_min and stiffen the shear springs far past the
+    // stable step the run was set up with.
     Sym6 inv{};
-    if (!invert_sym(a, inv)) {
+    if (min_eigenvalue(a) < kLsqMinEigenRatio * trace(a) / 3.0 || !invert_sym(a, inv)) {
         particles_.lsq[i] = 0;
         return;
     }

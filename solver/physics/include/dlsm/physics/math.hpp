@@ -4,6 +4,7 @@
 // components). Every function evaluates its terms in a fixed order, so that the same inputs
 // give the same bits on any rank or thread (the determinism contract).
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 
@@ -148,6 +149,33 @@ inline double trace(const Sym6& s) {
 inline double det(const Sym6& s) {
     return s[0] * (s[1] * s[2] - s[3] * s[3]) - s[5] * (s[5] * s[2] - s[3] * s[4]) +
            s[4] * (s[5] * s[3] - s[1] * s[4]);
+}
+
+// A particle's least-squares set A = Σ x⊗x over its intact bonds gives a strain only when
+// λ_min(A) ≥ kLsqMinEigenRatio · tr(A)/3. A nearly coplanar set (a random-lattice particle
+// left with a few bonds by fracture) has λ_min → 0, and A⁻¹ amplifies the symmetric part of the
+// fitted gradient, hence the energy form's shear stiffness, by up to tr(A)/(3 λ_min): 10⁶ under
+// the bare invertibility test, which made the default random-lattice bar diverge once bonds
+// broke (issue 27, finding 5; docs/PHYSICS.md). 0.05: amplification ≤ 20; no intact SC-18,
+// FCC-12 or random-lattice particle of the builders' bars is below it (their elastic runs are
+// bit-identical with and without the test).
+inline constexpr double kLsqMinEigenRatio = 0.05;
+
+// The smallest eigenvalue of a symmetric matrix (Smith's trigonometric solution of the
+// characteristic cubic; exact for a multiple of the identity).
+inline double min_eigenvalue(const Sym6& a) {
+    const double p1 = a[3] * a[3] + a[4] * a[4] + a[5] * a[5];
+    const double q = trace(a) / 3.0;
+    if (p1 == 0) // diagonal
+        return std::min({a[0], a[1], a[2]});
+    const double p2 =
+        (a[0] - q) * (a[0] - q) + (a[1] - q) * (a[1] - q) + (a[2] - q) * (a[2] - q) + 2.0 * p1;
+    const double p = std::sqrt(p2 / 6.0);
+    const Sym6 b{(a[0] - q) / p, (a[1] - q) / p, (a[2] - q) / p, a[3] / p, a[4] / p, a[5] / p};
+    const double r = std::clamp(det(b) / 2.0, -1.0, 1.0);
+    const double phi = std::acos(r) / 3.0;
+    // eigenvalues q + 2p cos(φ + 2πk/3); k = 1 gives the smallest
+    return q + 2.0 * p * std::cos(phi + 2.0943951023931957);
 }
 
 // Inverse of a symmetric matrix, or false when it is ill-conditioned:
