@@ -272,3 +272,34 @@ TEST_CASE("micro-macro stiffness of SC-18 matches the closed form", "[physics][m
         CHECK(k.ks == Approx(e * d * (1 - 4 * nu) / (5 * (1 + nu) * (1 - 2 * nu))).margin(1e-6));
     }
 }
+
+// The least-squares conditioning test (kLsqMinEigenRatio, docs/PHYSICS.md "One step") reads the
+// smallest eigenvalue of A: exact on known spectra, rotated and repeated.
+TEST_CASE("min_eigenvalue of symmetric 3x3 matrices", "[kinematics][lsq]") {
+    using dlsm::physics::min_eigenvalue;
+    using dlsm::physics::Sym6;
+    CHECK(min_eigenvalue(Sym6{2, 2, 2, 0, 0, 0}) == 2.0);
+    CHECK(min_eigenvalue(Sym6{3, 1, 2, 0, 0, 0}) == 1.0);
+    // [[2,.5,.5],[.5,2,.5],[.5,.5,2]] (a SC-18 corner particle's A in units of a²): 3, 1.5, 1.5
+    CHECK(min_eigenvalue(Sym6{2, 2, 2, 0.5, 0.5, 0.5}) == Approx(1.5).epsilon(1e-14));
+    // diag(5, 1, 1e-3) rotated by 30° about z and 40° about x: the same spectrum
+    const double c = std::cos(0.5235987755982988), s = std::sin(0.5235987755982988);
+    const double cx = std::cos(0.6981317007977318), sx = std::sin(0.6981317007977318);
+    const double rz[3][3] = {{c, -s, 0}, {s, c, 0}, {0, 0, 1}};
+    const double rx[3][3] = {{1, 0, 0}, {0, cx, -sx}, {0, sx, cx}};
+    double r[3][3]{};
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            for (int k = 0; k < 3; ++k)
+                r[i][j] += rx[i][k] * rz[k][j];
+    const double lambda[3] = {5, 1, 1e-3};
+    double m[3][3]{};
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            for (int k = 0; k < 3; ++k)
+                m[i][j] += r[i][k] * lambda[k] * r[j][k];
+    const Sym6 a{m[0][0], m[1][1], m[2][2], m[1][2], m[0][2], m[0][1]};
+    CHECK(min_eigenvalue(a) == Approx(1e-3).margin(1e-13));
+    // Below the conditioning bound: λ_min / (tr/3) = 1e-3 / 2.0003 < 0.05.
+    CHECK(min_eigenvalue(a) < dlsm::physics::kLsqMinEigenRatio * dlsm::physics::trace(a) / 3.0);
+}
