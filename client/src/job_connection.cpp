@@ -85,6 +85,16 @@ void add_server_options(CLI::App& cmd, ServerOptions& o) {
                    "default: asked on the terminal)");
     cmd.add_option("--known-hosts", o.ssh.known_hosts,
                    "ssh://: known_hosts file (default ~/.ssh/known_hosts)");
+    cmd.add_option("--ssh-config", o.ssh.ssh_config,
+                   "ssh://: ssh_config file for Host aliases (HostName, User, Port, IdentityFile, "
+                   "UserKnownHostsFile, ProxyJump, ConnectTimeout), as ssh -F; \"none\": no file "
+                   "(default ~/.ssh/config, then /etc/ssh/ssh_config)");
+    cmd.add_option("--ssh-jump", o.ssh.jump,
+                   "ssh://: jump hosts [user@]host[:port][,...], first hop first, as ssh -J "
+                   "(default: the ssh_config's ProxyJump; \"none\": direct)");
+    cmd.add_flag("--batch", o.ssh.batch,
+                 "ssh://: never prompt for a password, a one-time code or a passphrase: fail at "
+                 "once instead (scripts, cron)");
     cmd.add_option("--remote-dlsmd", o.ssh.remote_dlsmd,
                    "ssh://: the dlsmd program on the head node (default dlsmd)");
     cmd.add_option("--server-key", o.server_key,

@@ -1,8 +1,13 @@
 // One SSH session to a head node (ssh_session.hpp).
 #include "ssh_session.hpp"
 
+#include <fcntl.h>
 #include <libssh/libssh.h>
+#include <poll.h>
+#include <sys/eventfd.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <termios.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -10,7 +15,10 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <optional>
 #include <sstream>
+#include <thread>
+#include <utility>
 
 #include "job_connection.hpp"
 
@@ -103,11 +111,95 @@ std::string shell_quote(const std::vector<std::string>& argv) {
     return out;
 }
 
+SshTarget parse_jump_host(const std::string& spec, const std::string& what) {
+    SshTarget t;
+    try {
+        t = parse_ssh_url("ssh://" + spec);
+    } catch (const UsageError&) {
+        t.host.clear();
+    }
+    if (t.host.empty() || !t.state_dir.empty() || spec.find('/') != std::string::npos) {
+        throw UsageError(what + " \"" + spec +
+                         "\": expected [user@]host[:port] (several: separated by commas)");
+    }
+    t.url = "ssh://" + spec;
+    return t;
+}
+
 namespace {
 
-std::string target_name(const SshTarget& t) {
-    return "ssh://" + (t.user.empty() ? std::string() : t.user + "@") + t.host + ":" +
-           std::to_string(t.port);
+std::string target_name(const std::string& user, const std::string& host, int port) {
+    const bool v6 = host.find(':') != std::string::npos;
+    return "ssh://" + (user.empty() ? std::string() : user + "@") + (v6 ? "[" + host + "]" : host) +
+           ":" + std::to_string(port);
+}
+
+// The jump hosts of libssh 0.10's ProxyJump, which its config parser turns into the
+// ProxyCommand `ssh [-l USER] [-p PORT] [-J NEXT,…] -W '[%h]:%p' HOST` (config.c,
+// ssh_config_parse_proxy_jump): first hop first. nullopt for any other command (a ProxyCommand
+// the user wrote, which libssh runs itself).
+std::optional<std::vector<std::string>> jumps_of_proxy_command(const std::string& command) {
+    std::istringstream in(command);
+    std::vector<std::string> w;
+    for (std::string word; in >> word;)
+        w.push_back(word);
+    if (w.size() < 4 || w[0] != "ssh")
+        return std::nullopt;
+    std::string user, port, next;
+    bool forward = false;
+    std::size_t i = 1;
+    for (; i + 1 < w.size() && w[i].size() == 2 && w[i][0] == '-'; i += 2) {
+        const std::string& v = w[i + 1];
+        switch (w[i][1]) {
+        case 'l':
+            user = v;
+            break;
+        case 'p':
+            port = v;
+            break;
+        case 'J':
+            next = v;
+            break;
+        case 'W':
+            if (v != "'[%h]:%p'")
+                return std::nullopt;
+            forward = true;
+            break;
+        default:
+            return std::nullopt;
+        }
+    }
+    if (!forward || i + 1 != w.size())
+        return std::nullopt;
+    const std::string& host = w[i];
+    std::vector<std::string> hops{(user.empty() ? "" : user + "@") +
+                                  (host.find(':') != std::string::npos ? "[" + host + "]" : host) +
+                                  (port.empty() ? "" : ":" + port)};
+    std::istringstream rest(next);
+    for (std::string hop; std::getline(rest, hop, ',');) {
+        if (!hop.empty())
+            hops.push_back(hop);
+    }
+    return hops;
+}
+
+std::vector<std::string> split_commas(const std::string& list) {
+    std::vector<std::string> out;
+    std::istringstream in(list);
+    for (std::string item; std::getline(in, item, ',');) {
+        if (!item.empty())
+            out.push_back(item);
+    }
+    return out;
+}
+
+std::string option_text(ssh_session s, ssh_options_e what) {
+    char* v = nullptr;
+    if (ssh_options_get(s, what, &v) != SSH_OK || !v)
+        return {};
+    std::string out = v;
+    ssh_string_free_char(v);
+    return out;
 }
 
 // "ssh-ed25519 SHA256:…" of the server's key.
@@ -136,50 +228,278 @@ std::string known_hosts_name(const SshOptions& o) {
 
 } // namespace
 
-SshSession::SshSession(const SshTarget& target, const SshOptions& options)
-    : where_(target_name(target)) {
+// A jump host's session, relaying one direct-tcpip channel (to the next hop or the target) to a
+// socketpair whose other end the next session uses as its connection (SSH_OPTIONS_FD). Its
+// thread owns the hop's session once started; the destructor stops it and closes the channel
+// before the session.
+class SshSession::JumpRelay {
+public:
+    JumpRelay(std::unique_ptr<SshSession> hop, const std::string& host, int port)
+        : hop_(std::move(hop)) {
+        const std::string to = target_name("", host, port).substr(6);
+        ch_ = ssh_channel_new(hop_->handle());
+        if (!ch_ || ssh_channel_open_forward(ch_, host.c_str(), port, "127.0.0.1", 0) != SSH_OK) {
+            const std::string e = ssh_get_error(hop_->handle());
+            if (ch_)
+                ssh_channel_free(ch_);
+            throw Unreachable(hop_->what() + ": the jump host did not open a connection to " + to +
+                              ": " + e);
+        }
+        int sv[2];
+        if (::socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0 ||
+            (wake_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK)) < 0) {
+            ssh_channel_free(ch_);
+            throw Error(ErrorCode::Io, std::string("socketpair/eventfd: ") + std::strerror(errno));
+        }
+        inner_ = sv[0];
+        outer_ = sv[1];
+        ::fcntl(inner_, F_SETFL, ::fcntl(inner_, F_GETFL) | O_NONBLOCK);
+        thread_ = std::thread([this] { run(); });
+    }
+    ~JumpRelay() {
+        const std::uint64_t one = 1;
+        [[maybe_unused]] const ssize_t n = ::write(wake_, &one, sizeof one);
+        if (thread_.joinable())
+            thread_.join();
+        ssh_channel_close(ch_);
+        ssh_channel_free(ch_);
+        hop_.reset();
+        ::close(inner_);
+        if (outer_ >= 0)
+            ::close(outer_);
+        ::close(wake_);
+    }
+    JumpRelay(const JumpRelay&) = delete;
+    JumpRelay& operator=(const JumpRelay&) = delete;
+
+    // The next session's connection; the caller owns it from now on.
+    int take_outer() { return std::exchange(outer_, -1); }
+    const std::string& what() const { return what_; }
+
+private:
+    // The relay thread: socket → channel (blocking writes: libssh keeps reading meanwhile),
+    // channel → socket through a bounded buffer (non-blocking), until either side ends; then
+    // shuts the socket down so that the next session sees its connection lost.
+    void run() {
+        constexpr std::size_t kMax = 1 << 20;
+        std::vector<char> buf(64 * 1024);
+        std::string to_inner;
+        bool busy = false, eof = false;
+        ssh_session s = hop_->handle();
+        while (true) {
+            pollfd fds[3] = {{wake_, POLLIN, 0},
+                             {inner_, short(to_inner.empty() ? POLLIN : POLLIN | POLLOUT), 0},
+                             {ssh_get_fd(s), POLLIN, 0}};
+            if (::poll(fds, 3, busy ? 0 : 100) < 0 && errno != EINTR)
+                break;
+            if (fds[0].revents)
+                break;
+            busy = false;
+            if (fds[1].revents & (POLLIN | POLLHUP | POLLERR)) {
+                const ssize_t n = ::read(inner_, buf.data(), buf.size());
+                if (n > 0) {
+                    if (!write_all(buf.data(), std::size_t(n)))
+                        break;
+                    busy = true;
+                } else if (n == 0 || (errno != EAGAIN && errno != EINTR)) {
+                    ssh_channel_send_eof(ch_);
+                    break;
+                }
+            }
+            while (!eof && to_inner.size() < kMax) {
+                const int n =
+                    ssh_channel_read_nonblocking(ch_, buf.data(), std::uint32_t(buf.size()), 0);
+                if (n > 0) {
+                    to_inner.append(buf.data(), std::size_t(n));
+                    busy = true;
+                    continue;
+                }
+                eof = n < 0 || ssh_channel_is_eof(ch_) || !ssh_is_connected(s);
+                break;
+            }
+            while (!to_inner.empty()) {
+                const ssize_t w = ::send(inner_, to_inner.data(), to_inner.size(), MSG_NOSIGNAL);
+                if (w <= 0) {
+                    if (w < 0 && errno != EAGAIN && errno != EINTR)
+                        eof = true, to_inner.clear();
+                    break;
+                }
+                to_inner.erase(0, std::size_t(w));
+            }
+            if (eof && to_inner.empty())
+                break;
+        }
+        ::shutdown(inner_, SHUT_RDWR);
+    }
+    bool write_all(const char* data, std::size_t n) {
+        while (n > 0) {
+            const int w =
+                ssh_channel_write(ch_, data, std::uint32_t(std::min<std::size_t>(n, 1 << 20)));
+            if (w == SSH_ERROR)
+                return false;
+            data += w;
+            n -= std::size_t(w);
+        }
+        return true;
+    }
+
+    std::unique_ptr<SshSession> hop_;
+    std::string what_ = hop_ ? hop_->what() : std::string();
+    ssh_channel ch_ = nullptr;
+    int inner_ = -1, outer_ = -1, wake_ = -1;
+    std::thread thread_;
+};
+
+SshSession::SshSession(const SshTarget& target, const SshOptions& options,
+                       std::vector<std::string>* jumps, ConfigureOnly) {
+    configure(target, options, jumps);
+}
+
+// The target through its jump hosts: each hop is configured (its own Host entry of the
+// ssh_config applies), connected through the previous hop's relay, its host key checked and
+// logged into like the target's, then made the relay to the next one.
+SshSession::SshSession(const SshTarget& target, const SshOptions& options) {
+    std::vector<std::string> jumps;
+    configure(target, options, &jumps);
+    try {
+        SshOptions hop_options = options;
+        hop_options.jump = "none";
+        std::unique_ptr<SshSession> previous;
+        for (const auto& spec : jumps) {
+            const SshTarget ht = parse_jump_host(spec, "jump host");
+            std::unique_ptr<SshSession> hop(
+                new SshSession(ht, hop_options, nullptr, ConfigureOnly{}));
+            hop->where_ += " (jump host)";
+            int fd = -1;
+            if (previous) {
+                relays_.push_back(
+                    std::make_unique<JumpRelay>(std::move(previous), hop->host_, hop->port_));
+                fd = relays_.back()->take_outer();
+            }
+            hop->login(hop_options, fd);
+            previous = std::move(hop);
+        }
+        int fd = -1;
+        if (previous) {
+            relays_.push_back(std::make_unique<JumpRelay>(std::move(previous), host_, port_));
+            fd = relays_.back()->take_outer();
+        }
+        login(options, fd);
+    } catch (...) {
+        close_all();
+        throw;
+    }
+}
+
+// The URL, then the ssh_config, then the URL's explicit parts again where libssh's parser
+// would let the file override them (it sets HostName and Port unconditionally; it keeps a User
+// set before it), then --known-hosts. ConnectTimeout of the file overrides
+// options.connect_timeout_s. A ProxyJump is taken out of libssh's hands (it would run `ssh -W`)
+// and returned in `jumps`; nullptr (a jump host's own session): ignored.
+void SshSession::configure(const SshTarget& target, const SshOptions& options,
+                           std::vector<std::string>* jumps) {
     session_ = ssh_new();
     if (!session_)
         throw Error(ErrorCode::Internal, "ssh_new failed");
-    ssh_options_set(session_, SSH_OPTIONS_HOST, target.host.c_str());
-    const unsigned port = unsigned(target.port);
-    ssh_options_set(session_, SSH_OPTIONS_PORT, &port);
-    if (!target.user.empty())
-        ssh_options_set(session_, SSH_OPTIONS_USER, target.user.c_str());
-    if (!options.known_hosts.empty()) {
-        ssh_options_set(session_, SSH_OPTIONS_KNOWNHOSTS, options.known_hosts.c_str());
-        // Only the file given: the system-wide list would be a second source of trust.
-        ssh_options_set(session_, SSH_OPTIONS_GLOBAL_KNOWNHOSTS, "/dev/null");
-    }
-    const long timeout = options.connect_timeout_s;
-    ssh_options_set(session_, SSH_OPTIONS_TIMEOUT, &timeout);
-    if (ssh_connect(session_) != SSH_OK) {
-        const std::string e = ssh_get_error(session_);
-        ssh_free(session_);
-        session_ = nullptr;
-        throw Unreachable(where_ + ": cannot connect: " + e);
-    }
     try {
-        verify_host_key(options);
-        char* user = nullptr;
-        ssh_options_get(session_, SSH_OPTIONS_USER, &user);
-        const std::string u = user ? user : target.user;
-        if (user)
-            ssh_string_free_char(user);
-        authenticate(options, u);
+        ssh_options_set(session_, SSH_OPTIONS_HOST, target.host.c_str());
+        if (!target.user.empty())
+            ssh_options_set(session_, SSH_OPTIONS_USER, target.user.c_str());
+        const long timeout = options.connect_timeout_s;
+        ssh_options_set(session_, SSH_OPTIONS_TIMEOUT, &timeout);
+        if (options.ssh_config == "none") {
+            const int no = 0;
+            ssh_options_set(session_, SSH_OPTIONS_PROCESS_CONFIG, &no);
+        } else {
+            const bool given = !options.ssh_config.empty();
+            if (given && ::access(options.ssh_config.c_str(), R_OK) != 0) {
+                throw UsageError("--ssh-config " + options.ssh_config.string() +
+                                 ": cannot read it (" + std::strerror(errno) + ")");
+            }
+            if (ssh_options_parse_config(session_, given ? options.ssh_config.c_str() : nullptr) !=
+                0) {
+                throw UsageError(
+                    (given ? options.ssh_config.string() : std::string("~/.ssh/config")) + ": " +
+                    ssh_get_error(session_));
+            }
+        }
+        if (target.port != 0) {
+            const unsigned port = unsigned(target.port);
+            ssh_options_set(session_, SSH_OPTIONS_PORT, &port);
+        }
+        if (!options.known_hosts.empty()) {
+            ssh_options_set(session_, SSH_OPTIONS_KNOWNHOSTS, options.known_hosts.c_str());
+            // Only the file given: the system-wide list would be a second source of trust.
+            ssh_options_set(session_, SSH_OPTIONS_GLOBAL_KNOWNHOSTS, "/dev/null");
+        }
+        const auto proxy_jumps =
+            jumps_of_proxy_command(option_text(session_, SSH_OPTIONS_PROXYCOMMAND));
+        if (proxy_jumps || !options.jump.empty())
+            ssh_options_set(session_, SSH_OPTIONS_PROXYCOMMAND, "none");
+        if (jumps) {
+            if (!options.jump.empty()) {
+                if (options.jump != "none")
+                    *jumps = split_commas(options.jump);
+            } else if (proxy_jumps) {
+                *jumps = *proxy_jumps;
+            }
+        }
+        host_ = option_text(session_, SSH_OPTIONS_HOST);
+        unsigned port = 22;
+        ssh_options_get_port(session_, &port);
+        port_ = int(port);
+        user_ = option_text(session_, SSH_OPTIONS_USER);
+        where_ = target_name(user_, host_, port_);
     } catch (...) {
-        ssh_disconnect(session_);
         ssh_free(session_);
         session_ = nullptr;
         throw;
     }
 }
 
-SshSession::~SshSession() {
+void SshSession::login(const SshOptions& options, int fd) {
+    fd_ = fd;
+    if (fd >= 0)
+        ssh_options_set(session_, SSH_OPTIONS_FD, &fd);
+    connect_called_ = true;
+    if (ssh_connect(session_) != SSH_OK)
+        throw Unreachable(where_ + ": cannot connect: " + ssh_get_error(session_));
+    if (user_.empty()) { // libssh's default (the local user) is known once connected
+        user_ = option_text(session_, SSH_OPTIONS_USER);
+        const std::string suffix = where_.substr(
+            where_.find(" (") == std::string::npos ? where_.size() : where_.find(" ("));
+        where_ = target_name(user_, host_, port_) + suffix;
+    }
+    verify_host_key(options);
+    authenticate(options);
+}
+
+// The session, then the relays, last hop first. A relay socket is closed here unless libssh
+// closed it already (it does on some errors, never on ssh_disconnect).
+void SshSession::close_all() noexcept {
     if (session_) {
+        const bool ours = fd_ >= 0 && (!connect_called_ || ssh_get_fd(session_) == fd_);
         ssh_disconnect(session_);
         ssh_free(session_);
+        session_ = nullptr;
+        if (ours)
+            ::close(fd_);
+        fd_ = -1;
     }
+    while (!relays_.empty())
+        relays_.pop_back();
+}
+
+SshSession::~SshSession() {
+    close_all();
+}
+
+std::vector<std::string> SshSession::hops() const {
+    std::vector<std::string> out;
+    out.reserve(relays_.size());
+    for (const auto& r : relays_)
+        out.push_back(r->what());
+    return out;
 }
 
 bool SshSession::connected() const {
@@ -282,7 +602,7 @@ ssh_key_struct* SshSession::load_identity(const SshOptions& o) {
     }
     if (ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, nullptr, nullptr, &key) == SSH_OK)
         return key;
-    if (::isatty(STDIN_FILENO) &&
+    if (!o.batch && ::isatty(STDIN_FILENO) &&
         ssh_pki_import_privkey_file(o.identity.c_str(), nullptr, ask_passphrase, nullptr, &key) ==
             SSH_OK) {
         return key;
@@ -294,37 +614,201 @@ ssh_key_struct* SshSession::load_identity(const SshOptions& o) {
         "the agent with ssh-add and leave out --ssh-key)");
 }
 
-void SshSession::authenticate(const SshOptions& o, const std::string& user) {
-    if (ssh_userauth_none(session_, nullptr) == SSH_AUTH_SUCCESS)
-        return;
-    std::vector<std::string> tried;
-    if (!o.identity.empty()) {
-        ssh_key key = load_identity(o);
-        const int rc = ssh_userauth_publickey(session_, nullptr, key);
-        ssh_key_free(key);
-        if (rc == SSH_AUTH_SUCCESS)
-            return;
-        tried.push_back("the key file " + o.identity.string() + " (refused)");
+namespace {
+
+// Asks on the controlling terminal (/dev/tty, not stdin: stdin may be a pipe of data), echo off
+// unless `echo`; `text` (the server's name and instruction) is shown first. Echo is turned off
+// before the prompt is written, so a prompt on the terminal means typing is not echoed.
+// nullopt when there is no terminal.
+std::optional<std::string> ask_terminal(const std::string& text, const std::string& prompt,
+                                        bool echo) {
+    const int fd = ::open("/dev/tty", O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (fd < 0)
+        return std::nullopt;
+    termios old{};
+    const bool restore = !echo && ::tcgetattr(fd, &old) == 0;
+    if (restore) {
+        termios quiet = old;
+        quiet.c_lflag &= ~tcflag_t(ECHO);
+        quiet.c_lflag |= ECHONL;
+        ::tcsetattr(fd, TCSANOW, &quiet);
     }
+    const std::string out = text + prompt;
+    [[maybe_unused]] const ssize_t w = ::write(fd, out.data(), out.size());
+    std::string line;
+    char c = 0;
+    while (line.size() < 4096) {
+        const ssize_t n = ::read(fd, &c, 1);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0 || c == '\n')
+            break;
+        line += c;
+    }
+    if (restore)
+        ::tcsetattr(fd, TCSANOW, &old);
+    ::close(fd);
+    if (!line.empty() && line.back() == '\r')
+        line.pop_back();
+    return line;
+}
+
+bool has_terminal() {
+    const int fd = ::open("/dev/tty", O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (fd < 0)
+        return false;
+    ::close(fd);
+    return true;
+}
+
+void wipe(std::string& secret) {
+    std::fill(secret.begin(), secret.end(), '\0');
+    secret.clear();
+}
+
+std::string methods_text(int methods) {
+    std::string out;
+    const auto add = [&](int bit, const char* name) {
+        if (methods & bit)
+            out += (out.empty() ? "" : ", ") + std::string(name);
+    };
+    add(SSH_AUTH_METHOD_PUBLICKEY, "publickey");
+    add(SSH_AUTH_METHOD_INTERACTIVE, "keyboard-interactive");
+    add(SSH_AUTH_METHOD_PASSWORD, "password");
+    add(SSH_AUTH_METHOD_GSSAPI_MIC, "gssapi-with-mic");
+    add(SSH_AUTH_METHOD_HOSTBASED, "hostbased");
+    return out.empty() ? std::string("none") : out;
+}
+
+} // namespace
+
+[[noreturn]] void SshSession::cannot_prompt(const SshOptions& o, const std::string& method) {
+    throw UsageError(where_ + ": the server asks for " + method + " (a password or a one-time " +
+                     "code) and " +
+                     (o.batch ? std::string("--batch never prompts")
+                              : std::string("there is no terminal (/dev/tty) to ask on")) +
+                     "; log in with a key the server accepts alone (--ssh-key, ssh-add), or run "
+                     "the command on a terminal");
+}
+
+// OpenSSH's order: the agent, then the key file (--ssh-key, else the ssh_config's IdentityFile
+// and ~/.ssh/id_*). Returns libssh's result of the last attempt.
+int SshSession::try_keys(const SshOptions& o, std::vector<std::string>& tried) {
+    int rc = SSH_AUTH_DENIED;
     const char* agent = std::getenv("SSH_AUTH_SOCK");
     if (agent && *agent) {
-        if (ssh_userauth_agent(session_, nullptr) == SSH_AUTH_SUCCESS)
-            return;
+        rc = ssh_userauth_agent(session_, nullptr);
+        if (rc == SSH_AUTH_SUCCESS || rc == SSH_AUTH_PARTIAL || rc == SSH_AUTH_ERROR)
+            return rc;
         tried.push_back(std::string("the agent at SSH_AUTH_SOCK=") + agent + " (no key accepted)");
     } else {
         tried.emplace_back("no agent (SSH_AUTH_SOCK is not set)");
     }
-    if (o.identity.empty()) {
-        if (ssh_userauth_publickey_auto(session_, nullptr, nullptr) == SSH_AUTH_SUCCESS)
-            return;
-        tried.emplace_back("the default keys ~/.ssh/id_* (none accepted)");
+    if (!o.identity.empty()) {
+        ssh_key key = load_identity(o);
+        rc = ssh_userauth_publickey(session_, nullptr, key);
+        ssh_key_free(key);
+        if (rc != SSH_AUTH_DENIED)
+            return rc;
+        tried.push_back("the key file " + o.identity.string() + " (refused)");
+    } else {
+        rc = ssh_userauth_publickey_auto(session_, nullptr, nullptr);
+        if (rc != SSH_AUTH_DENIED)
+            return rc;
+        tried.emplace_back("the ssh_config's IdentityFile and ~/.ssh/id_* (none accepted)");
     }
+    return rc;
+}
+
+// Keyboard-interactive: every prompt shown as the server words it (after its name and
+// instruction), answered from the terminal, echo as the server asks (off for secrets).
+int SshSession::try_kbdint(std::vector<std::string>& tried) {
+    int rc = ssh_userauth_kbdint(session_, nullptr, nullptr);
+    for (int round = 0; rc == SSH_AUTH_INFO && round < 16; ++round) {
+        std::string text;
+        const std::string name = ssh_userauth_kbdint_getname(session_);
+        const std::string instruction = ssh_userauth_kbdint_getinstruction(session_);
+        if (!name.empty())
+            text += name + "\n";
+        if (!instruction.empty())
+            text += instruction + "\n";
+        const int n = ssh_userauth_kbdint_getnprompts(session_);
+        for (int i = 0; i < n; ++i) {
+            char echo = 0;
+            const char* prompt = ssh_userauth_kbdint_getprompt(session_, unsigned(i), &echo);
+            auto answer =
+                ask_terminal(i == 0 ? text : std::string(), prompt ? prompt : "", echo != 0);
+            if (!answer)
+                return SSH_AUTH_DENIED;
+            ssh_userauth_kbdint_setanswer(session_, unsigned(i), answer->c_str());
+            wipe(*answer);
+        }
+        rc = ssh_userauth_kbdint(session_, nullptr, nullptr);
+    }
+    if (rc == SSH_AUTH_DENIED)
+        tried.emplace_back("keyboard-interactive (refused)");
+    return rc;
+}
+
+// A password, asked as OpenSSH asks it; three tries, as its NumberOfPasswordPrompts.
+int SshSession::try_password(std::vector<std::string>& tried) {
+    int rc = SSH_AUTH_DENIED;
+    for (int attempt = 0; attempt < 3 && rc == SSH_AUTH_DENIED; ++attempt) {
+        auto pw = ask_terminal(attempt == 0 ? std::string()
+                                            : std::string("Permission denied, please try again.\n"),
+                               user_ + "@" + host_ + "'s password: ", false);
+        if (!pw)
+            break;
+        rc = ssh_userauth_password(session_, nullptr, pw->c_str());
+        wipe(*pw);
+    }
+    if (rc == SSH_AUTH_DENIED)
+        tried.emplace_back("a password (refused)");
+    return rc;
+}
+
+// Each method the server still lists is tried once, in OpenSSH's order; a partial success
+// (AuthenticationMethods publickey,keyboard-interactive) asks the server again what it wants
+// next. Methods that prompt fail at once under --batch or without a terminal.
+void SshSession::authenticate(const SshOptions& o) {
+    int rc = ssh_userauth_none(session_, nullptr);
+    if (rc == SSH_AUTH_SUCCESS)
+        return;
+    std::vector<std::string> tried;
+    bool keys = false, kbdint = false, password = false;
+    int methods = 0;
+    while (rc != SSH_AUTH_SUCCESS) {
+        if (rc == SSH_AUTH_ERROR)
+            throw Unreachable(where_ + ": authentication failed: " + ssh_get_error(session_));
+        if (rc == SSH_AUTH_PARTIAL)
+            tried.emplace_back("(accepted; the server asks for more)");
+        methods = ssh_userauth_list(session_, nullptr);
+        if ((methods & SSH_AUTH_METHOD_PUBLICKEY) && !keys) {
+            keys = true;
+            rc = try_keys(o, tried);
+        } else if ((methods & SSH_AUTH_METHOD_INTERACTIVE) && !kbdint) {
+            if (o.batch || !has_terminal())
+                cannot_prompt(o, "keyboard-interactive");
+            kbdint = true;
+            rc = try_kbdint(tried);
+        } else if ((methods & SSH_AUTH_METHOD_PASSWORD) && !password) {
+            if (o.batch || !has_terminal())
+                cannot_prompt(o, "password");
+            password = true;
+            rc = try_password(tried);
+        } else {
+            break;
+        }
+    }
+    if (rc == SSH_AUTH_SUCCESS)
+        return;
     std::string list;
     for (const auto& t : tried)
         list += (list.empty() ? "" : "; ") + t;
-    throw UsageError(
-        where_ + ": authentication failed for user " + user + ": tried " + list +
-        ". Give the right key with --ssh-key FILE or load it into the agent (ssh-add)");
+    throw UsageError(where_ + ": authentication failed for user " + user_ + ": tried " + list +
+                     " (the server accepts: " + methods_text(methods) +
+                     "). Give the right key with --ssh-key FILE or load it into the agent "
+                     "(ssh-add)");
 }
 
 SshSession::ExecResult SshSession::exec(const std::vector<std::string>& argv,

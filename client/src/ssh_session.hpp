@@ -1,9 +1,14 @@
 #pragma once
 // One SSH session to a head node (libssh): the `ssh://[user@]host[:port][/STATE_DIR]` server
-// syntax, host-key verification against known_hosts, authentication with the agent or a key
-// file, and remote commands run from an argv vector (each word quoted for the remote shell).
+// syntax, the user's ssh_config (Host aliases: HostName, User, Port, IdentityFile,
+// UserKnownHostsFile, ProxyJump, ConnectTimeout), jump hosts reached through direct-tcpip
+// channels opened here (no `ssh` program runs), host-key verification of every hop against
+// known_hosts, authentication in OpenSSH's order (agent, keys, keyboard-interactive, password;
+// partial success followed), and remote commands run from an argv vector (each word quoted for
+// the remote shell).
 // A session is used by one thread at a time (libssh sessions are not thread-safe); the tunnel
-// (ssh_tunnel.hpp) hands it to its bridge thread, which then owns it.
+// (ssh_tunnel.hpp) hands it to its bridge thread, which then owns it. Each jump host's session
+// is owned by a thread of its own that relays the next hop's bytes (JumpRelay, in the .cpp).
 
 #include <chrono>
 #include <filesystem>
@@ -20,10 +25,10 @@ namespace dlsm::client {
 
 // Where the head node is: parsed from `ssh://[user@]host[:port][/STATE_DIR]`.
 struct SshTarget {
-    std::string url;  // as given (the key of pinned daemon keys)
-    std::string user; // "" = the local user (libssh's default)
-    std::string host;
-    int port = 22;
+    std::string url;       // as given (the key of pinned daemon keys)
+    std::string user;      // "" = the local user (libssh's default)
+    std::string host;      // a host name, an address or a Host alias of the ssh_config
+    int port = 0;          // 0 = not given: the ssh_config's Port, else 22
     std::string state_dir; // the daemon's state folder on the head node ("" = its default)
 };
 
@@ -39,8 +44,16 @@ struct SshOptions {
     std::filesystem::path passphrase_file; // the identity's passphrase (first line; owner-only
                                            // file); "" = asked on the terminal, if there is one
     std::string remote_dlsmd;              // the daemon's program on the head node ("" = dlsmd)
-    int connect_timeout_s = 10;
+    int connect_timeout_s = 10;            // unless the ssh_config's ConnectTimeout says otherwise
+    std::filesystem::path ssh_config;      // --ssh-config: "" = ~/.ssh/config, then
+                                           // /etc/ssh/ssh_config; "none" = no file at all
+    std::string jump;   // --ssh-jump: [user@]host[:port][,…] (first hop first);
+                        // "" = the ssh_config's ProxyJump; "none" = direct
+    bool batch = false; // --batch: never prompt (passwords, codes, passphrases)
 };
+
+// "[user@]host[:port]" of a jump host (--ssh-jump, ProxyJump). Throws UsageError naming `what`.
+SshTarget parse_jump_host(const std::string& spec, const std::string& what);
 
 // Words of a remote command line, each in single quotes ('\'' for a quote) so that the remote
 // shell passes them unchanged: no word is ever interpreted by it.
@@ -76,14 +89,38 @@ public:
     ssh_session_struct* handle() { return session_; }
     bool connected() const;
     std::string what() const { return where_; } // "ssh://user@host:port"
+    // The jump hosts this session goes through, first hop first ("ssh://user@host:port").
+    std::vector<std::string> hops() const;
 
 private:
+    class JumpRelay;
+    struct ConfigureOnly {};
+    // A session configured (URL, ssh_config, options) but not connected; `jumps` receives the
+    // jump hosts it must go through (--ssh-jump, else the ssh_config's ProxyJump).
+    SshSession(const SshTarget& target, const SshOptions& options, std::vector<std::string>* jumps,
+               ConfigureOnly);
+    void configure(const SshTarget& target, const SshOptions& options,
+                   std::vector<std::string>* jumps);
+    // Connects (over `fd`, a relay's socket, when >= 0; libssh then uses it and this session
+    // closes it), verifies the host key and authenticates.
+    void login(const SshOptions& options, int fd);
+    void close_all() noexcept;
     void verify_host_key(const SshOptions& options);
-    void authenticate(const SshOptions& options, const std::string& user);
+    void authenticate(const SshOptions& options);
+    int try_keys(const SshOptions& options, std::vector<std::string>& tried);
+    int try_kbdint(std::vector<std::string>& tried);
+    int try_password(std::vector<std::string>& tried);
+    [[noreturn]] void cannot_prompt(const SshOptions& options, const std::string& method);
     static ssh_key_struct* load_identity(const SshOptions& options); // --ssh-key, decrypted
 
     ssh_session_struct* session_ = nullptr;
     std::string where_;
+    std::string host_; // as resolved by the ssh_config (HostName), what a previous hop reaches
+    int port_ = 22;
+    std::string user_;
+    int fd_ = -1; // the relay socket given to libssh, -1 = libssh's own TCP connection
+    bool connect_called_ = false;
+    std::vector<std::unique_ptr<JumpRelay>> relays_; // first hop first
 };
 
 } // namespace dlsm::client

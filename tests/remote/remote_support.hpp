@@ -2,9 +2,13 @@
 // Support of the remote tests (tests/remote): a real OpenSSH sshd started on a loopback port
 // with a generated host key and a generated user key (no fixed port: a free port is picked by
 // binding port 0, and sshd's own "Server listening" line is waited for; a lost race is retried
-// with another port), an ssh-agent, and a client configuration folder with a CURVE key pair.
-// Like tests/integration, everything waits on conditions with deadlines, never on sleeps.
+// with another port), an ssh-agent, a client configuration folder with a CURVE key pair, a
+// throw-away local user with a password, and the client run on a pseudo-terminal that the test
+// types into. Like tests/integration, everything waits on conditions with deadlines, never on
+// sleeps.
 #include <netinet/in.h>
+#include <poll.h>
+#include <pty.h>
 #include <sys/socket.h>
 
 #include <set>
@@ -51,10 +55,12 @@ inline pid_t parent_of(pid_t pid) {
     return pid_t(ppid);
 }
 
-// A real sshd on 127.0.0.1:port (root may log in with the generated key only).
+// A real sshd on 127.0.0.1:port (root may log in with the generated key only). `extra`: lines
+// of sshd_config placed before the defaults (sshd keeps the first value of a keyword), e.g.
+// "PermitOpen 127.0.0.1:2222\n" or "AuthenticationMethods publickey,password\n".
 class SshServer {
 public:
-    explicit SshServer(const fs::path& dir) : dir_(dir) {
+    explicit SshServer(const fs::path& dir, const std::string& extra = {}) : dir_(dir) {
         fs::create_directories(dir_);
         std::error_code ec;
         fs::create_directories("/run/sshd", ec); // sshd's privilege separation folder
@@ -75,7 +81,7 @@ public:
         for (int attempt = 0; attempt < 5 && !proc_; ++attempt) {
             port_ = dlsm::test::free_tcp_port();
             std::ofstream cfg(dir_ / "sshd_config");
-            cfg << "Port " << port_ << "\nListenAddress 127.0.0.1\nHostKey "
+            cfg << extra << "Port " << port_ << "\nListenAddress 127.0.0.1\nHostKey "
                 << (dir_ / "host_key").string() << "\nAuthorizedKeysFile "
                 << (dir_ / "authorized_keys").string()
                 << "\nPidFile none\nStrictModes no\nUsePAM no\nPermitRootLogin prohibit-password\n"
@@ -138,6 +144,27 @@ public:
         return fp;
     }
     fs::path user_key() const { return dir_ / "user_key"; }
+    // Lets the key pair of `private_key` (its .pub beside it) log in too.
+    void authorize(const fs::path& private_key) {
+        std::ofstream(dir_ / "authorized_keys", std::ios::app)
+            << slurp(fs::path(private_key.string() + ".pub"));
+    }
+    // Successful logins so far, as sshd logs them ("Accepted publickey for …").
+    int logins() const {
+        const std::string t = log();
+        int n = 0;
+        for (auto at = t.find("Accepted "); at != std::string::npos;
+             at = t.find("Accepted ", at + 1))
+            ++n;
+        return n;
+    }
+    // A known_hosts line for this server's address with another key (a changed host key).
+    std::string changed_known_line() const {
+        std::istringstream other(slurp(dir_ / "other_key.pub"));
+        std::string type, key;
+        other >> type >> key;
+        return "[127.0.0.1]:" + std::to_string(port_) + " " + type + " " + key + "\n";
+    }
     fs::path other_key() const { return dir_ / "other_key"; }
     std::string log() const { return slurp(log_); }
     // Kills every process below the listening sshd (each connection's sshd and what it runs):
@@ -196,6 +223,130 @@ public:
 private:
     fs::path sock_;
     std::unique_ptr<Proc> proc_;
+};
+
+// A local user for password logins (useradd, removed again by the destructor); its password is
+// set from a SHA-512 crypt hash made by openssl, so nothing reads the password from a terminal.
+class TestUser {
+public:
+    TestUser(const std::string& password, const fs::path& scratch)
+        : name_("dlsmt" + std::to_string(::getpid())), scratch_(scratch) {
+        const auto hash = run({"/usr/bin/openssl", "passwd", "-6", password}, scratch);
+        if (hash.status != 0)
+            throw std::runtime_error("openssl passwd failed: " + hash.err);
+        run({"/usr/sbin/userdel", name_}, scratch); // a leftover of a killed run
+        must_run({"/usr/sbin/useradd", "-M", "-N", "-d", "/", "-s", "/bin/sh", "-p",
+                  hash.out.substr(0, hash.out.find('\n')), name_},
+                 scratch);
+    }
+    ~TestUser() { run({"/usr/sbin/userdel", name_}, scratch_); }
+    TestUser(const TestUser&) = delete;
+    TestUser& operator=(const TestUser&) = delete;
+    const std::string& name() const { return name_; }
+
+private:
+    std::string name_;
+    fs::path scratch_;
+};
+
+// `dlsm ARGS…` with a pseudo-terminal as its controlling terminal (forkpty: stdin, stdout and
+// stderr on it, and /dev/tty). The test reads what the client writes there and types answers.
+class PtyClient {
+public:
+    PtyClient(const std::vector<std::string>& args, const std::vector<std::string>& env) {
+        std::vector<std::string> argv{kClient};
+        argv.insert(argv.end(), args.begin(), args.end());
+        std::map<std::string, std::string> envmap;
+        for (char** e = environ; *e; ++e) {
+            const std::string kv = *e;
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        }
+        for (const auto& kv : mpi_env())
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        for (const auto& kv : env)
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        std::vector<std::string> envs;
+        envs.reserve(envmap.size());
+        for (const auto& kv : envmap)
+            envs.push_back(kv.second);
+        std::vector<char*> a, e; // made before the fork: the child only calls execve
+        a.reserve(argv.size() + 1);
+        e.reserve(envs.size() + 1);
+        for (const auto& w : argv)
+            a.push_back(const_cast<char*>(w.c_str()));
+        a.push_back(nullptr);
+        for (const auto& w : envs)
+            e.push_back(const_cast<char*>(w.c_str()));
+        e.push_back(nullptr);
+        pid_ = ::forkpty(&master_, nullptr, nullptr, nullptr);
+        if (pid_ < 0)
+            throw std::runtime_error("forkpty failed");
+        if (pid_ == 0) {
+            ::execve(a[0], a.data(), e.data());
+            ::_exit(127);
+        }
+    }
+    ~PtyClient() {
+        if (!status_) {
+            ::kill(pid_, SIGKILL);
+            ::waitpid(pid_, nullptr, 0);
+        }
+        ::close(master_);
+    }
+    PtyClient(const PtyClient&) = delete;
+    PtyClient& operator=(const PtyClient&) = delete;
+
+    // Reads the terminal until `text` appears after what earlier calls consumed; false at the
+    // deadline or when the client closed the terminal.
+    bool wait_for(const std::string& text, milliseconds timeout) {
+        const auto end = Clock::now() + timeout;
+        while (true) {
+            if (const auto at = seen_.find(text, consumed_); at != std::string::npos) {
+                consumed_ = at + text.size();
+                return true;
+            }
+            const auto left = std::chrono::duration_cast<milliseconds>(end - Clock::now());
+            if (left.count() <= 0 || !read_some(left))
+                return false;
+        }
+    }
+    void type(const std::string& text) {
+        [[maybe_unused]] const ssize_t n = ::write(master_, text.data(), text.size());
+    }
+    // Reads to the end of the terminal and reaps the client: its exit status, nullopt on timeout.
+    std::optional<int> wait_exit(milliseconds timeout) {
+        const auto end = Clock::now() + timeout;
+        while (read_some(std::chrono::duration_cast<milliseconds>(end - Clock::now()))) {
+        }
+        int st = 0;
+        if (::waitpid(pid_, &st, 0) != pid_)
+            return std::nullopt;
+        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+        return status_;
+    }
+    // Everything the client wrote on the terminal (and what the terminal echoed).
+    const std::string& seen() const { return seen_; }
+
+private:
+    bool read_some(milliseconds timeout) {
+        if (timeout.count() <= 0)
+            return false;
+        pollfd p{master_, POLLIN, 0};
+        if (::poll(&p, 1, int(timeout.count())) <= 0)
+            return false;
+        char buf[4096];
+        const ssize_t n = ::read(master_, buf, sizeof buf);
+        if (n <= 0)
+            return false; // EIO: the client is gone
+        seen_.append(buf, std::size_t(n));
+        return true;
+    }
+
+    pid_t pid_ = -1;
+    int master_ = -1;
+    std::string seen_;
+    std::size_t consumed_ = 0;
+    std::optional<int> status_;
 };
 
 // One client identity: its configuration folder (CURVE key pair, pinned keys, profiles).

@@ -553,3 +553,177 @@ TEST_CASE("`dlsm server start` over SSH (a saved profile) brings up a daemon tha
         },
         seconds(20)));
 }
+
+namespace {
+
+// `dlsm list` through `args` succeeds (the tunnel carried a ZeroMQ request and its reply).
+void lists(const Remote& r, const std::vector<std::string>& args) {
+    const auto l = r.dlsm({"list"}, args);
+    INFO(l.err);
+    CHECK(l.status == 0);
+}
+
+} // namespace
+
+TEST_CASE("ssh_config: a Host alias gives the address, port, user, key and known_hosts; the URL's "
+          "own parts win over it",
+          "[ssh-config]") {
+    Remote r("sconf");
+    make_bar(r.tmp.path / "model", 300, 2, 1.0);
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true);
+    const int unused = dlsm::test::free_tcp_port(); // nothing listens there
+    const fs::path cfg = r.tmp.path / "ssh_config";
+    std::ofstream(cfg) << "Host cluster\n  HostName 127.0.0.1\n  Port " << r.sshd.port()
+                       << "\n  User root\n  ConnectTimeout 5\n"
+                       << "Host wrongport\n  HostName 127.0.0.1\n  Port " << unused
+                       << "\n  User nobody\n"
+                       << "Host *\n  IdentityFile " << r.sshd.user_key().string()
+                       << "\n  UserKnownHostsFile " << r.known_hosts.string() << "\n";
+    const auto args = [&](const std::string& url) {
+        return std::vector<std::string>{"--server",   url + state.string(), "--ssh-config",
+                                        cfg.string(), "--remote-dlsmd",     kDaemon};
+    };
+
+    // No --ssh-key, --known-hosts, user or port: all from the alias. A job runs through it.
+    const std::string job = job_of(
+        r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, args("ssh://cluster")));
+    const auto w = r.dlsm({"watch", job}, args("ssh://cluster"));
+    INFO(w.err);
+    CHECK(w.status == 0);
+    CHECK(r.sshd.log().find("Accepted publickey for root") != std::string::npos);
+
+    // The alias's Port applies (nothing listens there) …
+    const auto refused = r.dlsm({"list"}, args("ssh://wrongport"));
+    CHECK(refused.status != 0);
+    CHECK(refused.err.find("ssh://nobody@127.0.0.1:" + std::to_string(unused)) !=
+          std::string::npos);
+    // … unless the URL gives a port and a user: they win.
+    lists(r, args("ssh://root@wrongport:" + std::to_string(r.sshd.port())));
+
+    // A file that cannot be read is named.
+    const auto missing = r.dlsm(
+        {"list"}, {"--server", "ssh://cluster", "--ssh-config", (r.tmp.path / "nope").string()});
+    CHECK(missing.status == 2);
+    CHECK(missing.err.find("--ssh-config " + (r.tmp.path / "nope").string()) != std::string::npos);
+}
+
+TEST_CASE("jump hosts: ProxyJump and --ssh-jump (one and two hops) reach the daemon behind "
+          "bastions that forward only to the next hop; a changed bastion host key is refused",
+          "[ssh-jump]") {
+    Remote r("sjump"); // r.sshd: the head node behind the bastions
+    const int head = r.sshd.port();
+    SshServer bastion(r.tmp.path / "bastion",
+                      "PermitOpen 127.0.0.1:" + std::to_string(head) + "\n");
+    SshServer outer(r.tmp.path / "outer",
+                    "PermitOpen 127.0.0.1:" + std::to_string(bastion.port()) + "\n");
+    bastion.authorize(r.sshd.user_key());
+    outer.authorize(r.sshd.user_key());
+    std::ofstream(r.known_hosts, std::ios::app) << bastion.known_line() << outer.known_line();
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true);
+
+    // ProxyJump in the ssh_config; each host with its own key.
+    const fs::path cfg = r.tmp.path / "ssh_config";
+    std::ofstream(cfg) << "Host bastion\n  HostName 127.0.0.1\n  Port " << bastion.port()
+                       << "\n  User root\n  IdentityFile " << bastion.user_key().string() << "\n"
+                       << "Host cluster\n  HostName 127.0.0.1\n  Port " << head
+                       << "\n  User root\n  ProxyJump bastion\n  IdentityFile "
+                       << r.sshd.user_key().string() << "\n"
+                       << "Host *\n  UserKnownHostsFile " << r.known_hosts.string() << "\n";
+    lists(r, {"--server", "ssh://cluster" + state.string(), "--ssh-config", cfg.string(),
+              "--remote-dlsmd", kDaemon});
+    const int through = bastion.logins();
+    CHECK(through >= 1);
+    CHECK(bastion.log().find("Accepted publickey for root") != std::string::npos);
+
+    // --ssh-jump, no ssh_config: one hop, then two (outer → bastion → head node).
+    auto direct = r.ssh_args(state);
+    direct.insert(direct.end(), {"--ssh-config", "none", "--ssh-jump"});
+    auto one = direct;
+    one.push_back("root@127.0.0.1:" + std::to_string(bastion.port()));
+    lists(r, one);
+    CHECK(bastion.logins() > through);
+    auto two = direct;
+    two.push_back("root@127.0.0.1:" + std::to_string(outer.port()) +
+                  ",root@127.0.0.1:" + std::to_string(bastion.port()));
+    lists(r, two);
+    CHECK(outer.logins() >= 1);
+
+    // The outer bastion forwards only to the inner one: the head node directly is refused.
+    auto skip = direct;
+    skip.push_back("root@127.0.0.1:" + std::to_string(outer.port()));
+    const auto s = r.dlsm({"list"}, skip);
+    CHECK(s.status != 0);
+    CHECK(s.err.find("did not open a connection to 127.0.0.1:" + std::to_string(head)) !=
+          std::string::npos);
+
+    // The bastion's host key changed: refused before anything is sent to the head node.
+    const int head_logins = r.sshd.logins();
+    const fs::path changed = r.tmp.path / "changed_known_hosts";
+    std::ofstream(changed) << r.sshd.known_line() << bastion.changed_known_line();
+    auto c_args = one;
+    c_args[3] = changed.string(); // --known-hosts
+    REQUIRE(c_args[2] == "--known-hosts");
+    const auto c = r.dlsm({"list"}, c_args);
+    CHECK(c.status == 2);
+    CHECK(c.err.find("ssh://root@127.0.0.1:" + std::to_string(bastion.port()) +
+                     " (jump host): the host key has CHANGED") != std::string::npos);
+    CHECK(c.err.find(bastion.fingerprint()) != std::string::npos);
+    CHECK(r.sshd.logins() == head_logins);
+}
+
+TEST_CASE("two-factor login: a key, then the password typed on the terminal at the server's "
+          "prompt, echo off; --batch fails at once",
+          "[ssh-password]") {
+    TempDir tmp("spass");
+    const std::string password = "correct horse 7";
+    TestUser user(password, tmp.path);
+    SshServer sshd(tmp.path / "ssh", "AuthenticationMethods publickey,password\n"
+                                     "PasswordAuthentication yes\n");
+    // sshd reads authorized_keys as the user logging in.
+    fs::permissions(tmp.path, fs::perms::others_exec, fs::perm_options::add);
+    fs::permissions(tmp.path / "ssh", fs::perms::others_exec, fs::perm_options::add);
+    fs::permissions(tmp.path / "ssh" / "authorized_keys", fs::perms::others_read,
+                    fs::perm_options::add);
+    ClientConfig client(tmp.path / "config", tmp.path);
+    const fs::path kh = tmp.path / "known_hosts";
+    std::ofstream(kh) << sshd.known_line();
+    const std::vector<std::string> args{
+        "server",         "status",
+        "--server",       "ssh://" + user.name() + "@127.0.0.1:" + std::to_string(sshd.port()),
+        "--known-hosts",  kh.string(),
+        "--ssh-key",      sshd.user_key().string(),
+        "--remote-dlsmd", kDaemon,
+        "--ssh-config",   "none"};
+
+    PtyClient c(args, client.env({"SSH_AUTH_SOCK="}));
+    const std::string prompt = user.name() + "@127.0.0.1's password: ";
+    const bool asked = c.wait_for(prompt, seconds(60));
+    INFO(c.seen());
+    INFO(sshd.log());
+    REQUIRE(asked);
+    c.type("wrong\n");
+    REQUIRE(c.wait_for("Permission denied, please try again.", seconds(60)));
+    REQUIRE(c.wait_for(prompt, seconds(60)));
+    c.type(password + "\n");
+    const auto rc = c.wait_exit(kLong);
+    INFO(c.seen());
+    REQUIRE(rc);
+    CHECK(c.seen().find("authentication failed") == std::string::npos);
+    CHECK(c.seen().find("correct horse") == std::string::npos); // not echoed
+    CHECK(c.seen().find("wrong") == std::string::npos);
+    const std::string log = sshd.log();
+    CHECK(log.find("Partial publickey for " + user.name()) != std::string::npos);
+    CHECK(log.find("Accepted password for " + user.name()) != std::string::npos);
+
+    // --batch: no prompt, a clear message, at once.
+    auto batch = args;
+    batch.emplace_back("--batch");
+    const auto start = Clock::now();
+    const auto b = run_client(batch, tmp.path, client.env({"SSH_AUTH_SOCK="}), kLong);
+    CHECK(Clock::now() - start < seconds(20));
+    CHECK(b.status == 2);
+    CHECK(b.err.find("the server asks for password") != std::string::npos);
+    CHECK(b.err.find("--batch never prompts") != std::string::npos);
+}
