@@ -239,7 +239,12 @@ public:
                   hash.out.substr(0, hash.out.find('\n')), name_},
                  scratch);
     }
-    ~TestUser() { run({"/usr/sbin/userdel", name_}, scratch_); }
+    ~TestUser() {
+        try {
+            run({"/usr/sbin/userdel", name_}, scratch_);
+        } catch (...) { // cannot start userdel: the user stays (the next run removes it)
+        }
+    }
     TestUser(const TestUser&) = delete;
     TestUser& operator=(const TestUser&) = delete;
     const std::string& name() const { return name_; }
