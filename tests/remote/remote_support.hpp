@@ -60,7 +60,10 @@ inline pid_t parent_of(pid_t pid) {
 // "PermitOpen 127.0.0.1:2222\n" or "AuthenticationMethods publickey,password\n".
 class SshServer {
 public:
-    explicit SshServer(const fs::path& dir, const std::string& extra = {}) : dir_(dir) {
+    // `program`: the sshd to run (a link to /usr/sbin/sshd under another name: PamService).
+    explicit SshServer(const fs::path& dir, const std::string& extra = {},
+                       const fs::path& program = "/usr/sbin/sshd")
+        : dir_(dir) {
         fs::create_directories(dir_);
         std::error_code ec;
         fs::create_directories("/run/sshd", ec); // sshd's privilege separation folder
@@ -94,7 +97,7 @@ public:
             cfg.close();
             const fs::path log = dir_ / ("sshd-" + std::to_string(attempt) + ".log");
             auto p =
-                std::make_unique<Proc>(std::vector<std::string>{"/usr/sbin/sshd", "-D", "-e", "-f",
+                std::make_unique<Proc>(std::vector<std::string>{program.string(), "-D", "-e", "-f",
                                                                 (dir_ / "sshd_config").string()},
                                        log);
             const std::string ready = "Server listening on 127.0.0.1 port " + std::to_string(port_);
@@ -252,6 +255,33 @@ public:
 private:
     std::string name_;
     fs::path scratch_;
+};
+
+// A PAM service of the test's own for sshd's keyboard-interactive logins: sshd names its PAM
+// service after its program name, so program() (a link to /usr/sbin/sshd named dlsm-sshd-PID)
+// uses /etc/pam.d/dlsm-sshd-PID, which asks pam_unix's "Password: " and nothing else (no
+// session modules that a container may lack). The destructor removes the file.
+class PamService {
+public:
+    explicit PamService(const fs::path& dir) {
+        const std::string name = "dlsm-sshd-" + std::to_string(::getpid());
+        fs::create_directories(dir);
+        program_ = dir / name;
+        fs::create_symlink("/usr/sbin/sshd", program_);
+        file_ = fs::path("/etc/pam.d") / name;
+        std::ofstream(file_) << "auth required pam_unix.so\naccount required pam_unix.so\n"
+                                "session required pam_permit.so\npassword required pam_deny.so\n";
+    }
+    ~PamService() {
+        std::error_code ec;
+        fs::remove(file_, ec);
+    }
+    PamService(const PamService&) = delete;
+    PamService& operator=(const PamService&) = delete;
+    const fs::path& program() const { return program_; }
+
+private:
+    fs::path program_, file_;
 };
 
 // `dlsm ARGS…` with a pseudo-terminal as its controlling terminal (forkpty: stdin, stdout and

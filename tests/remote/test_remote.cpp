@@ -727,3 +727,51 @@ TEST_CASE("two-factor login: a key, then the password typed on the terminal at t
     CHECK(b.err.find("the server asks for password") != std::string::npos);
     CHECK(b.err.find("--batch never prompts") != std::string::npos);
 }
+
+TEST_CASE("two-factor login: a key, then keyboard-interactive prompts worded by the server (PAM), "
+          "answered on the terminal with echo off",
+          "[ssh-kbdint]") {
+    TempDir tmp("skbd");
+    const std::string password = "battery staple 9";
+    TestUser user(password, tmp.path);
+    PamService pam(tmp.path / "bin");
+    SshServer sshd(tmp.path / "ssh",
+                   "UsePAM yes\nKbdInteractiveAuthentication yes\n"
+                   "AuthenticationMethods publickey,keyboard-interactive\n",
+                   pam.program());
+    fs::permissions(tmp.path, fs::perms::others_exec, fs::perm_options::add);
+    fs::permissions(tmp.path / "ssh", fs::perms::others_exec, fs::perm_options::add);
+    fs::permissions(tmp.path / "ssh" / "authorized_keys", fs::perms::others_read,
+                    fs::perm_options::add);
+    ClientConfig client(tmp.path / "config", tmp.path);
+    const fs::path kh = tmp.path / "known_hosts";
+    std::ofstream(kh) << sshd.known_line();
+    const std::vector<std::string> args{
+        "server",         "status",
+        "--server",       "ssh://" + user.name() + "@127.0.0.1:" + std::to_string(sshd.port()),
+        "--known-hosts",  kh.string(),
+        "--ssh-key",      sshd.user_key().string(),
+        "--remote-dlsmd", kDaemon,
+        "--ssh-config",   "none"};
+
+    PtyClient c(args, client.env({"SSH_AUTH_SOCK="}));
+    const bool asked = c.wait_for("Password: ", seconds(60)); // pam_unix's own words
+    INFO(c.seen());
+    INFO(sshd.log());
+    REQUIRE(asked);
+    c.type(password + "\n");
+    const auto rc = c.wait_exit(kLong);
+    REQUIRE(rc);
+    CHECK(c.seen().find("authentication failed") == std::string::npos);
+    CHECK(c.seen().find("battery staple") == std::string::npos); // not echoed
+    const std::string log = sshd.log();
+    CHECK(log.find("Partial publickey for " + user.name()) != std::string::npos);
+    CHECK(log.find("Accepted keyboard-interactive/pam for " + user.name()) != std::string::npos);
+
+    // --batch: refused at once, naming the method.
+    auto batch = args;
+    batch.emplace_back("--batch");
+    const auto b = run_client(batch, tmp.path, client.env({"SSH_AUTH_SOCK="}), kLong);
+    CHECK(b.status == 2);
+    CHECK(b.err.find("the server asks for keyboard-interactive") != std::string::npos);
+}
