@@ -95,11 +95,12 @@ void apply_profile(ServerOptions& o) {
     };
     for (const auto& [k, v] : p.items()) {
         if (k != "server" && k != "ssh_key" && k != "ssh_key_passphrase_file" &&
-            k != "known_hosts" && k != "remote_dlsmd" && k != "server_key") {
+            k != "known_hosts" && k != "remote_dlsmd" && k != "server_key" && k != "ssh_config" &&
+            k != "ssh_jump") {
             throw UsageError(
                 where + "." + k +
                 ": unknown field (server, ssh_key, ssh_key_passphrase_file, known_hosts, "
-                "remote_dlsmd, server_key)");
+                "remote_dlsmd, server_key, ssh_config, ssh_jump)");
         }
     }
     const auto server = text("server");
@@ -117,6 +118,10 @@ void apply_profile(ServerOptions& o) {
         o.ssh.remote_dlsmd = *v;
     if (auto v = text("server_key"); v && o.server_key.empty())
         o.server_key = *v;
+    if (auto v = text("ssh_config"); v && o.ssh.ssh_config.empty())
+        o.ssh.ssh_config = *v;
+    if (auto v = text("ssh_jump"); v && o.ssh.jump.empty())
+        o.ssh.jump = *v;
 }
 
 void add_keys_commands(CLI::App& app) {

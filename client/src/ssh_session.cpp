@@ -274,7 +274,6 @@ public:
 
     // The next session's connection; the caller owns it from now on.
     int take_outer() { return std::exchange(outer_, -1); }
-    const std::string& what() const { return what_; }
 
 private:
     // The relay thread: socket → channel (blocking writes: libssh keeps reading meanwhile),
@@ -344,7 +343,6 @@ private:
     }
 
     std::unique_ptr<SshSession> hop_;
-    std::string what_ = hop_ ? hop_->what() : std::string();
     ssh_channel ch_ = nullptr;
     int inner_ = -1, outer_ = -1, wake_ = -1;
     std::thread thread_;
@@ -408,8 +406,8 @@ void SshSession::configure(const SshTarget& target, const SshOptions& options,
         const long timeout = options.connect_timeout_s;
         ssh_options_set(session_, SSH_OPTIONS_TIMEOUT, &timeout);
         if (options.ssh_config == "none") {
-            const int no = 0;
-            ssh_options_set(session_, SSH_OPTIONS_PROCESS_CONFIG, &no);
+            const bool process = false; // libssh reads a bool here
+            ssh_options_set(session_, SSH_OPTIONS_PROCESS_CONFIG, &process);
         } else {
             const bool given = !options.ssh_config.empty();
             if (given && ::access(options.ssh_config.c_str(), R_OK) != 0) {
@@ -492,14 +490,6 @@ void SshSession::close_all() noexcept {
 
 SshSession::~SshSession() {
     close_all();
-}
-
-std::vector<std::string> SshSession::hops() const {
-    std::vector<std::string> out;
-    out.reserve(relays_.size());
-    for (const auto& r : relays_)
-        out.push_back(r->what());
-    return out;
 }
 
 bool SshSession::connected() const {

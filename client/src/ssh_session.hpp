@@ -89,8 +89,6 @@ public:
     ssh_session_struct* handle() { return session_; }
     bool connected() const;
     std::string what() const { return where_; } // "ssh://user@host:port"
-    // The jump hosts this session goes through, first hop first ("ssh://user@host:port").
-    std::vector<std::string> hops() const;
 
 private:
     class JumpRelay;

@@ -649,6 +649,18 @@ TEST_CASE("jump hosts: ProxyJump and --ssh-jump (one and two hops) reach the dae
                   ",root@127.0.0.1:" + std::to_string(bastion.port()));
     lists(r, two);
     CHECK(outer.logins() >= 1);
+    // The same in a saved profile (servers.json: ssh_jump, ssh_config).
+    const int outer_logins = outer.logins();
+    std::ofstream(r.client.dir / "servers.json") << nlohmann::json{
+        {"behind",
+         {{"server", r.sshd.url(state)},
+          {"ssh_key", r.sshd.user_key().string()},
+          {"known_hosts", r.known_hosts.string()},
+          {"remote_dlsmd", kDaemon},
+          {"ssh_config", "none"},
+          {"ssh_jump", two.back()}}}}.dump();
+    lists(r, {"--server", "behind"});
+    CHECK(outer.logins() > outer_logins);
 
     // The outer bastion forwards only to the inner one: the head node directly is refused.
     auto skip = direct;
