@@ -19,6 +19,7 @@ add_library(dlsm_client STATIC
   src/job_fetch.cpp
   src/job_run.cpp
   src/job_server.cpp
+  src/job_connect.cpp
   src/job_keys.cpp
   src/ssh_session.cpp
   src/ssh_tunnel.cpp

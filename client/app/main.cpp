@@ -21,6 +21,7 @@ int main(int argc, char** argv) try {
     dlsm::client::add_fetch_command(app);
     dlsm::client::add_run_command(app);
     dlsm::client::add_server_commands(app);
+    dlsm::client::add_connect_commands(app);
     dlsm::client::add_keys_commands(app);
     return dlsm::client::run_app(app, argc, argv);
 } catch (const std::exception& e) { // an error outside every handler: a message, not abort()

@@ -37,5 +37,8 @@ void add_fetch_command(CLI::App& app);
 void add_run_command(CLI::App& app);
 // `dlsm server start|stop|status`: the local daemon (job_server.cpp).
 void add_server_commands(CLI::App& app);
+// `dlsm connect SERVER [--for 8h]`, `dlsm disconnect SERVER`: one SSH login kept in the
+// background for later commands (job_connect.cpp).
+void add_connect_commands(CLI::App& app);
 
 } // namespace dlsm::client

@@ -3,6 +3,9 @@
 
 #include <fcntl.h>
 #include <sys/file.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -16,6 +19,7 @@
 #include <CLI/CLI.hpp>
 #include <zmq_addon.hpp>
 
+#include "dlsm/base/hash.hpp"
 #include "dlsm/base/hex.hpp"
 #include "dlsm/protocol/curve_keys.hpp"
 #include "job_keys.hpp"
@@ -143,6 +147,10 @@ Connection::Connection(ServerOptions options) : options_(std::move(options)) {
     ctx_ = std::make_unique<zmq::context_t>(1);
 }
 
+json Connection::ssh_info() const {
+    return tunnel_ ? tunnel_->info() : json::object();
+}
+
 Connection::~Connection() {
     monitor_.reset();
     sock_.reset();
@@ -242,10 +250,85 @@ void Connection::setup_curve(const std::string& server_key) {
     curve_server_key_ = server_key;
 }
 
+fs::path control_dir() {
+    fs::path dir;
+    if (const char* e = std::getenv("DLSM_CONTROL_DIR"); e && *e) {
+        dir = e;
+    } else if (const char* x = std::getenv("XDG_RUNTIME_DIR"); x && *x && fs::is_directory(x)) {
+        dir = fs::path(x) / "dlsm";
+    } else {
+        dir = "/tmp/dlsm-" + std::to_string(::geteuid());
+    }
+    if (::mkdir(dir.c_str(), 0700) != 0 && errno != EEXIST)
+        throw UsageError(dir.string() +
+                         ": cannot make the control folder: " + std::strerror(errno));
+    struct stat st {};
+    if (::lstat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode) || st.st_uid != ::geteuid() ||
+        (st.st_mode & 077) != 0) {
+        throw UsageError(dir.string() +
+                         ": the control folder must be a folder of this user with mode 0700 "
+                         "(another user could reach a logged-in SSH session through it)");
+    }
+    return dir;
+}
+
+fs::path control_socket_path(const std::string& server) {
+    return control_dir() / (sha256_hex(server).substr(0, 24) + ".sock");
+}
+
+bool master_alive(const fs::path& socket) {
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    const std::string p = socket.string();
+    if (p.size() >= sizeof addr.sun_path)
+        return false;
+    std::memcpy(addr.sun_path, p.c_str(), p.size() + 1);
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (fd < 0)
+        return false;
+    const bool ok = ::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0;
+    ::close(fd);
+    return ok;
+}
+
+// A `dlsm connect` master for this server: no SSH login of our own, the DEALER connects to the
+// master's control socket (its tunnel). CURVE with the key the master learned over SSH (and
+// pinned). A dead master's files are removed and false returned: the caller logs in itself.
+bool Connection::use_master() {
+    if (!options_.control_socket.empty())
+        return false;
+    const fs::path sock = control_socket_path(options_.server);
+    const fs::path info_file = sock.string() + ".json";
+    if (!fs::exists(info_file))
+        return false;
+    if (!master_alive(sock)) {
+        std::error_code ec;
+        fs::remove(sock, ec);
+        fs::remove(info_file, ec);
+        return false;
+    }
+    std::ifstream in(info_file);
+    const json info = json::parse(in, nullptr, false);
+    if (!info.is_object())
+        return false;
+    const std::string remote = info.value("endpoint", std::string());
+    if (remote.rfind("tcp://", 0) == 0 && !options_.plaintext)
+        setup_curve(info.value("public_key", std::string()));
+    endpoint_ = options_.server;
+    socket_endpoint_ = "ipc://" + sock.string();
+    return true;
+}
+
 // ssh://: one SSH session (host key, authentication), `dlsmd info` on the head node for the
 // daemon's endpoint and public key (pinned on first use), then the tunnel (ssh_tunnel.hpp). A
 // reconnect keeps the tunnel: its thread makes a new SSH session when the old one has dropped.
 json Connection::connect_ssh() {
+    if (!tunnel_ && use_master()) {
+        return open_and_greet([&] {
+            return "no answer from dlsmd through the `dlsm connect` master of " + options_.server +
+                   " (" + socket_endpoint_ + ")";
+        });
+    }
     if (!tunnel_) {
         const SshTarget target = parse_ssh_url(options_.server);
         auto session = std::make_unique<SshSession>(target, options_.ssh);
@@ -284,7 +367,8 @@ json Connection::connect_ssh() {
                                            client_key_pair().public_key);
             }
         }
-        tunnel_ = std::make_unique<SshTunnel>(std::move(session), target, options_.ssh, info);
+        tunnel_ = std::make_unique<SshTunnel>(std::move(session), target, options_.ssh, info,
+                                              options_.control_socket.string());
     }
     endpoint_ = options_.server;
     socket_endpoint_ = tunnel_->local_endpoint();

@@ -65,9 +65,22 @@ struct ServerOptions {
     std::vector<std::string> daemon_args;
     std::string server_key; // --server-key Z85: the daemon's CURVE public key (tcp:// servers)
     bool plaintext = false; // --plaintext: no CURVE on a loopback tcp:// server
+    // `dlsm connect` (the master itself): its tunnel listens on this control socket; "" = a
+    // command that uses a running master for its server if there is one.
+    std::filesystem::path control_socket;
 };
 // Adds --server and --no-start to a subcommand.
 void add_server_options(CLI::App& cmd, ServerOptions& options);
+
+// `dlsm connect`'s private folder: $DLSM_CONTROL_DIR, else $XDG_RUNTIME_DIR/dlsm, else
+// /tmp/dlsm-UID; made 0700 if missing. Throws UsageError unless it is a real folder (not a
+// link) owned by this user that only this user may enter.
+std::filesystem::path control_dir();
+// The control socket of a `dlsm connect` master for `server` (an ssh:// URL) and, beside it,
+// SOCKET.json: {pid, until, endpoint, public_key} (mode 0600).
+std::filesystem::path control_socket_path(const std::string& server);
+// True when a master accepts connections on `socket` (a refused or missing socket is stale).
+bool master_alive(const std::filesystem::path& socket);
 
 // $DLSM_STATE_DIR, else $XDG_STATE_HOME/dlsm, else ~/.local/state/dlsm (the daemon's default).
 using protocol::default_state_dir;
@@ -104,6 +117,10 @@ public:
     // Makes sure a daemon answers a ping (starting the local one when allowed) and returns its
     // pong header. Throws Unreachable with a message saying what to do.
     nlohmann::json connect();
+    // ssh://: the daemon's info as the tunnel last learned it ({} without a tunnel of ours).
+    nlohmann::json ssh_info() const;
+    // The server address after the profile was applied (an ssh:// URL for ssh servers).
+    const std::string& server() const { return options_.server; }
     // Sends a request and waits for the reply with the same `req`; other messages that arrive
     // meanwhile go to on_push (dropped if unset). Throws RemoteError for an `error` reply,
     // Unreachable after `timeout`.
@@ -132,6 +149,7 @@ public:
 private:
     void open_socket();
     nlohmann::json connect_ssh();
+    bool use_master(); // a `dlsm connect` master for this server: the DEALER goes through it
     protocol::Message first_ping();
     nlohmann::json open_and_greet(const std::function<std::string()>& no_answer);
     void setup_curve(const std::string& server_key);

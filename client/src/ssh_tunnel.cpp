@@ -5,6 +5,7 @@
 #include <poll.h>
 #include <sys/eventfd.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <sys/un.h>
 #include <unistd.h>
 
@@ -102,30 +103,35 @@ struct SshTunnel::Link {
 };
 
 SshTunnel::SshTunnel(std::unique_ptr<SshSession> session, SshTarget target, SshOptions options,
-                     json info)
+                     json info, const std::string& socket_path)
     : session_(std::move(session)), target_(std::move(target)), options_(std::move(options)),
       info_(std::move(info)) {
-    const char* tmp = std::getenv("TMPDIR");
-    std::string tmpl = std::string(tmp && *tmp ? tmp : "/tmp") + "/dlsm-ssh-XXXXXX";
-    if (!::mkdtemp(tmpl.data()))
-        throw Error(ErrorCode::Io, "mkdtemp " + tmpl + ": " + std::strerror(errno));
-    dir_ = tmpl; // mode 0700
-    const std::string path = dir_ + "/tunnel.sock";
+    if (socket_path.empty()) {
+        const char* tmp = std::getenv("TMPDIR");
+        std::string tmpl = std::string(tmp && *tmp ? tmp : "/tmp") + "/dlsm-ssh-XXXXXX";
+        if (!::mkdtemp(tmpl.data()))
+            throw Error(ErrorCode::Io, "mkdtemp " + tmpl + ": " + std::strerror(errno));
+        dir_ = tmpl; // mode 0700
+        path_ = dir_ + "/tunnel.sock";
+    } else {
+        path_ = socket_path;
+        ::unlink(path_.c_str()); // a dead master's socket
+    }
     sockaddr_un addr{};
     addr.sun_family = AF_UNIX;
-    if (path.size() >= sizeof addr.sun_path)
-        throw Error(ErrorCode::Io, "TMPDIR is too long for a socket: " + path);
-    std::memcpy(addr.sun_path, path.c_str(), path.size() + 1);
+    if (path_.size() >= sizeof addr.sun_path)
+        throw Error(ErrorCode::Io, "the socket path is too long: " + path_);
+    std::memcpy(addr.sun_path, path_.c_str(), path_.size() + 1);
     listen_fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
     if (listen_fd_ < 0 ||
         ::bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 ||
-        ::listen(listen_fd_, 16) != 0) {
-        throw Error(ErrorCode::Io, "cannot listen on " + path + ": " + std::strerror(errno));
+        ::chmod(path_.c_str(), 0600) != 0 || ::listen(listen_fd_, 16) != 0) {
+        throw Error(ErrorCode::Io, "cannot listen on " + path_ + ": " + std::strerror(errno));
     }
     wake_fd_ = ::eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
     if (wake_fd_ < 0)
         throw Error(ErrorCode::Io, std::string("eventfd: ") + std::strerror(errno));
-    local_endpoint_ = "ipc://" + path;
+    local_endpoint_ = "ipc://" + path_;
     thread_ = std::thread([this] { run(); });
 }
 
@@ -140,8 +146,9 @@ SshTunnel::~SshTunnel() {
         ::close(listen_fd_);
     if (wake_fd_ >= 0)
         ::close(wake_fd_);
-    ::unlink((dir_ + "/tunnel.sock").c_str());
-    ::rmdir(dir_.c_str());
+    ::unlink(path_.c_str());
+    if (!dir_.empty())
+        ::rmdir(dir_.c_str());
 }
 
 std::string SshTunnel::last_error() const {

@@ -27,8 +27,10 @@ class SshTunnel {
 public:
     // Takes over `session` (already authenticated) and the daemon's `info` (its endpoint);
     // starts the bridge thread. Throws Error(Io) when the local socket cannot be made.
+    // `socket_path`: listen there (mode 0600; the caller made its folder private: `dlsm
+    // connect`'s control socket) instead of in a fresh 0700 folder; removed by the destructor.
     SshTunnel(std::unique_ptr<SshSession> session, SshTarget target, SshOptions options,
-              nlohmann::json info);
+              nlohmann::json info, const std::string& socket_path = {});
     ~SshTunnel();
     SshTunnel(const SshTunnel&) = delete;
     SshTunnel& operator=(const SshTunnel&) = delete;
@@ -70,7 +72,7 @@ private:
     SshTarget target_;
     SshOptions options_;
     nlohmann::json info_;
-    std::string dir_, local_endpoint_;
+    std::string dir_, path_, local_endpoint_; // dir_: "" when the caller gave the path
     int listen_fd_ = -1;
     int wake_fd_ = -1; // eventfd: stop
     std::atomic<bool> stop_{false};

@@ -9,7 +9,7 @@ target_compile_definitions(test_remote PRIVATE
   DLSM_CLIENT_EXE="$<TARGET_FILE:dlsm>"
   DLSM_DAEMON_EXE="$<TARGET_FILE:dlsmd>"
   DLSM_SOLVER_EXE="$<TARGET_FILE:dlsm-solve>")
-foreach(tag ssh-flow ssh-hostkey ssh-auth ssh-passphrase ssh-config ssh-jump ssh-password ssh-kbdint ssh-reconnect ssh-watch-drop odd-keys curve isolation ssh-server-start)
+foreach(tag ssh-flow ssh-hostkey ssh-auth ssh-passphrase ssh-config ssh-jump ssh-password ssh-kbdint ssh-connect ssh-reconnect ssh-watch-drop odd-keys curve isolation ssh-server-start)
   add_test(NAME remote.${tag} COMMAND test_remote "[${tag}]")
   set_tests_properties(remote.${tag} PROPERTIES
     LABELS "remote" PROCESSORS 2 TIMEOUT 120 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")

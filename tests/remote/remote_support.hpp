@@ -10,6 +10,7 @@
 #include <poll.h>
 #include <pty.h>
 #include <sys/socket.h>
+#include <sys/un.h>
 
 #include <set>
 
@@ -152,13 +153,13 @@ public:
         std::ofstream(dir_ / "authorized_keys", std::ios::app)
             << slurp(fs::path(private_key.string() + ".pub"));
     }
-    // Successful logins so far, as sshd logs them ("Accepted publickey for …").
+    // Successful logins so far, as sshd logs them ("Accepted publickey for …", not VERBOSE's
+    // "Accepted key … found at …").
     int logins() const {
-        const std::string t = log();
+        std::istringstream in(log());
         int n = 0;
-        for (auto at = t.find("Accepted "); at != std::string::npos;
-             at = t.find("Accepted ", at + 1))
-            ++n;
+        for (std::string line; std::getline(in, line);)
+            n += line.rfind("Accepted ", 0) == 0 && line.find(" for ") != std::string::npos;
         return n;
     }
     // A known_hosts line for this server's address with another key (a changed host key).
@@ -226,6 +227,39 @@ public:
 private:
     fs::path sock_;
     std::unique_ptr<Proc> proc_;
+};
+
+// Whether something accepts connections on the Unix socket `path`.
+inline bool accepts(const fs::path& path) {
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    const std::string p = path.string();
+    if (p.size() >= sizeof a.sun_path)
+        return false;
+    std::memcpy(a.sun_path, p.c_str(), p.size() + 1);
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    const bool ok = fd >= 0 && ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+    if (fd >= 0)
+        ::close(fd);
+    return ok;
+}
+
+// Ends every `dlsm connect` master whose SOCKET.json lies in `dir` when the test ends (also a
+// failed one): a master would otherwise outlive the test by its --for time.
+struct MastersStopper {
+    fs::path dir;
+    ~MastersStopper() {
+        try {
+            for (const auto& e : fs::directory_iterator(dir)) {
+                if (e.path().extension() != ".json")
+                    continue;
+                const auto info = nlohmann::json::parse(slurp(e.path()), nullptr, false);
+                if (info.is_object() && info.value("pid", 0) > 0)
+                    ::kill(pid_t(info.value("pid", 0)), SIGTERM);
+            }
+        } catch (...) { // no folder: no master
+        }
+    }
 };
 
 // A local user for password logins (useradd, removed again by the destructor); its password is

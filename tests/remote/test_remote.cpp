@@ -787,3 +787,84 @@ TEST_CASE("two-factor login: a key, then keyboard-interactive prompts worded by 
     CHECK(b.status == 2);
     CHECK(b.err.find("the server asks for keyboard-interactive") != std::string::npos);
 }
+
+TEST_CASE("dlsm connect: one SSH login serves ten later commands; a killed master makes the next "
+          "command log in again; the control socket is private",
+          "[ssh-connect]") {
+    Remote r("sconn");
+    make_bar(r.tmp.path / "model", 300, 2, 1.0);
+    const fs::path state = r.tmp.path / "state";
+    Daemon d(state, {}, true);
+    const fs::path control = r.tmp.path / "control";
+    const MastersStopper stopper{control};
+    const std::vector<std::string> env{"SSH_AUTH_SOCK=", "DLSM_CONTROL_DIR=" + control.string()};
+    const auto args = r.ssh_args(state);
+    const auto lists_with = [&](const std::vector<std::string>& a) {
+        const auto l = r.dlsm({"list"}, a, env);
+        INFO(l.err);
+        CHECK(l.status == 0);
+    };
+
+    const auto c = r.dlsm({"connect", "--for", "10m"}, args, env);
+    INFO(c.err);
+    REQUIRE(c.status == 0);
+    CHECK(c.out.find("connected to " + r.sshd.url(state)) != std::string::npos);
+    const int logins = r.sshd.logins();
+    CHECK(logins == 1);
+
+    // Private: the folder 0700, the socket and its info file 0600, owned by this user.
+    struct stat st {};
+    REQUIRE(::stat(control.c_str(), &st) == 0);
+    CHECK((st.st_mode & 0777) == 0700);
+    fs::path sock;
+    for (const auto& e : fs::directory_iterator(control)) {
+        if (e.path().extension() == ".sock")
+            sock = e.path();
+    }
+    REQUIRE(!sock.empty());
+    REQUIRE(::stat(sock.c_str(), &st) == 0);
+    CHECK(S_ISSOCK(st.st_mode));
+    CHECK((st.st_mode & 0777) == 0600);
+    REQUIRE(::stat((sock.string() + ".json").c_str(), &st) == 0);
+    CHECK((st.st_mode & 0777) == 0600);
+
+    // Ten commands (submit, list, status, watch, fetch), no new SSH login; no --ssh-key needed.
+    auto no_key = r.ssh_args(state, false);
+    const std::string job =
+        job_of(r.dlsm({"submit", (r.tmp.path / "model").string(), "--ranks", "2"}, no_key, env));
+    const auto w = r.dlsm({"watch", job}, no_key, env);
+    INFO(w.err);
+    CHECK(w.status == 0);
+    for (int i = 0; i < 3; ++i) {
+        CHECK(r.dlsm({"list"}, no_key, env).status == 0);
+        CHECK(r.dlsm({"status", job}, no_key, env).status == 0);
+    }
+    const auto f = r.dlsm({"fetch", job, "-o", (r.tmp.path / "out").string()}, no_key, env);
+    INFO(f.err);
+    CHECK(f.status == 0);
+    CHECK(r.dlsm({"list"}, no_key, env).status == 0);
+    CHECK(r.sshd.logins() == logins);
+    check_fetched(r.tmp.path / "out", state / "jobs" / job / "results");
+
+    // The master killed: the next command logs in itself (again with a key).
+    std::ifstream in(sock.string() + ".json");
+    const auto info = nlohmann::json::parse(in);
+    REQUIRE(::kill(pid_t(info.at("pid").get<int>()), SIGKILL) == 0);
+    REQUIRE(wait_until([&] { return !accepts(sock); }, seconds(20)));
+    CHECK(r.dlsm({"list"}, no_key, env).status != 0); // no key of its own: cannot log in
+    lists_with(args);
+    CHECK(r.sshd.logins() == logins + 1);
+    CHECK(!fs::exists(sock)); // the dead master's socket was cleared away
+
+    // connect again, then disconnect: the socket is gone, the next command logs in.
+    REQUIRE(r.dlsm({"connect"}, args, env).status == 0);
+    CHECK(r.sshd.logins() == logins + 2);
+    lists_with(no_key);
+    const auto dc = r.dlsm({"disconnect"}, args, env);
+    INFO(dc.err);
+    CHECK(dc.status == 0);
+    CHECK(dc.out.find("disconnected") != std::string::npos);
+    CHECK(!fs::exists(sock));
+    lists_with(args);
+    CHECK(r.sshd.logins() == logins + 3);
+}
