@@ -209,6 +209,7 @@ void add_connect_commands(CLI::App& app) {
         "connect", "log into an ssh:// server once and keep the login in the background for the "
                    "later commands to it (two-factor sites: one code, not one per command)");
     add_server_options(*connect, a->server);
+    connect->add_option("server", a->server.server, "the ssh:// server (or --server)");
     connect->add_option("--for", a->duration,
                         "how long the login is kept: 30m, 8h (the default), 2d");
     connect->callback([a] { run_connect(*a); });
@@ -217,6 +218,7 @@ void add_connect_commands(CLI::App& app) {
     auto* disconnect =
         app.add_subcommand("disconnect", "end the background login of `dlsm connect`");
     add_server_options(*disconnect, *d);
+    disconnect->add_option("server", d->server, "the ssh:// server (or --server)");
     disconnect->callback([d] { run_disconnect(*d); });
 }
 

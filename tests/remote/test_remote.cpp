@@ -860,7 +860,7 @@ TEST_CASE("dlsm connect: one SSH login serves ten later commands; a killed maste
     REQUIRE(r.dlsm({"connect"}, args, env).status == 0);
     CHECK(r.sshd.logins() == logins + 2);
     lists_with(no_key);
-    const auto dc = r.dlsm({"disconnect"}, args, env);
+    const auto dc = r.dlsm({"disconnect", r.sshd.url(state)}, {}, env); // positional form
     INFO(dc.err);
     CHECK(dc.status == 0);
     CHECK(dc.out.find("disconnected") != std::string::npos);
