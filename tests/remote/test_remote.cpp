@@ -630,25 +630,36 @@ TEST_CASE("jump hosts: ProxyJump and --ssh-jump (one and two hops) reach the dae
                        << "Host cluster\n  HostName 127.0.0.1\n  Port " << head
                        << "\n  User root\n  ProxyJump bastion\n  IdentityFile "
                        << r.sshd.user_key().string() << "\n"
-                       << "Host *\n  UserKnownHostsFile " << r.known_hosts.string() << "\n";
+                       << "Host deep\n  HostName 127.0.0.1\n  Port " << head
+                       << "\n  User root\n  ProxyJump root@127.0.0.1:" << outer.port()
+                       << ",bastion\n  IdentityFile " << r.sshd.user_key().string() << "\n"
+                       << "Host *\n  UserKnownHostsFile " << r.known_hosts.string()
+                       << "\n  IdentityFile " << r.sshd.user_key().string() << "\n";
     lists(r, {"--server", "ssh://cluster" + state.string(), "--ssh-config", cfg.string(),
               "--remote-dlsmd", kDaemon});
     const int through = bastion.logins();
     CHECK(through >= 1);
     CHECK(bastion.log().find("Accepted publickey for root") != std::string::npos);
+    // Two hops in ProxyJump (user@host:port, then an alias): outer → bastion → head node.
+    lists(r, {"--server", "ssh://deep" + state.string(), "--ssh-config", cfg.string(),
+              "--remote-dlsmd", kDaemon});
+    CHECK(outer.logins() >= 1);
+    CHECK(bastion.logins() > through);
 
     // --ssh-jump, no ssh_config: one hop, then two (outer → bastion → head node).
     auto direct = r.ssh_args(state);
     direct.insert(direct.end(), {"--ssh-config", "none", "--ssh-jump"});
     auto one = direct;
     one.push_back("root@127.0.0.1:" + std::to_string(bastion.port()));
+    const int before_one = bastion.logins();
     lists(r, one);
-    CHECK(bastion.logins() > through);
+    CHECK(bastion.logins() > before_one);
     auto two = direct;
     two.push_back("root@127.0.0.1:" + std::to_string(outer.port()) +
                   ",root@127.0.0.1:" + std::to_string(bastion.port()));
+    const int before_two = outer.logins();
     lists(r, two);
-    CHECK(outer.logins() >= 1);
+    CHECK(outer.logins() > before_two);
     // The same in a saved profile (servers.json: ssh_jump, ssh_config).
     const int outer_logins = outer.logins();
     std::ofstream(r.client.dir / "servers.json") << nlohmann::json{
