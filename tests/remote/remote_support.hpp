@@ -2,10 +2,15 @@
 // Support of the remote tests (tests/remote): a real OpenSSH sshd started on a loopback port
 // with a generated host key and a generated user key (no fixed port: a free port is picked by
 // binding port 0, and sshd's own "Server listening" line is waited for; a lost race is retried
-// with another port), an ssh-agent, and a client configuration folder with a CURVE key pair.
-// Like tests/integration, everything waits on conditions with deadlines, never on sleeps.
+// with another port), an ssh-agent, a client configuration folder with a CURVE key pair, a
+// throw-away local user with a password, and the client run on a pseudo-terminal that the test
+// types into. Like tests/integration, everything waits on conditions with deadlines, never on
+// sleeps.
 #include <netinet/in.h>
+#include <poll.h>
+#include <pty.h>
 #include <sys/socket.h>
+#include <sys/un.h>
 
 #include <set>
 
@@ -51,10 +56,15 @@ inline pid_t parent_of(pid_t pid) {
     return pid_t(ppid);
 }
 
-// A real sshd on 127.0.0.1:port (root may log in with the generated key only).
+// A real sshd on 127.0.0.1:port (root may log in with the generated key only). `extra`: lines
+// of sshd_config placed before the defaults (sshd keeps the first value of a keyword), e.g.
+// "PermitOpen 127.0.0.1:2222\n" or "AuthenticationMethods publickey,password\n".
 class SshServer {
 public:
-    explicit SshServer(const fs::path& dir) : dir_(dir) {
+    // `program`: the sshd to run (a link to /usr/sbin/sshd under another name: PamService).
+    explicit SshServer(const fs::path& dir, const std::string& extra = {},
+                       const fs::path& program = "/usr/sbin/sshd")
+        : dir_(dir) {
         fs::create_directories(dir_);
         std::error_code ec;
         fs::create_directories("/run/sshd", ec); // sshd's privilege separation folder
@@ -75,7 +85,7 @@ public:
         for (int attempt = 0; attempt < 5 && !proc_; ++attempt) {
             port_ = dlsm::test::free_tcp_port();
             std::ofstream cfg(dir_ / "sshd_config");
-            cfg << "Port " << port_ << "\nListenAddress 127.0.0.1\nHostKey "
+            cfg << extra << "Port " << port_ << "\nListenAddress 127.0.0.1\nHostKey "
                 << (dir_ / "host_key").string() << "\nAuthorizedKeysFile "
                 << (dir_ / "authorized_keys").string()
                 << "\nPidFile none\nStrictModes no\nUsePAM no\nPermitRootLogin prohibit-password\n"
@@ -88,7 +98,7 @@ public:
             cfg.close();
             const fs::path log = dir_ / ("sshd-" + std::to_string(attempt) + ".log");
             auto p =
-                std::make_unique<Proc>(std::vector<std::string>{"/usr/sbin/sshd", "-D", "-e", "-f",
+                std::make_unique<Proc>(std::vector<std::string>{program.string(), "-D", "-e", "-f",
                                                                 (dir_ / "sshd_config").string()},
                                        log);
             const std::string ready = "Server listening on 127.0.0.1 port " + std::to_string(port_);
@@ -138,6 +148,27 @@ public:
         return fp;
     }
     fs::path user_key() const { return dir_ / "user_key"; }
+    // Lets the key pair of `private_key` (its .pub beside it) log in too.
+    void authorize(const fs::path& private_key) {
+        std::ofstream(dir_ / "authorized_keys", std::ios::app)
+            << slurp(fs::path(private_key.string() + ".pub"));
+    }
+    // Successful logins so far, as sshd logs them ("Accepted publickey for …", not VERBOSE's
+    // "Accepted key … found at …").
+    int logins() const {
+        std::istringstream in(log());
+        int n = 0;
+        for (std::string line; std::getline(in, line);)
+            n += line.rfind("Accepted ", 0) == 0 && line.find(" for ") != std::string::npos;
+        return n;
+    }
+    // A known_hosts line for this server's address with another key (a changed host key).
+    std::string changed_known_line() const {
+        std::istringstream other(slurp(dir_ / "other_key.pub"));
+        std::string type, key;
+        other >> type >> key;
+        return "[127.0.0.1]:" + std::to_string(port_) + " " + type + " " + key + "\n";
+    }
     fs::path other_key() const { return dir_ / "other_key"; }
     std::string log() const { return slurp(log_); }
     // Kills every process below the listening sshd (each connection's sshd and what it runs):
@@ -196,6 +227,195 @@ public:
 private:
     fs::path sock_;
     std::unique_ptr<Proc> proc_;
+};
+
+// Whether something accepts connections on the Unix socket `path`.
+inline bool accepts(const fs::path& path) {
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    const std::string p = path.string();
+    if (p.size() >= sizeof a.sun_path)
+        return false;
+    std::memcpy(a.sun_path, p.c_str(), p.size() + 1);
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    const bool ok = fd >= 0 && ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+    if (fd >= 0)
+        ::close(fd);
+    return ok;
+}
+
+// Ends every `dlsm connect` master whose SOCKET.json lies in `dir` when the test ends (also a
+// failed one): a master would otherwise outlive the test by its --for time.
+struct MastersStopper {
+    fs::path dir;
+    ~MastersStopper() {
+        try {
+            for (const auto& e : fs::directory_iterator(dir)) {
+                if (e.path().extension() != ".json")
+                    continue;
+                const auto info = nlohmann::json::parse(slurp(e.path()), nullptr, false);
+                if (info.is_object() && info.value("pid", 0) > 0)
+                    ::kill(pid_t(info.value("pid", 0)), SIGTERM);
+            }
+        } catch (...) { // no folder: no master
+        }
+    }
+};
+
+// A local user for password logins (useradd, removed again by the destructor); its password is
+// set from a SHA-512 crypt hash made by openssl, so nothing reads the password from a terminal.
+class TestUser {
+public:
+    TestUser(const std::string& password, const fs::path& scratch)
+        : name_("dlsmt" + std::to_string(::getpid())), scratch_(scratch) {
+        const auto hash = run({"/usr/bin/openssl", "passwd", "-6", password}, scratch);
+        if (hash.status != 0)
+            throw std::runtime_error("openssl passwd failed: " + hash.err);
+        run({"/usr/sbin/userdel", name_}, scratch); // a leftover of a killed run
+        must_run({"/usr/sbin/useradd", "-M", "-N", "-d", "/", "-s", "/bin/sh", "-p",
+                  hash.out.substr(0, hash.out.find('\n')), name_},
+                 scratch);
+    }
+    ~TestUser() {
+        try {
+            run({"/usr/sbin/userdel", name_}, scratch_);
+        } catch (...) { // cannot start userdel: the user stays (the next run removes it)
+        }
+    }
+    TestUser(const TestUser&) = delete;
+    TestUser& operator=(const TestUser&) = delete;
+    const std::string& name() const { return name_; }
+
+private:
+    std::string name_;
+    fs::path scratch_;
+};
+
+// A PAM service of the test's own for sshd's keyboard-interactive logins: sshd names its PAM
+// service after its program name, so program() (a link to /usr/sbin/sshd named dlsm-sshd-PID)
+// uses /etc/pam.d/dlsm-sshd-PID, which asks pam_unix's "Password: " and nothing else (no
+// session modules that a container may lack). The destructor removes the file.
+class PamService {
+public:
+    explicit PamService(const fs::path& dir) {
+        const std::string name = "dlsm-sshd-" + std::to_string(::getpid());
+        fs::create_directories(dir);
+        program_ = dir / name;
+        fs::create_symlink("/usr/sbin/sshd", program_);
+        file_ = fs::path("/etc/pam.d") / name;
+        std::ofstream(file_) << "auth required pam_unix.so\naccount required pam_unix.so\n"
+                                "session required pam_permit.so\npassword required pam_deny.so\n";
+    }
+    ~PamService() {
+        std::error_code ec;
+        fs::remove(file_, ec);
+    }
+    PamService(const PamService&) = delete;
+    PamService& operator=(const PamService&) = delete;
+    const fs::path& program() const { return program_; }
+
+private:
+    fs::path program_, file_;
+};
+
+// `dlsm ARGS…` with a pseudo-terminal as its controlling terminal (forkpty: stdin, stdout and
+// stderr on it, and /dev/tty). The test reads what the client writes there and types answers.
+class PtyClient {
+public:
+    PtyClient(const std::vector<std::string>& args, const std::vector<std::string>& env) {
+        std::vector<std::string> argv{kClient};
+        argv.insert(argv.end(), args.begin(), args.end());
+        std::map<std::string, std::string> envmap;
+        for (char** e = environ; *e; ++e) {
+            const std::string kv = *e;
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        }
+        for (const auto& kv : mpi_env())
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        for (const auto& kv : env)
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        std::vector<std::string> envs;
+        envs.reserve(envmap.size());
+        for (const auto& kv : envmap)
+            envs.push_back(kv.second);
+        std::vector<char*> a, e; // made before the fork: the child only calls execve
+        a.reserve(argv.size() + 1);
+        e.reserve(envs.size() + 1);
+        for (const auto& w : argv)
+            a.push_back(const_cast<char*>(w.c_str()));
+        a.push_back(nullptr);
+        for (const auto& w : envs)
+            e.push_back(const_cast<char*>(w.c_str()));
+        e.push_back(nullptr);
+        pid_ = ::forkpty(&master_, nullptr, nullptr, nullptr);
+        if (pid_ < 0)
+            throw std::runtime_error("forkpty failed");
+        if (pid_ == 0) {
+            ::execve(a[0], a.data(), e.data());
+            ::_exit(127);
+        }
+    }
+    ~PtyClient() {
+        if (!status_) {
+            ::kill(pid_, SIGKILL);
+            ::waitpid(pid_, nullptr, 0);
+        }
+        ::close(master_);
+    }
+    PtyClient(const PtyClient&) = delete;
+    PtyClient& operator=(const PtyClient&) = delete;
+
+    // Reads the terminal until `text` appears after what earlier calls consumed; false at the
+    // deadline or when the client closed the terminal.
+    bool wait_for(const std::string& text, milliseconds timeout) {
+        const auto end = Clock::now() + timeout;
+        while (true) {
+            if (const auto at = seen_.find(text, consumed_); at != std::string::npos) {
+                consumed_ = at + text.size();
+                return true;
+            }
+            const auto left = std::chrono::duration_cast<milliseconds>(end - Clock::now());
+            if (left.count() <= 0 || !read_some(left))
+                return false;
+        }
+    }
+    void type(const std::string& text) {
+        [[maybe_unused]] const ssize_t n = ::write(master_, text.data(), text.size());
+    }
+    // Reads to the end of the terminal and reaps the client: its exit status, nullopt on timeout.
+    std::optional<int> wait_exit(milliseconds timeout) {
+        const auto end = Clock::now() + timeout;
+        while (read_some(std::chrono::duration_cast<milliseconds>(end - Clock::now()))) {
+        }
+        int st = 0;
+        if (::waitpid(pid_, &st, 0) != pid_)
+            return std::nullopt;
+        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+        return status_;
+    }
+    // Everything the client wrote on the terminal (and what the terminal echoed).
+    const std::string& seen() const { return seen_; }
+
+private:
+    bool read_some(milliseconds timeout) {
+        if (timeout.count() <= 0)
+            return false;
+        pollfd p{master_, POLLIN, 0};
+        if (::poll(&p, 1, int(timeout.count())) <= 0)
+            return false;
+        char buf[4096];
+        const ssize_t n = ::read(master_, buf, sizeof buf);
+        if (n <= 0)
+            return false; // EIO: the client is gone
+        seen_.append(buf, std::size_t(n));
+        return true;
+    }
+
+    pid_t pid_ = -1;
+    int master_ = -1;
+    std::string seen_;
+    std::size_t consumed_ = 0;
+    std::optional<int> status_;
 };
 
 // One client identity: its configuration folder (CURVE key pair, pinned keys, profiles).
