@@ -1,6 +1,7 @@
 // Child processes of the client (job_process.hpp).
 #include "job_process.hpp"
 
+#include <poll.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -22,6 +23,9 @@ SpawnOptions piped(const std::vector<std::string>& argv, bool both) {
     return o;
 }
 
+// Bytes of a line without '\n' handed on in pieces of this size (memory bounded).
+constexpr std::size_t kMaxLine = 64 * 1024;
+
 } // namespace
 
 ProcessResult run_and_capture(const std::vector<std::string>& argv) {
@@ -30,42 +34,70 @@ ProcessResult run_and_capture(const std::vector<std::string>& argv) {
 }
 
 PipedChild::PipedChild(const std::vector<std::string>& argv) {
-    Child child = spawn(piped(argv, false));
+    SpawnOptions o = piped(argv, false);
+    o.err = Stdio::pipe();
+    Child child = spawn(o);
     pid_ = child.pid;
-    fd_ = child.out.release();
+    streams_[0].fd = child.out.release();
+    streams_[1].fd = child.err.release();
 }
 
 PipedChild::~PipedChild() {
-    if (fd_ >= 0)
-        ::close(fd_);
+    for (Stream& s : streams_) {
+        if (s.fd >= 0)
+            ::close(s.fd);
+    }
     if (pid_ > 0 && status_ < 0)
         wait();
 }
 
-std::optional<std::string> PipedChild::next_line() {
+std::optional<ChildLine> PipedChild::next_line() {
     while (true) {
-        const std::size_t nl = buffer_.find('\n');
-        if (nl != std::string::npos) {
-            std::string line = buffer_.substr(0, nl);
-            buffer_.erase(0, nl + 1);
-            return line;
+        for (int k = 0; k < 2; ++k) {
+            Stream& s = streams_[k];
+            const std::size_t nl = s.buffer.find('\n');
+            if (nl != std::string::npos) {
+                ChildLine line{s.buffer.substr(0, nl), k == 1};
+                s.buffer.erase(0, nl + 1);
+                return line;
+            }
+            if ((s.eof && !s.buffer.empty()) || s.buffer.size() > kMaxLine) {
+                ChildLine line{std::string(), k == 1};
+                line.text.swap(s.buffer);
+                return line;
+            }
         }
-        if (eof_) {
-            if (buffer_.empty())
-                return std::nullopt;
-            std::string line;
-            line.swap(buffer_);
-            return line;
+        pollfd fds[2];
+        nfds_t n = 0;
+        int which[2];
+        for (int k = 0; k < 2; ++k) {
+            if (!streams_[k].eof) {
+                fds[n] = pollfd{streams_[k].fd, POLLIN, 0};
+                which[n++] = k;
+            }
         }
-        char buf[8192];
-        const ssize_t n = ::read(fd_, buf, sizeof buf);
-        if (n < 0 && errno == EINTR)
+        if (n == 0)
+            return std::nullopt;
+        if (::poll(fds, n, -1) < 0) {
+            if (errno == EINTR)
+                continue;
+            for (Stream& s : streams_)
+                s.eof = true;
             continue;
-        if (n <= 0) {
-            eof_ = true;
-            continue;
         }
-        buffer_.append(buf, std::size_t(n));
+        for (nfds_t i = 0; i < n; ++i) {
+            if (!(fds[i].revents & (POLLIN | POLLHUP | POLLERR)))
+                continue;
+            Stream& s = streams_[which[i]];
+            char buf[8192];
+            const ssize_t got = ::read(s.fd, buf, sizeof buf);
+            if (got < 0 && errno == EINTR)
+                continue;
+            if (got <= 0)
+                s.eof = true;
+            else
+                s.buffer.append(buf, std::size_t(got));
+        }
     }
 }
 

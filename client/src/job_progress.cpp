@@ -1,6 +1,8 @@
 // Progress display of a running job (job_progress.hpp).
 #include "job_progress.hpp"
 
+#include <sys/ioctl.h>
+
 #include <algorithm>
 #include <cmath>
 
@@ -25,35 +27,68 @@ double num(const nlohmann::json& p, const char* key) {
 
 } // namespace
 
-ProgressView::ProgressView(std::FILE* out, bool tty, std::chrono::milliseconds plain_interval)
-    : out_(out), tty_(tty), interval_(plain_interval) {}
+ProgressView::ProgressView(std::FILE* out, bool tty, std::chrono::milliseconds plain_interval,
+                           std::chrono::milliseconds redraw_interval)
+    : out_(out), tty_(tty), interval_(plain_interval), redraw_interval_(redraw_interval) {}
 
-std::string ProgressView::format(const nlohmann::json& p, bool with_bar) {
+std::string ProgressView::format(const nlohmann::json& p, bool with_bar, int width) {
     const double f = std::clamp(num(p, "fraction"), 0.0, 1.0);
-    std::string bar;
-    if (with_bar) {
-        const int width = 24;
-        const int filled = int(f * width);
-        bar = "[" + std::string(std::size_t(filled), '#') +
-              std::string(std::size_t(width - filled), '.') + "] ";
+    std::string line = fmt::format("{:5.1f}%  step {}/{}  ETA {}", 100 * f,
+                                   (long long)num(p, "step"), (long long)num(p, "steps"),
+                                   f >= 1 ? std::string("0:00") : duration(num(p, "eta")));
+    const std::string extras[] = {
+        fmt::format("  {:.3g} particle-steps/s", num(p, "particle_steps_per_s")),
+        fmt::format("  broken {}", (long long)num(p, "broken_bonds")),
+        fmt::format("  KE {:.4g} J", num(p, "kinetic_energy"))};
+    const auto fits = [&](std::size_t n) { return width <= 0 || n <= std::size_t(width); };
+    for (const std::string& e : extras) {
+        if (!fits(line.size() + e.size()))
+            break;
+        line += e;
     }
-    return fmt::format(
-        "{}{:5.1f}%  step {}/{}  ETA {}  {:.3g} particle-steps/s  broken {}  KE {:.4g} J", bar,
-        100 * f, (long long)num(p, "step"), (long long)num(p, "steps"),
-        f >= 1 ? std::string("0:00") : duration(num(p, "eta")), num(p, "particle_steps_per_s"),
-        (long long)num(p, "broken_bonds"), num(p, "kinetic_energy"));
+    if (!fits(line.size()))
+        line.resize(std::size_t(width));
+    if (with_bar) {
+        // "[" + bar + "] ": 24 wide, narrower to fit, none below 8
+        int bar = 24;
+        if (width > 0)
+            bar = std::min(bar, width - int(line.size()) - 3);
+        if (bar >= 8) {
+            const int filled = int(f * bar);
+            line = "[" + std::string(std::size_t(filled), '#') +
+                   std::string(std::size_t(bar - filled), '.') + "] " + line;
+        }
+    }
+    return line;
+}
+
+int ProgressView::width() const {
+    winsize ws{};
+    if (::ioctl(::fileno(out_), TIOCGWINSZ, &ws) == 0 && ws.ws_col > 0)
+        return ws.ws_col;
+    return 80;
+}
+
+void ProgressView::draw() {
+    // (one column short of the width: a line filling the last column wraps on some terminals)
+    std::fprintf(out_, "\r\033[K%s", format(last_, true, width() - 1).c_str());
+    std::fflush(out_);
+    drawn_ = true;
+    pending_ = false;
+    last_draw_ = std::chrono::steady_clock::now();
 }
 
 void ProgressView::progress(const nlohmann::json& p) {
     last_ = p;
-    if (tty_) {
-        std::fprintf(out_, "\r\033[K%s", format(p, true).c_str());
-        std::fflush(out_);
-        drawn_ = true;
-        return;
-    }
     const auto now = std::chrono::steady_clock::now();
     const bool done = num(p, "fraction") >= 1;
+    if (tty_) {
+        if (done || !drawn_ || now - last_draw_ >= redraw_interval_)
+            draw();
+        else
+            pending_ = true;
+        return;
+    }
     if (done || now - last_plain_ >= interval_) {
         std::fprintf(out_, "%s\n", format(p, false).c_str());
         std::fflush(out_);
@@ -61,16 +96,21 @@ void ProgressView::progress(const nlohmann::json& p) {
     }
 }
 
-void ProgressView::message(const std::string& line) {
-    if (tty_ && drawn_)
+void ProgressView::message(const std::string& line, std::FILE* stream) {
+    std::FILE* to = stream ? stream : out_;
+    if (tty_ && drawn_) {
         std::fprintf(out_, "\r\033[K");
-    std::fprintf(out_, "%s\n", line.c_str());
+        std::fflush(out_);
+    }
+    std::fprintf(to, "%s\n", line.c_str());
+    std::fflush(to);
     if (tty_ && drawn_ && last_.is_object())
-        std::fprintf(out_, "%s", format(last_, true).c_str());
-    std::fflush(out_);
+        draw();
 }
 
 void ProgressView::finish() {
+    if (tty_ && pending_ && last_.is_object())
+        draw();
     if (tty_ && drawn_)
         std::fprintf(out_, "\n");
     drawn_ = false;

@@ -80,8 +80,12 @@ void run_local(RunArgs a) {
     ProgressView view(stdout, tty);
     PipedChild child(argv);
     while (auto line = child.next_line()) {
-        const auto j =
-            line->empty() || (*line)[0] != '{' ? json() : json::parse(*line, nullptr, false);
+        if (line->stderr_line) { // the solver's and mpirun's messages, on stderr
+            view.message(line->text, stderr);
+            continue;
+        }
+        const std::string& text = line->text;
+        const auto j = text.empty() || text[0] != '{' ? json() : json::parse(text, nullptr, false);
         if (j.is_object() && j.contains("step")) {
             if (a.json) {
                 std::cout << j.dump() << std::endl;
@@ -89,7 +93,7 @@ void run_local(RunArgs a) {
                 view.progress(j);
             }
         } else if (!a.json) {
-            view.message(*line);
+            view.message(text);
         }
     }
     const int status = child.wait();

@@ -16,7 +16,7 @@ function(dlsm_add_itest name source)
 endfunction()
 
 dlsm_add_itest(test_jobs test_jobs.cpp)
-foreach(tag flow fetch-running daemon-restart fetch-resume cancel queue wrong-server-key dead-rank)
+foreach(tag flow fetch-running daemon-restart fetch-resume cancel queue wrong-server-key dead-rank progress-tty)
   add_test(NAME integration.${tag} COMMAND test_jobs "[${tag}]")
   set_tests_properties(integration.${tag} PROPERTIES
     LABELS "integration" PROCESSORS 2 TIMEOUT 300 ENVIRONMENT "${DLSM_MPI_TEST_ENV}")

@@ -5,6 +5,7 @@
 // client for bad input, small models from the client's builders, and HDF5 comparison.
 #include <fcntl.h>
 #include <poll.h>
+#include <pty.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
@@ -435,6 +436,111 @@ inline std::string comm_of(pid_t pid) {
     std::getline(in, c);
     return c;
 }
+
+// `dlsm ARGS…` with a pseudo-terminal as its controlling terminal (forkpty: stdin, stdout and
+// stderr on it, and /dev/tty), `columns` wide (0: the pty's default). The test reads what the
+// client writes there and types answers.
+class PtyClient {
+public:
+    PtyClient(const std::vector<std::string>& args, const std::vector<std::string>& env,
+              unsigned short columns = 0) {
+        std::vector<std::string> argv{kClient};
+        argv.insert(argv.end(), args.begin(), args.end());
+        std::map<std::string, std::string> envmap;
+        for (char** e = environ; *e; ++e) {
+            const std::string kv = *e;
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        }
+        for (const auto& kv : mpi_env())
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        for (const auto& kv : env)
+            envmap[kv.substr(0, kv.find('='))] = kv;
+        std::vector<std::string> envs;
+        envs.reserve(envmap.size());
+        for (const auto& kv : envmap)
+            envs.push_back(kv.second);
+        std::vector<char*> a, e; // made before the fork: the child only calls execve
+        a.reserve(argv.size() + 1);
+        e.reserve(envs.size() + 1);
+        for (const auto& w : argv)
+            a.push_back(const_cast<char*>(w.c_str()));
+        a.push_back(nullptr);
+        for (const auto& w : envs)
+            e.push_back(const_cast<char*>(w.c_str()));
+        e.push_back(nullptr);
+        winsize ws{};
+        ws.ws_row = 24;
+        ws.ws_col = columns;
+        pid_ = ::forkpty(&master_, nullptr, nullptr, columns ? &ws : nullptr);
+        if (pid_ < 0)
+            throw std::runtime_error("forkpty failed");
+        if (pid_ == 0) {
+            ::execve(a[0], a.data(), e.data());
+            ::_exit(127);
+        }
+    }
+    ~PtyClient() {
+        if (!status_) {
+            ::kill(pid_, SIGKILL);
+            ::waitpid(pid_, nullptr, 0);
+        }
+        ::close(master_);
+    }
+    PtyClient(const PtyClient&) = delete;
+    PtyClient& operator=(const PtyClient&) = delete;
+
+    // Reads the terminal until `text` appears after what earlier calls consumed; false at the
+    // deadline or when the client closed the terminal.
+    bool wait_for(const std::string& text, milliseconds timeout) {
+        const auto end = Clock::now() + timeout;
+        while (true) {
+            if (const auto at = seen_.find(text, consumed_); at != std::string::npos) {
+                consumed_ = at + text.size();
+                return true;
+            }
+            const auto left = std::chrono::duration_cast<milliseconds>(end - Clock::now());
+            if (left.count() <= 0 || !read_some(left))
+                return false;
+        }
+    }
+    void type(const std::string& text) {
+        [[maybe_unused]] const ssize_t n = ::write(master_, text.data(), text.size());
+    }
+    // Reads to the end of the terminal and reaps the client: its exit status, nullopt on timeout.
+    std::optional<int> wait_exit(milliseconds timeout) {
+        const auto end = Clock::now() + timeout;
+        while (read_some(std::chrono::duration_cast<milliseconds>(end - Clock::now()))) {
+        }
+        int st = 0;
+        if (::waitpid(pid_, &st, 0) != pid_)
+            return std::nullopt;
+        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+        return status_;
+    }
+    // Everything the client wrote on the terminal (and what the terminal echoed).
+    const std::string& seen() const { return seen_; }
+
+private:
+    bool read_some(milliseconds timeout) {
+        if (timeout.count() <= 0)
+            return false;
+        pollfd p{master_, POLLIN, 0};
+        if (::poll(&p, 1, int(timeout.count())) <= 0)
+            return false;
+        char buf[4096];
+        const ssize_t n = ::read(master_, buf, sizeof buf);
+        if (n <= 0)
+            return false; // EIO: the client is gone
+        seen_.append(buf, std::size_t(n));
+        return true;
+    }
+
+    pid_t pid_ = -1;
+    int master_ = -1;
+    std::string seen_;
+    std::size_t consumed_ = 0;
+    std::optional<int> status_;
+};
 
 // The jobs' side of the integration tests: `dlsm submit` (returns the job id), `dlsm status
 // --json`, a `dlsm watch --json` child, and one event line's type. `env` is added to the

@@ -447,3 +447,59 @@ TEST_CASE("a killed rank: the job, run.json and merge say failed, for dlsmd and 
         check_merge_of_killed_run(out, tmp.path);
     }
 }
+
+// `dlsm run`'s progress line on a terminal (issue 25): fitted to its width, redrawn at most ~10
+// times a second, and the solver's messages (its stderr) each on a line of its own; plain lines,
+// without control characters, when stdout is not a terminal.
+TEST_CASE("dlsm run's progress line fits the terminal and never mixes with the solver's lines",
+          "[progress-tty]") {
+    TempDir tmp("progress-tty");
+    make_bar(tmp.path / "model", 6000, 4, 4.0, {10, 10, 20});
+    constexpr unsigned short kColumns = 60;
+    const auto start = Clock::now();
+    PtyClient c({"run", (tmp.path / "model").string(), "--ranks", "1", "--threads", "2",
+                 "--no-merge", "-o", (tmp.path / "res").string()},
+                {}, kColumns);
+    REQUIRE(c.wait_exit(kLong) == 0);
+    const double seconds_run = std::chrono::duration<double>(Clock::now() - start).count();
+    const std::string& t = c.seen();
+    INFO(t.substr(t.size() > 3000 ? t.size() - 3000 : 0));
+    // What the terminal shows between control sequences: the progress line never as wide as
+    // the terminal (a line in the last column wraps), every solver line at a line's start.
+    std::size_t redraws = 0, widest = 0, solver_lines = 0, misplaced = 0;
+    std::size_t at = 0;
+    bool redrawn = false; // the piece follows "\r\033[K": the progress line
+    while (at < t.size()) {
+        std::size_t next = t.find_first_of("\r\n\033", at);
+        if (next == std::string::npos)
+            next = t.size();
+        const std::string piece = t.substr(at, next - at);
+        if (redrawn && piece.find(" ETA ") != std::string::npos)
+            widest = std::max(widest, piece.size());
+        for (std::size_t k = piece.find("dlsm-solve:"); k != std::string::npos;
+             k = piece.find("dlsm-solve:", k + 1)) {
+            ++solver_lines;
+            misplaced += k != 0;
+        }
+        redrawn = t.compare(next, 4, "\r\033[K") == 0;
+        redraws += redrawn;
+        at = next + (redrawn ? 4 : 1);
+    }
+    CHECK(widest < kColumns);
+    CHECK(solver_lines > 0); // its summary line, at least
+    CHECK(misplaced == 0);
+    CHECK(redraws > 0);
+    // (an upper bound: messages clear and redraw the line once more each)
+    CHECK(double(redraws) <= 10.0 * seconds_run + 20 + double(solver_lines));
+    const std::string n = std::to_string(6000 / kSanitizerStepDivisor);
+    CHECK(t.find("step " + n + "/" + n) != std::string::npos); // the last record is drawn
+
+    // Not a terminal: plain lines.
+    const auto plain = run_client({"run", (tmp.path / "model").string(), "--ranks", "1",
+                                   "--no-merge", "-o", (tmp.path / "res2").string()},
+                                  tmp.path);
+    REQUIRE(plain.status == 0);
+    CHECK(plain.out.find('\r') == std::string::npos);
+    CHECK(plain.out.find('\033') == std::string::npos);
+    CHECK(plain.out.find("step " + n + "/" + n) != std::string::npos);
+}
