@@ -601,3 +601,39 @@ TEST_CASE("the box builder's default bars break within their run and stay bounde
         }
     }
 }
+
+// Typos and help (issue 25): an unknown command or option is named with the nearest one, a
+// command group without its command lists them, `dlsm help CMD` is CMD's --help; all exit 2
+// (help: 0).
+TEST_CASE("dlsm names a mistyped command or option and suggests the nearest", "[cli][typos]") {
+    TempDir tmp("typos");
+    const auto dlsm = [&](std::vector<std::string> args) {
+        static int n = 0;
+        args.insert(args.begin(), kCli);
+        const fs::path log = tmp.path / ("c" + std::to_string(n++));
+        const int rc = dlsm::test::run(args, log);
+        return std::pair<int, std::string>{rc, slurp(log.string() + ".out") +
+                                                   slurp(log.string() + ".err")};
+    };
+    const std::pair<std::vector<std::string>, std::string> cases[] = {
+        {{"valdate", "bar"}, "'dlsm' has no command 'valdate' (did you mean 'validate'?)"},
+        {{"model", "bx"}, "'dlsm model' has no command 'bx' (did you mean 'box'?)"},
+        {{"model"}, "'dlsm model' needs a command: box, brazilian-disc,"},
+        {{"model", "box", "--smal", "-o", (tmp.path / "m").string()},
+         "'dlsm model box' has no option --smal (did you mean '--small'?)"},
+        {{"status", "x", "--servr", "tcp://127.0.0.1:1"},
+         "'dlsm status' has no option --servr (did you mean '--server'?)"},
+        {{"server", "sart"}, "'dlsm server' has no command 'sart' (did you mean 'start'?)"},
+        {{"fetch", "x", "--zzzzzz"}, "'dlsm fetch' has no option --zzzzzz; see"},
+    };
+    for (const auto& [args, expected] : cases) {
+        const auto [rc, text] = dlsm(args);
+        INFO(args.front() << ": " << text);
+        CHECK(rc == 2);
+        CHECK(text.find(expected) != std::string::npos);
+    }
+    const auto [rc, help] = dlsm({"help", "merge"});
+    CHECK(rc == 0);
+    CHECK(help.find("Usage: dlsm merge") != std::string::npos);
+    CHECK(!fs::exists(tmp.path / "m"));
+}
