@@ -11,6 +11,8 @@
 #include <system_error>
 #include <vector>
 
+#include "dlsm/protocol/protocol_names.hpp"
+
 namespace dlsm::client {
 
 #ifndef DLSM_VERSION
@@ -257,6 +259,17 @@ int run_app(CLI::App& app, int argc, const char* const* argv) {
         std::cerr << "dlsm: error: unknown failure\n";
         return kExitFailure;
     }
+}
+
+CLI::Validator job_id_check() {
+    return CLI::Validator(
+        [](std::string& id) -> std::string {
+            if (protocol::is_job_id(id))
+                return {};
+            return "no job '" + id.substr(0, 64) +
+                   "' (job ids look like 3f9a1c2b7d4e: 12 hex digits; see dlsm list)";
+        },
+        "JOB");
 }
 
 void check_output_dir(const std::filesystem::path& dir, bool force, const std::string& option) {

@@ -53,6 +53,10 @@ void configure_app(CLI::App& app);
 // exit code; --help and --version print to stdout and return 0. Never lets an exception out.
 int run_app(CLI::App& app, int argc, const char* const* argv);
 
+// The check of a JOB argument: a job id's form (12 hex digits), refused in the user's words
+// ("no job 'x' (job ids look like 3f9a1c2b7d4e; see dlsm list)") before any connection.
+CLI::Validator job_id_check();
+
 // An option that sets `target` only when given (CLI11 2.1 has no std::optional support).
 template <class T>
 CLI::Option* add_optional(CLI::App& app, const std::string& name, std::optional<T>& target,

@@ -403,7 +403,7 @@ void run_logs(const LogsArgs& a) {
 
 void add_read_options(CLI::App* cmd, ReadArgs& a, bool job) {
     if (job)
-        cmd->add_option("JOB", a.job, "job id")->required();
+        cmd->add_option("JOB", a.job, "job id")->required()->check(job_id_check());
     cmd->add_flag("--json", a.json, "print JSON");
     add_server_options(*cmd, a.server);
 }
@@ -447,7 +447,7 @@ void add_job_commands(CLI::App& app) {
         auto a = std::make_shared<LogsArgs>();
         auto* cmd =
             app.add_subcommand("logs", "print a job's solver output (mpirun stdout and stderr)");
-        cmd->add_option("JOB", a->job, "job id")->required();
+        cmd->add_option("JOB", a->job, "job id")->required()->check(job_id_check());
         cmd->add_flag("-f,--follow", a->follow, "keep printing until the attempt ends");
         cmd->add_option("--stream", a->stream, "stdout, stderr or both")
             ->check(CLI::IsMember({"stdout", "stderr", "both"}));
@@ -468,7 +468,7 @@ void add_job_commands(CLI::App& app) {
     for (const auto& [name, help] : mutations) {
         auto a = std::make_shared<MutateArgs>();
         auto* cmd = app.add_subcommand(name, help);
-        cmd->add_option("JOB", a->job, "job id")->required();
+        cmd->add_option("JOB", a->job, "job id")->required()->check(job_id_check());
         cmd->add_flag("--json", a->json, "print the reply as JSON");
         add_server_options(*cmd, a->server);
         const Type op = std::string(name) == "cancel"    ? Type::Cancel

@@ -386,7 +386,7 @@ json Connection::connect() {
     if (local && !local_daemon_running()) {
         if (options_.no_start) {
             throw Unreachable("no dlsmd is running for " + options_.state_dir.string() +
-                              "; start one with `dlsm server start` (or drop --no-start)");
+                              "; start one with `dlsm server start`");
         }
         start_local_daemon();
     }

@@ -660,7 +660,7 @@ void add_fetch_command(CLI::App& app) {
     auto a = std::make_shared<FetchArgs>();
     auto* cmd = app.add_subcommand(
         "fetch", "download a job's result files (verified, resumable), also while it runs");
-    cmd->add_option("JOB", a->job, "job id")->required();
+    cmd->add_option("JOB", a->job, "job id")->required()->check(job_id_check());
     cmd->add_option("-o,--output", a->out, "folder for the results (default ./JOB)");
     cmd->add_flag("--follow", a->follow, "keep fetching new files until the job ends, then merge");
     cmd->add_flag("--no-merge", a->no_merge, "with --follow: do not merge at the end");

@@ -122,7 +122,7 @@ void add_watch_command(CLI::App& app) {
     auto a = std::make_shared<WatchArgs>();
     auto* cmd = app.add_subcommand("watch", "follow a job's progress until it ends (exit 0 "
                                             "completed, 1 failed, 2 rejected, 3 cancelled)");
-    cmd->add_option("JOB", a->job, "job id")->required();
+    cmd->add_option("JOB", a->job, "job id")->required()->check(job_id_check());
     cmd->add_flag("--json", a->json, "print every event as one JSON line");
     cmd->add_flag("--logs", a->logs, "also show the solver's output lines");
     cmd->add_option("--give-up", a->give_up_s,

@@ -54,6 +54,19 @@ void run_merge(const MergeArgs& a) {
                 std::fprintf(stderr, "\n");
         };
     }
+    if (!std::filesystem::exists(a.results / "run.json")) {
+        if (std::filesystem::exists(a.results / "model.json")) {
+            throw UsageError(a.results.string() +
+                             " is a model folder (model.json), not a results folder: run it "
+                             "first (dlsm run " +
+                             a.results.string() +
+                             " -o RESULTS, or dlsm submit), then merge "
+                             "RESULTS");
+        }
+        throw UsageError(a.results.string() +
+                         ": not a results folder (no run.json: dlsm-solve writes it when a run "
+                         "starts)");
+    }
     const MergeReport r = merge_results(a.results, opt);
     if (a.json) {
         nlohmann::json j{{"run_status", to_string(r.run_status)},

@@ -57,8 +57,13 @@ int main(int argc, char** argv) try {
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
-        const int code = comm.rank() == 0 ? app.exit(e) : (e.get_exit_code() ? 2 : 0);
-        return code == 0 ? 0 : dlsm::kSolveBadInput;
+        if (e.get_exit_code() == static_cast<int>(CLI::ExitCodes::Success))
+            return comm.rank() == 0 ? app.exit(e) : 0; // --help
+        if (comm.rank() == 0) {
+            std::cerr << "dlsm-solve: error: " << e.what() << "\n"
+                      << "Run with --help for more information.\n";
+        }
+        return dlsm::kSolveBadInput;
     }
     try {
         std::optional<std::array<int, 3>> grid;

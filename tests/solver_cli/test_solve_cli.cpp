@@ -637,3 +637,30 @@ TEST_CASE("dlsm names a mistyped command or option and suggests the nearest", "[
     CHECK(help.find("Usage: dlsm merge") != std::string::npos);
     CHECK(!fs::exists(tmp.path / "m"));
 }
+
+// Errors in the user's words (issue 25): a malformed job id before any connection, a model
+// folder given to merge, an unknown option of dlsm-solve with its prefix; all exit 2.
+TEST_CASE("bad arguments get errors in the user's words", "[cli][user-errors]") {
+    TempDir tmp("user-errors");
+    const fs::path model = make_bar(tmp.path, "bar", nlohmann::json::object(), 100);
+    struct Case {
+        std::vector<std::string> argv;
+        std::string expected;
+    };
+    const Case cases[] = {
+        {{kCli, "status", "nonexist", "--server", "tcp://127.0.0.1:1"},
+         "no job 'nonexist' (job ids look like 3f9a1c2b7d4e"},
+        {{kCli, "merge", model.string()}, "is a model folder (model.json), not a results folder"},
+        {{kCli, "merge", tmp.path.string()}, "not a results folder (no run.json"},
+        {{kSolve, "--bogus"}, "dlsm-solve: error: The following argument was not expected"},
+    };
+    int n = 0;
+    for (const Case& c : cases) {
+        const fs::path log = tmp.path / ("c" + std::to_string(n++));
+        const int rc = dlsm::test::run(c.argv, log);
+        const std::string err = slurp(log.string() + ".err");
+        INFO(c.argv[1] << ": " << err);
+        CHECK(rc == 2);
+        CHECK(err.find(c.expected) != std::string::npos);
+    }
+}
