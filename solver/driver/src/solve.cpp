@@ -354,6 +354,11 @@ private:
     TextOutput history_, progress_; // rank 0's
     std::chrono::steady_clock::time_point loop_start_;
     double step_seconds_ = 0; // s: wall time inside Simulation::step on rank 0 (no I/O)
+    // The elastic phase: the steps up to and including the first history row that counts a
+    // broken bond (-1: no row has yet), and step_seconds_ at its end. Found from the rows (global
+    // sums already), so its resolution is the history interval; bench/models/run.sh reads it.
+    std::int64_t first_break_row_ = -1;
+    double elastic_seconds_ = 0;
     std::int64_t last_checkpoint_ = -1;
 };
 
@@ -990,6 +995,10 @@ int Run::step_loop(const std::vector<RunFrame>& frames) {
             if (record) {
                 const physics::HistoryRow row = sim_->history_row();
                 append_history(row);
+                if (first_break_row_ < 0 && row.values.size() > 3 && row.values[3] > 0) {
+                    first_break_row_ = n;
+                    elastic_seconds_ = step_seconds_;
+                }
                 // (the row's values are global exact sums: every rank stops at the same step)
                 if (std::string why = sim_->divergence(row); !why.empty()) {
                     why += "; frames and history.csv hold the run up to that step. The model "
@@ -1059,6 +1068,22 @@ void Run::log_completion() {
                               "integrate {:.3f}, breaks {:.3f}",
                               most[0], most[1], most[2], most[3], most[4], most[5], most[6],
                               most[7]));
+        // the two phases of the step loop (bench/models/run.sh)
+        const double gp = double(global_particles_);
+        if (first_break_row_ < 0) {
+            spdlog::info("phases: no broken bond in the history rows; elastic {} steps {:.3f} s",
+                         steps_ - first_step_, step_seconds_);
+        } else {
+            const double es = double(first_break_row_ + 1 - first_step_);
+            const double fs = double(steps_ - first_break_row_ - 1);
+            const double ft = step_seconds_ - elastic_seconds_;
+            spdlog::info("phases: first broken bond by step {} (history row); elastic {} steps "
+                         "{:.3f} s ({:.4g} particle-steps/s); fracture {} steps {:.3f} s ({:.4g} "
+                         "particle-steps/s)",
+                         first_break_row_, es, elastic_seconds_,
+                         elastic_seconds_ > 0 ? gp * es / elastic_seconds_ : 0.0, fs, ft,
+                         ft > 0 ? gp * fs / ft : 0.0);
+        }
     }
 }
 
