@@ -40,13 +40,39 @@ struct Outcome {
     std::size_t structured = 0;
     std::size_t regular_at_start = 0, regular_at_end = 0;
     std::size_t surface_at_start = 0; // class 4: masked vector kernels
+    std::size_t rows_at_start = 0;    // classes 7 and 8: vector kernels at a row's offset set
     std::size_t lattice_rows = 0;     // rows whose partners the lattice implies (Bonds)
     std::size_t stored_partners = 0;  // partners the explicit rows store
     double dt = 0;                    // from the power iteration on the linearised operator
 };
 
+// The 12 x 12 x 12 block, or with `carved` the block cut to a disc's outline (a cylinder along y
+// of radius 6.2 d: x-rows of every length from 7 to 12) with a tunnel through it (a cylinder
+// along y of radius 1.6 d off the centre: rows interrupted), so that the partners' local offsets
+// change from row to row.
+ModelData block_or_carved(const ModelConfig& c, int n, int nz, bool carved) {
+    if (!carved)
+        return test::block(c, {n, n, nz});
+    const double d = c.lattice.spacing;
+    LatticeSpec s;
+    s.type = c.lattice.type;
+    s.spacing = d;
+    s.box_max = Vec3{(n - 1) * d, (n - 1) * d, (nz - 1) * d};
+    Region disc;
+    disc.shape = RegionShape::Cylinder;
+    disc.axis = 1;
+    disc.center = Vec3{5.5 * d, 0, 5.5 * d};
+    disc.radius = 6.2 * d;
+    s.keep.push_back(disc);
+    Region tunnel = disc;
+    tunnel.center = Vec3{4.3 * d, 0, 6.6 * d};
+    tunnel.radius = 1.6 * d;
+    s.holes.push_back(tunnel);
+    return build_lattice(s);
+}
+
 Outcome run_block(double nu, ShearForm form, bool structured, const std::string& simd = "auto",
-                  bool brittle = true, int record_every = 3) {
+                  bool brittle = true, int record_every = 3, bool carved = false) {
     const double e_mod = 36e9, d = 1e-3, us = 1e-7; // u*/d = 1e-4
     auto c = test::elastic_config(e_mod, nu, 2450, d);
     if (brittle)
@@ -64,13 +90,14 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     top.end = 4e-5;
     top.after = AfterEnd::Free;
     c.boundaries.push_back(top);
-    const auto data = test::block(c, {n, n, nz});
+    const auto data = block_or_carved(c, n, nz, carved);
     set_structured_kernels(structured);
     set_structured_simd(simd);
     SerialRun run(c, data);
     set_structured_kernels(true);
     const std::size_t regular_at_start = run->structured_particles(2);
     const std::size_t surface_at_start = run->structured_particles(4);
+    const std::size_t rows_at_start = run->structured_particles(7) + run->structured_particles(8);
     std::size_t lattice_rows = 0;
     for (std::size_t i = 0; i < run->particles().n_owned; ++i)
         lattice_rows += run->bonds().lattice_row(i);
@@ -113,6 +140,7 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     o.structured = run->structured_particles();
     o.regular_at_start = regular_at_start;
     o.surface_at_start = surface_at_start;
+    o.rows_at_start = rows_at_start;
     o.lattice_rows = lattice_rows;
     o.stored_partners = run->bonds().partner.size();
     o.dt = run->dt();
@@ -206,6 +234,56 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                 CHECK(fast.stored_partners == 0u);
                 CHECK(fast.regular_at_end < fast.regular_at_start);
                 CHECK(fast.dt == reference.dt);
+                check_same_run(fast, reference);
+            }
+        }
+    }
+}
+
+TEST_CASE("structured SC-18 kernels on a body whose rows vary give the general loops' bits",
+          "[physics][structured]") {
+    // A disc's outline with a tunnel (block_or_carved): the partners' offsets change from row to
+    // row, so most particles run as vectors at their row's offset set (classes 7 and 8), which
+    // must give the bits of the scalar kernels and of the general loops as on the block.
+    struct Case {
+        const char* name;
+        double nu;
+        ShearForm form;
+    };
+    for (const Case& k : {Case{"energy shear form", 0.2, ShearForm::Energy},
+                          Case{"pairwise shear form", 0.2, ShearForm::Pairwise},
+                          Case{"normal springs only", 0.25, ShearForm::Energy}}) {
+        SECTION(k.name) {
+            const Outcome general = run_block(k.nu, k.form, false, "auto", true, 3, true);
+            REQUIRE(general.structured == 0);
+            const std::size_t n = general.u.size();
+            INFO("particles " << n << ", broken bonds " << general.broken);
+            REQUIRE(n > 1000u);
+            REQUIRE(n < 12u * 12u * 12u);
+            REQUIRE(general.broken > 0);
+            const bool regular_form = k.form == ShearForm::Energy && k.nu < 0.25;
+            const Outcome reference =
+                regular_form ? run_block(k.nu, k.form, true, "none", true, 3, true) : general;
+            if (regular_form) {
+                CHECK(reference.broken == general.broken);
+                CHECK(same_bits(reference.state, general.state));
+                double scale = 0;
+                const double diff = max_diff(reference.u, general.u, scale);
+                INFO("max |u|: " << scale << " m, max |u - u_general|: " << diff << " m");
+                CHECK(scale > 0);
+                CHECK(diff < 1e-5 * scale);
+            }
+            std::vector<std::string> sets = structured_simd_available();
+            sets.emplace_back("none");
+            for (const std::string& simd : sets) {
+                INFO("vector kernels: " << simd);
+                const Outcome fast = run_block(k.nu, k.form, true, simd, true, 3, true);
+                CHECK(fast.structured == n);
+                // the row offset sets serve most of the body (the rest: the first interior
+                // row's offsets, classes 2 and 4, and the particles with a partner elsewhere)
+                INFO("row classes " << fast.rows_at_start << ", classes 2 and 4 "
+                                    << fast.regular_at_start + fast.surface_at_start);
+                CHECK(fast.rows_at_start > n / 2);
                 check_same_run(fast, reference);
             }
         }

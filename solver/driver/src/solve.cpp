@@ -942,7 +942,9 @@ void Run::log_start() {
         comm_.sum_of(std::int64_t(sim_->structured_particles(physics::sc::kRegular) +
                                   sim_->structured_particles(physics::sc::kMasked) +
                                   sim_->structured_particles(physics::sc::kRegularAlt) +
-                                  sim_->structured_particles(physics::sc::kMaskedAlt)));
+                                  sim_->structured_particles(physics::sc::kMaskedAlt) +
+                                  sim_->structured_particles(physics::sc::kRegularRow) +
+                                  sim_->structured_particles(physics::sc::kMaskedRow)));
     const std::int64_t in_structured = comm_.sum_of(std::int64_t(sim_->structured_particles()));
     if (comm_.rank() == 0) {
         spdlog::info("kernels: {} of {} particles in the {} vector kernels, {} more in the scalar "

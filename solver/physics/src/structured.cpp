@@ -18,17 +18,22 @@
 // interior particle of this rank's lattice block; 3: the same but with a partner elsewhere, e.g. a
 // ghost: scalar kernels; 4: some bonds absent — a surface particle — the present ones intact at the
 // offsets; 5 and 6: as 2 and 4 with the partners at a second offset set, sc_alt_offsets_, the plane
-// next to a cut whose partners across it are the ghost plane): consecutive class-2 and class-4
-// particles (class-5 and class-6 ones) run as one vector of lanes (masked if a lane lacks a bond:
+// next to a cut whose partners across it are the ghost plane; 7 and 8: as 2 and 4 with the
+// partners at the particle's own offset set sc_sets_[sc_set_[i]], shared by consecutive particles
+// whose offsets agree — an x-row of a body whose rows vary in length or are interrupted, a disc, a
+// tunnel, where the first interior particle's offsets hold for one row only): consecutive class-2
+// and class-4 particles (class-5 and class-6 ones, class-7 and class-8 ones of one set) run as one
+// vector of lanes (masked if a lane lacks a bond:
 // an absent bond adds +0, as a skipped one does), each lane doing the scalar kernel's operations in
 // the same order (structured_simd.inc, compiled once per instruction set — AVX-512 8 lanes, AVX2 4,
 // the default set 2 — and chosen at run time for the CPU: set_structured_simd). The IEEE operations
 // are the same in every set, so the choice changes no bit either.
 //
 // Regular form. The exception to the contract: in the energy shear form, a regular particle
-// (classes 2, 3 and 5: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3 has a
-// partner elsewhere than at the offsets, e.g. a ghost) evaluates τ_i in closed form
-// (structured_common.hpp, regular_own/regular_add), with the vector kernel (classes 2 and 5) or the
+// (classes 2, 3, 5 and 7: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3,
+// which sc_classify no longer assigns since class 7 takes its particles, is kept as the scalar
+// kernels' name for it) evaluates τ_i in closed form
+// (structured_common.hpp, regular_own/regular_add), with the vector kernel (classes 2, 5, 7) or the
 // scalar one here (class 3, or a class-2 particle that fills no vector): the same operations,
 // so the same bits, and which particles are regular does not depend on the ranks, so runs on
 // any layout still agree bit for bit (tests/mpi/test_parallel's frictionless problem). A
@@ -314,9 +319,9 @@ constexpr std::int64_t kNotBlock = -1;
 
 // Runs the kernels over [lo, hi): `scalar(i)` for particles of class ≥ 1 that run alone,
 // `block(b, first)` for `lanes` consecutive particles from b in one run (a maximal span of equal
-// non-zero key(class)) of which lanes [first, lanes) are new (a run's last, overlapping vector
-// recomputes lanes the previous one did: `block` writes only the new ones' results and counts
-// only their breaks), or kNotBlock if they cannot run as one vector (then `scalar` each, and
+// non-zero key(i): one offset set) of which lanes [first, lanes) are new (a run's last, overlapping
+// vector recomputes lanes the previous one did: `block` writes only the new ones' results and
+// counts only their breaks), or kNotBlock if they cannot run as one vector (then `scalar` each, and
 // `block` must have written nothing); lanes = 0: no vectors. Returns the sum of what they
 // return. kWholeSpans: a block does not end inside a span of lanes lacking bonds (key.lacks) that
 // goes on past it — it ends where the span starts, recomputing lanes of the block before, so the
@@ -329,7 +334,7 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
     const std::size_t nl = std::size_t(lanes);
     std::size_t i = lo;
     while (i < hi) {
-        const int k = key(cls[i]);
+        const std::int64_t k = key(i);
         if (k == 0) {
             if (cls[i] != 0)
                 total += scalar(i);
@@ -337,7 +342,7 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
             continue;
         }
         std::size_t e = i;
-        while (e < hi && key(cls[e]) == k)
+        while (e < hi && key(e) == k)
             ++e;
         if (nl > 0 && e - i >= nl) {
             auto one = [&](std::size_t b, int first) {
@@ -353,9 +358,9 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
             while (b + nl <= e) {
                 if constexpr (kWholeSpans) {
                     const std::size_t end = b + nl;
-                    if (end < e && key.lacks(cls[end]) && key.lacks(cls[end - 1])) {
+                    if (end < e && key.lacks(end) && key.lacks(end - 1)) {
                         std::size_t s = end - 1;
-                        while (s > b && key.lacks(cls[s - 1]))
+                        while (s > b && key.lacks(s - 1))
                             --s;
                         if (s > b && s >= i + nl) {
                             one(s - nl, int(nl - (s - b)));
@@ -390,7 +395,7 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
 constexpr std::uint16_t kPlanRun = 32; // blocks per plain entry at most (the threads' grain)
 
 // Runs the plan's entries [lo, hi): scalar(i), block(b, first) (kNotBlock: its new lanes by
-// scalar) and plain(b, count, first, alt); returns the sum of what they return.
+// scalar) and plain(entry); returns the sum of what they return.
 template <class Scalar, class Block, class Plain>
 DLSM_INLINE std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, std::size_t hi,
                                      int lanes, Scalar& scalar, Block& block, Plain& plain) {
@@ -414,8 +419,7 @@ DLSM_INLINE std::int64_t run_entries(const sc::PlanEntry* plan, std::size_t lo, 
             break;
         }
         default:
-            total += plain(std::size_t(p.b), int(p.count), int(p.first),
-                           p.kind == sc::PlanEntry::kPlainAlt);
+            total += plain(p);
         }
     }
     return total;
@@ -472,15 +476,22 @@ std::int64_t run_plan(const std::vector<sc::PlanEntry>& plan, std::size_t n, boo
     });
 }
 
-// Run key: classes 2 and 4 vectorise together (a block with a class-4 lane is masked), and so
-// do 5 and 6 (their partners at the other offset set), apart from the first two.
+// Run key of particle i: classes 2 and 4 vectorise together (a block with a class-4 lane is
+// masked), and so do 5 and 6 (their partners at the other offset set), and 7 and 8 of one
+// offset set (sc_set_), each apart from the others.
 struct VectorKey {
-    int operator()(std::uint8_t c) const {
+    const std::uint8_t* cls;
+    const std::uint32_t* set;
+    std::int64_t operator()(std::size_t i) const {
+        const std::uint8_t c = cls[i];
+        if (c == kRegularRow || c == kMaskedRow)
+            return 3 + std::int64_t(set[i]);
         return c == kRegular || c == kMasked ? 1 : (c == kRegularAlt || c == kMaskedAlt ? 2 : 0);
     }
-    bool lacks(std::uint8_t c) const {
-        return c == kMasked || c == kMaskedAlt;
-    } // (a lane lacking bonds)
+    bool lacks(std::size_t i) const { // (a lane lacking bonds)
+        const std::uint8_t c = cls[i];
+        return c == kMasked || c == kMaskedAlt || c == kMaskedRow;
+    }
 };
 
 // ---- choice of the vector kernels ----
@@ -719,6 +730,8 @@ void Simulation::sc_classify() {
         return;
     sc_plan_lanes_.fill(-1);
     const std::size_t n = particles_.n_owned;
+    sc_set_.assign(n, 0);
+    sc_sets_.clear();
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_class_[i] == kGeneral)
             continue;
@@ -745,12 +758,44 @@ void Simulation::sc_classify() {
         }
         if (!intact)
             continue;
-        if (mask == kAllBonds)
-            sc_class_[i] = at_offsets ? kRegular : (at_alt ? kRegularAlt : kRegularScalar);
-        else if (at_offsets)
-            sc_class_[i] = kMasked;
-        else if (at_alt)
-            sc_class_[i] = kMaskedAlt;
+        if (at_offsets || at_alt) {
+            const bool all = mask == kAllBonds;
+            sc_class_[i] =
+                at_offsets ? (all ? kRegular : kMasked) : (all ? kRegularAlt : kMaskedAlt);
+            continue;
+        }
+        // Classes 7 and 8: the particle's own offsets, in the previous particle's set when they
+        // agree on the directions both have (the next one along an x-row), else in a new set.
+        std::array<std::int64_t, 18> mine{};
+        k = 0;
+        for (int dir = 0; dir < 18; ++dir) {
+            if ((mask >> dir) & 1u)
+                mine[std::size_t(dir)] = std::int64_t(r.partner[k++]) - std::int64_t(i);
+        }
+        bool join = i > 0 && (sc_class_[i - 1] == kRegularRow || sc_class_[i - 1] == kMaskedRow);
+        if (join) {
+            const OffsetSet& set = sc_sets_[sc_set_[i - 1]];
+            const std::uint32_t both = set.defined & mask;
+            for (std::size_t dir = 0; dir < 18 && join; ++dir)
+                join = ((both >> dir) & 1u) == 0 || set.off[dir] == mine[dir];
+        }
+        if (join) {
+            sc_set_[i] = sc_set_[i - 1];
+        } else {
+            sc_set_[i] = std::uint32_t(sc_sets_.size());
+            sc_sets_.emplace_back();
+        }
+        OffsetSet& set = sc_sets_[sc_set_[i]];
+        for (std::size_t dir = 0; dir < 18; ++dir) {
+            if ((mask >> dir) & 1u)
+                set.off[dir] = mine[dir];
+        }
+        set.defined |= mask;
+        sc_class_[i] = mask == kAllBonds ? kRegularRow : kMaskedRow;
+    }
+    for (OffsetSet& set : sc_sets_) {
+        set.min = *std::min_element(set.off.begin(), set.off.end());
+        set.max = *std::max_element(set.off.begin(), set.off.end());
     }
 }
 
@@ -768,6 +813,19 @@ SimdView Simulation::sc_alt_view(const SimdView& view) const {
     return v;
 }
 
+// The view a plain plan entry runs with: `view`, `alt` (kPlainAlt) or `local` set to `view` at
+// the entry's offset set (kPlainRow).
+const SimdView& Simulation::sc_plain_view(const PlanEntry& p, const SimdView& view,
+                                          const SimdView& alt, SimdView& local) const {
+    if (p.kind == PlanEntry::kPlainAlt)
+        return alt;
+    if (p.kind != PlanEntry::kPlainRow)
+        return view;
+    local = view;
+    local.off = sc_sets_[p.set].off.data();
+    return local;
+}
+
 // The view the block of `lanes` particles from b runs with: its lanes share one offset set
 // (classes 2 and 4: the lattice's, bonds_.lattice.off; 5 and 6: sc_alt_offsets_), and `masked` says
 // whether some lane lacks a bond (class 4 or 6). A masked block reads u, ε and S at b + off[K] + l
@@ -781,16 +839,23 @@ const sc::SimdView* Simulation::sc_block_view(const sc::SimdView& view, std::siz
                                               sc::SimdView& local,
                                               std::array<std::int64_t, 18>& off,
                                               bool& masked) const {
-    const bool alt = sc_class_[b] >= kRegularAlt;
-    masked = !all_class(sc_class_.data(), b, lanes, alt ? kRegularAlt : kRegular);
-    const std::array<std::int64_t, 18>& set = alt ? sc_alt_offsets_ : bonds_.lattice.off;
+    const std::uint8_t c = sc_class_[b];
+    const bool row = c == kRegularRow || c == kMaskedRow;
+    const bool alt = !row && c >= kRegularAlt;
+    masked =
+        !all_class(sc_class_.data(), b, lanes, row ? kRegularRow : (alt ? kRegularAlt : kRegular));
+    const OffsetSet* rs = row ? &sc_sets_[sc_set_[b]] : nullptr;
+    const std::array<std::int64_t, 18>& set =
+        row ? rs->off : (alt ? sc_alt_offsets_ : bonds_.lattice.off);
+    const std::int64_t lo = row ? rs->min : (alt ? sc_alt_min_ : sc_off_min_);
+    const std::int64_t hi = row ? rs->max : (alt ? sc_alt_max_ : sc_off_max_);
     const std::int64_t size = std::int64_t(particles_.size());
     const std::int64_t first = std::int64_t(b);
-    if (!masked || (first + (alt ? sc_alt_min_ : sc_off_min_) >= 0 &&
-                    first + (alt ? sc_alt_max_ : sc_off_max_) + lanes <= size)) {
-        if (!alt)
+    if (!masked || (first + lo >= 0 && first + hi + lanes <= size)) {
+        if (!alt && !row)
             return &view;
-        local = sc_alt_view(view);
+        local = view;
+        local.off = set.data();
         return &local;
     }
     std::uint32_t present = 0;
@@ -858,31 +923,37 @@ const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
     };
     // (one A⁻¹ and one material are implied for consecutive class-2 lanes — x-neighbours share
     // their x bond, hence its material, and all 18 intact bonds give one A⁻¹ — and checked anyway)
+    const std::uint32_t* const set = sc_set_.data();
     auto block = [&](std::size_t b, int first) -> std::int64_t {
         const std::uint8_t c = cls[b];
-        const bool plain = (c == kRegular || c == kRegularAlt) && all_class(cls, b, lanes, c) &&
-                           lanes_equal(lsq, b, lanes) && lanes_equal(type, b, lanes);
+        const bool plain = (c == kRegular || c == kRegularAlt || c == kRegularRow) &&
+                           all_class(cls, b, lanes, c) && lanes_equal(lsq, b, lanes) &&
+                           lanes_equal(type, b, lanes);
         if (!plain) {
             plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), PlanEntry::kBlock});
             return 0;
         }
-        const PlanEntry::Kind kind = c == 5 ? PlanEntry::kPlainAlt : PlanEntry::kPlain;
+        const PlanEntry::Kind kind = c == kRegularAlt   ? PlanEntry::kPlainAlt
+                                     : c == kRegularRow ? PlanEntry::kPlainRow
+                                                        : PlanEntry::kPlain;
+        const std::uint32_t s = kind == PlanEntry::kPlainRow ? set[b] : 0; // (one set: the key)
         if (first == 0 && !plan.empty()) {
             PlanEntry& last = plan.back();
-            if (last.kind == kind && last.first == 0 && last.count < kPlanRun &&
+            if (last.kind == kind && last.set == s && last.first == 0 && last.count < kPlanRun &&
                 std::size_t(last.b) + std::size_t(last.count) * std::size_t(lanes) == b &&
                 lsq[last.b] == lsq[b] && type[last.b] == type[b]) {
                 ++last.count;
                 return 0;
             }
         }
-        plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), kind});
+        plan.push_back({std::uint32_t(b), 1, std::uint8_t(first), kind, s});
         return 0;
     };
+    const VectorKey key{cls, set};
     if (whole_spans)
-        sweep_range<true>(0, n, cls, lanes, VectorKey{}, scalar, block);
+        sweep_range<true>(0, n, cls, lanes, key, scalar, block);
     else
-        sweep_range<false>(0, n, cls, lanes, VectorKey{}, scalar, block);
+        sweep_range<false>(0, n, cls, lanes, key, scalar, block);
     built = lanes;
     return plan;
 }
@@ -926,12 +997,14 @@ void Simulation::sc_strain_pass() {
         return 0;
     };
     const SimdView alt_view = sc_alt_view(view);
-    auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
-        const SimdView& vw = alt ? alt_view : view;
+    auto plain = [&](const PlanEntry& p) -> std::int64_t {
+        SimdView local;
+        const SimdView& vw = sc_plain_view(p, view, alt_view, local);
+        const std::size_t b = p.b;
         const double* a_inv = particles_.a_inv(b).data();
-        for (int k = 0; k < count; ++k) {
+        for (int k = 0; k < int(p.count); ++k) {
             simd->strain(vw, a_inv, b + std::size_t(k * lanes),
-                         fresh_lanes(lanes, k == 0 ? first : 0), false);
+                         fresh_lanes(lanes, k == 0 ? int(p.first) : 0), false);
         }
         return 0;
     };
@@ -1009,7 +1082,9 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
     };
     auto scalar = [&](std::size_t i) -> std::int64_t {
         if (regular_form &&
-            (cls[i] == kRegular || cls[i] == kRegularScalar || cls[i] == kRegularAlt) && regular(i))
+            (cls[i] == kRegular || cls[i] == kRegularScalar || cls[i] == kRegularAlt ||
+             cls[i] == kRegularRow) &&
+            regular(i))
             return 0;
         return canonical(i);
     };
@@ -1104,7 +1179,7 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
         unsigned reg = 0; // class-2 (class-5) lanes
         for (int l = 0; l < lanes; ++l) {
             const std::uint8_t c = cls[i + std::size_t(l)];
-            reg |= unsigned(c == kRegular || c == kRegularAlt) << l;
+            reg |= unsigned(c == kRegular || c == kRegularAlt || c == kRegularRow) << l;
         }
         bool masked = false;
         SimdView local;
@@ -1119,13 +1194,15 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
     // (the regular form runs two kernels on a block with lanes lacking bonds; the per-bond
     // form's one masked kernel costs the same for any lanes, so there a whole span gains nothing)
     const SimdView alt_view = sc_alt_view(view);
-    auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
-        const SimdView& vw = alt ? alt_view : view;
+    auto plain = [&](const PlanEntry& p) -> std::int64_t {
+        SimdView local;
+        const SimdView& vw = sc_plain_view(p, view, alt_view, local);
+        const std::size_t b = p.b;
         const SimdBond sb = simd_bond(b);
         const double* a_inv = particles_.a_inv(b).data();
         std::int64_t broke = 0;
-        for (int k = 0; k < count; ++k) {
-            broke += run_block(b + std::size_t(k * lanes), k == 0 ? first : 0, vw, false,
+        for (int k = 0; k < int(p.count); ++k) {
+            broke += run_block(b + std::size_t(k * lanes), k == 0 ? int(p.first) : 0, vw, false,
                                all_lanes(lanes), sb, a_inv);
         }
         return broke;
@@ -1170,11 +1247,13 @@ void Simulation::sc_shear_pass() {
         return 0;
     };
     const SimdView alt_view = sc_alt_view(view);
-    auto plain = [&](std::size_t b, int count, int first, bool alt) -> std::int64_t {
-        const SimdView& vw = alt ? alt_view : view;
-        for (int k = 0; k < count; ++k) {
-            simd->shear(vw, b + std::size_t(k * lanes), fresh_lanes(lanes, k == 0 ? first : 0),
-                        false);
+    auto plain = [&](const PlanEntry& p) -> std::int64_t {
+        SimdView local;
+        const SimdView& vw = sc_plain_view(p, view, alt_view, local);
+        const std::size_t b = p.b;
+        for (int k = 0; k < int(p.count); ++k) {
+            simd->shear(vw, b + std::size_t(k * lanes),
+                        fresh_lanes(lanes, k == 0 ? int(p.first) : 0), false);
         }
         return 0;
     };

@@ -56,24 +56,38 @@ enum Class : std::uint8_t {
     kGeneral = 0,       // the general loops
     kCanonical = 1,     // the structured scalar kernel
     kRegular = 2,       // all 18 bonds, partners at the offsets bonds_.lattice.off: vector kernel
-    kRegularScalar = 3, // all 18 bonds, some partner elsewhere (a ghost): scalar, regular form
+    kRegularScalar = 3, // all 18 bonds, some partner elsewhere: scalar, regular form (not assigned
+                        // since kRegularRow takes such particles)
     kMasked = 4,        // some bonds absent, the others at the offsets: masked vector kernel
     kRegularAlt = 5,    // kRegular with the partners at the other offset set (sc_alt_offsets_:
                         // the plane next to a cut, whose partners across it are ghosts)
     kMaskedAlt = 6,     // kMasked at the other offset set
+    kRegularRow = 7,    // kRegular with the partners at its own offset set (Simulation::sc_set_:
+                        // a body whose x-rows vary in length, a disc's, a tunnel's, whose
+                        // partner offsets are constant along a row only)
+    kMaskedRow = 8,     // kMasked at its own offset set
 };
-// kRegular, kRegularScalar and kRegularAlt are "regular": all 18 bonds intact.
+// kRegular, kRegularScalar, kRegularAlt and kRegularRow are "regular": all 18 bonds intact.
+// An offset set of classes 7 and 8 (Simulation::sc_sets_): the partners' local index offsets of
+// its particles (off[K], 0 where none of them has bond K) and their extremes.
+struct OffsetSet {
+    std::array<std::int64_t, 18> off{};
+    std::uint32_t defined = 0; // bit K: some particle of the set has bond K
+    std::int64_t min = 0, max = 0;
+};
 // One step of a structured pass's sweep over the owned particles (structured.cpp, "Plans"):
 // `count` scalar-kernel particles from b (kScalar); one vector block from b whose lanes
 // [first, lanes) are new (kBlock: its view and constants found when it runs); or `count`
-// vector blocks b, b + lanes, … of lanes of class 2 (kPlain) or 5 (kPlainAlt) with one A⁻¹ and
-// one bond material, lanes [first, lanes) of the first new (first > 0 only when count = 1).
+// vector blocks b, b + lanes, … of lanes of class 2 (kPlain), 5 (kPlainAlt) or 7 (kPlainRow, at
+// offset set `set`) with one A⁻¹ and one bond material, lanes [first, lanes) of the first new
+// (first > 0 only when count = 1).
 struct PlanEntry {
-    enum Kind : std::uint8_t { kScalar, kBlock, kPlain, kPlainAlt };
+    enum Kind : std::uint8_t { kScalar, kBlock, kPlain, kPlainAlt, kPlainRow };
     std::uint32_t b = 0;
     std::uint16_t count = 0;
     std::uint8_t first = 0;
     Kind kind = kScalar;
+    std::uint32_t set = 0; // kPlainRow: index into Simulation::sc_sets_
 };
 } // namespace sc
 
@@ -323,6 +337,8 @@ private:
     void sc_shear_pass();
     sc::SimdView sc_view(); // the arrays the vector kernels read and write
     sc::SimdView sc_alt_view(const sc::SimdView& view) const; // ... at the other offset set
+    const sc::SimdView& sc_plain_view(const sc::PlanEntry& p, const sc::SimdView& view,
+                                      const sc::SimdView& alt, sc::SimdView& local) const;
     // the view a block from b runs with (nullptr: it cannot), `local` and `off` its storage,
     // `masked`: some lane lacks a bond
     const sc::SimdView* sc_block_view(const sc::SimdView& view, std::size_t b, int lanes,
@@ -383,7 +399,12 @@ private:
     std::int64_t sc_off_min_ = 0, sc_off_max_ = 0;  // extremes of bonds_.lattice.off
     std::array<std::int64_t, 18> sc_alt_offsets_{}; // the other offset set (classes 5 and 6)
     std::int64_t sc_alt_min_ = 0, sc_alt_max_ = 0;
-    bool sc_alt_ = false;     // sc_alt_offsets_ was found
+    bool sc_alt_ = false; // sc_alt_offsets_ was found
+    // Classes 7 and 8: owned, per particle, its offset set (an index into sc_sets_; valid only
+    // for those classes). Consecutive particles share a set where their offsets agree (along an
+    // x-row), so a set's particles run as vectors as classes 2 and 4 do. Built by sc_classify.
+    std::vector<std::uint32_t> sc_set_;
+    std::vector<sc::OffsetSet> sc_sets_;
     bool sc_regular_ = false; // bonds_.lattice.off was found (then rows at the
                               // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
