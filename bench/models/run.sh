@@ -18,6 +18,9 @@
 #   DLSM_MODELS_LAYOUT     ranks x threads, "1x2" (default), "2x1", or "1x1" (then pinned with
 #                          taskset to DLSM_MODELS_CPU, default 0, as bench/solver/run.sh pins)
 #   DLSM_MODELS_ONLY       space-separated case names to run (default all; "box" always runs)
+#   DLSM_MODELS_BASELINE   path of another dlsm-solve (e.g. a build of the commit before): each
+#                          case also runs with it, in the same rounds (rows "NAME@base"), and
+#                          the speed-ups over it are printed
 #   DLSM_SIMD              passed to dlsm-solve (avx512, avx2, base, none)
 # Failure comes early on purpose: the box is pulled at 4 /s and the disc's platens move at
 # 0.2 m/s (the builders' quasi-static defaults would take ~10^4 steps to the first break), so that
@@ -32,6 +35,7 @@ steps=${DLSM_MODELS_STEPS:-600}
 repeats=${DLSM_MODELS_REPEATS:-3}
 layout=${DLSM_MODELS_LAYOUT:-1x2}
 only=${DLSM_MODELS_ONLY:-}
+baseline=${DLSM_MODELS_BASELINE:-}
 ranks=${layout%x*} threads=${layout#*x}
 if [[ $(id -u) -eq 0 ]]; then export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1; fi
 export OMP_PROC_BIND=false OMP_WAIT_POLICY=active
@@ -98,14 +102,18 @@ rows=() # name|round|loop_s|elastic_steps|elastic_s|fracture_steps|fracture_s
 for round in $(seq "$repeats"); do
   echo "   -- round $round"
   for cs in "${selected[@]}"; do
-    name=${cs%%|*}
+   for code in new ${baseline:+base}; do
+    model=${cs%%|*}
+    name=$model bin=$solve
+    [[ $code == base ]] && name=$model@base bin=$baseline
+    particles[$name]=${particles[$model]}
     log=$work/$name-$round.log
     if [[ $ranks == 1 ]]; then
-      OMP_NUM_THREADS=$threads "${pin[@]}" "$solve" "$work/$name" -o "$work/out-$name" \
+      OMP_NUM_THREADS=$threads "${pin[@]}" "$bin" "$work/$model" -o "$work/out-$model" \
         --threads "$threads" -q 2>"$log" || { cat "$log" >&2; exit 1; }
     else
       mpirun --oversubscribe --bind-to none -x OMP_NUM_THREADS="$threads" -np "$ranks" \
-        "$solve" "$work/$name" -o "$work/out-$name" --threads "$threads" -q 2>"$log" ||
+        "$bin" "$work/$model" -o "$work/out-$model" --threads "$threads" -q 2>"$log" ||
         { cat "$log" >&2; exit 1; }
     fi
     loop=$(sed -n 's/.*step loop \([0-9.e+-]*\) s.*/\1/p' "$log" | tail -1)
@@ -114,20 +122,27 @@ for round in $(seq "$repeats"); do
     if grep -q 'phases: first broken bond' "$log"; then
       read -r es et fs ft < <(sed -n 's/.*elastic \([0-9]*\) steps \([0-9.e+-]*\) s .*fracture \([0-9]*\) steps \([0-9.e+-]*\) s .*/\1 \2 \3 \4/p' "$log" | tail -1)
     fi
-    kernels[$name]=$(sed -n 's/.*kernels: \([0-9]*\) of \([0-9]*\) particles in the \([a-z0-9]*\) vector kernels, \([0-9]*\) more in the scalar.*/\1 vector (\3), \4 scalar structured, general: \2/p' "$log" | head -1)
+    kernels[$name]=$(sed -n 's/.*kernels: \([0-9]*\) of \([0-9]*\) particles in the \([a-z0-9]*\) vector kernels, \([0-9]*\) more in the scalar.*/\1 of \2 vector (\3), \4 scalar structured, rest general/p' "$log" | head -1)
     rows+=("$name|$round|$loop|$es|$et|$fs|$ft")
-    printf '   %-16s %7d particles  step loop %7.3f s  %.3g particle-steps/s\n' "$name" \
+    printf '   %-21s %7d particles  step loop %7.3f s  %.3g particle-steps/s\n' "$name" \
       "${particles[$name]}" "$loop" "$(echo "${particles[$name]}*$steps/$loop" | bc -l)"
-    rm -rf "$work/out-$name"
+    rm -rf "$work/out-$model"
+   done
   done
+done
+# every case name, the baseline's after each
+names=()
+for cs in "${selected[@]}"; do
+  names+=("${cs%%|*}")
+  [[ -n $baseline ]] && names+=("${cs%%|*}@base")
 done
 
 median() { printf '%s\n' "$@" | sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
 # rate NAME FIELD: the median over the rounds of particles x steps / seconds of a phase
 # (FIELD: all, elastic, fracture; empty when the phase has no steps)
 declare -A rate=()
-for cs in "${selected[@]}"; do
-  name=${cs%%|*} n=${particles[$name]}
+for name in "${names[@]}"; do
+  n=${particles[$name]}
   all=() el=() fr=()
   for r in "${rows[@]}"; do
     IFS='|' read -r nm _ loop es et fs ft <<<"$r"
@@ -140,7 +155,11 @@ for cs in "${selected[@]}"; do
   rate[$name,elastic]=$( ((${#el[@]})) && median "${el[@]}" || echo "")
   rate[$name,fracture]=$( ((${#fr[@]})) && median "${fr[@]}" || echo "")
   # the last round's split (steps), for the table
-  rate[$name,split]=$(for r in "${rows[@]}"; do IFS='|' read -r nm _ _ es _ fs _ <<<"$r"; [[ $nm == "$name" ]] && echo "$es+$fs"; done | tail -1)
+  rate[$name,split]=""
+  for r in "${rows[@]}"; do
+    IFS='|' read -r nm _ _ es _ fs _ <<<"$r"
+    if [[ $nm == "$name" ]]; then rate[$name,split]="$es+$fs"; fi
+  done
 done
 
 fmt() { [[ -n $1 ]] && printf '%.3g' "$1" || printf -- '-'; }
@@ -148,27 +167,39 @@ ratio() { [[ -n $1 && -n $2 ]] && printf '%.2f' "$(echo "$1/$2" | bc -l)" || pri
 echo
 echo "| case | particles | steps elastic+fracture | particle-steps/s | elastic phase | fracture phase | kernels (log) |"
 echo "|---|---|---|---|---|---|---|"
-for cs in "${selected[@]}"; do
-  name=${cs%%|*}
+for name in "${names[@]}"; do
   printf '| %s | %s | %s | %s | %s | %s | %s |\n' "$name" "${particles[$name]}" "${rate[$name,split]}" \
     "$(fmt "${rate[$name,all]}")" "$(fmt "${rate[$name,elastic]}")" "$(fmt "${rate[$name,fracture]}")" \
     "${kernels[$name]:-?}"
 done
 echo
 echo "Ratios to the elastic box (${particles[box]} particles; same rounds, medians of $repeats, $layout):"
-printf '  %-16s %8s %8s %8s\n' case whole elastic fracture
-box=${rate[box,all]}
-for cs in "${selected[@]}"; do
-  name=${cs%%|*}
-  [[ $name == box ]] && continue
-  printf '  %-16s %8s %8s %8s\n' "$name" "$(ratio "${rate[$name,all]}" "$box")" \
+printf '  %-21s %8s %8s %8s\n' case whole elastic fracture
+for name in "${names[@]}"; do
+  [[ $name == box || $name == box@base ]] && continue
+  box=${rate[box,all]}
+  [[ $name == *@base ]] && box=${rate[box@base,all]}
+  printf '  %-21s %8s %8s %8s\n' "$name" "$(ratio "${rate[$name,all]}" "$box")" \
     "$(ratio "${rate[$name,elastic]}" "$box")" "$(ratio "${rate[$name,fracture]}" "$box")"
 done
 echo "  (targets: elastic >= 0.8, fracture >= 0.5)"
 echo "Softening laws against brittle on the same model (whole run; target >= 0.8):"
 for model in box disc; do
   for law in bilinear trilinear nonlinear; do
-    [[ -n ${rate[$model-$law,all]:-} && -n ${rate[$model-brittle,all]:-} ]] || continue
-    printf '  %-16s %8s\n' "$model-$law" "$(ratio "${rate[$model-$law,all]}" "${rate[$model-brittle,all]}")"
+    for at in "" ${baseline:+@base}; do
+      [[ -n ${rate[$model-$law$at,all]:-} && -n ${rate[$model-brittle$at,all]:-} ]] || continue
+      printf '  %-21s %8s\n' "$model-$law$at" \
+        "$(ratio "${rate[$model-$law$at,all]}" "${rate[$model-brittle$at,all]}")"
+    done
   done
 done
+if [[ -n $baseline ]]; then
+  echo "Speed-up over the baseline ($baseline), same rounds:"
+  printf '  %-21s %8s %8s %8s\n' case whole elastic fracture
+  for cs in "${selected[@]}"; do
+    name=${cs%%|*}
+    printf '  %-21s %8s %8s %8s\n' "$name" "$(ratio "${rate[$name,all]}" "${rate[$name@base,all]}")" \
+      "$(ratio "${rate[$name,elastic]}" "${rate[$name@base,elastic]}")" \
+      "$(ratio "${rate[$name,fracture]}" "${rate[$name@base,fracture]}")"
+  done
+fi

@@ -393,6 +393,10 @@ std::int64_t sweep_range(std::size_t lo, std::size_t hi, const std::uint8_t* cls
 // by lane). Each particle is computed exactly once; which thread runs which entry changes no
 // result.
 constexpr std::uint16_t kPlanRun = 32; // blocks per plain entry at most (the threads' grain)
+// Particles per scalar entry at most, the same grain: an entry runs in the share it starts in, so
+// a longer one (it was up to 65,535: a disc whose particles all ran the scalar kernels was one
+// entry) is one thread's work while the others wait at the pass's end.
+constexpr std::uint16_t kScalarRun = 64;
 
 // Runs the plan's entries [lo, hi): scalar(i), block(b, first) (kNotBlock: its new lanes by
 // scalar) and plain(entry); returns the sum of what they return.
@@ -914,7 +918,7 @@ const std::vector<PlanEntry>& Simulation::sc_plan(bool whole_spans, int lanes) {
     const std::uint16_t* const type = bonds_.lattice.type.data();
     auto scalar = [&](std::size_t i) -> std::int64_t {
         if (!plan.empty() && plan.back().kind == PlanEntry::kScalar &&
-            std::size_t(plan.back().b) + plan.back().count == i && plan.back().count < UINT16_MAX) {
+            std::size_t(plan.back().b) + plan.back().count == i && plan.back().count < kScalarRun) {
             ++plan.back().count;
         } else {
             plan.push_back({std::uint32_t(i), 1, 0, PlanEntry::kScalar});
