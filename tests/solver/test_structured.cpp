@@ -39,6 +39,7 @@ struct Outcome {
     std::int64_t broken = 0;
     std::size_t structured = 0;
     std::size_t regular_at_start = 0, regular_at_end = 0;
+    std::size_t scalar_at_end = 0;    // class 1: the scalar kernel (an invalid A⁻¹ after breaks)
     std::size_t surface_at_start = 0; // class 4: masked vector kernels
     std::size_t rows_at_start = 0;    // classes 7 and 8: vector kernels at a row's offset set
     std::size_t lattice_rows = 0;     // rows whose partners the lattice implies (Bonds)
@@ -145,6 +146,7 @@ Outcome run_block(double nu, ShearForm form, bool structured, const std::string&
     o.stored_partners = run->bonds().partner.size();
     o.dt = run->dt();
     o.regular_at_end = run->structured_particles(2);
+    o.scalar_at_end = run->structured_particles(1);
     set_structured_simd("auto");
     return o;
 }
@@ -233,6 +235,12 @@ TEST_CASE("structured SC-18 kernels give the general loops' bits", "[physics][st
                 CHECK(fast.lattice_rows == 12u * 12u * 12u);
                 CHECK(fast.stored_partners == 0u);
                 CHECK(fast.regular_at_end < fast.regular_at_start);
+                // the particles that lost bonds stay vector lanes (masked: their broken bonds
+                // left out, or contacts) while their A⁻¹ is valid, as most are
+                INFO("regular particles that lost bonds: "
+                     << fast.regular_at_start - fast.regular_at_end << ", now scalar "
+                     << fast.scalar_at_end);
+                CHECK(2 * fast.scalar_at_end < fast.regular_at_start - fast.regular_at_end);
                 CHECK(fast.dt == reference.dt);
                 check_same_run(fast, reference);
             }

@@ -1397,9 +1397,16 @@ void Simulation::commit_breaks() {
             continue;
         dirty[i] = 0;
         update_lsq(i);
-        if (!sc_class_.empty() && sc_class_[i] >= sc::kRegular)
-            sc_class_[i] = sc::kCanonical; // no longer all intact
-        sc_plan_lanes_.fill(-1);           // a class or an A⁻¹ changed: the plans are rebuilt
+        if (!sc_class_.empty() && sc_class_[i] >= sc::kRegular) {
+            // No longer all intact: a masked vector lane at the same offsets (its broken bonds
+            // as absent ones, or contacts), while its A⁻¹ stays valid; else the scalar kernel.
+            sc_class_[i] = sc::masked_class(sc_class_[i], particles_.lsq_ok(i));
+            std::uint32_t live = 0, slot = bonds_.offset[i];
+            for (std::uint32_t m = bonds_.lattice.mask[i]; m != 0; m &= m - 1, ++slot)
+                live |= std::uint32_t(bonds_.state[slot] == kIntact) << std::countr_zero(m);
+            sc_live_[i] = live;
+        }
+        sc_plan_lanes_.fill(-1); // a class or an A⁻¹ changed: the plans are rebuilt
         if (particles_.uses_shear_w)
             hold_skew(i);
     }

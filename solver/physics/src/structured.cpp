@@ -16,18 +16,19 @@
 // kernels here (bonds a canonical subset, present ones marked in bonds_.lattice.mask); 2 "regular":
 // all 18 bonds, all intact, partners at the fixed local offsets i + bonds_.lattice.off[K] (an
 // interior particle of this rank's lattice block; 3: the same but with a partner elsewhere, e.g. a
-// ghost: scalar kernels; 4: some bonds absent — a surface particle — the present ones intact at the
-// offsets; 5 and 6: as 2 and 4 with the partners at a second offset set, sc_alt_offsets_, the plane
-// next to a cut whose partners across it are the ghost plane; 7 and 8: as 2 and 4 with the
-// partners at the particle's own offset set sc_sets_[sc_set_[i]], shared by consecutive particles
-// whose offsets agree — an x-row of a body whose rows vary in length or are interrupted, a disc, a
-// tunnel, where the first interior particle's offsets hold for one row only): consecutive class-2
-// and class-4 particles (class-5 and class-6 ones, class-7 and class-8 ones of one set) run as one
-// vector of lanes (masked if a lane lacks a bond:
-// an absent bond adds +0, as a skipped one does), each lane doing the scalar kernel's operations in
-// the same order (structured_simd.inc, compiled once per instruction set — AVX-512 8 lanes, AVX2 4,
-// the default set 2 — and chosen at run time for the CPU: set_structured_simd). The IEEE operations
-// are the same in every set, so the choice changes no bit either.
+// ghost: scalar kernels; 4: some bonds absent — a surface particle — or broken, the present ones at
+// the offsets (a broken bond is a masked-out lane of the strain and shear passes and, in the bond
+// pass, a masked compression-only contact, as in the scalar kernel); 5 and 6: as 2 and 4 with the
+// partners at a second offset set, sc_alt_offsets_, the plane next to a cut whose partners across
+// it are the ghost plane; 7 and 8: as 2 and 4 with the partners at the particle's own offset set
+// sc_sets_[sc_set_[i]], shared by consecutive particles whose offsets agree — an x-row of a body
+// whose rows vary in length or are interrupted, a disc, a tunnel, where the first interior
+// particle's offsets hold for one row only): consecutive class-2 and class-4 particles (class-5 and
+// class-6 ones, class-7 and class-8 ones of one set) run as one vector of lanes (masked if a lane
+// lacks a bond: an absent bond adds +0, as a skipped one does), each lane doing the scalar kernel's
+// operations in the same order (structured_simd.inc, compiled once per instruction set — AVX-512 8
+// lanes, AVX2 4, the default set 2 — and chosen at run time for the CPU: set_structured_simd). The
+// IEEE operations are the same in every set, so the choice changes no bit either.
 //
 // Regular form. The exception to the contract: in the energy shear form, a regular particle
 // (classes 2, 3, 5 and 7: all 18 bonds intact, a valid A⁻¹, an elastic or brittle law; class 3,
@@ -725,10 +726,11 @@ void Simulation::sc_find_offsets(
 // least-squares inverse and a law the regular kernels evaluate (elastic or brittle): a property
 // of the particle alone, the same on any ranks (the regular form's bits depend on it). Class 2
 // also has its partners at the offsets bonds_.lattice.off (vector kernels). Class 4: the same for a
-// particle that lacks some bonds (a surface), partners at the offsets (masked vector kernels;
-// per-bond τ, not the regular form). The others stay class 1.
-// Called at set-up and after bond states were restored; commit_breaks demotes 2, 3, 4 → 1 as
-// bonds break.
+// particle that lacks some bonds (a surface) or has broken ones (sc_live_: its intact bonds),
+// partners at the offsets (masked vector kernels; per-bond τ, not the regular form). 5 and 6, 7
+// and 8: the same at the other offset set, at the particle's own (sc_sets_). The others stay
+// class 1. Called at set-up and after bond states were restored; commit_breaks moves a particle
+// that lost a bond to its masked class (sc::masked_class), or to 1 if its A⁻¹ is no longer valid.
 void Simulation::sc_classify() {
     if (!sc_on_)
         return;
@@ -736,6 +738,7 @@ void Simulation::sc_classify() {
     const std::size_t n = particles_.n_owned;
     sc_set_.assign(n, 0);
     sc_sets_.clear();
+    sc_live_.assign(n, 0);
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_class_[i] == kGeneral)
             continue;
@@ -750,20 +753,20 @@ void Simulation::sc_classify() {
         Bonds::RowScratch scratch;
         const Bonds::Row r = bonds_.row(i, scratch);
         bool intact = true, at_offsets = sc_regular_, at_alt = sc_alt_;
-        std::uint32_t k = o;
+        std::uint32_t k = o, live = 0;
         for (int dir = 0; dir < 18; ++dir) {
             if (((mask >> dir) & 1u) == 0)
                 continue;
             intact = intact && bonds_.state[k] == kIntact;
+            live |= std::uint32_t(bonds_.state[k] == kIntact) << dir;
             const std::int64_t j = std::int64_t(r.partner[k - o]);
             at_offsets = at_offsets && j == std::int64_t(i) + bonds_.lattice.off[std::size_t(dir)];
             at_alt = at_alt && j == std::int64_t(i) + sc_alt_offsets_[std::size_t(dir)];
             ++k;
         }
-        if (!intact)
-            continue;
+        sc_live_[i] = live;
         if (at_offsets || at_alt) {
-            const bool all = mask == kAllBonds;
+            const bool all = mask == kAllBonds && intact;
             sc_class_[i] =
                 at_offsets ? (all ? kRegular : kMasked) : (all ? kRegularAlt : kMaskedAlt);
             continue;
@@ -795,7 +798,7 @@ void Simulation::sc_classify() {
                 set.off[dir] = mine[dir];
         }
         set.defined |= mask;
-        sc_class_[i] = mask == kAllBonds ? kRegularRow : kMaskedRow;
+        sc_class_[i] = mask == kAllBonds && intact ? kRegularRow : kMaskedRow;
     }
     for (OffsetSet& set : sc_sets_) {
         set.min = *std::min_element(set.off.begin(), set.off.end());
@@ -894,6 +897,7 @@ SimdView Simulation::sc_view() {
     v.n = sc_n_.data();
     v.off = bonds_.lattice.off.data();
     v.mask = bonds_.lattice.mask.data();
+    v.live = sc_live_.data();
     v.lsq = particles_.lsq.data();
     v.a_inv_table = particles_.a_inv_table.data()->data();
     // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.
@@ -1111,6 +1115,7 @@ template <bool kShear> std::int64_t Simulation::sc_bond_pass(bool linear, bool r
         sb.energy_form = energy_form;
         sb.record = record;
         sb.c_tau = c.c_tau;
+        sb.contacts = c.contacts;
         return sb;
     };
     // The block of lanes from i (lanes [first, lanes) new) with its view, its class-2 (class-5)

@@ -5,7 +5,9 @@
 // i + off[K] (classes 2 and 4), the scalar kernel's operations in the same order in every lane,
 // so every set gives the same bits (IEEE operations only, no contraction: -ffp-contract=off).
 // `masked`: some lane lacks a bond (class 4, bit K of mask[i + l] clear): its term is a +0,
-// and the loads at i + off[K] + l must still be inside the local arrays (the caller checks).
+// and the loads at i + off[K] + l must still be inside the local arrays (the caller checks); or
+// has a broken one (bit K of live[i + l] clear: left out of the strain and shear passes, and in
+// the bond pass a compression-only contact when SimdBond::contacts, as the scalar kernel does).
 // Not masked: every lane has all 18 bonds. Results (and brk) are written for the lanes in
 // `write` (bit l: lane l) only; the other lanes are computed and dropped (lanes a previous
 // block wrote, or that another kernel serves). a_inv: the lanes' shared A⁻¹ (6 Voigt
@@ -33,6 +35,7 @@ struct SimdView {
     const double* n = nullptr;           // 1: their unit vectors, [18][3]
     const std::int64_t* off = nullptr;   // the 18 partners' local index offsets
     const std::uint32_t* mask = nullptr; // owned: bit K set if bond K is present (masked blocks)
+    const std::uint32_t* live = nullptr; // owned: ... and not kBroken (a subset of mask)
     const std::uint32_t* lsq = nullptr;  // owned: entry of a_inv_table
     const double* a_inv_table = nullptr; // 1/m²: Sym6 entries (6 doubles each)
     double sum_d[3] = {0, 0, 0}; // m: Σ d over the 18 directions, summed in canonical order
@@ -44,6 +47,7 @@ struct SimdBond {
     double inv_u = 0;      // 1/u* (1/m); brittle: breaks at u_n > 0 and u_n · (1/u*) ≥ 1
     double c_tau = 0;      // ⅛ k_s a² (N·m): τ = c_tau · S in the regular form
     bool can_break = false, energy_form = true, record = false;
+    bool contacts = false; // a broken bond is a compression-only contact (masked blocks)
 };
 
 struct SimdKernels {

@@ -268,7 +268,7 @@ void strain_block_t(const SimdView& v, const double* a_inv, std::size_t i, unsig
     vd b[9];
     for (auto& x : b)
         x = vzero();
-    const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
+    const vm masks = kMasked ? load_masks(v.live + i) : vm{}; // (a broken bond: as absent)
     vstrain_all<kMasked>(b, v, ui, i, masks, std::make_index_sequence<18>{});
     vd ai[6], e[6];
     load_a_inv(v, a_inv, i, ai);
@@ -294,7 +294,7 @@ struct VBondAcc {
 
 template <int K, bool kShear, bool kMasked>
 DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
-                            const vd (&ei)[6], std::size_t i, vm masks) {
+                            const vd (&ei)[6], std::size_t i, vm masks, vm lives) {
     constexpr unsigned M = kMask<K>;
     const std::size_t j0 = std::size_t(std::int64_t(i) + v.off[K]);
     const double* d = v.d + 3 * K;
@@ -313,11 +313,14 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v,
     }
     // Brittle: damage(u_n) = 1 exactly when u_n > 0 and u_n · (1/u*) ≥ 1 (damage_law.hpp).
     vm brk = c.can_break ? vm((un > 0.0) & (un * c.inv_u >= 1.0)) : vm{};
-    vm drop = brk; // lanes whose bond K adds nothing: broke now (or absent)
+    vm drop = brk; // lanes whose bond K adds nothing: broke now (or absent, or broken)
+    vm contact{};  // lanes whose broken bond K is a contact in compression
     if constexpr (kMasked) {
-        const vm p = present<K>(masks);
-        brk &= p;
-        drop = brk | ~p;
+        const vm live = present<K>(lives);
+        brk &= live;
+        drop = brk | ~live;
+        if (c.contacts)
+            contact = present<K>(masks) & ~live & vm(un < 0.0);
     }
     acc.brk |= brk & (1LL << K);
     const vd z = vzero();
@@ -325,11 +328,28 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v,
     const vd fn = c.kn * un;
     if (c.record)
         acc.energy += keep(bond_energy<kShear>(fn, un, c.ks, us));
+    // A contact's f_n n and ½ · ½ f_n u_n (the scalar kernel's broken-bond branch); its lanes
+    // added +0 above, so each lane adds one non-zero term per bond, in the scalar kernel's order.
+    auto add_contact = [&] {
+        if constexpr (kMasked) {
+            if (!c.contacts)
+                return;
+            if (c.record)
+                acc.energy += contact ? 0.5 * 0.5 * fn * un : z;
+            if constexpr (has<M, 0>())
+                acc.f[0] += contact ? fn * nrm[0] : z;
+            if constexpr (has<M, 1>())
+                acc.f[1] += contact ? fn * nrm[1] : z;
+            if constexpr (has<M, 2>())
+                acc.f[2] += contact ? fn * nrm[2] : z;
+        }
+    };
     if (kShear && !c.energy_form) {
         for (int r = 0; r < 3; ++r) {
             const vd fk = ((M >> r) & 1u) ? fn * nrm[r] : z;
             acc.f[r] += keep(fk + c.ks * us[r]);
         }
+        add_contact();
         return;
     }
     if constexpr (has<M, 0>())
@@ -338,13 +358,15 @@ DLSM_INLINE void vbond_bond(VBondAcc& acc, const SimdBond& c, const SimdView& v,
         acc.f[1] += keep(fn * nrm[1]);
     if constexpr (has<M, 2>())
         acc.f[2] += keep(fn * nrm[2]);
+    add_contact();
     if constexpr (kShear)
         add_tau<M>(acc.tau, 0.5 * c.ks, us, d, keep);
 }
 template <bool kShear, bool kMasked, std::size_t... K>
 DLSM_INLINE void vbond_all(VBondAcc& acc, const SimdBond& c, const SimdView& v, const vd (&ui)[3],
-                           const vd (&ei)[6], std::size_t i, vm masks, std::index_sequence<K...>) {
-    (vbond_bond<int(K), kShear, kMasked>(acc, c, v, ui, ei, i, masks), ...);
+                           const vd (&ei)[6], std::size_t i, vm masks, vm lives,
+                           std::index_sequence<K...>) {
+    (vbond_bond<int(K), kShear, kMasked>(acc, c, v, ui, ei, i, masks, lives), ...);
 }
 
 template <bool kShear, bool kMasked>
@@ -357,8 +379,9 @@ void bond_block_t(const SimdView& v, const SimdBond& c, const double* a_inv, std
     if constexpr (kShear)
         load6(v.strain + 6 * i, ei);
     const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
+    const vm lives = kMasked ? load_masks(v.live + i) : vm{};
     VBondAcc acc;
-    vbond_all<kShear, kMasked>(acc, c, v, ui, ei, i, masks, std::make_index_sequence<18>{});
+    vbond_all<kShear, kMasked>(acc, c, v, ui, ei, i, masks, lives, std::make_index_sequence<18>{});
     store_records<3>(v.f + 3 * i, acc.f, write);
     if (c.record)
         store_lanes<1>(energy, 0, acc.energy, write);
@@ -499,7 +522,7 @@ DLSM_INLINE void vshear_all(vd (&f)[3], vd (&sd)[3], const SimdView& v, std::siz
 template <bool kMasked> void shear_block_t(const SimdView& v, std::size_t i, unsigned write) {
     vd fv[3] = {vzero(), vzero(), vzero()};
     vd sd[3] = {vzero(), vzero(), vzero()};
-    const vm masks = kMasked ? load_masks(v.mask + i) : vm{};
+    const vm masks = kMasked ? load_masks(v.live + i) : vm{}; // (a broken bond: as absent)
     vshear_all<kMasked>(fv, sd, v, i, masks, std::make_index_sequence<18>{});
     if constexpr (!kMasked) {
         for (int c = 0; c < 3; ++c)

@@ -51,14 +51,14 @@ namespace sc {
 struct SimdView;
 // Which kernels an owned particle takes (Simulation::sc_class_; structured.cpp, "Classes").
 // Every class but kGeneral has canonical SC-18 bond directions in canonical order with one bond
-// material; kRegular … kMaskedAlt also a valid A⁻¹ and every present bond intact.
+// material; kRegular … kMaskedRow also a valid A⁻¹, the regular ones every bond intact.
 enum Class : std::uint8_t {
     kGeneral = 0,       // the general loops
     kCanonical = 1,     // the structured scalar kernel
     kRegular = 2,       // all 18 bonds, partners at the offsets bonds_.lattice.off: vector kernel
     kRegularScalar = 3, // all 18 bonds, some partner elsewhere: scalar, regular form (not assigned
                         // since kRegularRow takes such particles)
-    kMasked = 4,        // some bonds absent, the others at the offsets: masked vector kernel
+    kMasked = 4,        // some bonds absent or broken, partners at the offsets: masked vectors
     kRegularAlt = 5,    // kRegular with the partners at the other offset set (sc_alt_offsets_:
                         // the plane next to a cut, whose partners across it are ghosts)
     kMaskedAlt = 6,     // kMasked at the other offset set
@@ -68,6 +68,18 @@ enum Class : std::uint8_t {
     kMaskedRow = 8,     // kMasked at its own offset set
 };
 // kRegular, kRegularScalar, kRegularAlt and kRegularRow are "regular": all 18 bonds intact.
+// The masked classes (4, 6, 8) also take particles some of whose bonds are broken: the class a
+// particle of class c ≥ 2 takes once a bond broke (lsq_ok: its A⁻¹ is still valid), at the same
+// offsets.
+constexpr Class masked_class(std::uint8_t c, bool lsq_ok) {
+    if (!lsq_ok || c == kRegularScalar)
+        return kCanonical;
+    if (c == kRegular || c == kMasked)
+        return kMasked;
+    if (c == kRegularAlt || c == kMaskedAlt)
+        return kMaskedAlt;
+    return kMaskedRow;
+}
 // An offset set of classes 7 and 8 (Simulation::sc_sets_): the partners' local index offsets of
 // its particles (off[K], 0 where none of them has bond K) and their extremes.
 struct OffsetSet {
@@ -405,6 +417,9 @@ private:
     // x-row), so a set's particles run as vectors as classes 2 and 4 do. Built by sc_classify.
     std::vector<std::uint32_t> sc_set_;
     std::vector<sc::OffsetSet> sc_sets_;
+    // Owned, per particle of class ≥ 2: bit K set if bond K is present and not kBroken (the
+    // masked classes 4, 6 and 8 take particles with broken bonds: sc_classify, commit_breaks).
+    std::vector<std::uint32_t> sc_live_;
     bool sc_regular_ = false; // bonds_.lattice.off was found (then rows at the
                               // offsets are lattice rows: Bonds)
     TimeStepInfo dt_info_;
