@@ -54,7 +54,8 @@ if [[ ! -x $build/solver/dlsm-solve || ! -x $build/client/dlsm ]]; then
 fi
 targets=(dlsm-solve)
 [[ -x $build/client/dlsm && ${DLSM_BENCH_BUILD_CLIENT:-0} != 1 ]] || targets+=(dlsm)
-cmake --build "$build" -j2 --target "${targets[@]}" >/dev/null
+# (DLSM_MODELS_NO_BUILD=1: the binaries as they are, e.g. copies outside a build tree)
+[[ ${DLSM_MODELS_NO_BUILD:-0} == 1 ]] || cmake --build "$build" -j2 --target "${targets[@]}" >/dev/null
 dlsm=$build/client/dlsm
 solve=$build/solver/dlsm-solve
 
