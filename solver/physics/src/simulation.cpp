@@ -1404,6 +1404,8 @@ void Simulation::commit_breaks() {
             std::uint32_t live = 0, slot = bonds_.offset[i];
             for (std::uint32_t m = bonds_.lattice.mask[i]; m != 0; m &= m - 1, ++slot)
                 live |= std::uint32_t(bonds_.state[slot] == kIntact) << std::countr_zero(m);
+            if (sc_live_.empty())
+                sc_live_.assign(bonds_.lattice.mask.begin(), bonds_.lattice.mask.end());
             sc_live_[i] = live;
         }
         sc_plan_lanes_.fill(-1); // a class or an A⁻¹ changed: the plans are rebuilt

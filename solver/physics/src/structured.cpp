@@ -736,9 +736,11 @@ void Simulation::sc_classify() {
         return;
     sc_plan_lanes_.fill(-1);
     const std::size_t n = particles_.n_owned;
-    sc_set_.assign(n, 0);
+    // (sc_set_ and sc_live_ are allocated only once some particle needs them: the first class-7
+    // or -8 particle, the first broken bond; an elastic box holds neither)
+    sc_set_.clear();
     sc_sets_.clear();
-    sc_live_.assign(n, 0);
+    sc_live_.clear();
     for (std::size_t i = 0; i < n; ++i) {
         if (sc_class_[i] == kGeneral)
             continue;
@@ -764,7 +766,11 @@ void Simulation::sc_classify() {
             at_alt = at_alt && j == std::int64_t(i) + sc_alt_offsets_[std::size_t(dir)];
             ++k;
         }
-        sc_live_[i] = live;
+        if (live != mask) {
+            if (sc_live_.empty())
+                sc_live_.assign(bonds_.lattice.mask.begin(), bonds_.lattice.mask.end());
+            sc_live_[i] = live;
+        }
         if (at_offsets || at_alt) {
             const bool all = mask == kAllBonds && intact;
             sc_class_[i] =
@@ -786,6 +792,8 @@ void Simulation::sc_classify() {
             for (std::size_t dir = 0; dir < 18 && join; ++dir)
                 join = ((both >> dir) & 1u) == 0 || set.off[dir] == mine[dir];
         }
+        if (sc_set_.empty())
+            sc_set_.assign(n, 0);
         if (join) {
             sc_set_[i] = sc_set_[i - 1];
         } else {
@@ -897,7 +905,7 @@ SimdView Simulation::sc_view() {
     v.n = sc_n_.data();
     v.off = bonds_.lattice.off.data();
     v.mask = bonds_.lattice.mask.data();
-    v.live = sc_live_.data();
+    v.live = sc_live_.empty() ? v.mask : sc_live_.data(); // (no broken bond: the present ones)
     v.lsq = particles_.lsq.data();
     v.a_inv_table = particles_.a_inv_table.data()->data();
     // Σ d over the 18 intact bonds, added in canonical order as the scalar kernel adds it.

@@ -414,11 +414,13 @@ private:
     bool sc_alt_ = false; // sc_alt_offsets_ was found
     // Classes 7 and 8: owned, per particle, its offset set (an index into sc_sets_; valid only
     // for those classes). Consecutive particles share a set where their offsets agree (along an
-    // x-row), so a set's particles run as vectors as classes 2 and 4 do. Built by sc_classify.
+    // x-row), so a set's particles run as vectors as classes 2 and 4 do. Built by sc_classify;
+    // empty while no particle is class 7 or 8.
     std::vector<std::uint32_t> sc_set_;
     std::vector<sc::OffsetSet> sc_sets_;
     // Owned, per particle of class ≥ 2: bit K set if bond K is present and not kBroken (the
     // masked classes 4, 6 and 8 take particles with broken bonds: sc_classify, commit_breaks).
+    // Empty while no such particle has a broken bond (then it is bonds_.lattice.mask).
     std::vector<std::uint32_t> sc_live_;
     bool sc_regular_ = false; // bonds_.lattice.off was found (then rows at the
                               // offsets are lattice rows: Bonds)
