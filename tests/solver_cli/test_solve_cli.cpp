@@ -621,10 +621,10 @@ TEST_CASE("dlsm names a mistyped command or option and suggests the nearest", "[
         {{"model"}, "'dlsm model' needs a command: box, brazilian-disc,"},
         {{"model", "box", "--smal", "-o", (tmp.path / "m").string()},
          "'dlsm model box' has no option --smal (did you mean '--small'?)"},
-        {{"status", "x", "--servr", "tcp://127.0.0.1:1"},
+        {{"status", "0123456789ab", "--servr", "tcp://127.0.0.1:1"},
          "'dlsm status' has no option --servr (did you mean '--server'?)"},
         {{"server", "sart"}, "'dlsm server' has no command 'sart' (did you mean 'start'?)"},
-        {{"fetch", "x", "--zzzzzz"}, "'dlsm fetch' has no option --zzzzzz; see"},
+        {{"fetch", "0123456789ab", "--zzzzzz"}, "'dlsm fetch' has no option --zzzzzz; see"},
     };
     for (const auto& [args, expected] : cases) {
         const auto [rc, text] = dlsm(args);
