@@ -542,6 +542,30 @@ private:
     std::optional<int> status_;
 };
 
+// Live dlsm-solve processes of this machine whose command line names `results`.
+inline std::vector<pid_t> solver_processes(const fs::path& results) {
+    std::vector<pid_t> out;
+    for (const auto& e : fs::directory_iterator("/proc")) {
+        const std::string name = e.path().filename().string();
+        if (name.find_first_not_of("0123456789") != std::string::npos)
+            continue;
+        const pid_t pid = pid_t(std::stol(name));
+        if (comm_of(pid) != "dlsm-solve")
+            continue;
+        std::ifstream in(e.path() / "cmdline");
+        std::string cmd((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        std::string stat;
+        std::ifstream st(e.path() / "stat");
+        std::getline(st, stat);
+        const auto close = stat.rfind(')');
+        const bool zombie =
+            close != std::string::npos && close + 2 < stat.size() && stat[close + 2] == 'Z';
+        if (!zombie && cmd.find(results.string()) != std::string::npos)
+            out.push_back(pid);
+    }
+    return out;
+}
+
 // The jobs' side of the integration tests: `dlsm submit` (returns the job id), `dlsm status
 // --json`, a `dlsm watch --json` child, and one event line's type. `env` is added to the
 // client's environment.

@@ -31,28 +31,6 @@ std::vector<json> events_of(const std::string& out) {
     return json_lines(out);
 }
 
-// Live dlsm-solve processes with `arg` among their arguments.
-std::vector<pid_t> solver_ranks_with(const std::string& arg) {
-    std::vector<pid_t> out;
-    for (const auto& e : fs::directory_iterator("/proc")) {
-        const std::string name = e.path().filename().string();
-        if (name.find_first_not_of("0123456789") != std::string::npos)
-            continue;
-        const auto pid = pid_t(std::stol(name));
-        if (comm_of(pid) != "dlsm-solve")
-            continue;
-        std::ifstream in(e.path() / "cmdline");
-        std::string a;
-        while (std::getline(in, a, '\0')) {
-            if (a == arg) {
-                out.push_back(pid);
-                break;
-            }
-        }
-    }
-    return out;
-}
-
 // What `dlsm merge --json` and `dlsm merge` say of a results folder whose run was killed: it
 // failed (and why), some frames merged, at most one partly written, the rest never written.
 void check_merge_of_killed_run(const fs::path& results, const fs::path& scratch) {
@@ -406,7 +384,7 @@ TEST_CASE("a killed rank: the job, run.json and merge say failed, for dlsmd and 
         std::vector<pid_t> ranks;
         REQUIRE(wait_until(
             [&] {
-                ranks = solver_ranks_with(results);
+                ranks = solver_processes(results);
                 return ranks.size() == 2 &&
                        fs::exists(fs::path(results) / dlsm::frame_file_name(1, 1));
             },

@@ -696,6 +696,26 @@ TEST_CASE("jump hosts: ProxyJump and --ssh-jump (one and two hops) reach the dae
     CHECK(r.sshd.logins() == head_logins);
 }
 
+// `dlsm server status` over ssh:// as the test user `user` with sshd's key (the site then asks
+// for the second factor); sshd reads authorized_keys as that user, so the folders and the file
+// are opened to others first. known_hosts: TMP/known_hosts.
+namespace {
+std::vector<std::string> status_as(const TestUser& user, const SshServer& sshd,
+                                   const fs::path& tmp) {
+    fs::permissions(tmp, fs::perms::others_exec, fs::perm_options::add);
+    fs::permissions(tmp / "ssh", fs::perms::others_exec, fs::perm_options::add);
+    fs::permissions(tmp / "ssh" / "authorized_keys", fs::perms::others_read, fs::perm_options::add);
+    const fs::path kh = tmp / "known_hosts";
+    std::ofstream(kh) << sshd.known_line();
+    return {"server",         "status",
+            "--server",       "ssh://" + user.name() + "@127.0.0.1:" + std::to_string(sshd.port()),
+            "--known-hosts",  kh.string(),
+            "--ssh-key",      sshd.user_key().string(),
+            "--remote-dlsmd", kDaemon,
+            "--ssh-config",   "none"};
+}
+} // namespace
+
 TEST_CASE("two-factor login: a key, then the password typed on the terminal at the server's "
           "prompt, echo off; --batch fails at once",
           "[ssh-password]") {
@@ -704,21 +724,8 @@ TEST_CASE("two-factor login: a key, then the password typed on the terminal at t
     TestUser user(password, tmp.path);
     SshServer sshd(tmp.path / "ssh", "AuthenticationMethods publickey,password\n"
                                      "PasswordAuthentication yes\n");
-    // sshd reads authorized_keys as the user logging in.
-    fs::permissions(tmp.path, fs::perms::others_exec, fs::perm_options::add);
-    fs::permissions(tmp.path / "ssh", fs::perms::others_exec, fs::perm_options::add);
-    fs::permissions(tmp.path / "ssh" / "authorized_keys", fs::perms::others_read,
-                    fs::perm_options::add);
     ClientConfig client(tmp.path / "config", tmp.path);
-    const fs::path kh = tmp.path / "known_hosts";
-    std::ofstream(kh) << sshd.known_line();
-    const std::vector<std::string> args{
-        "server",         "status",
-        "--server",       "ssh://" + user.name() + "@127.0.0.1:" + std::to_string(sshd.port()),
-        "--known-hosts",  kh.string(),
-        "--ssh-key",      sshd.user_key().string(),
-        "--remote-dlsmd", kDaemon,
-        "--ssh-config",   "none"};
+    const auto args = status_as(user, sshd, tmp.path);
 
     PtyClient c(args, client.env({"SSH_AUTH_SOCK="}));
     const std::string prompt = user.name() + "@127.0.0.1's password: ";
@@ -762,20 +769,8 @@ TEST_CASE("two-factor login: a key, then keyboard-interactive prompts worded by 
                    "UsePAM yes\nKbdInteractiveAuthentication yes\n"
                    "AuthenticationMethods publickey,keyboard-interactive\n",
                    pam.program());
-    fs::permissions(tmp.path, fs::perms::others_exec, fs::perm_options::add);
-    fs::permissions(tmp.path / "ssh", fs::perms::others_exec, fs::perm_options::add);
-    fs::permissions(tmp.path / "ssh" / "authorized_keys", fs::perms::others_read,
-                    fs::perm_options::add);
     ClientConfig client(tmp.path / "config", tmp.path);
-    const fs::path kh = tmp.path / "known_hosts";
-    std::ofstream(kh) << sshd.known_line();
-    const std::vector<std::string> args{
-        "server",         "status",
-        "--server",       "ssh://" + user.name() + "@127.0.0.1:" + std::to_string(sshd.port()),
-        "--known-hosts",  kh.string(),
-        "--ssh-key",      sshd.user_key().string(),
-        "--remote-dlsmd", kDaemon,
-        "--ssh-config",   "none"};
+    const auto args = status_as(user, sshd, tmp.path);
 
     PtyClient c(args, client.env({"SSH_AUTH_SOCK="}));
     const bool asked = c.wait_for("Password: ", seconds(60)); // pam_unix's own words
