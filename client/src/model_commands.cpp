@@ -169,20 +169,21 @@ void write_model(const CommonOptions& c, const std::function<BuiltModel()>& buil
     }
     save_model(c.out, model.config, model.data);
     const ModelConfig& cfg = model.config;
-    std::cout << fmt::format("{}: model '{}' written: {} particles, {} bonds, {} materials, {} "
-                             "spacing {:g} m\n",
-                             c.out.string(), cfg.name, model.data.particles.size(),
-                             model.data.bonds.size(), cfg.materials.size(),
-                             to_string(cfg.lattice.type), cfg.lattice.spacing);
+    std::cout << fmt::format(
+        "{}: model '{}' written: {}, {}, {}, {} spacing {}\n", c.out.string(), cfg.name,
+        count(std::int64_t(model.data.particles.size()), "particle", "particles"),
+        count(std::int64_t(model.data.bonds.size()), "bond", "bonds"),
+        count(std::int64_t(cfg.materials.size()), "material", "materials"),
+        to_string(cfg.lattice.type), quantity(cfg.lattice.spacing, "m"));
     for (const std::string& note : model.notes)
         std::cout << "  " << note << "\n";
     const std::int64_t steps = steps_estimate(cfg);
     const std::string run = cfg.solver.steps ? fmt::format("{} steps", *cfg.solver.steps)
-                                             : fmt::format("duration {:g} s", *cfg.solver.duration);
+                                             : "duration " + quantity(*cfg.solver.duration, "s");
     std::cout << fmt::format(
-        "  run: {}, dt {:g} s{} (about {} steps, {:.3g} particle-steps); "
+        "  run: {}, dt {}{} (about {} steps, {:.3g} particle-steps); "
         "frames every {} steps\n",
-        run, dt_estimate(cfg), cfg.solver.dt ? "" : " (solver's, estimated)", steps,
+        run, quantity(dt_estimate(cfg), "s"), cfg.solver.dt ? "" : " (solver's, estimated)", steps,
         static_cast<double>(steps) * static_cast<double>(model.data.particles.size()),
         cfg.output.frame_interval);
 }

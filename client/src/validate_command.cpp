@@ -71,9 +71,10 @@ void print_summary(const Model& model, const physics::PreflightReport& checked) 
     const ModelConfig& c = model.config;
     std::string materials;
     for (const MaterialConfig& m : c.materials) {
-        materials += fmt::format("{}{} (E {:g} Pa, nu {:g}, rho {:g} kg/m^3, {})",
-                                 materials.empty() ? "" : ", ", m.name, m.youngs_modulus,
-                                 m.poisson_ratio, m.density, to_string(m.normal.type));
+        materials +=
+            fmt::format("{}{} (E {}, nu {:g}, rho {:g} kg/m^3, {})", materials.empty() ? "" : ", ",
+                        m.name, builders::quantity(m.youngs_modulus, "Pa"), m.poisson_ratio,
+                        m.density, to_string(m.normal.type));
     }
     std::string boundaries;
     for (const BoundaryConfig& b : c.boundaries)
@@ -83,21 +84,22 @@ void print_summary(const Model& model, const physics::PreflightReport& checked) 
     for (const ProbeConfig& p : c.output.probes)
         probes += (probes.empty() ? "" : ", ") + p.name;
     std::string run = c.solver.steps ? fmt::format("{} steps", *c.solver.steps)
-                                     : fmt::format("duration {:g} s", *c.solver.duration);
+                                     : "duration " + builders::quantity(*c.solver.duration, "s");
     if (c.solver.dt)
-        run += fmt::format(", dt {:g} s", *c.solver.dt);
+        run += ", dt " + builders::quantity(*c.solver.dt, "s");
     std::cout << fmt::format("{}: valid model '{}'\n", model.dir.string(), c.name);
     if (!c.description.empty())
         std::cout << fmt::format("  description: {}\n", c.description);
     std::cout << fmt::format("  particles:   {}\n  bonds:       {}\n", model.data.particles.size(),
                              model.data.bonds.size())
-              << fmt::format("  lattice:     {}, spacing {:g} m\n", to_string(c.lattice.type),
-                             c.lattice.spacing)
+              << fmt::format("  lattice:     {}, spacing {}\n", to_string(c.lattice.type),
+                             builders::quantity(c.lattice.spacing, "m"))
               << fmt::format("  materials:   {}\n", materials)
               << fmt::format("  boundaries:  {}\n", boundaries.empty() ? "none" : boundaries)
               << fmt::format("  probes:      {}\n", probes.empty() ? "none" : probes)
-              << fmt::format("  run:         {} ({} steps at dt {:g} s; dt_crit {:g} s, {})\n", run,
-                             checked.steps, checked.time_step.dt, checked.time_step.critical,
+              << fmt::format("  run:         {} ({} steps at dt {}; dt_crit {}, {})\n", run,
+                             checked.steps, builders::quantity(checked.time_step.dt, "s"),
+                             builders::quantity(checked.time_step.critical, "s"),
                              checked.time_step.source);
 }
 

@@ -560,3 +560,24 @@ TEST_CASE("resolution: a count below the builder's minimum is refused", "[builde
     o.resolution.particles = 8;
     CHECK(build_box(o).data.particles.size() == 8);
 }
+
+// Quantities in the builders' and validate's summaries (issue 25, units): engineering prefixes
+// where a person expects them, SI as given elsewhere, plurals right.
+TEST_CASE("quantities read as a geomechanics user writes them", "[builders][units]") {
+    using dlsm::builders::count;
+    using dlsm::builders::quantity;
+    CHECK(quantity(3.6e10, "Pa") == "36 GPa");
+    CHECK(quantity(8.9e6, "Pa") == "8.9 MPa");
+    CHECK(quantity(0.000555556, "s") == "556 µs");
+    CHECK(quantity(1.30437e-07, "s") == "130 ns");
+    CHECK(quantity(0.001, "m") == "1 mm");
+    CHECK(quantity(0.0396, "m/s") == "39.6 mm/s");
+    CHECK(quantity(5570, "m/s") == "5.57 km/s");
+    CHECK(quantity(1500, "s") == "1500 s"); // no "ks"
+    CHECK(quantity(-2.5e-3, "m") == "-2.5 mm");
+    CHECK(quantity(0, "Pa") == "0 Pa");
+    CHECK(quantity(1, "1/s") == "1 1/s");
+    CHECK(quantity(999.96e-6, "s") == "1000 µs"); // rounding at the prefix's edge, no "1e+03"
+    CHECK(count(1, "material", "materials") == "1 material");
+    CHECK(count(2, "material", "materials") == "2 materials");
+}

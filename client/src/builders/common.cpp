@@ -5,9 +5,11 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <iterator>
 #include <limits>
 #include <system_error>
 
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 #include "dlsm/base/error.hpp"
@@ -27,7 +29,30 @@ std::string g4(double value) {
 }
 
 std::string quantity(double value, const char* unit) {
-    return g4(value) + " " + unit;
+    // Units a person reads with a prefix (36 GPa, 556 µs, 1 mm, 39.6 mm/s); others (1/s, MPa
+    // already scaled) as given.
+    static constexpr const char* kPrefixed[] = {"Pa", "s", "m", "m/s", "J", "N", "W", "Hz"};
+    const std::string u = unit;
+    const bool prefixed =
+        std::find(std::begin(kPrefixed), std::end(kPrefixed), u) != std::end(kPrefixed);
+    const double a = std::fabs(value);
+    if (!prefixed || !std::isfinite(value) || a == 0 || a >= 1e15 || a < 1e-12)
+        return g4(value) + " " + unit;
+    static constexpr const char* kNames[] = {"p", "n", "µ", "m", "", "k", "M", "G", "T"};
+    int e = int(std::floor(std::log10(a) / 3.0));
+    e = std::clamp(e, -4, 4);
+    // (seconds and metres above the unit keep it: "1500 s", not "1.5 ks")
+    if (e > 0 && (u == "s" || u == "m"))
+        e = 0;
+    double mantissa = value / std::pow(10.0, 3 * e);
+    std::string text = fmt::format("{:.3g}", mantissa);
+    if (text.find('e') != std::string::npos) // 999.96 rounds to 1e+03
+        text = fmt::format("{:.0f}", mantissa);
+    return text + " " + kNames[e + 4] + u;
+}
+
+std::string count(std::int64_t n, const char* singular, const char* plural) {
+    return std::to_string(n) + " " + (n == 1 ? singular : plural);
 }
 
 void refuse(const std::string& message) {

@@ -162,7 +162,12 @@ void finish_model(BuiltModel& model);
 // g4: 4 significant digits, for notes and descriptions.
 std::string num(double value);
 std::string g4(double value);
-std::string quantity(double value, const char* unit); // g4(value) + " " + unit
+// A value and its unit as a person reads it: with an engineering prefix for Pa, s, m, m/s, J,
+// N, W and Hz (3.6e10 Pa → "36 GPa", 5.56e-4 s → "556 µs", 0.0396 m/s → "39.6 mm/s"; no prefix
+// above the unit for s and m), else g4(value) + " " + unit. Files keep SI numbers.
+std::string quantity(double value, const char* unit);
+// "1 material", "2 materials".
+std::string count(std::int64_t n, const char* singular, const char* plural);
 
 // Text helpers for option strings: `split` keeps empty fields; `parse_double` reads a whole
 // field as a finite number or throws Error(InvalidConfig) with "<what>: \"text\" is not a
