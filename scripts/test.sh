@@ -2,7 +2,7 @@
 # The whole test suite from scratch: installs what it needs, configures and builds in a fresh
 # build folder, then runs every test through ctest (unit, MPI at 1/2/4 ranks, integration).
 # Before building: the formatting check (scripts/check-format.sh); after the build, clang-tidy
-# (scripts/check-tidy.sh) beside the fuzzing and the tests.
+# (scripts/check-tidy.sh).
 #   ./scripts/test.sh            (root, or a user with sudo, on Debian 12)
 # Environment: DLSM_BUILD_DIR (default build/test), DLSM_JOBS (default: nproc),
 # DLSM_FUZZ_SECONDS (seconds per fuzz target, default 20; 0 skips fuzzing).
@@ -16,19 +16,8 @@ rm -rf "$build"
 cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo
 cmake --build "$build" -j "$jobs"
 # clang-tidy over the project's own sources (.clang-tidy; zero warnings), from the build's
-# compile commands: in the background, one job, beside the fuzzing and the tests (they leave
-# most of the CPU idle, waiting on processes and sockets; measured: ctest uses ~35 % of 2 cores),
-# its verdict taken at the end.
-tidy_log=$(mktemp)
-DLSM_JOBS=1 ./scripts/check-tidy.sh "$build" >"$tidy_log" 2>&1 &
-tidy_pid=$!
-finish_tidy() {
-  local rc=0
-  wait "$tidy_pid" || rc=$?
-  cat "$tidy_log"
-  rm -f "$tidy_log"
-  return $rc
-}
+# compile commands.
+DLSM_JOBS=$jobs ./scripts/check-tidy.sh "$build"
 # The fuzz targets (clang, ASan + UBSan; docs/FUZZING.md): a short run each, from their seeds and
 # regression inputs; any finding fails. DLSM_FUZZ_SECONDS=0 skips them.
 fuzz_seconds=${DLSM_FUZZ_SECONDS:-20}
@@ -40,11 +29,5 @@ if ((fuzz_seconds > 0)); then
   ./scripts/fuzz.sh --no-build --seconds "$fuzz_seconds" protocol header manifest config_json model_json
 fi
 # Last, so that its summary closes the output.
-ctest_rc=0
-(cd "$build" && ctest --output-on-failure -j "$jobs" --timeout 900) || ctest_rc=$?
-tidy_rc=0
-finish_tidy || tidy_rc=$?
-if ((ctest_rc != 0 || tidy_rc != 0)); then
-  echo "test.sh: failed (ctest exit $ctest_rc, clang-tidy exit $tidy_rc)" >&2
-  exit 1
-fi
+cd "$build"
+ctest --output-on-failure -j "$jobs" --timeout 900
